@@ -1,0 +1,354 @@
+"""The renderer's scene model: meshes, materials, textures, lights, cameras and a node hierarchy.
+
+Plain dataclasses holding numpy arrays; loaders (native JSON in ``renderer.native``, glTF in
+``renderer.gltf``) build them, the pipeline only reads them. Units are scene units (metres for
+glTF); all colours are linear RGB(A). Axes follow glTF: +Y up, cameras look down -Z.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+WrapMode = Literal["repeat", "mirrored_repeat", "clamp_to_edge"]
+
+
+@dataclass
+class TextureImage:
+    """An encoded image (PNG, JPEG, EXR, HDR bytes) as it came in; decoding is lazy and cached.
+
+    Attributes:
+        data: the encoded bytes.
+        name: where it came from (a glTF path like ``/images/0`` or a native field), for errors.
+        mime: the declared MIME type, if any (the bytes are sniffed regardless).
+    """
+
+    data: bytes
+    name: str
+    mime: str | None = None
+
+
+@dataclass
+class Sampler:
+    """Texture sampling state (glTF sampler). Filters are GL enum names or None (= settings)."""
+
+    wrap_s: WrapMode = "repeat"
+    wrap_t: WrapMode = "repeat"
+    mag_filter: str | None = None
+    min_filter: str | None = None
+
+
+@dataclass
+class TextureTransform:
+    """KHR_texture_transform: uv' = T(offset) · R(rotation) · S(scale) · uv."""
+
+    offset: tuple[float, float] = (0.0, 0.0)
+    rotation: float = 0.0
+    scale: tuple[float, float] = (1.0, 1.0)
+    texcoord: int | None = None
+
+    def matrix(self) -> np.ndarray:
+        """The (3, 3) float64 matrix applied to homogeneous uv row vectors as ``M @ [u, v, 1]``."""
+        c, s = np.cos(self.rotation), np.sin(self.rotation)
+        t = np.array([[1, 0, self.offset[0]], [0, 1, self.offset[1]], [0, 0, 1]], np.float64)
+        r = np.array([[c, s, 0], [-s, c, 0], [0, 0, 1]], np.float64)
+        sc = np.array([[self.scale[0], 0, 0], [0, self.scale[1], 0], [0, 0, 1]], np.float64)
+        return t @ r @ sc
+
+
+@dataclass
+class TextureRef:
+    """A material's use of a texture.
+
+    Attributes:
+        image: the texture's image.
+        sampler: wrap modes and filters.
+        texcoord: which uv set of the primitive (0 or 1).
+        scale: normal-map scale, occlusion strength or bump height scale (1 otherwise).
+        transform: optional KHR_texture_transform.
+        srgb: True for colour data (base colour, emissive), False for data textures.
+    """
+
+    image: TextureImage
+    sampler: Sampler = field(default_factory=Sampler)
+    texcoord: int = 0
+    scale: float = 1.0
+    transform: TextureTransform | None = None
+    srgb: bool = True
+
+
+@dataclass
+class SolidTexture:
+    """A procedural 3D texture of the object-space position (API.md ``extras.solid_texture``)."""
+
+    type: Literal["checker3d", "perlin", "marble", "wood"]
+    scale: float = 1.0
+    colors: tuple[tuple[float, float, float], tuple[float, float, float]] = (
+        (0.0, 0.0, 0.0),
+        (1.0, 1.0, 1.0),
+    )
+
+
+@dataclass
+class Material:
+    """A surface, described by glTF's metallic-roughness parameters plus Phong overrides.
+
+    The Phong terms follow API.md: K_D = base × (1 − metallic), K_S = 0.04 (1 − metallic) +
+    base × metallic, n = 2 / roughness⁴ − 2 (roughness ≥ 0.05), K_A = K_D, K_E = emissive;
+    any key of ``phong`` (``ka``, ``kd``, ``ks``, ``shininess``, ``ke``) overrides its term.
+
+    Attributes:
+        base_color: (4,) linear RGBA factor.
+        metallic, roughness: scalars in [0, 1].
+        emissive: (3,) linear RGB (already multiplied by any emissive strength).
+        phong: explicit Phong terms; colours as (3,) arrays, shininess as a float.
+        textures: by slot: ``base_color``, ``metallic_roughness``, ``normal``, ``occlusion``,
+            ``emissive``, ``bump``, ``kd``, ``ks``, ``shininess``, ``alpha``.
+        alpha_mode: ``opaque``, ``mask`` (discard below ``alpha_cutoff``) or ``blend``.
+        double_sided: back faces are drawn (with flipped normals) even when culling.
+        unlit: KHR_materials_unlit: the colour is the base colour, no lighting.
+        solid_texture: replaces the base colour with a procedural texture.
+        uv_projection: for meshes without uvs: ``planar``, ``cylindrical``, ``spherical``, ``box``.
+    """
+
+    name: str = ""
+    base_color: np.ndarray = field(default_factory=lambda: np.ones(4, np.float32))
+    metallic: float = 1.0
+    roughness: float = 1.0
+    emissive: np.ndarray = field(default_factory=lambda: np.zeros(3, np.float32))
+    phong: dict[str, np.ndarray | float] = field(default_factory=dict)
+    textures: dict[str, TextureRef] = field(default_factory=dict)
+    alpha_mode: Literal["opaque", "mask", "blend"] = "opaque"
+    alpha_cutoff: float = 0.5
+    double_sided: bool = False
+    unlit: bool = False
+    solid_texture: SolidTexture | None = None
+    uv_projection: Literal["planar", "cylindrical", "spherical", "box"] | None = None
+
+    def phong_terms(self) -> dict[str, np.ndarray | float]:
+        """Constant (untextured) Phong terms: ``ka, kd, ks`` (3,), ``ke`` (3,), ``shininess``."""
+        base = np.asarray(self.base_color[:3], np.float32)
+        m = float(self.metallic)
+        r = max(float(self.roughness), 0.05)
+        kd = base * (1.0 - m)
+        terms: dict[str, np.ndarray | float] = {
+            "kd": kd,
+            "ka": kd,
+            "ks": (0.04 * (1.0 - m) + base * m).astype(np.float32),
+            "shininess": 2.0 / r**4 - 2.0,
+            "ke": np.asarray(self.emissive, np.float32),
+        }
+        for key, value in self.phong.items():
+            terms[key] = value if key == "shininess" else np.asarray(value, np.float32)
+        if "kd" in self.phong and "ka" not in self.phong:
+            terms["ka"] = terms["kd"]
+        return terms
+
+
+DEFAULT_MATERIAL = Material(name="default", metallic=0.0, roughness=0.5)
+"""glTF's default material is white, metallic 1, roughness 1; a metal that reflects nothing but
+its specular lobe looks black under Phong, so unassigned primitives get a white dielectric."""
+
+
+@dataclass
+class Primitive:
+    """Triangles sharing one material.
+
+    Attributes:
+        positions: (V, 3) float32 object-space positions.
+        indices: (T, 3) int64 vertex indices, counter-clockwise front faces.
+        normals: (V, 3) float32 unit normals, or None (computed from the faces).
+        uvs: texture coordinate sets, each (V, 2) float32, glTF convention (v down).
+        colors: (V, 4) float32 linear RGBA vertex colours, or None.
+        tangents: (V, 4) float32 (xyz, handedness w), or None.
+        material: index into ``Scene.materials``, or None for the default material.
+    """
+
+    positions: np.ndarray
+    indices: np.ndarray
+    normals: np.ndarray | None = None
+    uvs: list[np.ndarray] = field(default_factory=list)
+    colors: np.ndarray | None = None
+    tangents: np.ndarray | None = None
+    material: int | None = None
+
+    @property
+    def triangle_count(self) -> int:
+        return int(self.indices.shape[0])
+
+
+@dataclass
+class Mesh:
+    name: str = ""
+    primitives: list[Primitive] = field(default_factory=list)
+
+
+@dataclass
+class Light:
+    """A punctual light (KHR_lights_punctual) in its node's frame: at the origin, along -Z.
+
+    Attributes:
+        type: ``directional``, ``point`` or ``spot``.
+        color: (3,) linear RGB; the radiance is color × intensity (÷ d² for point and spot).
+        range: distance beyond which a point/spot light contributes nothing (None: infinite).
+        inner_cone, outer_cone: spot cone half-angles in radians.
+    """
+
+    type: Literal["directional", "point", "spot"] = "directional"
+    color: np.ndarray = field(default_factory=lambda: np.ones(3, np.float32))
+    intensity: float = 1.0
+    range: float | None = None
+    inner_cone: float = 0.0
+    outer_cone: float = np.pi / 4
+    name: str = ""
+
+
+@dataclass
+class WorldLight:
+    """A light placed in the world: ``position`` (3,) and unit ``direction`` (3,) it shines along."""
+
+    light: Light
+    position: np.ndarray
+    direction: np.ndarray
+
+
+@dataclass
+class Camera:
+    """A camera definition in its node's frame (looking down -Z, +Y up).
+
+    Attributes:
+        projection: ``perspective``, ``orthographic`` or ``intrinsics`` (pinhole, in pixels).
+        yfov: vertical field of view in radians (perspective).
+        aspect: width / height, or None to take the output's.
+        znear, zfar: clip distances along the viewing axis (zfar None: infinite perspective).
+        xmag, ymag: half width and half height of the orthographic view volume.
+        fx, fy, cx, cy: OpenCV-style intrinsics in output pixels (u = fx·X/Z + cx).
+    """
+
+    projection: Literal["perspective", "orthographic", "intrinsics"] = "perspective"
+    yfov: float = np.pi / 4
+    aspect: float | None = None
+    znear: float = 0.01
+    zfar: float | None = 1000.0
+    xmag: float | None = None
+    ymag: float = 1.0
+    fx: float = 0.0
+    fy: float = 0.0
+    cx: float = 0.0
+    cy: float = 0.0
+    name: str = ""
+
+
+@dataclass
+class Node:
+    """A node of the hierarchy. ``matrix`` (4, 4) float64 maps this node's frame to its parent's."""
+
+    name: str = ""
+    matrix: np.ndarray = field(default_factory=lambda: np.eye(4))
+    mesh: int | None = None
+    camera: int | None = None
+    light: int | None = None
+    children: list[int] = field(default_factory=list)
+
+
+@dataclass
+class DrawItem:
+    """One primitive placed in the world by a node: what the pipeline draws.
+
+    Attributes:
+        primitive: the geometry.
+        material: the resolved material.
+        world: (4, 4) float64 object-to-world matrix.
+        label: per-object id for ``label.png`` (node index + 1).
+        node: the node's index.
+    """
+
+    primitive: Primitive
+    material: Material
+    world: np.ndarray
+    label: int
+    node: int
+
+
+@dataclass
+class Scene:
+    """A whole scene: the node hierarchy and what its nodes refer to.
+
+    ``roots`` lists the root nodes of the scene to draw. ``warnings`` collects things the loader
+    skipped (unsupported primitive modes and the like), to be reported to the user.
+    """
+
+    meshes: list[Mesh] = field(default_factory=list)
+    materials: list[Material] = field(default_factory=list)
+    nodes: list[Node] = field(default_factory=list)
+    roots: list[int] = field(default_factory=list)
+    lights: list[Light] = field(default_factory=list)
+    cameras: list[Camera] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+
+    def walk(self) -> Iterator[tuple[int, np.ndarray]]:
+        """Yields (node index, (4, 4) world matrix) depth-first; cycles are ignored."""
+        stack = [(r, np.eye(4)) for r in reversed(self.roots)]
+        seen: set[int] = set()
+        while stack:
+            index, parent = stack.pop()
+            if index in seen:
+                continue
+            seen.add(index)
+            node = self.nodes[index]
+            world = parent @ node.matrix
+            yield index, world
+            stack.extend((c, world) for c in reversed(node.children))
+
+    def draw_items(self) -> list[DrawItem]:
+        """Every primitive instance in the world, in node order."""
+        items = []
+        for index, world in self.walk():
+            node = self.nodes[index]
+            if node.mesh is None:
+                continue
+            for prim in self.meshes[node.mesh].primitives:
+                material = (
+                    self.materials[prim.material]
+                    if prim.material is not None
+                    else DEFAULT_MATERIAL
+                )
+                items.append(DrawItem(prim, material, world, index + 1, index))
+        return items
+
+    def world_lights(self) -> list[WorldLight]:
+        """The lights placed by their nodes, position and direction in world space."""
+        out = []
+        for index, world in self.walk():
+            node = self.nodes[index]
+            if node.light is None:
+                continue
+            position = world[:3, 3].copy()
+            direction = world[:3, :3] @ np.array([0.0, 0.0, -1.0])
+            norm = np.linalg.norm(direction)
+            direction = direction / norm if norm > 0 else np.array([0.0, 0.0, -1.0])
+            out.append(WorldLight(self.lights[node.light], position, direction))
+        return out
+
+    def world_cameras(self) -> list[tuple[Camera, np.ndarray]]:
+        """(camera, (4, 4) camera-to-world matrix) for each camera node, in camera index order."""
+        found: dict[int, tuple[Camera, np.ndarray]] = {}
+        for index, world in self.walk():
+            node = self.nodes[index]
+            if node.camera is not None and node.camera not in found:
+                found[node.camera] = (self.cameras[node.camera], world)
+        return [found[k] for k in sorted(found)]
+
+    def camera_by_index(self, camera: int) -> tuple[Camera, np.ndarray] | None:
+        """The camera definition ``camera`` with the world pose of the first node using it."""
+        for index, world in self.walk():
+            if self.nodes[index].camera == camera:
+                return self.cameras[camera], world
+        return None
+
+    @property
+    def triangle_count(self) -> int:
+        return sum(item.primitive.triangle_count for item in self.draw_items())

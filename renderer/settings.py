@@ -1,0 +1,165 @@
+"""Render settings (API.md "Settings"), shared by the CLI, the library and the web API.
+
+Pydantic v2 models with explicit defaults. Schema errors (a non-square ``samples``, an unknown
+``shading``) are validation errors (422); values over a configured limit are checked separately
+by :func:`check_limits` (413), before any work starts.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+from renderer.errors import LimitError
+
+Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+Vec4 = Annotated[list[float], Field(min_length=4, max_length=4)]
+
+OUTPUT_NAMES = ("color.png", "image.exr", "depth.exr", "depth.png", "label.png", "normal.exr")
+OutputName = Literal["color.png", "image.exr", "depth.exr", "depth.png", "label.png", "normal.exr"]
+
+
+class CameraSettings(BaseModel):
+    """A camera given by the request, replacing the scene's.
+
+    Either a look-at camera (``eye``, ``target``, ``up``) with a perspective ``yfov_deg``,
+    an orthographic ``ymag`` (half height) or pinhole intrinsics ``fx, fy, cx, cy`` in pixels;
+    or ``gltf_camera``: the index of one of the scene's cameras.
+    """
+
+    model_config = ConfigDict(extra="forbid")
+
+    eye: Vec3 | None = None
+    target: Vec3 = Field(default_factory=lambda: [0.0, 0.0, 0.0])
+    up: Vec3 = Field(default_factory=lambda: [0.0, 1.0, 0.0])
+    projection: Literal["perspective", "orthographic"] = "perspective"
+    yfov_deg: float = Field(45.0, gt=0.0, lt=180.0)
+    ymag: float | None = Field(None, gt=0.0)
+    znear: float = Field(0.01, gt=0.0)
+    zfar: float = Field(1000.0, gt=0.0)
+    fx: float | None = Field(None, gt=0.0)
+    fy: float | None = Field(None, gt=0.0)
+    cx: float | None = None
+    cy: float | None = None
+    gltf_camera: int | None = Field(None, ge=0)
+
+    @model_validator(mode="after")
+    def _consistent(self) -> CameraSettings:
+        if self.gltf_camera is None and self.eye is None:
+            raise ValueError("either 'eye' (with 'target') or 'gltf_camera' is required")
+        if self.zfar <= self.znear:
+            raise ValueError("zfar must be greater than znear")
+        intrinsics = [self.fx, self.fy, self.cx, self.cy]
+        if any(v is not None for v in intrinsics) and any(v is None for v in intrinsics):
+            raise ValueError("pinhole intrinsics need all of fx, fy, cx, cy")
+        for name in ("eye", "target", "up"):
+            value = getattr(self, name)
+            if value is not None and not all(math.isfinite(v) for v in value):
+                raise ValueError(f"'{name}' must be finite")
+        return self
+
+
+class EnvironmentSettings(BaseModel):
+    """An equirectangular environment image (base64 PNG, JPEG, EXR or Radiance HDR)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    image: str = Field(..., min_length=1)
+    intensity: float = Field(1.0, ge=0.0)
+    rotation_deg: float = 0.0
+
+
+Shading = Literal["phong", "gouraud", "flat", "wireframe", "unlit", "normals"]
+TextureFilter = Literal["trilinear", "nearest", "bilinear", "summed_area", "anisotropic"]
+
+
+class RenderSettings(BaseModel):
+    """Everything that says how to render a scene. Every field is optional."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    width: int = Field(512, gt=0, description="image width in pixels")
+    height: int = Field(512, gt=0, description="image height in pixels")
+    camera: CameraSettings | None = None
+    scene: int | None = Field(None, ge=0, description="glTF scene index (default: the file's)")
+    shading: Shading = "phong"
+    reflectance: Literal["phong", "blinn_phong"] = "phong"
+    visibility: Literal["zbuffer", "painter"] = "zbuffer"
+    interpolation: Literal["perspective", "affine"] = "perspective"
+    texture_filter: TextureFilter = "trilinear"
+    samples: int = Field(1, ge=1, description="supersamples per pixel: a square number")
+    cull_backfaces: bool = False
+    shadows: bool = False
+    ambient: Vec3 = Field(default_factory=lambda: [0.1, 0.1, 0.1])
+    headlight: bool = True
+    environment: EnvironmentSettings | None = None
+    background: Vec4 | Literal["environment"] = Field(default_factory=lambda: [0.0, 0.0, 0.0, 0.0])
+    format: Literal["png", "exr", "depth_png", "depth_exr"] = "png"
+    outputs: list[OutputName] = Field(
+        default_factory=lambda: ["color.png", "depth.exr"], min_length=1
+    )
+    color_space: Literal["srgb", "linear"] = "srgb"
+
+    @field_validator("samples")
+    @classmethod
+    def _square(cls, v: int) -> int:
+        root = math.isqrt(v)
+        if root * root != v:
+            raise ValueError("samples must be a square number (1, 4, 9, 16, ...)")
+        return v
+
+    @model_validator(mode="after")
+    def _background(self) -> RenderSettings:
+        if self.background == "environment" and self.environment is None:
+            raise ValueError("background 'environment' needs an environment map")
+        if not isinstance(self.background, str) and not all(
+            math.isfinite(v) for v in self.background
+        ):
+            raise ValueError("background must be finite")
+        if not all(math.isfinite(v) for v in self.ambient):
+            raise ValueError("ambient must be finite")
+        return self
+
+    @property
+    def samples_per_axis(self) -> int:
+        return math.isqrt(self.samples)
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Configured limits, checked before work starts (a value over one is a 413)."""
+
+    max_width: int = 8192
+    max_height: int = 8192
+    max_pixels: int = 4096 * 4096
+    max_samples: int = 16
+    max_triangles: int = 2_000_000
+    max_texture_pixels: int = 4096 * 4096
+    max_supersampled_pixels: int = 64 * 1024 * 1024
+
+
+def check_limits(settings: RenderSettings, limits: Limits, triangles: int | None = None) -> None:
+    """Raises :class:`LimitError` naming the first setting over its limit."""
+    if settings.width > limits.max_width:
+        raise LimitError(["settings", "width"], f"width {settings.width} > {limits.max_width}")
+    if settings.height > limits.max_height:
+        raise LimitError(
+            ["settings", "height"], f"height {settings.height} > {limits.max_height}"
+        )
+    pixels = settings.width * settings.height
+    if pixels > limits.max_pixels:
+        raise LimitError(["settings", "width"], f"{pixels} pixels > {limits.max_pixels}")
+    if settings.samples > limits.max_samples:
+        raise LimitError(
+            ["settings", "samples"], f"samples {settings.samples} > {limits.max_samples}"
+        )
+    if pixels * settings.samples > limits.max_supersampled_pixels:
+        raise LimitError(
+            ["settings", "samples"],
+            f"{pixels * settings.samples} samples in all > {limits.max_supersampled_pixels}",
+        )
+    if triangles is not None and triangles > limits.max_triangles:
+        raise LimitError(["scene"], f"{triangles} triangles > {limits.max_triangles}")
