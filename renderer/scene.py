@@ -8,7 +8,7 @@ glTF); all colours are linear RGB(A). Axes follow glTF: +Y up, cameras look down
 from __future__ import annotations
 
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import numpy as np
@@ -277,7 +277,7 @@ class DrawItem:
 class Scene:
     """A whole scene: the node hierarchy and what its nodes refer to.
 
-    ``roots`` lists the root nodes of the scene to draw. ``warnings`` collects things the loader
+    ``roots`` lists the root nodes of the scene to draw; ``scenes`` the roots of every glTF scene. ``warnings`` collects things the loader
     skipped (unsupported primitive modes and the like), to be reported to the user.
     """
 
@@ -288,6 +288,21 @@ class Scene:
     lights: list[Light] = field(default_factory=list)
     cameras: list[Camera] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
+    scenes: list[list[int]] = field(default_factory=list)
+
+    def select_scene(self, index: int | None) -> Scene:
+        """This scene drawing glTF scene ``index``'s roots (None: keep the default roots).
+
+        Raises:
+            SettingsError: ``index`` names no scene (loc ``["settings", "scene"]``).
+        """
+        if index is None:
+            return self
+        if not 0 <= index < len(self.scenes):
+            from renderer.errors import SettingsError
+
+            raise SettingsError(["settings", "scene"], f"the file has no scene {index}")
+        return replace(self, roots=list(self.scenes[index]))
 
     def walk(self) -> Iterator[tuple[int, np.ndarray]]:
         """Yields (node index, (4, 4) world matrix) depth-first; cycles are ignored."""
