@@ -1,0 +1,382 @@
+"""Request dependencies: the app's state, bearer-token auth, bounded body reading, and the
+three request forms of ``POST /v1/render`` and ``POST /v1/jobs`` parsed into one shape."""
+
+from __future__ import annotations
+
+import asyncio
+import hashlib
+import hmac
+import json
+import re
+from dataclasses import dataclass, field
+from typing import Any
+
+from fastapi import Request
+from pydantic import ValidationError
+from starlette.datastructures import UploadFile
+
+from renderer.errors import RenderInputError
+from renderer.settings import RenderSettings, check_limits
+from service.core.problems import ProblemError, problem_from_input_error, problem_from_validation
+
+JSON_TYPES = ("application/json",)
+MULTIPART = "multipart/form-data"
+GLB = "model/gltf-binary"
+GLTF_JSON = "model/gltf+json"
+ACCEPTED_TYPES = (*JSON_TYPES, MULTIPART, GLB, GLTF_JSON)
+
+# Settings that may be given as query parameters with a raw model/gltf-* body.
+QUERY_INT = ("width", "height", "samples", "scene")
+QUERY_BOOL = ("cull_backfaces", "shadows", "headlight")
+QUERY_STR = (
+    "shading",
+    "reflectance",
+    "visibility",
+    "interpolation",
+    "texture_filter",
+    "format",
+    "color_space",
+)
+QUERY_LIST = ("outputs",)
+QUERY_SETTINGS = QUERY_INT + QUERY_BOOL + QUERY_STR + QUERY_LIST
+_INT_RE = re.compile(r"^[+-]?\d{1,12}$")
+
+
+def state(request: Request) -> Any:
+    """The app's runtime state (settings, pool, store, metrics) set by the lifespan."""
+    return request.app.state.runtime
+
+
+async def require_api_key(request: Request) -> None:
+    """When ``RENDER_API_KEYS`` is set, requires ``Authorization: Bearer <key>`` (401).
+
+    Every configured key is compared in constant time, so timing reveals nothing.
+    """
+    keys: list[str] = request.app.state.runtime.settings.api_keys
+    if not keys:
+        return
+    header = request.headers.get("authorization", "")
+    scheme, _, token = header.partition(" ")
+    supplied = token.strip().encode() if scheme.lower() == "bearer" else b""
+    matched = False
+    for key in keys:
+        matched |= hmac.compare_digest(supplied, key.encode())
+    if not supplied or not matched:
+        raise ProblemError(
+            401,
+            "Unauthorized",
+            "a valid API key is required: 'Authorization: Bearer <key>'",
+            headers={"WWW-Authenticate": 'Bearer realm="render"'},
+        )
+
+
+async def read_body(request: Request, max_bytes: int) -> bytes:
+    """The request body, refused with 413 as soon as it passes ``max_bytes`` (chunked too)."""
+    declared = request.headers.get("content-length")
+    if declared is not None:
+        if not declared.isdigit():
+            raise ProblemError(400, "Bad request", "Content-Length is not a number")
+        if int(declared) > max_bytes:
+            raise _too_big(max_bytes)
+    chunks: list[bytes] = []
+    size = 0
+    async for chunk in request.stream():
+        size += len(chunk)
+        if size > max_bytes:
+            raise _too_big(max_bytes)
+        chunks.append(chunk)
+    body = b"".join(chunks)
+    request._body = body  # later request.form() parses this instead of the spent stream
+    return body
+
+
+def _too_big(max_bytes: int) -> ProblemError:
+    return ProblemError(
+        413,
+        "Request body too large",
+        f"the body is over RENDER_MAX_BODY_BYTES = {max_bytes} bytes",
+        errors=[{"loc": ["body"], "msg": f"over {max_bytes} bytes"}],
+    )
+
+
+def media_type(request: Request) -> str:
+    """The request's media type without parameters, lower case ('' when absent)."""
+    return request.headers.get("content-type", "").split(";")[0].strip().lower()
+
+
+@dataclass
+class ParsedRender:
+    """A render request in any of its forms.
+
+    Attributes:
+        settings: the validated settings.
+        source: ``"document"`` (JSON scene) or ``"file"`` (uploaded/raw scene file).
+        document: the JSON scene (``{"gltf"}``, ``{"glb"}`` or native) when source is document.
+        document_bytes: that scene as JSON text (what a job stores).
+        scene_bytes, filename: the scene file when source is file.
+        assets: uploaded files by name.
+        digest: SHA-256 over everything above (for Idempotency-Key reuse checks).
+    """
+
+    settings: RenderSettings
+    source: str
+    document: dict[str, Any] | None = None
+    document_bytes: bytes | None = None
+    scene_bytes: bytes | None = None
+    filename: str = "scene.glb"
+    assets: dict[str, bytes] = field(default_factory=dict)
+    digest: str = ""
+
+
+def _loads(text: bytes | str, loc: list[Any]) -> Any:
+    try:
+        return json.loads(text)
+    except (UnicodeDecodeError, ValueError) as exc:
+        raise ProblemError(
+            400,
+            "Malformed JSON",
+            f"{'.'.join(map(str, loc)) or 'body'} is not valid JSON: {exc}",
+            errors=[{"loc": loc, "msg": str(exc)}],
+        ) from None
+
+
+def validate_settings(raw: Any, limits: Any, *, strict: bool = True) -> RenderSettings:
+    """Settings from JSON (strict types) or query strings (converted), limits checked (413)."""
+    if raw is None:
+        raw = {}
+    if not isinstance(raw, dict):
+        raise ProblemError(
+            422,
+            "Invalid settings",
+            "settings must be a JSON object",
+            errors=[{"loc": ["settings"], "msg": "must be an object"}],
+        )
+    try:
+        settings = RenderSettings.model_validate(raw, strict=strict)
+    except ValidationError as exc:
+        raise problem_from_validation(exc, ("settings",)) from None
+    try:
+        check_limits(settings, limits)
+    except RenderInputError as exc:
+        raise problem_from_input_error(exc) from None
+    return settings
+
+
+def check_scene_shape(scene: Any) -> None:
+    """The JSON scene is one of ``{"gltf": {...}}``, ``{"glb": "..."}`` or a native object.
+
+    Deeper validation is the loader's (in the worker); this catches the shape errors early.
+    """
+    if not isinstance(scene, dict):
+        raise ProblemError(
+            422, "Invalid scene", "scene must be a JSON object",
+            errors=[{"loc": ["scene"], "msg": "must be an object"}],
+        )
+    if "gltf" in scene or "glb" in scene:
+        key = "gltf" if "gltf" in scene else "glb"
+        if len(scene) != 1:
+            extra = sorted(set(scene) - {key})
+            raise ProblemError(
+                422, "Invalid scene", f"a {key} scene has no other keys (found {extra})",
+                errors=[{"loc": ["scene", extra[0]], "msg": "unexpected key"}],
+            )
+        value = scene[key]
+        wanted = dict if key == "gltf" else str
+        if not isinstance(value, wanted):
+            kind = "an object" if key == "gltf" else "a base64 string"
+            raise ProblemError(
+                422, "Invalid scene", f"scene.{key} must be {kind}",
+                errors=[{"loc": ["scene", key], "msg": f"must be {kind}"}],
+            )
+
+
+def _query_settings(request: Request) -> dict[str, Any]:
+    """Scalar settings from the query string, converted strictly (``true``/``false``, digits)."""
+    out: dict[str, Any] = {}
+    errors = []
+    for name in request.query_params:
+        if name not in QUERY_SETTINGS:
+            errors.append({"loc": ["query", name], "msg": "unknown setting"})
+            continue
+        values = request.query_params.getlist(name)
+        if name in QUERY_LIST:
+            out[name] = [v for item in values for v in item.split(",") if v]
+            continue
+        if len(values) > 1:
+            errors.append({"loc": ["query", name], "msg": "given more than once"})
+            continue
+        value = values[0]
+        if name in QUERY_INT:
+            if not _INT_RE.match(value):
+                errors.append({"loc": ["query", name], "msg": "must be an integer"})
+                continue
+            out[name] = int(value)
+        elif name in QUERY_BOOL:
+            if value not in ("true", "false"):
+                errors.append({"loc": ["query", name], "msg": "must be true or false"})
+                continue
+            out[name] = value == "true"
+        else:
+            out[name] = value
+    if errors:
+        raise ProblemError(
+            422, "Invalid settings", f"{errors[0]['loc'][1]}: {errors[0]['msg']}", errors=errors
+        )
+    return out
+
+
+def _digest(*parts: bytes) -> str:
+    h = hashlib.sha256()
+    for part in parts:
+        h.update(hashlib.sha256(part).digest())
+    return h.hexdigest()
+
+
+async def parse_render_request(request: Request) -> ParsedRender:
+    """Reads and validates a render request in any of the three forms (400/413/415/422)."""
+    runtime = request.app.state.runtime
+    limits = runtime.settings.limits
+    kind = media_type(request)
+    if kind not in ACCEPTED_TYPES:
+        raise ProblemError(
+            415,
+            "Unsupported media type",
+            f"Content-Type {kind or '(none)'!r} is not one of {', '.join(ACCEPTED_TYPES)}",
+            errors=[{"loc": ["header", "content-type"], "msg": "unsupported"}],
+        )
+    raw_body = kind in (GLB, GLTF_JSON)
+    if not raw_body and any(name in QUERY_SETTINGS for name in request.query_params):
+        raise ProblemError(
+            422, "Invalid settings",
+            "query-string settings go with model/gltf-binary bodies; put them in the body",
+            errors=[{"loc": ["query"], "msg": "settings belong in the body"}],
+        )
+    body = await read_body(request, runtime.settings.max_body_bytes)
+    if kind in JSON_TYPES:
+        return await _parse_json(body, limits)
+    if kind == MULTIPART:
+        return await _parse_multipart(request, body, limits)
+    if not body:
+        raise ProblemError(
+            422, "Invalid scene", "the body is empty", errors=[{"loc": ["body"], "msg": "empty"}]
+        )
+    settings = validate_settings(_query_settings(request), limits, strict=False)
+    filename = "scene.glb" if kind == GLB else "scene.gltf"
+    return ParsedRender(
+        settings=settings,
+        source="file",
+        scene_bytes=body,
+        filename=filename,
+        digest=_digest(kind.encode(), body, settings.model_dump_json().encode()),
+    )
+
+
+async def _parse_json(body: bytes, limits: Any) -> ParsedRender:
+    if len(body) > 1 << 20:
+        doc = await asyncio.to_thread(_loads, body, ["body"])
+    else:
+        doc = _loads(body, ["body"])
+    if not isinstance(doc, dict):
+        raise ProblemError(
+            422, "Invalid input", "the body must be a JSON object {\"scene\", \"settings\"}",
+            errors=[{"loc": ["body"], "msg": "must be an object"}],
+        )
+    unknown = sorted(set(doc) - {"scene", "settings"})
+    if unknown:
+        raise ProblemError(
+            422, "Invalid input", f"unknown top-level keys {unknown}",
+            errors=[{"loc": [k], "msg": "unknown key"} for k in unknown],
+        )
+    if "scene" not in doc:
+        raise ProblemError(
+            422, "Invalid input", "scene is required",
+            errors=[{"loc": ["scene"], "msg": "required"}],
+        )
+    settings = validate_settings(doc.get("settings"), limits)
+    scene = doc["scene"]
+    check_scene_shape(scene)
+    scene_json = json.dumps(scene, separators=(",", ":")).encode()
+    return ParsedRender(
+        settings=settings,
+        source="document",
+        document=scene,
+        document_bytes=scene_json,
+        digest=_digest(b"json", scene_json, settings.model_dump_json().encode()),
+    )
+
+
+def _safe_name(name: str | None) -> str:
+    return (name or "").replace("\\", "/").rsplit("/", 1)[-1]
+
+
+async def _parse_multipart(request: Request, body: bytes, limits: Any) -> ParsedRender:
+    try:
+        form = await request.form(max_files=1000, max_fields=100, max_part_size=16 << 20)
+    except Exception as exc:  # python-multipart / starlette raise several kinds
+        raise ProblemError(
+            400, "Malformed multipart body", f"the multipart body could not be parsed: {exc}",
+            errors=[{"loc": ["body"], "msg": str(exc)}],
+        ) from None
+    try:
+        unknown = sorted({k for k in form if k not in ("scene", "assets", "settings")})
+        if unknown:
+            raise ProblemError(
+                422, "Invalid input", f"unknown form parts {unknown}",
+                errors=[{"loc": ["body", k], "msg": "unknown part"} for k in unknown],
+            )
+        scenes = form.getlist("scene")
+        if len(scenes) != 1 or not isinstance(scenes[0], UploadFile):
+            raise ProblemError(
+                422, "Invalid input", "exactly one file part 'scene' is required",
+                errors=[{"loc": ["body", "scene"], "msg": "one file required"}],
+            )
+        scene_file = scenes[0]
+        scene_bytes = await scene_file.read()
+        filename = _safe_name(scene_file.filename) or "scene"
+        assets: dict[str, bytes] = {}
+        for index, part in enumerate(form.getlist("assets")):
+            if not isinstance(part, UploadFile) or not part.filename:
+                raise ProblemError(
+                    422, "Invalid input", "each 'assets' part must be a file with a file name",
+                    errors=[{"loc": ["body", "assets", index], "msg": "not a named file"}],
+                )
+            name = part.filename
+            if name in assets:
+                raise ProblemError(
+                    422, "Invalid input", f"two assets are named {name!r}",
+                    errors=[{"loc": ["body", "assets", index], "msg": "duplicate name"}],
+                )
+            assets[name] = await part.read()
+        raw_settings: Any = None
+        settings_parts = form.getlist("settings")
+        if len(settings_parts) > 1:
+            raise ProblemError(
+                422, "Invalid settings", "give one 'settings' part",
+                errors=[{"loc": ["body", "settings"], "msg": "given more than once"}],
+            )
+        if settings_parts:
+            part = settings_parts[0]
+            text = await part.read() if isinstance(part, UploadFile) else part
+            if (text.strip() if isinstance(text, str) else text.strip()):
+                raw_settings = _loads(text, ["settings"])
+        settings = validate_settings(raw_settings, limits)
+    finally:
+        await form.close()
+    if not scene_bytes:
+        raise ProblemError(
+            422, "Invalid scene", "the scene file is empty",
+            errors=[{"loc": ["body", "scene"], "msg": "empty file"}],
+        )
+    parts = [b"multipart", filename.encode(), scene_bytes, settings.model_dump_json().encode()]
+    for name, data in sorted(assets.items()):
+        parts += [name.encode(), data]
+    return ParsedRender(
+        settings=settings,
+        source="file",
+        scene_bytes=scene_bytes,
+        filename=filename,
+        assets=assets,
+        digest=_digest(*parts),
+    )
+
+

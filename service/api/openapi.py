@@ -1,0 +1,228 @@
+"""The OpenAPI document: FastAPI's, plus the request bodies the routes read by hand (three
+forms per render endpoint, Drake's form) with their component schemas and examples."""
+
+from __future__ import annotations
+
+import copy
+from typing import Any
+
+from fastapi import FastAPI
+from fastapi.openapi.utils import get_openapi
+from pydantic import TypeAdapter
+
+from renderer.settings import RenderSettings
+from service.api import deps
+from service.api.schemas import (
+    EXAMPLE_NATIVE,
+    EXAMPLE_SETTINGS,
+    GlbScene,
+    GltfScene,
+    Problem,
+)
+
+REF = "#/components/schemas/{model}"
+
+PROBLEM_CONTENT = {"application/problem+json": {"schema": {"$ref": REF.format(model="Problem")}}}
+
+STATUS_TEXT = {
+    400: "Malformed request (JSON, multipart, header)",
+    401: "Missing or invalid API key (when RENDER_API_KEYS is set)",
+    404: "No such job or output",
+    409: "The job is not in a state that allows this",
+    413: "Over a configured limit (body bytes, pixels, samples, triangles, texture pixels)",
+    415: "Unsupported Content-Type",
+    422: "Invalid scene or settings",
+    429: "Queue full; see Retry-After",
+    500: "A worker died or the service failed",
+    503: "The worker pool is not ready; see Retry-After",
+    504: "The render passed its time limit",
+}
+
+
+def problem_responses(*codes: int) -> dict[int | str, dict[str, Any]]:
+    """``responses=`` entries for the given statuses, each a problem+json body."""
+    out: dict[int | str, dict[str, Any]] = {}
+    for code in codes:
+        entry: dict[str, Any] = {"description": STATUS_TEXT[code], "content": PROBLEM_CONTENT}
+        if code in (429, 503):
+            entry["headers"] = {
+                "Retry-After": {"description": "seconds", "schema": {"type": "integer"}}
+            }
+        if code == 401:
+            entry["headers"] = {"WWW-Authenticate": {"schema": {"type": "string"}}}
+        out[code] = entry
+    return out
+
+
+def _rewrite_refs(node: Any, old_prefix: str, new_prefix: str) -> Any:
+    if isinstance(node, dict):
+        out = {}
+        for key, value in node.items():
+            if key == "$ref" and isinstance(value, str) and value.startswith(old_prefix):
+                out[key] = new_prefix + value[len(old_prefix):]
+            else:
+                out[key] = _rewrite_refs(value, old_prefix, new_prefix)
+        return out
+    if isinstance(node, list):
+        return [_rewrite_refs(v, old_prefix, new_prefix) for v in node]
+    return node
+
+
+def _native_schema() -> tuple[dict[str, Any], dict[str, Any]]:
+    """(NativeScene schema, its definitions) with refs into components, names prefixed."""
+    try:
+        from renderer.native import native_schema
+
+        schema = copy.deepcopy(native_schema())
+    except ImportError:  # the library predates the native format
+        schema = {"type": "object", "title": "NativeScene"}
+    defs = schema.pop("$defs", {}) or schema.pop("definitions", {})
+    schema = _rewrite_refs(schema, "#/$defs/", "#/components/schemas/Native")
+    schema = _rewrite_refs(schema, "#/definitions/", "#/components/schemas/Native")
+    defs = {
+        "Native" + name: _rewrite_refs(
+            _rewrite_refs(d, "#/$defs/", "#/components/schemas/Native"),
+            "#/definitions/",
+            "#/components/schemas/Native",
+        )
+        for name, d in defs.items()
+    }
+    schema.setdefault("title", "NativeScene")
+    schema.setdefault("description", "A native scene: meshes (primitives or inline), materials,"
+                      " lights, camera.")
+    return schema, defs
+
+
+def component_schemas() -> dict[str, Any]:
+    """Component schemas for the hand-read bodies (settings, scenes, problems)."""
+    components: dict[str, Any] = {}
+    for model in (RenderSettings, GltfScene, GlbScene, Problem):
+        schema = TypeAdapter(model).json_schema(ref_template=REF, mode="validation")
+        components.update(schema.pop("$defs", {}))
+        components[model.__name__] = schema
+    native, native_defs = _native_schema()
+    components.update(native_defs)
+    components["NativeScene"] = native
+    components["Scene"] = {
+        "title": "Scene",
+        "description": "exactly one of: a glTF document, a base64 GLB, a native scene",
+        "oneOf": [
+            {"$ref": REF.format(model="GltfScene")},
+            {"$ref": REF.format(model="GlbScene")},
+            {"$ref": REF.format(model="NativeScene")},
+        ],
+    }
+    components["RenderRequest"] = {
+        "title": "RenderRequest",
+        "type": "object",
+        "additionalProperties": False,
+        "required": ["scene"],
+        "properties": {
+            "scene": {"$ref": REF.format(model="Scene")},
+            "settings": {"$ref": REF.format(model="RenderSettings")},
+        },
+    }
+    components["RenderMultipart"] = {
+        "title": "RenderMultipart",
+        "type": "object",
+        "required": ["scene"],
+        "properties": {
+            "scene": {"type": "string", "format": "binary",
+                      "description": "a .glb, .gltf or native .json file"},
+            "assets": {"type": "array", "items": {"type": "string", "format": "binary"},
+                       "description": "files a .gltf's relative URIs name"},
+            "settings": {"type": "string", "description": "RenderSettings as JSON text",
+                         "contentMediaType": "application/json"},
+        },
+    }
+    return components
+
+
+def render_request_body(jobs: bool) -> dict[str, Any]:
+    """The requestBody of ``POST /v1/render`` / ``POST /v1/jobs``: the three forms."""
+    settings = dict(EXAMPLE_SETTINGS)
+    if jobs:
+        settings["outputs"] = ["color.png", "depth.exr", "label.png"]
+    return {
+        "required": True,
+        "content": {
+            "application/json": {
+                "schema": {"$ref": REF.format(model="RenderRequest")},
+                "examples": {
+                    "native": {
+                        "summary": "a red sphere (native scene)",
+                        "value": {"scene": EXAMPLE_NATIVE, "settings": settings},
+                    },
+                },
+            },
+            "multipart/form-data": {
+                "schema": {"$ref": REF.format(model="RenderMultipart")},
+                "encoding": {
+                    "settings": {"contentType": "application/json"},
+                    "assets": {"contentType": "application/octet-stream"},
+                },
+            },
+            "model/gltf-binary": {
+                "schema": {"type": "string", "format": "binary"},
+            },
+            "model/gltf+json": {
+                "schema": {"type": "string", "format": "binary"},
+            },
+        },
+    }
+
+
+def query_parameters() -> list[dict[str, Any]]:
+    """The scalar settings as query parameters (only with a ``model/gltf-*`` body)."""
+    props = RenderSettings.model_json_schema()["properties"]
+    params = []
+    for name in deps.QUERY_SETTINGS:
+        prop = copy.deepcopy(props[name])
+        prop.pop("title", None)
+        if name == "outputs":
+            schema = {"type": "string", "description": "comma-separated output names"}
+        elif name == "scene":
+            schema = {"type": "integer", "minimum": 0}
+        else:
+            schema = {k: v for k, v in prop.items() if k in
+                      ("type", "enum", "default", "minimum", "exclusiveMinimum", "const")}
+        params.append({
+            "name": name,
+            "in": "query",
+            "required": False,
+            "schema": schema,
+            "description": f"settings.{name}; only with a model/gltf-binary or "
+                           "model/gltf+json body",
+        })
+    return params
+
+
+def install_openapi(app: FastAPI) -> None:
+    """Replaces ``app.openapi`` with one that adds the hand-read bodies' components."""
+
+    def openapi() -> dict[str, Any]:
+        if app.openapi_schema:
+            return app.openapi_schema
+        document = get_openapi(
+            title=app.title,
+            version=app.version,
+            description=app.description,
+            routes=app.routes,
+            tags=app.openapi_tags,
+        )
+        components = document.setdefault("components", {})
+        schemas = components.setdefault("schemas", {})
+        for name, schema in component_schemas().items():
+            schemas.setdefault(name, schema)
+        components["securitySchemes"] = {
+            "bearer": {"type": "http", "scheme": "bearer",
+                       "description": "required only when RENDER_API_KEYS is set"}
+        }
+        for path, item in document.get("paths", {}).items():
+            if path.startswith("/v1") or path == "/render":
+                for operation in item.values():
+                    operation["security"] = [{"bearer": []}, {}]
+        app.openapi_schema = document
+        return document
+
+    app.openapi = openapi  # type: ignore[method-assign]

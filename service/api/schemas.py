@@ -1,0 +1,91 @@
+"""Schemas of the API's bodies. ``settings`` is the renderer's own :class:`RenderSettings`
+(one model for the library, the CLI and the API); the native scene's schema is the
+renderer's ``native_schema()``; the rest is what the service adds (jobs, problems)."""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from renderer.settings import OUTPUT_NAMES, RenderSettings
+
+JobStatus = Literal["queued", "running", "succeeded", "failed", "cancelled"]
+
+
+class ProblemItem(BaseModel):
+    """One fault: where (a field path, JSON pointer or glTF path) and what."""
+
+    loc: str | list[str | int] = Field(..., examples=[["settings", "width"]])
+    msg: str = Field(..., examples=["Input should be greater than 0"])
+
+
+class Problem(BaseModel):
+    """An RFC 9457 problem document (``application/problem+json``)."""
+
+    type: str = Field(..., examples=["urn:render-service:problem:invalid-input"])
+    title: str = Field(..., examples=["Invalid input"])
+    status: int = Field(..., ge=400, le=599, examples=[422])
+    detail: str = Field(..., examples=["settings.width: Input should be greater than 0"])
+    errors: list[ProblemItem] = Field(default_factory=list)
+
+
+class GltfScene(BaseModel):
+    """A glTF 2.0 JSON document; buffers and images as ``data:`` URIs."""
+
+    model_config = ConfigDict(extra="forbid")
+    gltf: dict[str, Any] = Field(..., description="the glTF JSON document")
+
+
+class GlbScene(BaseModel):
+    """A binary glTF (.glb) file, base64-encoded."""
+
+    model_config = ConfigDict(extra="forbid")
+    glb: str = Field(..., description="base64 of the .glb file", json_schema_extra={
+        "contentEncoding": "base64", "contentMediaType": "model/gltf-binary"})
+
+
+class Job(BaseModel):
+    """A render job (API.md "Jobs")."""
+
+    id: str = Field(..., examples=["5f0c7d0b0a2e4d43a7e1c52c0d3f9e11"])
+    status: JobStatus
+    progress: float = Field(..., ge=0.0, le=1.0)
+    created_at: str | None = Field(..., description="RFC 3339 UTC")
+    started_at: str | None
+    finished_at: str | None
+    error: Problem | None
+    outputs: dict[str, str] = Field(
+        ..., description="output name → URL of the file (once succeeded)",
+        examples=[{"color.png": "/v1/jobs/5f0c…/outputs/color.png"}],
+    )
+    requested_outputs: list[str]
+    settings: dict[str, Any]
+    stats: dict[str, Any] | None = None
+    timings_ms: dict[str, float] | None = None
+
+
+class Health(BaseModel):
+    status: Literal["ok"] = "ok"
+
+
+class Ready(BaseModel):
+    status: Literal["ready", "starting", "unavailable"]
+    workers: int
+    in_flight: int
+    queued_jobs: int
+
+
+OUTPUT_ENUM = list(OUTPUT_NAMES)
+
+EXAMPLE_NATIVE = {
+    "meshes": [{"primitive": "sphere", "material": 0}],
+    "materials": [{"base_color": [0.8, 0.2, 0.2, 1.0]}],
+    "camera": {"eye": [0, 0, 3], "target": [0, 0, 0]},
+}
+
+EXAMPLE_SETTINGS = {"width": 256, "height": 256, "shading": "phong", "samples": 4}
+
+
+def settings_schema_name() -> str:
+    return RenderSettings.__name__

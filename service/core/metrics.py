@@ -1,0 +1,51 @@
+"""Prometheus metrics: requests, latency, render time, queue depth, worker restarts."""
+
+from __future__ import annotations
+
+from prometheus_client import CollectorRegistry, Counter, Gauge, Histogram
+
+
+class Metrics:
+    """The service's metrics in their own registry (one per app, so tests can build many)."""
+
+    def __init__(self) -> None:
+        self.registry = CollectorRegistry()
+        self.requests = Counter(
+            "render_http_requests_total",
+            "HTTP requests by route template, method and status",
+            ["method", "route", "status"],
+            registry=self.registry,
+        )
+        self.latency = Histogram(
+            "render_http_request_duration_seconds",
+            "HTTP request latency by route template",
+            ["route"],
+            buckets=(0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1, 2.5, 5, 10, 30, 60, 120),
+            registry=self.registry,
+        )
+        self.render_seconds = Histogram(
+            "render_render_seconds",
+            "time a worker spent rendering (load, render, encode), by request kind",
+            ["kind"],
+            buckets=(0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1, 2.5, 5, 10, 30, 60, 120),
+            registry=self.registry,
+        )
+        self.queue_depth = Gauge(
+            "render_queue_depth", "renders waiting for a worker", registry=self.registry
+        )
+        self.in_flight = Gauge(
+            "render_in_flight", "renders submitted and not finished", registry=self.registry
+        )
+        self.jobs_queued = Gauge(
+            "render_jobs_queued", "jobs stored as queued", registry=self.registry
+        )
+        self.worker_restarts = Counter(
+            "render_worker_restarts_total",
+            "times the worker pool was rebuilt after a worker died",
+            registry=self.registry,
+        )
+        self.rejected = Counter(
+            "render_rejected_total",
+            "requests refused because the queue was full",
+            registry=self.registry,
+        )
