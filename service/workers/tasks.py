@@ -155,11 +155,26 @@ def run_task(task: RenderTask) -> dict[str, Any]:
             "cancelled": False,
             "problem": _problem(exc.status, exc.title, exc.detail, list(exc.errors)),
         }
+    except ImportError as exc:
+        return {
+            "ok": False,
+            "cancelled": False,
+            "problem": _problem(500, "Renderer unavailable", f"the renderer is missing: {exc}"),
+        }
     except MemoryError:
         return {
             "ok": False,
             "cancelled": False,
             "problem": _problem(413, "Over a configured limit", "the render ran out of memory"),
+        }
+    except Exception as exc:  # a renderer bug: a 500 naming it, never a dead worker
+        import logging
+
+        logging.getLogger("service.worker").exception("render failed")
+        return {
+            "ok": False,
+            "cancelled": False,
+            "problem": _problem(500, "Render failed", f"{type(exc).__name__}: {exc}"),
         }
     finally:
         if slot is not None and _PIDS is not None:

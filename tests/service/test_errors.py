@@ -1,0 +1,218 @@
+"""Bad requests: each kind gets its 4xx and an RFC 9457 problem+json body naming the fault."""
+
+from __future__ import annotations
+
+import base64
+import json
+
+import numpy as np
+import pytest
+
+from tests.service.scenes import glb_bytes, gltf_document, grid, quad, two_quads_scene
+
+MAX_BODY = 4 * 1024 * 1024
+
+
+def _json(body) -> dict:
+    return {"content": json.dumps(body).encode(), "headers": {"content-type": "application/json"}}
+
+
+def _scene() -> dict:
+    return {"gltf": two_quads_scene()}
+
+
+def _gltf_with_uri(uri: str) -> dict:
+    doc = two_quads_scene()
+    doc["buffers"][0]["uri"] = uri
+    return {"gltf": doc}
+
+
+def _truncated_glb() -> bytes:
+    doc, blob = gltf_document([(*quad(-2.0, 0.5), [1, 0, 0, 1])], uri_mode="glb")
+    return glb_bytes(doc, blob)[:-40]
+
+
+def _bad_accessor() -> dict:
+    doc = two_quads_scene()
+    doc["meshes"][0]["primitives"][0]["indices"] = 99
+    return {"gltf": doc}
+
+
+def _many_triangles() -> bytes:
+    doc, blob = gltf_document([(*grid(320, -2.0, 1.0), [1, 1, 1, 1])], uri_mode="glb")
+    return glb_bytes(doc, blob)  # 204 800 triangles > RENDER_MAX_TRIANGLES = 200 000
+
+
+def _big_texture() -> dict:
+    import io
+
+    from PIL import Image
+
+    doc = two_quads_scene()
+    png = io.BytesIO()
+    Image.fromarray(np.zeros((300, 300, 3), np.uint8)).save(png, format="PNG")
+    doc["images"] = [{"uri": "data:image/png;base64," + base64.b64encode(png.getvalue()).decode()}]
+    doc["textures"] = [{"source": 0}]
+    doc["materials"][0]["pbrMetallicRoughness"]["baseColorTexture"] = {"index": 0}
+    doc["meshes"][0]["primitives"][0]["attributes"]["TEXCOORD_0"] = 0  # reuses POSITION: wrong
+    return {"gltf": doc}
+
+
+def _multipart(files, data=None) -> dict:
+    return {"files": files, "data": data or {}}
+
+
+def _chunked_big():
+    def gen():
+        chunk = b"x" * 65536
+        for _ in range(MAX_BODY // len(chunk) + 2):
+            yield chunk
+
+    return {"content": gen(), "headers": {"content-type": "application/json"}}
+
+
+# (id, method, path, request kwargs, status, a loc element expected in errors (or None))
+CASES = [
+    ("malformed-json", "POST", "/v1/render",
+     {"content": b'{"scene": ', "headers": {"content-type": "application/json"}}, 400, "body"),
+    ("json-not-object", "POST", "/v1/render", _json([1, 2]), 422, "body"),
+    ("missing-scene", "POST", "/v1/render", _json({"settings": {}}), 422, "scene"),
+    ("unknown-top-key", "POST", "/v1/render", _json({"scene": _scene(), "x": 1}), 422, "x"),
+    ("width-wrong-type", "POST", "/v1/render",
+     _json({"scene": _scene(), "settings": {"width": "abc"}}), 422, "width"),
+    ("width-zero", "POST", "/v1/render",
+     _json({"scene": _scene(), "settings": {"width": 0}}), 422, "width"),
+    ("samples-not-square", "POST", "/v1/render",
+     _json({"scene": _scene(), "settings": {"samples": 3}}), 422, "samples"),
+    ("unknown-shading", "POST", "/v1/render",
+     _json({"scene": _scene(), "settings": {"shading": "toon"}}), 422, "shading"),
+    ("unknown-setting", "POST", "/v1/render",
+     _json({"scene": _scene(), "settings": {"speed": 11}}), 422, "speed"),
+    ("unknown-format", "POST", "/v1/render",
+     _json({"scene": _scene(), "settings": {"format": "gif"}}), 422, "format"),
+    ("unknown-output", "POST", "/v1/jobs",
+     _json({"scene": _scene(), "settings": {"outputs": ["color.jpg"]}}), 422, "outputs"),
+    ("bad-camera", "POST", "/v1/render",
+     _json({"scene": _scene(), "settings": {"camera": {"eye": [0, 0, 1], "znear": 2,
+                                                       "zfar": 1}}}), 422, "camera"),
+    ("settings-not-object", "POST", "/v1/render",
+     _json({"scene": _scene(), "settings": [1]}), 422, "settings"),
+    ("width-over-limit", "POST", "/v1/render",
+     _json({"scene": _scene(), "settings": {"width": 4096}}), 413, "width"),
+    ("pixels-over-limit", "POST", "/v1/render",
+     _json({"scene": _scene(), "settings": {"width": 2000, "height": 2000}}), 413, "width"),
+    ("samples-over-limit", "POST", "/v1/render",
+     _json({"scene": _scene(), "settings": {"samples": 25}}), 413, "samples"),
+    ("body-over-limit", "POST", "/v1/render",
+     {"content": b"{" + b" " * MAX_BODY + b"}", "headers": {"content-type": "application/json"}},
+     413, "body"),
+    ("chunked-body-over-limit", "POST", "/v1/render", _chunked_big(), 413, "body"),
+    ("unknown-content-type", "POST", "/v1/render",
+     {"content": b"hello", "headers": {"content-type": "text/plain"}}, 415, "content-type"),
+    ("no-content-type", "POST", "/v1/jobs", {"content": b"hello"}, 415, "content-type"),
+    ("scene-not-object", "POST", "/v1/render", _json({"scene": "box"}), 422, "scene"),
+    ("gltf-with-extra-key", "POST", "/v1/render",
+     _json({"scene": {"gltf": two_quads_scene(), "glb": "AA=="}}), 422, "scene"),
+    ("glb-not-string", "POST", "/v1/render", _json({"scene": {"glb": 5}}), 422, "glb"),
+    ("glb-bad-base64", "POST", "/v1/render", _json({"scene": {"glb": "%%%not base64"}}), 422,
+     None),
+    ("path-escaping-uri", "POST", "/v1/render", _json({"scene": _gltf_with_uri(
+        "../../../../etc/passwd")}), 422, None),
+    ("absolute-file-uri", "POST", "/v1/render", _json({"scene": _gltf_with_uri(
+        "file:///etc/passwd")}), 422, None),
+    ("network-uri", "POST", "/v1/render", _json({"scene": _gltf_with_uri(
+        "http://127.0.0.1:9/x.bin")}), 422, None),
+    ("accessor-out-of-range", "POST", "/v1/render", _json({"scene": _bad_accessor()}), 422,
+     None),
+    ("triangles-over-limit", "POST", "/v1/render",
+     {"content": _many_triangles(), "headers": {"content-type": "model/gltf-binary"}}, 413, None),
+    ("texture-over-limit", "POST", "/v1/render", _json({"scene": _big_texture()}), 413, None),
+    ("truncated-glb", "POST", "/v1/render",
+     {"content": _truncated_glb(), "headers": {"content-type": "model/gltf-binary"}}, 422, None),
+    ("empty-glb-body", "POST", "/v1/render",
+     {"content": b"", "headers": {"content-type": "model/gltf-binary"}}, 422, "body"),
+    ("unknown-query-setting", "POST", "/v1/render?speed=3",
+     {"content": b"glTF", "headers": {"content-type": "model/gltf-binary"}}, 422, "speed"),
+    ("query-bool-not-bool", "POST", "/v1/render?shadows=yes",
+     {"content": b"glTF", "headers": {"content-type": "model/gltf-binary"}}, 422, "shadows"),
+    ("query-int-not-int", "POST", "/v1/render?width=1.5",
+     {"content": b"glTF", "headers": {"content-type": "model/gltf-binary"}}, 422, "width"),
+    ("query-settings-with-json", "POST", "/v1/render?width=64", _json({"scene": _scene()}), 422,
+     "query"),
+    ("multipart-no-scene", "POST", "/v1/render",
+     _multipart({"assets": ("a.bin", b"123")}), 422, "scene"),
+    ("multipart-unknown-part", "POST", "/v1/render",
+     _multipart({"scene": ("s.gltf", b"{}"), "extra": ("x", b"1")}), 422, "extra"),
+    ("multipart-bad-settings-json", "POST", "/v1/render",
+     _multipart({"scene": ("s.gltf", json.dumps(two_quads_scene()).encode())},
+                {"settings": "{width: 3"}), 400, "settings"),
+    ("multipart-duplicate-assets", "POST", "/v1/render",
+     _multipart([("scene", ("s.gltf", b"{}")), ("assets", ("a.bin", b"1")),
+                 ("assets", ("a.bin", b"2"))]), 422, "assets"),
+    ("multipart-missing-asset", "POST", "/v1/render",
+     _multipart({"scene": ("s.gltf", json.dumps(_gltf_with_uri("scene.bin")["gltf"]).encode())}),
+     422, None),
+    ("multipart-scene-not-gltf", "POST", "/v1/render",
+     _multipart({"scene": ("s.gltf", b"\x00\x01not json")}), 422, None),
+    ("multipart-boundary-broken", "POST", "/v1/render",
+     {"content": b"--zzz\r\nContent-Disposition: form-data; name=\"scene\"\r\n\r\nabc",
+      "headers": {"content-type": "multipart/form-data; boundary=yyy"}}, None, None),
+    ("unknown-job", "GET", "/v1/jobs/" + "0" * 32, {}, 404, "job_id"),
+    ("malformed-job-id", "GET", "/v1/jobs/..%2F..%2Fetc", {}, 404, None),
+    ("cancel-unknown-job", "POST", "/v1/jobs/" + "1" * 32 + "/cancel", {}, 404, "job_id"),
+    ("delete-unknown-job", "DELETE", "/v1/jobs/" + "2" * 32, {}, 404, "job_id"),
+    ("output-of-unknown-job", "GET", "/v1/jobs/" + "3" * 32 + "/outputs/color.png", {}, 404,
+     None),
+    ("bad-idempotency-key", "POST", "/v1/jobs",
+     {"content": json.dumps({"scene": _scene()}).encode(),
+      "headers": {"content-type": "application/json", "idempotency-key": "x" * 300}}, 400,
+     "Idempotency-Key"),
+    ("method-not-allowed", "GET", "/v1/render", {}, 405, None),
+    ("unknown-path", "GET", "/v1/nothing", {}, 404, None),
+]
+
+
+@pytest.mark.parametrize(
+    ("method", "path", "kwargs", "status", "loc"),
+    [c[1:] for c in CASES],
+    ids=[c[0] for c in CASES],
+)
+def test_bad_request_is_problem_json(client, method, path, kwargs, status, loc):
+    response = client.request(method, path, **kwargs)
+    if status is None:  # either 400 or 422 is right; it must be one of them
+        assert response.status_code in (400, 422), response.text
+    else:
+        assert response.status_code == status, response.text
+    assert response.headers["content-type"].startswith("application/problem+json")
+    problem = response.json()
+    assert set(problem) >= {"type", "title", "status", "detail", "errors"}
+    assert problem["status"] == response.status_code
+    assert problem["type"].startswith("urn:render-service:problem:")
+    assert isinstance(problem["errors"], list)
+    if loc is not None:
+        locs = json.dumps([e["loc"] for e in problem["errors"]])
+        assert loc in locs, problem
+
+
+def test_at_least_25_kinds():
+    assert len(CASES) >= 25
+
+
+def test_idempotency_key_reused_with_other_body(client):
+    headers = {"content-type": "application/json", "idempotency-key": "reuse-test-1"}
+    first = client.post("/v1/jobs", content=json.dumps({"scene": _scene()}), headers=headers)
+    assert first.status_code == 202
+    again = client.post("/v1/jobs", content=json.dumps({"scene": _scene()}), headers=headers)
+    assert again.status_code == 200 and again.json()["id"] == first.json()["id"]
+    other = client.post("/v1/jobs", headers=headers, content=json.dumps(
+        {"scene": _scene(), "settings": {"width": 64}}))
+    assert other.status_code == 422
+    assert "Idempotency-Key" in json.dumps(other.json()["errors"])
+
+
+def test_output_before_success_and_unknown_name(client):
+    body = {"scene": _scene(), "settings": {"width": 32, "height": 32}}
+    job = client.post("/v1/jobs", json=body).json()
+    unknown = client.get(f"/v1/jobs/{job['id']}/outputs/secret.txt")
+    assert unknown.status_code == 404
+    assert unknown.headers["content-type"].startswith("application/problem+json")
