@@ -1,0 +1,132 @@
+"""Clipping in homogeneous space: the near and far planes, and a guard band for x and y.
+
+Triangles entirely outside any viewport plane are dropped; triangles crossing the near or far
+plane or the guard band are cut (Sutherland–Hodgman, one plane at a time, vectorized over the
+crossing triangles: one inside vertex gives one triangle, two give two). Each output vertex
+carries its barycentric coordinates in the source triangle, so later stages interpolate the
+source triangle's attributes and never need clipped attributes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class ClippedTriangles:
+    """Triangles ready for the viewport transform.
+
+    Attributes:
+        clip: (R, 3, 4) float64 clip-space vertices.
+        source: (R,) int64 index of the source triangle.
+        bary: (R, 3, 3) float32; row k = barycentric coordinates of vertex k in the source
+            triangle (the identity for unclipped triangles).
+    """
+
+    clip: np.ndarray
+    source: np.ndarray
+    bary: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.source.shape[0])
+
+
+def guard_band(width: int, height: int) -> float:
+    """Guard-band half-extent in NDC units: keeps screen coordinates within ±2¹⁴ pixels, so that
+    fixed-point edge functions (8 sub-pixel bits) fit easily in int64."""
+    return max(1.0, 16384.0 / max(width, height))
+
+
+def clip_planes(guard: float, far: bool) -> np.ndarray:
+    """(P, 4) clip planes as ``dot(plane, v) ≥ 0`` inside: near, [far], ±x, ±y (guard band)."""
+    planes = [[0, 0, 1, 1]] + ([[0, 0, -1, 1]] if far else [])
+    planes += [[1, 0, 0, guard], [-1, 0, 0, guard], [0, 1, 0, guard], [0, -1, 0, guard]]
+    return np.asarray(planes, np.float64)
+
+
+def clip_triangles(clip_vertices: np.ndarray, faces: np.ndarray, guard: float,
+                   far: bool = True) -> ClippedTriangles:
+    """Clips triangles against the view volume.
+
+    Args:
+        clip_vertices: (V, 4) float64 clip-space vertex positions.
+        faces: (T, 3) int64 vertex indices.
+        guard: guard-band half-extent (NDC units, see :func:`guard_band`).
+        far: whether to clip against the far plane (False for an infinite projection).
+
+    Returns:
+        The triangles to rasterize: unclipped ones first, then the pieces of clipped ones.
+    """
+    planes = clip_planes(guard, far)
+    viewport = clip_planes(1.0, far)
+    d_guard = clip_vertices @ planes.T  # (V, P)
+    d_view = clip_vertices @ viewport.T
+    outside_view = (d_view < 0)[faces]  # (T, 3, P)
+    rejected = outside_view.all(axis=1).any(axis=1)
+    inside_guard = (d_guard >= 0)[faces].all(axis=1).all(axis=1)
+    keep = ~rejected & inside_guard
+    cut = np.flatnonzero(~rejected & ~inside_guard)
+    kept = np.flatnonzero(keep)
+
+    eye = np.eye(3, dtype=np.float32)
+    clip_kept = clip_vertices[faces[kept]]
+    if cut.size == 0:
+        return ClippedTriangles(clip_kept, kept, np.broadcast_to(eye, (kept.size, 3, 3)))
+
+    pos = clip_vertices[faces[cut]]  # (C, 3, 4)
+    bary = np.broadcast_to(np.eye(3), (cut.size, 3, 3)).copy()
+    src = cut
+    for plane in planes:
+        pos, bary, src = _clip_against_plane(pos, bary, src, plane)
+        if src.size == 0:
+            break
+    return ClippedTriangles(
+        np.concatenate([clip_kept, pos]),
+        np.concatenate([kept, src]),
+        np.concatenate([np.broadcast_to(eye, (kept.size, 3, 3)), bary.astype(np.float32)]),
+    )
+
+
+def _clip_against_plane(
+    pos: np.ndarray, bary: np.ndarray, src: np.ndarray, plane: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One Sutherland–Hodgman step for (N, 3, 4) triangles against one plane, winding kept."""
+    d = pos @ plane  # (N, 3)
+    inside = d >= 0
+    count = inside.sum(axis=1)
+    all_in = count == 3
+    one = np.flatnonzero(count == 1)
+    two = np.flatnonzero(count == 2)
+
+    def rotate(idx: np.ndarray, odd: np.ndarray) -> tuple[np.ndarray, ...]:
+        # Rotate each triangle so that its odd vertex (the lone inside or outside one) is first.
+        k = np.argmax(odd[idx], axis=1)
+        order = (k[:, None] + np.arange(3)) % 3
+        rows = idx[:, None]
+        return pos[rows, order], bary[rows, order], d[rows, order]
+
+    out_pos, out_bary, out_src = [pos[all_in]], [bary[all_in]], [src[all_in]]
+    if one.size:
+        p, b, dd = rotate(one, inside)  # vertex 0 inside, 1 and 2 outside
+        t1 = (dd[:, 0] / (dd[:, 0] - dd[:, 1]))[:, None]
+        t2 = (dd[:, 0] / (dd[:, 0] - dd[:, 2]))[:, None]
+        p01, b01 = p[:, 0] + t1 * (p[:, 1] - p[:, 0]), b[:, 0] + t1 * (b[:, 1] - b[:, 0])
+        p02, b02 = p[:, 0] + t2 * (p[:, 2] - p[:, 0]), b[:, 0] + t2 * (b[:, 2] - b[:, 0])
+        out_pos.append(np.stack([p[:, 0], p01, p02], axis=1))
+        out_bary.append(np.stack([b[:, 0], b01, b02], axis=1))
+        out_src.append(src[one])
+    if two.size:
+        p, b, dd = rotate(two, ~inside)  # vertex 0 outside, 1 and 2 inside
+        t1 = (dd[:, 1] / (dd[:, 1] - dd[:, 0]))[:, None]
+        t2 = (dd[:, 2] / (dd[:, 2] - dd[:, 0]))[:, None]
+        p10, b10 = p[:, 1] + t1 * (p[:, 0] - p[:, 1]), b[:, 1] + t1 * (b[:, 0] - b[:, 1])
+        p20, b20 = p[:, 2] + t2 * (p[:, 0] - p[:, 2]), b[:, 2] + t2 * (b[:, 0] - b[:, 2])
+        # Quad p10, p1, p2, p20 (winding of 0, 1, 2 kept) as two triangles.
+        out_pos.append(np.stack([p10, p[:, 1], p[:, 2]], axis=1))
+        out_bary.append(np.stack([b10, b[:, 1], b[:, 2]], axis=1))
+        out_pos.append(np.stack([p10, p[:, 2], p20], axis=1))
+        out_bary.append(np.stack([b10, b[:, 2], b20], axis=1))
+        out_src.extend([src[two], src[two]])
+    return np.concatenate(out_pos), np.concatenate(out_bary), np.concatenate(out_src)

@@ -1,0 +1,150 @@
+"""Vertex stage input: every drawn primitive gathered into one world-space triangle list.
+
+Concatenating the scene's primitives lets every later stage run as whole-array operations
+instead of a loop over objects. Attributes a primitive lacks are filled with neutral values.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from renderer.errors import SceneError
+from renderer.scene import DrawItem, Scene
+
+
+@dataclass
+class WorldGeometry:
+    """All triangles of a scene in world space.
+
+    Attributes:
+        positions: (V, 3) float64 world positions.
+        object_positions: (V, 3) float32 object-space positions (for solid textures).
+        normals: (V, 3) float32 world unit normals.
+        uvs: two (V, 2) float32 texture coordinate sets (zeros where a primitive has none).
+        colors: (V, 4) float32 linear RGBA vertex colours (ones where a primitive has none).
+        tangents: (V, 4) float32 world tangents with handedness, zeros where none were given.
+        faces: (T, 3) int64 vertex indices, counter-clockwise seen from the front in world space.
+        face_item: (T,) int32 index of the draw item each triangle came from.
+        items: the draw items (material, label, node) indexed by ``face_item``.
+        item_uv_sets: (I,) int8 number of uv sets each item's primitive has.
+    """
+
+    positions: np.ndarray
+    object_positions: np.ndarray
+    normals: np.ndarray
+    uvs: list[np.ndarray]
+    colors: np.ndarray
+    tangents: np.ndarray
+    faces: np.ndarray
+    face_item: np.ndarray
+    items: list[DrawItem]
+    item_uv_sets: np.ndarray
+
+    @property
+    def triangle_count(self) -> int:
+        return int(self.faces.shape[0])
+
+
+def vertex_normals(positions: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Area-weighted smooth vertex normals.
+
+    Args:
+        positions: (V, 3) positions.
+        faces: (T, 3) vertex indices.
+
+    Returns:
+        (V, 3) float32 unit normals ((0, 0, 1) for vertices of no non-degenerate face).
+    """
+    p = positions.astype(np.float64)
+    face_n = np.cross(p[faces[:, 1]] - p[faces[:, 0]], p[faces[:, 2]] - p[faces[:, 0]])
+    n = np.zeros_like(p)
+    for k in range(3):
+        np.add.at(n, faces[:, k], face_n)
+    length = np.linalg.norm(n, axis=1, keepdims=True)
+    out = np.where(length > 0, n / np.where(length > 0, length, 1.0), [0.0, 0.0, 1.0])
+    return out.astype(np.float32)
+
+
+def gather_geometry(scene: Scene) -> WorldGeometry:
+    """Transforms every draw item to world space and concatenates them.
+
+    Raises:
+        SceneError: non-finite positions or indices out of range, naming the node.
+    """
+    items = scene.draw_items()
+    pos, obj, nrm, uv0, uv1, col, tan, faces, face_item, uv_sets = ([] for _ in range(10))
+    offset = 0
+    for i, item in enumerate(items):
+        prim = item.primitive
+        loc = ["scene", "nodes", item.node, "mesh"]
+        p = np.asarray(prim.positions, np.float64).reshape(-1, 3)
+        f = np.asarray(prim.indices, np.int64).reshape(-1, 3)
+        if not np.all(np.isfinite(p)):
+            raise SceneError(loc, "positions contain NaN or infinity")
+        if f.size and (f.min() < 0 or f.max() >= p.shape[0]):
+            raise SceneError(loc, f"an index is out of range (vertex count {p.shape[0]})")
+        world = np.asarray(item.world, np.float64)
+        if not np.all(np.isfinite(world)):
+            raise SceneError(["scene", "nodes", item.node, "matrix"], "matrix is not finite")
+        linear = world[:3, :3]
+        flip = np.linalg.det(linear) < 0
+        if flip:
+            f = f[:, [0, 2, 1]]
+        n = prim.normals if prim.normals is not None else vertex_normals(p, f)
+        try:
+            normal_matrix = np.linalg.inv(linear).T
+        except np.linalg.LinAlgError:
+            normal_matrix = linear
+        wn = np.asarray(n, np.float64).reshape(-1, 3) @ normal_matrix.T
+        length = np.linalg.norm(wn, axis=1, keepdims=True)
+        wn = np.where(length > 0, wn / np.where(length > 0, length, 1.0), 0.0)
+        v = p.shape[0]
+        pos.append(p @ linear.T + world[:3, 3])
+        obj.append(p.astype(np.float32))
+        nrm.append(wn.astype(np.float32))
+        uvs = [np.asarray(u, np.float32).reshape(-1, 2) for u in prim.uvs[:2]]
+        uv0.append(uvs[0] if len(uvs) > 0 else np.zeros((v, 2), np.float32))
+        uv1.append(uvs[1] if len(uvs) > 1 else (uvs[0] if uvs else np.zeros((v, 2), np.float32)))
+        uv_sets.append(len(uvs))
+        if prim.colors is not None:
+            c = np.asarray(prim.colors, np.float32).reshape(v, -1)
+            if c.shape[1] == 3:
+                c = np.concatenate([c, np.ones((v, 1), np.float32)], axis=1)
+            col.append(c)
+        else:
+            col.append(np.ones((v, 4), np.float32))
+        if prim.tangents is not None:
+            t = np.asarray(prim.tangents, np.float32).reshape(v, 4)
+            wt = t[:, :3].astype(np.float64) @ linear.T
+            wt /= np.maximum(np.linalg.norm(wt, axis=1, keepdims=True), 1e-20)
+            handed = t[:, 3:4] * (-1.0 if flip else 1.0)
+            tan.append(np.concatenate([wt, handed], axis=1).astype(np.float32))
+        else:
+            tan.append(np.zeros((v, 4), np.float32))
+        faces.append(f + offset)
+        face_item.append(np.full(f.shape[0], i, np.int32))
+        offset += v
+
+    def cat(parts: list[np.ndarray], shape: tuple[int, ...], dtype: type) -> np.ndarray:
+        return np.concatenate(parts) if parts else np.zeros(shape, dtype)
+
+    return WorldGeometry(
+        positions=cat(pos, (0, 3), np.float64),
+        object_positions=cat(obj, (0, 3), np.float32),
+        normals=cat(nrm, (0, 3), np.float32),
+        uvs=[cat(uv0, (0, 2), np.float32), cat(uv1, (0, 2), np.float32)],
+        colors=cat(col, (0, 4), np.float32),
+        tangents=cat(tan, (0, 4), np.float32),
+        faces=cat(faces, (0, 3), np.int64),
+        face_item=cat(face_item, (0,), np.int32),
+        items=items,
+        item_uv_sets=np.asarray(uv_sets, np.int8),
+    )
+
+
+def to_clip(positions: np.ndarray, view: np.ndarray, projection: np.ndarray) -> np.ndarray:
+    """World (V, 3) → clip (V, 4) float64 homogeneous coordinates."""
+    m = projection @ view
+    return positions @ m[:, :3].T + m[:, 3]

@@ -1,0 +1,89 @@
+"""Scenes from request bodies and files: glTF (JSON or GLB) or the native JSON format.
+
+Only the bytes handed in are read: a glTF's relative URIs resolve against ``assets`` (the
+files uploaded with it) and nothing else; the service's disk and the network are never used.
+"""
+
+from __future__ import annotations
+
+import base64
+import binascii
+import json
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from renderer.errors import SceneError
+from renderer.native import load_native
+from renderer.scene import Scene
+from renderer.settings import Limits
+
+
+def load_scene_document(doc: Any, assets: Mapping[str, bytes] | None = None,
+                        limits: Limits | None = None) -> Scene:
+    """A scene from the JSON ``scene`` field of a request.
+
+    Args:
+        doc: ``{"gltf": {...}}``, ``{"glb": "<base64>"}`` or a native scene object.
+        assets: uploaded files by name, for a glTF's relative URIs.
+        limits: configured limits.
+    """
+    if not isinstance(doc, dict):
+        raise SceneError(["scene"], "the scene must be a JSON object")
+    if "gltf" in doc or "glb" in doc:
+        from renderer.gltf import load_gltf
+
+        if len(doc) != 1:
+            raise SceneError(["scene"], "a scene is exactly one of {gltf}, {glb} or a native scene")
+        if "gltf" in doc:
+            if not isinstance(doc["gltf"], dict):
+                raise SceneError(["scene", "gltf"], "must be a glTF JSON object")
+            return load_gltf(doc["gltf"], assets, limits=limits)
+        if not isinstance(doc["glb"], str):
+            raise SceneError(["scene", "glb"], "must be a base64 string")
+        try:
+            data = base64.b64decode(doc["glb"], validate=True)
+        except (binascii.Error, ValueError):
+            raise SceneError(["scene", "glb"], "not valid base64") from None
+        return load_gltf(data, assets, limits=limits)
+    return load_native(doc, limits)
+
+
+def load_scene_bytes(data: bytes, filename: str = "", assets: Mapping[str, bytes] | None = None,
+                     limits: Limits | None = None) -> Scene:
+    """A scene from file bytes: ``.glb``, ``.gltf`` or native ``.json`` (sniffed when the
+    name says nothing)."""
+    from renderer.gltf import load_gltf
+
+    suffix = Path(filename).suffix.lower()
+    if data[:4] == b"glTF" or suffix == ".glb":
+        return load_gltf(data, assets, limits=limits)
+    try:
+        doc = json.loads(data)
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise SceneError(["scene"], f"not a GLB and not valid JSON: {exc}") from None
+    if suffix == ".gltf" or (isinstance(doc, dict) and "asset" in doc):
+        return load_gltf(doc, assets, limits=limits)
+    return load_scene_document(doc, assets, limits)
+
+
+def load_scene_file(path: str | Path, limits: Limits | None = None) -> Scene:
+    """A scene file on the local disk (CLI use): the files beside a ``.gltf`` are its assets."""
+    path = Path(path)
+    data = path.read_bytes()
+    assets: dict[str, bytes] = {}
+    if path.suffix.lower() == ".gltf":
+        try:
+            doc = json.loads(data)
+        except json.JSONDecodeError as exc:
+            raise SceneError(["scene"], f"invalid JSON: {exc}") from None
+        uris = [b.get("uri") for b in doc.get("buffers", [])] + [
+            i.get("uri") for i in doc.get("images", [])]
+        for uri in uris:
+            if isinstance(uri, str) and not uri.startswith("data:"):
+                from urllib.parse import unquote
+
+                candidate = (path.parent / unquote(uri)).resolve()
+                if candidate.is_file() and path.parent.resolve() in candidate.parents:
+                    assets[uri] = candidate.read_bytes()
+    return load_scene_bytes(data, path.name, assets, limits)

@@ -1,0 +1,419 @@
+"""The native JSON scene format: pydantic models, their JSON Schema, and conversion to a Scene.
+
+A native scene is ``{"meshes": [...], "materials": [...], "lights": [...], "camera": {...}}``.
+Each mesh is a generated primitive (``cube``, ``sphere``, ``plane``, ``cylinder``, ``cone``,
+``torus``) or an inline ``mesh`` with positions and indices, placed by an optional transform;
+each becomes one node of the scene (its label in ``label.png`` is its index + 1).
+"""
+
+from __future__ import annotations
+
+import base64
+import binascii
+from typing import Annotated, Any, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from renderer.camera import look_at
+from renderer.errors import LimitError, SceneError, SettingsError
+from renderer.scene import (
+    Camera,
+    Light,
+    Material,
+    Mesh,
+    Node,
+    Primitive,
+    Sampler,
+    Scene,
+    SolidTexture,
+    TextureImage,
+    TextureRef,
+)
+from renderer.settings import CameraSettings, Limits
+
+Vec2 = Annotated[list[float], Field(min_length=2, max_length=2)]
+Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+Vec4 = Annotated[list[float], Field(min_length=4, max_length=4)]
+ColorRGBA = Annotated[list[float], Field(min_length=3, max_length=4)]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class Placement(_Strict):
+    """Where a mesh goes: ``matrix`` (16 numbers, column-major as in glTF) or translation,
+    rotation (unit quaternion x, y, z, w) and scale, composed as T · R · S."""
+
+    name: str = ""
+    material: int | str | None = Field(None, description="material index or name")
+    translation: Vec3 = Field(default_factory=lambda: [0.0, 0.0, 0.0])
+    rotation: Vec4 = Field(default_factory=lambda: [0.0, 0.0, 0.0, 1.0])
+    scale: Vec3 | float = 1.0
+    matrix: Annotated[list[float], Field(min_length=16, max_length=16)] | None = None
+
+
+class CubeMesh(Placement):
+    type: Literal["cube"]
+    size: float = Field(1.0, gt=0)
+
+
+class SphereMesh(Placement):
+    type: Literal["sphere"]
+    radius: float = Field(1.0, gt=0)
+    kind: Literal["uv", "ico"] = "uv"
+    segments: int = Field(48, ge=3, le=8192)
+    rings: int = Field(24, ge=2, le=8192)
+    subdivisions: int = Field(3, ge=0, le=8, description="icosphere subdivisions")
+
+
+class PlaneMesh(Placement):
+    type: Literal["plane"]
+    size: float = Field(2.0, gt=0)
+    subdivisions: int = Field(1, ge=1, le=4096)
+
+
+class CylinderMesh(Placement):
+    type: Literal["cylinder"]
+    radius: float = Field(0.5, gt=0)
+    height: float = Field(1.0, gt=0)
+    segments: int = Field(48, ge=3, le=8192)
+    caps: bool = True
+
+
+class ConeMesh(Placement):
+    type: Literal["cone"]
+    radius: float = Field(0.5, gt=0)
+    height: float = Field(1.0, gt=0)
+    segments: int = Field(48, ge=3, le=8192)
+
+
+class TorusMesh(Placement):
+    type: Literal["torus"]
+    major_radius: float = Field(1.0, gt=0)
+    minor_radius: float = Field(0.25, gt=0)
+    segments: int = Field(64, ge=3, le=8192)
+    rings: int = Field(32, ge=3, le=8192)
+
+
+class InlineMesh(Placement):
+    """Triangles given inline: indices as triples or a flat list (counter-clockwise front)."""
+
+    type: Literal["mesh"]
+    positions: list[Vec3] = Field(..., min_length=1)
+    indices: list[Annotated[list[int], Field(min_length=3, max_length=3)]] | list[int] | None = (
+        None
+    )
+    normals: list[Vec3] | None = None
+    uvs: list[Vec2] | None = None
+    uvs1: list[Vec2] | None = None
+    colors: list[ColorRGBA] | None = Field(None, description="linear RGB or RGBA per vertex")
+
+
+NativeMesh = Annotated[
+    CubeMesh | SphereMesh | PlaneMesh | CylinderMesh | ConeMesh | TorusMesh | InlineMesh,
+    Field(discriminator="type"),
+]
+
+
+class NativeTexture(_Strict):
+    """A texture image as base64 PNG/JPEG, with its sampling state."""
+
+    image: str = Field(..., min_length=1, description="base64 PNG or JPEG")
+    wrap_s: Literal["repeat", "mirrored_repeat", "clamp_to_edge"] = "repeat"
+    wrap_t: Literal["repeat", "mirrored_repeat", "clamp_to_edge"] = "repeat"
+    texcoord: int = Field(0, ge=0, le=1)
+    scale: float = 1.0
+
+
+class NativeSolidTexture(_Strict):
+    type: Literal["checker3d", "perlin", "marble", "wood"]
+    scale: float = Field(1.0, gt=0)
+    colors: Annotated[list[Vec3], Field(min_length=2, max_length=2)] = Field(
+        default_factory=lambda: [[0.0, 0.0, 0.0], [1.0, 1.0, 1.0]]
+    )
+
+
+TextureSlot = Literal["base_color", "metallic_roughness", "normal", "occlusion", "emissive",
+                      "bump", "kd", "ks", "shininess", "alpha"]
+
+
+class NativeMaterial(_Strict):
+    """A material: glTF-style base colour, metallic and roughness (mapped onto Phong as API.md
+    says), or explicit Phong terms ``ka``, ``kd``, ``ks``, ``shininess``, ``ke``."""
+
+    name: str = ""
+    color: ColorRGBA = Field(default_factory=lambda: [0.8, 0.8, 0.8, 1.0])
+    metallic: float = Field(0.0, ge=0, le=1)
+    roughness: float = Field(0.5, ge=0, le=1)
+    emissive: Vec3 = Field(default_factory=lambda: [0.0, 0.0, 0.0])
+    ka: Vec3 | None = None
+    kd: Vec3 | None = None
+    ks: Vec3 | None = None
+    shininess: float | None = Field(None, ge=0)
+    ke: Vec3 | None = None
+    alpha_mode: Literal["opaque", "mask", "blend"] = "opaque"
+    alpha_cutoff: float = 0.5
+    double_sided: bool = False
+    unlit: bool = False
+    solid_texture: NativeSolidTexture | None = None
+    uv_projection: Literal["planar", "cylindrical", "spherical", "box"] | None = None
+    textures: dict[TextureSlot, NativeTexture] = Field(default_factory=dict)
+
+
+class NativeLight(_Strict):
+    """A punctual light; radiance = colour × intensity, ÷ d² for point and spot lights."""
+
+    type: Literal["directional", "point", "spot"] = "directional"
+    color: Vec3 = Field(default_factory=lambda: [1.0, 1.0, 1.0])
+    intensity: float = Field(1.0, ge=0)
+    position: Vec3 = Field(default_factory=lambda: [0.0, 0.0, 0.0])
+    direction: Vec3 = Field(default_factory=lambda: [0.0, 0.0, -1.0],
+                            description="the direction the light travels")
+    range: float | None = Field(None, gt=0)
+    inner_cone_deg: float = Field(0.0, ge=0, le=90)
+    outer_cone_deg: float = Field(45.0, gt=0, le=90)
+
+
+class NativeScene(_Strict):
+    """A scene in the native JSON format."""
+
+    meshes: list[NativeMesh] = Field(..., description="the objects of the scene")
+    materials: list[NativeMaterial] = Field(default_factory=list)
+    lights: list[NativeLight] = Field(default_factory=list)
+    camera: CameraSettings | None = None
+
+
+def native_schema() -> dict[str, Any]:
+    """The JSON Schema of the native scene format."""
+    return NativeScene.model_json_schema()
+
+
+def _expected_triangles(mesh: BaseModel) -> int:
+    if isinstance(mesh, SphereMesh):
+        return 2 * mesh.segments * mesh.rings if mesh.kind == "uv" else 20 * 4**mesh.subdivisions
+    if isinstance(mesh, PlaneMesh):
+        return 2 * mesh.subdivisions**2
+    if isinstance(mesh, CylinderMesh | ConeMesh):
+        return 4 * mesh.segments
+    if isinstance(mesh, TorusMesh):
+        return 2 * mesh.segments * mesh.rings
+    if isinstance(mesh, InlineMesh):
+        if mesh.indices is None:
+            return len(mesh.positions) // 3
+        return len(mesh.indices) if isinstance(mesh.indices[0], list) else len(mesh.indices) // 3
+    return 12
+
+
+def load_native(doc: dict[str, Any], limits: Limits | None = None) -> Scene:
+    """Converts a native scene document into a Scene.
+
+    Raises:
+        SceneError: schema errors (loc ``["scene", ...]``), bad arrays, unknown materials.
+        LimitError: more triangles than ``limits.max_triangles``, before generating any.
+    """
+    limits = limits or Limits()
+    try:
+        model = NativeScene.model_validate(doc)
+    except ValidationError as exc:
+        errs = [{"loc": ["scene", *e["loc"]], "msg": e["msg"]} for e in exc.errors()]
+        first = errs[0]
+        raise SceneError(first["loc"], first["msg"], more=errs[1:]) from None
+    total = sum(_expected_triangles(m) for m in model.meshes)
+    if total > limits.max_triangles:
+        raise LimitError(["scene", "meshes"], f"{total} triangles > {limits.max_triangles}")
+
+    scene = Scene()
+    names = {m.name: i for i, m in enumerate(model.materials) if m.name}
+    scene.materials = [_material(m, i) for i, m in enumerate(model.materials)]
+    for i, mesh in enumerate(model.meshes):
+        prim = _mesh_primitive(mesh, i)
+        if mesh.material is not None:
+            ref = mesh.material
+            index = names.get(ref) if isinstance(ref, str) else ref
+            if index is None or not 0 <= index < len(scene.materials):
+                raise SceneError(["scene", "meshes", i, "material"], f"no material {ref!r}")
+            prim.material = index
+        scene.meshes.append(Mesh(name=mesh.name, primitives=[prim]))
+        scene.nodes.append(Node(name=mesh.name or f"mesh {i}", matrix=_placement(mesh, i),
+                                mesh=i))
+    for i, light in enumerate(model.lights):
+        scene.lights.append(Light(
+            type=light.type, color=np.asarray(light.color, np.float32),
+            intensity=light.intensity, range=light.range,
+            inner_cone=np.radians(light.inner_cone_deg),
+            outer_cone=np.radians(light.outer_cone_deg),
+        ))
+        scene.nodes.append(Node(name=f"light {i}", light=i,
+                                matrix=_light_pose(light, ["scene", "lights", i])))
+    if model.camera is not None:
+        _add_camera(scene, model.camera)
+    scene.roots = list(range(len(scene.nodes)))
+    scene.scenes = [list(scene.roots)]
+    return scene
+
+
+def _add_camera(scene: Scene, cam: CameraSettings) -> None:
+    loc = ["scene", "camera"]
+    if cam.gltf_camera is not None or cam.eye is None:
+        raise SceneError(loc, "a native camera needs 'eye' (gltf_camera is a render setting)")
+    pose = look_at(np.array(cam.eye), np.array(cam.target), np.array(cam.up), loc)
+    if cam.fx is not None:
+        camera = Camera(projection="intrinsics", znear=cam.znear, zfar=cam.zfar, fx=cam.fx,
+                        fy=cam.fy, cx=cam.cx, cy=cam.cy)
+    elif cam.projection == "orthographic":
+        if cam.ymag is None:
+            raise SceneError(loc + ["ymag"], "an orthographic camera needs ymag")
+        camera = Camera(projection="orthographic", znear=cam.znear, zfar=cam.zfar, ymag=cam.ymag)
+    else:
+        camera = Camera(yfov=np.radians(cam.yfov_deg), znear=cam.znear, zfar=cam.zfar)
+    scene.cameras.append(camera)
+    scene.nodes.append(Node(name="camera", matrix=pose, camera=0))
+
+
+def _light_pose(light: NativeLight, loc: list) -> np.ndarray:
+    """A node matrix placing the light at ``position`` shining along ``direction`` (-Z)."""
+    d = np.asarray(light.direction, np.float64)
+    norm = np.linalg.norm(d)
+    if not np.isfinite(norm) or norm < 1e-12:
+        raise SceneError(loc + ["direction"], "direction must be a non-zero finite vector")
+    p = np.asarray(light.position, np.float64)
+    if not np.all(np.isfinite(p)):
+        raise SceneError(loc + ["position"], "position must be finite")
+    up = np.array([0.0, 1.0, 0.0]) if abs(d[1] / norm) < 0.99 else np.array([1.0, 0.0, 0.0])
+    try:
+        return look_at(p, p + d / norm, up, loc)
+    except SettingsError as exc:  # pragma: no cover - guarded above
+        raise SceneError(loc, str(exc)) from None
+
+
+def _placement(mesh: Placement, i: int) -> np.ndarray:
+    loc = ["scene", "meshes", i]
+    if mesh.matrix is not None:
+        m = np.asarray(mesh.matrix, np.float64).reshape(4, 4).T
+        if not np.all(np.isfinite(m)):
+            raise SceneError(loc + ["matrix"], "matrix must be finite")
+        return m
+    t = np.asarray(mesh.translation, np.float64)
+    q = np.asarray(mesh.rotation, np.float64)
+    s = np.broadcast_to(np.asarray(mesh.scale, np.float64), (3,))
+    for name, value in (("translation", t), ("rotation", q), ("scale", s)):
+        if not np.all(np.isfinite(value)):
+            raise SceneError(loc + [name], f"{name} must be finite")
+    qn = np.linalg.norm(q)
+    if qn < 1e-12:
+        raise SceneError(loc + ["rotation"], "rotation must be a non-zero quaternion")
+    return trs_matrix(t, q / qn, s)
+
+
+def trs_matrix(t: np.ndarray, q: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """(4, 4) T · R · S from a translation (3,), unit quaternion (x, y, z, w) and scale (3,)."""
+    x, y, z, w = q
+    r = np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
+    m = np.eye(4)
+    m[:3, :3] = r * s[None, :]
+    m[:3, 3] = t
+    return m
+
+
+def _mesh_primitive(mesh: BaseModel, i: int) -> Primitive:
+    from renderer import primitives as gen
+
+    if isinstance(mesh, CubeMesh):
+        return gen.cube(mesh.size)
+    if isinstance(mesh, SphereMesh):
+        if mesh.kind == "ico":
+            return gen.icosphere(mesh.radius, mesh.subdivisions)
+        return gen.uv_sphere(mesh.radius, mesh.segments, mesh.rings)
+    if isinstance(mesh, PlaneMesh):
+        return gen.plane(mesh.size, mesh.subdivisions)
+    if isinstance(mesh, CylinderMesh):
+        return gen.cylinder(mesh.radius, mesh.height, mesh.segments, mesh.caps)
+    if isinstance(mesh, ConeMesh):
+        return gen.cone(mesh.radius, mesh.height, mesh.segments)
+    if isinstance(mesh, TorusMesh):
+        return gen.torus(mesh.major_radius, mesh.minor_radius, mesh.segments, mesh.rings)
+    assert isinstance(mesh, InlineMesh)
+    return _inline_primitive(mesh, ["scene", "meshes", i])
+
+
+def _inline_primitive(mesh: InlineMesh, loc: list) -> Primitive:
+    positions = np.asarray(mesh.positions, np.float64)
+    if not np.all(np.isfinite(positions)):
+        bad = int(np.flatnonzero(~np.isfinite(positions).all(axis=1))[0])
+        raise SceneError(loc + ["positions", bad], "position is NaN or infinite")
+    v = positions.shape[0]
+    if mesh.indices is None:
+        if v % 3:
+            raise SceneError(loc + ["positions"], "without indices, the vertex count must be "
+                                                  "a multiple of 3")
+        indices = np.arange(v, dtype=np.int64).reshape(-1, 3)
+    else:
+        flat = np.asarray(mesh.indices, np.int64).reshape(-1)
+        if flat.size % 3:
+            raise SceneError(loc + ["indices"], "the index count must be a multiple of 3")
+        bad = np.flatnonzero((flat < 0) | (flat >= v))
+        if bad.size:
+            raise SceneError(loc + ["indices", int(bad[0])],
+                             f"index {int(flat[bad[0]])} out of range (vertex count {v})")
+        indices = flat.reshape(-1, 3)
+
+    def per_vertex(name: str, values: list | None, width: int) -> np.ndarray | None:
+        if values is None:
+            return None
+        if len(values) != v:
+            raise SceneError(loc + [name], f"{len(values)} values for {v} vertices")
+        if width == 4:
+            arr = np.array([list(c) + [1.0] * (4 - len(c)) for c in values], np.float32)
+        else:
+            arr = np.asarray(values, np.float32)
+        if not np.all(np.isfinite(arr)):
+            raise SceneError(loc + [name], "values must be finite")
+        return arr
+
+    normals = per_vertex("normals", mesh.normals, 3)
+    uvs = [u for u in (per_vertex("uvs", mesh.uvs, 2), per_vertex("uvs1", mesh.uvs1, 2))
+           if u is not None]
+    return Primitive(positions=positions.astype(np.float32), indices=indices, normals=normals,
+                     uvs=uvs, colors=per_vertex("colors", mesh.colors, 4))
+
+
+def _material(m: NativeMaterial, i: int) -> Material:
+    color = list(m.color) + [1.0] * (4 - len(m.color))
+    phong: dict[str, np.ndarray | float] = {}
+    for key in ("ka", "kd", "ks", "ke"):
+        value = getattr(m, key)
+        if value is not None:
+            phong[key] = np.asarray(value, np.float32)
+    if m.shininess is not None:
+        phong["shininess"] = float(m.shininess)
+    textures = {}
+    for slot, tex in m.textures.items():
+        name = f"/materials/{i}/textures/{slot}"
+        try:
+            data = base64.b64decode(tex.image, validate=True)
+        except (binascii.Error, ValueError):
+            raise SceneError(["scene", "materials", i, "textures", slot, "image"],
+                             "not valid base64") from None
+        textures[slot] = TextureRef(
+            image=TextureImage(data=data, name=name),
+            sampler=Sampler(wrap_s=tex.wrap_s, wrap_t=tex.wrap_t), texcoord=tex.texcoord,
+            scale=tex.scale, srgb=slot in ("base_color", "emissive", "kd", "ks"),
+        )
+    solid = None
+    if m.solid_texture is not None:
+        st = m.solid_texture
+        solid = SolidTexture(type=st.type, scale=st.scale,
+                             colors=(tuple(st.colors[0]), tuple(st.colors[1])))
+    return Material(
+        name=m.name, base_color=np.asarray(color, np.float32), metallic=m.metallic,
+        roughness=m.roughness, emissive=np.asarray(m.emissive, np.float32), phong=phong,
+        textures=textures, alpha_mode=m.alpha_mode, alpha_cutoff=m.alpha_cutoff,
+        double_sided=m.double_sided, unlit=m.unlit, solid_texture=solid,
+        uv_projection=m.uv_projection,
+    )

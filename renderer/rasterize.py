@@ -1,0 +1,433 @@
+"""Scan conversion and visibility: clipped triangles → a visibility buffer.
+
+Setup follows llvmpipe: vertices are snapped to fixed point (8 sub-pixel bits), edge functions
+are exact int64 expressions, and the top-left fill rule decides pixels on shared edges, so a
+closed mesh covers every pixel centre inside it exactly once. Triangles are cut into *spans*
+(their bounding box, or tiles of it for big triangles; tiles missed by an edge are rejected
+before any pixel is tested), and spans are expanded into candidate pixels in bounded chunks:
+whole-array operations over (candidates,) and no loop over pixels.
+
+Visibility is resolved with one ``np.minimum.at`` per chunk on packed uint64 keys
+``(depth key << 32) | triangle``: the bit patterns of non-negative float32 values order like the
+values, so one pass gives the nearest depth and a deterministic tie break (lowest triangle).
+The painter's algorithm uses ``np.maximum.at`` on ``(draw order << 32) | triangle``: the last
+triangle drawn at a pixel wins, whatever its depth.
+
+Pixel centres are at half-integers; row 0 is the top of the image.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+
+import numpy as np
+
+from renderer.clip import ClippedTriangles
+from renderer.errors import RenderCancelled
+
+SUBPIXEL_BITS = 8
+SUBPIXEL = 1 << SUBPIXEL_BITS
+TILE = 32
+"""Spans of big triangles are TILE × TILE pixels."""
+CHUNK_CANDIDATES = 1 << 20
+"""Candidate pixels expanded at once: bounds the rasterizer's temporaries (~100 MB)."""
+EMPTY = np.uint64(0xFFFFFFFFFFFFFFFF)
+
+
+@dataclass
+class RasterSetup:
+    """Per-triangle setup for a frame of ``width`` × ``height`` pixels (R raster triangles).
+
+    Attributes:
+        edge: (R, 9) int64: edge functions at the bounding box's first pixel centre (3),
+            their per-pixel steps in x (3) and in y (3); top-left bias folded in.
+        box: (R, 4) int64 inclusive pixel bounds x0, y0, x1, y1, clipped to the frame.
+        depth_plane: (R, 3) float64 a, b, c of the screen-linear depth value
+            ``a·dx + b·dy + c`` (dx, dy from the box's first pixel): 1/w for perspective
+            (larger is nearer), NDC z for orthographic (smaller is nearer).
+        screen: (R, 3, 2) float64 unsnapped screen positions in pixels.
+        inv_w: (R, 3) float64 1/w per vertex (1 for orthographic).
+        view_depth: (R, 3) float64 distance along the viewing axis per vertex.
+        source: (R,) int64 source triangle of each raster triangle.
+        bary: (R, 3, 3) float32 vertex barycentrics in the source triangle.
+        front: (R,) bool: counter-clockwise on screen in NDC (front-facing).
+        order: (R,) int64 painter's draw order (0 is drawn first), or None.
+    """
+
+    width: int
+    height: int
+    perspective: bool
+    edge: np.ndarray
+    box: np.ndarray
+    depth_plane: np.ndarray
+    screen: np.ndarray
+    inv_w: np.ndarray
+    view_depth: np.ndarray
+    source: np.ndarray
+    bary: np.ndarray
+    front: np.ndarray
+    order: np.ndarray | None = None
+
+    def __len__(self) -> int:
+        return int(self.source.shape[0])
+
+
+@dataclass
+class Visibility:
+    """The visibility buffer of one band of rows, stored for covered pixels only (K of them).
+
+    Attributes:
+        y0, width, height: the band's first row and size in pixels.
+        pixel: (K,) int64 flat pixel index within the band (row-major, ascending).
+        raster: (K,) int64 raster triangle index (into the RasterSetup).
+        triangle: (K,) int64 source triangle index (into the scene's triangle list).
+        bary: (K, 3) float32 barycentrics in the source triangle: perspective-correct, or
+            screen-space (affine) on request.
+        depth: (K,) float32 distance along the viewing axis (always perspective-correct).
+        dbary_dx, dbary_dy: (K, 3) float32 screen-space derivatives of ``bary`` per pixel,
+            when asked for.
+        edge_distance: (K,) float32 distance in pixels to the nearest edge of the raster
+            triangle, when asked for (wireframe).
+        front: (K,) bool whether the visible triangle faces the camera.
+    """
+
+    y0: int
+    width: int
+    height: int
+    pixel: np.ndarray
+    raster: np.ndarray
+    triangle: np.ndarray
+    bary: np.ndarray
+    depth: np.ndarray
+    front: np.ndarray
+    dbary_dx: np.ndarray | None = None
+    dbary_dy: np.ndarray | None = None
+    edge_distance: np.ndarray | None = None
+
+
+def setup_triangles(
+    tris: ClippedTriangles,
+    width: int,
+    height: int,
+    perspective: bool,
+    cull_back: np.ndarray | None = None,
+    ortho_z: tuple[float, float] = (1.0, 0.0),
+) -> RasterSetup:
+    """Viewport transform, snapping, culling and edge setup.
+
+    Args:
+        tris: clipped triangles.
+        width, height: the frame in pixels.
+        perspective: True when w carries the view depth (perspective and pinhole cameras).
+        cull_back: (T,) bool per source triangle: drop it when it faces away.
+        ortho_z: (p22, p23) of an orthographic projection (z_ndc = p22·z + p23), to recover
+            the view depth; unused for perspective.
+
+    Returns:
+        The setup of the triangles that can cover a pixel centre; zero-area (degenerate)
+        triangles and back faces to cull are gone.
+    """
+    clip = tris.clip
+    w = clip[..., 3]
+    ndc = clip[..., :3] / w[..., None]
+    sx = (ndc[..., 0] + 1.0) * (0.5 * width)
+    sy = (1.0 - ndc[..., 1]) * (0.5 * height)
+    fx = np.rint(sx * SUBPIXEL).astype(np.int64)
+    fy = np.rint(sy * SUBPIXEL).astype(np.int64)
+    area = (fx[:, 1] - fx[:, 0]) * (fy[:, 2] - fy[:, 0]) - (fx[:, 2] - fx[:, 0]) * (
+        fy[:, 1] - fy[:, 0]
+    )
+    # y points down on screen: a counter-clockwise (front) triangle has negative area here.
+    front = area < 0
+    keep = area != 0
+    if cull_back is not None:
+        keep &= front | ~cull_back[tris.source]
+
+    lo_x = -((SUBPIXEL // 2 - fx.min(axis=1)) // SUBPIXEL)  # ceil((min - 128) / 256)
+    hi_x = (fx.max(axis=1) - SUBPIXEL // 2) // SUBPIXEL
+    lo_y = -((SUBPIXEL // 2 - fy.min(axis=1)) // SUBPIXEL)
+    hi_y = (fy.max(axis=1) - SUBPIXEL // 2) // SUBPIXEL
+    lo_x, lo_y = np.maximum(lo_x, 0), np.maximum(lo_y, 0)
+    hi_x, hi_y = np.minimum(hi_x, width - 1), np.minimum(hi_y, height - 1)
+    keep &= (lo_x <= hi_x) & (lo_y <= hi_y)
+    idx = np.flatnonzero(keep)
+
+    fx, fy, sx, sy = fx[idx], fy[idx], sx[idx], sy[idx]
+    inv_w = 1.0 / w[idx] if perspective else np.ones((idx.size, 3))
+    view_depth = w[idx] if perspective else None
+    ndc_z = ndc[idx, :, 2]
+    bary = tris.bary[idx]
+    front = front[idx]
+    # Make every triangle positively oriented by swapping vertices 1 and 2 of back-facing ones.
+    swap = front
+    order = np.where(swap[:, None], [0, 2, 1], [0, 1, 2])
+    rows = np.arange(idx.size)[:, None]
+    fx, fy, sx, sy = fx[rows, order], fy[rows, order], sx[rows, order], sy[rows, order]
+    inv_w, ndc_z, bary = inv_w[rows, order], ndc_z[rows, order], bary[rows, order]
+    if view_depth is None:
+        view_depth = -(ndc_z - ortho_z[1]) / ortho_z[0]
+    else:
+        view_depth = view_depth[rows, order]
+
+    box = np.stack([lo_x[idx], lo_y[idx], hi_x[idx], hi_y[idx]], axis=1)
+    edge = _edge_setup(fx, fy, box)
+    depth_value = inv_w if perspective else ndc_z
+    depth_plane = _screen_plane(sx, sy, depth_value, box)
+    return RasterSetup(
+        width=width, height=height, perspective=perspective, edge=edge, box=box,
+        depth_plane=depth_plane, screen=np.stack([sx, sy], axis=-1), inv_w=inv_w,
+        view_depth=view_depth, source=tris.source[idx], bary=bary, front=front,
+    )
+
+
+def _edge_setup(fx: np.ndarray, fy: np.ndarray, box: np.ndarray) -> np.ndarray:
+    """(R, 9) int64 edge functions at the first pixel centre of the box and their steps."""
+    a_idx, b_idx = [1, 2, 0], [2, 0, 1]  # edge k runs from vertex k+1 to vertex k+2
+    xa, ya, xb, yb = fx[:, a_idx], fy[:, a_idx], fx[:, b_idx], fy[:, b_idx]
+    A = ya - yb
+    B = xb - xa
+    C = xa * yb - xb * ya
+    top_left = (A > 0) | ((A == 0) & (B > 0))
+    bias = np.where(top_left, 0, -1)
+    step_x, step_y = A * SUBPIXEL, B * SUBPIXEL
+    px = box[:, 0:1] * SUBPIXEL + SUBPIXEL // 2
+    py = box[:, 1:2] * SUBPIXEL + SUBPIXEL // 2
+    start = A * px + B * py + C + bias
+    return np.concatenate([start, step_x, step_y], axis=1)
+
+
+def _screen_plane(sx: np.ndarray, sy: np.ndarray, value: np.ndarray, box: np.ndarray
+                  ) -> np.ndarray:
+    """(R, 3) a, b, c with value ≈ a·dx + b·dy + c at pixel (x0 + dx, y0 + dy)'s centre."""
+    x0, y0 = sx[:, 0], sy[:, 0]
+    e1x, e1y, e2x, e2y = sx[:, 1] - x0, sy[:, 1] - y0, sx[:, 2] - x0, sy[:, 2] - y0
+    det = e1x * e2y - e2x * e1y
+    det = np.where(det == 0, 1e-300, det)
+    d1, d2 = value[:, 1] - value[:, 0], value[:, 2] - value[:, 0]
+    a = (d1 * e2y - d2 * e1y) / det
+    b = (e1x * d2 - e2x * d1) / det
+    cx, cy = box[:, 0] + 0.5, box[:, 1] + 0.5
+    c = value[:, 0] + a * (cx - x0) + b * (cy - y0)
+    return np.stack([a, b, c], axis=1)
+
+
+def painter_order(setup: RasterSetup, source_max_depth: np.ndarray) -> np.ndarray:
+    """(R,) draw order: source triangles sorted by decreasing maximum view depth, ties by index.
+
+    Args:
+        source_max_depth: (T,) maximum view depth of each source triangle's vertices.
+    """
+    ranks = np.empty(source_max_depth.shape[0], np.int64)
+    ranks[np.argsort(-source_max_depth, kind="stable")] = np.arange(source_max_depth.shape[0])
+    return ranks[setup.source]
+
+
+def _spans(setup: RasterSetup, y0: int, y1: int) -> tuple[np.ndarray, ...]:
+    """Spans (raster triangle, x0, y0, width, height) covering the triangles' boxes in rows
+    [y0, y1); boxes wider or taller than TILE are cut into TILE-aligned tiles, and tiles that
+    one edge misses entirely are rejected."""
+    box = setup.box
+    in_band = (box[:, 1] < y1) & (box[:, 3] >= y0)
+    r = np.flatnonzero(in_band)
+    bx0, bx1 = box[r, 0], box[r, 2]
+    by0, by1 = np.maximum(box[r, 1], y0), np.minimum(box[r, 3], y1 - 1)
+    big = ((bx1 - bx0) >= TILE) | ((by1 - by0) >= TILE)
+    small = ~big
+    spans = [r[small], bx0[small], by0[small], (bx1 - bx0 + 1)[small], (by1 - by0 + 1)[small]]
+    if big.any():
+        rb = r[big]
+        tx0, tx1 = bx0[big] // TILE, bx1[big] // TILE
+        ty0, ty1 = by0[big] // TILE, by1[big] // TILE
+        nx, ny = tx1 - tx0 + 1, ty1 - ty0 + 1
+        counts = nx * ny
+        owner = np.repeat(np.arange(rb.size), counts)
+        local = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
+        tx = (tx0[owner] + local % nx[owner]) * TILE
+        ty = (ty0[owner] + local // nx[owner]) * TILE
+        sx0 = np.maximum(tx, bx0[big][owner])
+        sy0 = np.maximum(ty, by0[big][owner])
+        sx1 = np.minimum(tx + TILE - 1, bx1[big][owner])
+        sy1 = np.minimum(ty + TILE - 1, by1[big][owner])
+        tri = rb[owner]
+        # Reject tiles outside any edge: the edge's maximum over the tile's corner centres < 0.
+        e = setup.edge[tri]
+        ox = sx0 - setup.box[tri, 0]
+        oy = sy0 - setup.box[tri, 1]
+        wx, wy = (sx1 - sx0)[:, None], (sy1 - sy0)[:, None]
+        base = e[:, 0:3] + e[:, 3:6] * ox[:, None] + e[:, 6:9] * oy[:, None]
+        best = base + np.maximum(e[:, 3:6] * wx, 0) + np.maximum(e[:, 6:9] * wy, 0)
+        alive = (best >= 0).all(axis=1)
+        spans = [
+            np.concatenate([spans[0], tri[alive]]),
+            np.concatenate([spans[1], sx0[alive]]),
+            np.concatenate([spans[2], sy0[alive]]),
+            np.concatenate([spans[3], (sx1 - sx0 + 1)[alive]]),
+            np.concatenate([spans[4], (sy1 - sy0 + 1)[alive]]),
+        ]
+    return tuple(spans)
+
+
+def _chunks(counts: np.ndarray) -> Iterator[slice]:
+    """Slices of spans whose candidate counts add up to at most CHUNK_CANDIDATES (or one span)."""
+    total = np.cumsum(counts)
+    start = 0
+    n = counts.size
+    while start < n:
+        base = total[start - 1] if start else 0
+        stop = int(np.searchsorted(total, base + CHUNK_CANDIDATES, side="right"))
+        stop = max(stop, start + 1)
+        yield slice(start, stop)
+        start = stop
+
+
+def rasterize(
+    setup: RasterSetup,
+    y0: int,
+    y1: int,
+    *,
+    painter: bool = False,
+    perspective_correct: bool = True,
+    derivatives: bool = False,
+    edge_distance: bool = False,
+    cancel: Callable[[], bool] | None = None,
+) -> Visibility:
+    """Rasterizes rows [y0, y1) of the frame into a visibility buffer.
+
+    Args:
+        setup: the frame's triangle setup.
+        y0, y1: the band of rows.
+        painter: resolve by draw order (``setup.order``) instead of depth.
+        perspective_correct: barycentrics interpolated perspective-correctly (else affine).
+        derivatives: also compute screen-space derivatives of the barycentrics.
+        edge_distance: also compute each pixel's distance to its triangle's nearest edge.
+        cancel: polled between chunks; raises RenderCancelled when it returns True.
+    """
+    width = setup.width
+    band = np.full((y1 - y0) * width, 0 if painter else EMPTY, np.uint64)
+    tri, sx0, sy0, sw, sh = _spans(setup, y0, y1)
+    counts = sw * sh
+    if painter and setup.order is None:
+        raise ValueError("painter visibility needs setup.order")
+    for part in _chunks(counts):
+        if cancel is not None and cancel():
+            raise RenderCancelled()
+        _rasterize_chunk(setup, band, y0, tri[part], sx0[part], sy0[part], sw[part], sh[part],
+                         counts[part], painter)
+    return _resolve(setup, band, y0, y1, painter, perspective_correct, derivatives,
+                    edge_distance)
+
+
+def _rasterize_chunk(setup: RasterSetup, band: np.ndarray, y0: int, tri: np.ndarray,
+                     sx0: np.ndarray, sy0: np.ndarray, sw: np.ndarray, sh: np.ndarray,
+                     counts: np.ndarray, painter: bool, count: bool = False) -> None:
+    n = int(counts.sum())
+    if n == 0:
+        return
+    span = np.repeat(np.arange(tri.size), counts)
+    local = np.arange(n) - np.repeat(np.cumsum(counts) - counts, counts)
+    width_c = sw[span]
+    dy = local // width_c
+    dx = local - dy * width_c
+    t = tri[span]
+    # Offsets from the triangle's box origin (the edge functions' reference pixel).
+    ox = dx + (sx0 - setup.box[tri, 0])[span]
+    oy = dy + (sy0 - setup.box[tri, 1])[span]
+    e = setup.edge[t]
+    inside = (e[:, 0] + e[:, 3] * ox + e[:, 6] * oy) >= 0
+    inside &= (e[:, 1] + e[:, 4] * ox + e[:, 7] * oy) >= 0
+    inside &= (e[:, 2] + e[:, 5] * ox + e[:, 8] * oy) >= 0
+    hit = np.flatnonzero(inside)
+    if hit.size == 0:
+        return
+    t, ox, oy = t[hit], ox[hit], oy[hit]
+    px = setup.box[t, 0] + ox
+    py = setup.box[t, 1] + oy
+    pixel = (py - y0) * setup.width + px
+    if count:
+        np.add.at(band, pixel, np.uint64(1))
+        return
+    if painter:
+        key = (setup.order[t].astype(np.uint64) + np.uint64(1)) << np.uint64(32)
+        np.maximum.at(band, pixel, key | t.astype(np.uint64))
+        return
+    plane = setup.depth_plane[t]
+    value = (plane[:, 0] * ox + plane[:, 1] * oy + plane[:, 2]).astype(np.float32)
+    if setup.perspective:
+        # 1/w: larger is nearer; invert the bit pattern so that smaller keys are nearer.
+        bits = np.uint32(0xFFFFFFFF) - np.maximum(value, 0).view(np.uint32)
+    else:
+        bits = (value + np.float32(2.0)).view(np.uint32)
+    key = (bits.astype(np.uint64) << np.uint64(32)) | t.astype(np.uint64)
+    np.minimum.at(band, pixel, key)
+
+
+def coverage_count(setup: RasterSetup, y0: int = 0, y1: int | None = None) -> np.ndarray:
+    """How many triangles cover each pixel centre of rows [y0, y1): (rows, width) int64.
+
+    The watertightness check: inside a closed mesh seen from outside, front faces cover every
+    pixel centre exactly once (and back faces once more).
+    """
+    y1 = setup.height if y1 is None else y1
+    band = np.zeros((y1 - y0) * setup.width, np.uint64)
+    tri, sx0, sy0, sw, sh = _spans(setup, y0, y1)
+    counts = sw * sh
+    for part in _chunks(counts):
+        _rasterize_chunk(setup, band, y0, tri[part], sx0[part], sy0[part], sw[part], sh[part],
+                         counts[part], painter=False, count=True)
+    return band.astype(np.int64).reshape(y1 - y0, setup.width)
+
+
+def _resolve(setup: RasterSetup, band: np.ndarray, y0: int, y1: int, painter: bool,
+             perspective_correct: bool, derivatives: bool, edge_distance: bool) -> Visibility:
+    """Barycentrics, depth and derivatives at the centre of every covered pixel of the band."""
+    covered = np.flatnonzero(band != 0) if painter else np.flatnonzero(band != EMPTY)
+    r = (band[covered] & np.uint64(0xFFFFFFFF)).astype(np.int64)
+    width = setup.width
+    px = (covered % width).astype(np.float64) + 0.5
+    py = (covered // width + y0).astype(np.float64) + 0.5
+    s = setup.screen[r]  # (K, 3, 2)
+    x0, yy0 = s[:, 0, 0], s[:, 0, 1]
+    e1x, e1y = s[:, 1, 0] - x0, s[:, 1, 1] - yy0
+    e2x, e2y = s[:, 2, 0] - x0, s[:, 2, 1] - yy0
+    det = e1x * e2y - e2x * e1y
+    det = np.where(det == 0, 1e-300, det)
+    qx, qy = px - x0, py - yy0
+    l1 = (qx * e2y - e2x * qy) / det
+    l2 = (e1x * qy - qx * e1y) / det
+    lam = np.stack([1.0 - l1 - l2, l1, l2], axis=1)  # screen-space barycentrics
+    dl_dx = np.stack([(e1y - e2y), e2y, -e1y], axis=1) / det[:, None]
+    dl_dy = np.stack([(e2x - e1x), -e2x, e1x], axis=1) / det[:, None]
+
+    inv_w = setup.inv_w[r]
+    q = lam * inv_w
+    q_sum = q.sum(axis=1)
+    if setup.perspective:
+        depth = 1.0 / q_sum
+    else:
+        depth = (lam * setup.view_depth[r]).sum(axis=1)
+    if perspective_correct and setup.perspective:
+        b = q / q_sum[:, None]
+    else:
+        b = lam
+    m = setup.bary[r].astype(np.float64)  # (K, 3, 3)
+    bary = np.einsum("kv,kvj->kj", b, m)
+
+    vis = Visibility(
+        y0=y0, width=width, height=y1 - y0, pixel=covered.astype(np.int64), raster=r,
+        triangle=setup.source[r], bary=bary.astype(np.float32), depth=depth.astype(np.float32),
+        front=setup.front[r],
+    )
+    if derivatives:
+        if perspective_correct and setup.perspective:
+            dq_dx, dq_dy = dl_dx * inv_w, dl_dy * inv_w
+            db_dx = (dq_dx - b * dq_dx.sum(axis=1, keepdims=True)) / q_sum[:, None]
+            db_dy = (dq_dy - b * dq_dy.sum(axis=1, keepdims=True)) / q_sum[:, None]
+        else:
+            db_dx, db_dy = dl_dx, dl_dy
+        vis.dbary_dx = np.einsum("kv,kvj->kj", db_dx, m).astype(np.float32)
+        vis.dbary_dy = np.einsum("kv,kvj->kj", db_dy, m).astype(np.float32)
+    if edge_distance:
+        grad = np.sqrt(dl_dx**2 + dl_dy**2)
+        vis.edge_distance = (lam / np.maximum(grad, 1e-30)).min(axis=1).astype(np.float32)
+    return vis
