@@ -208,7 +208,7 @@ class Light:
 
 @dataclass
 class WorldLight:
-    """A light placed in the world: ``position`` (3,) and unit ``direction`` (3,) it shines along."""
+    """A light placed in the world: ``position`` (3,), unit ``direction`` (3,) it shines along."""
 
     light: Light
     position: np.ndarray
@@ -277,8 +277,9 @@ class DrawItem:
 class Scene:
     """A whole scene: the node hierarchy and what its nodes refer to.
 
-    ``roots`` lists the root nodes of the scene to draw; ``scenes`` the roots of every glTF scene. ``warnings`` collects things the loader
-    skipped (unsupported primitive modes and the like), to be reported to the user.
+    ``roots`` lists the root nodes of the scene to draw; ``scenes`` the roots of every glTF
+    scene. ``warnings`` collects things the loader skipped (unsupported primitive modes and the
+    like), to be reported to the user.
     """
 
     meshes: list[Mesh] = field(default_factory=list)
