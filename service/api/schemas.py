@@ -79,8 +79,8 @@ class Ready(BaseModel):
 OUTPUT_ENUM = list(OUTPUT_NAMES)
 
 EXAMPLE_NATIVE = {
-    "meshes": [{"primitive": "sphere", "material": 0}],
-    "materials": [{"base_color": [0.8, 0.2, 0.2, 1.0]}],
+    "meshes": [{"type": "sphere", "radius": 1.0, "material": 0}],
+    "materials": [{"color": [0.8, 0.2, 0.2, 1.0]}],
     "camera": {"eye": [0, 0, 3], "target": [0, 0, 0]},
 }
 
