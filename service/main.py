@@ -103,6 +103,7 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
         lifespan=lifespan,
         docs_url=None,
         redoc_url=None,
+        openapi_url=None,  # served by routes/docs.py, byte for byte openapi/openapi.json
         openapi_tags=[
             {"name": "render", "description": "synchronous renders"},
             {"name": "jobs", "description": "queued renders with stored outputs"},

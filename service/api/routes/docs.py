@@ -5,13 +5,24 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from fastapi import APIRouter
+from fastapi import APIRouter, Request
 from fastapi.openapi.docs import get_swagger_ui_html, get_swagger_ui_oauth2_redirect_html
-from fastapi.responses import FileResponse, HTMLResponse
+from fastapi.responses import FileResponse, HTMLResponse, Response
+
+from service.api.openapi_export import openapi_bytes
 
 STATIC_DIR = Path(__file__).resolve().parents[2] / "static"
 
 router = APIRouter(include_in_schema=False)
+
+
+@router.get("/openapi.json")
+async def openapi_document(request: Request) -> Response:
+    """Byte for byte the document committed at openapi/openapi.json."""
+    cached = getattr(request.app.state, "openapi_bytes", None)
+    if cached is None:
+        cached = request.app.state.openapi_bytes = openapi_bytes(request.app)
+    return Response(cached, media_type="application/json")
 
 
 @router.get("/docs")

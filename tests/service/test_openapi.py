@@ -1,0 +1,54 @@
+"""The committed OpenAPI document is the app's, byte for byte, and documents what it sends."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from service.api.openapi_export import openapi_bytes
+from service.core.config import ServiceSettings
+from service.main import create_app
+
+COMMITTED = Path(__file__).resolve().parents[2] / "openapi" / "openapi.json"
+
+
+def test_committed_document_is_the_apps():
+    app = create_app(ServiceSettings(log_level="WARNING"))
+    assert openapi_bytes(app) == COMMITTED.read_bytes(), (
+        "openapi/openapi.json is stale: run `make openapi` and commit it")
+
+
+def test_served_document_is_the_committed_one(client):
+    r = client.get("/openapi.json")
+    assert r.status_code == 200 and r.headers["content-type"] == "application/json"
+    assert r.content == COMMITTED.read_bytes()
+
+
+def test_every_operation_documents_its_errors_and_examples():
+    doc = json.loads(COMMITTED.read_text())
+    paths = doc["paths"]
+    expected = {
+        ("/v1/render", "post"): {"200", "400", "413", "415", "422", "429", "504"},
+        ("/v1/jobs", "post"): {"202", "400", "413", "415", "422", "429"},
+        ("/v1/jobs/{job_id}", "get"): {"200", "404"},
+        ("/v1/jobs/{job_id}/outputs/{name}", "get"): {"200", "404", "409"},
+        ("/v1/jobs/{job_id}/cancel", "post"): {"200", "404", "409"},
+        ("/v1/jobs/{job_id}", "delete"): {"204", "404"},
+        ("/render", "post"): {"200", "400", "415", "422"},
+        ("/readyz", "get"): {"200", "503"},
+    }
+    for (path, method), statuses in expected.items():
+        documented = set(paths[path][method]["responses"])
+        assert statuses <= documented, (path, method, statuses - documented)
+    body = paths["/v1/render"]["post"]["requestBody"]["content"]
+    assert set(body) >= {"application/json", "multipart/form-data", "model/gltf-binary"}
+    assert body["application/json"]["examples"]["native"]["value"]["scene"]["meshes"]
+    schemas = doc["components"]["schemas"]
+    assert {"RenderSettings", "NativeScene", "GltfScene", "GlbScene", "Problem"} <= set(schemas)
+    assert len(schemas["Scene"]["oneOf"]) == 3
+    problem = paths["/v1/render"]["post"]["responses"]["422"]["content"]
+    assert "application/problem+json" in problem
+    # every $ref resolves
+    text = COMMITTED.read_text()
+    for ref in {part.split('"')[0] for part in text.split('"$ref": "#/components/schemas/')[1:]}:
+        assert ref in schemas, ref
