@@ -4,6 +4,7 @@ forms per render endpoint, Drake's form) with their component schemas and exampl
 from __future__ import annotations
 
 import copy
+import json
 from typing import Any
 
 from fastapi import FastAPI
@@ -185,14 +186,16 @@ def query_parameters() -> list[dict[str, Any]]:
             schema = {"type": "integer", "minimum": 0}
         else:
             schema = {k: v for k, v in prop.items() if k in
-                      ("type", "enum", "default", "minimum", "exclusiveMinimum", "const")}
+                      ("type", "enum", "minimum", "exclusiveMinimum", "const")}
+        default = prop.get("default")
+        note = f" (default {json.dumps(default)})" if default is not None else ""
         params.append({
             "name": name,
             "in": "query",
             "required": False,
             "schema": schema,
-            "description": f"settings.{name}; only with a model/gltf-binary or "
-                           "model/gltf+json body",
+            "description": f"settings.{name}{note}; only with a model/gltf-binary or "
+                           "model/gltf+json body (a JSON or multipart body carries its own)",
         })
     return params
 
