@@ -50,6 +50,7 @@ class MaterialTable:
     shininess: np.ndarray  # (I,) override or NaN
     unlit: np.ndarray  # (I,) bool
     double_sided: np.ndarray  # (I,) bool
+    blend: np.ndarray  # (I,) bool: alpha_mode "blend" (others are opaque once drawn)
 
     @classmethod
     def from_geometry(cls, geometry: WorldGeometry) -> MaterialTable:
@@ -74,6 +75,7 @@ class MaterialTable:
             ke=override("ke", 3), shininess=override("shininess", 1)[:, 0],
             unlit=np.array([m.unlit for m in mats], bool),
             double_sided=np.array([m.double_sided for m in mats], bool),
+            blend=np.array([m.alpha_mode == "blend" for m in mats], bool),
         )
 
 
@@ -123,8 +125,9 @@ def surface_terms(table: MaterialTable, item: np.ndarray, vertex_color: np.ndarr
 
     kd_final = pick(table.kd, kd)
     ka_default = np.where(np.isnan(table.kd[item]), kd, kd_final)
+    alpha = np.where(table.blend[item], base[:, 3], 1.0)
     return SurfaceTerms(
-        base=rgb.astype(np.float32), alpha=base[:, 3].astype(np.float32),
+        base=rgb.astype(np.float32), alpha=alpha.astype(np.float32),
         ka=pick(table.ka, ka_default), kd=kd_final, ks=pick(table.ks, ks),
         ke=pick(table.ke, table.emissive[item]),
         shininess=pick(table.shininess, shininess.astype(np.float32)),

@@ -1,0 +1,37 @@
+"""Small scene builders for the tests (native-format documents and Scene objects)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from renderer.scene import Material, Mesh, Node, Primitive, Scene
+
+
+def mesh_scene(positions: np.ndarray, indices: np.ndarray, *, normals: np.ndarray | None = None,
+               material: Material | None = None, colors: np.ndarray | None = None) -> Scene:
+    """A one-node scene of one primitive."""
+    prim = Primitive(positions=np.asarray(positions, np.float32),
+                     indices=np.asarray(indices, np.int64).reshape(-1, 3),
+                     normals=None if normals is None else np.asarray(normals, np.float32),
+                     colors=colors, material=0 if material is not None else None)
+    return Scene(meshes=[Mesh(primitives=[prim])], materials=[material] if material else [],
+                 nodes=[Node(mesh=0)], roots=[0], scenes=[[0]])
+
+
+def unlit(rgb: tuple[float, float, float] = (1.0, 1.0, 1.0)) -> Material:
+    return Material(base_color=np.array([*rgb, 1.0], np.float32), metallic=0.0, unlit=True)
+
+
+def camera_at_origin(yfov_deg: float = 60.0, **extra) -> dict:
+    return {"eye": [0, 0, 0], "target": [0, 0, -1], "up": [0, 1, 0], "yfov_deg": yfov_deg,
+            **extra}
+
+
+def pixel_rays(width: int, height: int, yfov_deg: float) -> np.ndarray:
+    """(H, W, 3) camera-space ray directions through pixel centres, z = -1."""
+    t = np.tan(np.radians(yfov_deg) / 2)
+    aspect = width / height
+    x = ((np.arange(width) + 0.5) / width * 2 - 1) * t * aspect
+    y = (1 - (np.arange(height) + 0.5) / height * 2) * t
+    xx, yy = np.meshgrid(x, y)
+    return np.stack([xx, yy, -np.ones_like(xx)], axis=-1)

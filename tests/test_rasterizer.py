@@ -1,0 +1,255 @@
+"""Scan conversion, depth and visibility, checked against analytic geometry."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from renderer.camera import resolve_camera
+from renderer.clip import clip_triangles, guard_band
+from renderer.geometry import gather_geometry, to_clip
+from renderer.primitives import icosphere
+from renderer.rasterize import coverage_count, setup_triangles
+from renderer.render import render
+from renderer.scene import Material, Mesh, Node, Scene
+from renderer.settings import RenderSettings
+from tests.helpers import camera_at_origin, mesh_scene, pixel_rays, unlit
+
+BIG_QUAD = np.array([[-50, -50, 0], [50, -50, 0], [50, 50, 0], [-50, 50, 0]], np.float32)
+QUAD_FACES = np.array([[0, 1, 2], [0, 2, 3]])
+
+
+def test_facing_plane_depth_is_exactly_its_distance():
+    for distance in (0.5, 3.0, 7.25, 120.0):
+        scene = mesh_scene(BIG_QUAD * distance + [0, 0, -distance], QUAD_FACES, material=unlit())
+        settings = RenderSettings(width=97, height=64, camera=camera_at_origin(90))
+        result = render(scene, settings)
+        assert np.all(result.depth == np.float32(distance))
+        assert np.all(result.triangle_ids >= 0)
+
+
+def test_tilted_plane_depth_matches_ray_plane_intersection():
+    # Plane through (0, 0, -5) with normal n: n·p = n·p0; camera at the origin looking down -Z.
+    n = np.array([0.3, -0.5, 0.81])
+    n /= np.linalg.norm(n)
+    p0 = np.array([0.0, 0.0, -5.0])
+    u = np.cross(n, [0, 0, 1.0])
+    u /= np.linalg.norm(u)
+    v = np.cross(n, u)
+    corners = np.array([p0 + 30 * (a * u + b * v) for a, b in ((-1, -1), (1, -1), (1, 1),
+                                                                (-1, 1))])
+    # Orient the quad to face the camera (counter-clockwise seen from the origin).
+    if np.dot(np.cross(corners[1] - corners[0], corners[2] - corners[0]), -p0) < 0:
+        corners = corners[::-1]
+    scene = mesh_scene(corners, QUAD_FACES, material=unlit())
+    w, h, fov = 160, 120, 50.0
+    result = render(scene, RenderSettings(width=w, height=h, camera=camera_at_origin(fov),
+                                          cull_backfaces=True))
+    rays = pixel_rays(w, h, fov)
+    t = np.dot(n, p0) / (rays @ n)  # ray p = t·d with d_z = -1, so the view depth is t
+    assert np.all(np.isfinite(result.depth))
+    rel = np.abs(result.depth - t) / t
+    assert rel.max() < 1e-5
+
+
+def test_sphere_covers_its_analytic_projected_area():
+    radius, distance, fov, size = 1.0, 4.0, 40.0, 400
+    prim = icosphere(radius, 5)
+    scene = mesh_scene(prim.positions + np.float32([0, 0, -distance]), prim.indices,
+                       material=unlit())
+    result = render(scene, RenderSettings(width=size, height=size, camera=camera_at_origin(fov)))
+    covered = int((result.triangle_ids >= 0).sum())
+    # The silhouette of a sphere on the optical axis is a circle of angular radius asin(r/D).
+    r_px = np.tan(np.arcsin(radius / distance)) / np.tan(np.radians(fov) / 2) * size / 2
+    assert covered == pytest.approx(np.pi * r_px**2, rel=0.01)
+
+
+def _setup_for(scene: Scene, settings: RenderSettings):
+    g = gather_geometry(scene)
+    cam = resolve_camera(scene, settings)
+    clip = to_clip(g.positions, cam.view, cam.projection)
+    tris = clip_triangles(clip, g.faces, guard_band(settings.width, settings.height))
+    return setup_triangles(tris, settings.width, settings.height, True)
+
+
+def test_jittered_grid_covers_every_pixel_exactly_once():
+    rng = np.random.default_rng(7)
+    n = 23
+    xs, ys = np.meshgrid(np.linspace(-2.5, 2.5, n), np.linspace(-1.5, 1.5, n))
+    jitter = rng.uniform(-0.4, 0.4, (n, n, 2)) * ([5.0, 3.0] / np.float64(n - 1))
+    inner = np.zeros((n, n, 1), bool)
+    inner[1:-1, 1:-1] = True
+    pts = np.stack([xs, ys], -1) + np.where(inner, jitter, 0)
+    positions = np.concatenate([pts.reshape(-1, 2), np.full((n * n, 1), -1.0)], axis=1)
+    idx = np.arange(n * n).reshape(n, n)
+    a, b, c, d = idx[:-1, :-1], idx[:-1, 1:], idx[1:, 1:], idx[1:, :-1]
+    flip = rng.random(a.shape) < 0.5  # both diagonals, so edges of every slope occur
+    t1 = np.where(flip[..., None], np.stack([a, b, c], -1), np.stack([a, b, d], -1))
+    t2 = np.where(flip[..., None], np.stack([a, c, d], -1), np.stack([b, c, d], -1))
+    faces = np.concatenate([t1.reshape(-1, 3), t2.reshape(-1, 3)])
+    scene = mesh_scene(positions, faces, material=unlit())
+    for size in ((128, 128), (211, 97)):
+        settings = RenderSettings(width=size[0], height=size[1], camera=camera_at_origin(90))
+        counts = coverage_count(_setup_for(scene, settings))
+        assert counts.min() == 1 and counts.max() == 1
+
+
+def test_closed_mesh_front_faces_cover_once():
+    prim = icosphere(1.0, 3)
+    scene = mesh_scene(prim.positions + np.float32([0.1, 0.05, -3]), prim.indices)
+    settings = RenderSettings(width=150, height=150, camera=camera_at_origin(60))
+    counts = coverage_count(_setup_for(scene, settings))
+    # Seen from outside, a closed mesh covers each pixel 0 or 2 times (a front and a back face).
+    assert set(np.unique(counts)) == {0, 2}
+
+
+def _two_crossing_triangles() -> Scene:
+    # Triangle A tilts through triangle B: A is in front on the left, behind on the right.
+    a = np.array([[-1, -1, -2], [1, -1, -4], [0, 1, -3]], np.float32)
+    b = np.array([[-1, -0.8, -3], [1, -0.8, -3], [0, 0.9, -3]], np.float32)
+    prims = []
+    for p in (a, b):
+        from renderer.scene import Primitive
+        prims.append(Primitive(positions=p, indices=np.array([[0, 1, 2]]), material=len(prims)))
+    scene = Scene(meshes=[Mesh(primitives=[prims[0]]), Mesh(primitives=[prims[1]])],
+                  materials=[unlit((1, 0, 0)), unlit((0, 0, 1))],
+                  nodes=[Node(mesh=0), Node(mesh=1)], roots=[0, 1])
+    return scene
+
+
+def test_zbuffer_resolves_intersection_per_pixel_and_painter_per_triangle():
+    scene = _two_crossing_triangles()
+    cam = camera_at_origin(60)
+    z = render(scene, RenderSettings(width=120, height=120, camera=cam))
+    p = render(scene, RenderSettings(width=120, height=120, camera=cam, visibility="painter"))
+    both = (z.labels > 0)
+    row = 70
+    cols = np.flatnonzero(both[row])
+    left, right = z.labels[row, cols[5]], z.labels[row, cols[-5]]
+    assert (left, right) == (1, 2)  # A nearer on the left, B nearer on the right
+    # Expected per pixel: the label with the smaller analytic depth along the pixel's ray.
+    rays = pixel_rays(120, 120, 60)
+    def plane_depth(tri):
+        nrm = np.cross(tri[1] - tri[0], tri[2] - tri[0])
+        return np.dot(nrm, tri[0]) / (rays @ nrm)
+    ta = plane_depth(np.array([[-1, -1, -2], [1, -1, -4], [0, 1, -3]], float))
+    tb = np.full((120, 120), 3.0)
+    overlap = (z.labels > 0) & (z.triangle_ids >= 0)
+    # Only where both triangles cover the pixel (coverage of each from painter-free renders).
+    only_a = render(Scene(meshes=scene.meshes, materials=scene.materials, nodes=[Node(mesh=0)],
+                          roots=[0]), RenderSettings(width=120, height=120, camera=cam))
+    only_b = render(Scene(meshes=scene.meshes, materials=scene.materials, nodes=[Node(mesh=1)],
+                          roots=[0]), RenderSettings(width=120, height=120, camera=cam))
+    both_cover = (only_a.labels > 0) & (only_b.labels > 0)
+    margin = np.abs(ta - tb) > 1e-3
+    expected = np.where(ta < tb, 1, 2)
+    assert np.array_equal(z.labels[both_cover & margin & overlap],
+                          expected[both_cover & margin & overlap])
+    # Painter: B's farthest vertex (3) is nearer than A's (4), so B is drawn last and wins
+    # every shared pixel, even where A is in front.
+    assert np.all(p.labels[both_cover] == 2)
+
+
+def test_ground_plane_passing_behind_the_camera():
+    ground = np.array([[-200, -1, -200], [200, -1, -200], [200, -1, 200], [-200, -1, 200]],
+                      np.float32)
+    faces = np.array([[0, 2, 1], [0, 3, 2]])  # facing +Y
+    scene = mesh_scene(ground, faces, material=unlit())
+    w, h, fov = 160, 120, 60.0
+    cam = {"eye": [0, 0, 0], "target": [0, -0.2, -1], "up": [0, 1, 0], "yfov_deg": fov,
+           "zfar": 10000}
+    result = render(scene, RenderSettings(width=w, height=h, camera=cam))
+    # Analytic: rays through pixel centres in world space, hit y = -1 where d_y < 0.
+    settings = RenderSettings(width=w, height=h, camera=cam)
+    view = resolve_camera(scene, settings).view
+    rays_world = pixel_rays(w, h, fov) @ view[:3, :3]  # camera → world (orthonormal)
+    t = -1.0 / rays_world[..., 1]
+    hit = (rays_world[..., 1] < 0) & (t * np.linalg.norm(rays_world, axis=-1) < 200 * 1.2)
+    cam_fwd = -view[2, :3]
+    depth = t * (rays_world @ cam_fwd)
+    inside = hit & (np.abs(t[..., None] * rays_world)[..., [0, 2]].max(-1) < 199)
+    assert np.array_equal(result.triangle_ids[inside] >= 0, np.ones(inside.sum(), bool))
+    assert np.all(result.triangle_ids[rays_world[..., 1] > 0] == -1)
+    rel = np.abs(result.depth[inside] - depth[inside]) / depth[inside]
+    assert rel.max() < 1e-4
+
+
+def test_degenerate_triangles_are_skipped():
+    positions = np.array([[-1, -1, -3], [1, -1, -3], [0, 1, -3], [0, 0, -3]], np.float32)
+    faces = np.array([[0, 1, 2], [3, 3, 3], [0, 1, 1]])
+    result = render(mesh_scene(positions, faces, material=unlit()),
+                    RenderSettings(width=64, height=64, camera=camera_at_origin(60)))
+    assert set(np.unique(result.triangle_ids)) == {-1, 0}
+
+
+def test_orthographic_depth_and_extent():
+    scene = mesh_scene(np.array([[-1, -1, -4], [1, -1, -4], [1, 1, -4], [-1, 1, -4]],
+                                np.float32), QUAD_FACES, material=unlit())
+    cam = camera_at_origin(projection="orthographic", ymag=2.0)
+    result = render(scene, RenderSettings(width=64, height=64, camera=cam))
+    covered = result.triangle_ids >= 0
+    # The quad spans half of each axis: exactly the middle 32 × 32 pixels.
+    assert covered.sum() == 32 * 32 and covered[16:48, 16:48].all()
+    assert np.all(result.depth[covered] == np.float32(4.0))
+
+
+def test_pinhole_intrinsics_project_like_opencv():
+    # A small square centred on camera-space point X = (0.5, -0.25, -2) (OpenCV: X=0.5, Y=0.25,
+    # Z=2) must be centred on u = fx·X/Z + cx, v = fy·Y/Z + cy.
+    fx, fy, cx, cy = 100.0, 120.0, 70.0, 40.0
+    c = np.array([0.5, -0.25, -2.0])
+    s = 0.0512
+    quad = np.array([c + [-s, -s, 0], c + [s, -s, 0], c + [s, s, 0], c + [-s, s, 0]], np.float32)
+    cam = camera_at_origin(fx=fx, fy=fy, cx=cx, cy=cy)
+    result = render(mesh_scene(quad, QUAD_FACES, material=unlit()),
+                    RenderSettings(width=160, height=90, camera=cam))
+    ys, xs = np.nonzero(result.triangle_ids >= 0)
+    u, v = fx * 0.5 / 2 + cx, fy * 0.25 / 2 + cy
+    assert (xs + 0.5).mean() == pytest.approx(u, abs=0.05)
+    assert (ys + 0.5).mean() == pytest.approx(v, abs=0.05)
+    assert xs.max() - xs.min() + 1 == 6 and ys.max() - ys.min() + 1 == 6
+
+
+def test_supersampled_alpha_sums_to_the_covered_area():
+    # A triangle with vertices at known pixel positions (camera: ortho, 1 unit = 1 pixel).
+    w = h = 64
+    pts = np.array([[5.3, 7.1], [58.2, 12.9], [20.7, 55.4]])
+    positions = np.array([[x - w / 2, h / 2 - y, -1.0] for x, y in pts], np.float32)
+    cam = camera_at_origin(projection="orthographic", ymag=h / 2)
+    e1, e2 = pts[1] - pts[0], pts[2] - pts[0]
+    area = 0.5 * abs(e1[0] * e2[1] - e1[1] * e2[0])
+    scene = mesh_scene(positions, np.array([[0, 2, 1]]), material=unlit())
+    result = render(scene, RenderSettings(width=w, height=h, camera=cam, samples=16))
+    alpha = result.color[..., 3]
+    fractional = (alpha > 0) & (alpha < 1)
+    assert fractional.sum() > 100
+    assert alpha.sum() == pytest.approx(area, rel=0.003)
+    plain = render(scene, RenderSettings(width=w, height=h, camera=cam))
+    assert set(np.unique(plain.color[..., 3])) == {0.0, 1.0}
+
+
+def test_geometry_behind_the_camera_is_clipped_not_mirrored():
+    # A triangle entirely behind the camera must not appear; one crossing the eye plane must be
+    # cut at znear and still cover the pixels in front.
+    behind = np.array([[-1, -1, 3], [1, -1, 3], [0, 1, 3]], np.float32)
+    result = render(mesh_scene(behind, np.array([[0, 1, 2]]), material=unlit()),
+                    RenderSettings(width=32, height=32, camera=camera_at_origin(60)))
+    assert (result.triangle_ids >= 0).sum() == 0
+    crossing = np.array([[-5, -6, 5], [5, -6, 5], [0, 4, -5]], np.float32)
+    result = render(mesh_scene(crossing, np.array([[0, 1, 2]]), material=unlit()),
+                    RenderSettings(width=32, height=32, camera=camera_at_origin(60)))
+    covered = result.triangle_ids >= 0
+    assert covered.sum() > 0
+    assert np.all(result.depth[covered] >= 0.01 * (1 - 1e-6))
+
+
+def test_material_double_sided_culling():
+    quad_back = BIG_QUAD[[0, 3, 2, 1]] + np.float32([0, 0, -3])  # faces away
+    single = mesh_scene(quad_back, QUAD_FACES, material=Material(unlit=True))
+    double = mesh_scene(quad_back, QUAD_FACES, material=Material(unlit=True, double_sided=True))
+    cam = camera_at_origin(60)
+    s = RenderSettings(width=16, height=16, camera=cam, cull_backfaces=True)
+    assert (render(single, s).triangle_ids >= 0).sum() == 0
+    assert (render(double, s).triangle_ids >= 0).sum() == 256
+    assert (render(single, RenderSettings(width=16, height=16, camera=cam)).triangle_ids
+            >= 0).sum() == 256
