@@ -23,11 +23,13 @@ class ClippedTriangles:
         source: (R,) int64 index of the source triangle.
         bary: (R, 3, 3) float32; row k = barycentric coordinates of vertex k in the source
             triangle (the identity for unclipped triangles).
+        unclipped: how many leading triangles are unclipped (the rest are pieces).
     """
 
     clip: np.ndarray
     source: np.ndarray
     bary: np.ndarray
+    unclipped: int = 0
 
     def __len__(self) -> int:
         return int(self.source.shape[0])
@@ -61,19 +63,21 @@ def clip_triangles(clip_vertices: np.ndarray, faces: np.ndarray, guard: float,
     """
     planes = clip_planes(guard, far)
     viewport = clip_planes(1.0, far)
-    d_guard = clip_vertices @ planes.T  # (V, P)
-    d_view = clip_vertices @ viewport.T
-    outside_view = (d_view < 0)[faces]  # (T, 3, P)
-    rejected = outside_view.all(axis=1).any(axis=1)
-    inside_guard = (d_guard >= 0)[faces].all(axis=1).all(axis=1)
-    keep = ~rejected & inside_guard
-    cut = np.flatnonzero(~rejected & ~inside_guard)
-    kept = np.flatnonzero(keep)
+    # Outcodes: one bit per plane a vertex is outside of.
+    bits = (1 << np.arange(planes.shape[0])).astype(np.uint8)
+    view_code = ((clip_vertices @ viewport.T) < 0).astype(np.uint8) @ bits
+    guard_code = ((clip_vertices @ planes.T) < 0).astype(np.uint8) @ bits
+    vc, gc = view_code[faces], guard_code[faces]
+    rejected = (vc[:, 0] & vc[:, 1] & vc[:, 2]) != 0
+    crossing = (gc[:, 0] | gc[:, 1] | gc[:, 2]) != 0
+    cut = np.flatnonzero(~rejected & crossing)
+    kept = np.flatnonzero(~rejected & ~crossing)
 
     eye = np.eye(3, dtype=np.float32)
     clip_kept = clip_vertices[faces[kept]]
     if cut.size == 0:
-        return ClippedTriangles(clip_kept, kept, np.broadcast_to(eye, (kept.size, 3, 3)))
+        return ClippedTriangles(clip_kept, kept, np.broadcast_to(eye, (kept.size, 3, 3)),
+                                kept.size)
 
     pos = clip_vertices[faces[cut]]  # (C, 3, 4)
     bary = np.broadcast_to(np.eye(3), (cut.size, 3, 3)).copy()
@@ -86,6 +90,7 @@ def clip_triangles(clip_vertices: np.ndarray, faces: np.ndarray, guard: float,
         np.concatenate([clip_kept, pos]),
         np.concatenate([kept, src]),
         np.concatenate([np.broadcast_to(eye, (kept.size, 3, 3)), bary.astype(np.float32)]),
+        kept.size,
     )
 
 

@@ -4,6 +4,9 @@ I = I_E + K_A I_AL + Σ_i (K_D max(N·L_i, 0) + K_S max(V·R_i, 0)^n) S_i I_i, w
 term 0 where N·L_i ≤ 0 and R_i = 2 (N·L_i) N − L_i. Blinn–Phong replaces V·R by N·H,
 H = normalize(L + V). Light radiance I_i = colour × intensity, ÷ d² for point and spot lights
 (KHR_lights_punctual), with its smooth range window and spot cone falloff.
+
+Arrays are structure-of-arrays, (3, N): each component contiguous, which numpy evaluates
+about three times faster than (N, 3) rows.
 """
 
 from __future__ import annotations
@@ -21,8 +24,8 @@ class LightSums:
     """Per-point light sums, to be weighted by the material.
 
     Attributes:
-        diffuse: (N, 3) Σ max(N·L, 0) S I.
-        specular: (N, 3) Σ max(V·R, 0)^n S I (0 where N·L ≤ 0).
+        diffuse: (3, N) Σ max(N·L, 0) S I.
+        specular: (3, N) Σ max(V·R, 0)^n S I (0 where N·L ≤ 0).
     """
 
     diffuse: np.ndarray
@@ -46,54 +49,61 @@ def light_sums(
     """Evaluates every light at N points.
 
     Args:
-        points: (N, 3) world positions.
-        normals: (N, 3) unit normals.
-        view_dirs: (N, 3) unit vectors from the point towards the eye.
+        points: (3, N) float32 world positions.
+        normals: (3, N) float32 unit normals.
+        view_dirs: (3, N) float32 unit vectors from the point towards the eye.
         lights: lights in world space.
         shininess: (N,) or scalar Phong exponent n.
         reflectance: ``phong`` (V·R) or ``blinn_phong`` (N·H).
         shadow: per light, (N,) visibility S_i in [0, 1] or None (fully lit).
 
     Returns:
-        The diffuse and specular sums, float32.
+        The diffuse and specular sums, (3, N) float32 each.
     """
-    n_points = points.shape[0]
-    diffuse = np.zeros((n_points, 3), np.float32)
-    specular = np.zeros((n_points, 3), np.float32)
+    n_points = points.shape[1]
+    diffuse = np.zeros((3, n_points), np.float32)
+    specular = np.zeros((3, n_points), np.float32)
     exponent = np.asarray(shininess, np.float32)
+    nx, ny, nz = normals
+    vx, vy, vz = view_dirs
     for i, wl in enumerate(lights):
         light = wl.light
         radiance = np.asarray(light.color, np.float32) * np.float32(light.intensity)
+        weight: np.ndarray | None = None
         if light.type == "directional":
-            to_light = np.broadcast_to(-wl.direction.astype(np.float32), points.shape)
-            attenuation = None
+            lx, ly, lz = (-wl.direction).astype(np.float32)
         else:
-            offset = (wl.position[None, :] - points).astype(np.float32)
-            dist2 = np.maximum(np.einsum("nc,nc->n", offset, offset), np.float32(1e-12))
-            dist = np.sqrt(dist2)
-            to_light = offset / dist[:, None]
-            attenuation = 1.0 / dist2
+            p = wl.position.astype(np.float32)
+            lx, ly, lz = p[0] - points[0], p[1] - points[1], p[2] - points[2]
+            dist2 = np.maximum(lx * lx + ly * ly + lz * lz, np.float32(1e-12))
+            inv_dist = 1.0 / np.sqrt(dist2)
+            lx, ly, lz = lx * inv_dist, ly * inv_dist, lz * inv_dist
+            weight = inv_dist * inv_dist
             if light.range is not None and light.range > 0:
-                window = np.clip(1.0 - (dist / np.float32(light.range)) ** 4, 0.0, 1.0) ** 2
-                attenuation = attenuation * window
+                ratio = dist2 * inv_dist / np.float32(light.range)
+                weight = weight * np.clip(1.0 - ratio**4, 0.0, 1.0) ** 2
             if light.type == "spot":
                 cos_outer, cos_inner = np.cos(light.outer_cone), np.cos(light.inner_cone)
-                scale = 1.0 / max(1e-3, cos_inner - cos_outer)
-                cd = -(to_light @ wl.direction.astype(np.float32))
-                attenuation = attenuation * np.clip((cd - cos_outer) * scale, 0.0, 1.0) ** 2
-        n_dot_l = np.einsum("nc,nc->n", normals, to_light)
-        lit = np.maximum(n_dot_l, 0.0)
+                scale = np.float32(1.0 / max(1e-3, cos_inner - cos_outer))
+                d = wl.direction.astype(np.float32)
+                cd = -(lx * d[0] + ly * d[1] + lz * d[2])
+                weight = weight * np.clip((cd - np.float32(cos_outer)) * scale, 0.0, 1.0) ** 2
+        n_dot_l = nx * lx + ny * ly + nz * lz
         if reflectance == "blinn_phong":
-            half = view_dirs + to_light
-            half /= np.maximum(np.linalg.norm(half, axis=1, keepdims=True), 1e-20)
-            spec_dot = np.einsum("nc,nc->n", normals, half)
+            hx, hy, hz = vx + lx, vy + ly, vz + lz
+            inv_h = 1.0 / np.sqrt(np.maximum(hx * hx + hy * hy + hz * hz, np.float32(1e-20)))
+            spec_dot = (nx * hx + ny * hy + nz * hz) * inv_h
         else:
-            reflected = 2.0 * n_dot_l[:, None] * normals - to_light
-            spec_dot = np.einsum("nc,nc->n", view_dirs, reflected)
-        spec = np.where(n_dot_l > 0, np.maximum(spec_dot, 0.0) ** exponent, 0.0)
-        weight = np.ones(n_points, np.float32) if attenuation is None else attenuation
+            two = 2.0 * n_dot_l
+            spec_dot = vx * (two * nx - lx) + vy * (two * ny - ly) + vz * (two * nz - lz)
+        lit = np.maximum(n_dot_l, np.float32(0))
+        spec = np.maximum(spec_dot, np.float32(0)) ** exponent
+        spec[n_dot_l <= 0] = 0.0
         if shadow is not None and shadow[i] is not None:
-            weight = weight * shadow[i]
-        diffuse += (lit * weight)[:, None] * radiance
-        specular += (spec * weight)[:, None].astype(np.float32) * radiance
+            weight = shadow[i] if weight is None else weight * shadow[i]
+        if weight is not None:
+            lit, spec = lit * weight, spec * weight
+        for c in range(3):
+            diffuse[c] += lit * radiance[c]
+            specular[c] += spec * radiance[c]
     return LightSums(diffuse, specular)

@@ -30,8 +30,8 @@ SUBPIXEL_BITS = 8
 SUBPIXEL = 1 << SUBPIXEL_BITS
 TILE = 32
 """Spans of big triangles are TILE × TILE pixels."""
-CHUNK_CANDIDATES = 1 << 20
-"""Candidate pixels expanded at once: bounds the rasterizer's temporaries (~100 MB)."""
+CHUNK_CANDIDATES = 1 << 15
+"""Candidate pixels expanded at once: small enough that the temporaries stay in cache."""
 EMPTY = np.uint64(0xFFFFFFFFFFFFFFFF)
 
 
@@ -52,6 +52,9 @@ class RasterSetup:
         source: (R,) int64 source triangle of each raster triangle.
         bary: (R, 3, 3) float32 vertex barycentrics in the source triangle.
         front: (R,) bool: counter-clockwise on screen in NDC (front-facing).
+        lam_plane: (6, R) float64: screen-space barycentrics λ1 = a1·x + b1·y + c1 and
+            λ2 = a2·x + b2·y + c2 at pixel coordinates (x, y), from the unsnapped vertices.
+        clipped: (R,) bool: the triangle is a piece of a clipped one (``bary`` not identity).
         order: (R,) int64 painter's draw order (0 is drawn first), or None.
     """
 
@@ -67,6 +70,8 @@ class RasterSetup:
     source: np.ndarray
     bary: np.ndarray
     front: np.ndarray
+    lam_plane: np.ndarray
+    clipped: np.ndarray
     order: np.ndarray | None = None
 
     def __len__(self) -> int:
@@ -174,10 +179,19 @@ def setup_triangles(
     edge = _edge_setup(fx, fy, box)
     depth_value = inv_w if perspective else ndc_z
     depth_plane = _screen_plane(sx, sy, depth_value, box)
+    x0, y0 = sx[:, 0], sy[:, 0]
+    e1x, e1y, e2x, e2y = sx[:, 1] - x0, sy[:, 1] - y0, sx[:, 2] - x0, sy[:, 2] - y0
+    det = e1x * e2y - e2x * e1y
+    inv = 1.0 / np.where(det == 0, 1e-300, det)
+    lam_plane = np.stack([e2y * inv, -e2x * inv, (e2x * y0 - x0 * e2y) * inv,
+                          -e1y * inv, e1x * inv, (x0 * e1y - e1x * y0) * inv])
+    clipped = np.zeros(idx.size, bool)
+    clipped[idx >= tris.unclipped] = True
     return RasterSetup(
         width=width, height=height, perspective=perspective, edge=edge, box=box,
         depth_plane=depth_plane, screen=np.stack([sx, sy], axis=-1), inv_w=inv_w,
         view_depth=view_depth, source=tris.source[idx], bary=bary, front=front,
+        lam_plane=lam_plane, clipped=clipped,
     )
 
 
@@ -223,49 +237,90 @@ def painter_order(setup: RasterSetup, source_max_depth: np.ndarray) -> np.ndarra
     return ranks[setup.source]
 
 
-def _spans(setup: RasterSetup, y0: int, y1: int) -> tuple[np.ndarray, ...]:
-    """Spans (raster triangle, x0, y0, width, height) covering the triangles' boxes in rows
-    [y0, y1); boxes wider or taller than TILE are cut into TILE-aligned tiles, and tiles that
-    one edge misses entirely are rejected."""
+@dataclass
+class Spans:
+    """Rectangles of candidate pixels (S of them), each belonging to one raster triangle.
+
+    Edge functions are re-based on each span's first pixel centre; an edge that is
+    non-negative over the whole span is zeroed (it cannot fail there), so a span's values stay
+    within the int32 range whenever its crossing edges vary by less than 2³¹ over it.
+
+    Attributes:
+        tri: (S,) raster triangle.
+        x0, y0, w, h: (S,) first pixel and size.
+        edge0, step_x, step_y: (3, S) int64 edge values and per-pixel steps.
+        depth: (3, S) float64 depth value at the first pixel and its steps in x and y.
+        full: (S,) bool: every edge is non-negative over the span (no test needed).
+        small: (S,) bool: int32 arithmetic is exact over the span.
+    """
+
+    tri: np.ndarray
+    x0: np.ndarray
+    y0: np.ndarray
+    w: np.ndarray
+    h: np.ndarray
+    edge0: np.ndarray
+    step_x: np.ndarray
+    step_y: np.ndarray
+    depth: np.ndarray
+    full: np.ndarray
+    small: np.ndarray
+
+    def select(self, mask: np.ndarray) -> Spans:
+        return Spans(*(getattr(self, f)[..., mask] for f in (
+            "tri", "x0", "y0", "w", "h", "edge0", "step_x", "step_y", "depth", "full",
+            "small")))
+
+
+INT32_SAFE = (1 << 31) - 1
+
+
+def _spans(setup: RasterSetup, y0: int, y1: int) -> Spans:
+    """Spans covering the triangles' boxes in rows [y0, y1); boxes wider or taller than TILE
+    are cut into TILE-aligned tiles. Spans that one edge misses entirely are dropped."""
     box = setup.box
-    in_band = (box[:, 1] < y1) & (box[:, 3] >= y0)
-    r = np.flatnonzero(in_band)
+    r = np.flatnonzero((box[:, 1] < y1) & (box[:, 3] >= y0))
     bx0, bx1 = box[r, 0], box[r, 2]
     by0, by1 = np.maximum(box[r, 1], y0), np.minimum(box[r, 3], y1 - 1)
     big = ((bx1 - bx0) >= TILE) | ((by1 - by0) >= TILE)
     small = ~big
-    spans = [r[small], bx0[small], by0[small], (bx1 - bx0 + 1)[small], (by1 - by0 + 1)[small]]
+    tri, sx0, sy0 = r[small], bx0[small], by0[small]
+    sx1, sy1 = bx1[small], by1[small]
     if big.any():
         rb = r[big]
-        tx0, tx1 = bx0[big] // TILE, bx1[big] // TILE
-        ty0, ty1 = by0[big] // TILE, by1[big] // TILE
-        nx, ny = tx1 - tx0 + 1, ty1 - ty0 + 1
+        gx0, gx1, gy0, gy1 = bx0[big], bx1[big], by0[big], by1[big]
+        tx0, ty0 = gx0 // TILE, gy0 // TILE
+        nx, ny = gx1 // TILE - tx0 + 1, gy1 // TILE - ty0 + 1
         counts = nx * ny
         owner = np.repeat(np.arange(rb.size), counts)
         local = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
         tx = (tx0[owner] + local % nx[owner]) * TILE
         ty = (ty0[owner] + local // nx[owner]) * TILE
-        sx0 = np.maximum(tx, bx0[big][owner])
-        sy0 = np.maximum(ty, by0[big][owner])
-        sx1 = np.minimum(tx + TILE - 1, bx1[big][owner])
-        sy1 = np.minimum(ty + TILE - 1, by1[big][owner])
-        tri = rb[owner]
-        # Reject tiles outside any edge: the edge's maximum over the tile's corner centres < 0.
-        e = setup.edge[tri]
-        ox = sx0 - setup.box[tri, 0]
-        oy = sy0 - setup.box[tri, 1]
-        wx, wy = (sx1 - sx0)[:, None], (sy1 - sy0)[:, None]
-        base = e[:, 0:3] + e[:, 3:6] * ox[:, None] + e[:, 6:9] * oy[:, None]
-        best = base + np.maximum(e[:, 3:6] * wx, 0) + np.maximum(e[:, 6:9] * wy, 0)
-        alive = (best >= 0).all(axis=1)
-        spans = [
-            np.concatenate([spans[0], tri[alive]]),
-            np.concatenate([spans[1], sx0[alive]]),
-            np.concatenate([spans[2], sy0[alive]]),
-            np.concatenate([spans[3], (sx1 - sx0 + 1)[alive]]),
-            np.concatenate([spans[4], (sy1 - sy0 + 1)[alive]]),
-        ]
-    return tuple(spans)
+        tri = np.concatenate([tri, rb[owner]])
+        sx0 = np.concatenate([sx0, np.maximum(tx, gx0[owner])])
+        sy0 = np.concatenate([sy0, np.maximum(ty, gy0[owner])])
+        sx1 = np.concatenate([sx1, np.minimum(tx + TILE - 1, gx1[owner])])
+        sy1 = np.concatenate([sy1, np.minimum(ty + TILE - 1, gy1[owner])])
+
+    e = setup.edge[tri].T  # (9, S)
+    ox, oy = sx0 - box[tri, 0], sy0 - box[tri, 1]
+    wx, wy = sx1 - sx0, sy1 - sy0
+    step_x, step_y = e[3:6], e[6:9]
+    edge0 = e[0:3] + step_x * ox + step_y * oy
+    spread_x, spread_y = step_x * wx, step_y * wy
+    e_max = edge0 + np.maximum(spread_x, 0) + np.maximum(spread_y, 0)
+    e_min = edge0 + np.minimum(spread_x, 0) + np.minimum(spread_y, 0)
+    alive = (e_max >= 0).all(axis=0)
+    inside = e_min >= 0
+    edge0 = np.where(inside, 0, edge0)
+    step_x = np.where(inside, 0, step_x)
+    step_y = np.where(inside, 0, step_y)
+    exact32 = (inside | ((e_max - e_min) < INT32_SAFE)).all(axis=0)
+    plane = setup.depth_plane[tri].T  # (3, S): a, b, c at the box origin
+    depth = np.stack([plane[2] + plane[0] * ox + plane[1] * oy, plane[0], plane[1]])
+    spans = Spans(tri, sx0, sy0, wx + 1, wy + 1, edge0, step_x, step_y, depth,
+                  inside.all(axis=0), exact32)
+    return spans.select(alive)
 
 
 def _chunks(counts: np.ndarray) -> Iterator[slice]:
@@ -279,6 +334,12 @@ def _chunks(counts: np.ndarray) -> Iterator[slice]:
         stop = max(stop, start + 1)
         yield slice(start, stop)
         start = stop
+
+
+def _span_groups(spans: Spans) -> list[Spans]:
+    """Spans split by the arithmetic they need: none (full), int32, int64."""
+    return [spans.select(m) for m in (spans.full, ~spans.full & spans.small,
+                                      ~spans.full & ~spans.small) if m.any()]
 
 
 def rasterize(
@@ -303,62 +364,64 @@ def rasterize(
         edge_distance: also compute each pixel's distance to its triangle's nearest edge.
         cancel: polled between chunks; raises RenderCancelled when it returns True.
     """
-    width = setup.width
-    band = np.full((y1 - y0) * width, 0 if painter else EMPTY, np.uint64)
-    tri, sx0, sy0, sw, sh = _spans(setup, y0, y1)
-    counts = sw * sh
     if painter and setup.order is None:
         raise ValueError("painter visibility needs setup.order")
-    for part in _chunks(counts):
-        if cancel is not None and cancel():
-            raise RenderCancelled()
-        _rasterize_chunk(setup, band, y0, tri[part], sx0[part], sy0[part], sw[part], sh[part],
-                         counts[part], painter)
+    band = np.full((y1 - y0) * setup.width, 0 if painter else EMPTY, np.uint64)
+    mode = "painter" if painter else "depth"
+    for group in _span_groups(_spans(setup, y0, y1)):
+        counts = group.w * group.h
+        for part in _chunks(counts):
+            if cancel is not None and cancel():
+                raise RenderCancelled()
+            _rasterize_chunk(setup, band, y0, group, part, counts[part], mode)
     return _resolve(setup, band, y0, y1, painter, perspective_correct, derivatives,
                     edge_distance)
 
 
-def _rasterize_chunk(setup: RasterSetup, band: np.ndarray, y0: int, tri: np.ndarray,
-                     sx0: np.ndarray, sy0: np.ndarray, sw: np.ndarray, sh: np.ndarray,
-                     counts: np.ndarray, painter: bool, count: bool = False) -> None:
+def _rasterize_chunk(setup: RasterSetup, band: np.ndarray, y0: int, spans: Spans, part: slice,
+                     counts: np.ndarray, mode: str) -> None:
+    """Expands spans[part] into candidate pixels, tests them and merges them into ``band``."""
     n = int(counts.sum())
     if n == 0:
         return
-    span = np.repeat(np.arange(tri.size), counts)
-    local = np.arange(n) - np.repeat(np.cumsum(counts) - counts, counts)
-    width_c = sw[span]
-    dy = local // width_c
-    dx = local - dy * width_c
-    t = tri[span]
-    # Offsets from the triangle's box origin (the edge functions' reference pixel).
-    ox = dx + (sx0 - setup.box[tri, 0])[span]
-    oy = dy + (sy0 - setup.box[tri, 1])[span]
-    e = setup.edge[t]
-    inside = (e[:, 0] + e[:, 3] * ox + e[:, 6] * oy) >= 0
-    inside &= (e[:, 1] + e[:, 4] * ox + e[:, 7] * oy) >= 0
-    inside &= (e[:, 2] + e[:, 5] * ox + e[:, 8] * oy) >= 0
-    hit = np.flatnonzero(inside)
-    if hit.size == 0:
-        return
-    t, ox, oy = t[hit], ox[hit], oy[hit]
-    px = setup.box[t, 0] + ox
-    py = setup.box[t, 1] + oy
-    pixel = (py - y0) * setup.width + px
-    if count:
+    full = bool(spans.full[part.start])
+    small = bool(spans.small[part.start])
+    itype = np.int32 if small or full else np.int64
+    starts = np.cumsum(counts) - counts
+    span = np.repeat(np.arange(counts.size, dtype=itype), counts)
+    local = np.arange(n, dtype=itype) - starts.astype(itype)[span]
+    width = spans.w[part].astype(itype)[span]
+    dy = local // width
+    dx = local - dy * width
+    if not full:
+        e0 = spans.edge0[:, part].astype(itype)
+        sx = spans.step_x[:, part].astype(itype)
+        sy = spans.step_y[:, part].astype(itype)
+        inside = (e0[0][span] + sx[0][span] * dx + sy[0][span] * dy) >= 0
+        inside &= (e0[1][span] + sx[1][span] * dx + sy[1][span] * dy) >= 0
+        inside &= (e0[2][span] + sx[2][span] * dx + sy[2][span] * dy) >= 0
+        hit = np.flatnonzero(inside)
+        if hit.size == 0:
+            return
+        span, dx, dy = span[hit], dx[hit], dy[hit]
+    pixel = ((spans.y0[part] - y0) * setup.width + spans.x0[part])[span] + dy.astype(
+        np.int64) * setup.width + dx
+    tri = spans.tri[part][span]
+    if mode == "count":
         np.add.at(band, pixel, np.uint64(1))
         return
-    if painter:
-        key = (setup.order[t].astype(np.uint64) + np.uint64(1)) << np.uint64(32)
-        np.maximum.at(band, pixel, key | t.astype(np.uint64))
+    if mode == "painter":
+        key = (setup.order[tri].astype(np.uint64) + np.uint64(1)) << np.uint64(32)
+        np.maximum.at(band, pixel, key | tri.astype(np.uint64))
         return
-    plane = setup.depth_plane[t]
-    value = (plane[:, 0] * ox + plane[:, 1] * oy + plane[:, 2]).astype(np.float32)
+    d = spans.depth[:, part].astype(np.float32)
+    value = d[0][span] + d[1][span] * dx.astype(np.float32) + d[2][span] * dy.astype(np.float32)
     if setup.perspective:
         # 1/w: larger is nearer; invert the bit pattern so that smaller keys are nearer.
-        bits = np.uint32(0xFFFFFFFF) - np.maximum(value, 0).view(np.uint32)
+        bits = np.uint32(0xFFFFFFFF) - np.maximum(value, np.float32(0)).view(np.uint32)
     else:
         bits = (value + np.float32(2.0)).view(np.uint32)
-    key = (bits.astype(np.uint64) << np.uint64(32)) | t.astype(np.uint64)
+    key = (bits.astype(np.uint64) << np.uint64(32)) | tri.astype(np.uint64)
     np.minimum.at(band, pixel, key)
 
 
@@ -370,11 +433,10 @@ def coverage_count(setup: RasterSetup, y0: int = 0, y1: int | None = None) -> np
     """
     y1 = setup.height if y1 is None else y1
     band = np.zeros((y1 - y0) * setup.width, np.uint64)
-    tri, sx0, sy0, sw, sh = _spans(setup, y0, y1)
-    counts = sw * sh
-    for part in _chunks(counts):
-        _rasterize_chunk(setup, band, y0, tri[part], sx0[part], sy0[part], sw[part], sh[part],
-                         counts[part], painter=False, count=True)
+    for group in _span_groups(_spans(setup, y0, y1)):
+        counts = group.w * group.h
+        for part in _chunks(counts):
+            _rasterize_chunk(setup, band, y0, group, part, counts[part], "count")
     return band.astype(np.int64).reshape(y1 - y0, setup.width)
 
 
@@ -384,50 +446,59 @@ def _resolve(setup: RasterSetup, band: np.ndarray, y0: int, y1: int, painter: bo
     covered = np.flatnonzero(band != 0) if painter else np.flatnonzero(band != EMPTY)
     r = (band[covered] & np.uint64(0xFFFFFFFF)).astype(np.int64)
     width = setup.width
-    px = (covered % width).astype(np.float64) + 0.5
-    py = (covered // width + y0).astype(np.float64) + 0.5
-    s = setup.screen[r]  # (K, 3, 2)
-    x0, yy0 = s[:, 0, 0], s[:, 0, 1]
-    e1x, e1y = s[:, 1, 0] - x0, s[:, 1, 1] - yy0
-    e2x, e2y = s[:, 2, 0] - x0, s[:, 2, 1] - yy0
-    det = e1x * e2y - e2x * e1y
-    det = np.where(det == 0, 1e-300, det)
-    qx, qy = px - x0, py - yy0
-    l1 = (qx * e2y - e2x * qy) / det
-    l2 = (e1x * qy - qx * e1y) / det
-    lam = np.stack([1.0 - l1 - l2, l1, l2], axis=1)  # screen-space barycentrics
-    dl_dx = np.stack([(e1y - e2y), e2y, -e1y], axis=1) / det[:, None]
-    dl_dy = np.stack([(e2x - e1x), -e2x, e1x], axis=1) / det[:, None]
-
-    inv_w = setup.inv_w[r]
-    q = lam * inv_w
-    q_sum = q.sum(axis=1)
+    row = covered // width
+    px = (covered - row * width).astype(np.float64) + 0.5
+    py = (row + y0).astype(np.float64) + 0.5
+    lp = setup.lam_plane
+    a1, b1, a2, b2 = lp[0][r], lp[1][r], lp[3][r], lp[4][r]
+    l1 = a1 * px + b1 * py + lp[2][r]
+    l2 = a2 * px + b2 * py + lp[5][r]
+    l0 = 1.0 - l1 - l2
+    iw0, iw1, iw2 = (setup.inv_w[:, k][r] for k in range(3))
+    q0, q1, q2 = l0 * iw0, l1 * iw1, l2 * iw2
+    q_sum = q0 + q1 + q2
     if setup.perspective:
         depth = 1.0 / q_sum
     else:
-        depth = (lam * setup.view_depth[r]).sum(axis=1)
-    if perspective_correct and setup.perspective:
-        b = q / q_sum[:, None]
+        vd = setup.view_depth
+        depth = l0 * vd[:, 0][r] + l1 * vd[:, 1][r] + l2 * vd[:, 2][r]
+    correct = perspective_correct and setup.perspective
+    if correct:
+        inv_sum = 1.0 / q_sum
+        b = np.stack([q0 * inv_sum, q1 * inv_sum, q2 * inv_sum], axis=1)
     else:
-        b = lam
-    m = setup.bary[r].astype(np.float64)  # (K, 3, 3)
-    bary = np.einsum("kv,kvj->kj", b, m)
+        b = np.stack([l0, l1, l2], axis=1)
+    clipped = np.flatnonzero(setup.clipped[r])
+
+    def to_source(values: np.ndarray) -> np.ndarray:
+        # Pieces of clipped triangles: map their barycentrics into the source triangle.
+        out = values.astype(np.float32)
+        if clipped.size:
+            m = setup.bary[r[clipped]].astype(np.float64)
+            out[clipped] = np.einsum("kv,kvj->kj", values[clipped], m)
+        return out
 
     vis = Visibility(
         y0=y0, width=width, height=y1 - y0, pixel=covered.astype(np.int64), raster=r,
-        triangle=setup.source[r], bary=bary.astype(np.float32), depth=depth.astype(np.float32),
+        triangle=setup.source[r], bary=to_source(b), depth=depth.astype(np.float32),
         front=setup.front[r],
     )
     if derivatives:
-        if perspective_correct and setup.perspective:
-            dq_dx, dq_dy = dl_dx * inv_w, dl_dy * inv_w
-            db_dx = (dq_dx - b * dq_dx.sum(axis=1, keepdims=True)) / q_sum[:, None]
-            db_dy = (dq_dy - b * dq_dy.sum(axis=1, keepdims=True)) / q_sum[:, None]
+        dl_dx = np.stack([-(a1 + a2), a1, a2], axis=1)
+        dl_dy = np.stack([-(b1 + b2), b1, b2], axis=1)
+        if correct:
+            iw = np.stack([iw0, iw1, iw2], axis=1)
+            dq_dx, dq_dy = dl_dx * iw, dl_dy * iw
+            db_dx = (dq_dx - b * dq_dx.sum(axis=1, keepdims=True)) * inv_sum[:, None]
+            db_dy = (dq_dy - b * dq_dy.sum(axis=1, keepdims=True)) * inv_sum[:, None]
         else:
             db_dx, db_dy = dl_dx, dl_dy
-        vis.dbary_dx = np.einsum("kv,kvj->kj", db_dx, m).astype(np.float32)
-        vis.dbary_dy = np.einsum("kv,kvj->kj", db_dy, m).astype(np.float32)
+        vis.dbary_dx = to_source(db_dx)
+        vis.dbary_dy = to_source(db_dy)
     if edge_distance:
-        grad = np.sqrt(dl_dx**2 + dl_dy**2)
-        vis.edge_distance = (lam / np.maximum(grad, 1e-30)).min(axis=1).astype(np.float32)
+        g0 = np.hypot(a1 + a2, b1 + b2)
+        g1, g2 = np.hypot(a1, b1), np.hypot(a2, b2)
+        dist = np.minimum(np.minimum(l0 / np.maximum(g0, 1e-30), l1 / np.maximum(g1, 1e-30)),
+                          l2 / np.maximum(g2, 1e-30))
+        vis.edge_distance = dist.astype(np.float32)
     return vis

@@ -135,9 +135,9 @@ def render(
         shaded = shader.shade(vis)
         keep = shaded.keep
         pixel = vis.pixel[keep] + y0 * width
-        color[pixel] = shaded.rgba[keep]
+        color[pixel] = shaded.rgba[:, keep].T
         depth[pixel] = vis.depth[keep]
-        normals[pixel] = shaded.normals[keep]
+        normals[pixel] = shaded.normals[:, keep].T
         triangle_ids[pixel] = vis.triangle[keep]
         raster_ms += (t1 - t0) * 1000.0
         shade_ms += (time.perf_counter() - t1) * 1000.0

@@ -2,22 +2,46 @@
 
 Each mode shades once per visible pixel (never per fragment) from the visibility buffer;
 material terms are gathered per pixel from per-draw-item tables, so no loop runs over
-materials either, except for the textured ones (``renderer.texturing``).
+materials. Per-pixel arrays are structure-of-arrays, (C, K), like ``renderer.lighting``.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
 from renderer.camera import ViewCamera
 from renderer.geometry import WorldGeometry
-from renderer.interpolate import interpolate, normalize
 from renderer.lighting import LightSums, light_sums
 from renderer.rasterize import Visibility
 from renderer.scene import WorldLight
 from renderer.settings import RenderSettings
+
+
+def normalize_soa(v: np.ndarray) -> np.ndarray:
+    """Unit vectors of (3, N) ``v``; zero vectors stay zero."""
+    length = np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    return v * (1.0 / np.where(length > 0, length, 1.0))
+
+
+class PixelInterpolator:
+    """Interpolates per-vertex attributes at the covered pixels of one visibility buffer,
+    gathering the visible triangles' vertex indices once for all attributes."""
+
+    def __init__(self, faces: np.ndarray, vis: Visibility):
+        corner = faces[vis.triangle].T  # (3, K)
+        self.corner = [np.ascontiguousarray(c) for c in corner]
+        self.weight = [np.ascontiguousarray(b) for b in vis.bary.T]
+
+    def __call__(self, attribute: np.ndarray) -> np.ndarray:
+        """(C, V) per-vertex values (structure of arrays) → (C, K) float32 at the pixels."""
+        c, w = self.corner, self.weight
+        out = np.empty((attribute.shape[0], c[0].shape[0]), np.float32)
+        for ch in range(attribute.shape[0]):
+            a = attribute[ch]
+            out[ch] = a[c[0]] * w[0] + a[c[1]] * w[1] + a[c[2]] * w[2]
+        return out
 
 
 @dataclass
@@ -25,8 +49,8 @@ class ShadedPixels:
     """Shading results for the K covered pixels of a visibility buffer.
 
     Attributes:
-        rgba: (K, 4) float32 linear colour, premultiplied by alpha.
-        normals: (K, 3) float32 world unit normals of the visible surface (facing the viewer).
+        rgba: (4, K) float32 linear colour, premultiplied by alpha.
+        normals: (3, K) float32 world unit normals of the visible surface (facing the viewer).
         keep: (K,) bool: the pixel is drawn (False for wireframe interiors).
     """
 
@@ -37,13 +61,14 @@ class ShadedPixels:
 
 @dataclass
 class MaterialTable:
-    """Constant material terms per draw item (I items); NaN in an override = not overridden."""
+    """Constant material terms per draw item (I items), colours as (3, I); NaN in an override
+    means "not overridden"."""
 
-    base: np.ndarray  # (I, 4) base colour factor
+    base: np.ndarray  # (4, I) base colour factor
     metallic: np.ndarray  # (I,)
     roughness: np.ndarray  # (I,)
-    emissive: np.ndarray  # (I, 3)
-    ka: np.ndarray  # (I, 3) override or NaN
+    emissive: np.ndarray  # (3, I)
+    ka: np.ndarray  # (3, I) override or NaN
     kd: np.ndarray
     ks: np.ndarray
     ke: np.ndarray
@@ -58,21 +83,21 @@ class MaterialTable:
         n = len(mats)
 
         def override(key: str, size: int) -> np.ndarray:
-            out = np.full((n, size), np.nan, np.float32)
+            out = np.full((size, n), np.nan, np.float32)
             for i, m in enumerate(mats):
                 if key in m.phong:
-                    out[i] = np.broadcast_to(np.asarray(m.phong[key], np.float32), (size,))
+                    out[:, i] = np.broadcast_to(np.asarray(m.phong[key], np.float32), (size,))
             return out
 
         return cls(
             base=np.array([np.asarray(m.base_color, np.float32) for m in mats],
-                          np.float32).reshape(n, 4),
+                          np.float32).reshape(n, 4).T.copy(),
             metallic=np.array([m.metallic for m in mats], np.float32),
             roughness=np.array([m.roughness for m in mats], np.float32),
             emissive=np.array([np.asarray(m.emissive, np.float32) for m in mats],
-                              np.float32).reshape(n, 3),
+                              np.float32).reshape(n, 3).T.copy(),
             ka=override("ka", 3), kd=override("kd", 3), ks=override("ks", 3),
-            ke=override("ke", 3), shininess=override("shininess", 1)[:, 0],
+            ke=override("ke", 3), shininess=override("shininess", 1)[0],
             unlit=np.array([m.unlit for m in mats], bool),
             double_sided=np.array([m.double_sided for m in mats], bool),
             blend=np.array([m.alpha_mode == "blend" for m in mats], bool),
@@ -81,7 +106,7 @@ class MaterialTable:
 
 @dataclass
 class SurfaceTerms:
-    """Phong terms at N points. Shapes (N, 3) except ``alpha`` and ``shininess`` (N,)."""
+    """Phong terms at N points: colours (3, N), ``alpha`` and ``shininess`` (N,)."""
 
     base: np.ndarray
     alpha: np.ndarray
@@ -92,8 +117,12 @@ class SurfaceTerms:
     shininess: np.ndarray
     unlit: np.ndarray
 
+    def take(self, index: np.ndarray) -> SurfaceTerms:
+        """The terms at points ``index`` (N',)."""
+        return SurfaceTerms(*(getattr(self, f.name)[..., index] for f in fields(self)))
 
-def surface_terms(table: MaterialTable, item: np.ndarray, vertex_color: np.ndarray,
+
+def surface_terms(table: MaterialTable, item: np.ndarray, vertex_color: np.ndarray | None,
                   base_scale: np.ndarray | None = None,
                   metal_rough_scale: np.ndarray | None = None) -> SurfaceTerms:
     """API.md's material mapping evaluated per point.
@@ -101,49 +130,67 @@ def surface_terms(table: MaterialTable, item: np.ndarray, vertex_color: np.ndarr
     Args:
         table: per-item constants.
         item: (N,) draw item of each point.
-        vertex_color: (N, 4) interpolated vertex colour.
-        base_scale: (N, 4) texture factor for the base colour, or None.
-        metal_rough_scale: (N, 2) texture factors (metallic, roughness), or None.
+        vertex_color: (4, N) interpolated vertex colour, or None (white).
+        base_scale: (4, N) texture factor for the base colour, or None.
+        metal_rough_scale: (2, N) texture factors (metallic, roughness), or None.
     """
-    base = table.base[item] * vertex_color
+    if vertex_color is None and base_scale is None and metal_rough_scale is None:
+        # Constant per item: evaluate once per item, then gather.
+        per_item = _terms(table, np.arange(table.base.shape[1]), table.base, table.metallic,
+                          table.roughness)
+        return per_item.take(item)
+    base = table.base[:, item]
+    if vertex_color is not None:
+        base = base * vertex_color
     if base_scale is not None:
         base = base * base_scale
     metallic = table.metallic[item]
     roughness = table.roughness[item]
     if metal_rough_scale is not None:
-        metallic = metallic * metal_rough_scale[:, 0]
-        roughness = roughness * metal_rough_scale[:, 1]
-    rgb = base[:, :3]
-    kd = rgb * (1.0 - metallic)[:, None]
-    ks = 0.04 * (1.0 - metallic)[:, None] + rgb * metallic[:, None]
+        metallic = metallic * metal_rough_scale[0]
+        roughness = roughness * metal_rough_scale[1]
+    return _terms(table, item, base, metallic, roughness)
+
+
+def _terms(table: MaterialTable, item: np.ndarray, base: np.ndarray, metallic: np.ndarray,
+           roughness: np.ndarray) -> SurfaceTerms:
+    rgb = base[:3]
+    kd = rgb * (1.0 - metallic)
+    ks = 0.04 * (1.0 - metallic) + rgb * metallic
     r = np.maximum(roughness, 0.05)
     shininess = 2.0 / r**4 - 2.0
 
     def pick(ovr: np.ndarray, default: np.ndarray) -> np.ndarray:
-        o = ovr[item]
+        o = ovr[..., item]
         return np.where(np.isnan(o), default, o).astype(np.float32)
 
     kd_final = pick(table.kd, kd)
-    ka_default = np.where(np.isnan(table.kd[item]), kd, kd_final)
-    alpha = np.where(table.blend[item], base[:, 3], 1.0)
+    ka_default = np.where(np.isnan(table.kd[:, item]), kd, kd_final)
+    alpha = np.where(table.blend[item], base[3], 1.0)
     return SurfaceTerms(
         base=rgb.astype(np.float32), alpha=alpha.astype(np.float32),
         ka=pick(table.ka, ka_default), kd=kd_final, ks=pick(table.ks, ks),
-        ke=pick(table.ke, table.emissive[item]),
+        ke=pick(table.ke, table.emissive[:, item]),
         shininess=pick(table.shininess, shininess.astype(np.float32)),
         unlit=table.unlit[item],
     )
 
 
 def combine(terms: SurfaceTerms, sums: LightSums, ambient: np.ndarray) -> np.ndarray:
-    """I = K_E + K_A I_AL + K_D ΣD + K_S ΣS, (N, 3) float32; unlit points take the base colour."""
-    lit = terms.ke + terms.ka * ambient + terms.kd * sums.diffuse + terms.ks * sums.specular
-    return np.where(terms.unlit[:, None], terms.base, lit).astype(np.float32)
+    """I = K_E + K_A I_AL + K_D ΣD + K_S ΣS, (3, N) float32; unlit points take the base colour."""
+    lit = terms.ke + terms.ka * ambient[:, None] + terms.kd * sums.diffuse
+    lit += terms.ks * sums.specular
+    if terms.unlit.any():
+        lit = np.where(terms.unlit, terms.base, lit)
+    return lit.astype(np.float32, copy=False)
 
 
 class Shader:
     """Shades visibility buffers of one frame; per-frame work (Gouraud's per-vertex lighting)
     is done once here."""
+
+    PIXEL_CHUNK = 1 << 16
+    """Pixels shaded at once: keeps the temporaries in cache."""
 
     def __init__(self, geometry: WorldGeometry, lights: list[WorldLight], camera: ViewCamera,
                  settings: RenderSettings):
@@ -153,35 +200,52 @@ class Shader:
         self.settings = settings
         self.table = MaterialTable.from_geometry(geometry)
         self.ambient = np.asarray(settings.ambient, np.float32)
+        self.positions = np.ascontiguousarray(geometry.positions.T, np.float32)  # (3, V)
+        self.normals = np.ascontiguousarray(geometry.normals.T, np.float32)
+        self.has_colors = bool(np.any(geometry.colors != 1.0))
+        self.colors = np.ascontiguousarray(geometry.colors.T, np.float32)
         self._vertex_sums: LightSums | None = None
         if settings.shading == "gouraud":
             self._vertex_sums = self._gouraud_vertex_sums()
 
     def _view_dirs(self, points: np.ndarray) -> np.ndarray:
+        """(3, N) unit vectors towards the eye (the reverse view direction if orthographic)."""
         if self.camera.kind == "orthographic":
-            return np.broadcast_to(-self.camera.forward.astype(np.float32), points.shape)
-        return normalize((self.camera.eye[None, :] - points).astype(np.float32))
+            back = -self.camera.forward.astype(np.float32)
+            return np.broadcast_to(back[:, None], points.shape)
+        eye = self.camera.eye.astype(np.float32)[:, None]
+        return normalize_soa(eye - points)
 
     def _gouraud_vertex_sums(self) -> LightSums:
         g = self.geometry
         vertex_item = np.zeros(g.positions.shape[0], np.int32)
         vertex_item[g.faces.ravel()] = np.repeat(g.face_item, 3)
-        terms = surface_terms(self.table, vertex_item, g.colors)
-        points = g.positions.astype(np.float32)
-        return light_sums(points, g.normals, self._view_dirs(points), self.lights,
-                          terms.shininess, self.settings.reflectance)
+        terms = surface_terms(self.table, vertex_item, self.colors if self.has_colors else None)
+        return light_sums(self.positions, self.normals, self._view_dirs(self.positions),
+                          self.lights, terms.shininess, self.settings.reflectance)
 
     def shade(self, vis: Visibility) -> ShadedPixels:
         """Colours and normals of the K covered pixels of ``vis``."""
+        k = vis.triangle.shape[0]
+        rgba = np.empty((4, k), np.float32)
+        normals = np.empty((3, k), np.float32)
+        keep = np.ones(k, bool)
+        for start in range(0, k, self.PIXEL_CHUNK):
+            part = slice(start, min(k, start + self.PIXEL_CHUNK))
+            rgba[:, part], normals[:, part], keep[part] = self._shade_part(vis, part)
+        return ShadedPixels(rgba, normals, keep)
+
+    def _shade_part(self, vis: Visibility, part: slice
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         g = self.geometry
         mode = self.settings.shading
-        faces = g.faces
-        item = g.face_item[vis.triangle]
-        k = vis.triangle.shape[0]
-        vertex_color = interpolate(g.colors, faces, vis)
-        normals = normalize(interpolate(g.normals, faces, vis))
-        flip = ~vis.front
-        normals = np.where(flip[:, None], -normals, normals)
+        sub = _slice_visibility(vis, part)
+        lerp = PixelInterpolator(g.faces, sub)
+        item = g.face_item[sub.triangle]
+        k = sub.triangle.shape[0]
+        vertex_color = lerp(self.colors) if self.has_colors else None
+        normals = normalize_soa(lerp(self.normals))
+        normals = np.where(sub.front, normals, -normals)
         terms = surface_terms(self.table, item, vertex_color)
         keep = np.ones(k, bool)
 
@@ -191,43 +255,51 @@ class Shader:
         elif mode in ("unlit", "wireframe"):
             rgb, alpha = terms.base, terms.alpha
             if mode == "wireframe":
-                keep = vis.edge_distance < 0.5
+                keep = sub.edge_distance < 0.5
                 alpha = np.ones(k, np.float32)
         elif mode == "flat":
-            rgb, face_n = self._shade_flat(vis, terms)
-            normals = face_n
+            rgb, normals = self._shade_flat(sub)
             alpha = terms.alpha
         elif mode == "gouraud":
             assert self._vertex_sums is not None
-            sums = LightSums(interpolate(self._vertex_sums.diffuse, faces, vis),
-                             interpolate(self._vertex_sums.specular, faces, vis))
+            sums = LightSums(lerp(self._vertex_sums.diffuse), lerp(self._vertex_sums.specular))
             rgb, alpha = combine(terms, sums, self.ambient), terms.alpha
         else:
-            points = interpolate(g.positions, faces, vis)
+            points = lerp(self.positions)
             sums = light_sums(points, normals, self._view_dirs(points), self.lights,
                               terms.shininess, self.settings.reflectance)
             rgb, alpha = combine(terms, sums, self.ambient), terms.alpha
-        rgba = np.concatenate([rgb * alpha[:, None], alpha[:, None]], axis=1)
-        return ShadedPixels(rgba.astype(np.float32), normals.astype(np.float32), keep)
+        rgba = np.empty((4, k), np.float32)
+        rgba[:3] = rgb * alpha
+        rgba[3] = alpha
+        return rgba, normals, keep
 
-    def _shade_flat(self, vis: Visibility, terms: SurfaceTerms
-                    ) -> tuple[np.ndarray, np.ndarray]:
+    def _shade_flat(self, vis: Visibility) -> tuple[np.ndarray, np.ndarray]:
         """One lighting computation per visible triangle, at its centroid with its face normal."""
         g = self.geometry
-        tris, inverse = np.unique(vis.triangle, return_inverse=True)
+        tris, first, inverse = np.unique(vis.triangle, return_index=True, return_inverse=True)
         corners = g.positions[g.faces[tris]]  # (U, 3, 3)
-        centroid = corners.mean(axis=1).astype(np.float32)
-        face_n = normalize(np.cross(corners[:, 1] - corners[:, 0],
-                                    corners[:, 2] - corners[:, 0]).astype(np.float32))
-        first = np.zeros(tris.size, np.int64)
-        first[inverse] = np.arange(inverse.size)
-        flip = ~vis.front[first]
-        face_n = np.where(flip[:, None], -face_n, face_n)
+        centroid = np.ascontiguousarray(corners.mean(axis=1).T, np.float32)
+        face_n = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+        face_n = normalize_soa(np.ascontiguousarray(face_n.T, np.float32))
+        face_n = np.where(vis.front[first], face_n, -face_n)
         item = g.face_item[tris]
         # Material terms at the centroid: vertex colours averaged over the triangle.
-        centroid_color = g.colors[g.faces[tris]].mean(axis=1)
+        centroid_color = self.colors[:, g.faces[tris]].mean(axis=2) if self.has_colors else None
         tri_terms = surface_terms(self.table, item, centroid_color)
         sums = light_sums(centroid, face_n, self._view_dirs(centroid), self.lights,
                           tri_terms.shininess, self.settings.reflectance)
         per_tri = combine(tri_terms, sums, self.ambient)
-        return per_tri[inverse], face_n[inverse]
+        return per_tri[:, inverse], face_n[:, inverse]
+
+
+def _slice_visibility(vis: Visibility, part: slice) -> Visibility:
+    def cut(a: np.ndarray | None) -> np.ndarray | None:
+        return None if a is None else a[part]
+
+    return Visibility(
+        y0=vis.y0, width=vis.width, height=vis.height, pixel=vis.pixel[part],
+        raster=vis.raster[part], triangle=vis.triangle[part], bary=vis.bary[part],
+        depth=vis.depth[part], front=vis.front[part], dbary_dx=cut(vis.dbary_dx),
+        dbary_dy=cut(vis.dbary_dy), edge_distance=cut(vis.edge_distance),
+    )
