@@ -469,10 +469,13 @@ def _resolve(setup: RasterSetup, band: np.ndarray, y0: int, y1: int, painter: bo
     else:
         b = np.stack([l0, l1, l2], axis=1)
     clipped = np.flatnonzero(setup.clipped[r])
+    swapped = setup.front[r] & ~setup.clipped[r]
 
     def to_source(values: np.ndarray) -> np.ndarray:
-        # Pieces of clipped triangles: map their barycentrics into the source triangle.
+        # Setup swapped vertices 1 and 2 of front faces; pieces of clipped triangles carry
+        # their vertices' barycentrics in the source triangle (swap included).
         out = values.astype(np.float32)
+        out[swapped, 1], out[swapped, 2] = out[swapped, 2], out[swapped, 1]
         if clipped.size:
             m = setup.bary[r[clipped]].astype(np.float64)
             out[clipped] = np.einsum("kv,kvj->kj", values[clipped], m)

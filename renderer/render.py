@@ -22,6 +22,7 @@ from renderer.rasterize import painter_order, rasterize, setup_triangles
 from renderer.scene import Scene
 from renderer.settings import Limits, RenderSettings, check_limits
 from renderer.shading import Shader
+from renderer.wireframe import wireframe_pixels
 
 BAND_PIXELS = 1 << 20
 """Pixels rasterized and shaded at once (at the supersampled resolution)."""
@@ -129,7 +130,7 @@ def render(
         vis = rasterize(
             setup, y0, y1, painter=painter,
             perspective_correct=settings.interpolation == "perspective",
-            derivatives=False, edge_distance=settings.shading == "wireframe", cancel=cancel,
+            derivatives=False, cancel=cancel,
         )
         t1 = time.perf_counter()
         shaded = shader.shade(vis)
@@ -143,6 +144,8 @@ def render(
         shade_ms += (time.perf_counter() - t1) * 1000.0
         if progress is not None:
             progress(y1 / height)
+    if settings.shading == "wireframe":
+        _draw_wireframe(setup, shader, depth, color)
     timings["rasterize"] = round(raster_ms, 3)
     timings["shade"] = round(shade_ms, 3)
     clock = time.perf_counter()
@@ -169,6 +172,15 @@ def render(
         stats={"triangles": geometry.triangle_count, "pixels": settings.width * settings.height,
                "timings_ms": timings, "warnings": list(scene.warnings)},
     )
+
+
+def _draw_wireframe(setup, shader: Shader, depth: np.ndarray, color: np.ndarray) -> None:  # noqa: ANN001
+    """Replaces the colour with the visible triangle edges, in each triangle's base colour."""
+    pixel, raster = wireframe_pixels(setup, depth)
+    item = shader.geometry.face_item[setup.source[raster]]
+    color[:] = 0.0
+    color[pixel, :3] = shader.table.base[:3, item].T
+    color[pixel, 3] = 1.0
 
 
 def _background(settings: RenderSettings) -> np.ndarray:

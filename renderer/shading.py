@@ -252,11 +252,8 @@ class Shader:
         if mode == "normals":
             rgb = normals * 0.5 + 0.5
             alpha = np.ones(k, np.float32)
-        elif mode in ("unlit", "wireframe"):
+        elif mode in ("unlit", "wireframe"):  # wireframe colours are drawn by render()
             rgb, alpha = terms.base, terms.alpha
-            if mode == "wireframe":
-                keep = sub.edge_distance < 0.5
-                alpha = np.ones(k, np.float32)
         elif mode == "flat":
             rgb, normals = self._shade_flat(sub)
             alpha = terms.alpha

@@ -253,3 +253,36 @@ def test_material_double_sided_culling():
     assert (render(double, s).triangle_ids >= 0).sum() == 256
     assert (render(single, RenderSettings(width=16, height=16, camera=cam)).triangle_ids
             >= 0).sum() == 256
+
+
+def test_interpolated_attributes_and_derivatives_match_the_ray_hit():
+    from renderer.interpolate import interpolate, interpolate_derivatives
+    from renderer.rasterize import rasterize
+
+    # A tilted quad; the attribute is the camera-space position itself (linear in space).
+    corners = np.array([[-3, -2, -3], [3, -2, -7], [3, 2, -7], [-3, 2, -3]], np.float32)
+    for faces in (QUAD_FACES, QUAD_FACES[:, [0, 2, 1]]):  # front and back facing
+        scene = mesh_scene(corners, faces, material=unlit())
+        w, h, fov = 64, 48, 70.0
+        settings = RenderSettings(width=w, height=h, camera=camera_at_origin(fov))
+        setup = _setup_for(scene, settings)
+        vis = rasterize(setup, 0, h, derivatives=True)
+        p = interpolate(corners, scene.meshes[0].primitives[0].indices, vis)
+        rays = pixel_rays(w, h, fov).reshape(-1, 3)[vis.pixel]
+        expected = rays * vis.depth[:, None].astype(np.float64)
+        assert np.abs(p - expected).max() < 1e-4
+        # d(position)/dx by finite differences of the analytic hit point along the pixel row.
+        dx, _ = interpolate_derivatives(corners, scene.meshes[0].primitives[0].indices, vis)
+        n = np.cross(corners[1] - corners[0], corners[3] - corners[0]).astype(np.float64)
+        d0 = np.dot(n, corners[0])
+        tan = np.tan(np.radians(fov) / 2)
+        step = np.array([2 * tan * (w / h) / w, 0, 0])
+        nxt = rays + step
+        hit_next = nxt * (d0 / (nxt @ n))[:, None]
+        hit = rays * (d0 / (rays @ n))[:, None]
+        fd = hit_next - hit  # forward difference over one pixel
+        centred = np.abs(dx - fd).max() / np.abs(fd).max()
+        assert centred < 0.05
+        affine = rasterize(setup, 0, h, perspective_correct=False)
+        pa = interpolate(corners, scene.meshes[0].primitives[0].indices, affine)
+        assert np.abs(pa - expected).max() > 0.05  # affine interpolation visibly differs
