@@ -1,0 +1,478 @@
+"""glTF 2.0 document → :class:`renderer.scene.Scene`: meshes, nodes, scenes, cameras, lights."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+
+import numpy as np
+
+from renderer.errors import LimitError, SceneError
+from renderer.gltf._json import (
+    child,
+    get_enum,
+    get_index,
+    get_int,
+    get_number,
+    get_numbers,
+    get_object,
+    get_objects,
+    get_str,
+)
+from renderer.gltf.accessors import AccessorReader
+from renderer.gltf.container import BufferSource, Container, parse_container
+from renderer.gltf.geometry import (
+    MODE_NAMES,
+    flat_normals,
+    generate_tangents,
+    normalize_rows,
+    smooth_normals,
+    triangulate,
+)
+from renderer.gltf.materials import MaterialBuilder
+from renderer.scene import Camera, Light, Material, Mesh, Node, Primitive, Scene
+from renderer.settings import Limits
+
+SUPPORTED_EXTENSIONS = frozenset(
+    {
+        "KHR_lights_punctual",
+        "KHR_texture_transform",
+        "KHR_materials_unlit",
+        "KHR_materials_emissive_strength",
+        "KHR_mesh_quantization",
+        "EXT_texture_webp",
+    }
+)
+"""Extensions a file may list in ``extensionsRequired``."""
+
+_INDEX_TYPES = (5121, 5123, 5125)
+_ATTRIBUTE_TYPES = {"POSITION": ("VEC3",), "NORMAL": ("VEC3",), "TANGENT": ("VEC4",)}
+
+
+def load_gltf(
+    document: dict | bytes,
+    assets: Mapping[str, bytes] | None = None,
+    *,
+    limits: Limits | None = None,
+) -> Scene:
+    """Loads a glTF 2.0 asset into the renderer's scene model.
+
+    Args:
+        document: a parsed ``.gltf`` JSON object, or the bytes of a ``.glb`` or ``.gltf`` file
+            (GLB sniffed by its ``glTF`` magic).
+        assets: files supplied with the request, by name; relative URIs resolve against these
+            names exactly (percent-decoded), nothing else is ever read.
+        limits: counts over these raise :class:`LimitError` (triangles, texture pixels).
+
+    Returns:
+        The scene: every mesh, material, node, camera and light of the file; ``roots`` are the
+        default scene's (``scene``, else scene 0, else every parentless node).
+
+    Raises:
+        SceneError: malformed input, ``loc`` the glTF path at fault (``/accessors/3/count``).
+        LimitError: a count over ``limits``.
+    """
+    limits = limits or Limits()
+    assets = assets or {}
+    container = parse_container(document)
+    return _Loader(container, assets, limits).load()
+
+
+class _Loader:
+    def __init__(self, container: Container, assets: Mapping[str, bytes], limits: Limits):
+        self.doc = container.document
+        self.limits = limits
+        self.warnings: list[str] = []
+        self.buffers = BufferSource(get_objects(self.doc, "buffers", ""), container, assets)
+        self.accessors = AccessorReader(
+            self.doc, self.buffers, max_elements=3 * limits.max_triangles + 2
+        )
+        self.material_builder = MaterialBuilder(
+            self.doc, self.accessors, assets, limits.max_texture_pixels, self.warnings
+        )
+        self.triangles_loaded = 0
+
+    def load(self) -> Scene:
+        check_asset(self.doc)
+        check_required_extensions(self.doc)
+        materials = self.material_builder.build_all()
+        cameras = [
+            parse_camera(c, f"/cameras/{i}")
+            for i, c in enumerate(get_objects(self.doc, "cameras", ""))
+        ]
+        lights = parse_lights(self.doc)
+        meshes = [
+            self.mesh(i, m, materials) for i, m in enumerate(get_objects(self.doc, "meshes", ""))
+        ]
+        nodes = self.nodes(len(meshes), len(cameras), len(lights))
+        scenes, default = self.scenes(nodes)
+        scene = Scene(
+            meshes=meshes,
+            materials=materials,
+            nodes=nodes,
+            roots=list(default),
+            lights=lights,
+            cameras=cameras,
+            warnings=self.warnings,
+            scenes=scenes,
+        )
+        self.check_drawn_triangles(scene)
+        if get_array_if(self.doc, "skins") or get_array_if(self.doc, "animations"):
+            self.warnings.append("skins and animations are ignored: drawn in the bind/rest pose")
+        return scene
+
+    # -- meshes -----------------------------------------------------------------------------
+
+    def mesh(self, index: int, obj: dict, materials: list[Material]) -> Mesh:
+        loc = f"/meshes/{index}"
+        primitives = get_objects(obj, "primitives", loc)
+        if not primitives:
+            raise SceneError(child(loc, "primitives"), "a mesh needs at least one primitive")
+        mesh = Mesh(name=get_str(obj, "name", loc, ""))
+        for p, prim in enumerate(primitives):
+            built = self.primitive(prim, f"{loc}/primitives/{p}", materials)
+            if built is not None:
+                mesh.primitives.append(built)
+        return mesh
+
+    def attribute(self, attributes: dict, name: str, loc: str, kinds: tuple[str, ...]):
+        """Attribute ``name`` as float32 (N, C), or None when absent; its type checked."""
+        index = get_index(attributes, name, loc, len(self.accessors.accessors), "accessors")
+        if index is None:
+            return None
+        kind = self.accessors.info(index)[0]
+        if kind not in kinds:
+            raise SceneError(
+                child(loc, name), f"accessor {index} is {kind}; {name} must be {' or '.join(kinds)}"
+            )
+        values = self.accessors.read(index)
+        if not np.all(np.isfinite(values)):
+            raise SceneError(f"/accessors/{index}", f"{name} values must be finite")
+        return values
+
+    def primitive(self, obj: dict, loc: str, materials: list[Material]) -> Primitive | None:
+        """One primitive, triangulated; None (with a warning) for point and line modes."""
+        mode = get_int(obj, "mode", loc, 4, minimum=0, maximum=6)
+        if mode < 4:
+            self.warnings.append(f"{loc}: mode {MODE_NAMES[mode]} skipped (only triangles drawn)")
+            return None
+        aloc = child(loc, "attributes")
+        attributes = get_object(obj, "attributes", loc, required=True)
+        material_index = get_index(obj, "material", loc, len(materials), "materials")
+        positions = self.attribute(attributes, "POSITION", aloc, ("VEC3",))
+        if positions is None:
+            self.warnings.append(f"{loc}: no POSITION attribute; skipped")
+            return None
+        vertex_count = positions.shape[0]
+        normals = self.attribute(attributes, "NORMAL", aloc, ("VEC3",))
+        tangents = self.attribute(attributes, "TANGENT", aloc, ("VEC4",))
+        colors = self.attribute(attributes, "COLOR_0", aloc, ("VEC3", "VEC4"))
+        uvs: list[np.ndarray] = []
+        while f"TEXCOORD_{len(uvs)}" in attributes:
+            uvs.append(self.attribute(attributes, f"TEXCOORD_{len(uvs)}", aloc, ("VEC2",)))
+        for name, values in [("NORMAL", normals), ("TANGENT", tangents), ("COLOR_0", colors)] + [
+            (f"TEXCOORD_{i}", uv) for i, uv in enumerate(uvs)
+        ]:
+            if values is not None and values.shape[0] != vertex_count:
+                raise SceneError(
+                    child(aloc, name),
+                    f"{values.shape[0]} values for {vertex_count} vertices (POSITION count)",
+                )
+        index_accessor = get_index(obj, "indices", loc, len(self.accessors.accessors), "accessors")
+        if index_accessor is None:
+            order = np.arange(vertex_count, dtype=np.int64)
+        else:
+            kind, component, _, _ = self.accessors.info(index_accessor)
+            if kind != "SCALAR" or component not in _INDEX_TYPES:
+                raise SceneError(
+                    child(loc, "indices"),
+                    f"accessor {index_accessor} must be SCALAR unsigned byte, short or int",
+                )
+            order = self.accessors.read(index_accessor, as_float=False)[:, 0].astype(np.int64)
+            if order.size and int(order.max()) >= vertex_count:
+                bad = int(np.argmax(order >= vertex_count))
+                raise SceneError(
+                    child(loc, "indices"),
+                    f"index {int(order[bad])} (item {bad} of accessor {index_accessor}) is out "
+                    f"of range for {vertex_count} vertices",
+                )
+        if mode == 4 and order.size % 3:
+            self.warnings.append(
+                f"{loc}: {order.size} indices is not a multiple of 3; rest dropped"
+            )
+        triangles = triangulate(order, mode)
+        self.triangles_loaded += triangles.shape[0]
+        if self.triangles_loaded > self.limits.max_triangles:
+            raise LimitError(
+                loc,
+                f"the file has more than {self.limits.max_triangles} triangles "
+                f"({self.triangles_loaded} so far)",
+            )
+        if colors is not None and colors.shape[1] == 3:
+            colors = np.concatenate([colors, np.ones((vertex_count, 1), np.float32)], axis=1)
+        if normals is None:
+            tangents = None  # glTF §3.7.2.1: supplied tangents are ignored without normals
+            if index_accessor is None:
+                # Flat normals: one vertex per triangle corner.
+                corner = triangles.reshape(-1)
+                positions = positions[corner]
+                uvs = [uv[corner] for uv in uvs]
+                colors = colors[corner] if colors is not None else None
+                triangles = np.arange(corner.size, dtype=np.int64).reshape(-1, 3)
+                normals = np.repeat(flat_normals(positions, triangles), 3, axis=0)
+            else:
+                normals = smooth_normals(positions, triangles)
+        else:
+            normals = normalize_rows(normals).astype(np.float32)
+        material = materials[material_index] if material_index is not None else None
+        if tangents is None and material is not None and "normal" in material.textures:
+            uv_set = material.textures["normal"].texcoord
+            if uv_set < len(uvs):
+                tangents = generate_tangents(positions, normals, uvs[uv_set], triangles)
+            else:
+                self.warnings.append(f"{loc}: normal map needs TEXCOORD_{uv_set}; map ignored")
+        return Primitive(
+            positions=np.ascontiguousarray(positions, np.float32),
+            indices=triangles,
+            normals=normals,
+            uvs=[np.ascontiguousarray(uv, np.float32) for uv in uvs],
+            colors=colors,
+            tangents=tangents,
+            material=material_index,
+        )
+
+    # -- nodes and scenes ---------------------------------------------------------------------
+
+    def nodes(self, mesh_count: int, camera_count: int, light_count: int) -> list[Node]:
+        objs = get_objects(self.doc, "nodes", "")
+        nodes = []
+        parent = [-1] * len(objs)
+        for i, obj in enumerate(objs):
+            loc = f"/nodes/{i}"
+            node = Node(
+                name=get_str(obj, "name", loc, ""),
+                matrix=node_matrix(obj, loc),
+                mesh=get_index(obj, "mesh", loc, mesh_count, "meshes"),
+                camera=get_index(obj, "camera", loc, camera_count, "cameras"),
+            )
+            ext = get_object(obj, "extensions", loc) or {}
+            lights_ext = get_object(ext, "KHR_lights_punctual", child(loc, "extensions"))
+            if lights_ext is not None:
+                node.light = get_index(
+                    lights_ext,
+                    "light",
+                    f"{loc}/extensions/KHR_lights_punctual",
+                    light_count,
+                    "lights",
+                    required=True,
+                )
+            children = obj.get("children", [])
+            if not isinstance(children, list):
+                raise SceneError(child(loc, "children"), "must be an array of node indices")
+            for j in range(len(children)):
+                c = get_index(
+                    dict(enumerate(children)), j, child(loc, "children"), len(objs), "nodes"
+                )
+                if c == i:
+                    raise SceneError(f"{loc}/children/{j}", "a node cannot be its own child")
+                if parent[c] != -1:
+                    raise SceneError(
+                        f"{loc}/children/{j}",
+                        f"node {c} already has parent {parent[c]} (glTF nodes form trees)",
+                    )
+                parent[c] = i
+                node.children.append(c)
+            nodes.append(node)
+        # Nodes on a cycle are unreachable from the parentless ones.
+        reached = [False] * len(nodes)
+        stack = [i for i, p in enumerate(parent) if p == -1]
+        while stack:
+            i = stack.pop()
+            reached[i] = True
+            stack.extend(nodes[i].children)
+        if not all(reached):
+            first = reached.index(False)
+            raise SceneError(f"/nodes/{first}/children", "the node hierarchy has a cycle")
+        self.parent = parent
+        return nodes
+
+    def scenes(self, nodes: list[Node]) -> tuple[list[list[int]], list[int]]:
+        """(roots of every scene, roots of the default scene)."""
+        scene_objs = get_objects(self.doc, "scenes", "")
+        scenes = []
+        for s, obj in enumerate(scene_objs):
+            loc = f"/scenes/{s}"
+            items = obj.get("nodes", [])
+            if not isinstance(items, list):
+                raise SceneError(child(loc, "nodes"), "must be an array of node indices")
+            roots = []
+            for j in range(len(items)):
+                n = get_index(dict(enumerate(items)), j, child(loc, "nodes"), len(nodes), "nodes")
+                if self.parent[n] != -1:
+                    raise SceneError(f"{loc}/nodes/{j}", f"node {n} is not a root node")
+                roots.append(n)
+            scenes.append(roots)
+        default_index = get_index(self.doc, "scene", "", len(scene_objs), "scenes")
+        if default_index is not None:
+            default = scenes[default_index]
+        elif scenes:
+            default = scenes[0]
+        else:
+            default = [i for i, p in enumerate(self.parent) if p == -1]
+        self.default_scene = default_index if default_index is not None else 0
+        return scenes, default
+
+    def check_drawn_triangles(self, scene: Scene) -> None:
+        """Instancing may draw far more triangles than are stored: check the default scene."""
+        per_mesh = [sum(p.triangle_count for p in m.primitives) for m in scene.meshes]
+        drawn = 0
+        stack = list(scene.roots)
+        while stack:
+            node = scene.nodes[stack.pop()]
+            if node.mesh is not None:
+                drawn += per_mesh[node.mesh]
+            stack.extend(node.children)
+        if drawn > self.limits.max_triangles:
+            loc = f"/scenes/{self.default_scene}" if scene.scenes else "/nodes"
+            raise LimitError(
+                loc, f"the scene draws {drawn} triangles > {self.limits.max_triangles}"
+            )
+
+
+def get_array_if(doc: dict, key: str) -> bool:
+    value = doc.get(key)
+    return isinstance(value, list) and len(value) > 0
+
+
+def check_asset(doc: dict) -> None:
+    """``asset.version`` must be 2.x (``minVersion`` at most 2.0)."""
+    asset = get_object(doc, "asset", "", required=True)
+    version = get_str(asset, "version", "/asset")
+    if not version.startswith("2."):
+        raise SceneError("/asset/version", f"glTF version {version!r} is not supported (2.0)")
+    min_version = get_str(asset, "minVersion", "/asset", "2.0")
+    if min_version != "2.0":
+        raise SceneError("/asset/minVersion", f"glTF minVersion {min_version!r} is not supported")
+
+
+def check_required_extensions(doc: dict) -> None:
+    """Every name in ``extensionsRequired`` must be one we implement."""
+    required = doc.get("extensionsRequired", [])
+    if not isinstance(required, list):
+        raise SceneError("/extensionsRequired", "must be an array of extension names")
+    for i, name in enumerate(required):
+        if not isinstance(name, str):
+            raise SceneError(f"/extensionsRequired/{i}", "must be an extension name")
+        if name not in SUPPORTED_EXTENSIONS:
+            supported = ", ".join(sorted(SUPPORTED_EXTENSIONS))
+            raise SceneError(
+                f"/extensionsRequired/{i}",
+                f"required extension {name} is not supported (supported: {supported})",
+            )
+
+
+def quaternion_matrix(q: list[float]) -> np.ndarray:
+    """(3, 3) rotation of the unit quaternion (x, y, z, w) (normalized first)."""
+    x, y, z, w = np.asarray(q, np.float64) / max(np.linalg.norm(q), 1e-300)
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def node_matrix(obj: dict, loc: str) -> np.ndarray:
+    """(4, 4) float64 local matrix: ``matrix`` (column-major) or T · R · S."""
+    if "matrix" in obj:
+        values = get_numbers(obj, "matrix", loc, 16)
+        return np.array(values, np.float64).reshape(4, 4).T
+    t = get_numbers(obj, "translation", loc, 3, [0.0, 0.0, 0.0])
+    q = get_numbers(obj, "rotation", loc, 4, [0.0, 0.0, 0.0, 1.0], minimum=-1.0, maximum=1.0)
+    s = get_numbers(obj, "scale", loc, 3, [1.0, 1.0, 1.0])
+    if "rotation" in obj and np.linalg.norm(q) < 1e-6:
+        raise SceneError(child(loc, "rotation"), "the rotation quaternion has zero length")
+    m = np.eye(4)
+    m[:3, :3] = quaternion_matrix(q) * np.asarray(s, np.float64)[None, :]
+    m[:3, 3] = t
+    return m
+
+
+def parse_camera(obj: dict, loc: str) -> Camera:
+    """A glTF camera (perspective or orthographic)."""
+    kind = get_enum(
+        obj, "type", loc, {"perspective": "perspective", "orthographic": "orthographic"}
+    )
+    name = get_str(obj, "name", loc, "")
+    if kind == "perspective":
+        p = get_object(obj, "perspective", loc, required=True)
+        ploc = child(loc, "perspective")
+        znear = get_number(p, "znear", ploc, exclusive_minimum=0.0)
+        zfar = get_number(p, "zfar", ploc, None, exclusive_minimum=znear)
+        return Camera(
+            projection="perspective",
+            yfov=get_number(p, "yfov", ploc, exclusive_minimum=0.0, maximum=math.pi - 1e-6),
+            aspect=get_number(p, "aspectRatio", ploc, None, exclusive_minimum=0.0),
+            znear=znear,
+            zfar=zfar,
+            name=name,
+        )
+    o = get_object(obj, "orthographic", loc, required=True)
+    oloc = child(loc, "orthographic")
+    znear = get_number(o, "znear", oloc, minimum=0.0)
+    xmag = get_number(o, "xmag", oloc)
+    ymag = get_number(o, "ymag", oloc)
+    if xmag == 0 or ymag == 0:
+        raise SceneError(child(oloc, "xmag" if xmag == 0 else "ymag"), "must not be zero")
+    return Camera(
+        projection="orthographic",
+        znear=znear,
+        zfar=get_number(o, "zfar", oloc, exclusive_minimum=znear),
+        xmag=abs(xmag),
+        ymag=abs(ymag),
+        name=name,
+    )
+
+
+def parse_lights(doc: dict) -> list[Light]:
+    """The document's KHR_lights_punctual lights."""
+    ext = get_object(doc, "extensions", "") or {}
+    punctual = get_object(ext, "KHR_lights_punctual", "/extensions")
+    if punctual is None:
+        return []
+    base = "/extensions/KHR_lights_punctual"
+    lights = []
+    for i, obj in enumerate(get_objects(punctual, "lights", base)):
+        loc = f"{base}/lights/{i}"
+        kind = get_enum(obj, "type", loc, {k: k for k in ("directional", "point", "spot")})
+        light = Light(
+            type=kind,
+            color=np.array(
+                get_numbers(obj, "color", loc, 3, [1.0, 1.0, 1.0], minimum=0.0), np.float32
+            ),
+            intensity=get_number(obj, "intensity", loc, 1.0, minimum=0.0),
+            range=None
+            if kind == "directional"
+            else get_number(obj, "range", loc, None, exclusive_minimum=0.0),
+            name=get_str(obj, "name", loc, ""),
+        )
+        if kind == "spot":
+            spot = get_object(obj, "spot", loc, required=True)
+            sloc = child(loc, "spot")
+            outer = get_number(
+                spot,
+                "outerConeAngle",
+                sloc,
+                math.pi / 4,
+                exclusive_minimum=0.0,
+                maximum=math.pi / 2,
+            )
+            inner = get_number(spot, "innerConeAngle", sloc, 0.0, minimum=0.0)
+            if inner >= outer:
+                raise SceneError(
+                    child(sloc, "innerConeAngle"), f"{inner} must be below outerConeAngle {outer}"
+                )
+            light.inner_cone, light.outer_cone = inner, outer
+        lights.append(light)
+    return lights
