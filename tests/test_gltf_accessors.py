@@ -294,3 +294,14 @@ def test_huge_count_without_buffer_view_is_a_limit() -> None:
         load_gltf(b.glb(), limits=Limits(max_triangles=1000))
     assert err.value.errors[0]["loc"] == "/accessors/0/count"
     assert err.value.status == 413
+
+
+def test_unnormalized_integer_colours_are_read_as_normalized_with_a_warning() -> None:
+    b = GltfBuilder()
+    colours = np.array([[255, 0, 51], [0, 255, 0], [0, 0, 255]], np.uint8)
+    scene = load_gltf(one_triangle_doc(b, {"COLOR_0": b.accessor(colours)}).glb())
+    prim = scene.meshes[0].primitives[0]
+    np.testing.assert_allclose(prim.colors, [[1, 0, 0.2, 1], [0, 1, 0, 1], [0, 0, 1, 1]], atol=1e-7)
+    assert scene.warnings == [
+        "/meshes/0/primitives/0/attributes/COLOR_0: integer colours read as normalized"
+    ]

@@ -167,6 +167,13 @@ class _Loader:
         normals = self.attribute(attributes, "NORMAL", aloc, ("VEC3",))
         tangents = self.attribute(attributes, "TANGENT", aloc, ("VEC4",))
         colors = self.attribute(attributes, "COLOR_0", aloc, ("VEC3", "VEC4"))
+        if colors is not None:
+            _, component, _, normalized = self.accessors.info(attributes["COLOR_0"])
+            if component in (5121, 5123) and not normalized:
+                # glTF requires normalized integer colours; an exporter that forgot the flag
+                # still means 0..255 (0..65535) as 0..1.
+                colors = colors / np.float32(255.0 if component == 5121 else 65535.0)
+                self.warnings.append(f"{aloc}/COLOR_0: integer colours read as normalized")
         uvs: list[np.ndarray] = []
         while f"TEXCOORD_{len(uvs)}" in attributes:
             uvs.append(self.attribute(attributes, f"TEXCOORD_{len(uvs)}", aloc, ("VEC2",)))
