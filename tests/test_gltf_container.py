@@ -240,3 +240,40 @@ def test_glb_json_with_base64_image_uri_and_bin_chunk() -> None:
     b.doc["meshes"][0]["primitives"][0]["material"] = 0
     ref = load_gltf(b.glb()).materials[0].textures["base_color"]
     assert ref.image.data == png
+
+
+def test_glb_written_by_pygltflib() -> None:
+    # an independent writer: pygltflib packs the GLB (header, chunk padding) its own way
+    import pygltflib
+
+    positions = QUAD_POSITIONS.tobytes()
+    indices = QUAD_INDICES.tobytes()
+    gltf = pygltflib.GLTF2(
+        scene=0,
+        scenes=[pygltflib.Scene(nodes=[0])],
+        nodes=[pygltflib.Node(mesh=0, translation=[0.0, 0.0, -2.0])],
+        meshes=[
+            pygltflib.Mesh(
+                primitives=[
+                    pygltflib.Primitive(
+                        attributes=pygltflib.Attributes(POSITION=0), indices=1, mode=4
+                    )
+                ]
+            )
+        ],
+        accessors=[
+            pygltflib.Accessor(bufferView=0, componentType=5126, count=4, type="VEC3"),
+            pygltflib.Accessor(bufferView=1, componentType=5123, count=6, type="SCALAR"),
+        ],
+        bufferViews=[
+            pygltflib.BufferView(buffer=0, byteOffset=0, byteLength=len(positions)),
+            pygltflib.BufferView(buffer=0, byteOffset=len(positions), byteLength=len(indices)),
+        ],
+        buffers=[pygltflib.Buffer(byteLength=len(positions) + len(indices))],
+    )
+    gltf.set_binary_blob(positions + indices)
+    scene = load_gltf(b"".join(gltf.save_to_bytes()))
+    prim = scene.meshes[0].primitives[0]
+    np.testing.assert_array_equal(prim.positions, QUAD_POSITIONS)
+    np.testing.assert_array_equal(prim.indices, [[0, 1, 2], [0, 2, 3]])
+    np.testing.assert_array_equal(scene.nodes[0].matrix[:3, 3], [0, 0, -2])

@@ -379,3 +379,16 @@ def test_texture_without_source_is_skipped_with_a_warning() -> None:
     scene = load_gltf(b.glb())
     assert scene.materials[0].textures == {}
     assert scene.warnings == ["/textures/0: texture has no image we can read; ignored"]
+
+
+def test_missing_texcoord_set_is_a_warning() -> None:
+    b = GltfBuilder()
+    tex = b.texture(RED_PNG)
+    b.add("materials", {"emissiveTexture": {"index": tex, "texCoord": 1}})
+    b.mesh(QUAD_POSITIONS, QUAD_INDICES, material=0, TEXCOORD_0=QUAD_UVS)
+    b.scene(b.node(mesh=0))
+    scene = load_gltf(b.glb())
+    assert scene.warnings == [
+        "/meshes/0/primitives/0: material 0 samples emissive with TEXCOORD_1, which the "
+        "primitive lacks"
+    ]

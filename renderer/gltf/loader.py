@@ -232,6 +232,13 @@ class _Loader:
         else:
             normals = normalize_rows(normals).astype(np.float32)
         material = materials[material_index] if material_index is not None else None
+        if material is not None:
+            for slot, ref in material.textures.items():
+                if ref.texcoord >= len(uvs) and slot != "normal":
+                    self.warnings.append(
+                        f"{loc}: material {material_index} samples {slot} with TEXCOORD_"
+                        f"{ref.texcoord}, which the primitive lacks"
+                    )
         if tangents is None and material is not None and "normal" in material.textures:
             uv_set = material.textures["normal"].texcoord
             if uv_set < len(uvs):
