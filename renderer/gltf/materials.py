@@ -9,7 +9,7 @@ import warnings
 from collections.abc import Mapping
 
 import numpy as np
-from PIL import Image
+from PIL import Image, UnidentifiedImageError
 
 from renderer.errors import LimitError, SceneError
 from renderer.gltf._json import (
@@ -254,6 +254,8 @@ def check_image(data: bytes, loc: str, max_pixels: int) -> str:
         raise LimitError(loc, f"image too large: {exc}") from None
     except LimitError:
         raise
+    except UnidentifiedImageError:
+        raise SceneError(loc, f"unreadable {mime} image: its header is corrupt") from None
     except Exception as exc:  # Pillow raises many types for corrupt data
         raise SceneError(loc, f"unreadable {mime} image: {exc}") from None
     return mime
