@@ -61,4 +61,7 @@ def test_sample_loads_with_manifest_triangle_counts(path: Path) -> None:
         np.testing.assert_allclose(np.linalg.norm(prim.normals, axis=1), 1, atol=1e-4)
         if "normal" in item.material.textures:
             assert prim.tangents is not None and prim.tangents.shape == (v, 4)
-    assert scene.warnings == []
+    # LightsPunctualLamp uses KHR_materials_transmission (optional): drawn opaque, with a note
+    assert all(w.endswith("is not supported; ignored") for w in scene.warnings)
+    if path.stem == "LightsPunctualLamp":
+        assert scene.warnings == ["extension KHR_materials_transmission is not supported; ignored"]

@@ -278,7 +278,12 @@ def test_required_extensions() -> None:
     # only used (not required): ignored
     b.doc["extensionsRequired"] = ["KHR_materials_unlit"]
     b.doc["nodes"][0]["extensions"] = {"X_fancy": {"anything": 1}}
-    assert load_gltf(b.glb()).triangle_count == 2
+    scene = load_gltf(b.glb())
+    assert scene.triangle_count == 2
+    assert scene.warnings == [
+        "extension KHR_draco_mesh_compression is not supported; ignored",
+        "extension X_fancy is not supported; ignored",
+    ]
 
 
 def test_asset_version() -> None:

@@ -95,6 +95,11 @@ class _Loader:
     def load(self) -> Scene:
         check_asset(self.doc)
         check_required_extensions(self.doc)
+        used = self.doc.get("extensionsUsed", [])
+        if isinstance(used, list):
+            for name in used:
+                if isinstance(name, str) and name not in SUPPORTED_EXTENSIONS:
+                    self.warnings.append(f"extension {name} is not supported; ignored")
         materials = self.material_builder.build_all()
         cameras = [
             parse_camera(c, f"/cameras/{i}")
