@@ -65,3 +65,21 @@ def test_sample_loads_with_manifest_triangle_counts(path: Path) -> None:
     assert all(w.endswith("is not supported; ignored") for w in scene.warnings)
     if path.stem == "LightsPunctualLamp":
         assert scene.warnings == ["extension KHR_materials_transmission is not supported; ignored"]
+
+
+MIRROR = SAMPLES / "NormalTangentMirrorTest/glTF-Binary/NormalTangentMirrorTest.glb"
+
+
+@pytest.mark.skipif(not MIRROR.exists(), reason="the glTF sample folder is not here")
+def test_generated_tangents_match_the_exporters_on_mirrored_uvs() -> None:
+    # NormalTangentMirrorTest supplies MikkTSpace tangents with w = ±1 (mirrored uv islands):
+    # regenerating them from positions, normals and uvs must give the same frames
+    from renderer.gltf.geometry import generate_tangents
+
+    prim = load_gltf(MIRROR.read_bytes()).meshes[0].primitives[0]
+    generated = generate_tangents(prim.positions, prim.normals, prim.uvs[0], prim.indices)
+    assert set(np.unique(prim.tangents[:, 3])) == {-1.0, 1.0}
+    cosines = np.sum(generated[:, :3] * prim.tangents[:, :3], axis=1)
+    assert np.median(cosines) > 0.999
+    assert np.mean(cosines > 0.9) > 0.95
+    assert np.mean(generated[:, 3] == prim.tangents[:, 3]) > 0.99
