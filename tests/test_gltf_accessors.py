@@ -305,3 +305,50 @@ def test_unnormalized_integer_colours_are_read_as_normalized_with_a_warning() ->
     assert scene.warnings == [
         "/meshes/0/primitives/0/attributes/COLOR_0: integer colours read as normalized"
     ]
+
+
+def test_matrix_accessors_skip_column_padding() -> None:
+    # glTF §3.6.2.4: MAT3 of bytes puts each 3-byte column on a 4-byte boundary (12 bytes per
+    # element); MAT2 of shorts needs none (4-byte columns)
+    from renderer.gltf.accessors import AccessorReader
+    from renderer.gltf.container import BufferSource, Container
+
+    mat3 = bytes(
+        [1, 2, 3, 0, 4, 5, 6, 0, 7, 8, 9, 0] + [10, 11, 12, 0, 13, 14, 15, 0, 16, 17, 18, 0]
+    )
+    mat2 = struct.pack("<4h", -1, 2, -3, 4)
+    b = GltfBuilder()
+    v3, v2 = b.view(mat3), b.view(mat2)
+    b.add("accessors", {"bufferView": v3, "componentType": 5121, "count": 2, "type": "MAT3"})
+    b.add("accessors", {"bufferView": v2, "componentType": 5122, "count": 1, "type": "MAT2"})
+    doc = b.gltf_with_file()[0]
+    doc["buffers"][0].pop("uri")
+    container = Container(doc, bytes(b.bin))
+    reader = AccessorReader(doc, BufferSource(doc["buffers"], container, {}), max_elements=100)
+    np.testing.assert_array_equal(
+        reader.read(0), [[1, 2, 3, 4, 5, 6, 7, 8, 9], [10, 11, 12, 13, 14, 15, 16, 17, 18]]
+    )
+    np.testing.assert_array_equal(reader.read(1, as_float=False), [[-1, 2, -3, 4]])
+
+
+def test_normal_map_on_second_uv_set_via_texture_transform() -> None:
+    # the KHR_texture_transform texCoord override picks the uv set used for the tangents
+    from tests.test_gltf_builder import QUAD_INDICES, QUAD_POSITIONS, QUAD_UVS, png_bytes
+
+    b = GltfBuilder()
+    tex = b.texture(png_bytes(np.full((2, 2, 3), 128)))
+    transform = {"KHR_texture_transform": {"texCoord": 1}}
+    b.add("materials", {"normalTexture": {"index": tex, "extensions": transform}})
+    swapped = QUAD_UVS[:, ::-1].copy()  # u along −y, v along +x: T = −ŷ, −∂P/∂v = −x̂
+    b.mesh(
+        QUAD_POSITIONS,
+        QUAD_INDICES,
+        material=0,
+        NORMAL=np.tile([0, 0, 1], (4, 1)).astype(np.float32),
+        TEXCOORD_0=QUAD_UVS,
+        TEXCOORD_1=swapped,
+    )
+    b.scene(b.node(mesh=0))
+    prim = load_gltf(b.glb()).meshes[0].primitives[0]
+    # cross(ẑ, −ŷ) = +x̂, opposite to −x̂: w = −1
+    np.testing.assert_allclose(prim.tangents, np.tile([0, -1, 0, -1], (4, 1)), atol=1e-6)
