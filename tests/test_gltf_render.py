@@ -161,3 +161,45 @@ def test_drake_like_scene_z_up_no_normals() -> None:
     assert covered(result.color[..., 3]) == (slice(16, 48), slice(16, 48))
     # lit head-on by the headlight: the world normal points at the camera (+y)
     np.testing.assert_allclose(result.normals[32, 32], [0, 1, 0], atol=1e-6)
+
+
+def two_camera_scene() -> GltfBuilder:
+    b = unlit_quad()
+    persp = {"type": "perspective", "perspective": {"yfov": YFOV, "znear": 0.1, "aspectRatio": 1}}
+    b.add("cameras", persp)
+    b.add("cameras", persp)
+    # camera 0 straight on; camera 1 shifted right by 1 (the quad lands 16 px further left)
+    b.scene(
+        b.node(mesh=0),
+        b.node(camera=0, translation=[0, 0, 5]),
+        b.node(camera=1, translation=[1, 0, 5]),
+    )
+    return b
+
+
+def test_gltf_camera_setting_picks_the_camera() -> None:
+    scene = load_gltf(two_camera_scene().glb())
+    first = render(scene, settings())
+    assert covered(first.color[..., 3]) == (slice(16, 48), slice(16, 48))
+    second = render(scene, settings(camera=CameraSettings(gltf_camera=1)))
+    assert covered(second.color[..., 3]) == (slice(16, 48), slice(0, 32))
+
+
+def test_wider_output_keeps_the_vertical_field_of_view() -> None:
+    # aspectRatio 1 but a 128 × 64 output: no stretching; yfov holds vertically, the view widens
+    scene = load_gltf(two_camera_scene().glb())
+    result = render(scene, RenderSettings(width=128, height=64))
+    assert covered(result.color[..., 3]) == (slice(16, 48), slice(48, 80))
+
+
+def test_settings_scene_selects_a_gltf_scene() -> None:
+    b = unlit_quad()
+    b.add("meshes", {"primitives": [dict(b.doc["meshes"][0]["primitives"][0])]})
+    b.scene(b.node(mesh=0, translation=[-0.5, 0, 0]))
+    b.scene(b.node(mesh=1, translation=[0.5, 0, 0]))
+    scene = load_gltf(b.glb())
+    cam = CameraSettings(eye=[0, 0, 5], target=[0, 0, 0], yfov_deg=math.degrees(YFOV))
+    # 0.5 units at distance 5 with tan(yfov/2) = 0.4 is 0.25 NDC = 8 pixels
+    assert covered(render(scene, settings(camera=cam)).color[..., 3])[1] == slice(8, 40)
+    assert covered(render(scene, settings(camera=cam, scene=1)).color[..., 3])[1] == slice(24, 56)
+    assert render(scene, settings(camera=cam, scene=1)).labels[32, 50] == 2  # node 1
