@@ -317,3 +317,23 @@ def test_mesh_reference_out_of_range() -> None:
     with pytest.raises(SceneError) as err:
         load_gltf(b.glb())
     assert err.value.errors[0]["loc"] == "/nodes/0/mesh"
+
+
+def test_wide_and_deep_hierarchies_load_in_linear_time() -> None:
+    import time
+
+    # 50,000 children of one node, and a chain 20,000 deep: no quadratic loops, no recursion
+    b = quad_builder()
+    wide = [b.node(mesh=0) for _ in range(50_000)]
+    root = b.node(children=wide)
+    chain = [b.node() for _ in range(20_000)]
+    for parent, kid in zip(chain, chain[1:], strict=False):
+        b.doc["nodes"][parent]["children"] = [kid]
+    b.doc["nodes"][chain[-1]]["mesh"] = 0
+    b.scene(root, chain[0])
+    start = time.perf_counter()
+    scene = load_gltf(b.gltf(), limits=Limits(max_triangles=200_000))
+    assert time.perf_counter() - start < 5.0
+    assert scene.triangle_count == 2 * 50_001
+    deepest = dict(scene.walk())[chain[-1]]
+    np.testing.assert_array_equal(deepest, np.eye(4))

@@ -288,10 +288,9 @@ class _Loader:
             children = obj.get("children", [])
             if not isinstance(children, list):
                 raise SceneError(child(loc, "children"), "must be an array of node indices")
+            by_position = dict(enumerate(children))
             for j in range(len(children)):
-                c = get_index(
-                    dict(enumerate(children)), j, child(loc, "children"), len(objs), "nodes"
-                )
+                c = get_index(by_position, j, child(loc, "children"), len(objs), "nodes")
                 if c == i:
                     raise SceneError(f"{loc}/children/{j}", "a node cannot be its own child")
                 if parent[c] != -1:
@@ -325,8 +324,9 @@ class _Loader:
             if not isinstance(items, list):
                 raise SceneError(child(loc, "nodes"), "must be an array of node indices")
             roots = []
+            by_position = dict(enumerate(items))
             for j in range(len(items)):
-                n = get_index(dict(enumerate(items)), j, child(loc, "nodes"), len(nodes), "nodes")
+                n = get_index(by_position, j, child(loc, "nodes"), len(nodes), "nodes")
                 if self.parent[n] != -1:
                     raise SceneError(f"{loc}/nodes/{j}", f"node {n} is not a root node")
                 roots.append(n)
@@ -391,8 +391,9 @@ def check_required_extensions(doc: dict) -> None:
 
 
 def quaternion_matrix(q: list[float]) -> np.ndarray:
-    """(3, 3) rotation of the unit quaternion (x, y, z, w) (normalized first)."""
-    x, y, z, w = np.asarray(q, np.float64) / max(np.linalg.norm(q), 1e-300)
+    """(3, 3) rotation of the quaternion (x, y, z, w), normalized first (non-zero length)."""
+    length = math.sqrt(sum(c * c for c in q))
+    x, y, z, w = (c / length for c in q)
     return np.array(
         [
             [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
@@ -407,14 +408,16 @@ def node_matrix(obj: dict, loc: str) -> np.ndarray:
     if "matrix" in obj:
         values = get_numbers(obj, "matrix", loc, 16)
         return np.array(values, np.float64).reshape(4, 4).T
-    t = get_numbers(obj, "translation", loc, 3, [0.0, 0.0, 0.0])
-    q = get_numbers(obj, "rotation", loc, 4, [0.0, 0.0, 0.0, 1.0], minimum=-1.0, maximum=1.0)
-    s = get_numbers(obj, "scale", loc, 3, [1.0, 1.0, 1.0])
-    if "rotation" in obj and np.linalg.norm(q) < 1e-6:
-        raise SceneError(child(loc, "rotation"), "the rotation quaternion has zero length")
     m = np.eye(4)
-    m[:3, :3] = quaternion_matrix(q) * np.asarray(s, np.float64)[None, :]
-    m[:3, 3] = t
+    if "rotation" in obj:
+        q = get_numbers(obj, "rotation", loc, 4, minimum=-1.0, maximum=1.0)
+        if math.sqrt(sum(c * c for c in q)) < 1e-6:
+            raise SceneError(child(loc, "rotation"), "the rotation quaternion has zero length")
+        m[:3, :3] = quaternion_matrix(q)
+    if "scale" in obj:
+        m[:3, :3] *= np.array(get_numbers(obj, "scale", loc, 3))[None, :]
+    if "translation" in obj:
+        m[:3, 3] = get_numbers(obj, "translation", loc, 3)
     return m
 
 
