@@ -352,3 +352,25 @@ def test_normal_map_on_second_uv_set_via_texture_transform() -> None:
     prim = load_gltf(b.glb()).meshes[0].primitives[0]
     # cross(ẑ, −ŷ) = +x̂, opposite to −x̂: w = −1
     np.testing.assert_allclose(prim.tangents, np.tile([0, -1, 0, -1], (4, 1)), atol=1e-6)
+
+
+def test_total_decoded_elements_are_bounded() -> None:
+    # 40 primitives each reading the same 1000-vertex view through a 3-index list: few
+    # triangles, but 40 000 decoded vertices; with max_triangles 100 the budget is
+    # 8 × (3 × 100 + 2) = 2416 elements
+    b = GltfBuilder()
+    view = b.view(np.zeros((1000, 3), np.float32).tobytes())
+    tri = b.accessor(np.array([0, 1, 2], np.uint8))
+    prims = []
+    for _ in range(40):
+        pos = b.add(
+            "accessors", {"bufferView": view, "componentType": 5126, "count": 300, "type": "VEC3"}
+        )
+        prims.append({"attributes": {"POSITION": pos}, "indices": tri})
+    b.add("meshes", {"primitives": prims})
+    b.scene(b.node(mesh=0))
+    with pytest.raises(LimitError) as err:
+        load_gltf(b.glb(), limits=Limits(max_triangles=100))
+    # the 9th position accessor (index 9; index 0 holds the indices): 3 + 9 × 300 > 2416
+    assert err.value.errors[0]["loc"] == "/accessors/9/count"
+    assert load_gltf(b.glb()).meshes[0].primitives[0].positions.shape == (300, 3)

@@ -44,13 +44,24 @@ class AccessorReader:
         document: the glTF JSON.
         buffers: the document's buffer bytes.
         max_elements: the largest ``count`` accepted (a :class:`LimitError` beyond).
+        max_total_elements: the most elements decoded over all accessors together (many
+            primitives each reading a large view through tiny index lists would otherwise
+            multiply one upload's size in memory); default 8 × ``max_elements``.
     """
 
-    def __init__(self, document: dict, buffers: BufferSource, max_elements: int):
+    def __init__(
+        self,
+        document: dict,
+        buffers: BufferSource,
+        max_elements: int,
+        max_total_elements: int | None = None,
+    ):
         self.accessors = get_objects(document, "accessors", "")
         self.buffer_views = get_objects(document, "bufferViews", "")
         self.buffers = buffers
         self.max_elements = max_elements
+        self.max_total_elements = max_total_elements or 8 * max_elements
+        self.elements_decoded = 0
         self._cache: dict[tuple[int, bool], np.ndarray] = {}
 
     def info(self, index: int) -> tuple[str, int, int, bool]:
@@ -85,6 +96,13 @@ class AccessorReader:
             return self._cache[key]
         kind, component, count, normalized = self.info(index)
         loc = f"/accessors/{index}"
+        self.elements_decoded += count
+        if self.elements_decoded > self.max_total_elements:
+            raise LimitError(
+                child(loc, "count"),
+                f"the accessors read so far hold {self.elements_decoded} elements, over the "
+                f"limit of {self.max_total_elements}",
+            )
         accessor = self.accessors[index]
         ncomp = TYPE_SIZES[kind]
         dtype = COMPONENT_DTYPES[component]
