@@ -166,3 +166,27 @@ def test_no_tangents_without_a_normal_map() -> None:
     _, prim = load_first(b)
     assert prim.tangents is None
     assert prim.material is None
+
+
+@pytest.mark.parametrize("indexed", [True, False])
+def test_array_types_and_shapes(indexed) -> None:
+    b = normal_mapped_quad(QUAD_UVS)
+    prim_doc = b.doc["meshes"][0]["primitives"][0]
+    colours = b.accessor(np.tile(np.array([255, 128, 0], np.uint8), (4, 1)), normalized=True)
+    prim_doc["attributes"]["COLOR_0"] = colours
+    if not indexed:
+        del prim_doc["indices"]
+        del prim_doc["attributes"]["NORMAL"]
+    _, prim = load_first(b)
+    v = prim.positions.shape[0]
+    assert v == (4 if indexed else 3)  # non-indexed: 4 vertices = one triangle, flattened
+    for array, shape in [
+        (prim.positions, (v, 3)),
+        (prim.normals, (v, 3)),
+        (prim.uvs[0], (v, 2)),
+        (prim.colors, (v, 4)),
+        (prim.tangents, (v, 4)),
+    ]:
+        assert array.dtype == np.float32 and array.shape == shape
+    assert prim.indices.dtype == np.int64 and prim.indices.shape[1] == 3
+    np.testing.assert_allclose(prim.colors[0], [1, 128 / 255, 0, 1], rtol=1e-6)
