@@ -190,3 +190,35 @@ def test_array_types_and_shapes(indexed) -> None:
         assert array.dtype == np.float32 and array.shape == shape
     assert prim.indices.dtype == np.int64 and prim.indices.shape[1] == 3
     np.testing.assert_allclose(prim.colors[0], [1, 128 / 255, 0, 1], rtol=1e-6)
+
+
+def test_morph_targets_with_default_mesh_weights() -> None:
+    # rest pose = base + Σ wᵢ·targetᵢ; target 0 lifts vertex 2 by 1 in z, target 1 moves all +x
+    b = GltfBuilder()
+    b.mesh(QUAD_POSITIONS, QUAD_INDICES, NORMAL=np.tile([0, 0, 1], (4, 1)).astype(np.float32))
+    lift = np.zeros((4, 3), np.float32)
+    lift[2, 2] = 1
+    shift = np.tile([1, 0, 0], (4, 1)).astype(np.float32)
+    b.doc["meshes"][0]["primitives"][0]["targets"] = [
+        {"POSITION": b.accessor(lift)},
+        {"POSITION": b.accessor(shift)},
+    ]
+    b.doc["meshes"][0]["weights"] = [0.5, 0.25]
+    scene, prim = load_first(b)
+    expected = QUAD_POSITIONS + 0.5 * lift + 0.25 * shift
+    np.testing.assert_allclose(prim.positions, expected, atol=1e-7)
+    np.testing.assert_array_equal(prim.normals, np.tile([0, 0, 1], (4, 1)))  # no NORMAL deltas
+    assert scene.warnings == []
+
+
+def test_warnings_are_capped() -> None:
+    b = GltfBuilder()
+    b.mesh(QUAD_POSITIONS, QUAD_INDICES)
+    line = dict(b.doc["meshes"][0]["primitives"][0], mode=1)
+    b.doc["meshes"][0]["primitives"] += [line] * 30
+    scene, _ = load_first(b)
+    assert len(scene.warnings) == 21
+    assert (
+        scene.warnings[19] == "/meshes/0/primitives/20: mode LINES skipped (only triangles drawn)"
+    )
+    assert scene.warnings[20] == "... and 10 more warnings"

@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
 from renderer.errors import LimitError, SceneError
 from renderer.gltf._json import (
+    as_numbers,
     child,
     get_enum,
     get_index,
@@ -44,6 +45,9 @@ SUPPORTED_EXTENSIONS = frozenset(
     }
 )
 """Extensions a file may list in ``extensionsRequired``."""
+
+MAX_WARNINGS = 20
+"""Warnings kept (they travel in response headers); the rest are counted in a last one."""
 
 _INDEX_TYPES = (5121, 5123, 5125)
 _ATTRIBUTE_TYPES = {"POSITION": ("VEC3",), "NORMAL": ("VEC3",), "TANGENT": ("VEC4",)}
@@ -124,6 +128,10 @@ class _Loader:
         self.check_drawn_triangles(scene)
         if get_array_if(self.doc, "skins") or get_array_if(self.doc, "animations"):
             self.warnings.append("skins and animations are ignored: drawn in the bind/rest pose")
+        if len(self.warnings) > MAX_WARNINGS:
+            extra = len(self.warnings) - MAX_WARNINGS
+            del self.warnings[MAX_WARNINGS:]
+            self.warnings.append(f"... and {extra} more warnings")
         return scene
 
     # -- meshes -----------------------------------------------------------------------------
@@ -134,8 +142,12 @@ class _Loader:
         if not primitives:
             raise SceneError(child(loc, "primitives"), "a mesh needs at least one primitive")
         mesh = Mesh(name=get_str(obj, "name", loc, ""))
+        weights = obj.get("weights", [])
+        if not isinstance(weights, list):
+            raise SceneError(child(loc, "weights"), "must be an array of numbers")
+        weights = as_numbers(weights, child(loc, "weights"), len(weights))
         for p, prim in enumerate(primitives):
-            built = self.primitive(prim, f"{loc}/primitives/{p}", materials)
+            built = self.primitive(prim, f"{loc}/primitives/{p}", materials, weights)
             if built is not None:
                 mesh.primitives.append(built)
         return mesh
@@ -155,8 +167,13 @@ class _Loader:
             raise SceneError(f"/accessors/{index}", f"{name} values must be finite")
         return values
 
-    def primitive(self, obj: dict, loc: str, materials: list[Material]) -> Primitive | None:
-        """One primitive, triangulated; None (with a warning) for point and line modes."""
+    def primitive(
+        self, obj: dict, loc: str, materials: list[Material], weights: Sequence[float] = ()
+    ) -> Primitive | None:
+        """One primitive, triangulated; None (with a warning) for point and line modes.
+
+        Morph targets are applied with the mesh's default ``weights`` (the rest pose).
+        """
         mode = get_int(obj, "mode", loc, 4, minimum=0, maximum=6)
         if mode < 4:
             self.warnings.append(f"{loc}: mode {MODE_NAMES[mode]} skipped (only triangles drawn)")
@@ -190,6 +207,10 @@ class _Loader:
                     child(aloc, name),
                     f"{values.shape[0]} values for {vertex_count} vertices (POSITION count)",
                 )
+        if any(weights):
+            positions, normals, tangents = self.apply_morph_targets(
+                obj, loc, weights, positions, normals, tangents
+            )
         index_accessor = get_index(obj, "indices", loc, len(self.accessors.accessors), "accessors")
         if index_accessor is None:
             order = np.arange(vertex_count, dtype=np.int64)
@@ -260,6 +281,27 @@ class _Loader:
             material=material_index,
         )
 
+    def apply_morph_targets(self, obj, loc, weights, positions, normals, tangents):
+        """(positions, normals, tangents) + Σ weight_i × target_i (glTF §3.7.2.2), float32."""
+        targets = get_objects(obj, "targets", loc)
+        if len(targets) != len(weights):
+            raise SceneError(
+                child(loc, "targets"), f"{len(targets)} targets for {len(weights)} mesh weights"
+            )
+        out = {"POSITION": positions, "NORMAL": normals, "TANGENT": tangents}
+        for t, (target, weight) in enumerate(zip(targets, weights, strict=True)):
+            tloc = f"{loc}/targets/{t}"
+            for name in ("POSITION", "NORMAL", "TANGENT"):
+                delta = self.attribute(target, name, tloc, ("VEC3",))
+                if delta is None or weight == 0 or out[name] is None:
+                    continue
+                if delta.shape[0] != positions.shape[0]:
+                    raise SceneError(child(tloc, name), "count differs from POSITION's")
+                base = np.array(out[name], np.float32)
+                base[:, :3] += np.float32(weight) * delta
+                out[name] = base
+        return out["POSITION"], out["NORMAL"], out["TANGENT"]
+
     # -- nodes and scenes ---------------------------------------------------------------------
 
     def nodes(self, mesh_count: int, camera_count: int, light_count: int) -> list[Node]:
@@ -285,6 +327,8 @@ class _Loader:
                     "lights",
                     required=True,
                 )
+            if "weights" in obj and node.mesh is not None:
+                self.warnings.append(f"{loc}/weights: per-node morph weights ignored")
             children = obj.get("children", [])
             if not isinstance(children, list):
                 raise SceneError(child(loc, "children"), "must be an array of node indices")
