@@ -277,3 +277,15 @@ def test_glb_written_by_pygltflib() -> None:
     np.testing.assert_array_equal(prim.positions, QUAD_POSITIONS)
     np.testing.assert_array_equal(prim.indices, [[0, 1, 2], [0, 2, 3]])
     np.testing.assert_array_equal(scene.nodes[0].matrix[:3, 3], [0, 0, -2])
+
+
+def test_dot_segments_and_unpadded_base64() -> None:
+    doc, assets = quad().gltf_with_file("scene.bin")
+    doc["buffers"][0]["uri"] = "./scene.bin"
+    assert load_gltf(doc, assets).triangle_count == 2
+    b = quad()
+    doc = b.gltf()
+    padded = base64.b64encode(bytes(b.bin) + b"\x00").decode()  # 61 bytes: "==" padding
+    assert padded.endswith("==")
+    doc["buffers"][0]["uri"] = "data:application/octet-stream;base64," + padded.rstrip("=")
+    assert load_gltf(doc).triangle_count == 2

@@ -129,7 +129,8 @@ def decode_data_uri(uri: str, loc: str) -> tuple[bytes, str | None]:
     params = header.split(";")
     media_type = params[0].strip().lower() or None
     if params[-1].strip().lower() == "base64":
-        compact = "".join(payload.split())
+        compact = "".join(unquote(payload).split())
+        compact += "=" * (-len(compact) % 4)  # some writers drop the padding
         try:
             return base64.b64decode(compact, validate=True), media_type
         except (binascii.Error, ValueError) as exc:
@@ -156,6 +157,9 @@ def resolve_uri(uri: str, loc: str, assets: Mapping[str, bytes]) -> tuple[bytes,
         raise SceneError(loc, f"URI {uri!r} escapes the upload: only names of uploaded assets")
     if name in assets:
         return bytes(assets[name]), None
+    plain = "/".join(segment for segment in segments if segment != ".")  # "./a.png" is "a.png"
+    if plain in assets:
+        return bytes(assets[plain]), None
     supplied = ", ".join(sorted(assets)[:10]) or "none"
     raise SceneError(loc, f"asset {name!r} was not supplied (uploaded assets: {supplied})")
 
