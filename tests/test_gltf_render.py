@@ -203,3 +203,37 @@ def test_settings_scene_selects_a_gltf_scene() -> None:
     assert covered(render(scene, settings(camera=cam)).color[..., 3])[1] == slice(8, 40)
     assert covered(render(scene, settings(camera=cam, scene=1)).color[..., 3])[1] == slice(24, 56)
     assert render(scene, settings(camera=cam, scene=1)).labels[32, 50] == 2  # node 1
+
+
+TEXTURES_SAMPLED = pytest.mark.xfail(
+    reason="the pipeline does not sample glTF textures until renderer.textures is merged",
+    strict=False,
+)
+
+
+@TEXTURES_SAMPLED
+def test_base_colour_texture_orientation() -> None:
+    # a 2 × 2 texture: image row 0 = red, green; row 1 = blue, white. glTF uv (0, 0) is the
+    # image's top-left, and QUAD_UVS put it at the quad's top-left corner (−1, +1)
+    from tests.test_gltf_builder import png_bytes
+
+    texels = np.array([[[255, 0, 0], [0, 255, 0]], [[0, 0, 255], [255, 255, 255]]], np.uint8)
+    b = GltfBuilder()
+    tex = b.texture(png_bytes(texels), {"magFilter": 9728, "minFilter": 9728})
+    b.add(
+        "materials",
+        {
+            "pbrMetallicRoughness": {"baseColorTexture": {"index": tex}},
+            "extensions": {"KHR_materials_unlit": {}},
+        },
+    )
+    b.mesh(QUAD_POSITIONS, QUAD_INDICES, material=0, TEXCOORD_0=QUAD_UVS)
+    b.scene(b.node(mesh=0))
+    cam = CameraSettings(eye=[0, 0, 5], target=[0, 0, 0], yfov_deg=math.degrees(YFOV))
+    result = render(load_gltf(b.glb()), settings(camera=cam, texture_filter="nearest"))
+    # quadrant centres of the quad (rows/columns 16..47): top-left red, top-right green,
+    # bottom-left blue, bottom-right white (sRGB 0/255 are linear 0/1 exactly)
+    np.testing.assert_allclose(result.color[24, 24], [1, 0, 0, 1], atol=1e-6)
+    np.testing.assert_allclose(result.color[24, 40], [0, 1, 0, 1], atol=1e-6)
+    np.testing.assert_allclose(result.color[40, 24], [0, 0, 1, 1], atol=1e-6)
+    np.testing.assert_allclose(result.color[40, 40], [1, 1, 1, 1], atol=1e-6)
