@@ -40,5 +40,9 @@ lint: $(STAMP)
 bench: install
 	$(PY) bench/run.py
 
+# Renders every glTF sample model and writes conformance/contact_sheet.png beside the references.
+conformance: $(STAMP)
+	$(PY) bench/conformance.py ../shared/gltf-samples --out conformance
+
 clean:
 	rm -rf $(VENV) out bench/out
