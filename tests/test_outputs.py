@@ -1,0 +1,125 @@
+"""Writers (PNG, 16-bit depth and label PNG, EXR) and the command line."""
+
+from __future__ import annotations
+
+import io
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import OpenEXR
+import pytest
+from PIL import Image
+
+from renderer.native import load_native
+from renderer.outputs import encode_output, linear_to_srgb
+from renderer.render import render
+from renderer.settings import RenderSettings
+
+ROOT = Path(__file__).resolve().parents[1]
+QUAD = {"type": "mesh", "positions": [[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]],
+        "indices": [[0, 1, 2], [0, 2, 3]], "material": 0}
+SCENE = {"meshes": [QUAD], "materials": [{"color": [0.25, 0.5, 0.75], "unlit": True}],
+         "camera": {"eye": [0, 0, 2.5], "target": [0, 0, 0], "projection": "orthographic",
+                    "ymag": 2.0}}
+
+
+@pytest.fixture(scope="module")
+def result():
+    return render(load_native(SCENE), RenderSettings(width=16, height=16, shading="unlit",
+                                                     outputs=["color.png"]))
+
+
+def _read_exr(data: bytes) -> dict[str, np.ndarray]:
+    with OpenEXR.File(io.BytesIO(data), separate_channels=True) as f:
+        return {name: np.array(ch.pixels) for name, ch in f.channels().items()}
+
+
+def test_color_png_is_srgb_rgba8_with_coverage_alpha(result):
+    data = encode_output(result, "color.png", RenderSettings())
+    img = Image.open(io.BytesIO(data))
+    assert img.mode == "RGBA" and img.size == (16, 16)
+    px = np.asarray(img)
+    # The quad covers the middle 8 × 8 pixels exactly (ymag 2 → 4 pixels per unit).
+    assert (px[..., 3] == 255).sum() == 64 and px[4:12, 4:12, 3].min() == 255
+    expected = np.rint(linear_to_srgb(np.array([0.25, 0.5, 0.75])) * 255)
+    assert np.array_equal(px[8, 8, :3], expected)
+    assert np.array_equal(px[8, 8, :3], [137, 188, 225])  # by the IEC 61966-2-1 formula
+    linear = Image.open(io.BytesIO(encode_output(result, "color.png",
+                                                 RenderSettings(color_space="linear"))))
+    assert np.array_equal(np.asarray(linear)[8, 8, :3], [64, 128, 191])
+
+
+def test_depth_png_is_16_bit_millimetres(result):
+    img = Image.open(io.BytesIO(encode_output(result, "depth.png", RenderSettings())))
+    assert img.mode == "I;16"
+    mm = np.asarray(img)
+    assert mm[8, 8] == 2500 and mm[0, 0] == 0
+
+
+def test_label_png_holds_node_index_plus_one(result):
+    img = Image.open(io.BytesIO(encode_output(result, "label.png", RenderSettings())))
+    labels = np.asarray(img)
+    assert img.mode == "I;16" and labels[8, 8] == 1 and labels[0, 0] == 0
+
+
+def test_exr_channels_read_back_exactly(result):
+    channels = _read_exr(encode_output(result, "image.exr", RenderSettings()))
+    assert sorted(channels) == ["A", "B", "G", "R", "Z"]
+    assert channels["Z"].dtype == np.float32
+    assert channels["Z"][8, 8] == np.float32(2.5) and np.isinf(channels["Z"][0, 0])
+    assert np.array_equal(channels["R"], result.color[..., 0])
+    depth = _read_exr(encode_output(result, "depth.exr", RenderSettings()))
+    assert list(depth) == ["Z"] and np.array_equal(depth["Z"], result.depth)
+    normal = _read_exr(encode_output(result, "normal.exr", RenderSettings()))
+    assert sorted(normal) == ["N.X", "N.Y", "N.Z"] and normal["N.Z"][8, 8] == 1.0
+
+
+@pytest.mark.skipif(shutil.which("exrheader") is None, reason="exrheader not installed")
+def test_exr_is_readable_by_an_independent_tool(result, tmp_path):
+    path = tmp_path / "image.exr"
+    path.write_bytes(encode_output(result, "image.exr", RenderSettings()))
+    out = subprocess.run(["exrheader", str(path)], capture_output=True, text=True, check=True)
+    assert "dataWindow" in out.stdout and "(0 0) - (15 15)" in out.stdout
+    for channel in ("A", "B", "G", "R", "Z"):
+        assert f"{channel}, 32-bit floating-point" in out.stdout
+
+
+def test_same_input_gives_identical_bytes():
+    scene = load_native({**SCENE, "meshes": [{"type": "torus", "material": 0}]})
+    settings = RenderSettings(width=40, height=30, samples=4)
+    outputs = ("color.png", "depth.png", "image.exr", "depth.exr", "label.png", "normal.exr")
+    first = {n: encode_output(render(scene, settings), n, settings) for n in outputs}
+    second = {n: encode_output(render(scene, settings), n, settings) for n in outputs}
+    assert first == second
+
+
+def test_cli_renders_a_native_scene_with_depth_and_timing(tmp_path):
+    scene = tmp_path / "scene.json"
+    scene.write_text(json.dumps(SCENE))
+    out, depth = tmp_path / "out.png", tmp_path / "depth.exr"
+    settings = json.dumps({"width": 16, "height": 16, "shading": "unlit"})
+    proc = subprocess.run([sys.executable, "-m", "renderer", str(scene), "-o", str(out),
+                           "--depth", str(depth), "--settings", settings, "--time", "2"],
+                          cwd=ROOT, capture_output=True, text=True, check=True)
+    timing = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert set(timing) == {"median_ms", "min_ms", "triangles", "pixels"}
+    assert timing["triangles"] == 2 and timing["pixels"] == 256
+    assert np.asarray(Image.open(out))[8, 8, 3] == 255
+    assert _read_exr(depth.read_bytes())["Z"][8, 8] == np.float32(2.5)
+
+
+def test_cli_reports_bad_input_without_a_traceback(tmp_path):
+    scene = tmp_path / "scene.json"
+    scene.write_text(json.dumps({"meshes": [{**QUAD, "indices": [[0, 1, 9]]}]}))
+    proc = subprocess.run([sys.executable, "-m", "renderer", str(scene), "-o",
+                           str(tmp_path / "x.png")], cwd=ROOT, capture_output=True, text=True)
+    assert proc.returncode == 2
+    assert "scene.meshes.0.indices" in proc.stderr and "Traceback" not in proc.stderr
+    proc = subprocess.run([sys.executable, "-m", "renderer", str(scene), "-o", "x.png",
+                           "--settings", '{"samples": 3}'], cwd=ROOT, capture_output=True,
+                          text=True)
+    assert proc.returncode == 2 and "settings.samples" in proc.stderr
