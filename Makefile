@@ -26,8 +26,13 @@ system-packages:
 	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq --no-install-recommends $$missing >/dev/null; \
 	fi
 
+# The service on 127.0.0.1:8000: a local worker pool, jobs stored under ./data.
 serve: install
-	$(PY) -m renderer --demo out/demo.png
+	RENDER_DATA_DIR=$${RENDER_DATA_DIR:-./data} $(PY) -m service --host 127.0.0.1 --port 8000
+
+# Regenerates the committed OpenAPI document (a test fails while it differs from the app's).
+openapi: $(STAMP)
+	$(PY) -m service.api.openapi_export openapi/openapi.json
 
 test: install
 	$(PY) -m ruff check renderer service tests bench

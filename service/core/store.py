@@ -251,9 +251,8 @@ class JobStore:
 
     def count(self, status: str) -> int:
         with self._lock:
-            return int(
-                self._db.execute("SELECT COUNT(*) FROM jobs WHERE status = ?", (status,)).fetchone()[0]
-            )
+            row = self._db.execute("SELECT COUNT(*) FROM jobs WHERE status = ?", (status,))
+            return int(row.fetchone()[0])
 
     def next_queued(self) -> Job | None:
         """The oldest queued job, marked running (None when none waits)."""

@@ -11,6 +11,7 @@ task: ``cancel_flags[slot]`` (int8, set by the parent) is polled by the renderer
 
 from __future__ import annotations
 
+import contextlib
 import io
 import os
 import time
@@ -76,10 +77,8 @@ def init_worker(cancel_flags: Any, progress: Any, pids: Any) -> None:
     """Pool initializer: keeps the shared arrays and imports the renderer once."""
     global _CANCEL_FLAGS, _PROGRESS, _PIDS
     _CANCEL_FLAGS, _PROGRESS, _PIDS = cancel_flags, progress, pids
-    try:  # warm import (numpy, the pipeline) so the first render pays none of it
+    with contextlib.suppress(ImportError):  # warm import: the first render pays none of it
         import renderer.render  # noqa: F401
-    except ImportError:  # reported by the first task instead
-        pass
 
 
 def warm_up(delay_s: float = 0.0) -> int:
@@ -200,7 +199,9 @@ def _run(task: RenderTask, cancel, progress, started: float) -> dict[str, Any]:
     if task.document is not None:
         scene = load_scene_document(task.document, task.assets or None, limits)
     else:
-        scene = load_scene_bytes(task.scene_bytes or b"", task.filename, task.assets or None, limits)
+        scene = load_scene_bytes(
+            task.scene_bytes or b"", task.filename, task.assets or None, limits
+        )
     if limits is not None:
         check_limits(settings, limits, scene.triangle_count)
     loaded = time.monotonic()

@@ -11,7 +11,6 @@ smaller than the front's) nothing is hit.
 from __future__ import annotations
 
 import base64
-
 import json
 import math
 

@@ -14,10 +14,10 @@ from pathlib import Path
 import pytest
 import schemathesis
 from hypothesis import HealthCheck, given, settings
-from schemathesis.specs.openapi import checks as openapi_checks
-
 from schemathesis import checks as core_checks
 from schemathesis.generation.modes import GenerationMode
+from schemathesis.specs.openapi import checks as openapi_checks
+
 from tests.service.conftest import ServiceProcess
 
 CHECKS = [

@@ -126,7 +126,8 @@ async def drake_render(request: Request) -> Response:
         if image_type not in ("color", "depth", "label"):
             raise _bad(422, "image_type must be color, depth or label", "image_type")
         digest = form.get("scene_sha256")
-        if isinstance(digest, str) and digest and digest.lower() != hashlib.sha256(data).hexdigest():
+        actual = hashlib.sha256(data).hexdigest()
+        if isinstance(digest, str) and digest and digest.lower() != actual:
             raise _bad(400, "scene_sha256 does not match the uploaded scene", "scene_sha256")
         numbers = {name: _number(form, name) for name in
                    ("near", "far", "focal_x", "focal_y", "center_x", "center_y")}
@@ -143,9 +144,9 @@ async def drake_render(request: Request) -> Response:
         await form.close()
     if not data:
         raise _bad(422, "the scene file is empty", "scene")
-    if image_type == "depth" and min_depth is not None and max_depth is not None:
-        if not 0 <= min_depth <= max_depth:
-            raise _bad(422, "need 0 <= min_depth <= max_depth", "min_depth")
+    if (image_type == "depth" and min_depth is not None and max_depth is not None
+            and not 0 <= min_depth <= max_depth):
+        raise _bad(422, "need 0 <= min_depth <= max_depth", "min_depth")
     try:
         camera = CameraSettings(
             gltf_camera=0,
