@@ -1,0 +1,139 @@
+"""Service benchmarks on a warm service (real uvicorn on loopback, real worker processes).
+
+1. latency: a small scene at 256² through ``POST /v1/render``, median of sequential requests;
+2. overhead at 1024²: the service's wall time per request (HTTP, queue, IPC, loading,
+   encoding) beyond the render itself, measured two ways: against ``X-Render-Time-Ms`` (the
+   worker's render() time) and against ``render()`` called in this process;
+3. throughput: requests per second with 1 and with 2 workers under a closed-loop load of
+   4 concurrent clients (a small load generator of threads over keep-alive connections).
+
+Prints one JSON object; ``--quick`` runs fewer requests.
+Usage: python bench/bench_service.py [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import httpx
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from tests.service.conftest import ServiceProcess  # noqa: E402
+
+SMALL = {  # a lit cube: 12 triangles
+    "meshes": [{"type": "cube", "material": 0}],
+    "materials": [{"color": [0.8, 0.3, 0.2, 1.0]}],
+    "camera": {"eye": [1.5, 1.2, 2.5], "target": [0, 0, 0]},
+}
+MEDIUM = {  # a 4 608-triangle sphere on a plane
+    "meshes": [{"type": "sphere", "kind": "uv", "segments": 64, "rings": 36, "material": 0},
+               {"type": "plane", "size": 6, "translation": [0, -1, 0], "material": 1}],
+    "materials": [{"color": [0.8, 0.3, 0.2, 1.0], "roughness": 0.3},
+                  {"color": [0.7, 0.7, 0.7, 1.0]}],
+    "camera": {"eye": [0, 1.0, 4.0], "target": [0, 0, 0]},
+}
+
+
+def _median_ms(samples: list[float]) -> float:
+    return round(statistics.median(samples) * 1000, 2)
+
+
+def latency(client: httpx.Client, scene: dict, size: int, n: int) -> dict:
+    body = {"scene": scene, "settings": {"width": size, "height": size}}
+    for _ in range(5):
+        client.post("/v1/render", json=body).raise_for_status()
+    walls, renders = [], []
+    for _ in range(n):
+        t0 = time.perf_counter()
+        r = client.post("/v1/render", json=body)
+        walls.append(time.perf_counter() - t0)
+        r.raise_for_status()
+        renders.append(float(r.headers["x-render-time-ms"]) / 1000)
+    return {"median_ms": _median_ms(walls), "render_median_ms": _median_ms(renders),
+            "min_ms": round(min(walls) * 1000, 2), "requests": n}
+
+
+def in_process_render_ms(scene: dict, size: int, n: int) -> float:
+    from renderer.loading import load_scene_document
+    from renderer.render import render
+    from renderer.settings import RenderSettings
+
+    loaded = load_scene_document(scene)
+    settings = RenderSettings(width=size, height=size)
+    render(loaded, settings)
+    times = []
+    for _ in range(n):
+        t0 = time.perf_counter()
+        render(loaded, settings)
+        times.append(time.perf_counter() - t0)
+    return _median_ms(times)
+
+
+def throughput(url: str, scene: dict, size: int, seconds: float, clients: int = 4) -> float:
+    body = {"scene": scene, "settings": {"width": size, "height": size}}
+    done = []
+    stop = time.perf_counter() + seconds
+
+    def loop():
+        with httpx.Client(base_url=url, timeout=60) as c:
+            c.post("/v1/render", json=body).raise_for_status()  # warm connection
+            while time.perf_counter() < stop:
+                c.post("/v1/render", json=body).raise_for_status()
+                done.append(time.perf_counter())
+
+    threads = [threading.Thread(target=loop) for _ in range(clients)]
+    start = time.perf_counter()
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    return round(len(done) / (time.perf_counter() - start), 2)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--quick", action="store_true")
+    args = parser.parse_args()
+    n = 15 if args.quick else 50
+    seconds = 5.0 if args.quick else 15.0
+    results: dict = {"cpus": os.cpu_count()}
+    with tempfile.TemporaryDirectory() as tmp:
+        env = {"RENDER_LOG_LEVEL": "WARNING", "RENDER_MAX_PIXELS": str(2048 * 2048),
+               "RENDER_QUEUE_LENGTH": "16"}
+        svc = ServiceProcess(Path(tmp) / "w2", env=env, workers=2).start()
+        try:
+            with svc.client() as c:
+                results["small_256"] = latency(c, SMALL, 256, n)
+                big = latency(c, MEDIUM, 1024, max(5, n // 5))
+                library = in_process_render_ms(MEDIUM, 1024, max(3, n // 10))
+                big["library_render_ms"] = library
+                big["overhead_vs_worker_render_pct"] = round(
+                    100 * (big["median_ms"] - big["render_median_ms"]) / big["render_median_ms"], 1)
+                big["overhead_vs_library_render_pct"] = round(
+                    100 * (big["median_ms"] - library) / library, 1)
+                results["medium_1024"] = big
+            two = throughput(svc.url, MEDIUM, 256, seconds)
+        finally:
+            svc.stop()
+        svc1 = ServiceProcess(Path(tmp) / "w1", env=env, workers=1).start()
+        try:
+            one = throughput(svc1.url, MEDIUM, 256, seconds)
+        finally:
+            svc1.stop()
+    results["throughput_rps"] = {"workers_1": one, "workers_2": two,
+                                 "speedup": round(two / one, 2) if one else None}
+    print(json.dumps(results, indent=1))
+
+
+if __name__ == "__main__":
+    main()
