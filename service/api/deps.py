@@ -131,6 +131,11 @@ class ParsedRender:
 def _loads(text: bytes | str, loc: list[Any]) -> Any:
     try:
         return json.loads(text)
+    except RecursionError:
+        raise ProblemError(
+            400, "Malformed JSON", "the JSON is nested too deeply",
+            errors=[{"loc": loc, "msg": "nested too deeply"}],
+        ) from None
     except (UnicodeDecodeError, ValueError) as exc:
         raise ProblemError(
             400,

@@ -13,6 +13,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import re
 import uuid
 
 import numpy as np
@@ -124,6 +125,12 @@ def test_errors_are_short_plain_text(client):
     tampered = body.replace(hashlib.sha256(scene).hexdigest().encode(), b"0" * 64)
     r = client.post("/render", content=tampered, headers={"content-type": content_type})
     assert r.status_code == 400 and "scene_sha256" in r.text
+    for field, value in (("focal_x", "inf"), ("width", "0"), ("height", "\uff11\uff12")):
+        body, content_type = drake_form(scene, "color")
+        body = re.sub(rb'(name="%s"\r\n\r\n)[^\r]*' % field.encode(),
+                      rb"\g<1>" + value.encode(), body)
+        r = client.post("/render", content=body, headers={"content-type": content_type})
+        assert r.status_code == 422 and field in r.text, (field, r.text)
     body, content_type = drake_form(scene, "normals")
     r = client.post("/render", content=body, headers={"content-type": content_type})
     assert r.status_code == 422 and "image_type" in r.text

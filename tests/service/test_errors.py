@@ -75,6 +75,8 @@ def _chunked_big():
 CASES = [
     ("malformed-json", "POST", "/v1/render",
      {"content": b'{"scene": ', "headers": {"content-type": "application/json"}}, 400, "body"),
+    ("deeply-nested-json", "POST", "/v1/render",
+     {"content": b"[" * 100000, "headers": {"content-type": "application/json"}}, 400, "body"),
     ("json-not-object", "POST", "/v1/render", _json([1, 2]), 422, "body"),
     ("missing-scene", "POST", "/v1/render", _json({"settings": {}}), 422, "scene"),
     ("unknown-top-key", "POST", "/v1/render", _json({"scene": _scene(), "x": 1}), 422, "x"),

@@ -221,9 +221,10 @@ def test_killed_worker_twice_fails_the_job_with_a_reason(single):
 
 @pytest.fixture(scope="module")
 def limited(tmp_path_factory):
-    """A one-second render time limit."""
+    """A one-second render time limit; finished jobs kept for two seconds."""
     svc = ServiceProcess(tmp_path_factory.mktemp("limited") / "data", workers=1,
-                         env={"RENDER_RENDER_SECONDS": "1"}).start()
+                         env={"RENDER_RENDER_SECONDS": "1",
+                              "RENDER_JOB_RETENTION_SECONDS": "2"}).start()
     yield svc
     svc.stop()
 
@@ -238,6 +239,20 @@ def test_time_limit_is_504(limited):
         job = c.post("/v1/jobs", json=slow_body(1024)).json()
         job = wait_job(c, job["id"])
         assert job["status"] == "failed" and job["error"]["status"] == 504
+
+
+def test_finished_jobs_expire(limited):
+    with limited.client() as c:
+        job = c.post("/v1/jobs", json={"scene": CUBE, "settings": {"width": 8, "height": 8}})
+        job = wait_job(c, job.json()["id"])
+        assert job["status"] == "succeeded"
+        folder = limited.data_dir / "jobs" / job["id"]
+        assert (folder / "outputs" / "color.png").exists()
+        deadline = time.monotonic() + 15
+        while time.monotonic() < deadline and c.get(f"/v1/jobs/{job['id']}").status_code == 200:
+            time.sleep(0.2)
+        assert c.get(f"/v1/jobs/{job['id']}").status_code == 404
+        assert not folder.exists()
 
 
 def test_jobs_survive_restarts(tmp_path):

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import re
 
 from fastapi import APIRouter, Request
 from fastapi.responses import Response
@@ -31,6 +32,8 @@ DEPTH_FIELDS = ("min_depth", "max_depth")
 INT_FIELDS = ("width", "height")
 KNOWN_FIELDS = {"scene", "scene_sha256", "image_type", "submit", *FLOAT_FIELDS, *DEPTH_FIELDS,
                 *INT_FIELDS}
+
+_DIGITS = re.compile(r"^[0-9]{1,9}$")
 
 TEXT = {"text/plain": {"schema": {"type": "string", "maxLength": 8192}}}
 
@@ -78,8 +81,8 @@ def _number(form, name: str, required: bool = True) -> float | None:
         number = float(value)
     except ValueError:
         raise _bad(422, f"form field {name!r} is not a number: {value[:40]!r}", name) from None
-    if math.isnan(number):
-        raise _bad(422, f"form field {name!r} is NaN", name)
+    if not math.isfinite(number):
+        raise _bad(422, f"form field {name!r} must be a finite number", name)
     return number
 
 
@@ -134,7 +137,7 @@ async def drake_render(request: Request) -> Response:
         sizes = {}
         for name in INT_FIELDS:
             value = form.get(name)
-            if not isinstance(value, str) or not value.strip().isdigit():
+            if not isinstance(value, str) or not _DIGITS.match(value.strip()):
                 raise _bad(422, f"form field {name!r} must be a positive integer", name)
             sizes[name] = int(value)
         min_depth = _number(form, "min_depth", required=image_type == "depth")
