@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import sys
 import time
@@ -52,6 +53,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--time", type=int, default=0, metavar="N",
                         help="render N times after a warm-up and print timings as JSON")
     parser.add_argument("--demo", metavar="OUT", help="render the built-in demo scene to OUT")
+    parser.add_argument("--threads", type=int, default=os.cpu_count() or 1,
+                        help="processes drawing bands of one frame (default: all cores)")
     args = parser.parse_args(argv)
 
     try:
@@ -65,18 +68,18 @@ def main(argv: list[str] | None = None) -> int:
             scene = load_scene_file(args.scene)
             output = args.output
         if args.time:
-            render(scene, settings)
+            render(scene, settings, threads=args.threads)
             times = []
             for _ in range(args.time):
                 t0 = time.perf_counter()
-                result = render(scene, settings)
+                result = render(scene, settings, threads=args.threads)
                 times.append((time.perf_counter() - t0) * 1000.0)
             print(json.dumps({"median_ms": round(statistics.median(times), 3),
                               "min_ms": round(min(times), 3),
                               "triangles": result.stats["triangles"],
                               "pixels": result.stats["pixels"]}))
         else:
-            result = render(scene, settings)
+            result = render(scene, settings, threads=args.threads)
         if output:
             suffix = Path(output).suffix.lower()
             name = {".png": "color.png", ".exr": "image.exr"}.get(suffix)

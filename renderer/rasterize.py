@@ -77,6 +77,13 @@ class RasterSetup:
     def __len__(self) -> int:
         return int(self.source.shape[0])
 
+    @property
+    def inv_w_soa(self) -> np.ndarray:
+        """(3, R) contiguous 1/w per vertex."""
+        if getattr(self, "_inv_w_soa", None) is None:
+            self._inv_w_soa = np.ascontiguousarray(self.inv_w.T)
+        return self._inv_w_soa
+
 
 @dataclass
 class Visibility:
@@ -187,6 +194,7 @@ def setup_triangles(
                           -e1y * inv, e1x * inv, (x0 * e1y - e1x * y0) * inv])
     clipped = np.zeros(idx.size, bool)
     clipped[idx >= tris.unclipped] = True
+    inv_w = np.ascontiguousarray(inv_w)
     return RasterSetup(
         width=width, height=height, perspective=perspective, edge=edge, box=box,
         depth_plane=depth_plane, screen=np.stack([sx, sy], axis=-1), inv_w=inv_w,
@@ -440,11 +448,33 @@ def coverage_count(setup: RasterSetup, y0: int = 0, y1: int | None = None) -> np
     return band.astype(np.int64).reshape(y1 - y0, setup.width)
 
 
+RESOLVE_CHUNK = 1 << 16
+"""Pixels resolved at once (cache-sized temporaries)."""
+
+
 def _resolve(setup: RasterSetup, band: np.ndarray, y0: int, y1: int, painter: bool,
              perspective_correct: bool, derivatives: bool, edge_distance: bool) -> Visibility:
     """Barycentrics, depth and derivatives at the centre of every covered pixel of the band."""
     covered = np.flatnonzero(band != 0) if painter else np.flatnonzero(band != EMPTY)
     r = (band[covered] & np.uint64(0xFFFFFFFF)).astype(np.int64)
+    k = covered.size
+    vis = Visibility(
+        y0=y0, width=setup.width, height=y1 - y0, pixel=covered, raster=r,
+        triangle=setup.source[r], bary=np.empty((k, 3), np.float32),
+        depth=np.empty(k, np.float32), front=setup.front[r],
+        dbary_dx=np.empty((k, 3), np.float32) if derivatives else None,
+        dbary_dy=np.empty((k, 3), np.float32) if derivatives else None,
+        edge_distance=np.empty(k, np.float32) if edge_distance else None,
+    )
+    for start in range(0, k, RESOLVE_CHUNK):
+        _resolve_chunk(setup, vis, slice(start, min(k, start + RESOLVE_CHUNK)), y0,
+                       perspective_correct)
+    return vis
+
+
+def _resolve_chunk(setup: RasterSetup, vis: Visibility, part: slice, y0: int,
+                   perspective_correct: bool) -> None:
+    covered, r = vis.pixel[part], vis.raster[part]
     width = setup.width
     row = covered // width
     px = (covered - row * width).astype(np.float64) + 0.5
@@ -454,54 +484,55 @@ def _resolve(setup: RasterSetup, band: np.ndarray, y0: int, y1: int, painter: bo
     l1 = a1 * px + b1 * py + lp[2][r]
     l2 = a2 * px + b2 * py + lp[5][r]
     l0 = 1.0 - l1 - l2
-    iw0, iw1, iw2 = (setup.inv_w[:, k][r] for k in range(3))
+    iw = setup.inv_w_soa
+    iw0, iw1, iw2 = iw[0][r], iw[1][r], iw[2][r]
     q0, q1, q2 = l0 * iw0, l1 * iw1, l2 * iw2
     q_sum = q0 + q1 + q2
     if setup.perspective:
-        depth = 1.0 / q_sum
+        vis.depth[part] = 1.0 / q_sum
     else:
         vd = setup.view_depth
-        depth = l0 * vd[:, 0][r] + l1 * vd[:, 1][r] + l2 * vd[:, 2][r]
+        vis.depth[part] = l0 * vd[:, 0][r] + l1 * vd[:, 1][r] + l2 * vd[:, 2][r]
     correct = perspective_correct and setup.perspective
     if correct:
         inv_sum = 1.0 / q_sum
-        b = np.stack([q0 * inv_sum, q1 * inv_sum, q2 * inv_sum], axis=1)
+        b = (q0 * inv_sum, q1 * inv_sum, q2 * inv_sum)
     else:
-        b = np.stack([l0, l1, l2], axis=1)
-    clipped = np.flatnonzero(setup.clipped[r])
-    swapped = setup.front[r] & ~setup.clipped[r]
+        b = (l0, l1, l2)
+    clipped = setup.clipped[r]
+    any_clipped = bool(clipped.any())
+    swapped = vis.front[part] & ~clipped
 
-    def to_source(values: np.ndarray) -> np.ndarray:
+    def to_source(values: tuple[np.ndarray, ...], out: np.ndarray) -> None:
         # Setup swapped vertices 1 and 2 of front faces; pieces of clipped triangles carry
         # their vertices' barycentrics in the source triangle (swap included).
-        out = values.astype(np.float32)
-        out[swapped, 1], out[swapped, 2] = out[swapped, 2], out[swapped, 1]
-        if clipped.size:
-            m = setup.bary[r[clipped]].astype(np.float64)
-            out[clipped] = np.einsum("kv,kvj->kj", values[clipped], m)
-        return out
+        out[:, 0] = values[0]
+        out[:, 1] = np.where(swapped, values[2], values[1])
+        out[:, 2] = np.where(swapped, values[1], values[2])
+        if any_clipped:
+            idx = np.flatnonzero(clipped)
+            m = setup.bary[r[idx]].astype(np.float64)
+            v = np.stack([values[0][idx], values[1][idx], values[2][idx]], axis=1)
+            out[idx] = np.einsum("kv,kvj->kj", v, m)
 
-    vis = Visibility(
-        y0=y0, width=width, height=y1 - y0, pixel=covered.astype(np.int64), raster=r,
-        triangle=setup.source[r], bary=to_source(b), depth=depth.astype(np.float32),
-        front=setup.front[r],
-    )
-    if derivatives:
-        dl_dx = np.stack([-(a1 + a2), a1, a2], axis=1)
-        dl_dy = np.stack([-(b1 + b2), b1, b2], axis=1)
+    to_source(b, vis.bary[part])
+    if vis.dbary_dx is not None:
+        dl_dx = (-(a1 + a2), a1, a2)
+        dl_dy = (-(b1 + b2), b1, b2)
         if correct:
-            iw = np.stack([iw0, iw1, iw2], axis=1)
-            dq_dx, dq_dy = dl_dx * iw, dl_dy * iw
-            db_dx = (dq_dx - b * dq_dx.sum(axis=1, keepdims=True)) * inv_sum[:, None]
-            db_dy = (dq_dy - b * dq_dy.sum(axis=1, keepdims=True)) * inv_sum[:, None]
+            dq_dx = (dl_dx[0] * iw0, dl_dx[1] * iw1, dl_dx[2] * iw2)
+            dq_dy = (dl_dy[0] * iw0, dl_dy[1] * iw1, dl_dy[2] * iw2)
+            sx, sy = dq_dx[0] + dq_dx[1] + dq_dx[2], dq_dy[0] + dq_dy[1] + dq_dy[2]
+            db_dx = tuple((dq_dx[i] - b[i] * sx) * inv_sum for i in range(3))
+            db_dy = tuple((dq_dy[i] - b[i] * sy) * inv_sum for i in range(3))
         else:
-            db_dx, db_dy = dl_dx, dl_dy
-        vis.dbary_dx = to_source(db_dx)
-        vis.dbary_dy = to_source(db_dy)
-    if edge_distance:
+            db_dx = tuple(np.broadcast_to(v, l0.shape) for v in dl_dx)
+            db_dy = tuple(np.broadcast_to(v, l0.shape) for v in dl_dy)
+        to_source(db_dx, vis.dbary_dx[part])
+        to_source(db_dy, vis.dbary_dy[part])
+    if vis.edge_distance is not None:
         g0 = np.hypot(a1 + a2, b1 + b2)
         g1, g2 = np.hypot(a1, b1), np.hypot(a2, b2)
         dist = np.minimum(np.minimum(l0 / np.maximum(g0, 1e-30), l1 / np.maximum(g1, 1e-30)),
                           l2 / np.maximum(g2, 1e-30))
-        vis.edge_distance = dist.astype(np.float32)
-    return vis
+        vis.edge_distance[part] = dist

@@ -7,6 +7,8 @@ band's pixels, never with the whole frame.
 
 from __future__ import annotations
 
+import mmap
+import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -18,14 +20,16 @@ from renderer.clip import clip_triangles, guard_band
 from renderer.errors import LimitError, RenderCancelled, SceneError
 from renderer.geometry import gather_geometry, to_clip
 from renderer.lighting import headlight
-from renderer.rasterize import painter_order, rasterize, setup_triangles
+from renderer.rasterize import RasterSetup, Visibility, painter_order, rasterize, setup_triangles
 from renderer.scene import Scene
 from renderer.settings import Limits, RenderSettings, check_limits
-from renderer.shading import Shader
+from renderer.shading import ShadedPixels, Shader
 from renderer.wireframe import wireframe_pixels
 
 BAND_PIXELS = 1 << 20
 """Pixels rasterized and shaded at once (at the supersampled resolution)."""
+PARALLEL_MIN_PIXELS = 1 << 18
+"""Frames smaller than this are drawn by one process whatever ``threads`` says."""
 
 
 @dataclass
@@ -57,6 +61,7 @@ def render(
     *,
     cancel: Callable[[], bool] | None = None,
     progress: Callable[[float], None] | None = None,
+    threads: int = 1,
 ) -> RenderResult:
     """Renders ``scene`` with ``settings``.
 
@@ -66,6 +71,8 @@ def render(
         limits: configured limits (checked before any work; defaults to ``Limits()``).
         cancel: polled between bands and chunks; a True answer raises RenderCancelled.
         progress: called with the fraction of rows done, in [0, 1].
+        threads: processes drawing bands of rows at once (forked, writing into shared
+            memory; 1 draws in this process). Only where ``fork`` exists.
 
     Raises:
         SettingsError, SceneError: bad camera settings, an empty scene, non-finite positions.
@@ -116,36 +123,37 @@ def render(
     shader = Shader(geometry, lights, camera, settings)
     lap("triangle_setup")
 
-    color = np.zeros((height * width, 4), np.float32)
-    depth = np.full(height * width, np.inf, np.float32)
-    normals = np.zeros((height * width, 3), np.float32)
-    triangle_ids = np.full(height * width, -1, np.int32)
-    band_rows = max(1, BAND_PIXELS // width)
-    raster_ms = shade_ms = 0.0
-    for y0 in range(0, height, band_rows):
-        if cancel is not None and cancel():
-            raise RenderCancelled()
-        y1 = min(height, y0 + band_rows)
-        t0 = time.perf_counter()
-        vis = rasterize(
-            setup, y0, y1, painter=painter,
-            perspective_correct=settings.interpolation == "perspective",
-            derivatives=False, cancel=cancel,
-        )
-        t1 = time.perf_counter()
-        shaded = shader.shade(vis)
-        keep = shaded.keep
-        pixel = vis.pixel[keep] + y0 * width
-        color[pixel] = shaded.rgba[:, keep].T
-        depth[pixel] = vis.depth[keep]
-        normals[pixel] = shaded.normals[:, keep].T
-        triangle_ids[pixel] = vis.triangle[keep]
-        raster_ms += (t1 - t0) * 1000.0
-        shade_ms += (time.perf_counter() - t1) * 1000.0
-        if progress is not None:
-            progress(y1 / height)
+    background = _background(settings)
+    if width * height < PARALLEL_MIN_PIXELS:
+        threads = 1  # forking costs more than it saves on small frames
+    frame = Frame.allocate(width, height, background, shared=threads > 1)
+    band_rows = max(1, min(BAND_PIXELS // width, -(-height // max(1, threads * 4))))
+    bands = [(y0, min(height, y0 + band_rows)) for y0 in range(0, height, band_rows)]
+
+    def draw(my_bands: list[tuple[int, int]], report: bool) -> tuple[float, float]:
+        raster_ms = shade_ms = 0.0
+        for y0, y1 in my_bands:
+            if cancel is not None and cancel():
+                raise RenderCancelled()
+            t0 = time.perf_counter()
+            vis = rasterize(setup, y0, y1, painter=painter,
+                            perspective_correct=settings.interpolation == "perspective",
+                            derivatives=False, cancel=cancel)
+            t1 = time.perf_counter()
+            frame.write(vis, shader.shade(vis), background)
+            raster_ms += (t1 - t0) * 1000.0
+            shade_ms += (time.perf_counter() - t1) * 1000.0
+            if report and progress is not None:
+                progress(y1 / height)
+        return raster_ms, shade_ms
+
+    if threads > 1 and len(bands) > 1:
+        raster_ms, shade_ms = _draw_forked(draw, bands, threads)
+    else:
+        raster_ms, shade_ms = draw(bands, True)
+    color, depth, normals, triangle_ids = frame.color, frame.depth, frame.normals, frame.ids
     if settings.shading == "wireframe":
-        _draw_wireframe(setup, shader, depth, color)
+        _draw_wireframe(setup, shader, depth, color, background)
     timings["rasterize"] = round(raster_ms, 3)
     timings["shade"] = round(shade_ms, 3)
     clock = time.perf_counter()
@@ -155,11 +163,10 @@ def render(
     labels = np.zeros(height * width, np.int32)
     labels[covered] = item_label[geometry.face_item[triangle_ids[covered]]]
 
-    background = _background(settings)
-    color = color + (1.0 - color[:, 3:4]) * background
-    color = color.reshape(height, width, 4)
+    color = np.ascontiguousarray(color.T).reshape(height, width, 4)
+    depth, triangle_ids = depth.copy(), triangle_ids.copy()
     depth = depth.reshape(height, width)
-    normals = normals.reshape(height, width, 3)
+    normals = np.ascontiguousarray(normals.T).reshape(height, width, 3)
     labels = labels.reshape(height, width)
     triangle_ids = triangle_ids.reshape(height, width)
     if s > 1:
@@ -174,13 +181,97 @@ def render(
     )
 
 
-def _draw_wireframe(setup, shader: Shader, depth: np.ndarray, color: np.ndarray) -> None:  # noqa: ANN001
-    """Replaces the colour with the visible triangle edges, in each triangle's base colour."""
+@dataclass
+class Frame:
+    """The frame buffers, structure of arrays over the H·W pixels (row-major).
+
+    Attributes:
+        color: (4, H·W) float32 premultiplied linear RGBA, initialised to the background.
+        depth: (H·W,) float32 view depth, +inf where empty.
+        normals: (3, H·W) float32 world normals, 0 where empty.
+        ids: (H·W,) int32 visible source triangle, -1 where empty.
+    """
+
+    color: np.ndarray
+    depth: np.ndarray
+    normals: np.ndarray
+    ids: np.ndarray
+    width: int
+
+    @classmethod
+    def allocate(cls, width: int, height: int, background: np.ndarray, shared: bool) -> Frame:
+        n = width * height
+        sizes = [(4, n, np.float32), (1, n, np.float32), (3, n, np.float32), (1, n, np.int32)]
+        arrays = []
+        for rows, count, dtype in sizes:
+            nbytes = rows * count * np.dtype(dtype).itemsize
+            if shared:  # an anonymous shared mapping survives fork: children write into it
+                buf = mmap.mmap(-1, max(nbytes, 1))
+                arrays.append(np.frombuffer(buf, dtype, rows * count).reshape(rows, count))
+            else:
+                arrays.append(np.empty((rows, count), dtype))
+        color, depth, normals, ids = arrays
+        color[:] = background[:, None]
+        depth[:] = np.inf
+        normals[:] = 0.0
+        ids[:] = -1
+        return cls(color, depth[0], normals, ids[0], width)
+
+    def write(self, vis: Visibility, shaded: ShadedPixels, background: np.ndarray) -> None:
+        """Composites one band's shaded pixels over the background."""
+        keep = shaded.keep
+        pixel = vis.pixel[keep] + vis.y0 * self.width
+        rgba = shaded.rgba[:, keep]
+        if not np.all(rgba[3] == 1.0):
+            rgba = rgba + (1.0 - rgba[3]) * background[:, None]
+        for c in range(4):
+            self.color[c, pixel] = rgba[c]
+        for c in range(3):
+            self.normals[c, pixel] = shaded.normals[c, keep]
+        self.depth[pixel] = vis.depth[keep]
+        self.ids[pixel] = vis.triangle[keep]
+
+
+CHILD_CANCELLED = 3
+
+
+def _draw_forked(draw: Callable[[list[tuple[int, int]], bool], tuple[float, float]],
+                 bands: list[tuple[int, int]], threads: int) -> tuple[float, float]:
+    """Runs ``draw`` on interleaved subsets of the bands in ``threads`` processes (this one
+    and forked children that write into the shared frame)."""
+    children = []
+    for worker in range(1, threads):
+        pid = os.fork()
+        if pid == 0:  # child: draw, then leave without running any of the parent's cleanup
+            code = 1
+            try:
+                draw(bands[worker::threads], False)
+                code = 0
+            except RenderCancelled:
+                code = CHILD_CANCELLED
+            finally:
+                os._exit(code)
+        children.append(pid)
+    try:
+        result = draw(bands[0::threads], True)
+    finally:
+        codes = [os.waitstatus_to_exitcode(os.waitpid(pid, 0)[1]) for pid in children]
+    if any(c == CHILD_CANCELLED for c in codes):
+        raise RenderCancelled()
+    if any(c != 0 for c in codes):
+        raise RuntimeError(f"a band process failed (exit codes {codes})")
+    return result
+
+
+def _draw_wireframe(setup: RasterSetup, shader: Shader, depth: np.ndarray, color: np.ndarray,
+                    background: np.ndarray) -> None:
+    """Replaces the (4, H·W) colour with the visible triangle edges in each triangle's base
+    colour, over the background."""
     pixel, raster = wireframe_pixels(setup, depth)
     item = shader.geometry.face_item[setup.source[raster]]
-    color[:] = 0.0
-    color[pixel, :3] = shader.table.base[:3, item].T
-    color[pixel, 3] = 1.0
+    color[:] = background[:, None]
+    color[:3, pixel] = shader.table.base[:3, item]
+    color[3, pixel] = 1.0
 
 
 def _background(settings: RenderSettings) -> np.ndarray:

@@ -118,7 +118,12 @@ class SurfaceTerms:
     unlit: np.ndarray
 
     def take(self, index: np.ndarray) -> SurfaceTerms:
-        """The terms at points ``index`` (N',)."""
+        """The terms at points ``index`` (N',); a broadcast view when all are the same."""
+        if index.size and index.min() == index.max():
+            i = int(index[0])
+            return SurfaceTerms(*(np.broadcast_to(getattr(self, f.name)[..., i:i + 1],
+                                                  getattr(self, f.name).shape[:-1] + index.shape)
+                                  for f in fields(self)))
         return SurfaceTerms(*(getattr(self, f.name)[..., index] for f in fields(self)))
 
 

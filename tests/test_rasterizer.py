@@ -286,3 +286,17 @@ def test_interpolated_attributes_and_derivatives_match_the_ray_hit():
         affine = rasterize(setup, 0, h, perspective_correct=False)
         pa = interpolate(corners, scene.meshes[0].primitives[0].indices, affine)
         assert np.abs(pa - expected).max() > 0.05  # affine interpolation visibly differs
+
+
+def test_bands_drawn_by_forked_processes_match_one_process():
+    from renderer.native import load_native
+
+    doc = {"meshes": [{"type": "sphere", "segments": 64, "rings": 32},
+                      {"type": "plane", "size": 8, "translation": [0, -1, 0]}],
+           "lights": [{"type": "point", "position": [2, 3, 2], "intensity": 9}],
+           "camera": {"eye": [0, 1, 4], "target": [0, 0, 0]}}
+    settings = RenderSettings(width=256, height=1100)
+    one = render(load_native(doc), settings)
+    two = render(load_native(doc), settings, threads=3)
+    for name in ("color", "depth", "normals", "labels", "triangle_ids"):
+        assert np.array_equal(getattr(one, name), getattr(two, name)), name
