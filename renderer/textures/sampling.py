@@ -29,6 +29,8 @@ CHUNK = 1 << 17
 """Pixels per chunk: 131072 pixels keep every temporary around 2 MB (cache friendly)."""
 MAX_COORD = np.float32(1 << 22)
 """Texel coordinates are clipped to ±2²² before flooring (float32 keeps integers exact there)."""
+MAX_DERIVATIVE = np.float32(1e4)
+"""uv derivatives are capped at 10⁴ periods per pixel (beyond that every filter sees the mean)."""
 GL_FILTER_NAMES = {
     9728: "NEAREST",
     9729: "LINEAR",
@@ -90,8 +92,8 @@ def sample_texture(
     for start in range(0, n, CHUNK):
         sl = slice(start, min(start + CHUNK, n))
         u, v = _finite(uv[sl, 0]), _finite(uv[sl, 1])
-        cdx = None if dx is None else _finite(dx[sl])
-        cdy = None if dy is None else _finite(dy[sl])
+        cdx = None if dx is None else _finite_derivative(dx[sl])
+        cdy = None if dy is None else _finite_derivative(dy[sl])
         if filter == "nearest":
             out[sl] = _nearest(tex.pyramid, u, v, wrap_s, wrap_t)
         elif filter == "bilinear" or (cdx is None and lod_bias <= 0.0 and filter != "summed_area"):
@@ -163,8 +165,8 @@ def texture_lod(
     tex: Texture, duv_dx: np.ndarray, duv_dy: np.ndarray, lod_bias: float = 0.0
 ) -> np.ndarray:
     """(N,) float32 unclamped λ = log2 ρ + lod_bias (see the module docstring)."""
-    dx = _as_n2(duv_dx, "duv_dx")
-    dy = _as_n2(duv_dy, "duv_dy")
+    dx = _finite_derivative(_as_n2(duv_dx, "duv_dx"))
+    dy = _finite_derivative(_as_n2(duv_dy, "duv_dy"))
     return _raw_lod(tex.width, tex.height, dx, dy) + np.float32(lod_bias)
 
 
@@ -205,6 +207,11 @@ def _finite(a: np.ndarray) -> np.ndarray:
     if np.isfinite(a).all():
         return a
     return np.where(np.isfinite(a), a, np.float32(0.0))
+
+
+def _finite_derivative(d: np.ndarray) -> np.ndarray:
+    """Derivatives with NaN/inf → 0 and magnitudes capped at MAX_DERIVATIVE uv per pixel."""
+    return np.clip(_finite(d), -MAX_DERIVATIVE, MAX_DERIVATIVE)
 
 
 def _raw_lod(width: int, height: int, dx: np.ndarray, dy: np.ndarray) -> np.ndarray:
