@@ -114,9 +114,10 @@ def test_project_uvs():
     cyl = project_uvs(ring, None, "cylindrical")
     np.testing.assert_allclose(cyl[:, 0], [0.5, 0.75, 0.25, 1.0], atol=1e-7)
     np.testing.assert_allclose(cyl[:, 1], [1, 1, 1, 0], atol=1e-7)
-    sphere = np.array([[0, 1, 0], [0, -1, 0], [0, 0, -1], [1, 0, 0]], float)
+    sphere = np.array([[0, 1, 0], [0, -1, 0], [0, 0, -1], [1, 0, 0], [-1, 0, 0], [0, 0, 1]], float)
     sph = project_uvs(sphere, None, "spherical")
-    np.testing.assert_allclose(sph, [[0.5, 0], [0.5, 1], [0.5, 0.5], [0.75, 0.5]], atol=1e-7)
+    np.testing.assert_allclose(sph[:, 1], [0, 1, 0.5, 0.5, 0.5, 0.5], atol=1e-7)
+    np.testing.assert_allclose(sph[2:, 0], [0.5, 0.75, 0.25, 1.0], atol=1e-7)  # poles: any u
     # box: a unit cube's +Z face is (x, −y), its +X face (−z, −y)
     cube = np.array([[0, 0, 1], [1, 1, 1], [1, 0, 0], [1, 1, 1]], float)
     normals = np.array([[0, 0, 1], [0, 0, 1], [1, 0, 0], [1, 0, 0]], float)
