@@ -115,17 +115,19 @@ def direction_to_equirect(directions: np.ndarray, rotation_deg: float = 0.0) -> 
 
     Zero or non-finite directions map to straight up's row, u = 0.5.
     """
-    d = np.asarray(directions, np.float64)
+    d = np.asarray(directions, np.float32)
     if d.ndim != 2 or d.shape[1] != 3:
         raise ValueError(f"directions must be (N, 3), got {d.shape}")
-    d = np.where(np.isfinite(d), d, 0.0)
-    norm = np.sqrt((d * d).sum(axis=1))
+    if not np.isfinite(d).all():
+        d = np.where(np.isfinite(d), d, np.float32(0.0))
+    x, y, z = d[:, 0], d[:, 1], d[:, 2]
+    norm = np.sqrt(x * x + y * y + z * z)
     safe = norm > 0
-    y = np.where(safe, d[:, 1] / np.where(safe, norm, 1.0), 1.0)
-    phi = np.arctan2(d[:, 0], -d[:, 2]) + np.deg2rad(rotation_deg)
+    cos_polar = np.where(safe, y / np.where(safe, norm, np.float32(1.0)), np.float32(1.0))
     uv = np.empty((d.shape[0], 2), np.float32)
-    uv[:, 0] = 0.5 + phi / (2.0 * np.pi)
-    uv[:, 1] = np.arccos(np.clip(y, -1.0, 1.0)) / np.pi
+    turn = np.float32(rotation_deg / 360.0)
+    uv[:, 0] = np.arctan2(x, -z) * np.float32(1.0 / (2.0 * np.pi)) + (np.float32(0.5) + turn)
+    uv[:, 1] = np.arccos(np.clip(cos_polar, -1.0, 1.0)) * np.float32(1.0 / np.pi)
     return uv
 
 

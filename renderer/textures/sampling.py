@@ -255,22 +255,27 @@ def _normalize_coord(u: np.ndarray, mode: str) -> np.ndarray:
     return np.clip(m, np.float32(0.0), np.float32(1.0))
 
 
-def _texel_pair(u01: np.ndarray, n, nf, repeat: bool):
+def _texel_axis(u01: np.ndarray, n, nf, repeat: bool):
     """Normalized coordinate → (i0, i1) int32 texel indices and the blend weight of i1.
 
-    ``n``/``nf``: the level size as int32/float32 (scalars or per-pixel arrays).
+    ``n``/``nf``: the level size as int32/float32 (scalars or per-pixel arrays). For
+    clamp_to_edge (and mirrored, after reflection) the coordinate is clipped to the first and
+    last texel centres, so i1 = i0 + 1 except at the last texel, where the weight is 0 (this is
+    the GL result: both taps read the edge texel there).
     """
     x = u01 * nf
     x -= np.float32(0.5)
+    one = np.float32(1.0)
+    if not repeat:
+        x = np.clip(x, np.float32(0.0), nf - one)
     x0 = np.floor(x)
     frac = x - x0
-    one = np.float32(1.0)
     if repeat:  # x0 ∈ [−1, n − 1]: −1 wraps to n − 1, n wraps to 0
         i0 = x0 + nf * (x0 < 0)
         i1 = x0 + one
         i1 -= nf * (i1 >= nf)
-    else:  # clamp (also mirrored, after reflection)
-        i0 = np.maximum(x0, np.float32(0.0))
+    else:
+        i0 = x0
         i1 = np.minimum(x0 + one, nf - one)
     return i0.astype(np.int32), i1.astype(np.int32), frac
 
@@ -310,6 +315,8 @@ def _bilinear(pyr: MipPyramid, level, u, v, wrap_s, wrap_t, *, normalized: bool 
     if not normalized:
         u = _normalize_coord(u, wrap_s)
         v = _normalize_coord(v, wrap_t)
+    if isinstance(level, np.ndarray) and level.size and level.min() == level.max():
+        level = int(level[0])  # one level for the whole chunk: scalar sizes are cheaper
     if isinstance(level, np.ndarray):
         w = np.take(pyr.widths, level)
         h = np.take(pyr.heights, level)
@@ -320,29 +327,30 @@ def _bilinear(pyr: MipPyramid, level, u, v, wrap_s, wrap_t, *, normalized: bool 
         h = np.int32(pyr.heights[level])
         base = np.int32(pyr.offsets[level])
         wf, hf = np.float32(w), np.float32(h)
-    i0, i1, fx = _texel_pair(u, w, wf, wrap_s == "repeat")
-    j0, j1, fy = _texel_pair(v, h, hf, wrap_t == "repeat")
+    i0, i1, fx = _texel_axis(u, w, wf, wrap_s == "repeat")
+    j0, j1, fy = _texel_axis(v, h, hf, wrap_t == "repeat")
     j0 *= w
     j0 += base
     j1 *= w
     j1 += base
+    m = fx.shape[0]
+    fx = np.repeat(fx, 4).reshape(m, 4)  # full-size weights: contiguous ops beat broadcasting
+    fy = np.repeat(fy, 4).reshape(m, 4)
     texels = pyr.texels
     t00 = np.take(texels, j0 + i0, axis=0)
     t01 = np.take(texels, j0 + i1, axis=0)
     t10 = np.take(texels, j1 + i0, axis=0)
     t11 = np.take(texels, j1 + i1, axis=0)
-    fx = fx[:, None]
-    fy = fy[:, None]
     t01 -= t00
     t01 *= fx
-    t00 += t01  # top row
+    t01 += t00  # top row
     t11 -= t10
     t11 *= fx
-    t10 += t11  # bottom row
-    t10 -= t00
-    t10 *= fy
-    t00 += t10
-    return t00
+    t11 += t10  # bottom row
+    t11 -= t01
+    t11 *= fy
+    t11 += t01
+    return t11
 
 
 def _trilinear(pyr: MipPyramid, lam: np.ndarray, u, v, wrap_s, wrap_t) -> np.ndarray:
@@ -488,9 +496,11 @@ def _summed_area(tex: Texture, u, v, dx, dy, wrap_s, wrap_t) -> np.ndarray:
     flat = sat.table.reshape(-1, 4)
     stride = w + 1
     total = np.zeros((u.shape[0], 4), np.float64)
-    for b in range(5):
+    used_x = [a for a in range(5) if kx[:, a].any()]  # the period terms vanish inside [0, n]
+    used_y = [b for b in range(5) if ky[:, b].any()]
+    for b in used_y:
         row = iy[:, b] * stride
-        for a in range(5):
+        for a in used_x:
             weight = kx[:, a] * ky[:, b]
             total += np.take(flat, row + ix[:, a], axis=0) * weight[:, None]
     area = (4.0 * half_x * half_y)[:, None]

@@ -41,6 +41,10 @@ class MipPyramid:
     heights: np.ndarray
 
     @property
+    def nbytes(self) -> int:
+        return self.texels.nbytes
+
+    @property
     def offsets32(self) -> np.ndarray:
         """``offsets`` as int32 (every pyramid here has fewer than 2³¹ texels)."""
         return self.offsets.astype(np.int32)
@@ -193,7 +197,7 @@ class Texture:
     @property
     def nbytes(self) -> int:
         """Bytes held now (base or pyramid, plus the SAT if built)."""
-        total = self._pyramid.texels.nbytes if self._pyramid is not None else 0
+        total = self._pyramid.nbytes if self._pyramid is not None else 0
         if self._base is not None:
             total += self._base.nbytes
         if self._sat is not None:
