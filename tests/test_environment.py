@@ -144,3 +144,20 @@ def test_decode_environment_from_base64_png_is_srgb_decoded():
     with pytest.raises(SettingsError) as err:
         decode_environment("not base64!!", max_pixels=1000, cache=None)
     assert err.value.errors[0]["loc"] == ["settings", "environment", "image"]
+
+
+def test_environment_from_settings_model():
+    from renderer.environment import environment_from_settings
+    from renderer.settings import EnvironmentSettings
+
+    img = np.zeros((4, 8, 3), np.uint8)
+    img[:, 6:] = 255  # the right quarter: u ∈ [0.75, 1) → directions around +X … +Z
+    settings = EnvironmentSettings(image=png_base64(img), intensity=2.0, rotation_deg=90.0)
+    env = environment_from_settings(settings, max_pixels=100, cache=None)
+    assert env.rotation_deg == 90.0
+    # rotation 90 reads u(d) + 0.25. Just left of −Z: u = 0.5⁻ → 0.75⁻, texel coordinate
+    # 5.5⁻: half black column 5, half white column 6 → 0.5, × intensity 2.
+    # +Z: u = 1.0 → 1.25 → 0.25, coordinate 1.5: black columns 1 and 2.
+    got = sample_environment(env, np.array([[-0.0001, 0.0, -1.0], [0.0, 0.0, 1.0]]), 0.0, 2.0)
+    np.testing.assert_allclose(got[0], 1.0, atol=0.01)
+    np.testing.assert_allclose(got[1], 0.0, atol=1e-6)

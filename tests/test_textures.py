@@ -330,3 +330,17 @@ def test_bad_arguments_raise_value_error():
         sample_texture(tex, np.zeros((3, 3), np.float32))
     with pytest.raises(ValueError):
         sample_texture(tex, uv, uv, None)
+
+
+def test_summed_area_on_a_coarser_level_for_huge_textures(monkeypatch):
+    from renderer.textures import texture as texture_module
+
+    monkeypatch.setattr(texture_module, "SAT_MAX_TEXELS", 64)  # 16² → the SAT is on level 1
+    tex, data = random_texture(16, 16, seed=30)
+    assert (tex.sat.level, tex.sat.width, tex.sat.height) == (1, 8, 8)
+    # an 8×8-texel box of level 0 aligned to 2×2 blocks is exact on level 1 too
+    uv = np.array([[0.5, 0.5]], np.float32)
+    d = np.float32(8 / 16)
+    out = sample_texture(tex, uv, np.array([[d, 0]], np.float32), np.array([[0, d]], np.float32),
+                         filter="summed_area")  # fmt: skip
+    np.testing.assert_allclose(out[0], data[4:12, 4:12].mean(axis=(0, 1)), atol=1e-6)

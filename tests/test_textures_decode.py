@@ -254,3 +254,14 @@ def test_cache_is_bounded():
     for data in images:
         decode_texture(TextureImage(data, "x"), srgb=True, max_pixels=100, cache=small)
     assert small.info()["entries"] == 1  # the newest stays even when over the byte bound
+
+
+def test_the_digest_is_remembered_per_image_and_follows_new_data():
+    from renderer.textures.texture import _digest
+
+    data = png_bytes(np.zeros((2, 2, 3), np.uint8))
+    image = TextureImage(data, "x")
+    first = _digest(image)
+    assert _digest(image) is first
+    image.data = png_bytes(np.ones((2, 2, 3), np.uint8))
+    assert _digest(image) != first

@@ -9,6 +9,7 @@ per-texture lock.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import threading
 from collections import OrderedDict
@@ -278,6 +279,17 @@ def texture_key(data: bytes, srgb: bool) -> tuple[bytes, bool]:
     return hashlib.sha256(data).digest(), bool(srgb)
 
 
+def _digest(image: TextureImage) -> bytes:
+    """SHA-256 of ``image.data``, remembered on the image so repeated frames hash once."""
+    memo = getattr(image, "_render_digest", None)
+    if memo is not None and memo[0] is image.data:
+        return memo[1]
+    digest = hashlib.sha256(image.data).digest()
+    with contextlib.suppress(AttributeError):  # a slotted image type: hash each time
+        image._render_digest = (image.data, digest)  # type: ignore[attr-defined]
+    return digest
+
+
 def decode_texture(
     image: TextureImage,
     *,
@@ -297,7 +309,7 @@ def decode_texture(
         SceneError (loc = ``image.name``): not an image, or corrupt.
         LimitError (loc = ``image.name``): over ``max_pixels`` or a decompression bomb.
     """
-    key = texture_key(image.data, srgb)
+    key = (_digest(image), bool(srgb))
     tex = cache.get(key) if cache is not None else None
     if tex is not None:
         if tex.width * tex.height > max_pixels:
