@@ -344,3 +344,24 @@ def test_summed_area_on_a_coarser_level_for_huge_textures(monkeypatch):
     out = sample_texture(tex, uv, np.array([[d, 0]], np.float32), np.array([[0, d]], np.float32),
                          filter="summed_area")  # fmt: skip
     np.testing.assert_allclose(out[0], data[4:12, 4:12].mean(axis=(0, 1)), atol=1e-6)
+
+
+@settings(max_examples=80, deadline=None)
+@given(
+    x0=st.integers(-20, 20),
+    width=st.integers(1, 12),
+    y0=st.integers(-20, 20),
+    height=st.integers(1, 10),
+    ws=st.sampled_from(MODES),
+    wt=st.sampled_from(MODES),
+)
+def test_summed_area_box_mean_equals_brute_force_for_any_wrap(x0, width, y0, height, ws, wt):
+    tex, data = random_texture(5, 6, seed=40)  # H = 5, W = 6
+    cu, cv = (x0 + width / 2) / 6, (y0 + height / 2) / 5
+    dx = np.array([[width / 6, 0.0]], np.float32)
+    dy = np.array([[0.0, height / 5]], np.float32)
+    out = sample_texture(tex, np.array([[cu, cv]], np.float32), dx, dy, filter="summed_area",
+                         wrap_s=ws, wrap_t=wt)[0]  # fmt: skip
+    texels = [data[gl_wrap(j, 5, wt), gl_wrap(i, 6, ws)]
+              for j in range(y0, y0 + height) for i in range(x0, x0 + width)]  # fmt: skip
+    np.testing.assert_allclose(out, np.mean(texels, axis=0), atol=1e-5)

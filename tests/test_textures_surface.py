@@ -126,3 +126,25 @@ def test_project_uvs():
     with pytest.raises(ValueError):
         project_uvs(cube, normals, "conical")
     assert math.isfinite(float(project_uvs(np.zeros((3, 3)), None, "spherical").sum()))
+
+
+def test_normal_map_texture_through_generated_tangents_on_a_grid():
+    # a normal map whose texels all hold n_ts = (0.6, 0, 0.8): tilted towards +u (image right)
+    texel = (np.array([0.6, 0.0, 0.8]) + 1) / 2
+    data = np.ones((4, 4, 4), np.float32)
+    data[..., :3] = texel
+    tex = Texture(data, "normal")
+    positions, normals, tris = grid()
+    uvs = np.stack([positions[:, 0], -positions[:, 1]], 1) / 4
+    tangents = generate_tangents(positions, normals, uvs, tris)
+    from renderer.textures import sample_texture
+
+    sampled = sample_texture(tex, uvs.astype(np.float32), filter="bilinear")[:, :3]
+    out = perturb_normal_tangent_space(normals, tangents, sampled, 1.0)
+    # T = +X, so the world normal tilts towards +X: (0.6, 0, 0.8)
+    np.testing.assert_allclose(out, np.tile([0.6, 0.0, 0.8], (25, 1)), atol=1e-6)
+    # green up the image (+Y world): n_ts = (0, 0.6, 0.8) → world (0, 0.6, 0.8)
+    data[..., :3] = (np.array([0.0, 0.6, 0.8]) + 1) / 2
+    sampled = sample_texture(Texture(data, "n2"), uvs.astype(np.float32), filter="nearest")
+    out = perturb_normal_tangent_space(normals, tangents, sampled[:, :3], 1.0)
+    np.testing.assert_allclose(out, np.tile([0.0, 0.6, 0.8], (25, 1)), atol=1e-6)
