@@ -265,3 +265,17 @@ def test_the_digest_is_remembered_per_image_and_follows_new_data():
     assert _digest(image) is first
     image.data = png_bytes(np.ones((2, 2, 3), np.uint8))
     assert _digest(image) != first
+
+
+def test_textures_pickle_for_worker_processes():
+    import pickle
+
+    from renderer.textures import Texture
+
+    tex = Texture(np.random.default_rng(1).random((4, 6, 4)).astype(np.float32), "p")
+    assert tex.pyramid.count == 3
+    copy = pickle.loads(pickle.dumps(tex))
+    assert copy.levels[1].shape == (2, 3, 4)
+    uv = np.array([[0.3, 0.6]], np.float32)
+    np.testing.assert_array_equal(sample_texture(copy, uv), sample_texture(tex, uv))
+    assert copy.sat.table.shape == (5, 7, 4)

@@ -159,6 +159,16 @@ class Texture:
         self._lock = threading.Lock()
         self.builds = {"pyramid": 0, "sat": 0}
 
+    def __getstate__(self) -> dict:
+        """Pickles without the lock (textures may travel to worker processes)."""
+        state = self.__dict__.copy()
+        del state["_lock"]
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._lock = threading.Lock()
+
     @property
     def base(self) -> np.ndarray:
         """Level 0, (H, W, 4) float32."""
