@@ -1,0 +1,109 @@
+"""The Phong reflectance model (and Blinn–Phong), in linear light, for any number of lights.
+
+I = I_E + K_A I_AL + Σ_i (K_D max(N·L_i, 0) + K_S max(V·R_i, 0)^n) S_i I_i, with the specular
+term 0 where N·L_i ≤ 0 and R_i = 2 (N·L_i) N − L_i. Blinn–Phong replaces V·R by N·H,
+H = normalize(L + V). Light radiance I_i = colour × intensity, ÷ d² for point and spot lights
+(KHR_lights_punctual), with its smooth range window and spot cone falloff.
+
+Arrays are structure-of-arrays, (3, N): each component contiguous, which numpy evaluates
+about three times faster than (N, 3) rows.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from renderer.scene import Light, WorldLight
+
+
+@dataclass
+class LightSums:
+    """Per-point light sums, to be weighted by the material.
+
+    Attributes:
+        diffuse: (3, N) Σ max(N·L, 0) S I.
+        specular: (3, N) Σ max(V·R, 0)^n S I (0 where N·L ≤ 0).
+    """
+
+    diffuse: np.ndarray
+    specular: np.ndarray
+
+
+def headlight(forward: np.ndarray) -> WorldLight:
+    """API.md's headlight: a white directional light of intensity 1 along the view direction."""
+    return WorldLight(Light(type="directional", name="headlight"), np.zeros(3), forward.copy())
+
+
+def light_sums(
+    points: np.ndarray,
+    normals: np.ndarray,
+    view_dirs: np.ndarray,
+    lights: list[WorldLight],
+    shininess: np.ndarray | float,
+    reflectance: Literal["phong", "blinn_phong"] = "phong",
+    shadow: list[np.ndarray | None] | None = None,
+) -> LightSums:
+    """Evaluates every light at N points.
+
+    Args:
+        points: (3, N) float32 world positions.
+        normals: (3, N) float32 unit normals.
+        view_dirs: (3, N) float32 unit vectors from the point towards the eye.
+        lights: lights in world space.
+        shininess: (N,) or scalar Phong exponent n.
+        reflectance: ``phong`` (V·R) or ``blinn_phong`` (N·H).
+        shadow: per light, (N,) visibility S_i in [0, 1] or None (fully lit).
+
+    Returns:
+        The diffuse and specular sums, (3, N) float32 each.
+    """
+    n_points = points.shape[1]
+    diffuse = np.zeros((3, n_points), np.float32)
+    specular = np.zeros((3, n_points), np.float32)
+    exponent = np.asarray(shininess, np.float32)
+    nx, ny, nz = normals
+    vx, vy, vz = view_dirs
+    for i, wl in enumerate(lights):
+        light = wl.light
+        radiance = np.asarray(light.color, np.float32) * np.float32(light.intensity)
+        weight: np.ndarray | None = None
+        if light.type == "directional":
+            lx, ly, lz = (-wl.direction).astype(np.float32)
+        else:
+            p = wl.position.astype(np.float32)
+            lx, ly, lz = p[0] - points[0], p[1] - points[1], p[2] - points[2]
+            dist2 = np.maximum(lx * lx + ly * ly + lz * lz, np.float32(1e-12))
+            inv_dist = 1.0 / np.sqrt(dist2)
+            lx, ly, lz = lx * inv_dist, ly * inv_dist, lz * inv_dist
+            weight = inv_dist * inv_dist
+            if light.range is not None and light.range > 0:
+                ratio = dist2 * inv_dist / np.float32(light.range)
+                weight = weight * np.clip(1.0 - ratio**4, 0.0, 1.0) ** 2
+            if light.type == "spot":
+                cos_outer, cos_inner = np.cos(light.outer_cone), np.cos(light.inner_cone)
+                scale = np.float32(1.0 / max(1e-3, cos_inner - cos_outer))
+                d = wl.direction.astype(np.float32)
+                cd = -(lx * d[0] + ly * d[1] + lz * d[2])
+                weight = weight * np.clip((cd - np.float32(cos_outer)) * scale, 0.0, 1.0) ** 2
+        n_dot_l = nx * lx + ny * ly + nz * lz
+        if reflectance == "blinn_phong":
+            hx, hy, hz = vx + lx, vy + ly, vz + lz
+            inv_h = 1.0 / np.sqrt(np.maximum(hx * hx + hy * hy + hz * hz, np.float32(1e-20)))
+            spec_dot = (nx * hx + ny * hy + nz * hz) * inv_h
+        else:
+            two = 2.0 * n_dot_l
+            spec_dot = vx * (two * nx - lx) + vy * (two * ny - ly) + vz * (two * nz - lz)
+        lit = np.maximum(n_dot_l, np.float32(0))
+        spec = np.maximum(spec_dot, np.float32(0)) ** exponent
+        spec[n_dot_l <= 0] = 0.0
+        if shadow is not None and shadow[i] is not None:
+            weight = shadow[i] if weight is None else weight * shadow[i]
+        if weight is not None:
+            lit, spec = lit * weight, spec * weight
+        for c in range(3):
+            diffuse[c] += lit * radiance[c]
+            specular[c] += spec * radiance[c]
+    return LightSums(diffuse, specular)
