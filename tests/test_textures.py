@@ -365,3 +365,25 @@ def test_summed_area_box_mean_equals_brute_force_for_any_wrap(x0, width, y0, hei
     texels = [data[gl_wrap(j, 5, wt), gl_wrap(i, 6, ws)]
               for j in range(y0, y0 + height) for i in range(x0, x0 + width)]  # fmt: skip
     np.testing.assert_allclose(out, np.mean(texels, axis=0), atol=1e-5)
+
+
+def test_lod_bias_shifts_the_level():
+    tex, data = random_texture(16, 16, seed=50)
+    level1 = data.reshape(8, 2, 8, 2, 4).mean(axis=(1, 3))
+    uv = np.random.default_rng(5).uniform(0, 1, (40, 2)).astype(np.float32)
+    out = sample_texture(tex, uv, None, None, filter="trilinear", lod_bias=1.0)
+    expected = np.array([gl_bilinear(level1, float(u), float(v), "repeat", "repeat")
+                         for u, v in uv])  # fmt: skip
+    np.testing.assert_allclose(out, expected, atol=1e-5)
+
+
+def test_anisotropic_with_an_isotropic_footprint_is_trilinear():
+    tex, _ = random_texture(32, 32, seed=51)
+    rng = np.random.default_rng(6)
+    uv = rng.uniform(-1, 2, (300, 2)).astype(np.float32)
+    scale = rng.uniform(0.5, 6, (300, 1)).astype(np.float32) / 32
+    angle = rng.uniform(0, 2 * np.pi, (300, 1))
+    dx = (np.hstack([np.cos(angle), np.sin(angle)]) * scale).astype(np.float32)
+    dy = (np.hstack([-np.sin(angle), np.cos(angle)]) * scale).astype(np.float32)
+    np.testing.assert_allclose(sample_texture(tex, uv, dx, dy, filter="anisotropic"),
+                               sample_texture(tex, uv, dx, dy, filter="trilinear"), atol=1e-5)

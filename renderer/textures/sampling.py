@@ -398,7 +398,8 @@ def _anisotropic(tex, u, v, dx, dy, wrap_s, wrap_t, bias, max_aniso) -> np.ndarr
     major_is_x = len_x >= len_y
     p_max = np.maximum(len_x, len_y)
     p_min = np.minimum(len_x, len_y)
-    taps = np.ceil(p_max / np.maximum(p_min, np.float32(1e-12)))
+    # ⌈ratio⌉ with 1 % slack, so a footprint isotropic up to rounding takes a single tap
+    taps = np.ceil(p_max / np.maximum(p_min, np.float32(1e-12)) - np.float32(0.01))
     taps = np.clip(taps, 1, max(1, int(max_aniso))).astype(np.int32)
     lam = np.log2(np.maximum(p_max / taps, np.float32(1e-30))) + np.float32(bias)
     axis = np.where(major_is_x[:, None], dx, dy)  # (m, 2) uv extent of the major axis
