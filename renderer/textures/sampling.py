@@ -453,19 +453,28 @@ def _integral_terms(x: np.ndarray, n: int, mode: str):
 
 
 def _box_terms(lo: np.ndarray, hi: np.ndarray, n: int, mode: str):
-    """∫_lo^hi f_wrapped as 5 (index, coefficient) terms: (m, 5) int64 and (m, 5) float64."""
+    """∫_lo^hi f_wrapped as 5 (index, coefficient) terms: (5, m) int64 and (5, m) float64
+    (slot 0 is the whole-period term P[n]; slot-major so every slot is contiguous)."""
     cn1, i1, b1, c1 = _integral_terms(hi, n, mode)
     cn0, i0, b0, c0 = _integral_terms(lo, n, mode)
     m = lo.shape[0]
-    idx = np.empty((m, 5), np.int64)
-    coef = np.empty((m, 5), np.float64)
-    idx[:, 0] = n
-    coef[:, 0] = cn1 - cn0
-    idx[:, 1], coef[:, 1] = i1, b1
-    idx[:, 2], coef[:, 2] = i1 + 1, c1
-    idx[:, 3], coef[:, 3] = i0, -b0
-    idx[:, 4], coef[:, 4] = i0 + 1, -c0
+    idx = np.empty((5, m), np.int64)
+    coef = np.empty((5, m), np.float64)
+    idx[0] = n
+    coef[0] = cn1 - cn0
+    idx[1], coef[1] = i1, b1
+    idx[2], coef[2] = i1 + 1, c1
+    idx[3], coef[3] = i0, -b0
+    idx[4], coef[4] = i0 + 1, -c0
     return idx, coef
+
+
+def _shift_to_base_period(c: np.ndarray, n: int, mode: str) -> np.ndarray:
+    """Moves box centres by whole periods (n for repeat, 2n for mirrored) into [0, period)."""
+    if mode == "clamp_to_edge":
+        return c
+    period = float(n if mode == "repeat" else 2 * n)
+    return c - period * np.floor(c / period)
 
 
 def _summed_area(tex: Texture, u, v, dx, dy, wrap_s, wrap_t) -> np.ndarray:
@@ -490,19 +499,32 @@ def _summed_area(tex: Texture, u, v, dx, dy, wrap_s, wrap_t) -> np.ndarray:
         half_y = 0.5 * (np.abs(dx[:, 1]) + np.abs(dy[:, 1])).astype(np.float64) * h
     half_x = np.clip(half_x, 0.5, float(w))
     half_y = np.clip(half_y, 0.5, float(h))
-    cx = np.clip(cx, -float(MAX_COORD), float(MAX_COORD))
-    cy = np.clip(cy, -float(MAX_COORD), float(MAX_COORD))
+    cx = _shift_to_base_period(np.clip(cx, -float(MAX_COORD), float(MAX_COORD)), w, wrap_s)
+    cy = _shift_to_base_period(np.clip(cy, -float(MAX_COORD), float(MAX_COORD)), h, wrap_t)
     ix, kx = _box_terms(cx - half_x, cx + half_x, w, wrap_s)
     iy, ky = _box_terms(cy - half_y, cy + half_y, h, wrap_t)
     flat = sat.table.reshape(-1, 4)
     stride = w + 1
-    total = np.zeros((u.shape[0], 4), np.float64)
-    used_x = [a for a in range(5) if kx[:, a].any()]  # the period terms vanish inside [0, n]
-    used_y = [b for b in range(5) if ky[:, b].any()]
-    for b in used_y:
-        row = iy[:, b] * stride
-        for a in used_x:
-            weight = kx[:, a] * ky[:, b]
-            total += np.take(flat, row + ix[:, a], axis=0) * weight[:, None]
+    m = u.shape[0]
+    total = np.zeros((m, 4), np.float64)
+    # Boxes inside one period (most of them) have no whole-period term: 4 × 4 reads, not 5 × 5.
+    inside = (kx[0] == 0.0) & (ky[0] == 0.0)
+    for sel, first in ((np.flatnonzero(inside), 1), (np.flatnonzero(~inside), 0)):
+        if sel.size == 0:
+            continue
+        whole = sel.size == m
+        sx, sy = (ix, iy) if whole else (ix[:, sel], iy[:, sel])
+        wx, wy = (kx, ky) if whole else (kx[:, sel], ky[:, sel])
+        part = np.zeros((sel.size, 4), np.float64)
+        for b in range(first, 5):
+            row = sy[b] * stride
+            for a in range(first, 5):
+                weight = np.repeat(wx[a] * wy[b], 4).reshape(-1, 4)
+                weight *= np.take(flat, row + sx[a], axis=0)
+                part += weight
+        if whole:
+            total = part
+        else:
+            total[sel] = part
     area = (4.0 * half_x * half_y)[:, None]
     return (total / area).astype(np.float32)
