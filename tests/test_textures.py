@@ -387,3 +387,30 @@ def test_anisotropic_with_an_isotropic_footprint_is_trilinear():
     dy = (np.hstack([-np.sin(angle), np.cos(angle)]) * scale).astype(np.float32)
     np.testing.assert_allclose(sample_texture(tex, uv, dx, dy, filter="anisotropic"),
                                sample_texture(tex, uv, dx, dy, filter="trilinear"), atol=1e-5)
+
+
+def test_sample_ref_reads_the_right_uv_set_with_transform_and_sampler():
+    import io
+
+    from PIL import Image
+
+    from renderer.scene import TextureImage, TextureRef
+    from renderer.textures import TextureCache, sample_ref
+
+    pixels = np.zeros((2, 2, 3), np.uint8)
+    pixels[0, 1] = 255  # top-right texel white
+    buf = io.BytesIO()
+    Image.fromarray(pixels).save(buf, "PNG")
+    ref = TextureRef(
+        image=TextureImage(buf.getvalue(), "/images/0"),
+        sampler=Sampler(wrap_s="clamp_to_edge", wrap_t="clamp_to_edge", mag_filter="NEAREST",
+                        min_filter="NEAREST"),  # fmt: skip
+        texcoord=0,
+        transform=TextureTransform(offset=(0.5, 0.0), texcoord=1),
+        srgb=True,
+    )
+    uv0 = np.array([[0.9, 0.9]], np.float32)  # would read the bottom-right (black)
+    uv1 = np.array([[0.25, 0.25]], np.float32)  # + offset (0.5, 0) → (0.75, 0.25): white
+    out = sample_ref(ref, [uv0, uv1], None, None, texture_filter="trilinear", max_pixels=16,
+                     cache=TextureCache())  # fmt: skip
+    np.testing.assert_allclose(out, [[1.0, 1.0, 1.0, 1.0]])

@@ -11,6 +11,7 @@ from renderer.textures.images import (
     sniff_format,
     srgb_to_linear,
 )
+from renderer.textures.refs import sample_ref, texcoord_of
 from renderer.textures.sampling import (
     FILTERS,
     WRAP_MODES,
@@ -49,9 +50,11 @@ __all__ = [
     "decode_texture",
     "downsample_box",
     "filter_for_sampler",
+    "sample_ref",
     "sample_texture",
     "sniff_format",
     "srgb_to_linear",
+    "texcoord_of",
     "texture_key",
     "texture_lod",
     "wrap_texel_index",
