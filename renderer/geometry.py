@@ -12,6 +12,7 @@ import numpy as np
 
 from renderer.errors import SceneError
 from renderer.scene import DrawItem, Scene
+from renderer.surface import generate_tangents, project_uvs
 
 
 @dataclass
@@ -105,6 +106,10 @@ def gather_geometry(scene: Scene) -> WorldGeometry:
         obj.append(p.astype(np.float32))
         nrm.append(wn.astype(np.float32))
         uvs = [np.asarray(u, np.float32).reshape(-1, 2) for u in prim.uvs[:2]]
+        material = item.material
+        if not uvs and material.uv_projection is not None:
+            uvs = [project_uvs(p, np.asarray(n, np.float64), material.uv_projection)
+                   .astype(np.float32)]
         uv0.append(uvs[0] if len(uvs) > 0 else np.zeros((v, 2), np.float32))
         uv1.append(uvs[1] if len(uvs) > 1 else (uvs[0] if uvs else np.zeros((v, 2), np.float32)))
         uv_sets.append(len(uvs))
@@ -117,6 +122,12 @@ def gather_geometry(scene: Scene) -> WorldGeometry:
             col.append(np.ones((v, 4), np.float32))
         if prim.tangents is not None:
             t = np.asarray(prim.tangents, np.float32).reshape(v, 4)
+            wt = t[:, :3].astype(np.float64) @ linear.T
+            wt /= np.maximum(np.linalg.norm(wt, axis=1, keepdims=True), 1e-20)
+            handed = t[:, 3:4] * (-1.0 if flip else 1.0)
+            tan.append(np.concatenate([wt, handed], axis=1).astype(np.float32))
+        elif uvs and ("normal" in material.textures or "bump" in material.textures):
+            t = generate_tangents(p, np.asarray(n, np.float64), uvs[0], f)
             wt = t[:, :3].astype(np.float64) @ linear.T
             wt /= np.maximum(np.linalg.norm(wt, axis=1, keepdims=True), 1e-20)
             handed = t[:, 3:4] * (-1.0 if flip else 1.0)

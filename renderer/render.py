@@ -15,8 +15,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from renderer.camera import resolve_camera
+from renderer.camera import ViewCamera, resolve_camera
 from renderer.clip import clip_triangles, guard_band
+from renderer.environment import EnvironmentMap, environment_background, environment_from_settings
 from renderer.errors import LimitError, RenderCancelled, SceneError
 from renderer.geometry import gather_geometry, to_clip
 from renderer.lighting import headlight
@@ -120,7 +121,11 @@ def render(
     if painter:
         view_z = -(geometry.positions @ camera.view[2, :3] + camera.view[2, 3])
         setup.order = painter_order(setup, view_z[geometry.faces].max(axis=1))
-    shader = Shader(geometry, lights, camera, settings)
+    environment = None
+    if settings.environment is not None:
+        environment = environment_from_settings(settings.environment,
+                                                max_pixels=limits.max_texture_pixels)
+    shader = Shader(geometry, lights, camera, settings, limits.max_texture_pixels, environment)
     lap("triangle_setup")
 
     background = _background(settings)
@@ -138,9 +143,12 @@ def render(
             t0 = time.perf_counter()
             vis = rasterize(setup, y0, y1, painter=painter,
                             perspective_correct=settings.interpolation == "perspective",
-                            derivatives=False, cancel=cancel)
+                            derivatives=shader.needs_derivatives, cancel=cancel)
             t1 = time.perf_counter()
             frame.write(vis, shader.shade(vis), background)
+            if settings.background == "environment" and environment is not None:
+                frame.environment_background(y0, y1, camera, environment,
+                                             settings.environment.intensity)
             raster_ms += (t1 - t0) * 1000.0
             shade_ms += (time.perf_counter() - t1) * 1000.0
             if report and progress is not None:
@@ -230,6 +238,33 @@ class Frame:
             self.normals[c, pixel] = shaded.normals[c, keep]
         self.depth[pixel] = vis.depth[keep]
         self.ids[pixel] = vis.triangle[keep]
+
+
+    def environment_background(self, y0: int, y1: int, camera: ViewCamera,
+                               env: EnvironmentMap, intensity: float) -> None:
+        """Fills the empty pixels of rows [y0, y1) with the environment seen along their rays
+        (composited under any partly covered pixel)."""
+        start, stop = y0 * self.width, y1 * self.width
+        alpha = self.color[3, start:stop]
+        empty = np.flatnonzero(alpha < 1.0)
+        if empty.size == 0:
+            return
+        pixel = empty + start
+        height = self.depth.size // self.width
+        px = (pixel % self.width + 0.5) / self.width * 2.0 - 1.0
+        py = 1.0 - (pixel // self.width + 0.5) / height * 2.0
+        inv = np.linalg.inv(camera.projection @ camera.view)
+        if camera.kind == "orthographic":
+            dirs = np.broadcast_to(camera.forward, (empty.size, 3))
+        else:
+            ndc = np.stack([px, py, np.ones_like(px), np.ones_like(px)], axis=1)
+            far = ndc @ inv.T
+            far = far[:, :3] / far[:, 3:4]
+            dirs = far - camera.eye
+        radiance = environment_background(env, dirs, intensity).T
+        a = alpha[empty]
+        self.color[:3, pixel] = self.color[:3, pixel] * (a > 0) + (1.0 - a) * radiance
+        self.color[3, pixel] = 1.0
 
 
 CHILD_CANCELLED = 3

@@ -12,11 +12,13 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from renderer.camera import ViewCamera
+from renderer.environment import EnvironmentMap
 from renderer.geometry import WorldGeometry
 from renderer.lighting import LightSums, light_sums
 from renderer.rasterize import Visibility
-from renderer.scene import WorldLight
+from renderer.scene import Material, WorldLight
 from renderer.settings import RenderSettings
+from renderer.texturing import PixelSurface, add_environment, apply_maps, needs_maps, preload
 
 
 def normalize_soa(v: np.ndarray) -> np.ndarray:
@@ -34,14 +36,26 @@ class PixelInterpolator:
         self.corner = [np.ascontiguousarray(c) for c in corner]
         self.weight = [np.ascontiguousarray(b) for b in vis.bary.T]
 
-    def __call__(self, attribute: np.ndarray) -> np.ndarray:
+        self.vis = vis
+
+    def __call__(self, attribute: np.ndarray, weight: list[np.ndarray] | None = None
+                 ) -> np.ndarray:
         """(C, V) per-vertex values (structure of arrays) → (C, K) float32 at the pixels."""
-        c, w = self.corner, self.weight
+        c, w = self.corner, self.weight if weight is None else weight
         out = np.empty((attribute.shape[0], c[0].shape[0]), np.float32)
         for ch in range(attribute.shape[0]):
             a = attribute[ch]
             out[ch] = a[c[0]] * w[0] + a[c[1]] * w[1] + a[c[2]] * w[2]
         return out
+
+    def derivatives(self, attribute: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Screen-space (d/dx, d/dy) of an attribute, each (C, K), from the visibility buffer's
+        analytic barycentric derivatives (rasterize with ``derivatives=True``)."""
+        if self.vis.dbary_dx is None or self.vis.dbary_dy is None:
+            raise ValueError("rasterize with derivatives=True")
+        wx = [np.ascontiguousarray(b) for b in self.vis.dbary_dx.T]
+        wy = [np.ascontiguousarray(b) for b in self.vis.dbary_dy.T]
+        return self(attribute, wx), self(attribute, wy)
 
 
 @dataclass
@@ -198,7 +212,8 @@ class Shader:
     """Pixels shaded at once: keeps the temporaries in cache."""
 
     def __init__(self, geometry: WorldGeometry, lights: list[WorldLight], camera: ViewCamera,
-                 settings: RenderSettings):
+                 settings: RenderSettings, max_texture_pixels: int = 4096 * 4096,
+                 environment: EnvironmentMap | None = None):
         self.geometry = geometry
         self.lights = lights
         self.camera = camera
@@ -209,6 +224,23 @@ class Shader:
         self.normals = np.ascontiguousarray(geometry.normals.T, np.float32)
         self.has_colors = bool(np.any(geometry.colors != 1.0))
         self.colors = np.ascontiguousarray(geometry.colors.T, np.float32)
+        self.max_texture_pixels = max_texture_pixels
+        self.environment = environment
+        # Materials with maps, each with the draw items that use it.
+        groups: dict[int, tuple[Material, list[int]]] = {}
+        for i, it in enumerate(geometry.items):
+            if needs_maps(it.material):
+                groups.setdefault(id(it.material), (it.material, []))[1].append(i)
+        self.mapped = [(m, np.asarray(items)) for m, items in groups.values()]
+        for m, _ in self.mapped:
+            preload(m, max_texture_pixels)
+        self.needs_derivatives = bool(self.mapped) and settings.shading not in (
+            "normals", "wireframe")
+        if self.mapped:
+            self.uvs = [np.ascontiguousarray(u.T, np.float32) for u in geometry.uvs]
+            self.tangents = np.ascontiguousarray(geometry.tangents.T, np.float32)
+            self.object_positions = np.ascontiguousarray(geometry.object_positions.T,
+                                                         np.float32)
         self._vertex_sums: LightSums | None = None
         if settings.shading == "gouraud":
             self._vertex_sums = self._gouraud_vertex_sums()
@@ -253,6 +285,9 @@ class Shader:
         normals = np.where(sub.front, normals, -normals)
         terms = surface_terms(self.table, item, vertex_color)
         keep = np.ones(k, bool)
+        if self.mapped and mode not in ("normals", "wireframe"):
+            terms, normals, keep = self._apply_maps(sub, lerp, item, vertex_color, terms,
+                                                    normals)
 
         if mode == "normals":
             rgb = normals * 0.5 + 0.5
@@ -268,13 +303,69 @@ class Shader:
             rgb, alpha = combine(terms, sums, self.ambient), terms.alpha
         else:
             points = lerp(self.positions)
-            sums = light_sums(points, normals, self._view_dirs(points), self.lights,
+            view_dirs = self._view_dirs(points)
+            sums = light_sums(points, normals, view_dirs, self.lights,
                               terms.shininess, self.settings.reflectance)
             rgb, alpha = combine(terms, sums, self.ambient), terms.alpha
+            if self.environment is not None:
+                lit = ~terms.unlit
+                rgb = np.where(lit, add_environment(
+                    rgb, terms.ks, terms.shininess, normals, view_dirs, self.environment,
+                    self.settings.environment.intensity), rgb)
         rgba = np.empty((4, k), np.float32)
         rgba[:3] = rgb * alpha
         rgba[3] = alpha
         return rgba, normals, keep
+
+    def _apply_maps(self, vis: Visibility, lerp: PixelInterpolator, item: np.ndarray,
+                    vertex_color: np.ndarray | None, terms: SurfaceTerms, normals: np.ndarray
+                    ) -> tuple[SurfaceTerms, np.ndarray, np.ndarray]:
+        """Texture maps of every mapped material, at its pixels of this chunk."""
+        k = item.shape[0]
+        terms = SurfaceTerms(*(np.array(getattr(terms, f.name)) for f in fields(terms)))
+        normals = normals.copy()
+        keep = np.ones(k, bool)
+        uv = duv_dx = duv_dy = tangent = obj = dp_dx = dp_dy = None
+        for material, items in self.mapped:
+            idx = np.flatnonzero(np.isin(item, items))
+            if idx.size == 0:
+                continue
+            if uv is None:
+                uv = [lerp(u) for u in self.uvs]
+                if self.needs_derivatives:
+                    pairs = [lerp.derivatives(u) for u in self.uvs]
+                    duv_dx, duv_dy = [p[0] for p in pairs], [p[1] for p in pairs]
+                    dp_dx, dp_dy = lerp.derivatives(self.positions)
+                tangent = lerp(self.tangents)
+                obj = lerp(self.object_positions)
+            surface = PixelSurface(
+                uv=[u[:, idx] for u in uv],
+                duv_dx=None if duv_dx is None else [d[:, idx] for d in duv_dx],
+                duv_dy=None if duv_dy is None else [d[:, idx] for d in duv_dy],
+                object_position=obj[:, idx], normal=normals[:, idx], front=vis.front[idx],
+                tangent=tangent[:, idx] if np.any(tangent[:3, idx]) else None,
+                dp_dx=None if dp_dx is None else dp_dx[:, idx],
+                dp_dy=None if dp_dy is None else dp_dy[:, idx],
+            )
+            it = item[idx]
+            base = self.table.base[:, it]
+            if vertex_color is not None:
+                base = base * vertex_color[:, idx]
+            base, metallic, roughness, scale, normal = apply_maps(
+                material, surface, base, self.table.metallic[it], self.table.roughness[it],
+                self.settings, self.max_texture_pixels)
+            sub = _terms(self.table, it, base, metallic, roughness)
+            for name in ("ke", "kd", "ks", "shininess"):
+                if name in scale:
+                    setattr(sub, name, (getattr(sub, name) * scale[name]).astype(np.float32))
+            if "ambient" in scale:
+                sub.ka = (sub.ka * scale["ambient"]).astype(np.float32)
+            for f in fields(terms):
+                getattr(terms, f.name)[..., idx] = getattr(sub, f.name)
+            normals[:, idx] = normal
+            if material.alpha_mode == "mask":
+                keep[idx] = base[3] >= material.alpha_cutoff
+        return terms, normals, keep
 
     def _shade_flat(self, vis: Visibility) -> tuple[np.ndarray, np.ndarray]:
         """One lighting computation per visible triangle, at its centroid with its face normal."""
