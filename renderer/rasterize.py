@@ -102,6 +102,8 @@ class Visibility:
         edge_distance: (K,) float32 distance in pixels to the nearest edge of the raster
             triangle, when asked for (wireframe).
         front: (K,) bool whether the visible triangle faces the camera.
+        key: (K,) uint64 the packed (depth, triangle) key that won each pixel (depth mode):
+            the handle for peeling the next layer behind it.
     """
 
     y0: int
@@ -116,6 +118,7 @@ class Visibility:
     dbary_dx: np.ndarray | None = None
     dbary_dy: np.ndarray | None = None
     edge_distance: np.ndarray | None = None
+    key: np.ndarray | None = None
 
 
 def setup_triangles(
@@ -283,11 +286,15 @@ class Spans:
 INT32_SAFE = (1 << 31) - 1
 
 
-def _spans(setup: RasterSetup, y0: int, y1: int) -> Spans:
-    """Spans covering the triangles' boxes in rows [y0, y1); boxes wider or taller than TILE
-    are cut into TILE-aligned tiles. Spans that one edge misses entirely are dropped."""
+def _spans(setup: RasterSetup, y0: int, y1: int, include: np.ndarray | None = None) -> Spans:
+    """Spans covering the triangles' boxes in rows [y0, y1) (only triangles in ``include``, if
+    given); boxes wider or taller than TILE are cut into TILE-aligned tiles. Spans that one edge
+    misses entirely are dropped."""
     box = setup.box
-    r = np.flatnonzero((box[:, 1] < y1) & (box[:, 3] >= y0))
+    in_band = (box[:, 1] < y1) & (box[:, 3] >= y0)
+    if include is not None:
+        in_band &= include
+    r = np.flatnonzero(in_band)
     bx0, bx1 = box[r, 0], box[r, 2]
     by0, by1 = np.maximum(box[r, 1], y0), np.minimum(box[r, 3], y1 - 1)
     big = ((bx1 - bx0) >= TILE) | ((by1 - by0) >= TILE)
@@ -360,6 +367,9 @@ def rasterize(
     derivatives: bool = False,
     edge_distance: bool = False,
     cancel: Callable[[], bool] | None = None,
+    include: np.ndarray | None = None,
+    after: np.ndarray | None = None,
+    before: np.ndarray | None = None,
 ) -> Visibility:
     """Rasterizes rows [y0, y1) of the frame into a visibility buffer.
 
@@ -371,23 +381,28 @@ def rasterize(
         derivatives: also compute screen-space derivatives of the barycentrics.
         edge_distance: also compute each pixel's distance to its triangle's nearest edge.
         cancel: polled between chunks; raises RenderCancelled when it returns True.
+        include: (R,) bool: rasterize only these triangles.
+        after, before: ((y1 − y0)·W,) uint64 per-pixel key bounds (depth mode): a fragment
+            counts only if after < key < before — depth peeling of the layers behind a
+            discarded or translucent one, and translucent layers in front of the opaque one.
     """
     if painter and setup.order is None:
         raise ValueError("painter visibility needs setup.order")
     band = np.full((y1 - y0) * setup.width, 0 if painter else EMPTY, np.uint64)
     mode = "painter" if painter else "depth"
-    for group in _span_groups(_spans(setup, y0, y1)):
+    for group in _span_groups(_spans(setup, y0, y1, include)):
         counts = group.w * group.h
         for part in _chunks(counts):
             if cancel is not None and cancel():
                 raise RenderCancelled()
-            _rasterize_chunk(setup, band, y0, group, part, counts[part], mode)
+            _rasterize_chunk(setup, band, y0, group, part, counts[part], mode, after, before)
     return _resolve(setup, band, y0, y1, painter, perspective_correct, derivatives,
                     edge_distance)
 
 
 def _rasterize_chunk(setup: RasterSetup, band: np.ndarray, y0: int, spans: Spans, part: slice,
-                     counts: np.ndarray, mode: str) -> None:
+                     counts: np.ndarray, mode: str, after: np.ndarray | None = None,
+                     before: np.ndarray | None = None) -> None:
     """Expands spans[part] into candidate pixels, tests them and merges them into ``band``."""
     n = int(counts.sum())
     if n == 0:
@@ -430,6 +445,13 @@ def _rasterize_chunk(setup: RasterSetup, band: np.ndarray, y0: int, spans: Spans
     else:
         bits = (value + np.float32(2.0)).view(np.uint32)
     key = (bits.astype(np.uint64) << np.uint64(32)) | tri.astype(np.uint64)
+    if after is not None or before is not None:
+        ok = np.ones(key.size, bool)
+        if after is not None:
+            ok &= key > after[pixel]
+        if before is not None:
+            ok &= key < before[pixel]
+        pixel, key = pixel[ok], key[ok]
     np.minimum.at(band, pixel, key)
 
 
@@ -465,6 +487,7 @@ def _resolve(setup: RasterSetup, band: np.ndarray, y0: int, y1: int, painter: bo
         dbary_dx=np.empty((k, 3), np.float32) if derivatives else None,
         dbary_dy=np.empty((k, 3), np.float32) if derivatives else None,
         edge_distance=np.empty(k, np.float32) if edge_distance else None,
+        key=band[covered],
     )
     for start in range(0, k, RESOLVE_CHUNK):
         _resolve_chunk(setup, vis, slice(start, min(k, start + RESOLVE_CHUNK)), y0,

@@ -21,7 +21,14 @@ from renderer.environment import EnvironmentMap, environment_background, environ
 from renderer.errors import LimitError, RenderCancelled, SceneError
 from renderer.geometry import gather_geometry, to_clip
 from renderer.lighting import headlight
-from renderer.rasterize import RasterSetup, Visibility, painter_order, rasterize, setup_triangles
+from renderer.rasterize import (
+    EMPTY,
+    RasterSetup,
+    Visibility,
+    painter_order,
+    rasterize,
+    setup_triangles,
+)
 from renderer.scene import Scene
 from renderer.settings import Limits, RenderSettings, check_limits
 from renderer.shading import ShadedPixels, Shader
@@ -29,6 +36,10 @@ from renderer.wireframe import wireframe_pixels
 
 BAND_PIXELS = 1 << 20
 """Pixels rasterized and shaded at once (at the supersampled resolution)."""
+MAX_PEEL_LAYERS = 8
+"""Layers peeled behind masked-out (alphaMode "mask") fragments, at most."""
+MAX_BLEND_LAYERS = 4
+"""Blended layers composited in front of the opaque surface, at most."""
 PARALLEL_MIN_PIXELS = 1 << 18
 """Frames smaller than this are drawn by one process whatever ``threads`` says."""
 
@@ -135,22 +146,48 @@ def render(
     band_rows = max(1, min(BAND_PIXELS // width, -(-height // max(1, threads * 4))))
     bands = [(y0, min(height, y0 + band_rows)) for y0 in range(0, height, band_rows)]
 
+    blend_items = shader.table.blend
+    blend = blend_items[geometry.face_item[setup.source]] if not painter else None
+    has_blend = blend is not None and bool(blend.any())
+    opaque = ~blend if has_blend else None
+    perspective_correct = settings.interpolation == "perspective"
+
     def draw(my_bands: list[tuple[int, int]], report: bool) -> tuple[float, float]:
         raster_ms = shade_ms = 0.0
         for y0, y1 in my_bands:
             if cancel is not None and cancel():
                 raise RenderCancelled()
             t0 = time.perf_counter()
-            vis = rasterize(setup, y0, y1, painter=painter,
-                            perspective_correct=settings.interpolation == "perspective",
-                            derivatives=shader.needs_derivatives, cancel=cancel)
-            t1 = time.perf_counter()
-            frame.write(vis, shader.shade(vis), background)
+            opaque_key = None if painter else np.full((y1 - y0) * width, EMPTY, np.uint64)
+            after = None
+            # Opaque and masked surfaces; pixels a mask discards peel to the layer behind.
+            for _layer in range(MAX_PEEL_LAYERS):
+                vis = rasterize(setup, y0, y1, painter=painter,
+                                perspective_correct=perspective_correct,
+                                derivatives=shader.needs_derivatives, cancel=cancel,
+                                include=opaque, after=after)
+                t1 = time.perf_counter()
+                shaded = shader.shade(vis)
+                frame.write(vis, shaded, background)
+                raster_ms += (t1 - t0) * 1000.0
+                t0 = time.perf_counter()
+                shade_ms += (t0 - t1) * 1000.0
+                if painter:
+                    break
+                opaque_key[vis.pixel[shaded.keep]] = vis.key[shaded.keep]
+                discarded = ~shaded.keep
+                if not discarded.any():
+                    break
+                after = np.full((y1 - y0) * width, EMPTY, np.uint64)
+                after[vis.pixel[discarded]] = vis.key[discarded]
+            if has_blend:
+                t0 = time.perf_counter()
+                _draw_translucent(setup, shader, frame, y0, y1, blend, opaque_key,
+                                  perspective_correct, cancel)
+                shade_ms += (time.perf_counter() - t0) * 1000.0
             if settings.background == "environment" and environment is not None:
                 frame.environment_background(y0, y1, camera, environment,
                                              settings.environment.intensity)
-            raster_ms += (t1 - t0) * 1000.0
-            shade_ms += (time.perf_counter() - t1) * 1000.0
             if report and progress is not None:
                 progress(y1 / height)
         return raster_ms, shade_ms
@@ -265,6 +302,37 @@ class Frame:
         a = alpha[empty]
         self.color[:3, pixel] = self.color[:3, pixel] * (a > 0) + (1.0 - a) * radiance
         self.color[3, pixel] = 1.0
+
+
+def _draw_translucent(setup: RasterSetup, shader: Shader, frame: Frame, y0: int, y1: int,
+                      blend: np.ndarray, opaque_key: np.ndarray, perspective_correct: bool,
+                      cancel: Callable[[], bool] | None) -> None:
+    """Blended (alphaMode "blend") surfaces in front of the opaque ones, peeled front to back
+    (up to MAX_BLEND_LAYERS) and composited over the band's colour with the "under" operator.
+    Depth, normals and ids stay those of the opaque surface."""
+    width = setup.width
+    n = (y1 - y0) * width
+    acc = np.zeros((4, n), np.float32)
+    after = None
+    touched = np.zeros(n, bool)
+    for _layer in range(MAX_BLEND_LAYERS):
+        vis = rasterize(setup, y0, y1, perspective_correct=perspective_correct,
+                        derivatives=shader.needs_derivatives, cancel=cancel, include=blend,
+                        after=after, before=opaque_key)
+        if vis.pixel.size == 0:
+            break
+        shaded = shader.shade(vis)
+        p = vis.pixel[shaded.keep]
+        rgba = shaded.rgba[:, shaded.keep]
+        acc[:, p] += (1.0 - acc[3, p]) * rgba
+        touched[p] = True
+        after = np.full(n, EMPTY, np.uint64)
+        after[vis.pixel] = vis.key
+    p = np.flatnonzero(touched)
+    if p.size:
+        q = p + y0 * width
+        under = frame.color[:, q]
+        frame.color[:, q] = acc[:, p] + (1.0 - acc[3, p]) * under
 
 
 CHILD_CANCELLED = 3

@@ -90,6 +90,7 @@ class MaterialTable:
     unlit: np.ndarray  # (I,) bool
     double_sided: np.ndarray  # (I,) bool
     blend: np.ndarray  # (I,) bool: alpha_mode "blend" (others are opaque once drawn)
+    mask_cutoff: np.ndarray  # (I,) alpha cutoff of "mask" materials, NaN for the others
 
     @classmethod
     def from_geometry(cls, geometry: WorldGeometry) -> MaterialTable:
@@ -115,6 +116,8 @@ class MaterialTable:
             unlit=np.array([m.unlit for m in mats], bool),
             double_sided=np.array([m.double_sided for m in mats], bool),
             blend=np.array([m.alpha_mode == "blend" for m in mats], bool),
+            mask_cutoff=np.array([m.alpha_cutoff if m.alpha_mode == "mask" else np.nan
+                                  for m in mats], np.float32),
         )
 
 
@@ -224,6 +227,7 @@ class Shader:
         self.normals = np.ascontiguousarray(geometry.normals.T, np.float32)
         self.has_colors = bool(np.any(geometry.colors != 1.0))
         self.colors = np.ascontiguousarray(geometry.colors.T, np.float32)
+        self.has_mask = bool(np.isfinite(self.table.mask_cutoff).any())
         self.max_texture_pixels = max_texture_pixels
         self.environment = environment
         # Materials with maps, each with the draw items that use it.
@@ -285,9 +289,17 @@ class Shader:
         normals = np.where(sub.front, normals, -normals)
         terms = surface_terms(self.table, item, vertex_color)
         keep = np.ones(k, bool)
+        if self.has_mask and mode != "wireframe":
+            # Masked materials without maps: coverage = base alpha × vertex alpha.
+            cutoff = self.table.mask_cutoff[item]
+            alpha = self.table.base[3, item]
+            if vertex_color is not None:
+                alpha = alpha * vertex_color[3]
+            keep = ~(alpha < cutoff)
         if self.mapped and mode not in ("normals", "wireframe"):
-            terms, normals, keep = self._apply_maps(sub, lerp, item, vertex_color, terms,
-                                                    normals)
+            terms, normals, mapped_keep = self._apply_maps(sub, lerp, item, vertex_color, terms,
+                                                           normals)
+            keep &= mapped_keep
 
         if mode == "normals":
             rgb = normals * 0.5 + 0.5

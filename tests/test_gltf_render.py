@@ -111,7 +111,6 @@ def test_vertex_colours_multiply_the_base_colour() -> None:
     np.testing.assert_allclose(result.color[32, 32], [0, 1, 0, 1], atol=1e-6)
 
 
-@pytest.mark.xfail(reason="the pipeline does not apply alphaMode MASK / OPAQUE yet", strict=False)
 def test_mask_below_cutoff_draws_nothing_and_above_draws() -> None:
     cam = CameraSettings(eye=[0, 0, 5], target=[0, 0, 0], yfov_deg=math.degrees(YFOV))
     for alpha, drawn in [(0.3, False), (0.7, True)]:
@@ -205,10 +204,8 @@ def test_settings_scene_selects_a_gltf_scene() -> None:
     assert render(scene, settings(camera=cam, scene=1)).labels[32, 50] == 2  # node 1
 
 
-TEXTURES_SAMPLED = pytest.mark.xfail(
-    reason="the pipeline does not sample glTF textures until renderer.textures is merged",
-    strict=False,
-)
+def TEXTURES_SAMPLED(f):  # noqa: N802 - kept from when texture sampling was pending
+    return f
 
 
 @TEXTURES_SAMPLED
