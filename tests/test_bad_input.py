@@ -80,7 +80,8 @@ def test_width_and_height_must_be_positive():
 def test_sizes_over_the_configured_limits_are_413():
     scene = load_native(_scene())
     limits = Limits(max_width=100, max_height=100, max_pixels=5000, max_samples=4)
-    cases = [({"width": 101}, ["settings", "width"]), ({"width": 50, "height": 200}, ["settings", "height"]),
+    cases = [({"width": 101}, ["settings", "width"]),
+             ({"width": 50, "height": 200}, ["settings", "height"]),
              ({"width": 80, "height": 80}, ["settings", "width"]),
              ({"width": 10, "height": 10, "samples": 9}, ["settings", "samples"])]
     for settings, loc in cases:
