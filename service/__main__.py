@@ -6,6 +6,7 @@ Configuration comes from ``RENDER_*`` variables (see service/core/config.py).
 from __future__ import annotations
 
 import argparse
+import os
 
 import uvicorn
 
@@ -14,7 +15,7 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="python -m service", description=__doc__)
     parser.add_argument("--host", default="127.0.0.1")
     parser.add_argument("--port", type=int, default=8000)
-    parser.add_argument("--log-level", default="info")
+    parser.add_argument("--log-level", default=os.environ.get("RENDER_LOG_LEVEL", "info").lower())
     args = parser.parse_args(argv)
     uvicorn.run(
         "service.main:create_app",

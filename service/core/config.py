@@ -54,6 +54,9 @@ class ServiceSettings(BaseSettings):
     log_level: str = Field("INFO")
     retry_after_seconds: int = Field(2, ge=1, description="Retry-After when the queue is full")
     worker_retries: int = Field(1, ge=0, le=5, description="reruns of a job whose worker died")
+    render_threads: int = Field(
+        1, ge=1, le=64, description="processes one render forks to draw bands of a big frame"
+    )
 
     @field_validator("api_keys", "cors_origins", mode="before")
     @classmethod

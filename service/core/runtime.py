@@ -168,6 +168,7 @@ class Runtime:
                 output_dir=str(self.store.output_dir(job.id)),
                 time_limit_s=self.settings.render_seconds,
                 limits=self.settings.limits,
+                threads=self.settings.render_threads,
             )
             log.info("job started", extra={"attempt": job.attempts})
             try:

@@ -58,6 +58,7 @@ class RenderTask:
         time_limit_s: render time limit; the render stops at the next tile after it.
         limits: ``renderer.settings.Limits`` (picklable dataclass).
         drake: Drake protocol request, or None.
+        threads: processes the renderer may fork to draw bands of a big frame.
     """
 
     settings: dict[str, Any]
@@ -71,6 +72,7 @@ class RenderTask:
     time_limit_s: float = 120.0
     limits: Any = None
     drake: DrakeRequest | None = None
+    threads: int = 1
 
 
 def init_worker(cancel_flags: Any, progress: Any, pids: Any) -> None:
@@ -207,7 +209,8 @@ def _run(task: RenderTask, cancel, progress, started: float) -> dict[str, Any]:
     loaded = time.monotonic()
     if task.drake is not None and task.drake.image_type == "label":
         scene = label_scene(scene)
-    result = render(scene, settings, limits, cancel=cancel, progress=progress)
+    result = render(scene, settings, limits, cancel=cancel, progress=progress,
+                    threads=task.threads)
     rendered = time.monotonic()
     out: dict[str, Any] = {"ok": True, "body": None, "media_type": "", "written": []}
     if task.drake is not None:

@@ -133,7 +133,7 @@ def single(tmp_path_factory):
 
 def test_cancel_running_job_frees_the_worker(single):
     with single.client() as c:
-        slow = c.post("/v1/jobs", json=slow_body(1024)).json()  # about 15 s of rendering
+        slow = c.post("/v1/jobs", json=slow_body(1024)).json()  # about 6 s of rendering
         running = wait_status(c, slow["id"], "running")
         deadline = time.monotonic() + 20
         while time.monotonic() < deadline:  # progress moves while it renders
@@ -149,8 +149,8 @@ def test_cancel_running_job_frees_the_worker(single):
         quick = c.post("/v1/jobs", json={"scene": CUBE, "settings": {"width": 16, "height": 16}})
         quick = wait_job(c, quick.json()["id"], timeout=30)
         assert quick["status"] == "succeeded"
-        # the worker stopped at a tile boundary instead of finishing its ~15 s render
-        assert time.monotonic() - t0 < 6.0
+        # the worker stopped at a band boundary instead of finishing its ~6 s render
+        assert time.monotonic() - t0 < 4.0
         assert c.get(f"/v1/jobs/{slow['id']}").json()["status"] == "cancelled"
 
 
@@ -198,7 +198,7 @@ def test_sigkilled_worker_is_replaced_and_the_job_retried(single):
 
 def test_killed_worker_twice_fails_the_job_with_a_reason(single):
     with single.client() as c:
-        job = c.post("/v1/jobs", json=slow_body(512)).json()
+        job = c.post("/v1/jobs", json=slow_body(1024)).json()  # seconds: killed mid-render
         import os
 
         wait_status(c, job["id"], "running")

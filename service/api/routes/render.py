@@ -74,6 +74,7 @@ async def render_now(request: Request) -> Response:
         assets=parsed.assets,
         time_limit_s=runtime.settings.render_seconds,
         limits=runtime.settings.limits,
+        threads=runtime.settings.render_threads,
     )
     result = await runtime.render_now(task, "render")
     if not result.get("ok"):
