@@ -155,7 +155,7 @@ class RenderPool:
         self.executor: Executor = factory(
             workers,
             initializer=init_worker,
-            initargs=(self.cancel_flags, self.progress, self.pids),
+            initargs=(self.cancel_flags, self.progress, self.pids, os.getpid()),
             on_restart=self._restarted,
         )
         self.restarts = 0

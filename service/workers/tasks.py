@@ -75,12 +75,37 @@ class RenderTask:
     threads: int = 1
 
 
-def init_worker(cancel_flags: Any, progress: Any, pids: Any) -> None:
-    """Pool initializer: keeps the shared arrays and imports the renderer once."""
+def init_worker(cancel_flags: Any, progress: Any, pids: Any, parent_pid: int = 0) -> None:
+    """Pool initializer: dies with the service, keeps the shared arrays, imports the renderer."""
     global _CANCEL_FLAGS, _PROGRESS, _PIDS
+    _die_with_parent(parent_pid)
     _CANCEL_FLAGS, _PROGRESS, _PIDS = cancel_flags, progress, pids
     with contextlib.suppress(ImportError):  # warm import: the first render pays none of it
         import renderer.render  # noqa: F401
+
+
+def _die_with_parent(parent_pid: int) -> None:
+    """A worker must not outlive a service that was SIGKILLed: on Linux the kernel sends it
+    SIGKILL when its parent dies (``PR_SET_PDEATHSIG``); elsewhere a thread polls the parent."""
+    import ctypes
+    import signal
+    import threading
+
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        if libc.prctl(1, int(signal.SIGKILL), 0, 0, 0) == 0:  # PR_SET_PDEATHSIG
+            if parent_pid and os.getppid() != parent_pid:  # it died before prctl took effect
+                os._exit(1)
+            return
+    except (OSError, AttributeError):
+        pass
+
+    def watch() -> None:
+        while os.getppid() == parent_pid or not parent_pid:
+            time.sleep(1.0)
+        os._exit(1)
+
+    threading.Thread(target=watch, daemon=True, name="parent-watch").start()
 
 
 def warm_up(delay_s: float = 0.0) -> int:

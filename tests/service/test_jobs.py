@@ -264,7 +264,13 @@ def test_jobs_survive_restarts(tmp_path):
             color = c.get(done["outputs"]["color.png"]).content
             slow = c.post("/v1/jobs", json=slow_body(384)).json()
             wait_status(c, slow["id"], "running")
+        workers = worker_pids(svc.proc.pid)
+        assert workers
         svc.stop(signal.SIGKILL)  # the process dies with a job running
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline and any(Path(f"/proc/{p}").exists() for p in workers):
+            time.sleep(0.05)
+        assert not any(Path(f"/proc/{p}").exists() for p in workers)  # no orphaned workers
         svc.start()
         with svc.client() as c:
             again = c.get(f"/v1/jobs/{done['id']}").json()
