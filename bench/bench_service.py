@@ -5,7 +5,8 @@
    encoding) beyond the render itself, measured two ways: against ``X-Render-Time-Ms`` (the
    worker's render() time) and against ``render()`` called in this process;
 3. throughput: requests per second with 1 and with 2 workers under a closed-loop load of
-   4 concurrent clients (a small load generator of threads over keep-alive connections).
+   4 concurrent clients (a small load generator of threads over keep-alive connections),
+   the sphere-and-plane scene at 512².
 
 Prints one JSON object; ``--quick`` runs fewer requests.
 Usage: python bench/bench_service.py [--quick]
@@ -44,6 +45,9 @@ MEDIUM = {  # a 4 608-triangle sphere on a plane
 }
 
 
+THROUGHPUT_SIZE = 512
+
+
 def _median_ms(samples: list[float]) -> float:
     return round(statistics.median(samples) * 1000, 2)
 
@@ -80,15 +84,18 @@ def in_process_render_ms(scene: dict, size: int, n: int) -> float:
 
 
 def throughput(url: str, scene: dict, size: int, seconds: float, clients: int = 4) -> float:
-    body = {"scene": scene, "settings": {"width": size, "height": size}}
+    """Completed renders per second; the body is serialized once (the generator shares the
+    two cores with the service, so it must cost little)."""
+    body = json.dumps({"scene": scene, "settings": {"width": size, "height": size}}).encode()
+    headers = {"content-type": "application/json"}
     done = []
     stop = time.perf_counter() + seconds
 
     def loop():
         with httpx.Client(base_url=url, timeout=60) as c:
-            c.post("/v1/render", json=body).raise_for_status()  # warm connection
+            c.post("/v1/render", content=body, headers=headers).raise_for_status()  # warm
             while time.perf_counter() < stop:
-                c.post("/v1/render", json=body).raise_for_status()
+                c.post("/v1/render", content=body, headers=headers).raise_for_status()
                 done.append(time.perf_counter())
 
     threads = [threading.Thread(target=loop) for _ in range(clients)]
@@ -122,12 +129,12 @@ def main() -> None:
                 big["overhead_vs_library_render_pct"] = round(
                     100 * (big["median_ms"] - library) / library, 1)
                 results["medium_1024"] = big
-            two = throughput(svc.url, MEDIUM, 256, seconds)
+            two = throughput(svc.url, MEDIUM, THROUGHPUT_SIZE, seconds)
         finally:
             svc.stop()
         svc1 = ServiceProcess(Path(tmp) / "w1", env=env, workers=1).start()
         try:
-            one = throughput(svc1.url, MEDIUM, 256, seconds)
+            one = throughput(svc1.url, MEDIUM, THROUGHPUT_SIZE, seconds)
         finally:
             svc1.stop()
     results["throughput_rps"] = {"workers_1": one, "workers_2": two,

@@ -64,6 +64,10 @@ class SupervisedProcessPool(Executor):
         self._executor = self._new()
 
     def _new(self) -> ProcessPoolExecutor:
+        # One render per process: BLAS/OpenMP thread pools inside each worker would only fight
+        # the other workers for the cores (children inherit the environment at spawn).
+        for name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+            os.environ.setdefault(name, "1")
         return ProcessPoolExecutor(
             self._workers,
             mp_context=self._context,
