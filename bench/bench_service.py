@@ -83,20 +83,23 @@ def in_process_render_ms(scene: dict, size: int, n: int) -> float:
     return _median_ms(times)
 
 
-def throughput(url: str, scene: dict, size: int, seconds: float, clients: int = 4) -> float:
+def throughput(url: str, scene: dict, size: int, seconds: float, clients: int = 4) -> dict:
     """Completed renders per second; the body is serialized once (the generator shares the
     two cores with the service, so it must cost little)."""
     body = json.dumps({"scene": scene, "settings": {"width": size, "height": size}}).encode()
     headers = {"content-type": "application/json"}
-    done = []
+    done: list[float] = []
+    render_s: list[float] = []
     stop = time.perf_counter() + seconds
 
     def loop():
         with httpx.Client(base_url=url, timeout=60) as c:
             c.post("/v1/render", content=body, headers=headers).raise_for_status()  # warm
             while time.perf_counter() < stop:
-                c.post("/v1/render", content=body, headers=headers).raise_for_status()
+                r = c.post("/v1/render", content=body, headers=headers)
+                r.raise_for_status()
                 done.append(time.perf_counter())
+                render_s.append(float(r.headers["x-render-time-ms"]) / 1000)
 
     threads = [threading.Thread(target=loop) for _ in range(clients)]
     start = time.perf_counter()
@@ -104,7 +107,8 @@ def throughput(url: str, scene: dict, size: int, seconds: float, clients: int = 
         t.start()
     for t in threads:
         t.join()
-    return round(len(done) / (time.perf_counter() - start), 2)
+    return {"rps": round(len(done) / (time.perf_counter() - start), 2),
+            "render_median_ms": _median_ms(render_s)}
 
 
 def main() -> None:
@@ -129,16 +133,20 @@ def main() -> None:
                 big["overhead_vs_library_render_pct"] = round(
                     100 * (big["median_ms"] - library) / library, 1)
                 results["medium_1024"] = big
-            two = throughput(svc.url, MEDIUM, THROUGHPUT_SIZE, seconds)
         finally:
             svc.stop()
-        svc1 = ServiceProcess(Path(tmp) / "w1", env=env, workers=1).start()
-        try:
-            one = throughput(svc1.url, MEDIUM, THROUGHPUT_SIZE, seconds)
-        finally:
-            svc1.stop()
-    results["throughput_rps"] = {"workers_1": one, "workers_2": two,
-                                 "speedup": round(two / one, 2) if one else None}
+        runs: dict[int, list[dict]] = {1: [], 2: []}
+        for workers in (1, 2, 1, 2):  # interleaved: the machine's speed drifts
+            service = ServiceProcess(Path(tmp) / f"t{workers}", env=env, workers=workers).start()
+            try:
+                runs[workers].append(throughput(service.url, MEDIUM, THROUGHPUT_SIZE, seconds / 2))
+            finally:
+                service.stop()
+        one, two = ({"rps": round(sum(r["rps"] for r in rs) / len(rs), 2),
+                     "render_median_ms": statistics.median(r["render_median_ms"] for r in rs)}
+                    for rs in (runs[1], runs[2]))
+    results["throughput"] = {"workers_1": one, "workers_2": two,
+                             "speedup": round(two["rps"] / one["rps"], 2)}
     print(json.dumps(results, indent=1))
 
 
