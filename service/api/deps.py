@@ -237,8 +237,12 @@ def _digest(*parts: bytes) -> str:
     return h.hexdigest()
 
 
-async def parse_render_request(request: Request) -> ParsedRender:
-    """Reads and validates a render request in any of the three forms (400/413/415/422)."""
+async def parse_render_request(request: Request, *, for_job: bool = False) -> ParsedRender:
+    """Reads and validates a render request in any of the three forms (400/413/415/422).
+
+    ``for_job``: also serialize a JSON scene for storage and fingerprint the request (for
+    Idempotency-Key checks); a synchronous render needs neither.
+    """
     runtime = request.app.state.runtime
     limits = runtime.settings.limits
     kind = media_type(request)
@@ -258,7 +262,7 @@ async def parse_render_request(request: Request) -> ParsedRender:
         )
     body = await read_body(request, runtime.settings.max_body_bytes)
     if kind in JSON_TYPES:
-        return await _parse_json(body, limits)
+        return await _parse_json(body, limits, for_job)
     if kind == MULTIPART:
         return await _parse_multipart(request, body, limits)
     if not body:
@@ -276,8 +280,9 @@ async def parse_render_request(request: Request) -> ParsedRender:
     )
 
 
-async def _parse_json(body: bytes, limits: Any) -> ParsedRender:
-    if len(body) > 1 << 20:
+async def _parse_json(body: bytes, limits: Any, for_job: bool) -> ParsedRender:
+    big = len(body) > 1 << 20
+    if big:
         doc = await asyncio.to_thread(_loads, body, ["body"])
     else:
         doc = _loads(body, ["body"])
@@ -300,7 +305,12 @@ async def _parse_json(body: bytes, limits: Any) -> ParsedRender:
     settings = validate_settings(doc.get("settings"), limits)
     scene = doc["scene"]
     check_scene_shape(scene)
-    scene_json = json.dumps(scene, separators=(",", ":")).encode()
+    if not for_job:
+        return ParsedRender(settings=settings, source="document", document=scene)
+    if big:
+        scene_json = await asyncio.to_thread(_dumps, scene)
+    else:
+        scene_json = _dumps(scene)
     return ParsedRender(
         settings=settings,
         source="document",
@@ -308,6 +318,10 @@ async def _parse_json(body: bytes, limits: Any) -> ParsedRender:
         document_bytes=scene_json,
         digest=_digest(b"json", scene_json, settings.model_dump_json().encode()),
     )
+
+
+def _dumps(value: Any) -> bytes:
+    return json.dumps(value, separators=(",", ":")).encode()
 
 
 def _safe_name(name: str | None) -> str:

@@ -237,8 +237,8 @@ class RenderPool:
         while True:
             tries += 1
             self.pids[slot] = 0
-            future = self.executor.submit(run_task, task)
             try:
+                future = self.executor.submit(run_task, task)
                 return await self._wait(future, task, slot)
             except BrokenProcessPool as exc:
                 if self.cancel_flags[slot] == TIMED_OUT:

@@ -67,7 +67,7 @@ async def create_job(
             400, "Bad request", "Idempotency-Key must be 1-255 visible ASCII characters",
             errors=[{"loc": ["header", "Idempotency-Key"], "msg": "invalid"}],
         )
-    parsed = await parse_render_request(request)
+    parsed = await parse_render_request(request, for_job=True)
     if idempotency_key is not None:
         existing = runtime.store.by_idempotency_key(idempotency_key)
         if existing is not None:
