@@ -37,10 +37,14 @@ SMALL = {  # a lit cube: 12 triangles
     "camera": {"eye": [1.5, 1.2, 2.5], "target": [0, 0, 0]},
 }
 MEDIUM = {  # a 4 608-triangle sphere on a plane
-    "meshes": [{"type": "sphere", "kind": "uv", "segments": 64, "rings": 36, "material": 0},
-               {"type": "plane", "size": 6, "translation": [0, -1, 0], "material": 1}],
-    "materials": [{"color": [0.8, 0.3, 0.2, 1.0], "roughness": 0.3},
-                  {"color": [0.7, 0.7, 0.7, 1.0]}],
+    "meshes": [
+        {"type": "sphere", "kind": "uv", "segments": 64, "rings": 36, "material": 0},
+        {"type": "plane", "size": 6, "translation": [0, -1, 0], "material": 1},
+    ],
+    "materials": [
+        {"color": [0.8, 0.3, 0.2, 1.0], "roughness": 0.3},
+        {"color": [0.7, 0.7, 0.7, 1.0]},
+    ],
     "camera": {"eye": [0, 1.0, 4.0], "target": [0, 0, 0]},
 }
 
@@ -63,8 +67,12 @@ def latency(client: httpx.Client, scene: dict, size: int, n: int) -> dict:
         walls.append(time.perf_counter() - t0)
         r.raise_for_status()
         renders.append(float(r.headers["x-render-time-ms"]) / 1000)
-    return {"median_ms": _median_ms(walls), "render_median_ms": _median_ms(renders),
-            "min_ms": round(min(walls) * 1000, 2), "requests": n}
+    return {
+        "median_ms": _median_ms(walls),
+        "render_median_ms": _median_ms(renders),
+        "min_ms": round(min(walls) * 1000, 2),
+        "requests": n,
+    }
 
 
 def in_process_render_ms(scene: dict, size: int, n: int) -> float:
@@ -107,8 +115,10 @@ def throughput(url: str, scene: dict, size: int, seconds: float, clients: int = 
         t.start()
     for t in threads:
         t.join()
-    return {"rps": round(len(done) / (time.perf_counter() - start), 2),
-            "render_median_ms": _median_ms(render_s)}
+    return {
+        "rps": round(len(done) / (time.perf_counter() - start), 2),
+        "render_median_ms": _median_ms(render_s),
+    }
 
 
 def main() -> None:
@@ -119,8 +129,11 @@ def main() -> None:
     seconds = 5.0 if args.quick else 15.0
     results: dict = {"cpus": os.cpu_count()}
     with tempfile.TemporaryDirectory() as tmp:
-        env = {"RENDER_LOG_LEVEL": "WARNING", "RENDER_MAX_PIXELS": str(2048 * 2048),
-               "RENDER_QUEUE_LENGTH": "16"}
+        env = {
+            "RENDER_LOG_LEVEL": "WARNING",
+            "RENDER_MAX_PIXELS": str(2048 * 2048),
+            "RENDER_QUEUE_LENGTH": "16",
+        }
         svc = ServiceProcess(Path(tmp) / "w2", env=env, workers=2).start()
         try:
             with svc.client() as c:
@@ -129,9 +142,11 @@ def main() -> None:
                 library = in_process_render_ms(MEDIUM, 1024, max(3, n // 10))
                 big["library_render_ms"] = library
                 big["overhead_vs_worker_render_pct"] = round(
-                    100 * (big["median_ms"] - big["render_median_ms"]) / big["render_median_ms"], 1)
+                    100 * (big["median_ms"] - big["render_median_ms"]) / big["render_median_ms"], 1
+                )
                 big["overhead_vs_library_render_pct"] = round(
-                    100 * (big["median_ms"] - library) / library, 1)
+                    100 * (big["median_ms"] - library) / library, 1
+                )
                 results["medium_1024"] = big
         finally:
             svc.stop()
@@ -142,11 +157,18 @@ def main() -> None:
                 runs[workers].append(throughput(service.url, MEDIUM, THROUGHPUT_SIZE, seconds / 2))
             finally:
                 service.stop()
-        one, two = ({"rps": round(sum(r["rps"] for r in rs) / len(rs), 2),
-                     "render_median_ms": statistics.median(r["render_median_ms"] for r in rs)}
-                    for rs in (runs[1], runs[2]))
-    results["throughput"] = {"workers_1": one, "workers_2": two,
-                             "speedup": round(two["rps"] / one["rps"], 2)}
+        one, two = (
+            {
+                "rps": round(sum(r["rps"] for r in rs) / len(rs), 2),
+                "render_median_ms": statistics.median(r["render_median_ms"] for r in rs),
+            }
+            for rs in (runs[1], runs[2])
+        )
+    results["throughput"] = {
+        "workers_1": one,
+        "workers_2": two,
+        "speedup": round(two["rps"] / one["rps"], 2),
+    }
     print(json.dumps(results, indent=1))
 
 

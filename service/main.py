@@ -44,8 +44,9 @@ class RequestContextMiddleware:
             return
         headers = dict(scope.get("headers") or [])
         supplied = headers.get(b"x-request-id", b"").decode("latin-1")
-        request_id = supplied if 0 < len(supplied) <= 128 and supplied.isprintable() else (
-            uuid.uuid4().hex)
+        request_id = (
+            supplied if 0 < len(supplied) <= 128 and supplied.isprintable() else (uuid.uuid4().hex)
+        )
         token = request_id_var.set(request_id)
         started = time.perf_counter()
         status = 500
@@ -72,8 +73,12 @@ class RequestContextMiddleware:
                 runtime.metrics.latency.labels(template).observe(elapsed)
             log.info(
                 "request",
-                extra={"method": scope["method"], "path": scope["path"], "status": status,
-                       "duration_ms": round(elapsed * 1000, 3)},
+                extra={
+                    "method": scope["method"],
+                    "path": scope["path"],
+                    "status": status,
+                    "duration_ms": round(elapsed * 1000, 3),
+                },
             )
             request_id_var.reset(token)
 
@@ -88,8 +93,9 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
         runtime = Runtime(settings)
         app.state.runtime = runtime
         await runtime.start()
-        log.info("service ready", extra={"workers": settings.workers,
-                                         "data_dir": str(settings.data_dir)})
+        log.info(
+            "service ready", extra={"workers": settings.workers, "data_dir": str(settings.data_dir)}
+        )
         try:
             yield
         finally:
@@ -126,8 +132,13 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
             allow_origins=settings.cors_origins,
             allow_methods=["GET", "POST", "DELETE"],
             allow_headers=["Authorization", "Content-Type", "Idempotency-Key", "X-Request-ID"],
-            expose_headers=["Location", "Retry-After", "X-Render-Time-Ms", "X-Triangles",
-                            "X-Request-ID"],
+            expose_headers=[
+                "Location",
+                "Retry-After",
+                "X-Render-Time-Ms",
+                "X-Triangles",
+                "X-Request-ID",
+            ],
         )
     app.add_middleware(RequestContextMiddleware, fastapi_app=app)
     return app

@@ -133,7 +133,9 @@ def _loads(text: bytes | str, loc: list[Any]) -> Any:
         return json.loads(text)
     except RecursionError:
         raise ProblemError(
-            400, "Malformed JSON", "the JSON is nested too deeply",
+            400,
+            "Malformed JSON",
+            "the JSON is nested too deeply",
             errors=[{"loc": loc, "msg": "nested too deeply"}],
         ) from None
     except (UnicodeDecodeError, ValueError) as exc:
@@ -174,7 +176,9 @@ def check_scene_shape(scene: Any) -> None:
     """
     if not isinstance(scene, dict):
         raise ProblemError(
-            422, "Invalid scene", "scene must be a JSON object",
+            422,
+            "Invalid scene",
+            "scene must be a JSON object",
             errors=[{"loc": ["scene"], "msg": "must be an object"}],
         )
     if "gltf" in scene or "glb" in scene:
@@ -182,7 +186,9 @@ def check_scene_shape(scene: Any) -> None:
         if len(scene) != 1:
             extra = sorted(set(scene) - {key})
             raise ProblemError(
-                422, "Invalid scene", f"a {key} scene has no other keys (found {extra})",
+                422,
+                "Invalid scene",
+                f"a {key} scene has no other keys (found {extra})",
                 errors=[{"loc": ["scene", extra[0]], "msg": "unexpected key"}],
             )
         value = scene[key]
@@ -190,7 +196,9 @@ def check_scene_shape(scene: Any) -> None:
         if not isinstance(value, wanted):
             kind = "an object" if key == "gltf" else "a base64 string"
             raise ProblemError(
-                422, "Invalid scene", f"scene.{key} must be {kind}",
+                422,
+                "Invalid scene",
+                f"scene.{key} must be {kind}",
                 errors=[{"loc": ["scene", key], "msg": f"must be {kind}"}],
             )
 
@@ -256,7 +264,8 @@ async def parse_render_request(request: Request, *, for_job: bool = False) -> Pa
     raw_body = kind in (GLB, GLTF_JSON)
     if not raw_body and any(name in QUERY_SETTINGS for name in request.query_params):
         raise ProblemError(
-            422, "Invalid settings",
+            422,
+            "Invalid settings",
             "query-string settings go with model/gltf-binary bodies; put them in the body",
             errors=[{"loc": ["query"], "msg": "settings belong in the body"}],
         )
@@ -288,18 +297,24 @@ async def _parse_json(body: bytes, limits: Any, for_job: bool) -> ParsedRender:
         doc = _loads(body, ["body"])
     if not isinstance(doc, dict):
         raise ProblemError(
-            422, "Invalid input", "the body must be a JSON object {\"scene\", \"settings\"}",
+            422,
+            "Invalid input",
+            'the body must be a JSON object {"scene", "settings"}',
             errors=[{"loc": ["body"], "msg": "must be an object"}],
         )
     unknown = sorted(set(doc) - {"scene", "settings"})
     if unknown:
         raise ProblemError(
-            422, "Invalid input", f"unknown top-level keys {unknown}",
+            422,
+            "Invalid input",
+            f"unknown top-level keys {unknown}",
             errors=[{"loc": [k], "msg": "unknown key"} for k in unknown],
         )
     if "scene" not in doc:
         raise ProblemError(
-            422, "Invalid input", "scene is required",
+            422,
+            "Invalid input",
+            "scene is required",
             errors=[{"loc": ["scene"], "msg": "required"}],
         )
     settings = validate_settings(doc.get("settings"), limits)
@@ -333,20 +348,26 @@ async def _parse_multipart(request: Request, body: bytes, limits: Any) -> Parsed
         form = await request.form(max_files=1000, max_fields=100, max_part_size=16 << 20)
     except Exception as exc:  # python-multipart / starlette raise several kinds
         raise ProblemError(
-            400, "Malformed multipart body", f"the multipart body could not be parsed: {exc}",
+            400,
+            "Malformed multipart body",
+            f"the multipart body could not be parsed: {exc}",
             errors=[{"loc": ["body"], "msg": str(exc)}],
         ) from None
     try:
         unknown = sorted({k for k in form if k not in ("scene", "assets", "settings")})
         if unknown:
             raise ProblemError(
-                422, "Invalid input", f"unknown form parts {unknown}",
+                422,
+                "Invalid input",
+                f"unknown form parts {unknown}",
                 errors=[{"loc": ["body", k], "msg": "unknown part"} for k in unknown],
             )
         scenes = form.getlist("scene")
         if len(scenes) != 1 or not isinstance(scenes[0], UploadFile):
             raise ProblemError(
-                422, "Invalid input", "exactly one file part 'scene' is required",
+                422,
+                "Invalid input",
+                "exactly one file part 'scene' is required",
                 errors=[{"loc": ["body", "scene"], "msg": "one file required"}],
             )
         scene_file = scenes[0]
@@ -356,13 +377,17 @@ async def _parse_multipart(request: Request, body: bytes, limits: Any) -> Parsed
         for index, part in enumerate(form.getlist("assets")):
             if not isinstance(part, UploadFile) or not part.filename:
                 raise ProblemError(
-                    422, "Invalid input", "each 'assets' part must be a file with a file name",
+                    422,
+                    "Invalid input",
+                    "each 'assets' part must be a file with a file name",
                     errors=[{"loc": ["body", "assets", index], "msg": "not a named file"}],
                 )
             name = part.filename
             if name in assets:
                 raise ProblemError(
-                    422, "Invalid input", f"two assets are named {name!r}",
+                    422,
+                    "Invalid input",
+                    f"two assets are named {name!r}",
                     errors=[{"loc": ["body", "assets", index], "msg": "duplicate name"}],
                 )
             assets[name] = await part.read()
@@ -370,20 +395,24 @@ async def _parse_multipart(request: Request, body: bytes, limits: Any) -> Parsed
         settings_parts = form.getlist("settings")
         if len(settings_parts) > 1:
             raise ProblemError(
-                422, "Invalid settings", "give one 'settings' part",
+                422,
+                "Invalid settings",
+                "give one 'settings' part",
                 errors=[{"loc": ["body", "settings"], "msg": "given more than once"}],
             )
         if settings_parts:
             part = settings_parts[0]
             text = await part.read() if isinstance(part, UploadFile) else part
-            if (text.strip() if isinstance(text, str) else text.strip()):
+            if text.strip() if isinstance(text, str) else text.strip():
                 raw_settings = _loads(text, ["settings"])
         settings = validate_settings(raw_settings, limits)
     finally:
         await form.close()
     if not scene_bytes:
         raise ProblemError(
-            422, "Invalid scene", "the scene file is empty",
+            422,
+            "Invalid scene",
+            "the scene file is empty",
             errors=[{"loc": ["body", "scene"], "msg": "empty file"}],
         )
     parts = [b"multipart", filename.encode(), scene_bytes, settings.model_dump_json().encode()]
@@ -397,5 +426,3 @@ async def _parse_multipart(request: Request, body: bytes, limits: Any) -> Parsed
         assets=assets,
         digest=_digest(*parts),
     )
-
-

@@ -60,7 +60,7 @@ def _rewrite_refs(node: Any, old_prefix: str, new_prefix: str) -> Any:
         out = {}
         for key, value in node.items():
             if key == "$ref" and isinstance(value, str) and value.startswith(old_prefix):
-                out[key] = new_prefix + value[len(old_prefix):]
+                out[key] = new_prefix + value[len(old_prefix) :]
             else:
                 out[key] = _rewrite_refs(value, old_prefix, new_prefix)
         return out
@@ -89,8 +89,9 @@ def _native_schema() -> tuple[dict[str, Any], dict[str, Any]]:
         for name, d in defs.items()
     }
     schema.setdefault("title", "NativeScene")
-    schema.setdefault("description", "A native scene: meshes (primitives or inline), materials,"
-                      " lights, camera.")
+    schema.setdefault(
+        "description", "A native scene: meshes (primitives or inline), materials, lights, camera."
+    )
     return schema, defs
 
 
@@ -128,12 +129,21 @@ def component_schemas() -> dict[str, Any]:
         "type": "object",
         "required": ["scene"],
         "properties": {
-            "scene": {"type": "string", "format": "binary",
-                      "description": "a .glb, .gltf or native .json file"},
-            "assets": {"type": "array", "items": {"type": "string", "format": "binary"},
-                       "description": "files a .gltf's relative URIs name"},
-            "settings": {"type": "string", "description": "RenderSettings as JSON text",
-                         "contentMediaType": "application/json"},
+            "scene": {
+                "type": "string",
+                "format": "binary",
+                "description": "a .glb, .gltf or native .json file",
+            },
+            "assets": {
+                "type": "array",
+                "items": {"type": "string", "format": "binary"},
+                "description": "files a .gltf's relative URIs name",
+            },
+            "settings": {
+                "type": "string",
+                "description": "RenderSettings as JSON text",
+                "contentMediaType": "application/json",
+            },
         },
     }
     return components
@@ -185,18 +195,23 @@ def query_parameters() -> list[dict[str, Any]]:
         elif name == "scene":
             schema = {"type": "integer", "minimum": 0}
         else:
-            schema = {k: v for k, v in prop.items() if k in
-                      ("type", "enum", "minimum", "exclusiveMinimum", "const")}
+            schema = {
+                k: v
+                for k, v in prop.items()
+                if k in ("type", "enum", "minimum", "exclusiveMinimum", "const")
+            }
         default = prop.get("default")
         note = f" (default {json.dumps(default)})" if default is not None else ""
-        params.append({
-            "name": name,
-            "in": "query",
-            "required": False,
-            "schema": schema,
-            "description": f"settings.{name}{note}; only with a model/gltf-binary or "
-                           "model/gltf+json body (a JSON or multipart body carries its own)",
-        })
+        params.append(
+            {
+                "name": name,
+                "in": "query",
+                "required": False,
+                "schema": schema,
+                "description": f"settings.{name}{note}; only with a model/gltf-binary or "
+                "model/gltf+json body (a JSON or multipart body carries its own)",
+            }
+        )
     return params
 
 
@@ -218,8 +233,11 @@ def install_openapi(app: FastAPI) -> None:
         for name, schema in component_schemas().items():
             schemas.setdefault(name, schema)
         components["securitySchemes"] = {
-            "bearer": {"type": "http", "scheme": "bearer",
-                       "description": "required only when RENDER_API_KEYS is set"}
+            "bearer": {
+                "type": "http",
+                "scheme": "bearer",
+                "description": "required only when RENDER_API_KEYS is set",
+            }
         }
         for path, item in document.get("paths", {}).items():
             if path.startswith("/v1") or path == "/render":

@@ -41,8 +41,11 @@ class GlbScene(BaseModel):
     """A binary glTF (.glb) file, base64-encoded."""
 
     model_config = ConfigDict(extra="forbid")
-    glb: str = Field(..., description="base64 of the .glb file", json_schema_extra={
-        "contentEncoding": "base64", "contentMediaType": "model/gltf-binary"})
+    glb: str = Field(
+        ...,
+        description="base64 of the .glb file",
+        json_schema_extra={"contentEncoding": "base64", "contentMediaType": "model/gltf-binary"},
+    )
 
 
 class Job(BaseModel):
@@ -56,7 +59,8 @@ class Job(BaseModel):
     finished_at: str | None
     error: Problem | None
     outputs: dict[str, str] = Field(
-        ..., description="output name → URL of the file (once succeeded)",
+        ...,
+        description="output name → URL of the file (once succeeded)",
         examples=[{"color.png": "/v1/jobs/5f0c…/outputs/color.png"}],
     )
     requested_outputs: list[str]

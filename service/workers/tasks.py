@@ -218,8 +218,13 @@ def _run(task: RenderTask, cancel, progress, started: float) -> dict[str, Any]:
         settings = RenderSettings.model_validate(task.settings)
     except ValidationError as exc:  # the service validated already; keep the contract anyway
         errors = [{"loc": ["settings", *e["loc"]], "msg": e["msg"]} for e in exc.errors()]
-        return {"ok": False, "cancelled": False, "problem": _problem(
-            422, "Invalid settings", errors[0]["msg"] if errors else "invalid", errors)}
+        return {
+            "ok": False,
+            "cancelled": False,
+            "problem": _problem(
+                422, "Invalid settings", errors[0]["msg"] if errors else "invalid", errors
+            ),
+        }
     limits = task.limits
     if limits is not None:
         check_limits(settings, limits)
@@ -234,8 +239,7 @@ def _run(task: RenderTask, cancel, progress, started: float) -> dict[str, Any]:
     loaded = time.monotonic()
     if task.drake is not None and task.drake.image_type == "label":
         scene = label_scene(scene)
-    result = render(scene, settings, limits, cancel=cancel, progress=progress,
-                    threads=task.threads)
+    result = render(scene, settings, limits, cancel=cancel, progress=progress, threads=task.threads)
     rendered = time.monotonic()
     out: dict[str, Any] = {"ok": True, "body": None, "media_type": "", "written": []}
     if task.drake is not None:

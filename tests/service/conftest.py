@@ -39,9 +39,15 @@ class ServiceProcess:
 
     def __init__(self, data_dir: Path, env: dict[str, str] | None = None, workers: int = 2):
         self.data_dir = data_dir
-        self.env = {**os.environ, **TEST_LIMITS, "RENDER_DATA_DIR": str(data_dir),
-                    "RENDER_WORKERS": str(workers), "PYTHONPATH": str(ROOT),
-                    "RENDER_LOG_LEVEL": "WARNING", **(env or {})}
+        self.env = {
+            **os.environ,
+            **TEST_LIMITS,
+            "RENDER_DATA_DIR": str(data_dir),
+            "RENDER_WORKERS": str(workers),
+            "PYTHONPATH": str(ROOT),
+            "RENDER_LOG_LEVEL": "WARNING",
+            **(env or {}),
+        }
         self.proc: subprocess.Popen | None = None
         self.port = 0
         self.log_path = data_dir.parent / f"{data_dir.name}-service.log"
@@ -55,7 +61,10 @@ class ServiceProcess:
         with open(self.log_path, "ab") as log:  # the child keeps its own descriptor
             self.proc = subprocess.Popen(
                 [sys.executable, "-m", "service", "--host", "127.0.0.1", "--port", str(self.port)],
-                cwd=ROOT, env=self.env, stdout=log, stderr=subprocess.STDOUT,
+                cwd=ROOT,
+                env=self.env,
+                stdout=log,
+                stderr=subprocess.STDOUT,
             )
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:

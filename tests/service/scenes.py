@@ -41,24 +41,51 @@ def gltf_document(
         for array, target in ((positions, 34962), (indices, 34963)):
             while len(blob) % 4:
                 blob.append(0)
-            views.append({"buffer": 0, "byteOffset": len(blob), "byteLength": array.nbytes,
-                          "target": target})
+            views.append(
+                {"buffer": 0, "byteOffset": len(blob), "byteLength": array.nbytes, "target": target}
+            )
             blob.extend(array.tobytes())
-        accessors.append({"bufferView": len(views) - 2, "componentType": 5126,
-                          "count": int(positions.shape[0]), "type": "VEC3",
-                          "min": positions.min(0).tolist(), "max": positions.max(0).tolist()})
-        accessors.append({"bufferView": len(views) - 1, "componentType": 5125,
-                          "count": int(indices.size), "type": "SCALAR"})
-        material = {"pbrMetallicRoughness": {"baseColorFactor": list(rgba), "metallicFactor": 0.0,
-                                              "roughnessFactor": 1.0}}
+        accessors.append(
+            {
+                "bufferView": len(views) - 2,
+                "componentType": 5126,
+                "count": int(positions.shape[0]),
+                "type": "VEC3",
+                "min": positions.min(0).tolist(),
+                "max": positions.max(0).tolist(),
+            }
+        )
+        accessors.append(
+            {
+                "bufferView": len(views) - 1,
+                "componentType": 5125,
+                "count": int(indices.size),
+                "type": "SCALAR",
+            }
+        )
+        material = {
+            "pbrMetallicRoughness": {
+                "baseColorFactor": list(rgba),
+                "metallicFactor": 0.0,
+                "roughnessFactor": 1.0,
+            }
+        }
         if unlit:
             material["extensions"] = {"KHR_materials_unlit": {}}
         materials.append(material)
-        gltf_meshes.append({"primitives": [{"attributes": {"POSITION": 2 * index},
-                                            "indices": 2 * index + 1, "material": index}]})
+        gltf_meshes.append(
+            {
+                "primitives": [
+                    {
+                        "attributes": {"POSITION": 2 * index},
+                        "indices": 2 * index + 1,
+                        "material": index,
+                    }
+                ]
+            }
+        )
         nodes.append({"mesh": index, "name": f"object{index}"})
-    camera = {"type": "perspective", "perspective": {"yfov": yfov, "znear": 0.05,
-                                                      "zfar": 100.0}}
+    camera = {"type": "perspective", "perspective": {"yfov": yfov, "znear": 0.05, "zfar": 100.0}}
     if aspect is not None:
         camera["perspective"]["aspectRatio"] = aspect
     camera_node = {"camera": 0, "name": "Camera Node"}
@@ -90,8 +117,14 @@ def gltf_document(
 def quad(z: float, half: float, x0: float = 0.0, y0: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """A square facing +Z (towards the camera) centred on (x0, y0, z), side 2·half."""
     positions = np.array(
-        [[x0 - half, y0 - half, z], [x0 + half, y0 - half, z], [x0 + half, y0 + half, z],
-         [x0 - half, y0 + half, z]], np.float32)
+        [
+            [x0 - half, y0 - half, z],
+            [x0 + half, y0 - half, z],
+            [x0 + half, y0 + half, z],
+            [x0 - half, y0 + half, z],
+        ],
+        np.float32,
+    )
     return positions, np.array([[0, 1, 2], [0, 2, 3]], np.uint32)
 
 
@@ -115,8 +148,13 @@ def glb_bytes(doc: dict, blob: bytes) -> bytes:
     text += b" " * (-len(text) % 4)
     binary = blob + b"\0" * (-len(blob) % 4)
     total = 12 + 8 + len(text) + 8 + len(binary)
-    return (struct.pack("<4sII", b"glTF", 2, total) + struct.pack("<I4s", len(text), b"JSON")
-            + text + struct.pack("<I4s", len(binary), b"BIN\0") + binary)
+    return (
+        struct.pack("<4sII", b"glTF", 2, total)
+        + struct.pack("<I4s", len(text), b"JSON")
+        + text
+        + struct.pack("<I4s", len(binary), b"BIN\0")
+        + binary
+    )
 
 
 def two_quads_scene() -> dict:

@@ -11,9 +11,15 @@ from urllib.parse import urlparse
 import pytest
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
-ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
-        "--disable-component-update", "--disable-sync", "--no-first-run",
-        "--disable-dev-shm-usage"]
+ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+    "--disable-dev-shm-usage",
+]
 
 
 @pytest.fixture(scope="module")
@@ -63,7 +69,8 @@ def test_swagger_ui_lists_operations_and_try_it_out_renders(page, service):
     image = block.locator(".responses-wrapper img").first
     image.wait_for(timeout=30000)
     page.wait_for_function(
-        "el => el.complete && el.naturalWidth > 0", arg=image.element_handle(), timeout=30000)
+        "el => el.complete && el.naturalWidth > 0", arg=image.element_handle(), timeout=30000
+    )
     assert image.evaluate("el => [el.naturalWidth, el.naturalHeight]") == [256, 256]
     status = block.locator(".live-responses-table tbody .response-col_status").first.inner_text()
     assert status.strip().startswith("200")
@@ -72,8 +79,9 @@ def test_swagger_ui_lists_operations_and_try_it_out_renders(page, service):
 
 def test_redoc_renders_offline(page, service):
     page.goto(service.url + "/redoc")
-    page.wait_for_selector("text=Render now; the response body is the image", timeout=30000,
-                           state="attached")
+    page.wait_for_selector(
+        "text=Render now; the response body is the image", timeout=30000, state="attached"
+    )
     assert page.locator("text=Drake's glTF render-server protocol").count() >= 1
     assert page.locator("h1").first.inner_text().startswith("Render service")
     assert page.foreign == []

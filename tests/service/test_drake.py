@@ -34,10 +34,14 @@ def _label_color(label: int) -> list[float]:
 def drake_scene() -> bytes:
     yfov = 2 * math.atan(H / 2 / FY)
     doc, _ = gltf_document(
-        [(*quad(-2.0, 0.5), _label_color(LABEL_A)),
-         (*quad(-5.0, 1.0, x0=1.5), _label_color(LABEL_B)),
-         (*quad(-0.3, 0.04, x0=-0.1, y0=0.1), _label_color(LABEL_C))],
-        yfov=yfov, aspect=W / H, unlit=False,
+        [
+            (*quad(-2.0, 0.5), _label_color(LABEL_A)),
+            (*quad(-5.0, 1.0, x0=1.5), _label_color(LABEL_B)),
+            (*quad(-0.3, 0.04, x0=-0.1, y0=0.1), _label_color(LABEL_C)),
+        ],
+        yfov=yfov,
+        aspect=W / H,
+        unlit=False,
     )
     doc["cameras"][0]["perspective"].update({"znear": 0.01, "zfar": 10.0})
     return json.dumps(doc, indent=1).encode()
@@ -46,23 +50,35 @@ def drake_scene() -> bytes:
 def drake_form(scene: bytes, image_type: str, **depth: float) -> tuple[bytes, str]:
     """The multipart body as Drake's client (libcurl) builds it, and its Content-Type."""
     fields = {
-        "center_x": f"{CX:.6f}", "center_y": f"{CY:.6f}", "far": f"{10.0:.6f}",
-        "focal_x": f"{FX:.6f}", "focal_y": f"{FY:.6f}",
-        "fov_x": f"{2 * math.atan(W / 2 / FX):.6f}", "fov_y": f"{2 * math.atan(H / 2 / FY):.6f}",
-        "height": str(H), "image_type": image_type,
+        "center_x": f"{CX:.6f}",
+        "center_y": f"{CY:.6f}",
+        "far": f"{10.0:.6f}",
+        "focal_x": f"{FX:.6f}",
+        "focal_y": f"{FY:.6f}",
+        "fov_x": f"{2 * math.atan(W / 2 / FX):.6f}",
+        "fov_y": f"{2 * math.atan(H / 2 / FY):.6f}",
+        "height": str(H),
+        "image_type": image_type,
         **{k: f"{v:.6f}" for k, v in depth.items()},
-        "near": f"{0.01:.6f}", "scene_sha256": hashlib.sha256(scene).hexdigest(),
-        "submit": "Render", "width": str(W),
+        "near": f"{0.01:.6f}",
+        "scene_sha256": hashlib.sha256(scene).hexdigest(),
+        "submit": "Render",
+        "width": str(W),
     }
     boundary = "------------------------" + uuid.uuid4().hex[:16]
     parts = []
     for name in sorted(fields):
-        parts.append(f"--{boundary}\r\nContent-Disposition: form-data; name=\"{name}\"\r\n\r\n"
-                     f"{fields[name]}\r\n".encode())
+        parts.append(
+            f'--{boundary}\r\nContent-Disposition: form-data; name="{name}"\r\n\r\n'
+            f"{fields[name]}\r\n".encode()
+        )
     parts.append(
-        f"--{boundary}\r\nContent-Disposition: form-data; name=\"scene\"; "
-        f"filename=\"0000000000000000002-{image_type}.gltf\"\r\n"
-        f"Content-Type: model/gltf+json\r\n\r\n".encode() + scene + b"\r\n")
+        f'--{boundary}\r\nContent-Disposition: form-data; name="scene"; '
+        f'filename="0000000000000000002-{image_type}.gltf"\r\n'
+        f"Content-Type: model/gltf+json\r\n\r\n".encode()
+        + scene
+        + b"\r\n"
+    )
     parts.append(f"--{boundary}--\r\n".encode())
     return b"".join(parts), f"multipart/form-data; boundary={boundary}"
 
@@ -74,8 +90,9 @@ def needs_gltf():
 
 def _post(client, image_type: str, **depth: float):
     body, content_type = drake_form(drake_scene(), image_type, **depth)
-    return client.post("/render", content=body, headers={"content-type": content_type,
-                                                         "expect": ""})
+    return client.post(
+        "/render", content=body, headers={"content-type": content_type, "expect": ""}
+    )
 
 
 def test_depth_is_float32_tiff_metres_with_sentinels(client, needs_gltf):
@@ -127,8 +144,9 @@ def test_errors_are_short_plain_text(client):
     assert r.status_code == 400 and "scene_sha256" in r.text
     for field, value in (("focal_x", "inf"), ("width", "0"), ("height", "\uff11\uff12")):
         body, content_type = drake_form(scene, "color")
-        body = re.sub(rb'(name="%s"\r\n\r\n)[^\r]*' % field.encode(),
-                      rb"\g<1>" + value.encode(), body)
+        body = re.sub(
+            rb'(name="%s"\r\n\r\n)[^\r]*' % field.encode(), rb"\g<1>" + value.encode(), body
+        )
         r = client.post("/render", content=body, headers={"content-type": content_type})
         assert r.status_code == 422 and field in r.text, (field, r.text)
     body, content_type = drake_form(scene, "normals")

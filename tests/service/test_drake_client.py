@@ -24,10 +24,13 @@ def _scene_graph(url: str, vtk: bool):
     scene_graph.AddRenderer("gltf", geometry.MakeRenderEngineGltfClient(params))
     if vtk:
         scene_graph.AddRenderer(
-            "vtk", geometry.MakeRenderEngineVtk(geometry.RenderEngineVtkParams(backend="EGL")))
+            "vtk", geometry.MakeRenderEngineVtk(geometry.RenderEngineVtkParams(backend="EGL"))
+        )
     source = scene_graph.RegisterSource("test")
-    shapes = [(geometry.Box(1.0, 0.8, 0.5), [0.2, 0.1, 3.0], 5),
-              (geometry.Sphere(0.4), [-0.6, -0.3, 2.0], 305)]
+    shapes = [
+        (geometry.Box(1.0, 0.8, 0.5), [0.2, 0.1, 3.0], 5),
+        (geometry.Sphere(0.4), [-0.6, -0.3, 2.0], 305),
+    ]
     for index, (shape, position, label) in enumerate(shapes):
         instance = geometry.GeometryInstance(RigidTransform(position), shape, f"g{index}")
         properties = geometry.PerceptionProperties()
@@ -45,15 +48,22 @@ def _render(scene_graph, renderer: str, depth_range: tuple[float, float] = (0.1,
 
     context = scene_graph.CreateDefaultContext()
     query = scene_graph.get_query_output_port().Eval(context)
-    core = geometry.RenderCameraCore(renderer, CameraInfo(W, H, 150.0, 130.0, 83.0, 57.0),
-                                     geometry.ClippingRange(0.01, 10.0), RigidTransform())
+    core = geometry.RenderCameraCore(
+        renderer,
+        CameraInfo(W, H, 150.0, 130.0, 83.0, 57.0),
+        geometry.ClippingRange(0.01, 10.0),
+        RigidTransform(),
+    )
     world = scene_graph.world_frame_id()
     depth_camera = geometry.DepthRenderCamera(core, geometry.DepthRange(*depth_range))
     depth = query.RenderDepthImage(depth_camera, world, RigidTransform())
     label = query.RenderLabelImage(geometry.ColorRenderCamera(core), world, RigidTransform())
     color = query.RenderColorImage(geometry.ColorRenderCamera(core), world, RigidTransform())
-    return (np.array(depth.data, np.float32).reshape(H, W),
-            np.array(label.data).reshape(H, W), np.array(color.data).reshape(H, W, 4))
+    return (
+        np.array(depth.data, np.float32).reshape(H, W),
+        np.array(label.data).reshape(H, W),
+        np.array(color.data).reshape(H, W, 4),
+    )
 
 
 def test_pydrake_client_matches_vtk(service):

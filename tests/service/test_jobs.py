@@ -23,8 +23,10 @@ ALL_OUTPUTS = ["color.png", "image.exr", "depth.exr", "depth.png", "label.png", 
 def slow_body(size: int) -> dict:
     """A real, slow render: 160 000 triangles at ``size``² × 16 samples (seconds of work)."""
     return {
-        "scene": {"meshes": [{"type": "sphere", "kind": "uv", "segments": 400, "rings": 200}],
-                  "camera": {"eye": [0, 0, 3], "target": [0, 0, 0]}},
+        "scene": {
+            "meshes": [{"type": "sphere", "kind": "uv", "segments": 400, "rings": 200}],
+            "camera": {"eye": [0, 0, 3], "target": [0, 0, 0]},
+        },
         "settings": {"width": size, "height": size, "samples": 16, "outputs": ["color.png"]},
     }
 
@@ -125,8 +127,9 @@ def test_idempotency_key_returns_the_same_job(client):
 @pytest.fixture(scope="module")
 def single(tmp_path_factory):
     """One worker, no waiting line: cancellation, a killed worker, a full queue."""
-    svc = ServiceProcess(tmp_path_factory.mktemp("single") / "data", workers=1,
-                         env={"RENDER_QUEUE_LENGTH": "0"}).start()
+    svc = ServiceProcess(
+        tmp_path_factory.mktemp("single") / "data", workers=1, env={"RENDER_QUEUE_LENGTH": "0"}
+    ).start()
     yield svc
     svc.stop()
 
@@ -188,8 +191,9 @@ def test_sigkilled_worker_is_replaced_and_the_job_retried(single):
         new_pids = worker_pids(single.proc.pid)
         assert new_pids and pids[0] not in new_pids
         metrics = c.get("/metrics").text
-        restarts = [line for line in metrics.splitlines()
-                    if line.startswith("render_worker_restarts_total")]
+        restarts = [
+            line for line in metrics.splitlines() if line.startswith("render_worker_restarts_total")
+        ]
         assert float(restarts[0].split()[-1]) >= 1
         r = c.post("/v1/render", json={"scene": CUBE, "settings": {"width": W, "height": H}})
         assert r.status_code == 200
@@ -222,9 +226,11 @@ def test_killed_worker_twice_fails_the_job_with_a_reason(single):
 @pytest.fixture(scope="module")
 def limited(tmp_path_factory):
     """A one-second render time limit; finished jobs kept for two seconds."""
-    svc = ServiceProcess(tmp_path_factory.mktemp("limited") / "data", workers=1,
-                         env={"RENDER_RENDER_SECONDS": "1",
-                              "RENDER_JOB_RETENTION_SECONDS": "2"}).start()
+    svc = ServiceProcess(
+        tmp_path_factory.mktemp("limited") / "data",
+        workers=1,
+        env={"RENDER_RENDER_SECONDS": "1", "RENDER_JOB_RETENTION_SECONDS": "2"},
+    ).start()
     yield svc
     svc.stop()
 
@@ -299,8 +305,10 @@ def test_sync_renders_while_jobs_queue(client):
         r = client.post("/v1/render", json={"scene": CUBE, "settings": {"width": W, "height": H}})
         results.append(r.status_code)
 
-    jobs = [client.post("/v1/jobs", json={"scene": CUBE, "settings": {"width": 32}}).json()
-            for _ in range(3)]
+    jobs = [
+        client.post("/v1/jobs", json={"scene": CUBE, "settings": {"width": 32}}).json()
+        for _ in range(3)
+    ]
     threads = [threading.Thread(target=sync_render) for _ in range(3)]
     for t in threads:
         t.start()

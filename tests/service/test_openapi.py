@@ -15,7 +15,8 @@ COMMITTED = Path(__file__).resolve().parents[2] / "openapi" / "openapi.json"
 def test_committed_document_is_the_apps():
     app = create_app(ServiceSettings(log_level="WARNING"))
     assert openapi_bytes(app) == COMMITTED.read_bytes(), (
-        "openapi/openapi.json is stale: run `make openapi` and commit it")
+        "openapi/openapi.json is stale: run `make openapi` and commit it"
+    )
 
 
 def test_served_document_is_the_committed_one(client):

@@ -22,8 +22,11 @@ def test_metrics_count_requests_and_renders(client):
     assert r.status_code == 200
     client.post("/v1/render", content=b"x", headers={"content-type": "text/plain"})
     text = client.get("/metrics").text
-    lines = {line.rsplit(" ", 1)[0]: float(line.rsplit(" ", 1)[1])
-             for line in text.splitlines() if line and not line.startswith("#")}
+    lines = {
+        line.rsplit(" ", 1)[0]: float(line.rsplit(" ", 1)[1])
+        for line in text.splitlines()
+        if line and not line.startswith("#")
+    }
     assert lines['render_http_requests_total{method="POST",route="/v1/render",status="200"}'] >= 1
     assert lines['render_http_requests_total{method="POST",route="/v1/render",status="415"}'] >= 1
     assert lines['render_render_seconds_count{kind="render"}'] >= 1
@@ -39,11 +42,15 @@ def test_request_id_is_echoed(client):
 
 @pytest.fixture(scope="module")
 def secured(tmp_path_factory):
-    svc = ServiceProcess(tmp_path_factory.mktemp("auth") / "data", workers=1, env={
-        "RENDER_API_KEYS": "first-key,second-key",
-        "RENDER_CORS_ORIGINS": "https://app.example",
-        "RENDER_LOG_LEVEL": "INFO",
-    }).start()
+    svc = ServiceProcess(
+        tmp_path_factory.mktemp("auth") / "data",
+        workers=1,
+        env={
+            "RENDER_API_KEYS": "first-key,second-key",
+            "RENDER_CORS_ORIGINS": "https://app.example",
+            "RENDER_LOG_LEVEL": "INFO",
+        },
+    ).start()
     yield svc
     svc.stop()
 
@@ -51,9 +58,13 @@ def secured(tmp_path_factory):
 def test_api_keys_guard_every_api_call(secured):
     body = {"scene": CUBE, "settings": {"width": 8, "height": 8}}
     with secured.client() as c:
-        for method, path in [("POST", "/v1/render"), ("POST", "/v1/jobs"),
-                             ("GET", "/v1/jobs/" + "0" * 32), ("POST", "/render"),
-                             ("DELETE", "/v1/jobs/" + "0" * 32)]:
+        for method, path in [
+            ("POST", "/v1/render"),
+            ("POST", "/v1/jobs"),
+            ("GET", "/v1/jobs/" + "0" * 32),
+            ("POST", "/render"),
+            ("DELETE", "/v1/jobs/" + "0" * 32),
+        ]:
             r = c.request(method, path, json=body)
             assert r.status_code == 401, (method, path, r.text)
             assert r.headers["www-authenticate"].startswith("Bearer")
@@ -71,13 +82,20 @@ def test_api_keys_guard_every_api_call(secured):
 
 def test_cors_preflight(secured):
     with secured.client() as c:
-        r = c.options("/v1/render", headers={
-            "Origin": "https://app.example", "Access-Control-Request-Method": "POST",
-            "Access-Control-Request-Headers": "authorization,content-type"})
+        r = c.options(
+            "/v1/render",
+            headers={
+                "Origin": "https://app.example",
+                "Access-Control-Request-Method": "POST",
+                "Access-Control-Request-Headers": "authorization,content-type",
+            },
+        )
         assert r.status_code == 200
         assert r.headers["access-control-allow-origin"] == "https://app.example"
-        other = c.options("/v1/render", headers={
-            "Origin": "https://evil.example", "Access-Control-Request-Method": "POST"})
+        other = c.options(
+            "/v1/render",
+            headers={"Origin": "https://evil.example", "Access-Control-Request-Method": "POST"},
+        )
         assert "access-control-allow-origin" not in other.headers
 
 
@@ -86,8 +104,11 @@ def test_logs_are_json_with_request_ids(secured):
 
     with secured.client() as c:
         c.get("/healthz", headers={"X-Request-ID": "log-check-1"})
-        job = c.post("/v1/jobs", json={"scene": CUBE, "settings": {"width": 8, "height": 8}},
-                     headers={"Authorization": "Bearer first-key"}).json()
+        job = c.post(
+            "/v1/jobs",
+            json={"scene": CUBE, "settings": {"width": 8, "height": 8}},
+            headers={"Authorization": "Bearer first-key"},
+        ).json()
         time.sleep(1.0)
     records = []
     for line in secured.log_path.read_text().splitlines():

@@ -139,9 +139,6 @@ def check_gltf_color(data: bytes) -> None:
     assert (rgba[extent > GLTF_HALF + 1] == 0).all()
 
 
-
-
-
 @pytest.fixture
 def needs_gltf():
     pytest.importorskip("renderer.gltf")
@@ -164,8 +161,10 @@ def test_json_glb_base64(client, needs_gltf):
 
 def test_multipart_gltf_with_assets(client, needs_gltf):
     doc, blob = _gltf("file")
-    files = [("scene", ("quad.gltf", json.dumps(doc).encode(), "model/gltf+json")),
-             ("assets", ("scene.bin", blob, "application/octet-stream"))]
+    files = [
+        ("scene", ("quad.gltf", json.dumps(doc).encode(), "model/gltf+json")),
+        ("assets", ("scene.bin", blob, "application/octet-stream")),
+    ]
     r = client.post("/v1/render", files=files, data={"settings": json.dumps(_settings())})
     assert r.status_code == 200, r.text
     check_gltf_color(r.content)
@@ -175,7 +174,8 @@ def test_raw_glb_with_query_settings(client, needs_gltf):
     doc, blob = _gltf("glb")
     r = client.post(
         f"/v1/render?width={W}&height={H}&shading=unlit&format=depth_exr&headlight=false",
-        content=glb_bytes(doc, blob), headers={"content-type": "model/gltf-binary"},
+        content=glb_bytes(doc, blob),
+        headers={"content-type": "model/gltf-binary"},
     )
     assert r.status_code == 200, r.text
     z = exr(r.content)["Z"]
@@ -187,8 +187,10 @@ def test_concurrent_renders_all_succeed(service):
     import concurrent.futures
 
     with service.client() as c, concurrent.futures.ThreadPoolExecutor(6) as pool:
-        futures = [pool.submit(c.post, "/v1/render", json={"scene": CUBE, "settings": _settings()})
-                   for _ in range(6)]
+        futures = [
+            pool.submit(c.post, "/v1/render", json={"scene": CUBE, "settings": _settings()})
+            for _ in range(6)
+        ]
         for f in futures:
             r = f.result()
             assert r.status_code == 200
@@ -199,10 +201,8 @@ def test_readme_playground_example_renders(client):
     """The playground's built-in example scene (also the OpenAPI example) is valid."""
     from service.api.schemas import EXAMPLE_NATIVE
 
-    r = client.post("/v1/render", json={"scene": EXAMPLE_NATIVE, "settings": {"width": 32,
-                                                                              "height": 32}})
+    r = client.post(
+        "/v1/render", json={"scene": EXAMPLE_NATIVE, "settings": {"width": 32, "height": 32}}
+    )
     assert r.status_code == 200, r.text
     assert png(r.content)[16, 16, 3] == 255  # the sphere covers the centre
-
-
-

@@ -31,12 +31,21 @@ CHECKS = [
 
 @pytest.fixture(scope="module")
 def fuzzed(tmp_path_factory):
-    svc = ServiceProcess(tmp_path_factory.mktemp("fuzz") / "data", workers=2, env={
-        "RENDER_MAX_PIXELS": "4096", "RENDER_MAX_WIDTH": "64", "RENDER_MAX_HEIGHT": "64",
-        "RENDER_MAX_SAMPLES": "4", "RENDER_MAX_TRIANGLES": "20000",
-        "RENDER_MAX_TEXTURE_PIXELS": "4096", "RENDER_RENDER_SECONDS": "10",
-        "RENDER_QUEUE_LENGTH": "64", "RENDER_MAX_BODY_BYTES": str(1 << 20),
-    }).start()
+    svc = ServiceProcess(
+        tmp_path_factory.mktemp("fuzz") / "data",
+        workers=2,
+        env={
+            "RENDER_MAX_PIXELS": "4096",
+            "RENDER_MAX_WIDTH": "64",
+            "RENDER_MAX_HEIGHT": "64",
+            "RENDER_MAX_SAMPLES": "4",
+            "RENDER_MAX_TRIANGLES": "20000",
+            "RENDER_MAX_TEXTURE_PIXELS": "4096",
+            "RENDER_RENDER_SECONDS": "10",
+            "RENDER_QUEUE_LENGTH": "64",
+            "RENDER_MAX_BODY_BYTES": str(1 << 20),
+        },
+    ).start()
     yield svc
     svc.stop()
 
@@ -46,8 +55,9 @@ def api_schema(fuzzed):
     return schemathesis.openapi.from_url(fuzzed.url + "/openapi.json")
 
 
-DOCUMENT = json.loads((Path(__file__).resolve().parents[2] / "openapi" / "openapi.json")
-                      .read_text())
+DOCUMENT = json.loads(
+    (Path(__file__).resolve().parents[2] / "openapi" / "openapi.json").read_text()
+)
 # Every operation with positive examples; the ones with a body also with negative examples
 # (bodies that break the document: those must be 4xx, never a 5xx).
 OPERATIONS = [
@@ -59,14 +69,22 @@ OPERATIONS = [
 ]
 
 
-@pytest.mark.parametrize(("path", "method", "mode"), OPERATIONS,
-                         ids=[f"{m.upper()} {p} {g.value}" for p, m, g in OPERATIONS])
+@pytest.mark.parametrize(
+    ("path", "method", "mode"),
+    OPERATIONS,
+    ids=[f"{m.upper()} {p} {g.value}" for p, m, g in OPERATIONS],
+)
 def test_operation_conforms(api_schema, path, method, mode):
     operation = api_schema[path][method.upper()]
 
     @given(case=operation.as_strategy(generation_mode=mode))
-    @settings(max_examples=25, derandomize=True, deadline=None, database=None,
-              suppress_health_check=list(HealthCheck))
+    @settings(
+        max_examples=25,
+        derandomize=True,
+        deadline=None,
+        database=None,
+        suppress_health_check=list(HealthCheck),
+    )
     def run(case):
         case.call_and_validate(checks=CHECKS, timeout=60)
 

@@ -8,10 +8,17 @@ from service.core.store import JobStore
 
 
 def _create(store: JobStore, key: str | None = None):
-    return store.create(settings={"width": 8}, requested_outputs=["color.png"], source="file",
-                        filename="a.glb", document=None, scene_bytes=b"glTF....",
-                        assets={"../evil name.bin": b"123"}, idempotency_key=key,
-                        request_hash="h")
+    return store.create(
+        settings={"width": 8},
+        requested_outputs=["color.png"],
+        source="file",
+        filename="a.glb",
+        document=None,
+        scene_bytes=b"glTF....",
+        assets={"../evil name.bin": b"123"},
+        idempotency_key=key,
+        request_hash="h",
+    )
 
 
 def test_running_jobs_are_requeued_then_failed_never_left_running(tmp_path):
@@ -38,8 +45,11 @@ def test_request_files_round_trip_under_the_job_folder(tmp_path):
     document, scene, assets = store.load_request(job)
     assert document is None and scene == b"glTF...." and assets == {"../evil name.bin": b"123"}
     # asset names never become paths: they are stored by index
-    stored = sorted(p.relative_to(tmp_path).as_posix() for p in tmp_path.rglob("*") if p.is_file()
-                    and "jobs/" in p.as_posix())
+    stored = sorted(
+        p.relative_to(tmp_path).as_posix()
+        for p in tmp_path.rglob("*")
+        if p.is_file() and "jobs/" in p.as_posix()
+    )
     assert stored == [f"jobs/{job.id}/request/assets/0", f"jobs/{job.id}/request/scene.bin"]
 
 

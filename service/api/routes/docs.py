@@ -34,8 +34,11 @@ async def swagger_ui() -> HTMLResponse:
         swagger_css_url="/static/swagger-ui/swagger-ui.css",
         swagger_favicon_url="/static/swagger-ui/favicon-32x32.png",
         oauth2_redirect_url="/docs/oauth2-redirect",
-        swagger_ui_parameters={"tryItOutEnabled": False, "displayRequestDuration": True,
-                               "validatorUrl": None},
+        swagger_ui_parameters={
+            "tryItOutEnabled": False,
+            "displayRequestDuration": True,
+            "validatorUrl": None,
+        },
     )
 
 

@@ -30,8 +30,15 @@ router = APIRouter(tags=["drake"])
 FLOAT_FIELDS = ("near", "far", "focal_x", "focal_y", "fov_x", "fov_y", "center_x", "center_y")
 DEPTH_FIELDS = ("min_depth", "max_depth")
 INT_FIELDS = ("width", "height")
-KNOWN_FIELDS = {"scene", "scene_sha256", "image_type", "submit", *FLOAT_FIELDS, *DEPTH_FIELDS,
-                *INT_FIELDS}
+KNOWN_FIELDS = {
+    "scene",
+    "scene_sha256",
+    "image_type",
+    "submit",
+    *FLOAT_FIELDS,
+    *DEPTH_FIELDS,
+    *INT_FIELDS,
+}
 
 _DIGITS = re.compile(r"^[0-9]{1,9}$")
 
@@ -39,8 +46,18 @@ TEXT = {"text/plain": {"schema": {"type": "string", "maxLength": 8192}}}
 
 DRAKE_FORM = {
     "type": "object",
-    "required": ["scene", "image_type", "width", "height", "near", "far", "focal_x", "focal_y",
-                 "center_x", "center_y"],
+    "required": [
+        "scene",
+        "image_type",
+        "width",
+        "height",
+        "near",
+        "far",
+        "focal_x",
+        "focal_y",
+        "center_x",
+        "center_y",
+    ],
     "properties": {
         "scene": {"type": "string", "format": "binary", "description": "the glTF (JSON) file"},
         "scene_sha256": {"type": "string", "pattern": "^[0-9a-f]{64}$"},
@@ -64,8 +81,12 @@ DRAKE_FORM = {
 
 def _bad(status: int, detail: str, field: str | None = None) -> ProblemError:
     errors = [{"loc": [field], "msg": detail}] if field else []
-    title = {400: "Bad request", 413: "Over a configured limit", 415: "Unsupported media type",
-             422: "Invalid input"}.get(status, "Error")
+    title = {
+        400: "Bad request",
+        413: "Over a configured limit",
+        415: "Unsupported media type",
+        422: "Invalid input",
+    }.get(status, "Error")
     return ProblemError(status, title, detail, errors=errors)
 
 
@@ -94,22 +115,30 @@ def _number(form, name: str, required: bool = True) -> float | None:
         " RGBA PNG, depth a float32 TIFF in metres (0 below `min_depth`, +inf beyond"
         " `max_depth`), labels an RGB PNG (`r | g << 8`, white = none). Errors are plain text."
     ),
-    openapi_extra={"requestBody": {"required": True, "content": {MULTIPART: {
-        "schema": DRAKE_FORM}}}},
+    openapi_extra={
+        "requestBody": {"required": True, "content": {MULTIPART: {"schema": DRAKE_FORM}}}
+    },
     responses={
-        200: {"description": "the image (PNG or TIFF)", "content": {
-            "image/png": {"schema": {"type": "string", "format": "binary"}},
-            "image/tiff": {"schema": {"type": "string", "format": "binary"}}}},
-        **{code: {"description": STATUS_TEXT[code], "content": TEXT}
-           for code in (400, 401, 413, 415, 422, 429, 500, 503, 504)},
+        200: {
+            "description": "the image (PNG or TIFF)",
+            "content": {
+                "image/png": {"schema": {"type": "string", "format": "binary"}},
+                "image/tiff": {"schema": {"type": "string", "format": "binary"}},
+            },
+        },
+        **{
+            code: {"description": STATUS_TEXT[code], "content": TEXT}
+            for code in (400, 401, 413, 415, 422, 429, 500, 503, 504)
+        },
     },
     response_class=Response,
 )
 async def drake_render(request: Request) -> Response:
     runtime = state(request)
     if not runtime.pool.ready:
-        raise ProblemError(503, "Unavailable", "the worker pool is starting",
-                           headers={"Retry-After": "1"})
+        raise ProblemError(
+            503, "Unavailable", "the worker pool is starting", headers={"Retry-After": "1"}
+        )
     if media_type(request) != MULTIPART:
         raise _bad(415, "POST /render takes multipart/form-data (Drake's glTF client form)")
     await read_body(request, runtime.settings.max_body_bytes)
@@ -132,8 +161,10 @@ async def drake_render(request: Request) -> Response:
         actual = hashlib.sha256(data).hexdigest()
         if isinstance(digest, str) and digest and digest.lower() != actual:
             raise _bad(400, "scene_sha256 does not match the uploaded scene", "scene_sha256")
-        numbers = {name: _number(form, name) for name in
-                   ("near", "far", "focal_x", "focal_y", "center_x", "center_y")}
+        numbers = {
+            name: _number(form, name)
+            for name in ("near", "far", "focal_x", "focal_y", "center_x", "center_y")
+        }
         sizes = {}
         for name in INT_FIELDS:
             value = form.get(name)
@@ -147,24 +178,37 @@ async def drake_render(request: Request) -> Response:
         await form.close()
     if not data:
         raise _bad(422, "the scene file is empty", "scene")
-    if (image_type == "depth" and min_depth is not None and max_depth is not None
-            and not 0 <= min_depth <= max_depth):
+    if (
+        image_type == "depth"
+        and min_depth is not None
+        and max_depth is not None
+        and not 0 <= min_depth <= max_depth
+    ):
         raise _bad(422, "need 0 <= min_depth <= max_depth", "min_depth")
     try:
         camera = CameraSettings(
             gltf_camera=0,
-            fx=numbers["focal_x"], fy=numbers["focal_y"],
-            cx=numbers["center_x"], cy=numbers["center_y"],
-            znear=numbers["near"], zfar=numbers["far"],
+            fx=numbers["focal_x"],
+            fy=numbers["focal_y"],
+            cx=numbers["center_x"],
+            cy=numbers["center_y"],
+            znear=numbers["near"],
+            zfar=numbers["far"],
         )
         overrides: dict = {}
         if image_type == "label":
-            overrides = {"shading": "unlit", "samples": 1, "background": [1.0, 1.0, 1.0, 1.0],
-                         "color_space": "linear", "texture_filter": "nearest"}
+            overrides = {
+                "shading": "unlit",
+                "samples": 1,
+                "background": [1.0, 1.0, 1.0, 1.0],
+                "color_space": "linear",
+                "texture_filter": "nearest",
+            }
         elif image_type == "depth":
             overrides = {"shading": "unlit", "samples": 1}
-        settings = RenderSettings(width=sizes["width"], height=sizes["height"], camera=camera,
-                                  **overrides)
+        settings = RenderSettings(
+            width=sizes["width"], height=sizes["height"], camera=camera, **overrides
+        )
     except ValidationError as exc:
         raise problem_from_validation(exc) from None
     check_limits(settings, runtime.settings.limits)

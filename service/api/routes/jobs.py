@@ -24,7 +24,9 @@ def _job_or_404(request: Request, job_id: str) -> Job:
     job = state(request).store.get(job_id) if _JOB_ID.match(job_id) else None
     if job is None:
         raise ProblemError(
-            404, "Job not found", f"no job {job_id!r}",
+            404,
+            "Job not found",
+            f"no job {job_id!r}",
             errors=[{"loc": ["path", "job_id"], "msg": "unknown job"}],
         )
     return job
@@ -44,13 +46,17 @@ def _public(request: Request, job: Job) -> dict:
         " An `Idempotency-Key` header makes retries safe: the same key and body return the"
         " first job (`200`); the same key with another body is a `422`."
     ),
-    openapi_extra={"requestBody": render_request_body(jobs=True),
-                   "parameters": query_parameters()},
+    openapi_extra={"requestBody": render_request_body(jobs=True), "parameters": query_parameters()},
     responses={
-        200: {"description": "the job created earlier with this Idempotency-Key",
-              "model": JobSchema},
-        202: {"description": "queued", "model": JobSchema,
-              "headers": {"Location": {"schema": {"type": "string"}}}},
+        200: {
+            "description": "the job created earlier with this Idempotency-Key",
+            "model": JobSchema,
+        },
+        202: {
+            "description": "queued",
+            "model": JobSchema,
+            "headers": {"Location": {"schema": {"type": "string"}}},
+        },
         **problem_responses(400, 401, 413, 415, 422, 429, 503),
     },
     response_model=None,
@@ -64,7 +70,9 @@ async def create_job(
     runtime = state(request)
     if idempotency_key is not None and not _IDEMPOTENCY_KEY.match(idempotency_key):
         raise ProblemError(
-            400, "Bad request", "Idempotency-Key must be 1-255 visible ASCII characters",
+            400,
+            "Bad request",
+            "Idempotency-Key must be 1-255 visible ASCII characters",
             errors=[{"loc": ["header", "Idempotency-Key"], "msg": "invalid"}],
         )
     parsed = await parse_render_request(request, for_job=True)
@@ -96,7 +104,8 @@ async def create_job(
 def _replay(request: Request, job: Job, digest: str) -> JSONResponse:
     if job.request_hash != digest:
         raise ProblemError(
-            422, "Idempotency-Key reused",
+            422,
+            "Idempotency-Key reused",
             "this Idempotency-Key was used for a different request",
             errors=[{"loc": ["header", "Idempotency-Key"], "msg": "reused with another body"}],
         )
@@ -120,9 +129,13 @@ async def get_job(request: Request, job_id: str) -> JSONResponse:
     summary="One output file of a finished job",
     response_class=Response,
     responses={
-        200: {"description": "the file", "content": {
-            t: {"schema": {"type": "string", "format": "binary"}}
-            for t in ("image/png", "image/x-exr")}},
+        200: {
+            "description": "the file",
+            "content": {
+                t: {"schema": {"type": "string", "format": "binary"}}
+                for t in ("image/png", "image/x-exr")
+            },
+        },
         **problem_responses(401, 404, 409),
     },
 )
@@ -130,17 +143,23 @@ async def get_output(request: Request, job_id: str, name: str) -> Response:
     job = _job_or_404(request, job_id)
     if name not in OUTPUT_NAMES:
         raise ProblemError(
-            404, "Output not found", f"{name!r} is not an output name ({', '.join(OUTPUT_NAMES)})",
+            404,
+            "Output not found",
+            f"{name!r} is not an output name ({', '.join(OUTPUT_NAMES)})",
             errors=[{"loc": ["path", "name"], "msg": "unknown output"}],
         )
     if job.status != "succeeded":
         raise ProblemError(
-            409, "Job not finished", f"the job is {job.status}; outputs exist once it succeeded",
+            409,
+            "Job not finished",
+            f"the job is {job.status}; outputs exist once it succeeded",
             errors=[{"loc": ["path", "job_id"], "msg": f"status {job.status}"}],
         )
     if name not in job.outputs:
         raise ProblemError(
-            404, "Output not found", f"the job did not make {name!r} (made: {job.outputs})",
+            404,
+            "Output not found",
+            f"the job did not make {name!r} (made: {job.outputs})",
             errors=[{"loc": ["path", "name"], "msg": "not requested"}],
         )
     path = state(request).store.output_path(job.id, name)
@@ -161,7 +180,9 @@ async def cancel_job(request: Request, job_id: str) -> JSONResponse:
         if job.status == "cancelled":
             return JSONResponse(_public(request, job))
         raise ProblemError(
-            409, "Job finished", f"the job already {job.status}",
+            409,
+            "Job finished",
+            f"the job already {job.status}",
             errors=[{"loc": ["path", "job_id"], "msg": f"status {job.status}"}],
         )
     runtime.cancel_running(job.id)

@@ -18,12 +18,16 @@ IMAGE_CONTENT = {
 }
 
 RENDER_HEADERS = {
-    "X-Render-Time-Ms": {"description": "time the worker spent rendering (ms)",
-                         "schema": {"type": "number"}},
+    "X-Render-Time-Ms": {
+        "description": "time the worker spent rendering (ms)",
+        "schema": {"type": "number"},
+    },
     "X-Triangles": {"description": "triangles in the scene", "schema": {"type": "integer"}},
     "X-Pixels": {"description": "width × height", "schema": {"type": "integer"}},
-    "Server-Timing": {"description": "load, render, encode durations",
-                      "schema": {"type": "string"}},
+    "Server-Timing": {
+        "description": "load, render, encode durations",
+        "schema": {"type": "string"},
+    },
 }
 
 
@@ -38,8 +42,9 @@ def render_headers(result: dict) -> dict[str, str]:
         "Server-Timing": ", ".join(f"{k};dur={v}" for k, v in timings.items()),
     }
     if stats.get("warnings"):
-        headers["X-Render-Warnings"] = "; ".join(stats["warnings"])[:2000].encode(
-            "ascii", "replace").decode()
+        headers["X-Render-Warnings"] = (
+            "; ".join(stats["warnings"])[:2000].encode("ascii", "replace").decode()
+        )
     return headers
 
 
@@ -47,13 +52,15 @@ def render_headers(result: dict) -> dict[str, str]:
     "/v1/render",
     summary="Render now; the response body is the image",
     description=(
-        "Send the scene as JSON (`{\"scene\", \"settings\"}`), as a multipart upload (`scene`,"
+        'Send the scene as JSON (`{"scene", "settings"}`), as a multipart upload (`scene`,'
         " `assets`, `settings` parts) or as a raw `model/gltf-binary` body with the scalar"
         " settings in the query string. `settings.format` picks the body: `png`, `exr`,"
         " `depth_png` or `depth_exr`."
     ),
-    openapi_extra={"requestBody": render_request_body(jobs=False),
-                   "parameters": query_parameters()},
+    openapi_extra={
+        "requestBody": render_request_body(jobs=False),
+        "parameters": query_parameters(),
+    },
     responses={
         200: {"description": "the image", "content": IMAGE_CONTENT, "headers": RENDER_HEADERS},
         **problem_responses(400, 401, 413, 415, 422, 429, 500, 503, 504),
@@ -63,8 +70,9 @@ def render_headers(result: dict) -> dict[str, str]:
 async def render_now(request: Request) -> Response:
     runtime = state(request)
     if not runtime.pool.ready:
-        raise ProblemError(503, "Unavailable", "the worker pool is starting",
-                           headers={"Retry-After": "1"})
+        raise ProblemError(
+            503, "Unavailable", "the worker pool is starting", headers={"Retry-After": "1"}
+        )
     parsed = await parse_render_request(request)
     task = RenderTask(
         settings=parsed.settings.model_dump(mode="json"),
