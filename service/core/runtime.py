@@ -11,6 +11,7 @@ import asyncio
 import contextlib
 import logging
 import time
+from collections.abc import Awaitable, Callable
 from typing import Any
 
 from service.core.config import ServiceSettings
@@ -83,8 +84,16 @@ class Runtime:
         self.metrics.jobs_queued.set(self.store.count("queued"))
 
     # synchronous renders
-    async def render_now(self, task: RenderTask, kind: str) -> dict[str, Any]:
-        """Runs a task now; raises ProblemError 429 (queue full), 500 (worker died)."""
+    async def render_now(
+        self,
+        task: RenderTask,
+        kind: str,
+        abandoned: Callable[[], Awaitable[bool]] | None = None,
+    ) -> dict[str, Any]:
+        """Runs a task now; raises ProblemError 429 (queue full), 500 (worker died).
+
+        ``abandoned`` (the request's ``is_disconnected``) cancels the render when it says so.
+        """
         try:
             slot = self.pool.acquire()
         except QueueFull:
@@ -92,13 +101,20 @@ class Runtime:
             raise self.queue_full() from None
         started = time.monotonic()
         try:
-            result = await self.pool.run(task, slot)
+            result = await self.pool.run(task, slot, abandoned)
         except WorkerDied as exc:
             raise ProblemError.from_dict(worker_died_problem(exc)) from None
         finally:
             self.pool.release(slot)
             self.wake()
         self.metrics.render_seconds.labels(kind).observe(time.monotonic() - started)
+        if result.get("cancelled"):  # only a client that hung up cancels a synchronous render
+            raise ProblemError(
+                499,
+                "Client closed request",
+                "the client went away; the render was cancelled",
+                slug="client-closed",
+            )
         return result
 
     def queue_full(self) -> ProblemError:

@@ -19,7 +19,7 @@ import os
 import signal
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Awaitable, Callable
 from concurrent.futures import Executor, Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
@@ -225,12 +225,18 @@ class RenderPool:
     def slot_progress(self, slot: int) -> float:
         return float(self.progress[slot])
 
-    async def run(self, task: RenderTask, slot: int) -> dict[str, Any]:
+    async def run(
+        self,
+        task: RenderTask,
+        slot: int,
+        abandoned: Callable[[], Awaitable[bool]] | None = None,
+    ) -> dict[str, Any]:
         """Runs ``task`` in ``slot`` (from :meth:`acquire`; released by the caller).
 
         Returns the worker's result dict; raises :class:`WorkerDied` when its worker died on
         every try. A render past its time limit plus ``grace_s`` has its worker killed and
-        comes back as a 504 problem.
+        comes back as a 504 problem. ``abandoned`` is polled while it runs (a client that
+        hung up): a True answer cancels the render at its next band.
         """
         task.slot = slot
         tries = 0
@@ -239,7 +245,7 @@ class RenderPool:
             self.pids[slot] = 0
             try:
                 future = self.executor.submit(run_task, task)
-                return await self._wait(future, task, slot)
+                return await self._wait(future, task, slot, abandoned)
             except BrokenProcessPool as exc:
                 if self.cancel_flags[slot] == TIMED_OUT:
                     return _timeout_result(task)
@@ -252,7 +258,13 @@ class RenderPool:
                     ) from exc
                 log.warning("worker died; retrying the render", extra={"slot": slot})
 
-    async def _wait(self, future: Future, task: RenderTask, slot: int) -> dict[str, Any]:
+    async def _wait(
+        self,
+        future: Future,
+        task: RenderTask,
+        slot: int,
+        abandoned: Callable[[], Awaitable[bool]] | None,
+    ) -> dict[str, Any]:
         wrapped = asyncio.wrap_future(future)
         limit = task.time_limit_s + self.grace_s
         started = None
@@ -260,6 +272,9 @@ class RenderPool:
             done, _ = await asyncio.wait({wrapped}, timeout=0.25)
             if done:
                 return wrapped.result()
+            if abandoned is not None and not self.cancel_flags[slot] and await abandoned():
+                log.info("client went away; cancelling its render", extra={"slot": slot})
+                self.cancel_flags[slot] = CANCELLED
             if self.pids[slot] and started is None:
                 started = time.monotonic()  # queued time does not count against the limit
             if started is not None and time.monotonic() - started > limit:

@@ -10,6 +10,7 @@ import threading
 import time
 from pathlib import Path
 
+import httpx
 import numpy as np
 import pytest
 
@@ -317,3 +318,17 @@ def test_sync_renders_while_jobs_queue(client):
     assert results == [200, 200, 200]
     for job in jobs:
         assert wait_job(client, job["id"])["status"] == "succeeded"
+
+
+def test_client_hanging_up_cancels_its_synchronous_render(single):
+    with single.client() as c:
+        t0 = time.monotonic()
+        with pytest.raises(httpx.ReadTimeout):  # a ~6 s render; the client leaves after 1 s
+            c.post("/v1/render", json=slow_body(1024), timeout=1.0)
+        body = {"scene": CUBE, "settings": {"width": W, "height": H}}
+        while (r := c.post("/v1/render", json=body)).status_code == 429:
+            time.sleep(0.1)  # the worker is finishing its current band
+        assert r.status_code == 200
+        check_color(r.content)
+        # the one worker was freed within a band of the hang-up, not after the whole render
+        assert time.monotonic() - t0 < 4.0

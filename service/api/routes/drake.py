@@ -223,7 +223,7 @@ async def drake_render(request: Request) -> Response:
         threads=runtime.settings.render_threads,
         drake=DrakeRequest(image_type, min_depth, max_depth),
     )
-    result = await runtime.render_now(task, "drake")
+    result = await runtime.render_now(task, "drake", request.is_disconnected)
     if not result.get("ok"):
         raise ProblemError.from_dict(result["problem"])
     return Response(result["body"], media_type=result["media_type"])

@@ -84,7 +84,7 @@ async def render_now(request: Request) -> Response:
         limits=runtime.settings.limits,
         threads=runtime.settings.render_threads,
     )
-    result = await runtime.render_now(task, "render")
+    result = await runtime.render_now(task, "render", request.is_disconnected)
     if not result.get("ok"):
         raise ProblemError.from_dict(result["problem"])
     extension = {"image/png": "png", "image/x-exr": "exr"}.get(result["media_type"], "bin")
