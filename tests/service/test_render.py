@@ -206,3 +206,15 @@ def test_readme_playground_example_renders(client):
     )
     assert r.status_code == 200, r.text
     assert png(r.content)[16, 16, 3] == 255  # the sphere covers the centre
+
+
+def test_raw_gltf_json_body_with_query_settings(client, needs_gltf):
+    doc, _ = _gltf()
+    r = client.post(
+        f"/v1/render?width={W}&height={H}&format=depth_png",
+        content=json.dumps(doc).encode(),
+        headers={"content-type": "model/gltf+json"},
+    )
+    assert r.status_code == 200, r.text
+    mm = png(r.content)
+    assert mm[H // 2, W // 2] == 2000 and mm[0, 0] == 0  # the quad at 2 m; nothing in the corner
