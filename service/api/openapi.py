@@ -14,6 +14,8 @@ from pydantic import TypeAdapter
 from renderer.settings import RenderSettings
 from service.api import deps
 from service.api.schemas import (
+    EXAMPLE_GLTF,
+    EXAMPLE_LIT,
     EXAMPLE_NATIVE,
     EXAMPLE_SETTINGS,
     GlbScene,
@@ -163,6 +165,17 @@ def render_request_body(jobs: bool) -> dict[str, Any]:
                     "native": {
                         "summary": "a red sphere (native scene)",
                         "value": {"scene": EXAMPLE_NATIVE, "settings": settings},
+                    },
+                    "gltf": {
+                        "summary": "a triangle (glTF JSON with a data: URI buffer)",
+                        "value": {"scene": {"gltf": EXAMPLE_GLTF}, "settings": settings},
+                    },
+                    "lit": {
+                        "summary": "a torus on a plane, one light, shadows, Blinn-Phong",
+                        "value": {
+                            "scene": EXAMPLE_LIT,
+                            "settings": {**settings, "shadows": True, "reflectance": "blinn_phong"},
+                        },
                     },
                 },
             },

@@ -53,3 +53,15 @@ def test_every_operation_documents_its_errors_and_examples():
     text = COMMITTED.read_text()
     for ref in {part.split('"')[0] for part in text.split('"$ref": "#/components/schemas/')[1:]}:
         assert ref in schemas, ref
+
+
+def test_every_documented_example_renders(client):
+    doc = json.loads(COMMITTED.read_text())
+    for path in ("/v1/render", "/v1/jobs"):
+        examples = doc["paths"][path]["post"]["requestBody"]["content"]["application/json"]
+        assert len(examples["examples"]) >= 3
+        for name, example in examples["examples"].items():
+            r = client.post(path, json=example["value"])
+            assert r.status_code in (200, 202), (path, name, r.text)
+            if path == "/v1/render":
+                assert r.content[:8] == b"\x89PNG\r\n\x1a\n"
