@@ -78,7 +78,8 @@ class RenderTask:
 def init_worker(cancel_flags: Any, progress: Any, pids: Any, parent_pid: int = 0) -> None:
     """Pool initializer: dies with the service, keeps the shared arrays, imports the renderer."""
     global _CANCEL_FLAGS, _PROGRESS, _PIDS
-    _die_with_parent(parent_pid)
+    if parent_pid != os.getpid():  # a process of its own (not a thread of the service)
+        _die_with_parent(parent_pid)
     _CANCEL_FLAGS, _PROGRESS, _PIDS = cancel_flags, progress, pids
     with contextlib.suppress(ImportError):  # warm import: the first render pays none of it
         import renderer.render  # noqa: F401

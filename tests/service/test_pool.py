@@ -1,0 +1,77 @@
+"""The render pool behind the ``concurrent.futures.Executor`` interface: any executor can run
+its tasks (here the standard library's thread pool, as a distributed executor would), with
+the same results, limits and cooperative cancellation."""
+
+from __future__ import annotations
+
+import asyncio
+import threading
+from concurrent.futures import ThreadPoolExecutor
+
+from renderer.settings import Limits
+from service.workers.pool import QueueFull, RenderPool
+from service.workers.tasks import RenderTask
+from tests.service.images import png
+from tests.service.test_jobs import slow_body
+from tests.service.test_render import CUBE, H, W, _masks
+
+
+def thread_executor(workers, initializer=None, initargs=(), on_restart=None):
+    return ThreadPoolExecutor(workers, initializer=initializer, initargs=initargs)
+
+
+def _task(body: dict) -> RenderTask:
+    return RenderTask(settings=body["settings"], document=body["scene"], limits=Limits())
+
+
+def test_any_executor_runs_the_tasks():
+    async def main():
+        pool = RenderPool(2, 0, executor_factory=thread_executor)
+        await pool.start()
+        try:
+            slot = pool.acquire()
+            try:
+                result = await pool.run(
+                    _task({"scene": CUBE, "settings": {"width": W, "height": H}}), slot
+                )
+            finally:
+                pool.release(slot)
+            other = pool.acquire(), pool.acquire()
+            try:
+                pool.acquire()
+                raise AssertionError("a third render must not fit 2 workers and no queue")
+            except QueueFull:
+                pass
+            for s in other:
+                pool.release(s)
+            return result
+        finally:
+            pool.close()
+
+    result = asyncio.run(main())
+    assert result["ok"] and result["media_type"] == "image/png"
+    rgba = png(result["body"])
+    inside, outside = _masks()
+    assert (rgba[inside] == [255, 0, 0, 255]).all() and (rgba[outside] == 0).all()
+    assert result["stats"]["triangles"] == 12
+
+
+def test_cancellation_through_the_shared_flags():
+    async def main():
+        pool = RenderPool(1, 0, executor_factory=thread_executor)
+        await pool.start()
+        try:
+            slot = pool.acquire()
+            task = _task(slow_body(1024))
+            timer = threading.Timer(0.5, pool.cancel, args=(slot,))
+            timer.start()
+            try:
+                return await asyncio.wait_for(pool.run(task, slot), timeout=30)
+            finally:
+                timer.cancel()
+                pool.release(slot)
+        finally:
+            pool.close()
+
+    result = asyncio.run(main())
+    assert result["ok"] is False and result["cancelled"] is True
