@@ -64,7 +64,8 @@ def render_model(path: Path, size: int) -> tuple[bytes, str]:
     start = time.perf_counter()
     scene = load_gltf(path.read_bytes(), assets)
     loaded = time.perf_counter()
-    settings = RenderSettings(width=size, height=size)
+    # glTF semantics: single-sided materials are culled (the API default keeps back faces).
+    settings = RenderSettings(width=size, height=size, cull_backfaces=True)
     result = render(scene, settings)
     rendered = time.perf_counter()
     png = encode_output(result, "color.png", settings)

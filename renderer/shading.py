@@ -18,6 +18,7 @@ from renderer.lighting import LightSums, light_sums
 from renderer.rasterize import Visibility
 from renderer.scene import Material, WorldLight
 from renderer.settings import RenderSettings
+from renderer.shadows import build_shadow_maps, shadow_factor
 from renderer.texturing import PixelSurface, add_environment, apply_maps, needs_maps, preload
 
 
@@ -245,6 +246,9 @@ class Shader:
             self.tangents = np.ascontiguousarray(geometry.tangents.T, np.float32)
             self.object_positions = np.ascontiguousarray(geometry.object_positions.T,
                                                          np.float32)
+        self.shadow_maps = (build_shadow_maps(geometry, lights)
+                            if settings.shadows and lights and settings.shading in
+                            ("phong", "gouraud", "flat") else None)
         self._vertex_sums: LightSums | None = None
         if settings.shading == "gouraud":
             self._vertex_sums = self._gouraud_vertex_sums()
@@ -263,7 +267,14 @@ class Shader:
         vertex_item[g.faces.ravel()] = np.repeat(g.face_item, 3)
         terms = surface_terms(self.table, vertex_item, self.colors if self.has_colors else None)
         return light_sums(self.positions, self.normals, self._view_dirs(self.positions),
-                          self.lights, terms.shininess, self.settings.reflectance)
+                          self.lights, terms.shininess, self.settings.reflectance,
+                          self._shadows(self.positions, self.normals))
+
+    def _shadows(self, points: np.ndarray, normals: np.ndarray) -> list[np.ndarray] | None:
+        """S_i per light at (3, N) points, or None without shadows."""
+        if self.shadow_maps is None:
+            return None
+        return [shadow_factor(maps, points, normals) for maps in self.shadow_maps]
 
     def shade(self, vis: Visibility) -> ShadedPixels:
         """Colours and normals of the K covered pixels of ``vis``."""
@@ -317,7 +328,8 @@ class Shader:
             points = lerp(self.positions)
             view_dirs = self._view_dirs(points)
             sums = light_sums(points, normals, view_dirs, self.lights,
-                              terms.shininess, self.settings.reflectance)
+                              terms.shininess, self.settings.reflectance,
+                              self._shadows(points, normals))
             rgb, alpha = combine(terms, sums, self.ambient), terms.alpha
             if self.environment is not None:
                 lit = ~terms.unlit
@@ -393,7 +405,8 @@ class Shader:
         centroid_color = self.colors[:, g.faces[tris]].mean(axis=2) if self.has_colors else None
         tri_terms = surface_terms(self.table, item, centroid_color)
         sums = light_sums(centroid, face_n, self._view_dirs(centroid), self.lights,
-                          tri_terms.shininess, self.settings.reflectance)
+                          tri_terms.shininess, self.settings.reflectance,
+                          self._shadows(centroid, face_n))
         per_tri = combine(tri_terms, sums, self.ambient)
         return per_tri[:, inverse], face_n[:, inverse]
 
