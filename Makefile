@@ -8,8 +8,7 @@ APT_PACKAGES := chromium openexr pngcheck
 .PHONY: install system-packages serve test lint bench conformance openapi clean
 
 $(STAMP): pyproject.toml
-	@command -v $(PYTHON) >/dev/null || PYTHON=python3; \
-	test -x $(PY) || $$( command -v $(PYTHON) || command -v python3 ) -m venv $(VENV)
+	test -x $(PY) || $$(command -v $(PYTHON) || command -v python3) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -e '.[dev]'
 	@touch $(STAMP)
@@ -37,8 +36,25 @@ lint: $(STAMP)
 	$(PY) -m ruff check renderer service tests bench
 	$(PY) -m ruff format --check renderer service tests bench
 
-bench: install
-	$(PY) bench/run.py
+# The llvmpipe peer (../shared/peer) is a measuring tool beside the project, set up here into
+# bench/out/peer with its own venv; without it only our own times are measured.
+PEER_SRC ?= ../shared/peer
+PEER_DIR := bench/out/peer
+PEER_APT := libegl1 libegl-mesa0 libgl1-mesa-dri libgbm1 libgl1
+
+$(PEER_DIR)/.venv/.installed:
+	@if [ -d $(PEER_SRC) ]; then \
+	  $(MAKE) --no-print-directory system-packages APT_PACKAGES="$(PEER_APT)"; \
+	  rm -rf $(PEER_DIR) && mkdir -p bench/out && cp -r $(PEER_SRC) $(PEER_DIR) && chmod -R u+w $(PEER_DIR); \
+	  $$(command -v $(PYTHON) || command -v python3) -m venv $(PEER_DIR)/.venv; \
+	  $(PEER_DIR)/.venv/bin/pip install -q moderngl==5.13.0 glcontext==3.1.0 pygltflib==1.16.5 numpy pillow; \
+	  touch $@; \
+	else echo "no peer at $(PEER_SRC): measuring our renderer only"; fi
+
+bench: install $(PEER_DIR)/.venv/.installed
+	@if [ -x $(PEER_DIR)/.venv/bin/python ]; then \
+	  $(PY) bench/run.py --peer-python $(PEER_DIR)/.venv/bin/python --peer-dir $(PEER_DIR) --write BENCHMARKS.md; \
+	else $(PY) bench/run.py --write BENCHMARKS.md; fi
 
 # Renders every glTF sample model and writes conformance/contact_sheet.png beside the references.
 conformance: $(STAMP)
