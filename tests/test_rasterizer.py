@@ -300,3 +300,35 @@ def test_bands_drawn_by_forked_processes_match_one_process():
     two = render(load_native(doc), settings, threads=3)
     for name in ("color", "depth", "normals", "labels", "triangle_ids"):
         assert np.array_equal(getattr(one, name), getattr(two, name)), name
+
+
+def test_painter_fails_on_cyclic_overlap_where_the_zbuffer_does_not():
+    # Three long strips, each lying over the next and under the previous (the classic cycle):
+    # no back-to-front order exists, so some overlap region must come out wrong in painter mode.
+    from renderer.scene import Primitive
+
+    strips = []
+    for k in range(3):
+        angle = 2 * np.pi * k / 3
+        d = np.array([np.cos(angle), np.sin(angle)])
+        n = np.array([-d[1], d[0]])
+        a, b = -1.2 * d, 1.2 * d
+        # Depth rises along the strip: near at its start, far at its end.
+        pts = [a - 0.25 * n, b - 0.25 * n, b + 0.25 * n, a + 0.25 * n]
+        zs = [-3.0, -3.6, -3.6, -3.0]
+        strips.append(np.array([[p[0], p[1], z] for p, z in zip(pts, zs, strict=True)],
+                               np.float32))
+    prims = [Primitive(positions=p, indices=np.array([[0, 1, 2], [0, 2, 3]]), material=i)
+             for i, p in enumerate(strips)]
+    scene = Scene(meshes=[Mesh(primitives=[p]) for p in prims],
+                  materials=[unlit((1, 0, 0)), unlit((0, 1, 0)), unlit((0, 0, 1))],
+                  nodes=[Node(mesh=i) for i in range(3)], roots=[0, 1, 2])
+    cam = camera_at_origin(60)
+    z = render(scene, RenderSettings(width=160, height=160, camera=cam))
+    p = render(scene, RenderSettings(width=160, height=160, camera=cam, visibility="painter"))
+    # The z-buffer's nearest depth is the true minimum: painter's depth at some shared pixels
+    # is farther (a farther strip drawn last), which is the classic failure.
+    covered = z.labels > 0
+    assert np.all(z.depth[covered] <= p.depth[covered])
+    wrong = (p.depth[covered] > z.depth[covered] + 1e-4).sum()
+    assert wrong > 50
