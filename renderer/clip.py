@@ -16,23 +16,37 @@ import numpy as np
 
 @dataclass
 class ClippedTriangles:
-    """Triangles ready for the viewport transform.
+    """Triangles ready for the viewport transform: the unclipped ones by reference to the
+    clip-space vertices (no per-corner copies), the pieces of clipped ones explicitly.
 
     Attributes:
-        clip: (R, 3, 4) float64 clip-space vertices.
-        source: (R,) int64 index of the source triangle.
-        bary: (R, 3, 3) float32; row k = barycentric coordinates of vertex k in the source
-            triangle (the identity for unclipped triangles).
-        unclipped: how many leading triangles are unclipped (the rest are pieces).
+        vertices: (V, 4) float64 clip-space vertex positions.
+        faces: (U, 3) int64 vertex indices of the unclipped triangles.
+        kept: (U,) int64 their source triangles.
+        pieces: (C, 3, 4) float64 clip-space vertices of the pieces of clipped triangles.
+        piece_source: (C,) int64 the source triangle of each piece.
+        piece_bary: (C, 3, 3) float32; row k = barycentric coordinates of piece vertex k in
+            the source triangle.
     """
 
-    clip: np.ndarray
-    source: np.ndarray
-    bary: np.ndarray
-    unclipped: int = 0
+    vertices: np.ndarray
+    faces: np.ndarray
+    kept: np.ndarray
+    pieces: np.ndarray
+    piece_source: np.ndarray
+    piece_bary: np.ndarray
+
+    @property
+    def unclipped(self) -> int:
+        return int(self.kept.shape[0])
+
+    @property
+    def source(self) -> np.ndarray:
+        """(U + C,) source triangle of every triangle: unclipped ones first, then pieces."""
+        return np.concatenate([self.kept, self.piece_source])
 
     def __len__(self) -> int:
-        return int(self.source.shape[0])
+        return self.unclipped + int(self.piece_source.shape[0])
 
 
 def guard_band(width: int, height: int) -> float:
@@ -73,12 +87,10 @@ def clip_triangles(clip_vertices: np.ndarray, faces: np.ndarray, guard: float,
     cut = np.flatnonzero(~rejected & crossing)
     kept = np.flatnonzero(~rejected & ~crossing)
 
-    eye = np.eye(3, dtype=np.float32)
-    clip_kept = clip_vertices[faces[kept]]
+    empty = ClippedTriangles(clip_vertices, faces[kept], kept, np.zeros((0, 3, 4)),
+                             np.zeros(0, np.int64), np.zeros((0, 3, 3), np.float32))
     if cut.size == 0:
-        return ClippedTriangles(clip_kept, kept, np.broadcast_to(eye, (kept.size, 3, 3)),
-                                kept.size)
-
+        return empty
     pos = clip_vertices[faces[cut]]  # (C, 3, 4)
     bary = np.broadcast_to(np.eye(3), (cut.size, 3, 3)).copy()
     src = cut
@@ -86,12 +98,8 @@ def clip_triangles(clip_vertices: np.ndarray, faces: np.ndarray, guard: float,
         pos, bary, src = _clip_against_plane(pos, bary, src, plane)
         if src.size == 0:
             break
-    return ClippedTriangles(
-        np.concatenate([clip_kept, pos]),
-        np.concatenate([kept, src]),
-        np.concatenate([np.broadcast_to(eye, (kept.size, 3, 3)), bary.astype(np.float32)]),
-        kept.size,
-    )
+    empty.pieces, empty.piece_source, empty.piece_bary = pos, src, bary.astype(np.float32)
+    return empty
 
 
 def _clip_against_plane(

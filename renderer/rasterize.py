@@ -46,11 +46,14 @@ class RasterSetup:
         depth_plane: (R, 3) float64 a, b, c of the screen-linear depth value
             ``a·dx + b·dy + c`` (dx, dy from the box's first pixel): 1/w for perspective
             (larger is nearer), NDC z for orthographic (smaller is nearer).
-        screen: (R, 3, 2) float64 unsnapped screen positions in pixels.
-        inv_w: (R, 3) float64 1/w per vertex (1 for orthographic).
-        view_depth: (R, 3) float64 distance along the viewing axis per vertex.
+        sx, sy: (3, R) float64 unsnapped screen positions of the vertices, in pixels.
+        inv_w: (3, R) float64 1/w per vertex (1 for orthographic).
+        view_depth: (3, R) float64 distance along the viewing axis per vertex.
         source: (R,) int64 source triangle of each raster triangle.
-        bary: (R, 3, 3) float32 vertex barycentrics in the source triangle.
+        bary: (P, 3, 3) float32 vertex barycentrics in the source triangle of the P pieces of
+            clipped triangles (rows in the raster vertex order); ``piece`` (R,) indexes it
+            (-1 for unclipped triangles, whose vertices are the source's, 1 and 2 swapped for
+            front faces).
         front: (R,) bool: counter-clockwise on screen in NDC (front-facing).
         lam_plane: (6, R) float64: screen-space barycentrics λ1 = a1·x + b1·y + c1 and
             λ2 = a2·x + b2·y + c2 at pixel coordinates (x, y), from the unsnapped vertices.
@@ -64,11 +67,13 @@ class RasterSetup:
     edge: np.ndarray
     box: np.ndarray
     depth_plane: np.ndarray
-    screen: np.ndarray
+    sx: np.ndarray
+    sy: np.ndarray
     inv_w: np.ndarray
     view_depth: np.ndarray
     source: np.ndarray
     bary: np.ndarray
+    piece: np.ndarray
     front: np.ndarray
     lam_plane: np.ndarray
     clipped: np.ndarray
@@ -77,12 +82,6 @@ class RasterSetup:
     def __len__(self) -> int:
         return int(self.source.shape[0])
 
-    @property
-    def inv_w_soa(self) -> np.ndarray:
-        """(3, R) contiguous 1/w per vertex."""
-        if getattr(self, "_inv_w_soa", None) is None:
-            self._inv_w_soa = np.ascontiguousarray(self.inv_w.T)
-        return self._inv_w_soa
 
 
 @dataclass
@@ -131,6 +130,9 @@ def setup_triangles(
 ) -> RasterSetup:
     """Viewport transform, snapping, culling and edge setup.
 
+    Per-vertex quantities are computed once per clip-space vertex, then gathered per corner
+    into structure-of-arrays columns: no (triangles, 3, 4) copies.
+
     Args:
         tris: clipped triangles.
         width, height: the frame in pixels.
@@ -143,83 +145,122 @@ def setup_triangles(
         The setup of the triangles that can cover a pixel centre; zero-area (degenerate)
         triangles and back faces to cull are gone.
     """
-    clip = tris.clip
-    w = clip[..., 3]
-    ndc = clip[..., :3] / w[..., None]
-    sx = (ndc[..., 0] + 1.0) * (0.5 * width)
-    sy = (1.0 - ndc[..., 1]) * (0.5 * height)
-    fx = np.rint(sx * SUBPIXEL).astype(np.int64)
-    fy = np.rint(sy * SUBPIXEL).astype(np.int64)
-    area = (fx[:, 1] - fx[:, 0]) * (fy[:, 2] - fy[:, 0]) - (fx[:, 2] - fx[:, 0]) * (
-        fy[:, 1] - fy[:, 0]
-    )
+
+    def viewport(clip: np.ndarray) -> tuple[np.ndarray, ...]:
+        w = clip[..., 3]
+        inv = 1.0 / w
+        sx = (clip[..., 0] * inv + 1.0) * (0.5 * width)
+        sy = (1.0 - clip[..., 1] * inv) * (0.5 * height)
+        return sx, sy, clip[..., 2] * inv, w
+
+    # Fixed-point coordinates are integers held in float64: below 2²³ in magnitude (guard
+    # band), so every product and sum of the setup stays below 2⁵³ and is exact, and float64
+    # arithmetic vectorizes where int64 multiplication does not.
+    vsx, vsy, vz, vw = viewport(tris.vertices)
+    vfx = np.rint(vsx * SUBPIXEL)
+    vfy = np.rint(vsy * SUBPIXEL)
+    psx, psy, pz, pw = viewport(tris.pieces)
+    pfx = np.rint(psx * SUBPIXEL)
+    pfy = np.rint(psy * SUBPIXEL)
+    corner = [np.ascontiguousarray(tris.faces[:, k]) for k in range(3)]
+
+    def column(per_vertex: np.ndarray, per_piece: np.ndarray, k: int,
+               rows: np.ndarray | None = None) -> np.ndarray:
+        a = per_vertex[corner[k]]
+        b = per_piece[:, k] if per_piece.size else per_piece.reshape(-1)
+        out = np.concatenate([a, b]) if b.size else a
+        return out if rows is None else out[rows]
+
+    fx = [column(vfx, pfx, k) for k in range(3)]
+    fy = [column(vfy, pfy, k) for k in range(3)]
+    area = (fx[1] - fx[0]) * (fy[2] - fy[0]) - (fx[2] - fx[0]) * (fy[1] - fy[0])
     # y points down on screen: a counter-clockwise (front) triangle has negative area here.
     front = area < 0
     keep = area != 0
+    source = tris.source
     if cull_back is not None:
-        keep &= front | ~cull_back[tris.source]
-
-    lo_x = -((SUBPIXEL // 2 - fx.min(axis=1)) // SUBPIXEL)  # ceil((min - 128) / 256)
-    hi_x = (fx.max(axis=1) - SUBPIXEL // 2) // SUBPIXEL
-    lo_y = -((SUBPIXEL // 2 - fy.min(axis=1)) // SUBPIXEL)
-    hi_y = (fy.max(axis=1) - SUBPIXEL // 2) // SUBPIXEL
-    lo_x, lo_y = np.maximum(lo_x, 0), np.maximum(lo_y, 0)
-    hi_x, hi_y = np.minimum(hi_x, width - 1), np.minimum(hi_y, height - 1)
+        keep &= front | ~cull_back[source]
+    half = SUBPIXEL // 2
+    # First and last pixel centres inside the box: ceil((min − ½) / 256), floor((max − ½) / 256)
+    # (exact: division by a power of two).
+    inv = 1.0 / SUBPIXEL
+    lo_x = np.maximum(np.ceil((np.minimum(np.minimum(fx[0], fx[1]), fx[2]) - half) * inv), 0)
+    hi_x = np.minimum(np.floor((np.maximum(np.maximum(fx[0], fx[1]), fx[2]) - half) * inv),
+                      width - 1)
+    lo_y = np.maximum(np.ceil((np.minimum(np.minimum(fy[0], fy[1]), fy[2]) - half) * inv), 0)
+    hi_y = np.minimum(np.floor((np.maximum(np.maximum(fy[0], fy[1]), fy[2]) - half) * inv),
+                      height - 1)
     keep &= (lo_x <= hi_x) & (lo_y <= hi_y)
     idx = np.flatnonzero(keep)
-
-    fx, fy, sx, sy = fx[idx], fy[idx], sx[idx], sy[idx]
-    inv_w = 1.0 / w[idx] if perspective else np.ones((idx.size, 3))
-    view_depth = w[idx] if perspective else None
-    ndc_z = ndc[idx, :, 2]
-    bary = tris.bary[idx]
     front = front[idx]
-    # Make every triangle positively oriented by swapping vertices 1 and 2 of back-facing ones.
-    swap = front
-    order = np.where(swap[:, None], [0, 2, 1], [0, 1, 2])
-    rows = np.arange(idx.size)[:, None]
-    fx, fy, sx, sy = fx[rows, order], fy[rows, order], sx[rows, order], sy[rows, order]
-    inv_w, ndc_z, bary = inv_w[rows, order], ndc_z[rows, order], bary[rows, order]
-    if view_depth is None:
-        view_depth = -(ndc_z - ortho_z[1]) / ortho_z[0]
-    else:
-        view_depth = view_depth[rows, order]
+    # Make every triangle positively oriented: swap vertices 1 and 2 of front faces.
+    order = [np.zeros(idx.size, np.int8), np.where(front, 2, 1), np.where(front, 1, 2)]
 
-    box = np.stack([lo_x[idx], lo_y[idx], hi_x[idx], hi_y[idx]], axis=1)
+    def oriented(cols: list[np.ndarray]) -> list[np.ndarray]:
+        c = [col[idx] for col in cols]
+        return [c[0], np.where(front, c[2], c[1]), np.where(front, c[1], c[2])]
+
+    fx, fy = oriented(fx), oriented(fy)
+    sx = oriented([column(vsx, psx, k) for k in range(3)])
+    sy = oriented([column(vsy, psy, k) for k in range(3)])
+    nz = oriented([column(vz, pz, k) for k in range(3)])
+    if perspective:
+        w = oriented([column(vw, pw, k) for k in range(3)])
+        inv_w = np.stack([1.0 / c for c in w])
+        view_depth = np.stack(w)
+    else:
+        inv_w = np.ones((3, idx.size))
+        view_depth = -(np.stack(nz) - ortho_z[1]) / ortho_z[0]
+
+    source = source[idx]
+    clipped = idx >= tris.unclipped
+    piece = np.where(clipped, idx - tris.unclipped, -1)
+    box = np.stack([lo_x[idx], lo_y[idx], hi_x[idx], hi_y[idx]], axis=1).astype(np.int64)
     edge = _edge_setup(fx, fy, box)
-    depth_value = inv_w if perspective else ndc_z
-    depth_plane = _screen_plane(sx, sy, depth_value, box)
-    x0, y0 = sx[:, 0], sy[:, 0]
-    e1x, e1y, e2x, e2y = sx[:, 1] - x0, sy[:, 1] - y0, sx[:, 2] - x0, sy[:, 2] - y0
+    sx_a, sy_a = np.stack(sx, axis=1), np.stack(sy, axis=1)
+    depth_value = inv_w.T if perspective else np.stack(nz, axis=1)
+    depth_plane = _screen_plane(sx_a, sy_a, depth_value, box)
+    x0, y0 = sx[0], sy[0]
+    e1x, e1y, e2x, e2y = sx[1] - x0, sy[1] - y0, sx[2] - x0, sy[2] - y0
     det = e1x * e2y - e2x * e1y
     inv = 1.0 / np.where(det == 0, 1e-300, det)
     lam_plane = np.stack([e2y * inv, -e2x * inv, (e2x * y0 - x0 * e2y) * inv,
                           -e1y * inv, e1x * inv, (x0 * e1y - e1x * y0) * inv])
-    clipped = np.zeros(idx.size, bool)
-    clipped[idx >= tris.unclipped] = True
-    inv_w = np.ascontiguousarray(inv_w)
+    # Piece barycentrics with rows in the oriented vertex order.
+    pb = tris.piece_bary[piece[clipped]]
+    if pb.size:
+        rows = np.stack([o[clipped] for o in order], axis=1).astype(np.int64)
+        pb = np.take_along_axis(pb, rows[:, :, None], axis=1)
+    bary = pb
+    piece_index = np.full(idx.size, -1, np.int64)
+    piece_index[np.flatnonzero(clipped)] = np.arange(int(clipped.sum()))
     return RasterSetup(
         width=width, height=height, perspective=perspective, edge=edge, box=box,
-        depth_plane=depth_plane, screen=np.stack([sx, sy], axis=-1), inv_w=inv_w,
-        view_depth=view_depth, source=tris.source[idx], bary=bary, front=front,
+        depth_plane=depth_plane, sx=np.stack(sx), sy=np.stack(sy), inv_w=inv_w,
+        view_depth=view_depth, source=source, bary=bary, piece=piece_index, front=front,
         lam_plane=lam_plane, clipped=clipped,
     )
 
 
-def _edge_setup(fx: np.ndarray, fy: np.ndarray, box: np.ndarray) -> np.ndarray:
-    """(R, 9) int64 edge functions at the first pixel centre of the box and their steps."""
-    a_idx, b_idx = [1, 2, 0], [2, 0, 1]  # edge k runs from vertex k+1 to vertex k+2
-    xa, ya, xb, yb = fx[:, a_idx], fy[:, a_idx], fx[:, b_idx], fy[:, b_idx]
-    A = ya - yb
-    B = xb - xa
-    C = xa * yb - xb * ya
-    top_left = (A > 0) | ((A == 0) & (B > 0))
-    bias = np.where(top_left, 0, -1)
-    step_x, step_y = A * SUBPIXEL, B * SUBPIXEL
-    px = box[:, 0:1] * SUBPIXEL + SUBPIXEL // 2
-    py = box[:, 1:2] * SUBPIXEL + SUBPIXEL // 2
-    start = A * px + B * py + C + bias
-    return np.concatenate([start, step_x, step_y], axis=1)
+def _edge_setup(fx: list[np.ndarray], fy: list[np.ndarray], box: np.ndarray) -> np.ndarray:
+    """(R, 9) int64 edge functions at the first pixel centre of the box and their steps.
+
+    Args:
+        fx, fy: per vertex, (R,) fixed-point coordinates (integers held in float64).
+    """
+    out = np.empty((box.shape[0], 9), np.int64)
+    px = box[:, 0] * float(SUBPIXEL) + SUBPIXEL // 2
+    py = box[:, 1] * float(SUBPIXEL) + SUBPIXEL // 2
+    for k, (a, b) in enumerate(((1, 2), (2, 0), (0, 1))):  # edge k runs from k+1 to k+2
+        xa, ya, xb, yb = fx[a], fy[a], fx[b], fy[b]
+        A = ya - yb
+        B = xb - xa
+        C = xa * yb - xb * ya
+        top_left = (A > 0) | ((A == 0) & (B > 0))
+        out[:, k] = A * px + B * py + C - np.where(top_left, 0.0, 1.0)
+        out[:, 3 + k] = A * SUBPIXEL
+        out[:, 6 + k] = B * SUBPIXEL
+    return out
 
 
 def _screen_plane(sx: np.ndarray, sy: np.ndarray, value: np.ndarray, box: np.ndarray
@@ -263,6 +304,7 @@ class Spans:
         depth: (3, S) float64 depth value at the first pixel and its steps in x and y.
         full: (S,) bool: every edge is non-negative over the span (no test needed).
         small: (S,) bool: int32 arithmetic is exact over the span.
+        alive: (S,) bool: no edge misses the span entirely (the others are skipped).
     """
 
     tri: np.ndarray
@@ -276,11 +318,12 @@ class Spans:
     depth: np.ndarray
     full: np.ndarray
     small: np.ndarray
+    alive: np.ndarray
 
     def select(self, mask: np.ndarray) -> Spans:
         return Spans(*(getattr(self, f)[..., mask] for f in (
             "tri", "x0", "y0", "w", "h", "edge0", "step_x", "step_y", "depth", "full",
-            "small")))
+            "small", "alive")))
 
 
 INT32_SAFE = (1 << 31) - 1
@@ -333,9 +376,8 @@ def _spans(setup: RasterSetup, y0: int, y1: int, include: np.ndarray | None = No
     exact32 = (inside | ((e_max - e_min) < INT32_SAFE)).all(axis=0)
     plane = setup.depth_plane[tri].T  # (3, S): a, b, c at the box origin
     depth = np.stack([plane[2] + plane[0] * ox + plane[1] * oy, plane[0], plane[1]])
-    spans = Spans(tri, sx0, sy0, wx + 1, wy + 1, edge0, step_x, step_y, depth,
-                  inside.all(axis=0), exact32)
-    return spans.select(alive)
+    return Spans(tri, sx0, sy0, wx + 1, wy + 1, edge0, step_x, step_y, depth,
+                 inside.all(axis=0), exact32, alive)
 
 
 def _chunks(counts: np.ndarray) -> Iterator[slice]:
@@ -352,9 +394,10 @@ def _chunks(counts: np.ndarray) -> Iterator[slice]:
 
 
 def _span_groups(spans: Spans) -> list[Spans]:
-    """Spans split by the arithmetic they need: none (full), int32, int64."""
-    return [spans.select(m) for m in (spans.full, ~spans.full & spans.small,
-                                      ~spans.full & ~spans.small) if m.any()]
+    """The live spans split by the arithmetic they need: none (full), int32, int64."""
+    a, full, small = spans.alive, spans.full, spans.small
+    return [spans.select(m) for m in (a & full, a & ~full & small, a & ~full & ~small)
+            if m.any()]
 
 
 def rasterize(
@@ -507,7 +550,7 @@ def _resolve_chunk(setup: RasterSetup, vis: Visibility, part: slice, y0: int,
     l1 = a1 * px + b1 * py + lp[2][r]
     l2 = a2 * px + b2 * py + lp[5][r]
     l0 = 1.0 - l1 - l2
-    iw = setup.inv_w_soa
+    iw = setup.inv_w
     iw0, iw1, iw2 = iw[0][r], iw[1][r], iw[2][r]
     q0, q1, q2 = l0 * iw0, l1 * iw1, l2 * iw2
     q_sum = q0 + q1 + q2
@@ -515,7 +558,7 @@ def _resolve_chunk(setup: RasterSetup, vis: Visibility, part: slice, y0: int,
         vis.depth[part] = 1.0 / q_sum
     else:
         vd = setup.view_depth
-        vis.depth[part] = l0 * vd[:, 0][r] + l1 * vd[:, 1][r] + l2 * vd[:, 2][r]
+        vis.depth[part] = l0 * vd[0][r] + l1 * vd[1][r] + l2 * vd[2][r]
     correct = perspective_correct and setup.perspective
     if correct:
         inv_sum = 1.0 / q_sum
@@ -534,7 +577,7 @@ def _resolve_chunk(setup: RasterSetup, vis: Visibility, part: slice, y0: int,
         out[:, 2] = np.where(swapped, values[1], values[2])
         if any_clipped:
             idx = np.flatnonzero(clipped)
-            m = setup.bary[r[idx]].astype(np.float64)
+            m = setup.bary[setup.piece[r[idx]]].astype(np.float64)
             v = np.stack([values[0][idx], values[1][idx], values[2][idx]], axis=1)
             out[idx] = np.einsum("kv,kvj->kj", v, m)
 

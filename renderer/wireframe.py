@@ -30,16 +30,20 @@ def wireframe_pixels(setup: RasterSetup, depth: np.ndarray, y0: int = 0,
     width, height = setup.width, setup.height
     y1 = height if y1 is None else y1
     a_idx, b_idx = np.array([0, 1, 2]), np.array([1, 2, 0])
-    # An edge u-v lies on a source edge when both ends have a zero barycentric in common.
-    bary = setup.bary
-    on_source = ((np.abs(bary[:, a_idx, :]) < 1e-6) & (np.abs(bary[:, b_idx, :]) < 1e-6)).any(-1)
+    # An edge u-v lies on a source edge when both ends have a zero barycentric in common
+    # (always so for unclipped triangles).
+    on_source = np.ones((len(setup), 3), bool)
+    pieces = np.flatnonzero(setup.piece >= 0)
+    if pieces.size:
+        bary = setup.bary[setup.piece[pieces]]
+        on_source[pieces] = ((np.abs(bary[:, a_idx, :]) < 1e-6)
+                             & (np.abs(bary[:, b_idx, :]) < 1e-6)).any(-1)
     tri, edge = np.nonzero(on_source)
-    a = setup.screen[tri, a_idx[edge]]
-    b = setup.screen[tri, b_idx[edge]]
-    if setup.perspective:
-        ka, kb = setup.inv_w[tri, a_idx[edge]], setup.inv_w[tri, b_idx[edge]]
-    else:
-        ka, kb = setup.view_depth[tri, a_idx[edge]], setup.view_depth[tri, b_idx[edge]]
+    ia, ib = a_idx[edge], b_idx[edge]
+    a = np.stack([setup.sx[ia, tri], setup.sy[ia, tri]], axis=1)
+    b = np.stack([setup.sx[ib, tri], setup.sy[ib, tri]], axis=1)
+    per_vertex = setup.inv_w if setup.perspective else setup.view_depth
+    ka, kb = per_vertex[ia, tri], per_vertex[ib, tri]
     # DDA through pixel centres along each edge's major axis.
     major_x = np.abs(b[:, 0] - a[:, 0]) >= np.abs(b[:, 1] - a[:, 1])
     axis = np.where(major_x, 0, 1)
