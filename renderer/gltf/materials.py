@@ -28,6 +28,7 @@ from renderer.gltf._json import (
 from renderer.gltf.accessors import AccessorReader
 from renderer.gltf.container import resolve_uri
 from renderer.scene import (
+from renderer.textures.sampling import GL_FILTER_NAMES
     Material,
     Sampler,
     SolidTexture,
@@ -37,15 +38,8 @@ from renderer.scene import (
 )
 
 WRAP_MODES = {10497: "repeat", 33071: "clamp_to_edge", 33648: "mirrored_repeat"}
-MAG_FILTERS = {9728: "NEAREST", 9729: "LINEAR"}
-MIN_FILTERS = {
-    9728: "NEAREST",
-    9729: "LINEAR",
-    9984: "NEAREST_MIPMAP_NEAREST",
-    9985: "LINEAR_MIPMAP_NEAREST",
-    9986: "NEAREST_MIPMAP_LINEAR",
-    9987: "LINEAR_MIPMAP_LINEAR",
-}
+MIN_FILTERS = GL_FILTER_NAMES
+MAG_FILTERS = {k: v for k, v in GL_FILTER_NAMES.items() if k in (9728, 9729)}
 ALPHA_MODES = {"OPAQUE": "opaque", "MASK": "mask", "BLEND": "blend"}
 SOLID_TYPES = ("checker3d", "perlin", "marble", "wood")
 PHONG_COLOURS = ("ka", "kd", "ks", "ke")
