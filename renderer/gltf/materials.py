@@ -28,7 +28,6 @@ from renderer.gltf._json import (
 from renderer.gltf.accessors import AccessorReader
 from renderer.gltf.container import resolve_uri
 from renderer.scene import (
-from renderer.textures.sampling import GL_FILTER_NAMES
     Material,
     Sampler,
     SolidTexture,
@@ -36,6 +35,7 @@ from renderer.textures.sampling import GL_FILTER_NAMES
     TextureRef,
     TextureTransform,
 )
+from renderer.textures.sampling import GL_FILTER_NAMES
 
 WRAP_MODES = {10497: "repeat", 33071: "clamp_to_edge", 33648: "mirrored_repeat"}
 MIN_FILTERS = GL_FILTER_NAMES
