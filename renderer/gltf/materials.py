@@ -35,17 +35,11 @@ from renderer.scene import (
     TextureRef,
     TextureTransform,
 )
+from renderer.textures.sampling import GL_FILTER_NAMES
 
 WRAP_MODES = {10497: "repeat", 33071: "clamp_to_edge", 33648: "mirrored_repeat"}
-MAG_FILTERS = {9728: "NEAREST", 9729: "LINEAR"}
-MIN_FILTERS = {
-    9728: "NEAREST",
-    9729: "LINEAR",
-    9984: "NEAREST_MIPMAP_NEAREST",
-    9985: "LINEAR_MIPMAP_NEAREST",
-    9986: "NEAREST_MIPMAP_LINEAR",
-    9987: "LINEAR_MIPMAP_LINEAR",
-}
+MIN_FILTERS = GL_FILTER_NAMES
+MAG_FILTERS = {k: v for k, v in GL_FILTER_NAMES.items() if k in (9728, 9729)}
 ALPHA_MODES = {"OPAQUE": "opaque", "MASK": "mask", "BLEND": "blend"}
 SOLID_TYPES = ("checker3d", "perlin", "marble", "wood")
 PHONG_COLOURS = ("ka", "kd", "ks", "ke")
