@@ -3,7 +3,7 @@ PYTHON ?= python3.11
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
-APT_PACKAGES := chromium openexr pngcheck
+APT_PACKAGES := chromium openexr pngcheck libegl1 libegl-mesa0
 
 .PHONY: install system-packages serve test lint bench conformance openapi clean
 
