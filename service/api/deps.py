@@ -70,8 +70,11 @@ async def require_api_key(request: Request) -> None:
         )
 
 
-async def read_body(request: Request, max_bytes: int) -> bytes:
-    """The request body, refused with 413 as soon as it passes ``max_bytes`` (chunked too)."""
+async def read_body(request: Request, max_bytes: int, timeout_s: float | None = None) -> bytes:
+    """The request body, refused with 413 as soon as it passes ``max_bytes`` (chunked too),
+    and with 408 when it takes longer than ``timeout_s`` to arrive (a stalled client)."""
+    if timeout_s is None:
+        timeout_s = request.app.state.runtime.settings.body_timeout_seconds
     declared = request.headers.get("content-length")
     if declared is not None:
         if not declared.isdigit():
@@ -80,11 +83,20 @@ async def read_body(request: Request, max_bytes: int) -> bytes:
             raise _too_big(max_bytes)
     chunks: list[bytes] = []
     size = 0
-    async for chunk in request.stream():
-        size += len(chunk)
-        if size > max_bytes:
-            raise _too_big(max_bytes)
-        chunks.append(chunk)
+    try:
+        async with asyncio.timeout(timeout_s):
+            async for chunk in request.stream():
+                size += len(chunk)
+                if size > max_bytes:
+                    raise _too_big(max_bytes)
+                chunks.append(chunk)
+    except TimeoutError:
+        raise ProblemError(
+            408,
+            "Request timeout",
+            f"the body did not arrive within {timeout_s:g} s",
+            errors=[{"loc": ["body"], "msg": "too slow"}],
+        ) from None
     body = b"".join(chunks)
     request._body = body  # later request.form() parses this instead of the spent stream
     return body

@@ -31,6 +31,7 @@ STATUS_TEXT = {
     400: "Malformed request (JSON, multipart, header)",
     401: "Missing or invalid API key (when RENDER_API_KEYS is set)",
     404: "No such job or output",
+    408: "The request body took longer than RENDER_BODY_TIMEOUT_SECONDS to arrive",
     409: "The job is not in a state that allows this",
     413: "Over a configured limit (body bytes, pixels, samples, triangles, texture pixels)",
     415: "Unsupported Content-Type",

@@ -51,6 +51,9 @@ class ServiceSettings(BaseSettings):
     cors_origins: Annotated[list[str], NoDecode] = Field(
         default_factory=list, description="comma-separated allowed CORS origins"
     )
+    body_timeout_seconds: float = Field(
+        120.0, gt=0, description="time a client may take to send its request body (408)"
+    )
     log_level: str = Field("INFO")
     retry_after_seconds: int = Field(2, ge=1, description="Retry-After when the queue is full")
     worker_retries: int = Field(1, ge=0, le=5, description="reruns of a job whose worker died")

@@ -432,3 +432,25 @@ def test_output_before_success_and_unknown_name(client):
     unknown = client.get(f"/v1/jobs/{job['id']}/outputs/secret.txt")
     assert unknown.status_code == 404
     assert unknown.headers["content-type"].startswith("application/problem+json")
+
+
+def test_a_stalled_body_is_408(tmp_path):
+    """A client that stops sending its body is cut off (RENDER_BODY_TIMEOUT_SECONDS)."""
+    import socket
+
+    from tests.service.conftest import ServiceProcess
+
+    svc = ServiceProcess(
+        tmp_path / "data", workers=1, env={"RENDER_BODY_TIMEOUT_SECONDS": "1"}
+    ).start()
+    try:
+        with socket.create_connection(("127.0.0.1", svc.port), timeout=10) as s:
+            s.sendall(
+                b"POST /v1/render HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n"
+                b'Content-Length: 1000\r\n\r\n{"scene": '
+            )
+            reply = s.recv(4096).decode()
+        assert reply.startswith("HTTP/1.1 408"), reply
+        assert "application/problem+json" in reply
+    finally:
+        svc.stop()

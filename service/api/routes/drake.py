@@ -128,7 +128,7 @@ def _number(form, name: str, required: bool = True) -> float | None:
         },
         **{
             code: {"description": STATUS_TEXT[code], "content": TEXT}
-            for code in (400, 401, 413, 415, 422, 429, 500, 503, 504)
+            for code in (400, 401, 408, 413, 415, 422, 429, 500, 503, 504)
         },
     },
     response_class=Response,

@@ -57,7 +57,7 @@ def _public(request: Request, job: Job) -> dict:
             "model": JobSchema,
             "headers": {"Location": {"schema": {"type": "string"}}},
         },
-        **problem_responses(400, 401, 413, 415, 422, 429, 503),
+        **problem_responses(400, 401, 408, 413, 415, 422, 429, 503),
     },
     response_model=None,
 )

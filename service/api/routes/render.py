@@ -63,7 +63,7 @@ def render_headers(result: dict) -> dict[str, str]:
     },
     responses={
         200: {"description": "the image", "content": IMAGE_CONTENT, "headers": RENDER_HEADERS},
-        **problem_responses(400, 401, 413, 415, 422, 429, 500, 503, 504),
+        **problem_responses(400, 401, 408, 413, 415, 422, 429, 500, 503, 504),
     },
     response_class=Response,
 )
