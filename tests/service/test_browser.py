@@ -115,3 +115,28 @@ def test_playground_shows_problem_detail(page, service):
     page.click("#render")
     page.wait_for_selector("body[data-state=error]", timeout=30000, state="attached")
     assert "422" in page.inner_text("#status")
+
+
+def test_playground_uploads_a_glb(page, service, tmp_path):
+    pytest.importorskip("renderer.gltf")
+    from tests.service.scenes import glb_bytes, gltf_document, quad
+
+    doc, blob = gltf_document([(*quad(-2.0, 0.5), [0.0, 1.0, 0.0, 1.0])], uri_mode="glb")
+    path = tmp_path / "quad.glb"
+    path.write_bytes(glb_bytes(doc, blob))
+    page.goto(service.url + "/")
+    page.fill("#width", "64")
+    page.fill("#height", "64")
+    page.set_input_files("#scene-file", str(path))
+    page.click("#render")
+    page.wait_for_selector("body[data-state=done]", timeout=60000, state="attached")
+    centre = page.evaluate("""() => {
+        const img = document.getElementById('color');
+        const c = document.createElement('canvas'); c.width = 64; c.height = 64;
+        const g = c.getContext('2d'); g.drawImage(img, 0, 0);
+        return Array.from(g.getImageData(32, 32, 1, 1).data);
+    }""")
+    assert centre == [0, 255, 0, 255]  # the unlit green quad, uploaded as a file
+    near = page.evaluate("Number(document.getElementById('depth').dataset.near)")
+    assert near == 2000  # 2 m, from the 16-bit depth PNG decoded in the page
+    assert page.foreign == [] and page.errors == []
