@@ -10,6 +10,7 @@ fy = 45, cx = 30.5, cy = 25 (off-centre, fx ≠ fy) for a 64 × 48 image: a came
 
 from __future__ import annotations
 
+import base64
 import hashlib
 import json
 import math
@@ -44,6 +45,19 @@ def drake_scene() -> bytes:
         unlit=False,
     )
     doc["cameras"][0]["perspective"].update({"znear": 0.01, "zfar": 10.0})
+    for material in doc["materials"]:  # as Drake writes label materials: emissive = the label
+        material["emissiveFactor"] = material["pbrMetallicRoughness"]["baseColorFactor"][:3]
+    # quad A keeps vertex colours (COLOR_0), which a label image must ignore
+    buffer = doc["buffers"][0]
+    blob = base64.b64decode(buffer["uri"].split(",", 1)[1])
+    colors = np.tile(np.float32([0.2, 0.9, 0.4, 1.0]), (4, 1)).tobytes()
+    doc["bufferViews"].append({"buffer": 0, "byteOffset": len(blob), "byteLength": len(colors)})
+    doc["accessors"].append({"bufferView": len(doc["bufferViews"]) - 1, "componentType": 5126,
+                             "count": 4, "type": "VEC4"})
+    doc["meshes"][0]["primitives"][0]["attributes"]["COLOR_0"] = len(doc["accessors"]) - 1
+    blob += colors
+    buffer["byteLength"] = len(blob)
+    buffer["uri"] = "data:application/octet-stream;base64," + base64.b64encode(blob).decode()
     return json.dumps(doc, indent=1).encode()
 
 
