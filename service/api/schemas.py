@@ -8,8 +8,6 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from renderer.settings import OUTPUT_NAMES, RenderSettings
-
 JobStatus = Literal["queued", "running", "succeeded", "failed", "cancelled"]
 
 
@@ -80,8 +78,6 @@ class Ready(BaseModel):
     queued_jobs: int
 
 
-OUTPUT_ENUM = list(OUTPUT_NAMES)
-
 EXAMPLE_NATIVE = {
     "meshes": [{"type": "sphere", "radius": 1.0, "material": 0}],
     "materials": [{"color": [0.8, 0.2, 0.2, 1.0]}],
@@ -147,7 +143,3 @@ EXAMPLE_LIT = {
 }
 
 EXAMPLE_SETTINGS = {"width": 256, "height": 256, "shading": "phong", "samples": 4}
-
-
-def settings_schema_name() -> str:
-    return RenderSettings.__name__
