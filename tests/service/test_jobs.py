@@ -22,10 +22,10 @@ ALL_OUTPUTS = ["color.png", "image.exr", "depth.exr", "depth.png", "label.png", 
 
 
 def slow_body(size: int) -> dict:
-    """A real, slow render: 160 000 triangles at ``size``² × 16 samples (seconds of work)."""
+    """A real, slow render: 192 000 triangles at ``size``² × 16 samples (seconds of work)."""
     return {
         "scene": {
-            "meshes": [{"type": "sphere", "kind": "uv", "segments": 400, "rings": 200}],
+            "meshes": [{"type": "sphere", "kind": "uv", "segments": 400, "rings": 240}],
             "camera": {"eye": [0, 0, 3], "target": [0, 0, 0]},
         },
         "settings": {"width": size, "height": size, "samples": 16, "outputs": ["color.png"]},
@@ -226,11 +226,11 @@ def test_killed_worker_twice_fails_the_job_with_a_reason(single):
 
 @pytest.fixture(scope="module")
 def limited(tmp_path_factory):
-    """A one-second render time limit; finished jobs kept for two seconds."""
+    """A 0.3 s render time limit (the slow scene takes seconds); jobs kept for two seconds."""
     svc = ServiceProcess(
         tmp_path_factory.mktemp("limited") / "data",
         workers=1,
-        env={"RENDER_RENDER_SECONDS": "1", "RENDER_JOB_RETENTION_SECONDS": "2"},
+        env={"RENDER_RENDER_SECONDS": "0.3", "RENDER_JOB_RETENTION_SECONDS": "2"},
     ).start()
     yield svc
     svc.stop()
