@@ -33,14 +33,57 @@ def linear_to_srgb(c: np.ndarray) -> np.ndarray:
     return np.where(c <= 0.0031308, 12.92 * c, 1.055 * np.power(c, 1.0 / 2.4) - 0.055)
 
 
+def _srgb_thresholds() -> np.ndarray:
+    """(257,) float32 linear values where the rounded 8-bit sRGB code steps up: code k covers
+    [t[k], t[k + 1]); t[0] = -inf, t[256] = +inf."""
+    k = np.arange(1, 256, dtype=np.float64)
+    s = (k - 0.5) / 255.0
+    lin = np.where(s <= 0.04045, s / 12.92, ((s + 0.055) / 1.055) ** 2.4)
+    t = np.concatenate([[-np.inf], lin, [np.inf]]).astype(np.float32)
+    # Float32 rounding of a threshold must not move a value across it: nudge each threshold to
+    # the smallest float32 whose code by the formula (in float64) is k.
+    for i in range(1, 256):
+        while i > 0 and _srgb_code(np.float32(t[i])) < i:
+            t[i] = np.nextafter(t[i], np.float32(np.inf))
+        while _srgb_code(np.nextafter(t[i], np.float32(-np.inf))) >= i:
+            t[i] = np.nextafter(t[i], np.float32(-np.inf))
+    return t
+
+
+def _srgb_code(c: np.float32) -> int:
+    return int(np.rint(linear_to_srgb(np.float64(c)) * 255.0))
+
+
+_SRGB_T = _srgb_thresholds()
+_LUT_SIZE = 1 << 16
+_SRGB_LUT = np.searchsorted(_SRGB_T, (np.arange(_LUT_SIZE, dtype=np.float64) / (_LUT_SIZE - 1))
+                            .astype(np.float32), side="right").astype(np.int16) - 1
+
+
+def encode_srgb8(linear: np.ndarray) -> np.ndarray:
+    """Linear values → uint8 sRGB codes, exactly round(255 · srgb(clip(c, 0, 1))): a 64k-entry
+    table gives the code to within one, and the two neighbouring thresholds correct it."""
+    c = np.clip(linear.astype(np.float32, copy=False), 0.0, 1.0)
+    code = _SRGB_LUT[(c * np.float32(_LUT_SIZE - 1)).astype(np.int32)].astype(np.int16)
+    code += c >= _SRGB_T[np.minimum(code + 1, 256)]
+    code -= c < _SRGB_T[code]
+    return code.astype(np.uint8)
+
+
 def color_to_rgba8(color: np.ndarray, color_space: str = "srgb") -> np.ndarray:
     """(H, W, 4) premultiplied linear float → (H, W, 4) uint8 straight-alpha RGBA."""
-    alpha = color[..., 3:4]
-    rgb = np.where(alpha > 0, color[..., :3] / np.where(alpha > 0, alpha, 1.0), 0.0)
+    alpha = color[..., 3]
+    out = np.empty(color.shape, np.uint8)
+    rgb = color[..., :3]
+    if not np.all(alpha == 1.0):
+        rgb = np.where(alpha[..., None] > 0, rgb / np.where(alpha > 0, alpha, 1.0)[..., None],
+                       0.0)
     if color_space == "srgb":
-        rgb = linear_to_srgb(rgb)
-    out = np.concatenate([np.clip(rgb, 0, 1), np.clip(alpha, 0, 1)], axis=-1)
-    return np.rint(out * 255.0).astype(np.uint8)
+        out[..., :3] = encode_srgb8(rgb)
+    else:
+        out[..., :3] = np.rint(np.clip(rgb, 0, 1) * 255.0)
+    out[..., 3] = np.rint(np.clip(alpha, 0, 1) * 255.0)
+    return out
 
 
 def encode_png(array: np.ndarray) -> bytes:

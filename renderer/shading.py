@@ -44,9 +44,16 @@ class PixelInterpolator:
         """(C, V) per-vertex values (structure of arrays) → (C, K) float32 at the pixels."""
         c, w = self.corner, self.weight if weight is None else weight
         out = np.empty((attribute.shape[0], c[0].shape[0]), np.float32)
+        derivative = weight is not None
         for ch in range(attribute.shape[0]):
             a = attribute[ch]
-            out[ch] = a[c[0]] * w[0] + a[c[1]] * w[1] + a[c[2]] * w[2]
+            a0 = a[c[0]]
+            if derivative:
+                out[ch] = a0 * w[0] + a[c[1]] * w[1] + a[c[2]] * w[2]
+            else:
+                # a0 + b1 (a1 − a0) + b2 (a2 − a0): exact for constant attributes, whatever
+                # the rounding of b0 + b1 + b2.
+                out[ch] = a0 + w[1] * (a[c[1]] - a0) + w[2] * (a[c[2]] - a0)
         return out
 
     def derivatives(self, attribute: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
