@@ -33,41 +33,53 @@ def linear_to_srgb(c: np.ndarray) -> np.ndarray:
     return np.where(c <= 0.0031308, 12.92 * c, 1.055 * np.power(c, 1.0 / 2.4) - 0.055)
 
 
-def _srgb_thresholds() -> np.ndarray:
-    """(257,) float32 linear values where the rounded 8-bit sRGB code steps up: code k covers
-    [t[k], t[k + 1]); t[0] = -inf, t[256] = +inf."""
-    k = np.arange(1, 256, dtype=np.float64)
-    s = (k - 0.5) / 255.0
-    lin = np.where(s <= 0.04045, s / 12.92, ((s + 0.055) / 1.055) ** 2.4)
-    t = np.concatenate([[-np.inf], lin, [np.inf]]).astype(np.float32)
-    # Float32 rounding of a threshold must not move a value across it: nudge each threshold to
-    # the smallest float32 whose code by the formula (in float64) is k.
-    for i in range(1, 256):
-        while i > 0 and _srgb_code(np.float32(t[i])) < i:
-            t[i] = np.nextafter(t[i], np.float32(np.inf))
-        while _srgb_code(np.nextafter(t[i], np.float32(-np.inf))) >= i:
-            t[i] = np.nextafter(t[i], np.float32(-np.inf))
-    return t
+def _srgb_codes(c: np.ndarray) -> np.ndarray:
+    """round(255 · srgb(c)) by the formula, in float64: (N,) int16."""
+    return np.rint(linear_to_srgb(c.astype(np.float64)) * 255.0).astype(np.int16)
 
 
-def _srgb_code(c: np.float32) -> int:
-    return int(np.rint(linear_to_srgb(np.float64(c)) * 255.0))
+def _srgb_table() -> tuple[np.ndarray, np.ndarray]:
+    """A table indexed by the top 20 bits of a float32 in [0, 1] (its bit pattern orders like
+    its value): each bin's sRGB code, with bit 8 set where the bin straddles a code step, and
+    for those bins the smallest float32 of the upper code."""
+    bins = np.arange((0x3F800000 >> 12) + 1, dtype=np.uint32)
+    lo = (bins << 12).view(np.float32)
+    hi = ((bins << 12) | 0xFFF).view(np.float32)
+    hi = np.minimum(hi, np.float32(1.0))
+    code_lo, code_hi = _srgb_codes(lo), _srgb_codes(hi)
+    step = np.flatnonzero(code_hi != code_lo)
+    threshold = np.full(bins.size, np.inf, np.float32)
+    for b in step:  # ~255 bins: find the first float32 of the upper code by bisection
+        a, z = int(b) << 12, (int(b) << 12) | 0xFFF
+        target = code_lo[b] + 1
+        while a < z:
+            m = (a + z) // 2
+            if _srgb_codes(np.array([m], np.uint32).view(np.float32))[0] >= target:
+                z = m
+            else:
+                a = m + 1
+        threshold[b] = np.array([a], np.uint32).view(np.float32)[0]
+    table = code_lo.copy()
+    table[step] |= 0x100
+    return table, threshold
 
 
-_SRGB_T = _srgb_thresholds()
-_LUT_SIZE = 1 << 16
-_SRGB_LUT = np.searchsorted(_SRGB_T, (np.arange(_LUT_SIZE, dtype=np.float64) / (_LUT_SIZE - 1))
-                            .astype(np.float32), side="right").astype(np.int16) - 1
+_SRGB_TABLE, _SRGB_STEP = _srgb_table()
 
 
 def encode_srgb8(linear: np.ndarray) -> np.ndarray:
-    """Linear values → uint8 sRGB codes, exactly round(255 · srgb(clip(c, 0, 1))): a 64k-entry
-    table gives the code to within one, and the two neighbouring thresholds correct it."""
+    """Linear values → uint8 sRGB codes, exactly round(255 · srgb(clip(c, 0, 1))): one table
+    lookup on the float's top bits, and a comparison in the few bins that straddle a step."""
     c = np.clip(linear.astype(np.float32, copy=False), 0.0, 1.0)
-    code = _SRGB_LUT[(c * np.float32(_LUT_SIZE - 1)).astype(np.int32)].astype(np.int16)
-    code += c >= _SRGB_T[np.minimum(code + 1, 256)]
-    code -= c < _SRGB_T[code]
-    return code.astype(np.uint8)
+    c = np.ascontiguousarray(c) + np.float32(0.0)  # a copy without -0.0
+    entry = _SRGB_TABLE[np.minimum(c.view(np.uint32) >> 12, _SRGB_TABLE.size - 1)]  # NaN: 255
+    code = (entry & 0xFF).astype(np.uint8)
+    straddle = np.flatnonzero(entry.reshape(-1) >= 0x100)
+    if straddle.size:
+        flat_c, flat_code = c.reshape(-1), code.reshape(-1)
+        bins = flat_c[straddle].view(np.uint32) >> 12
+        flat_code[straddle] += (flat_c[straddle] >= _SRGB_STEP[bins]).astype(np.uint8)
+    return code
 
 
 def color_to_rgba8(color: np.ndarray, color_space: str = "srgb") -> np.ndarray:
@@ -76,8 +88,12 @@ def color_to_rgba8(color: np.ndarray, color_space: str = "srgb") -> np.ndarray:
     out = np.empty(color.shape, np.uint8)
     rgb = color[..., :3]
     if not np.all(alpha == 1.0):
-        rgb = np.where(alpha[..., None] > 0, rgb / np.where(alpha > 0, alpha, 1.0)[..., None],
-                       0.0)
+        # Un-premultiply where coverage is partial; nothing to divide where it is 1, and a
+        # premultiplied colour is already 0 where alpha is.
+        rgb = np.ascontiguousarray(rgb)
+        flat_rgb, flat_a = rgb.reshape(-1, 3), alpha.reshape(-1)
+        partial = np.flatnonzero((flat_a > 0) & (flat_a < 1))
+        flat_rgb[partial] /= flat_a[partial, None]
     if color_space == "srgb":
         out[..., :3] = encode_srgb8(rgb)
     else:
