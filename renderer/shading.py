@@ -19,6 +19,7 @@ from renderer.rasterize import Visibility
 from renderer.scene import Material, WorldLight
 from renderer.settings import RenderSettings
 from renderer.shadows import build_shadow_maps, shadow_factor
+from renderer.textures import texcoord_of
 from renderer.texturing import PixelSurface, add_environment, apply_maps, needs_maps, preload
 
 
@@ -184,24 +185,32 @@ def surface_terms(table: MaterialTable, item: np.ndarray, vertex_color: np.ndarr
 
 def _terms(table: MaterialTable, item: np.ndarray, base: np.ndarray, metallic: np.ndarray,
            roughness: np.ndarray) -> SurfaceTerms:
+    n = item.shape[0]
+    uniform = n > 0 and item.min() == item.max()
+
+    def pick(ovr: np.ndarray, default) -> np.ndarray:  # noqa: ANN001 - array or a thunk
+        if uniform:
+            o = ovr[..., int(item[0])]
+            if not np.isnan(o).any():
+                return np.broadcast_to(np.asarray(o, np.float32)[..., None], o.shape + (n,))
+            value = default() if callable(default) else default
+            return np.asarray(value, np.float32)
+        value = default() if callable(default) else default
+        o = ovr[..., item]
+        return np.where(np.isnan(o), value, o).astype(np.float32)
+
     rgb = base[:3]
     kd = rgb * (1.0 - metallic)
-    ks = 0.04 * (1.0 - metallic) + rgb * metallic
-    r = np.maximum(roughness, 0.05)
-    shininess = 2.0 / r**4 - 2.0
-
-    def pick(ovr: np.ndarray, default: np.ndarray) -> np.ndarray:
-        o = ovr[..., item]
-        return np.where(np.isnan(o), default, o).astype(np.float32)
-
     kd_final = pick(table.kd, kd)
-    ka_default = np.where(np.isnan(table.kd[:, item]), kd, kd_final)
+    ka = pick(table.ka, kd_final if not np.isnan(table.kd[:, item[:1]]).any() else kd) \
+        if uniform else pick(table.ka, np.where(np.isnan(table.kd[:, item]), kd, kd_final))
     alpha = np.where(table.blend[item], base[3], 1.0)
     return SurfaceTerms(
-        base=rgb.astype(np.float32), alpha=alpha.astype(np.float32),
-        ka=pick(table.ka, ka_default), kd=kd_final, ks=pick(table.ks, ks),
-        ke=pick(table.ke, table.emissive[:, item]),
-        shininess=pick(table.shininess, shininess.astype(np.float32)),
+        base=rgb.astype(np.float32, copy=False), alpha=alpha.astype(np.float32), ka=ka,
+        kd=kd_final, ks=pick(table.ks, lambda: 0.04 * (1.0 - metallic) + rgb * metallic),
+        ke=pick(table.ke, lambda: table.emissive[:, item]),
+        shininess=pick(table.shininess,
+                       lambda: 2.0 / np.maximum(roughness, 0.05) ** 4 - 2.0),
         unlit=table.unlit[item],
     )
 
@@ -351,33 +360,23 @@ class Shader:
     def _apply_maps(self, vis: Visibility, lerp: PixelInterpolator, item: np.ndarray,
                     vertex_color: np.ndarray | None, terms: SurfaceTerms, normals: np.ndarray
                     ) -> tuple[SurfaceTerms, np.ndarray, np.ndarray]:
-        """Texture maps of every mapped material, at its pixels of this chunk."""
+        """Texture maps of every mapped material, at its pixels of this chunk. Only the
+        attributes a material's maps read are interpolated, only at its pixels."""
         k = item.shape[0]
-        terms = SurfaceTerms(*(np.array(getattr(terms, f.name)) for f in fields(terms)))
-        normals = normals.copy()
         keep = np.ones(k, bool)
-        uv = duv_dx = duv_dy = tangent = obj = dp_dx = dp_dy = None
+        materialized = False
         for material, items in self.mapped:
-            idx = np.flatnonzero(np.isin(item, items))
-            if idx.size == 0:
+            if items.size == 1:
+                mask = item == items[0]
+            else:
+                mask = np.isin(item, items)
+            full = bool(mask.all())
+            idx = slice(None) if full else np.flatnonzero(mask)
+            if not full and idx.size == 0:
                 continue
-            if uv is None:
-                uv = [lerp(u) for u in self.uvs]
-                if self.needs_derivatives:
-                    pairs = [lerp.derivatives(u) for u in self.uvs]
-                    duv_dx, duv_dy = [p[0] for p in pairs], [p[1] for p in pairs]
-                    dp_dx, dp_dy = lerp.derivatives(self.positions)
-                tangent = lerp(self.tangents)
-                obj = lerp(self.object_positions)
-            surface = PixelSurface(
-                uv=[u[:, idx] for u in uv],
-                duv_dx=None if duv_dx is None else [d[:, idx] for d in duv_dx],
-                duv_dy=None if duv_dy is None else [d[:, idx] for d in duv_dy],
-                object_position=obj[:, idx], normal=normals[:, idx], front=vis.front[idx],
-                tangent=tangent[:, idx] if np.any(tangent[:3, idx]) else None,
-                dp_dx=None if dp_dx is None else dp_dx[:, idx],
-                dp_dy=None if dp_dy is None else dp_dy[:, idx],
-            )
+            sub_vis = vis if full else _take_visibility(vis, idx)
+            sl = lerp if full else PixelInterpolator(self.geometry.faces, sub_vis)
+            surface = self._pixel_surface(material, sub_vis, sl, normals[:, idx])
             it = item[idx]
             base = self.table.base[:, it]
             if vertex_color is not None:
@@ -391,12 +390,49 @@ class Shader:
                     setattr(sub, name, (getattr(sub, name) * scale[name]).astype(np.float32))
             if "ambient" in scale:
                 sub.ka = (sub.ka * scale["ambient"]).astype(np.float32)
+            if material.alpha_mode == "mask":
+                keep[idx] = base[3] >= material.alpha_cutoff
+            if full:
+                return sub, normal, keep
+            if not materialized:
+                terms = SurfaceTerms(*(np.array(getattr(terms, f.name)) for f in fields(terms)))
+                normals = normals.copy()
+                materialized = True
             for f in fields(terms):
                 getattr(terms, f.name)[..., idx] = getattr(sub, f.name)
             normals[:, idx] = normal
-            if material.alpha_mode == "mask":
-                keep[idx] = base[3] >= material.alpha_cutoff
         return terms, normals, keep
+
+    def _pixel_surface(self, material: Material, vis: Visibility, lerp: PixelInterpolator,
+                       normals: np.ndarray) -> PixelSurface:
+        """The attributes ``material``'s maps need at the pixels of ``vis``."""
+        refs = material.textures.values()
+        sets = sorted({min(texcoord_of(r), len(self.uvs) - 1) for r in refs}) or [0]
+        uv: list[np.ndarray] = [np.zeros((2, 0), np.float32)] * len(self.uvs)
+        duv_dx = list(uv) if self.needs_derivatives else None
+        duv_dy = list(uv) if self.needs_derivatives else None
+        for k in sets:
+            uv[k] = lerp(self.uvs[k])
+            if duv_dx is not None and duv_dy is not None:
+                duv_dx[k], duv_dy[k] = lerp.derivatives(self.uvs[k])
+        for k in range(len(uv)):  # unused sets alias a used one (sample_ref falls back to 0)
+            if k not in sets:
+                uv[k] = uv[sets[0]]
+                if duv_dx is not None and duv_dy is not None:
+                    duv_dx[k], duv_dy[k] = duv_dx[sets[0]], duv_dy[sets[0]]
+        tangent = None
+        if "normal" in material.textures:
+            tangent = lerp(self.tangents)
+            if not np.any(tangent[:3]):
+                tangent = None
+        dp_dx = dp_dy = None
+        if "bump" in material.textures and self.needs_derivatives:
+            dp_dx, dp_dy = lerp.derivatives(self.positions)
+        obj = (lerp(self.object_positions) if material.solid_texture is not None
+               else np.zeros((3, vis.triangle.size), np.float32))
+        return PixelSurface(uv=uv, duv_dx=duv_dx, duv_dy=duv_dy, object_position=obj,
+                            normal=normals, front=vis.front, tangent=tangent, dp_dx=dp_dx,
+                            dp_dy=dp_dy)
 
     def _shade_flat(self, vis: Visibility) -> tuple[np.ndarray, np.ndarray]:
         """One lighting computation per visible triangle, at its centroid with its face normal."""
@@ -416,6 +452,19 @@ class Shader:
                           self._shadows(centroid, face_n))
         per_tri = combine(tri_terms, sums, self.ambient)
         return per_tri[:, inverse], face_n[:, inverse]
+
+
+def _take_visibility(vis: Visibility, idx: np.ndarray) -> Visibility:
+    """The visibility buffer restricted to pixels ``idx``."""
+    def cut(a: np.ndarray | None) -> np.ndarray | None:
+        return None if a is None else a[idx]
+
+    return Visibility(
+        y0=vis.y0, width=vis.width, height=vis.height, pixel=vis.pixel[idx],
+        raster=vis.raster[idx], triangle=vis.triangle[idx], bary=vis.bary[idx],
+        depth=vis.depth[idx], front=vis.front[idx], dbary_dx=cut(vis.dbary_dx),
+        dbary_dy=cut(vis.dbary_dy), edge_distance=cut(vis.edge_distance), key=cut(vis.key),
+    )
 
 
 def _slice_visibility(vis: Visibility, part: slice) -> Visibility:
