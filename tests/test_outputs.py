@@ -123,3 +123,33 @@ def test_cli_reports_bad_input_without_a_traceback(tmp_path):
                            "--settings", '{"samples": 3}'], cwd=ROOT, capture_output=True,
                           text=True)
     assert proc.returncode == 2 and "settings.samples" in proc.stderr
+
+
+@pytest.mark.parametrize("shape,dtype", [((37, 53, 4), np.uint8), ((20, 31, 3), np.uint8),
+                                         ((19, 23), np.uint16), ((5, 7), np.uint8),
+                                         ((1, 1, 4), np.uint8)])
+def test_png_writer_round_trips_through_pillow_and_pngcheck(shape, dtype, tmp_path):
+    from renderer.outputs import encode_png
+
+    rng = np.random.default_rng(1)
+    array = rng.integers(0, np.iinfo(dtype).max + 1, shape, dtype=dtype)
+    data = encode_png(array)
+    assert np.array_equal(np.asarray(Image.open(io.BytesIO(data))), array)
+    assert encode_png(array) == data
+    if shutil.which("pngcheck"):
+        path = tmp_path / "x.png"
+        path.write_bytes(data)
+        out = subprocess.run(["pngcheck", str(path)], capture_output=True, text=True)
+        assert out.returncode == 0 and out.stdout.startswith("OK")
+
+
+def test_srgb_encoding_is_exactly_the_formula_at_every_code_step():
+    from renderer.outputs import encode_srgb8
+
+    s = (np.arange(1, 256) - 0.5) / 255.0
+    steps = np.where(s <= 0.04045, s / 12.92, ((s + 0.055) / 1.055) ** 2.4).astype(np.float32)
+    around = np.concatenate([np.nextafter(steps, -np.inf), steps, np.nextafter(steps, np.inf),
+                             np.linspace(0, 1, 100_001, dtype=np.float32),
+                             np.float32([-1.0, -0.0, 0.0, 1.0, 2.0, 1e-30])])
+    expected = np.rint(linear_to_srgb(around.astype(np.float64)) * 255).astype(np.uint8)
+    assert np.array_equal(encode_srgb8(around), expected)
