@@ -586,16 +586,11 @@ def _resolve_chunk(setup: RasterSetup, vis: Visibility, part: slice, y0: int,
         dl_dx = (-(a1 + a2), a1, a2)
         dl_dy = (-(b1 + b2), b1, b2)
         if correct:
-            # Derivatives only steer texture filtering: float32 is plenty.
-            f32 = np.float32
-            w32 = (iw0.astype(f32), iw1.astype(f32), iw2.astype(f32))
-            b32 = tuple(v.astype(f32) for v in b)
-            s32 = inv_sum.astype(f32)
-            dq_dx = tuple(dl_dx[i].astype(f32) * w32[i] for i in range(3))
-            dq_dy = tuple(dl_dy[i].astype(f32) * w32[i] for i in range(3))
+            dq_dx = (dl_dx[0] * iw0, dl_dx[1] * iw1, dl_dx[2] * iw2)
+            dq_dy = (dl_dy[0] * iw0, dl_dy[1] * iw1, dl_dy[2] * iw2)
             sx, sy = dq_dx[0] + dq_dx[1] + dq_dx[2], dq_dy[0] + dq_dy[1] + dq_dy[2]
-            db_dx = tuple((dq_dx[i] - b32[i] * sx) * s32 for i in range(3))
-            db_dy = tuple((dq_dy[i] - b32[i] * sy) * s32 for i in range(3))
+            db_dx = tuple((dq_dx[i] - b[i] * sx) * inv_sum for i in range(3))
+            db_dy = tuple((dq_dy[i] - b[i] * sy) * inv_sum for i in range(3))
         else:
             db_dx = tuple(np.broadcast_to(v, l0.shape) for v in dl_dx)
             db_dy = tuple(np.broadcast_to(v, l0.shape) for v in dl_dy)

@@ -143,7 +143,9 @@ def render(
     if width * height < PARALLEL_MIN_PIXELS:
         threads = 1  # forking costs more than it saves on small frames
     frame = Frame.allocate(width, height, background, shared=threads > 1)
-    band_rows = max(1, min(BAND_PIXELS // width, -(-height // max(1, threads * 8))))
+    band_rows = max(1, BAND_PIXELS // width)
+    if threads > 1:  # interleaved bands, several per process, balance the processes' work
+        band_rows = max(1, min(band_rows, -(-height // (threads * 8))))
     bands = [(y0, min(height, y0 + band_rows)) for y0 in range(0, height, band_rows)]
 
     blend_items = shader.table.blend
