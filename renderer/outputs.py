@@ -8,6 +8,7 @@ from __future__ import annotations
 import struct
 import tempfile
 import zlib
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -83,7 +84,18 @@ def encode_srgb8(linear: np.ndarray) -> np.ndarray:
 
 
 def color_to_rgba8(color: np.ndarray, color_space: str = "srgb") -> np.ndarray:
-    """(H, W, 4) premultiplied linear float → (H, W, 4) uint8 straight-alpha RGBA."""
+    """(H, W, 4) premultiplied linear float → (H, W, 4) uint8 straight-alpha RGBA (big images
+    in two threads, one half of the rows each)."""
+    h = color.shape[0]
+    if color.shape[0] * color.shape[1] >= PARALLEL_ENCODE_PIXELS and h >= 2:
+        mid = h // 2
+        top = _encoder_pool().submit(_color_to_rgba8, color[:mid], color_space)
+        bottom = _color_to_rgba8(color[mid:], color_space)
+        return np.concatenate([top.result(), bottom])
+    return _color_to_rgba8(color, color_space)
+
+
+def _color_to_rgba8(color: np.ndarray, color_space: str) -> np.ndarray:
     alpha = color[..., 3]
     out = np.empty(color.shape, np.uint8)
     rgb = color[..., :3]
@@ -111,36 +123,78 @@ def _png_chunk(kind: bytes, data: bytes) -> bytes:
             + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF))
 
 
-def encode_png(array: np.ndarray) -> bytes:
-    """PNG bytes of an (H, W, C) uint8 (C = 1 to 4) or (H, W) uint8/uint16 array.
+PARALLEL_ENCODE_PIXELS = 1 << 18
+"""Images at least this large are converted and compressed in two threads (numpy and zlib
+release the GIL): one half of the rows each."""
+_ENCODER_POOL: ThreadPoolExecutor | None = None
 
-    Every row uses PNG's "Sub" filter (a numpy subtraction) and one zlib stream at level 1:
-    about 2.5× faster than Pillow's per-row adaptive filtering at its level 1, for files no
-    larger. Deterministic: the same array gives the same bytes.
-    """
-    a = np.ascontiguousarray(array)
+
+def _encoder_pool() -> ThreadPoolExecutor:
+    global _ENCODER_POOL
+    if _ENCODER_POOL is None:
+        _ENCODER_POOL = ThreadPoolExecutor(max_workers=2, thread_name_prefix="encode")
+    return _ENCODER_POOL
+
+
+def _png_rows(a: np.ndarray) -> tuple[np.ndarray, int, int, int]:
+    """(H, W, C) uint8 or (H, W) uint8/uint16 → rows (H, W·bpp) uint8, bit depth, channels,
+    bytes per pixel."""
     if a.ndim == 2:
         a = a[..., None]
     if a.dtype == np.uint16:
         if a.shape[2] != 1:
             raise ValueError("16-bit PNGs are grey only here")
-        depth, a = 16, a.astype(">u2").view(np.uint8).reshape(a.shape[0], a.shape[1], 2)
-        channels, bpp = 1, 2
-    elif a.dtype == np.uint8:
-        depth, channels = 8, a.shape[2]
-        bpp = channels
-    else:
-        raise ValueError(f"PNG needs uint8 or uint16 data, not {a.dtype}")
-    h, w = a.shape[0], a.shape[1]
-    rows = a.reshape(h, w * bpp)
-    raw = np.empty((h, w * bpp + 1), np.uint8)
-    raw[:, 0] = 1  # filter type Sub: each byte minus the byte bpp to its left (mod 256)
+        rows = np.ascontiguousarray(a.astype(">u2")).view(np.uint8).reshape(a.shape[0], -1)
+        return rows, 16, 1, 2
+    if a.dtype == np.uint8:
+        return np.ascontiguousarray(a).reshape(a.shape[0], -1), 8, a.shape[2], a.shape[2]
+    raise ValueError(f"PNG needs uint8 or uint16 data, not {a.dtype}")
+
+
+def _filter_sub(rows: np.ndarray, bpp: int) -> np.ndarray:
+    """PNG scanlines with filter type Sub: each byte minus the byte bpp to its left (mod 256)."""
+    h, n = rows.shape
+    raw = np.empty((h, n + 1), np.uint8)
+    raw[:, 0] = 1
     raw[:, 1:bpp + 1] = rows[:, :bpp]
     np.subtract(rows[:, bpp:], rows[:, :-bpp], out=raw[:, bpp + 1:])
-    header = struct.pack(">IIBBBBB", w, h, depth, PNG_COLOR_TYPES[channels], 0, 0, 0)
+    return raw
+
+
+def _deflate_part(raw: np.ndarray, last: bool) -> bytes:
+    """A raw deflate segment; non-final segments end on a full flush (byte-aligned, no shared
+    history), so segments compressed independently concatenate into one valid stream."""
+    c = zlib.compressobj(PNG_COMPRESS_LEVEL, zlib.DEFLATED, -15)
+    return c.compress(raw.tobytes()) + c.flush(zlib.Z_FINISH if last else zlib.Z_FULL_FLUSH)
+
+
+def encode_png(array: np.ndarray) -> bytes:
+    """PNG bytes of an (H, W, C) uint8 (C = 1 to 4) or (H, W) uint8/uint16 array.
+
+    Every row uses PNG's "Sub" filter (a numpy subtraction) and zlib level 1: about 2.5×
+    faster than Pillow's per-row adaptive filtering at its level 1, for files no larger; big
+    images are filtered and compressed as two halves in two threads, concatenated into one
+    zlib stream as pigz does. Deterministic: the same array gives the same bytes.
+    """
+    rows, depth, channels, bpp = _png_rows(array)
+    h = rows.shape[0]
+    if rows.size >= PARALLEL_ENCODE_PIXELS * 3 and h >= 2:
+        mid = h // 2
+        pool = _encoder_pool()
+        top = pool.submit(_filter_sub, rows[:mid], bpp)
+        low = _filter_sub(rows[mid:], bpp)
+        high = top.result()
+        head = pool.submit(_deflate_part, high, False)
+        tail = _deflate_part(low, True)
+        body = head.result() + tail
+        checksum = zlib.adler32(low.tobytes(), zlib.adler32(high.tobytes()))
+        stream = b"\x78\x01" + body + struct.pack(">I", checksum & 0xFFFFFFFF)
+    else:
+        stream = zlib.compress(_filter_sub(rows, bpp).tobytes(), PNG_COMPRESS_LEVEL)
+    header = struct.pack(">IIBBBBB", rows.shape[1] // bpp, h, depth, PNG_COLOR_TYPES[channels],
+                         0, 0, 0)
     return b"".join([b"\x89PNG\r\n\x1a\n", _png_chunk(b"IHDR", header),
-                     _png_chunk(b"IDAT", zlib.compress(raw.tobytes(), PNG_COMPRESS_LEVEL)),
-                     _png_chunk(b"IEND", b"")])
+                     _png_chunk(b"IDAT", stream), _png_chunk(b"IEND", b"")])
 
 
 def depth_to_mm16(depth: np.ndarray) -> np.ndarray:

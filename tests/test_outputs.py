@@ -127,7 +127,8 @@ def test_cli_reports_bad_input_without_a_traceback(tmp_path):
 
 @pytest.mark.parametrize("shape,dtype", [((37, 53, 4), np.uint8), ((20, 31, 3), np.uint8),
                                          ((19, 23), np.uint16), ((5, 7), np.uint8),
-                                         ((1, 1, 4), np.uint8)])
+                                         ((1, 1, 4), np.uint8), ((601, 700, 4), np.uint8),
+                                         ((1031, 1000), np.uint16)])
 def test_png_writer_round_trips_through_pillow_and_pngcheck(shape, dtype, tmp_path):
     from renderer.outputs import encode_png
 
@@ -153,3 +154,13 @@ def test_srgb_encoding_is_exactly_the_formula_at_every_code_step():
                              np.float32([-1.0, -0.0, 0.0, 1.0, 2.0, 1e-30])])
     expected = np.rint(linear_to_srgb(around.astype(np.float64)) * 255).astype(np.uint8)
     assert np.array_equal(encode_srgb8(around), expected)
+
+
+def test_big_colour_images_convert_the_same_in_two_threads():
+    from renderer.outputs import _color_to_rgba8, color_to_rgba8
+
+    rng = np.random.default_rng(5)
+    color = rng.random((700, 500, 4)).astype(np.float32)
+    color[..., 3] = np.where(rng.random((700, 500)) < 0.3, 0.5, 1.0)
+    color[..., :3] *= color[..., 3:]
+    assert np.array_equal(color_to_rgba8(color), _color_to_rgba8(color, "srgb"))
