@@ -307,7 +307,7 @@ class Shader:
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         g = self.geometry
         mode = self.settings.shading
-        sub = _slice_visibility(vis, part)
+        sub = _take_visibility(vis, part)
         lerp = PixelInterpolator(g.faces, sub)
         item = g.face_item[sub.triangle]
         k = sub.triangle.shape[0]
@@ -454,8 +454,8 @@ class Shader:
         return per_tri[:, inverse], face_n[:, inverse]
 
 
-def _take_visibility(vis: Visibility, idx: np.ndarray) -> Visibility:
-    """The visibility buffer restricted to pixels ``idx``."""
+def _take_visibility(vis: Visibility, idx: np.ndarray | slice) -> Visibility:
+    """The visibility buffer restricted to pixels ``idx`` (indices or a slice)."""
     def cut(a: np.ndarray | None) -> np.ndarray | None:
         return None if a is None else a[idx]
 
@@ -464,16 +464,4 @@ def _take_visibility(vis: Visibility, idx: np.ndarray) -> Visibility:
         raster=vis.raster[idx], triangle=vis.triangle[idx], bary=vis.bary[idx],
         depth=vis.depth[idx], front=vis.front[idx], dbary_dx=cut(vis.dbary_dx),
         dbary_dy=cut(vis.dbary_dy), edge_distance=cut(vis.edge_distance), key=cut(vis.key),
-    )
-
-
-def _slice_visibility(vis: Visibility, part: slice) -> Visibility:
-    def cut(a: np.ndarray | None) -> np.ndarray | None:
-        return None if a is None else a[part]
-
-    return Visibility(
-        y0=vis.y0, width=vis.width, height=vis.height, pixel=vis.pixel[part],
-        raster=vis.raster[part], triangle=vis.triangle[part], bary=vis.bary[part],
-        depth=vis.depth[part], front=vis.front[part], dbary_dx=cut(vis.dbary_dx),
-        dbary_dy=cut(vis.dbary_dy), edge_distance=cut(vis.edge_distance),
     )
