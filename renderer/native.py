@@ -235,6 +235,7 @@ def load_native(doc: dict[str, Any], limits: Limits | None = None) -> Scene:
             if index is None or not 0 <= index < len(scene.materials):
                 raise SceneError(["scene", "meshes", i, "material"], f"no material {ref!r}")
             prim.material = index
+            _check_texcoords(scene.materials[index], prim, ["scene", "meshes", i])
         scene.meshes.append(Mesh(name=mesh.name, primitives=[prim]))
         scene.nodes.append(Node(name=mesh.name or f"mesh {i}", matrix=_placement(mesh, i),
                                 mesh=i))
@@ -252,6 +253,17 @@ def load_native(doc: dict[str, Any], limits: Limits | None = None) -> Scene:
     scene.roots = list(range(len(scene.nodes)))
     scene.scenes = [list(scene.roots)]
     return scene
+
+
+def _check_texcoords(material: Material, prim: Primitive, loc: list) -> None:
+    """Every texture must read a uv set the mesh has (or gets from ``uv_projection``)."""
+    sets = len(prim.uvs) or (1 if material.uv_projection is not None else 0)
+    for slot, ref in material.textures.items():
+        if ref.texcoord >= sets:
+            what = f"uv set {ref.texcoord}" if sets else "uvs"
+            raise SceneError(loc + ["uvs" if ref.texcoord == 0 else "uvs1"],
+                             f"the {slot} texture ({ref.image.name}) reads {what}, which this "
+                             "mesh lacks (give uvs, or a uv_projection on the material)")
 
 
 def _add_camera(scene: Scene, cam: CameraSettings) -> None:

@@ -230,9 +230,11 @@ def test_skipped_primitive_without_positions() -> None:
 
 def test_glb_json_with_base64_image_uri_and_bin_chunk() -> None:
     # a GLB whose image is a data: URI while its geometry lives in the BIN chunk
-    from tests.test_gltf_builder import png_bytes
+    from tests.test_gltf_builder import QUAD_UVS, png_bytes
 
-    b = quad()
+    b = GltfBuilder()
+    b.mesh(QUAD_POSITIONS, QUAD_INDICES, TEXCOORD_0=QUAD_UVS)
+    b.scene(b.node(mesh=0))
     png = png_bytes(np.zeros((2, 2, 3), np.uint8))
     b.add("images", {"uri": "data:image/png;base64," + base64.b64encode(png).decode()})
     b.add("textures", {"source": 0})

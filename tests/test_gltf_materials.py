@@ -381,14 +381,13 @@ def test_texture_without_source_is_skipped_with_a_warning() -> None:
     assert scene.warnings == ["/textures/0: texture has no image we can read; ignored"]
 
 
-def test_missing_texcoord_set_is_a_warning() -> None:
+def test_missing_texcoord_set_is_an_error_naming_the_texture() -> None:
     b = GltfBuilder()
     tex = b.texture(RED_PNG)
     b.add("materials", {"emissiveTexture": {"index": tex, "texCoord": 1}})
     b.mesh(QUAD_POSITIONS, QUAD_INDICES, material=0, TEXCOORD_0=QUAD_UVS)
     b.scene(b.node(mesh=0))
-    scene = load_gltf(b.glb())
-    assert scene.warnings == [
-        "/meshes/0/primitives/0: material 0 samples emissive with TEXCOORD_1, which the "
-        "primitive lacks"
-    ]
+    with pytest.raises(SceneError) as exc:
+        load_gltf(b.glb())
+    assert exc.value.errors[0]["loc"] == "/meshes/0/primitives/0/attributes"
+    assert "emissive texture (/images/0) with TEXCOORD_1" in exc.value.errors[0]["msg"]

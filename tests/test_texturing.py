@@ -195,3 +195,23 @@ def test_texture_errors_name_the_texture():
     with pytest.raises(SceneError) as exc:
         render(load_native(doc), RenderSettings(width=8, height=8))
     assert "/materials/0/textures/base_color" in str(exc.value.errors[0]["loc"])
+
+
+def test_a_texture_reading_a_missing_uv_set_is_an_error_naming_it():
+    import pytest
+
+    from renderer.errors import SceneError
+
+    tex = {"image": _png_b64(_checker(4)), "texcoord": 1}
+    doc = _plane(tex, [[0, 0], [1, 0], [1, 1], [0, 1]],
+                 [[-1, -1, -2], [1, -1, -2], [1, 1, -2], [-1, 1, -2]])
+    with pytest.raises(SceneError) as exc:
+        load_native(doc)
+    assert exc.value.errors[0]["loc"] == ["scene", "meshes", 0, "uvs1"]
+    assert "/materials/0/textures/base_color" in exc.value.errors[0]["msg"]
+    doc["meshes"][0].pop("uvs")
+    doc["materials"][0]["textures"]["base_color"]["texcoord"] = 0
+    with pytest.raises(SceneError):
+        load_native(doc)
+    doc["materials"][0]["uv_projection"] = "planar"
+    load_native(doc)  # a projection provides the uvs

@@ -33,6 +33,7 @@ from renderer.gltf.geometry import (
 from renderer.gltf.materials import MaterialBuilder
 from renderer.scene import Camera, Light, Material, Mesh, Node, Primitive, Scene
 from renderer.settings import Limits
+from renderer.textures.refs import texcoord_of
 
 SUPPORTED_EXTENSIONS = frozenset(
     {
@@ -260,17 +261,17 @@ class _Loader:
         material = materials[material_index] if material_index is not None else None
         if material is not None:
             for slot, ref in material.textures.items():
-                if ref.texcoord >= len(uvs) and slot != "normal":
-                    self.warnings.append(
-                        f"{loc}: material {material_index} samples {slot} with TEXCOORD_"
-                        f"{ref.texcoord}, which the primitive lacks"
+                if texcoord_of(ref) >= len(uvs):
+                    # The Khronos validator's MESH_PRIMITIVE_TOO_FEW_TEXCOORDS: an error.
+                    raise SceneError(
+                        f"{loc}/attributes",
+                        f"material {material_index} samples its {slot} texture "
+                        f"({ref.image.name}) with TEXCOORD_{texcoord_of(ref)}, which the "
+                        "primitive lacks",
                     )
         if tangents is None and material is not None and "normal" in material.textures:
-            uv_set = material.textures["normal"].texcoord
-            if uv_set < len(uvs):
-                tangents = generate_tangents(positions, normals, uvs[uv_set], triangles)
-            else:
-                self.warnings.append(f"{loc}: normal map needs TEXCOORD_{uv_set}; map ignored")
+            uv_set = texcoord_of(material.textures["normal"])
+            tangents = generate_tangents(positions, normals, uvs[uv_set], triangles)
         return Primitive(
             positions=np.ascontiguousarray(positions, np.float32),
             indices=triangles,
