@@ -332,3 +332,18 @@ def test_painter_fails_on_cyclic_overlap_where_the_zbuffer_does_not():
     assert np.all(z.depth[covered] <= p.depth[covered])
     wrong = (p.depth[covered] > z.depth[covered] + 1e-4).sum()
     assert wrong > 50
+
+
+def test_automatic_framing_shows_the_whole_scene():
+    from renderer.native import load_native
+
+    for offset, size in (([0, 0, 0], 1.0), ([100, -40, 7], 30.0), ([0, 0, 0], 0.001)):
+        doc = {"meshes": [{"type": "cube", "size": size, "translation": offset},
+                          {"type": "sphere", "radius": size / 2,
+                           "translation": [offset[0] + size, offset[1], offset[2]]}]}
+        result = render(load_native(doc), RenderSettings(width=120, height=90))
+        covered = result.triangle_ids >= 0
+        assert covered.mean() > 0.05
+        # Nothing is cut by the frame's border: the border rows and columns stay empty.
+        assert not covered[0].any() and not covered[-1].any()
+        assert not covered[:, 0].any() and not covered[:, -1].any()
