@@ -41,23 +41,67 @@ CASES = [  # scene, width, height, shading, our extra settings
 START, END = "<!-- bench:start -->", "<!-- bench:end -->"
 
 
-def ours(scene: Path, width: int, height: int, shading: str, extra: dict, n: int,
-         png: Path) -> dict:
+def ours(
+    scene: Path, width: int, height: int, shading: str, extra: dict, n: int, png: Path
+) -> dict:
     # The peer culls back faces of single-sided materials; so do we here, for the same work.
-    settings = {"width": width, "height": height, "shading": shading, "cull_backfaces": True,
-                **extra}
-    proc = subprocess.run([sys.executable, "-m", "renderer", str(scene), "-o", str(png),
-                           "--settings", json.dumps(settings), "--time", str(n)],
-                          cwd=ROOT, capture_output=True, text=True, check=True)
+    settings = {
+        "width": width,
+        "height": height,
+        "shading": shading,
+        "cull_backfaces": True,
+        **extra,
+    }
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "renderer",
+            str(scene),
+            "-o",
+            str(png),
+            "--settings",
+            json.dumps(settings),
+            "--time",
+            str(n),
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
-def peer(python: str, peer_dir: Path, scene: Path, width: int, height: int, shading: str,
-         n: int, png: Path) -> dict | None:
+def peer(
+    python: str,
+    peer_dir: Path,
+    scene: Path,
+    width: int,
+    height: int,
+    shading: str,
+    n: int,
+    png: Path,
+) -> dict | None:
     out = png.with_suffix(".json")
-    cmd = [python, str(peer_dir / "peer_render.py"), str(scene), "--size", f"{width}x{height}",
-           "--shading", shading, "--point-falloff", "inverse-square", "--srgb",
-           "--out", str(png), "--timing", str(n), "--json", str(out)]
+    cmd = [
+        python,
+        str(peer_dir / "peer_render.py"),
+        str(scene),
+        "--size",
+        f"{width}x{height}",
+        "--shading",
+        shading,
+        "--point-falloff",
+        "inverse-square",
+        "--srgb",
+        "--out",
+        str(png),
+        "--timing",
+        str(n),
+        "--json",
+        str(out),
+    ]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
         print(f"peer failed on {scene.name}: {proc.stderr.strip()[-300:]}", file=sys.stderr)
@@ -83,15 +127,17 @@ def machine() -> str:
         cpu = re.search(r"model name\s*:\s*(.+)", text).group(1).strip()
     except (OSError, AttributeError):
         pass
-    return (f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, "
-            f"numpy {np.__version__}")
+    return (
+        f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, numpy {np.__version__}"
+    )
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--peer-python", default=os.environ.get("PEER_PYTHON", ""))
-    ap.add_argument("--peer-dir", default=os.environ.get("PEER_DIR", str(ROOT.parent / "shared"
-                                                                          / "peer")))
+    ap.add_argument(
+        "--peer-dir", default=os.environ.get("PEER_DIR", str(ROOT.parent / "shared" / "peer"))
+    )
     ap.add_argument("-n", type=int, default=10, help="timed frames per case")
     ap.add_argument("--write", help="update the table in this Markdown file")
     args = ap.parse_args()
@@ -100,34 +146,57 @@ def main() -> int:
     out_dir = Path(tempfile.mkdtemp(prefix="bench-"))
     rows = []
     for name, w, h, shading, extra in CASES:
-        mine_png, peer_png = out_dir / f"{name}-{shading}-ours.png", \
-            out_dir / f"{name}-{shading}-peer.png"
+        mine_png, peer_png = (
+            out_dir / f"{name}-{shading}-ours.png",
+            out_dir / f"{name}-{shading}-peer.png",
+        )
         mine = ours(scenes[name], w, h, shading, extra, args.n, mine_png)
         theirs = None
         if args.peer_python:
-            theirs = peer(args.peer_python, Path(args.peer_dir), scenes[name], w, h, shading,
-                          max(args.n, 20), peer_png)
+            theirs = peer(
+                args.peer_python,
+                Path(args.peer_dir),
+                scenes[name],
+                w,
+                h,
+                shading,
+                max(args.n, 20),
+                peer_png,
+            )
         peer_ms = theirs["draw_readback_median_ms"] if theirs else None
-        rows.append({"scene": name, "triangles": mine["triangles"], "size": f"{w}×{h}",
-                     "shading": shading, "ours_ms": mine["median_ms"], "ours_min_ms":
-                     mine["min_ms"], "peer_ms": peer_ms,
-                     "ratio": round(mine["median_ms"] / peer_ms, 1) if peer_ms else None,
-                     "psnr": psnr(mine_png, peer_png)})
+        rows.append(
+            {
+                "scene": name,
+                "triangles": mine["triangles"],
+                "size": f"{w}×{h}",
+                "shading": shading,
+                "ours_ms": mine["median_ms"],
+                "ours_min_ms": mine["min_ms"],
+                "peer_ms": peer_ms,
+                "ratio": round(mine["median_ms"] / peer_ms, 1) if peer_ms else None,
+                "psnr": psnr(mine_png, peer_png),
+            }
+        )
         print(json.dumps(rows[-1]), flush=True)
 
     today = datetime.date.today().isoformat()
-    lines = [f"Measured {today} on {machine()}; medians of {args.n} frames after a warm-up "
-             "(rendering only), the peer's of 20 (draw + readback, LP_NUM_THREADS=2).", "",
-             "| scene | triangles | size | shading | ours median ms (min) | llvmpipe peer ms "
-             "| ratio | PSNR vs peer dB |",
-             "| --- | ---: | --- | --- | ---: | ---: | ---: | ---: |"]
+    lines = [
+        f"Measured {today} on {machine()}; medians of {args.n} frames after a warm-up "
+        "(rendering only), the peer's of 20 (draw + readback, LP_NUM_THREADS=2).",
+        "",
+        "| scene | triangles | size | shading | ours median ms (min) | llvmpipe peer ms "
+        "| ratio | PSNR vs peer dB |",
+        "| --- | ---: | --- | --- | ---: | ---: | ---: | ---: |",
+    ]
     for r in rows:
         peer_txt = f"{r['peer_ms']:.1f}" if r["peer_ms"] else "n/a"
         ratio = f"{r['ratio']}×" if r["ratio"] else "n/a"
         ps = f"{r['psnr']:.1f}" if r["psnr"] not in (None, float("inf")) else "n/a"
-        lines.append(f"| {r['scene']} | {r['triangles']:,} | {r['size']} | {r['shading']} | "
-                     f"{r['ours_ms']:.1f} ({r['ours_min_ms']:.1f}) | {peer_txt} | {ratio} | "
-                     f"{ps} |")
+        lines.append(
+            f"| {r['scene']} | {r['triangles']:,} | {r['size']} | {r['shading']} | "
+            f"{r['ours_ms']:.1f} ({r['ours_min_ms']:.1f}) | {peer_txt} | {ratio} | "
+            f"{ps} |"
+        )
     table = "\n".join(lines)
     print(table)
     if args.write:

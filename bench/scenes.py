@@ -42,8 +42,12 @@ def uv_sphere(slices: int, stacks: int, radius: float = 1.0) -> tuple[np.ndarray
     keep = np.ones((stacks, slices, 2), bool)
     keep[-1, :, 0] = False
     keep[0, :, 1] = False
-    return (n * radius).astype(np.float32), n.astype(np.float32), uv.astype(np.float32), \
-        tri[keep].astype(np.uint32)
+    return (
+        (n * radius).astype(np.float32),
+        n.astype(np.float32),
+        uv.astype(np.float32),
+        tri[keep].astype(np.uint32),
+    )
 
 
 def grid_plane(size: float, cells: int, tiles: float) -> tuple[np.ndarray, ...]:
@@ -62,9 +66,14 @@ def grid_plane(size: float, cells: int, tiles: float) -> tuple[np.ndarray, ...]:
 
 
 def cube(half: float) -> tuple[np.ndarray, ...]:
-    faces = [((1, 0, 0), (0, 0, -1), (0, -1, 0)), ((-1, 0, 0), (0, 0, 1), (0, -1, 0)),
-             ((0, 1, 0), (1, 0, 0), (0, 0, 1)), ((0, -1, 0), (1, 0, 0), (0, 0, -1)),
-             ((0, 0, 1), (1, 0, 0), (0, -1, 0)), ((0, 0, -1), (-1, 0, 0), (0, -1, 0))]
+    faces = [
+        ((1, 0, 0), (0, 0, -1), (0, -1, 0)),
+        ((-1, 0, 0), (0, 0, 1), (0, -1, 0)),
+        ((0, 1, 0), (1, 0, 0), (0, 0, 1)),
+        ((0, -1, 0), (1, 0, 0), (0, 0, -1)),
+        ((0, 0, 1), (1, 0, 0), (0, -1, 0)),
+        ((0, 0, -1), (-1, 0, 0), (0, -1, 0)),
+    ]
     pos, nrm, uv, idx = [], [], [], []
     for f, (n, u, v) in enumerate(faces):
         n, u, v = map(np.array, (n, u, v))
@@ -74,10 +83,17 @@ def cube(half: float) -> tuple[np.ndarray, ...]:
             uv.append((s, t))
         k = 4 * f
         ccw = np.dot(np.cross(u, v), n) > 0
-        idx += [(k, k + 1, k + 2), (k, k + 2, k + 3)] if ccw else [(k, k + 2, k + 1),
-                                                                    (k, k + 3, k + 2)]
-    return (np.array(pos, np.float32), np.array(nrm, np.float32), np.array(uv, np.float32),
-            np.array(idx, np.uint32))
+        idx += (
+            [(k, k + 1, k + 2), (k, k + 2, k + 3)]
+            if ccw
+            else [(k, k + 2, k + 1), (k, k + 3, k + 2)]
+        )
+    return (
+        np.array(pos, np.float32),
+        np.array(nrm, np.float32),
+        np.array(uv, np.float32),
+        np.array(idx, np.uint32),
+    )
 
 
 def png(array: np.ndarray) -> bytes:
@@ -98,7 +114,7 @@ def marker(size: int = 256) -> bytes:
     img[..., 0] = x * 255 // (size - 1)
     img[..., 1] = y * 255 // (size - 1)
     q = size // 8
-    img[q:3 * q, q:3 * q] = (0, 0, 255)
+    img[q : 3 * q, q : 3 * q] = (0, 0, 255)
     return png(img)
 
 
@@ -112,14 +128,22 @@ def look_at_quat(eye, target, up=(0.0, 1.0, 0.0)) -> list[float]:
     m = np.stack([r, np.cross(r, f), -f], 1)
     w = math.sqrt(max(0.0, 1 + m[0, 0] + m[1, 1] + m[2, 2])) / 2
     if w > 1e-6:
-        return [(m[2, 1] - m[1, 2]) / (4 * w), (m[0, 2] - m[2, 0]) / (4 * w),
-                (m[1, 0] - m[0, 1]) / (4 * w), w]
+        return [
+            (m[2, 1] - m[1, 2]) / (4 * w),
+            (m[0, 2] - m[2, 0]) / (4 * w),
+            (m[1, 0] - m[0, 1]) / (4 * w),
+            w,
+        ]
     i = int(np.argmax(np.diag(m)))
     j, k = (i + 1) % 3, (i + 2) % 3
     s = math.sqrt(1.0 + m[i, i] - m[j, j] - m[k, k]) * 2
     q = [0.0] * 4
-    q[i], q[j], q[k], q[3] = s / 4, (m[j, i] + m[i, j]) / s, (m[k, i] + m[i, k]) / s, \
-        (m[k, j] - m[j, k]) / s
+    q[i], q[j], q[k], q[3] = (
+        s / 4,
+        (m[j, i] + m[i, j]) / s,
+        (m[k, i] + m[i, k]) / s,
+        (m[k, j] - m[j, k]) / s,
+    )
     return q
 
 
@@ -134,16 +158,16 @@ class Builder:
     def view(self, data: bytes, target: int | None = None) -> int:
         while len(self.blob) % 4:
             self.blob.append(0)
-        self.g.bufferViews.append(gl.BufferView(buffer=0, byteOffset=len(self.blob),
-                                                byteLength=len(data), target=target))
+        self.g.bufferViews.append(
+            gl.BufferView(buffer=0, byteOffset=len(self.blob), byteLength=len(data), target=target)
+        )
         self.blob += data
         return len(self.g.bufferViews) - 1
 
     def accessor(self, arr: np.ndarray, kind: str, target: int | None) -> int:
         ctype = gl.UNSIGNED_INT if arr.dtype == np.uint32 else gl.FLOAT
         view = self.view(np.ascontiguousarray(arr).tobytes(), target)
-        acc = gl.Accessor(bufferView=view, componentType=ctype, count=int(arr.shape[0]),
-                          type=kind)
+        acc = gl.Accessor(bufferView=view, componentType=ctype, count=int(arr.shape[0]), type=kind)
         if kind == "VEC3" and ctype == gl.FLOAT:
             acc.min, acc.max = arr.min(0).tolist(), arr.max(0).tolist()
         self.g.accessors.append(acc)
@@ -151,29 +175,38 @@ class Builder:
 
     def texture(self, data: bytes, wrap: int) -> int:
         self.g.images.append(gl.Image(bufferView=self.view(data), mimeType="image/png"))
-        self.g.samplers.append(gl.Sampler(magFilter=9729, minFilter=9987, wrapS=wrap,
-                                          wrapT=wrap))
-        self.g.textures.append(gl.Texture(source=len(self.g.images) - 1,
-                                          sampler=len(self.g.samplers) - 1))
+        self.g.samplers.append(gl.Sampler(magFilter=9729, minFilter=9987, wrapS=wrap, wrapT=wrap))
+        self.g.textures.append(
+            gl.Texture(source=len(self.g.images) - 1, sampler=len(self.g.samplers) - 1)
+        )
         return len(self.g.textures) - 1
 
-    def material(self, name: str, color, texture: int | None = None,
-                 emissive=(0.0, 0.0, 0.0)) -> int:
-        pbr = gl.PbrMetallicRoughness(baseColorFactor=list(color), metallicFactor=0.0,
-                                      roughnessFactor=1.0)
+    def material(
+        self, name: str, color, texture: int | None = None, emissive=(0.0, 0.0, 0.0)
+    ) -> int:
+        pbr = gl.PbrMetallicRoughness(
+            baseColorFactor=list(color), metallicFactor=0.0, roughnessFactor=1.0
+        )
         if texture is not None:
             pbr.baseColorTexture = gl.TextureInfo(index=texture)
-        self.g.materials.append(gl.Material(name=name, pbrMetallicRoughness=pbr,
-                                            emissiveFactor=list(emissive), extras=PHONG))
+        self.g.materials.append(
+            gl.Material(
+                name=name, pbrMetallicRoughness=pbr, emissiveFactor=list(emissive), extras=PHONG
+            )
+        )
         return len(self.g.materials) - 1
 
     def mesh(self, pos, nrm, uv, idx, material: int) -> int:
-        attrs = gl.Attributes(POSITION=self.accessor(pos, "VEC3", gl.ARRAY_BUFFER),
-                              NORMAL=self.accessor(nrm, "VEC3", gl.ARRAY_BUFFER),
-                              TEXCOORD_0=self.accessor(uv, "VEC2", gl.ARRAY_BUFFER))
-        prim = gl.Primitive(attributes=attrs, material=material,
-                            indices=self.accessor(idx.reshape(-1), "SCALAR",
-                                                  gl.ELEMENT_ARRAY_BUFFER))
+        attrs = gl.Attributes(
+            POSITION=self.accessor(pos, "VEC3", gl.ARRAY_BUFFER),
+            NORMAL=self.accessor(nrm, "VEC3", gl.ARRAY_BUFFER),
+            TEXCOORD_0=self.accessor(uv, "VEC2", gl.ARRAY_BUFFER),
+        )
+        prim = gl.Primitive(
+            attributes=attrs,
+            material=material,
+            indices=self.accessor(idx.reshape(-1), "SCALAR", gl.ELEMENT_ARRAY_BUFFER),
+        )
         self.g.meshes.append(gl.Mesh(primitives=[prim]))
         return len(self.g.meshes) - 1
 
@@ -182,10 +215,19 @@ class Builder:
         return len(self.g.nodes) - 1
 
     def camera(self, eye, target, yfov_deg, aspect, znear, zfar) -> int:
-        self.g.cameras.append(gl.Camera(type="perspective", perspective=gl.Perspective(
-            yfov=math.radians(yfov_deg), aspectRatio=aspect, znear=znear, zfar=zfar)))
-        return self.node(camera=len(self.g.cameras) - 1, translation=[float(v) for v in eye],
-                         rotation=look_at_quat(eye, target))
+        self.g.cameras.append(
+            gl.Camera(
+                type="perspective",
+                perspective=gl.Perspective(
+                    yfov=math.radians(yfov_deg), aspectRatio=aspect, znear=znear, zfar=zfar
+                ),
+            )
+        )
+        return self.node(
+            camera=len(self.g.cameras) - 1,
+            translation=[float(v) for v in eye],
+            rotation=look_at_quat(eye, target),
+        )
 
     def light(self, kind: str, color, intensity: float, position=None, direction=None) -> int:
         self.lights.append({"type": kind, "color": list(color), "intensity": intensity})
@@ -209,18 +251,29 @@ class Builder:
 def sphere_scene(path: Path, slices: int, stacks: int) -> None:
     b = Builder()
     mesh = b.mesh(*uv_sphere(slices, stacks), b.material("grey", (0.7, 0.7, 0.7, 1.0)))
-    b.save(path, [b.node(mesh=mesh), b.camera((0.0, 0.8, 3.2), (0, 0, 0), 45.0, 1.0, 0.1, 100.0),
-                  b.light("directional", (1, 1, 1), 0.8, direction=(-0.5, -0.6, -0.6)),
-                  b.light("point", (1.0, 0.85, 0.6), 0.4, position=(3.0, 2.0, 2.0))])
+    b.save(
+        path,
+        [
+            b.node(mesh=mesh),
+            b.camera((0.0, 0.8, 3.2), (0, 0, 0), 45.0, 1.0, 0.1, 100.0),
+            b.light("directional", (1, 1, 1), 0.8, direction=(-0.5, -0.6, -0.6)),
+            b.light("point", (1.0, 0.85, 0.6), 0.4, position=(3.0, 2.0, 2.0)),
+        ],
+    )
 
 
 def plane_scene(path: Path) -> None:
     b = Builder()
     material = b.material("checker", (1, 1, 1, 1), texture=b.texture(checker(), 10497))
     mesh = b.mesh(*grid_plane(200.0, 32, 32.0), material)
-    b.save(path, [b.node(mesh=mesh),
-                  b.camera((0.0, 1.5, 95.0), (0.0, 0.0, 75.0), 40.0, 16 / 9, 0.1, 300.0),
-                  b.light("directional", (1, 1, 1), 0.9, direction=(0.2, -1.0, -0.3))])
+    b.save(
+        path,
+        [
+            b.node(mesh=mesh),
+            b.camera((0.0, 1.5, 95.0), (0.0, 0.0, 75.0), 40.0, 16 / 9, 0.1, 300.0),
+            b.light("directional", (1, 1, 1), 0.9, direction=(0.2, -1.0, -0.3)),
+        ],
+    )
 
 
 def small_scene(path: Path) -> None:
@@ -231,13 +284,23 @@ def small_scene(path: Path) -> None:
     half = math.radians(35.0) / 2
     rot = [*(axis * math.sin(half)).tolist(), math.cos(half)]
     n_cube = b.node(mesh=b.mesh(*cube(0.5), m_cube), translation=[-0.7, 0.0, 0.0], rotation=rot)
-    n_sph = b.node(mesh=b.mesh(*uv_sphere(16, 12, 0.5), m_sph), translation=[0.8, 0.1, 0.0],
-                   scale=[0.9, 0.9, 0.9])
-    group = b.node(children=[n_cube, n_sph],
-                   matrix=[1.2, 0, 0, 0, 0, 1.2, 0, 0, 0, 0, 1.2, 0, 0, -0.1, 0, 1])
-    b.save(path, [group, b.camera((0.0, 1.2, 4.2), (0, 0, 0), 45.0, 1.0, 0.1, 50.0),
-                  b.light("directional", (1, 1, 1), 0.7, direction=(-0.4, -0.7, -0.6)),
-                  b.light("point", (0.6, 0.7, 1.0), 0.5, position=(-2.0, 1.5, 1.5))])
+    n_sph = b.node(
+        mesh=b.mesh(*uv_sphere(16, 12, 0.5), m_sph),
+        translation=[0.8, 0.1, 0.0],
+        scale=[0.9, 0.9, 0.9],
+    )
+    group = b.node(
+        children=[n_cube, n_sph], matrix=[1.2, 0, 0, 0, 0, 1.2, 0, 0, 0, 0, 1.2, 0, 0, -0.1, 0, 1]
+    )
+    b.save(
+        path,
+        [
+            group,
+            b.camera((0.0, 1.2, 4.2), (0, 0, 0), 45.0, 1.0, 0.1, 50.0),
+            b.light("directional", (1, 1, 1), 0.7, direction=(-0.4, -0.7, -0.6)),
+            b.light("point", (0.6, 0.7, 1.0), 0.5, position=(-2.0, 1.5, 1.5)),
+        ],
+    )
 
 
 SCENES = {
@@ -261,6 +324,7 @@ def write_scenes(out: Path) -> dict[str, Path]:
 
 
 if __name__ == "__main__":
-    for name, path in write_scenes(Path(sys.argv[1] if len(sys.argv) > 1 else "bench/scenes")
-                                   ).items():
+    for name, path in write_scenes(
+        Path(sys.argv[1] if len(sys.argv) > 1 else "bench/scenes")
+    ).items():
         print(name, path)

@@ -28,8 +28,13 @@ DEMO_SCENE = {
     "meshes": [
         {"type": "plane", "size": 6, "translation": [0, -1, 0], "material": 0},
         {"type": "sphere", "radius": 1, "translation": [-1.2, 0, 0], "material": 1},
-        {"type": "cube", "size": 1.4, "translation": [1.3, -0.3, 0], "material": 2,
-         "rotation": [0, 0.3826834, 0, 0.9238795]},
+        {
+            "type": "cube",
+            "size": 1.4,
+            "translation": [1.3, -0.3, 0],
+            "material": 2,
+            "rotation": [0, 0.3826834, 0, 0.9238795],
+        },
     ],
     "materials": [
         {"name": "floor", "color": [0.6, 0.6, 0.6]},
@@ -50,11 +55,20 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("-o", "--output", help="output file: .png or .exr")
     parser.add_argument("--depth", help="depth file: .exr (float32 Z) or .png (16-bit mm)")
     parser.add_argument("--settings", default="{}", help="render settings as JSON text")
-    parser.add_argument("--time", type=int, default=0, metavar="N",
-                        help="render N times after a warm-up and print timings as JSON")
+    parser.add_argument(
+        "--time",
+        type=int,
+        default=0,
+        metavar="N",
+        help="render N times after a warm-up and print timings as JSON",
+    )
     parser.add_argument("--demo", metavar="OUT", help="render the built-in demo scene to OUT")
-    parser.add_argument("--threads", type=int, default=os.cpu_count() or 1,
-                        help="processes drawing bands of one frame (default: all cores)")
+    parser.add_argument(
+        "--threads",
+        type=int,
+        default=os.cpu_count() or 1,
+        help="processes drawing bands of one frame (default: all cores)",
+    )
     args = parser.parse_args(argv)
 
     try:
@@ -74,10 +88,16 @@ def main(argv: list[str] | None = None) -> int:
                 t0 = time.perf_counter()
                 result = render(scene, settings, threads=args.threads)
                 times.append((time.perf_counter() - t0) * 1000.0)
-            print(json.dumps({"median_ms": round(statistics.median(times), 3),
-                              "min_ms": round(min(times), 3),
-                              "triangles": result.stats["triangles"],
-                              "pixels": result.stats["pixels"]}))
+            print(
+                json.dumps(
+                    {
+                        "median_ms": round(statistics.median(times), 3),
+                        "min_ms": round(min(times), 3),
+                        "triangles": result.stats["triangles"],
+                        "pixels": result.stats["pixels"],
+                    }
+                )
+            )
         else:
             result = render(scene, settings, threads=args.threads)
         if output:
@@ -99,8 +119,9 @@ def main(argv: list[str] | None = None) -> int:
             print(f"warning: {warning}", file=sys.stderr)
     except ValidationError as exc:
         for err in exc.errors():
-            print(f"error: settings.{'.'.join(map(str, err['loc']))}: {err['msg']}",
-                  file=sys.stderr)
+            print(
+                f"error: settings.{'.'.join(map(str, err['loc']))}: {err['msg']}", file=sys.stderr
+            )
         return 2
     except RenderInputError as exc:
         print(f"error: {exc}", file=sys.stderr)

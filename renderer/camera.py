@@ -174,8 +174,9 @@ def resolve_camera(scene: Scene, settings: RenderSettings) -> ViewCamera:
         if bounds is None:
             raise SceneError(["scene"], "the scene has nothing to draw")
         pose, yfov, znear, zfar = frame_bounds(*bounds, np.radians(45.0), aspect)
-        return _view_camera(pose, perspective_matrix(yfov, aspect, znear, zfar),
-                            "perspective", znear, zfar)
+        return _view_camera(
+            pose, perspective_matrix(yfov, aspect, znear, zfar), "perspective", znear, zfar
+        )
 
     camera, pose = found
     pose = _orthonormal_pose(pose)
@@ -199,11 +200,13 @@ def _scene_camera(camera: Camera, pose: np.ndarray, settings: RenderSettings) ->
         proj = orthographic_matrix(camera.ymag * aspect, camera.ymag, znear, zfar)
         return _view_camera(pose, proj, "orthographic", znear, zfar)
     if camera.projection == "intrinsics":
-        proj = intrinsics_matrix(camera.fx, camera.fy, camera.cx, camera.cy, width, height,
-                                 znear, zfar)
+        proj = intrinsics_matrix(
+            camera.fx, camera.fy, camera.cx, camera.cy, width, height, znear, zfar
+        )
         return _view_camera(pose, proj, "perspective", znear, zfar)
-    return _view_camera(pose, perspective_matrix(camera.yfov, aspect, znear, zfar),
-                        "perspective", znear, zfar)
+    return _view_camera(
+        pose, perspective_matrix(camera.yfov, aspect, znear, zfar), "perspective", znear, zfar
+    )
 
 
 def _orthonormal_pose(pose: np.ndarray) -> np.ndarray:
@@ -223,6 +226,11 @@ def _view_camera(
 ) -> ViewCamera:
     forward = -pose[:3, 2] / np.linalg.norm(pose[:3, 2])
     return ViewCamera(
-        view=np.linalg.inv(pose), projection=proj, kind=kind,  # type: ignore[arg-type]
-        znear=float(znear), zfar=float(zfar), eye=pose[:3, 3].copy(), forward=forward,
+        view=np.linalg.inv(pose),
+        projection=proj,
+        kind=kind,  # type: ignore[arg-type]
+        znear=float(znear),
+        zfar=float(zfar),
+        eye=pose[:3, 3].copy(),
+        forward=forward,
     )

@@ -62,8 +62,9 @@ def clip_planes(guard: float, far: bool) -> np.ndarray:
     return np.asarray(planes, np.float64)
 
 
-def clip_triangles(clip_vertices: np.ndarray, faces: np.ndarray, guard: float,
-                   far: bool = True) -> ClippedTriangles:
+def clip_triangles(
+    clip_vertices: np.ndarray, faces: np.ndarray, guard: float, far: bool = True
+) -> ClippedTriangles:
     """Clips triangles against the view volume.
 
     Args:
@@ -87,8 +88,14 @@ def clip_triangles(clip_vertices: np.ndarray, faces: np.ndarray, guard: float,
     cut = np.flatnonzero(~rejected & crossing)
     kept = np.flatnonzero(~rejected & ~crossing)
 
-    empty = ClippedTriangles(clip_vertices, faces[kept], kept, np.zeros((0, 3, 4)),
-                             np.zeros(0, np.int64), np.zeros((0, 3, 3), np.float32))
+    empty = ClippedTriangles(
+        clip_vertices,
+        faces[kept],
+        kept,
+        np.zeros((0, 3, 4)),
+        np.zeros(0, np.int64),
+        np.zeros((0, 3, 3), np.float32),
+    )
     if cut.size == 0:
         return empty
     pos = clip_vertices[faces[cut]]  # (C, 3, 4)

@@ -91,9 +91,7 @@ def decode_environment(
         try:
             data = base64.b64decode(text, validate=True)
         except (binascii.Error, ValueError):
-            raise SettingsError(
-                ["settings", "environment", "image"], "not valid base64"
-            ) from None
+            raise SettingsError(["settings", "environment", "image"], "not valid base64") from None
     tex = decode_texture(TextureImage(data, name), srgb=True, max_pixels=max_pixels, cache=cache)
     return EnvironmentMap(tex, float(rotation_deg))
 

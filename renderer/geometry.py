@@ -108,8 +108,9 @@ def gather_geometry(scene: Scene) -> WorldGeometry:
         uvs = [np.asarray(u, np.float32).reshape(-1, 2) for u in prim.uvs[:2]]
         material = item.material
         if not uvs and material.uv_projection is not None:
-            uvs = [project_uvs(p, np.asarray(n, np.float64), material.uv_projection)
-                   .astype(np.float32)]
+            uvs = [
+                project_uvs(p, np.asarray(n, np.float64), material.uv_projection).astype(np.float32)
+            ]
         uv0.append(uvs[0] if len(uvs) > 0 else np.zeros((v, 2), np.float32))
         uv1.append(uvs[1] if len(uvs) > 1 else (uvs[0] if uvs else np.zeros((v, 2), np.float32)))
         uv_sets.append(len(uvs))

@@ -12,9 +12,7 @@ import numpy as np
 from renderer.rasterize import Visibility
 
 
-def interpolate(
-    attribute: np.ndarray, faces: np.ndarray, vis: Visibility
-) -> np.ndarray:
+def interpolate(attribute: np.ndarray, faces: np.ndarray, vis: Visibility) -> np.ndarray:
     """An attribute at every covered pixel.
 
     Args:

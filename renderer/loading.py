@@ -19,8 +19,9 @@ from renderer.scene import Scene
 from renderer.settings import Limits
 
 
-def load_scene_document(doc: Any, assets: Mapping[str, bytes] | None = None,
-                        limits: Limits | None = None) -> Scene:
+def load_scene_document(
+    doc: Any, assets: Mapping[str, bytes] | None = None, limits: Limits | None = None
+) -> Scene:
     """A scene from the JSON ``scene`` field of a request.
 
     Args:
@@ -49,8 +50,12 @@ def load_scene_document(doc: Any, assets: Mapping[str, bytes] | None = None,
     return load_native(doc, limits)
 
 
-def load_scene_bytes(data: bytes, filename: str = "", assets: Mapping[str, bytes] | None = None,
-                     limits: Limits | None = None) -> Scene:
+def load_scene_bytes(
+    data: bytes,
+    filename: str = "",
+    assets: Mapping[str, bytes] | None = None,
+    limits: Limits | None = None,
+) -> Scene:
     """A scene from file bytes: ``.glb``, ``.gltf`` or native ``.json`` (sniffed when the
     name says nothing)."""
     from renderer.gltf import load_gltf
@@ -78,7 +83,8 @@ def load_scene_file(path: str | Path, limits: Limits | None = None) -> Scene:
         except json.JSONDecodeError as exc:
             raise SceneError(["scene"], f"invalid JSON: {exc}") from None
         uris = [b.get("uri") for b in doc.get("buffers", [])] + [
-            i.get("uri") for i in doc.get("images", [])]
+            i.get("uri") for i in doc.get("images", [])
+        ]
         for uri in uris:
             if isinstance(uri, str) and not uri.startswith("data:"):
                 from urllib.parse import unquote

@@ -102,9 +102,7 @@ class InlineMesh(Placement):
 
     type: Literal["mesh"]
     positions: list[Vec3] = Field(..., min_length=1)
-    indices: list[Annotated[list[int], Field(min_length=3, max_length=3)]] | list[int] | None = (
-        None
-    )
+    indices: list[Annotated[list[int], Field(min_length=3, max_length=3)]] | list[int] | None = None
     normals: list[Vec3] | None = None
     uvs: list[Vec2] | None = None
     uvs1: list[Vec2] | None = None
@@ -135,8 +133,18 @@ class NativeSolidTexture(_Strict):
     )
 
 
-TextureSlot = Literal["base_color", "metallic_roughness", "normal", "occlusion", "emissive",
-                      "bump", "kd", "ks", "shininess", "alpha"]
+TextureSlot = Literal[
+    "base_color",
+    "metallic_roughness",
+    "normal",
+    "occlusion",
+    "emissive",
+    "bump",
+    "kd",
+    "ks",
+    "shininess",
+    "alpha",
+]
 
 
 class NativeMaterial(_Strict):
@@ -169,8 +177,9 @@ class NativeLight(_Strict):
     color: Vec3 = Field(default_factory=lambda: [1.0, 1.0, 1.0])
     intensity: float = Field(1.0, ge=0)
     position: Vec3 = Field(default_factory=lambda: [0.0, 0.0, 0.0])
-    direction: Vec3 = Field(default_factory=lambda: [0.0, 0.0, -1.0],
-                            description="the direction the light travels")
+    direction: Vec3 = Field(
+        default_factory=lambda: [0.0, 0.0, -1.0], description="the direction the light travels"
+    )
     range: float | None = Field(None, gt=0)
     inner_cone_deg: float = Field(0.0, ge=0, le=90)
     outer_cone_deg: float = Field(45.0, gt=0, le=90)
@@ -237,17 +246,21 @@ def load_native(doc: dict[str, Any], limits: Limits | None = None) -> Scene:
             prim.material = index
             _check_texcoords(scene.materials[index], prim, ["scene", "meshes", i])
         scene.meshes.append(Mesh(name=mesh.name, primitives=[prim]))
-        scene.nodes.append(Node(name=mesh.name or f"mesh {i}", matrix=_placement(mesh, i),
-                                mesh=i))
+        scene.nodes.append(Node(name=mesh.name or f"mesh {i}", matrix=_placement(mesh, i), mesh=i))
     for i, light in enumerate(model.lights):
-        scene.lights.append(Light(
-            type=light.type, color=np.asarray(light.color, np.float32),
-            intensity=light.intensity, range=light.range,
-            inner_cone=np.radians(light.inner_cone_deg),
-            outer_cone=np.radians(light.outer_cone_deg),
-        ))
-        scene.nodes.append(Node(name=f"light {i}", light=i,
-                                matrix=_light_pose(light, ["scene", "lights", i])))
+        scene.lights.append(
+            Light(
+                type=light.type,
+                color=np.asarray(light.color, np.float32),
+                intensity=light.intensity,
+                range=light.range,
+                inner_cone=np.radians(light.inner_cone_deg),
+                outer_cone=np.radians(light.outer_cone_deg),
+            )
+        )
+        scene.nodes.append(
+            Node(name=f"light {i}", light=i, matrix=_light_pose(light, ["scene", "lights", i]))
+        )
     if model.camera is not None:
         _add_camera(scene, model.camera)
     scene.roots = list(range(len(scene.nodes)))
@@ -261,9 +274,11 @@ def _check_texcoords(material: Material, prim: Primitive, loc: list) -> None:
     for slot, ref in material.textures.items():
         if ref.texcoord >= sets:
             what = f"uv set {ref.texcoord}" if sets else "uvs"
-            raise SceneError(loc + ["uvs" if ref.texcoord == 0 else "uvs1"],
-                             f"the {slot} texture ({ref.image.name}) reads {what}, which this "
-                             "mesh lacks (give uvs, or a uv_projection on the material)")
+            raise SceneError(
+                loc + ["uvs" if ref.texcoord == 0 else "uvs1"],
+                f"the {slot} texture ({ref.image.name}) reads {what}, which this "
+                "mesh lacks (give uvs, or a uv_projection on the material)",
+            )
 
 
 def _add_camera(scene: Scene, cam: CameraSettings) -> None:
@@ -272,8 +287,15 @@ def _add_camera(scene: Scene, cam: CameraSettings) -> None:
         raise SceneError(loc, "a native camera needs 'eye' (gltf_camera is a render setting)")
     pose = look_at(np.array(cam.eye), np.array(cam.target), np.array(cam.up), loc)
     if cam.fx is not None:
-        camera = Camera(projection="intrinsics", znear=cam.znear, zfar=cam.zfar, fx=cam.fx,
-                        fy=cam.fy, cx=cam.cx, cy=cam.cy)
+        camera = Camera(
+            projection="intrinsics",
+            znear=cam.znear,
+            zfar=cam.zfar,
+            fx=cam.fx,
+            fy=cam.fy,
+            cx=cam.cx,
+            cy=cam.cy,
+        )
     elif cam.projection == "orthographic":
         if cam.ymag is None:
             raise SceneError(loc + ["ymag"], "an orthographic camera needs ymag")
@@ -322,11 +344,13 @@ def _placement(mesh: Placement, i: int) -> np.ndarray:
 def trs_matrix(t: np.ndarray, q: np.ndarray, s: np.ndarray) -> np.ndarray:
     """(4, 4) T · R · S from a translation (3,), unit quaternion (x, y, z, w) and scale (3,)."""
     x, y, z, w = q
-    r = np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
+    r = np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
     m = np.eye(4)
     m[:3, :3] = r * s[None, :]
     m[:3, 3] = t
@@ -362,8 +386,9 @@ def _inline_primitive(mesh: InlineMesh, loc: list) -> Primitive:
     v = positions.shape[0]
     if mesh.indices is None:
         if v % 3:
-            raise SceneError(loc + ["positions"], "without indices, the vertex count must be "
-                                                  "a multiple of 3")
+            raise SceneError(
+                loc + ["positions"], "without indices, the vertex count must be a multiple of 3"
+            )
         indices = np.arange(v, dtype=np.int64).reshape(-1, 3)
     else:
         flat = np.asarray(mesh.indices, np.int64).reshape(-1)
@@ -371,8 +396,10 @@ def _inline_primitive(mesh: InlineMesh, loc: list) -> Primitive:
             raise SceneError(loc + ["indices"], "the index count must be a multiple of 3")
         bad = np.flatnonzero((flat < 0) | (flat >= v))
         if bad.size:
-            raise SceneError(loc + ["indices", int(bad[0])],
-                             f"index {int(flat[bad[0]])} out of range (vertex count {v})")
+            raise SceneError(
+                loc + ["indices", int(bad[0])],
+                f"index {int(flat[bad[0]])} out of range (vertex count {v})",
+            )
         indices = flat.reshape(-1, 3)
 
     def per_vertex(name: str, values: list | None, width: int) -> np.ndarray | None:
@@ -389,10 +416,18 @@ def _inline_primitive(mesh: InlineMesh, loc: list) -> Primitive:
         return arr
 
     normals = per_vertex("normals", mesh.normals, 3)
-    uvs = [u for u in (per_vertex("uvs", mesh.uvs, 2), per_vertex("uvs1", mesh.uvs1, 2))
-           if u is not None]
-    return Primitive(positions=positions.astype(np.float32), indices=indices, normals=normals,
-                     uvs=uvs, colors=per_vertex("colors", mesh.colors, 4))
+    uvs = [
+        u
+        for u in (per_vertex("uvs", mesh.uvs, 2), per_vertex("uvs1", mesh.uvs1, 2))
+        if u is not None
+    ]
+    return Primitive(
+        positions=positions.astype(np.float32),
+        indices=indices,
+        normals=normals,
+        uvs=uvs,
+        colors=per_vertex("colors", mesh.colors, 4),
+    )
 
 
 def _material(m: NativeMaterial, i: int) -> Material:
@@ -410,22 +445,34 @@ def _material(m: NativeMaterial, i: int) -> Material:
         try:
             data = base64.b64decode(tex.image, validate=True)
         except (binascii.Error, ValueError):
-            raise SceneError(["scene", "materials", i, "textures", slot, "image"],
-                             "not valid base64") from None
+            raise SceneError(
+                ["scene", "materials", i, "textures", slot, "image"], "not valid base64"
+            ) from None
         textures[slot] = TextureRef(
             image=TextureImage(data=data, name=name),
-            sampler=Sampler(wrap_s=tex.wrap_s, wrap_t=tex.wrap_t), texcoord=tex.texcoord,
-            scale=tex.scale, srgb=slot in ("base_color", "emissive", "kd", "ks"),
+            sampler=Sampler(wrap_s=tex.wrap_s, wrap_t=tex.wrap_t),
+            texcoord=tex.texcoord,
+            scale=tex.scale,
+            srgb=slot in ("base_color", "emissive", "kd", "ks"),
         )
     solid = None
     if m.solid_texture is not None:
         st = m.solid_texture
-        solid = SolidTexture(type=st.type, scale=st.scale,
-                             colors=(tuple(st.colors[0]), tuple(st.colors[1])))
+        solid = SolidTexture(
+            type=st.type, scale=st.scale, colors=(tuple(st.colors[0]), tuple(st.colors[1]))
+        )
     return Material(
-        name=m.name, base_color=np.asarray(color, np.float32), metallic=m.metallic,
-        roughness=m.roughness, emissive=np.asarray(m.emissive, np.float32), phong=phong,
-        textures=textures, alpha_mode=m.alpha_mode, alpha_cutoff=m.alpha_cutoff,
-        double_sided=m.double_sided, unlit=m.unlit, solid_texture=solid,
+        name=m.name,
+        base_color=np.asarray(color, np.float32),
+        metallic=m.metallic,
+        roughness=m.roughness,
+        emissive=np.asarray(m.emissive, np.float32),
+        phong=phong,
+        textures=textures,
+        alpha_mode=m.alpha_mode,
+        alpha_cutoff=m.alpha_cutoff,
+        double_sided=m.double_sided,
+        unlit=m.unlit,
+        solid_texture=solid,
         uv_projection=m.uv_projection,
     )

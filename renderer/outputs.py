@@ -19,12 +19,18 @@ PNG_COMPRESS_LEVEL = 1
 """zlib level 1: several times faster than 6 for ~15 % larger files (shared/NOTES.md)."""
 
 MEDIA_TYPES = {
-    "png": "image/png", "exr": "image/x-exr", "depth_png": "image/png",
+    "png": "image/png",
+    "exr": "image/x-exr",
+    "depth_png": "image/png",
     "depth_exr": "image/x-exr",
 }
 OUTPUT_MEDIA_TYPES = {
-    "color.png": "image/png", "image.exr": "image/x-exr", "depth.exr": "image/x-exr",
-    "depth.png": "image/png", "label.png": "image/png", "normal.exr": "image/x-exr",
+    "color.png": "image/png",
+    "image.exr": "image/x-exr",
+    "depth.exr": "image/x-exr",
+    "depth.png": "image/png",
+    "label.png": "image/png",
+    "normal.exr": "image/x-exr",
 }
 
 
@@ -119,8 +125,12 @@ PNG_COLOR_TYPES = {1: 0, 2: 4, 3: 2, 4: 6}  # channels → grey, grey+alpha, RGB
 
 
 def _png_chunk(kind: bytes, data: bytes) -> bytes:
-    return (struct.pack(">I", len(data)) + kind + data
-            + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF))
+    return (
+        struct.pack(">I", len(data))
+        + kind
+        + data
+        + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
+    )
 
 
 PARALLEL_ENCODE_PIXELS = 1 << 18
@@ -156,8 +166,8 @@ def _filter_sub(rows: np.ndarray, bpp: int) -> np.ndarray:
     h, n = rows.shape
     raw = np.empty((h, n + 1), np.uint8)
     raw[:, 0] = 1
-    raw[:, 1:bpp + 1] = rows[:, :bpp]
-    np.subtract(rows[:, bpp:], rows[:, :-bpp], out=raw[:, bpp + 1:])
+    raw[:, 1 : bpp + 1] = rows[:, :bpp]
+    np.subtract(rows[:, bpp:], rows[:, :-bpp], out=raw[:, bpp + 1 :])
     return raw
 
 
@@ -191,10 +201,17 @@ def encode_png(array: np.ndarray) -> bytes:
         stream = b"\x78\x01" + body + struct.pack(">I", checksum & 0xFFFFFFFF)
     else:
         stream = zlib.compress(_filter_sub(rows, bpp).tobytes(), PNG_COMPRESS_LEVEL)
-    header = struct.pack(">IIBBBBB", rows.shape[1] // bpp, h, depth, PNG_COLOR_TYPES[channels],
-                         0, 0, 0)
-    return b"".join([b"\x89PNG\r\n\x1a\n", _png_chunk(b"IHDR", header),
-                     _png_chunk(b"IDAT", stream), _png_chunk(b"IEND", b"")])
+    header = struct.pack(
+        ">IIBBBBB", rows.shape[1] // bpp, h, depth, PNG_COLOR_TYPES[channels], 0, 0, 0
+    )
+    return b"".join(
+        [
+            b"\x89PNG\r\n\x1a\n",
+            _png_chunk(b"IHDR", header),
+            _png_chunk(b"IDAT", stream),
+            _png_chunk(b"IEND", b""),
+        ]
+    )
 
 
 def depth_to_mm16(depth: np.ndarray) -> np.ndarray:
@@ -227,19 +244,25 @@ def encode_output(result, name: str, settings: RenderSettings) -> bytes:  # noqa
         return encode_exr({"Z": result.depth})
     if name == "image.exr":
         c = result.color
-        return encode_exr({"R": c[..., 0], "G": c[..., 1], "B": c[..., 2], "A": c[..., 3],
-                           "Z": result.depth})
+        return encode_exr(
+            {"R": c[..., 0], "G": c[..., 1], "B": c[..., 2], "A": c[..., 3], "Z": result.depth}
+        )
     if name == "normal.exr":
         n = result.normals
         return encode_exr({"N.X": n[..., 0], "N.Y": n[..., 1], "N.Z": n[..., 2]})
     raise ValueError(f"unknown output {name!r}")
 
 
-FORMAT_OUTPUTS = {"png": "color.png", "exr": "image.exr", "depth_png": "depth.png",
-                  "depth_exr": "depth.exr"}
+FORMAT_OUTPUTS = {
+    "png": "color.png",
+    "exr": "image.exr",
+    "depth_png": "depth.png",
+    "depth_exr": "depth.exr",
+}
 
 
 def encode_format(result, settings: RenderSettings) -> tuple[bytes, str]:  # noqa: ANN001
     """The body of ``POST /v1/render``: bytes and media type for ``settings.format``."""
     return encode_output(result, FORMAT_OUTPUTS[settings.format], settings), MEDIA_TYPES[
-        settings.format]
+        settings.format
+    ]

@@ -12,8 +12,12 @@ from renderer.scene import Primitive
 
 
 def _primitive(p: np.ndarray, n: np.ndarray, uv: np.ndarray, f: np.ndarray) -> Primitive:
-    return Primitive(positions=p.astype(np.float32), indices=f.astype(np.int64).reshape(-1, 3),
-                     normals=n.astype(np.float32), uvs=[uv.astype(np.float32)])
+    return Primitive(
+        positions=p.astype(np.float32),
+        indices=f.astype(np.int64).reshape(-1, 3),
+        normals=n.astype(np.float32),
+        uvs=[uv.astype(np.float32)],
+    )
 
 
 def _grid_faces(rows: int, cols: int) -> np.ndarray:
@@ -41,13 +45,48 @@ def icosphere(radius: float = 1.0, subdivisions: int = 2) -> Primitive:
     """An icosahedron subdivided ``subdivisions`` times (20·4^s triangles), projected on the
     sphere; uvs are the spherical projection."""
     g = (1.0 + 5**0.5) / 2.0
-    v = np.array([[-1, g, 0], [1, g, 0], [-1, -g, 0], [1, -g, 0], [0, -1, g], [0, 1, g],
-                  [0, -1, -g], [0, 1, -g], [g, 0, -1], [g, 0, 1], [-g, 0, -1], [-g, 0, 1]],
-                 np.float64)
-    f = np.array([[0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11], [1, 5, 9],
-                  [5, 11, 4], [11, 10, 2], [10, 7, 6], [7, 1, 8], [3, 9, 4], [3, 4, 2],
-                  [3, 2, 6], [3, 6, 8], [3, 8, 9], [4, 9, 5], [2, 4, 11], [6, 2, 10],
-                  [8, 6, 7], [9, 8, 1]], np.int64)
+    v = np.array(
+        [
+            [-1, g, 0],
+            [1, g, 0],
+            [-1, -g, 0],
+            [1, -g, 0],
+            [0, -1, g],
+            [0, 1, g],
+            [0, -1, -g],
+            [0, 1, -g],
+            [g, 0, -1],
+            [g, 0, 1],
+            [-g, 0, -1],
+            [-g, 0, 1],
+        ],
+        np.float64,
+    )
+    f = np.array(
+        [
+            [0, 11, 5],
+            [0, 5, 1],
+            [0, 1, 7],
+            [0, 7, 10],
+            [0, 10, 11],
+            [1, 5, 9],
+            [5, 11, 4],
+            [11, 10, 2],
+            [10, 7, 6],
+            [7, 1, 8],
+            [3, 9, 4],
+            [3, 4, 2],
+            [3, 2, 6],
+            [3, 6, 8],
+            [3, 8, 9],
+            [4, 9, 5],
+            [2, 4, 11],
+            [6, 2, 10],
+            [8, 6, 7],
+            [9, 8, 1],
+        ],
+        np.int64,
+    )
     v /= np.linalg.norm(v, axis=1, keepdims=True)
     for _ in range(subdivisions):
         edges = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
@@ -57,10 +96,21 @@ def icosphere(radius: float = 1.0, subdivisions: int = 2) -> Primitive:
         m = inverse.reshape(3, -1).T + v.shape[0]  # midpoints of edges 01, 12, 20
         v = np.concatenate([v, mid])
         a, b, c = f[:, 0], f[:, 1], f[:, 2]
-        f = np.concatenate([np.stack([a, m[:, 0], m[:, 2]], 1), np.stack([b, m[:, 1], m[:, 0]], 1),
-                            np.stack([c, m[:, 2], m[:, 1]], 1), m]).reshape(-1, 3)
-    uv = np.stack([0.5 + np.arctan2(v[:, 0], v[:, 2]) / (2 * np.pi),
-                   np.arccos(np.clip(v[:, 1], -1, 1)) / np.pi], -1)
+        f = np.concatenate(
+            [
+                np.stack([a, m[:, 0], m[:, 2]], 1),
+                np.stack([b, m[:, 1], m[:, 0]], 1),
+                np.stack([c, m[:, 2], m[:, 1]], 1),
+                m,
+            ]
+        ).reshape(-1, 3)
+    uv = np.stack(
+        [
+            0.5 + np.arctan2(v[:, 0], v[:, 2]) / (2 * np.pi),
+            np.arccos(np.clip(v[:, 1], -1, 1)) / np.pi,
+        ],
+        -1,
+    )
     return _primitive(v * radius, v, uv, f)
 
 
@@ -86,8 +136,9 @@ def cube(size: float = 1.0) -> Primitive:
             u = np.zeros(3)
             u[(axis + 1) % 3] = 1.0
             v = np.cross(n, u)
-            corners = [n * h + (cu * u + cv * v) * h for cu, cv in ((-1, -1), (1, -1), (1, 1),
-                                                                     (-1, 1))]
+            corners = [
+                n * h + (cu * u + cv * v) * h for cu, cv in ((-1, -1), (1, -1), (1, 1), (-1, 1))
+            ]
             faces.append((np.array(corners), n))
     p = np.concatenate([c for c, _ in faces])
     n = np.repeat(np.array([nn for _, nn in faces]), 4, axis=0)
@@ -97,8 +148,13 @@ def cube(size: float = 1.0) -> Primitive:
     return _primitive(p, n, uv, f)
 
 
-def cylinder(radius: float = 0.5, height: float = 1.0, segments: int = 32,
-             caps: bool = True, top_radius: float | None = None) -> Primitive:
+def cylinder(
+    radius: float = 0.5,
+    height: float = 1.0,
+    segments: int = 32,
+    caps: bool = True,
+    top_radius: float | None = None,
+) -> Primitive:
     """A cylinder (or a cone frustum with ``top_radius``) along Y, centred on the origin."""
     top = radius if top_radius is None else top_radius
     phi = np.linspace(0.0, 2 * np.pi, segments + 1)
@@ -106,12 +162,19 @@ def cylinder(radius: float = 0.5, height: float = 1.0, segments: int = 32,
     ring_n = np.stack([np.sin(phi), np.full_like(phi, slope), np.cos(phi)], -1)
     ring_n /= np.linalg.norm(ring_n, axis=1, keepdims=True)
     top_p = np.stack([top * np.sin(phi), np.full_like(phi, height / 2), top * np.cos(phi)], -1)
-    bot_p = np.stack([radius * np.sin(phi), np.full_like(phi, -height / 2),
-                      radius * np.cos(phi)], -1)
+    bot_p = np.stack(
+        [radius * np.sin(phi), np.full_like(phi, -height / 2), radius * np.cos(phi)], -1
+    )
     p = [np.concatenate([top_p, bot_p])]
     n = [np.concatenate([ring_n, ring_n])]
-    uv = [np.concatenate([np.stack([phi / (2 * np.pi), np.zeros_like(phi)], -1),
-                          np.stack([phi / (2 * np.pi), np.ones_like(phi)], -1)])]
+    uv = [
+        np.concatenate(
+            [
+                np.stack([phi / (2 * np.pi), np.zeros_like(phi)], -1),
+                np.stack([phi / (2 * np.pi), np.ones_like(phi)], -1),
+            ]
+        )
+    ]
     f = [_grid_faces(1, segments)]
     count = 2 * (segments + 1)
     if caps:
@@ -122,12 +185,18 @@ def cylinder(radius: float = 0.5, height: float = 1.0, segments: int = 32,
             rim = np.stack([r * np.sin(phi[:-1]), np.full(segments, y), r * np.cos(phi[:-1])], -1)
             p.append(np.concatenate([centre, rim]))
             n.append(np.tile([0.0, sign, 0.0], (segments + 1, 1)))
-            uv.append(np.concatenate([[[0.5, 0.5]], 0.5 + 0.5 * np.stack(
-                [np.sin(phi[:-1]), np.cos(phi[:-1])], -1)]))
+            uv.append(
+                np.concatenate(
+                    [[[0.5, 0.5]], 0.5 + 0.5 * np.stack([np.sin(phi[:-1]), np.cos(phi[:-1])], -1)]
+                )
+            )
             i = np.arange(segments)
             j = (i + 1) % segments
-            tri = np.stack([np.zeros(segments, np.int64), i + 1, j + 1], 1) if sign > 0 else \
-                np.stack([np.zeros(segments, np.int64), j + 1, i + 1], 1)
+            tri = (
+                np.stack([np.zeros(segments, np.int64), i + 1, j + 1], 1)
+                if sign > 0
+                else np.stack([np.zeros(segments, np.int64), j + 1, i + 1], 1)
+            )
             f.append(tri + count)
             count += segments + 1
     return _primitive(np.concatenate(p), np.concatenate(n), np.concatenate(uv), np.concatenate(f))
@@ -138,8 +207,9 @@ def cone(radius: float = 0.5, height: float = 1.0, segments: int = 32) -> Primit
     return cylinder(radius, height, segments, caps=True, top_radius=0.0)
 
 
-def torus(major_radius: float = 1.0, minor_radius: float = 0.25, segments: int = 48,
-          rings: int = 24) -> Primitive:
+def torus(
+    major_radius: float = 1.0, minor_radius: float = 0.25, segments: int = 48, rings: int = 24
+) -> Primitive:
     """A torus around the Y axis."""
     u = np.linspace(0, 2 * np.pi, segments + 1)
     v = np.linspace(0, 2 * np.pi, rings + 1)
@@ -148,5 +218,9 @@ def torus(major_radius: float = 1.0, minor_radius: float = 0.25, segments: int =
     n = np.cos(vv)[..., None] * centre + np.sin(vv)[..., None] * np.array([0.0, 1.0, 0.0])
     p = centre * major_radius + n * minor_radius
     uv = np.stack([uu / (2 * np.pi), vv / (2 * np.pi)], -1)
-    return _primitive(p.reshape(-1, 3), n.reshape(-1, 3), uv.reshape(-1, 2),
-                      _grid_faces(rings, segments)[:, [0, 2, 1]])
+    return _primitive(
+        p.reshape(-1, 3),
+        n.reshape(-1, 3),
+        uv.reshape(-1, 2),
+        _grid_faces(rings, segments)[:, [0, 2, 1]],
+    )

@@ -83,7 +83,6 @@ class RasterSetup:
         return int(self.source.shape[0])
 
 
-
 @dataclass
 class Visibility:
     """The visibility buffer of one band of rows, stored for covered pixels only (K of them).
@@ -164,8 +163,9 @@ def setup_triangles(
     pfy = np.rint(psy * SUBPIXEL)
     corner = [np.ascontiguousarray(tris.faces[:, k]) for k in range(3)]
 
-    def column(per_vertex: np.ndarray, per_piece: np.ndarray, k: int,
-               rows: np.ndarray | None = None) -> np.ndarray:
+    def column(
+        per_vertex: np.ndarray, per_piece: np.ndarray, k: int, rows: np.ndarray | None = None
+    ) -> np.ndarray:
         a = per_vertex[corner[k]]
         b = per_piece[:, k] if per_piece.size else per_piece.reshape(-1)
         out = np.concatenate([a, b]) if b.size else a
@@ -185,11 +185,13 @@ def setup_triangles(
     # (exact: division by a power of two).
     inv = 1.0 / SUBPIXEL
     lo_x = np.maximum(np.ceil((np.minimum(np.minimum(fx[0], fx[1]), fx[2]) - half) * inv), 0)
-    hi_x = np.minimum(np.floor((np.maximum(np.maximum(fx[0], fx[1]), fx[2]) - half) * inv),
-                      width - 1)
+    hi_x = np.minimum(
+        np.floor((np.maximum(np.maximum(fx[0], fx[1]), fx[2]) - half) * inv), width - 1
+    )
     lo_y = np.maximum(np.ceil((np.minimum(np.minimum(fy[0], fy[1]), fy[2]) - half) * inv), 0)
-    hi_y = np.minimum(np.floor((np.maximum(np.maximum(fy[0], fy[1]), fy[2]) - half) * inv),
-                      height - 1)
+    hi_y = np.minimum(
+        np.floor((np.maximum(np.maximum(fy[0], fy[1]), fy[2]) - half) * inv), height - 1
+    )
     keep &= (lo_x <= hi_x) & (lo_y <= hi_y)
     idx = np.flatnonzero(keep)
     front = front[idx]
@@ -224,8 +226,16 @@ def setup_triangles(
     e1x, e1y, e2x, e2y = sx[1] - x0, sy[1] - y0, sx[2] - x0, sy[2] - y0
     det = e1x * e2y - e2x * e1y
     inv = 1.0 / np.where(det == 0, 1e-300, det)
-    lam_plane = np.stack([e2y * inv, -e2x * inv, (e2x * y0 - x0 * e2y) * inv,
-                          -e1y * inv, e1x * inv, (x0 * e1y - e1x * y0) * inv])
+    lam_plane = np.stack(
+        [
+            e2y * inv,
+            -e2x * inv,
+            (e2x * y0 - x0 * e2y) * inv,
+            -e1y * inv,
+            e1x * inv,
+            (x0 * e1y - e1x * y0) * inv,
+        ]
+    )
     # Piece barycentrics with rows in the oriented vertex order.
     pb = tris.piece_bary[piece[clipped]]
     if pb.size:
@@ -235,10 +245,22 @@ def setup_triangles(
     piece_index = np.full(idx.size, -1, np.int64)
     piece_index[np.flatnonzero(clipped)] = np.arange(int(clipped.sum()))
     return RasterSetup(
-        width=width, height=height, perspective=perspective, edge=edge, box=box,
-        depth_plane=depth_plane, sx=np.stack(sx), sy=np.stack(sy), inv_w=inv_w,
-        view_depth=view_depth, source=source, bary=bary, piece=piece_index, front=front,
-        lam_plane=lam_plane, clipped=clipped,
+        width=width,
+        height=height,
+        perspective=perspective,
+        edge=edge,
+        box=box,
+        depth_plane=depth_plane,
+        sx=np.stack(sx),
+        sy=np.stack(sy),
+        inv_w=inv_w,
+        view_depth=view_depth,
+        source=source,
+        bary=bary,
+        piece=piece_index,
+        front=front,
+        lam_plane=lam_plane,
+        clipped=clipped,
     )
 
 
@@ -263,8 +285,7 @@ def _edge_setup(fx: list[np.ndarray], fy: list[np.ndarray], box: np.ndarray) -> 
     return out
 
 
-def _screen_plane(sx: np.ndarray, sy: np.ndarray, value: np.ndarray, box: np.ndarray
-                  ) -> np.ndarray:
+def _screen_plane(sx: np.ndarray, sy: np.ndarray, value: np.ndarray, box: np.ndarray) -> np.ndarray:
     """(R, 3) a, b, c with value ≈ a·dx + b·dy + c at pixel (x0 + dx, y0 + dy)'s centre."""
     x0, y0 = sx[:, 0], sy[:, 0]
     e1x, e1y, e2x, e2y = sx[:, 1] - x0, sy[:, 1] - y0, sx[:, 2] - x0, sy[:, 2] - y0
@@ -321,9 +342,25 @@ class Spans:
     alive: np.ndarray
 
     def select(self, mask: np.ndarray) -> Spans:
-        return Spans(*(getattr(self, f)[..., mask] for f in (
-            "tri", "x0", "y0", "w", "h", "edge0", "step_x", "step_y", "depth", "full",
-            "small", "alive")))
+        return Spans(
+            *(
+                getattr(self, f)[..., mask]
+                for f in (
+                    "tri",
+                    "x0",
+                    "y0",
+                    "w",
+                    "h",
+                    "edge0",
+                    "step_x",
+                    "step_y",
+                    "depth",
+                    "full",
+                    "small",
+                    "alive",
+                )
+            )
+        )
 
 
 INT32_SAFE = (1 << 31) - 1
@@ -376,8 +413,20 @@ def _spans(setup: RasterSetup, y0: int, y1: int, include: np.ndarray | None = No
     exact32 = (inside | ((e_max - e_min) < INT32_SAFE)).all(axis=0)
     plane = setup.depth_plane[tri].T  # (3, S): a, b, c at the box origin
     depth = np.stack([plane[2] + plane[0] * ox + plane[1] * oy, plane[0], plane[1]])
-    return Spans(tri, sx0, sy0, wx + 1, wy + 1, edge0, step_x, step_y, depth,
-                 inside.all(axis=0), exact32, alive)
+    return Spans(
+        tri,
+        sx0,
+        sy0,
+        wx + 1,
+        wy + 1,
+        edge0,
+        step_x,
+        step_y,
+        depth,
+        inside.all(axis=0),
+        exact32,
+        alive,
+    )
 
 
 def _chunks(counts: np.ndarray) -> Iterator[slice]:
@@ -396,8 +445,7 @@ def _chunks(counts: np.ndarray) -> Iterator[slice]:
 def _span_groups(spans: Spans) -> list[Spans]:
     """The live spans split by the arithmetic they need: none (full), int32, int64."""
     a, full, small = spans.alive, spans.full, spans.small
-    return [spans.select(m) for m in (a & full, a & ~full & small, a & ~full & ~small)
-            if m.any()]
+    return [spans.select(m) for m in (a & full, a & ~full & small, a & ~full & ~small) if m.any()]
 
 
 def rasterize(
@@ -439,13 +487,20 @@ def rasterize(
             if cancel is not None and cancel():
                 raise RenderCancelled()
             _rasterize_chunk(setup, band, y0, group, part, counts[part], mode, after, before)
-    return _resolve(setup, band, y0, y1, painter, perspective_correct, derivatives,
-                    edge_distance)
+    return _resolve(setup, band, y0, y1, painter, perspective_correct, derivatives, edge_distance)
 
 
-def _rasterize_chunk(setup: RasterSetup, band: np.ndarray, y0: int, spans: Spans, part: slice,
-                     counts: np.ndarray, mode: str, after: np.ndarray | None = None,
-                     before: np.ndarray | None = None) -> None:
+def _rasterize_chunk(
+    setup: RasterSetup,
+    band: np.ndarray,
+    y0: int,
+    spans: Spans,
+    part: slice,
+    counts: np.ndarray,
+    mode: str,
+    after: np.ndarray | None = None,
+    before: np.ndarray | None = None,
+) -> None:
     """Expands spans[part] into candidate pixels, tests them and merges them into ``band``."""
     n = int(counts.sum())
     if n == 0:
@@ -470,8 +525,11 @@ def _rasterize_chunk(setup: RasterSetup, band: np.ndarray, y0: int, spans: Spans
         if hit.size == 0:
             return
         span, dx, dy = span[hit], dx[hit], dy[hit]
-    pixel = ((spans.y0[part] - y0) * setup.width + spans.x0[part])[span] + dy.astype(
-        np.int64) * setup.width + dx
+    pixel = (
+        ((spans.y0[part] - y0) * setup.width + spans.x0[part])[span]
+        + dy.astype(np.int64) * setup.width
+        + dx
+    )
     tri = spans.tri[part][span]
     if mode == "count":
         np.add.at(band, pixel, np.uint64(1))
@@ -517,29 +575,45 @@ RESOLVE_CHUNK = 1 << 16
 """Pixels resolved at once (cache-sized temporaries)."""
 
 
-def _resolve(setup: RasterSetup, band: np.ndarray, y0: int, y1: int, painter: bool,
-             perspective_correct: bool, derivatives: bool, edge_distance: bool) -> Visibility:
+def _resolve(
+    setup: RasterSetup,
+    band: np.ndarray,
+    y0: int,
+    y1: int,
+    painter: bool,
+    perspective_correct: bool,
+    derivatives: bool,
+    edge_distance: bool,
+) -> Visibility:
     """Barycentrics, depth and derivatives at the centre of every covered pixel of the band."""
     covered = np.flatnonzero(band != 0) if painter else np.flatnonzero(band != EMPTY)
     r = (band[covered] & np.uint64(0xFFFFFFFF)).astype(np.int64)
     k = covered.size
     vis = Visibility(
-        y0=y0, width=setup.width, height=y1 - y0, pixel=covered, raster=r,
-        triangle=setup.source[r], bary=np.empty((k, 3), np.float32),
-        depth=np.empty(k, np.float32), front=setup.front[r],
+        y0=y0,
+        width=setup.width,
+        height=y1 - y0,
+        pixel=covered,
+        raster=r,
+        triangle=setup.source[r],
+        bary=np.empty((k, 3), np.float32),
+        depth=np.empty(k, np.float32),
+        front=setup.front[r],
         dbary_dx=np.empty((k, 3), np.float32) if derivatives else None,
         dbary_dy=np.empty((k, 3), np.float32) if derivatives else None,
         edge_distance=np.empty(k, np.float32) if edge_distance else None,
         key=band[covered],
     )
     for start in range(0, k, RESOLVE_CHUNK):
-        _resolve_chunk(setup, vis, slice(start, min(k, start + RESOLVE_CHUNK)), y0,
-                       perspective_correct)
+        _resolve_chunk(
+            setup, vis, slice(start, min(k, start + RESOLVE_CHUNK)), y0, perspective_correct
+        )
     return vis
 
 
-def _resolve_chunk(setup: RasterSetup, vis: Visibility, part: slice, y0: int,
-                   perspective_correct: bool) -> None:
+def _resolve_chunk(
+    setup: RasterSetup, vis: Visibility, part: slice, y0: int, perspective_correct: bool
+) -> None:
     covered, r = vis.pixel[part], vis.raster[part]
     width = setup.width
     row = covered // width
@@ -599,6 +673,8 @@ def _resolve_chunk(setup: RasterSetup, vis: Visibility, part: slice, y0: int,
     if vis.edge_distance is not None:
         g0 = np.hypot(a1 + a2, b1 + b2)
         g1, g2 = np.hypot(a1, b1), np.hypot(a2, b2)
-        dist = np.minimum(np.minimum(l0 / np.maximum(g0, 1e-30), l1 / np.maximum(g1, 1e-30)),
-                          l2 / np.maximum(g2, 1e-30))
+        dist = np.minimum(
+            np.minimum(l0 / np.maximum(g0, 1e-30), l1 / np.maximum(g1, 1e-30)),
+            l2 / np.maximum(g2, 1e-30),
+        )
         vis.edge_distance[part] = dist

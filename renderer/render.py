@@ -105,8 +105,7 @@ def render(
     scene = scene.select_scene(settings.scene)
     geometry = gather_geometry(scene)
     if geometry.triangle_count > limits.max_triangles:
-        raise LimitError(["scene"], f"{geometry.triangle_count} triangles > "
-                                    f"{limits.max_triangles}")
+        raise LimitError(["scene"], f"{geometry.triangle_count} triangles > {limits.max_triangles}")
     if geometry.triangle_count == 0:
         raise SceneError(["scene"], "the scene has no triangles to draw")
     camera = resolve_camera(scene, settings)
@@ -118,24 +117,32 @@ def render(
     s = settings.samples_per_axis
     width, height = settings.width * s, settings.height * s
     clip = to_clip(geometry.positions, camera.view, camera.projection)
-    tris = clip_triangles(clip, geometry.faces, guard_band(width, height),
-                          far=bool(np.isfinite(camera.zfar)))
+    tris = clip_triangles(
+        clip, geometry.faces, guard_band(width, height), far=bool(np.isfinite(camera.zfar))
+    )
     lap("transform_clip")
     cull = None
     if settings.cull_backfaces:
         double_sided = np.array([it.material.double_sided for it in geometry.items], bool)
         cull = ~double_sided[geometry.face_item]
     perspective = camera.kind == "perspective"
-    setup = setup_triangles(tris, width, height, perspective, cull,
-                            ortho_z=(camera.projection[2, 2], camera.projection[2, 3]))
+    setup = setup_triangles(
+        tris,
+        width,
+        height,
+        perspective,
+        cull,
+        ortho_z=(camera.projection[2, 2], camera.projection[2, 3]),
+    )
     painter = settings.visibility == "painter"
     if painter:
         view_z = -(geometry.positions @ camera.view[2, :3] + camera.view[2, 3])
         setup.order = painter_order(setup, view_z[geometry.faces].max(axis=1))
     environment = None
     if settings.environment is not None:
-        environment = environment_from_settings(settings.environment,
-                                                max_pixels=limits.max_texture_pixels)
+        environment = environment_from_settings(
+            settings.environment, max_pixels=limits.max_texture_pixels
+        )
     shader = Shader(geometry, lights, camera, settings, limits.max_texture_pixels, environment)
     lap("triangle_setup")
 
@@ -164,10 +171,17 @@ def render(
             after = None
             # Opaque and masked surfaces; pixels a mask discards peel to the layer behind.
             for _layer in range(MAX_PEEL_LAYERS):
-                vis = rasterize(setup, y0, y1, painter=painter,
-                                perspective_correct=perspective_correct,
-                                derivatives=shader.needs_derivatives, cancel=cancel,
-                                include=opaque, after=after)
+                vis = rasterize(
+                    setup,
+                    y0,
+                    y1,
+                    painter=painter,
+                    perspective_correct=perspective_correct,
+                    derivatives=shader.needs_derivatives,
+                    cancel=cancel,
+                    include=opaque,
+                    after=after,
+                )
                 t1 = time.perf_counter()
                 shaded = shader.shade(vis)
                 frame.write(vis, shaded, background)
@@ -184,12 +198,14 @@ def render(
                 after[vis.pixel[discarded]] = vis.key[discarded]
             if has_blend:
                 t0 = time.perf_counter()
-                _draw_translucent(setup, shader, frame, y0, y1, blend, opaque_key,
-                                  perspective_correct, cancel)
+                _draw_translucent(
+                    setup, shader, frame, y0, y1, blend, opaque_key, perspective_correct, cancel
+                )
                 shade_ms += (time.perf_counter() - t0) * 1000.0
             if settings.background == "environment" and environment is not None:
-                frame.environment_background(y0, y1, camera, environment,
-                                             settings.environment.intensity)
+                frame.environment_background(
+                    y0, y1, camera, environment, settings.environment.intensity
+                )
             if report and progress is not None:
                 progress(y1 / height)
         return raster_ms, shade_ms
@@ -218,13 +234,21 @@ def render(
     triangle_ids = triangle_ids.reshape(height, width)
     if s > 1:
         color, depth, normals, labels, triangle_ids = _resolve_samples(
-            s, color, depth, normals, labels, triangle_ids)
+            s, color, depth, normals, labels, triangle_ids
+        )
     lap("resolve")
     return RenderResult(
-        color=np.ascontiguousarray(color, np.float32), depth=depth, normals=normals,
-        labels=labels, triangle_ids=triangle_ids,
-        stats={"triangles": geometry.triangle_count, "pixels": settings.width * settings.height,
-               "timings_ms": timings, "warnings": list(scene.warnings)},
+        color=np.ascontiguousarray(color, np.float32),
+        depth=depth,
+        normals=normals,
+        labels=labels,
+        triangle_ids=triangle_ids,
+        stats={
+            "triangles": geometry.triangle_count,
+            "pixels": settings.width * settings.height,
+            "timings_ms": timings,
+            "warnings": list(scene.warnings),
+        },
     )
 
 
@@ -278,9 +302,9 @@ class Frame:
         self.depth[pixel] = vis.depth[keep]
         self.ids[pixel] = vis.triangle[keep]
 
-
-    def environment_background(self, y0: int, y1: int, camera: ViewCamera,
-                               env: EnvironmentMap, intensity: float) -> None:
+    def environment_background(
+        self, y0: int, y1: int, camera: ViewCamera, env: EnvironmentMap, intensity: float
+    ) -> None:
         """Fills the empty pixels of rows [y0, y1) with the environment seen along their rays
         (composited under any partly covered pixel)."""
         start, stop = y0 * self.width, y1 * self.width
@@ -306,9 +330,17 @@ class Frame:
         self.color[3, pixel] = 1.0
 
 
-def _draw_translucent(setup: RasterSetup, shader: Shader, frame: Frame, y0: int, y1: int,
-                      blend: np.ndarray, opaque_key: np.ndarray, perspective_correct: bool,
-                      cancel: Callable[[], bool] | None) -> None:
+def _draw_translucent(
+    setup: RasterSetup,
+    shader: Shader,
+    frame: Frame,
+    y0: int,
+    y1: int,
+    blend: np.ndarray,
+    opaque_key: np.ndarray,
+    perspective_correct: bool,
+    cancel: Callable[[], bool] | None,
+) -> None:
     """Blended (alphaMode "blend") surfaces in front of the opaque ones, peeled front to back
     (up to MAX_BLEND_LAYERS) and composited over the band's colour with the "under" operator.
     Depth, normals and ids stay those of the opaque surface."""
@@ -318,9 +350,17 @@ def _draw_translucent(setup: RasterSetup, shader: Shader, frame: Frame, y0: int,
     after = None
     touched = np.zeros(n, bool)
     for _layer in range(MAX_BLEND_LAYERS):
-        vis = rasterize(setup, y0, y1, perspective_correct=perspective_correct,
-                        derivatives=shader.needs_derivatives, cancel=cancel, include=blend,
-                        after=after, before=opaque_key)
+        vis = rasterize(
+            setup,
+            y0,
+            y1,
+            perspective_correct=perspective_correct,
+            derivatives=shader.needs_derivatives,
+            cancel=cancel,
+            include=blend,
+            after=after,
+            before=opaque_key,
+        )
         if vis.pixel.size == 0:
             break
         shaded = shader.shade(vis)
@@ -340,8 +380,11 @@ def _draw_translucent(setup: RasterSetup, shader: Shader, frame: Frame, y0: int,
 CHILD_CANCELLED = 3
 
 
-def _draw_forked(draw: Callable[[list[tuple[int, int]], bool], tuple[float, float]],
-                 bands: list[tuple[int, int]], threads: int) -> tuple[float, float]:
+def _draw_forked(
+    draw: Callable[[list[tuple[int, int]], bool], tuple[float, float]],
+    bands: list[tuple[int, int]],
+    threads: int,
+) -> tuple[float, float]:
     """Runs ``draw`` on interleaved subsets of the bands in ``threads`` processes (this one
     and forked children that write into the shared frame)."""
     children = []
@@ -368,8 +411,9 @@ def _draw_forked(draw: Callable[[list[tuple[int, int]], bool], tuple[float, floa
     return result
 
 
-def _draw_wireframe(setup: RasterSetup, shader: Shader, depth: np.ndarray, color: np.ndarray,
-                    background: np.ndarray) -> None:
+def _draw_wireframe(
+    setup: RasterSetup, shader: Shader, depth: np.ndarray, color: np.ndarray, background: np.ndarray
+) -> None:
     """Replaces the (4, H·W) colour with the visible triangle edges in each triangle's base
     colour, over the background."""
     pixel, raster = wireframe_pixels(setup, depth)
@@ -387,8 +431,14 @@ def _background(settings: RenderSettings) -> np.ndarray:
     return np.concatenate([bg[:3] * bg[3], bg[3:]])
 
 
-def _resolve_samples(s: int, color: np.ndarray, depth: np.ndarray, normals: np.ndarray,
-                     labels: np.ndarray, triangle_ids: np.ndarray) -> tuple[np.ndarray, ...]:
+def _resolve_samples(
+    s: int,
+    color: np.ndarray,
+    depth: np.ndarray,
+    normals: np.ndarray,
+    labels: np.ndarray,
+    triangle_ids: np.ndarray,
+) -> tuple[np.ndarray, ...]:
     """Box-filter s × s supersamples per pixel; depth, normals, labels and triangle ids come from
     each pixel's nearest sample."""
     h, w = depth.shape[0] // s, depth.shape[1] // s

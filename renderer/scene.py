@@ -328,9 +328,7 @@ class Scene:
                 continue
             for prim in self.meshes[node.mesh].primitives:
                 material = (
-                    self.materials[prim.material]
-                    if prim.material is not None
-                    else DEFAULT_MATERIAL
+                    self.materials[prim.material] if prim.material is not None else DEFAULT_MATERIAL
                 )
                 items.append(DrawItem(prim, material, world, index + 1, index))
         return items

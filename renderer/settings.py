@@ -146,9 +146,7 @@ def check_limits(settings: RenderSettings, limits: Limits, triangles: int | None
     if settings.width > limits.max_width:
         raise LimitError(["settings", "width"], f"width {settings.width} > {limits.max_width}")
     if settings.height > limits.max_height:
-        raise LimitError(
-            ["settings", "height"], f"height {settings.height} > {limits.max_height}"
-        )
+        raise LimitError(["settings", "height"], f"height {settings.height} > {limits.max_height}")
     pixels = settings.width * settings.height
     if pixels > limits.max_pixels:
         raise LimitError(["settings", "width"], f"{pixels} pixels > {limits.max_pixels}")

@@ -40,8 +40,7 @@ class PixelInterpolator:
 
         self.vis = vis
 
-    def __call__(self, attribute: np.ndarray, weight: list[np.ndarray] | None = None
-                 ) -> np.ndarray:
+    def __call__(self, attribute: np.ndarray, weight: list[np.ndarray] | None = None) -> np.ndarray:
         """(C, V) per-vertex values (structure of arrays) → (C, K) float32 at the pixels."""
         c, w = self.corner, self.weight if weight is None else weight
         out = np.empty((attribute.shape[0], c[0].shape[0]), np.float32)
@@ -114,19 +113,25 @@ class MaterialTable:
             return out
 
         return cls(
-            base=np.array([np.asarray(m.base_color, np.float32) for m in mats],
-                          np.float32).reshape(n, 4).T.copy(),
+            base=np.array([np.asarray(m.base_color, np.float32) for m in mats], np.float32)
+            .reshape(n, 4)
+            .T.copy(),
             metallic=np.array([m.metallic for m in mats], np.float32),
             roughness=np.array([m.roughness for m in mats], np.float32),
-            emissive=np.array([np.asarray(m.emissive, np.float32) for m in mats],
-                              np.float32).reshape(n, 3).T.copy(),
-            ka=override("ka", 3), kd=override("kd", 3), ks=override("ks", 3),
-            ke=override("ke", 3), shininess=override("shininess", 1)[0],
+            emissive=np.array([np.asarray(m.emissive, np.float32) for m in mats], np.float32)
+            .reshape(n, 3)
+            .T.copy(),
+            ka=override("ka", 3),
+            kd=override("kd", 3),
+            ks=override("ks", 3),
+            ke=override("ke", 3),
+            shininess=override("shininess", 1)[0],
             unlit=np.array([m.unlit for m in mats], bool),
             double_sided=np.array([m.double_sided for m in mats], bool),
             blend=np.array([m.alpha_mode == "blend" for m in mats], bool),
-            mask_cutoff=np.array([m.alpha_cutoff if m.alpha_mode == "mask" else np.nan
-                                  for m in mats], np.float32),
+            mask_cutoff=np.array(
+                [m.alpha_cutoff if m.alpha_mode == "mask" else np.nan for m in mats], np.float32
+            ),
         )
 
 
@@ -147,15 +152,25 @@ class SurfaceTerms:
         """The terms at points ``index`` (N',); a broadcast view when all are the same."""
         if index.size and index.min() == index.max():
             i = int(index[0])
-            return SurfaceTerms(*(np.broadcast_to(getattr(self, f.name)[..., i:i + 1],
-                                                  getattr(self, f.name).shape[:-1] + index.shape)
-                                  for f in fields(self)))
+            return SurfaceTerms(
+                *(
+                    np.broadcast_to(
+                        getattr(self, f.name)[..., i : i + 1],
+                        getattr(self, f.name).shape[:-1] + index.shape,
+                    )
+                    for f in fields(self)
+                )
+            )
         return SurfaceTerms(*(getattr(self, f.name)[..., index] for f in fields(self)))
 
 
-def surface_terms(table: MaterialTable, item: np.ndarray, vertex_color: np.ndarray | None,
-                  base_scale: np.ndarray | None = None,
-                  metal_rough_scale: np.ndarray | None = None) -> SurfaceTerms:
+def surface_terms(
+    table: MaterialTable,
+    item: np.ndarray,
+    vertex_color: np.ndarray | None,
+    base_scale: np.ndarray | None = None,
+    metal_rough_scale: np.ndarray | None = None,
+) -> SurfaceTerms:
     """API.md's material mapping evaluated per point.
 
     Args:
@@ -167,8 +182,9 @@ def surface_terms(table: MaterialTable, item: np.ndarray, vertex_color: np.ndarr
     """
     if vertex_color is None and base_scale is None and metal_rough_scale is None:
         # Constant per item: evaluate once per item, then gather.
-        per_item = _terms(table, np.arange(table.base.shape[1]), table.base, table.metallic,
-                          table.roughness)
+        per_item = _terms(
+            table, np.arange(table.base.shape[1]), table.base, table.metallic, table.roughness
+        )
         return per_item.take(item)
     base = table.base[:, item]
     if vertex_color is not None:
@@ -183,8 +199,13 @@ def surface_terms(table: MaterialTable, item: np.ndarray, vertex_color: np.ndarr
     return _terms(table, item, base, metallic, roughness)
 
 
-def _terms(table: MaterialTable, item: np.ndarray, base: np.ndarray, metallic: np.ndarray,
-           roughness: np.ndarray) -> SurfaceTerms:
+def _terms(
+    table: MaterialTable,
+    item: np.ndarray,
+    base: np.ndarray,
+    metallic: np.ndarray,
+    roughness: np.ndarray,
+) -> SurfaceTerms:
     n = item.shape[0]
     uniform = n > 0 and item.min() == item.max()
 
@@ -202,15 +223,20 @@ def _terms(table: MaterialTable, item: np.ndarray, base: np.ndarray, metallic: n
     rgb = base[:3]
     kd = rgb * (1.0 - metallic)
     kd_final = pick(table.kd, kd)
-    ka = pick(table.ka, kd_final if not np.isnan(table.kd[:, item[:1]]).any() else kd) \
-        if uniform else pick(table.ka, np.where(np.isnan(table.kd[:, item]), kd, kd_final))
+    ka = (
+        pick(table.ka, kd_final if not np.isnan(table.kd[:, item[:1]]).any() else kd)
+        if uniform
+        else pick(table.ka, np.where(np.isnan(table.kd[:, item]), kd, kd_final))
+    )
     alpha = np.where(table.blend[item], base[3], 1.0)
     return SurfaceTerms(
-        base=rgb.astype(np.float32, copy=False), alpha=alpha.astype(np.float32), ka=ka,
-        kd=kd_final, ks=pick(table.ks, lambda: 0.04 * (1.0 - metallic) + rgb * metallic),
+        base=rgb.astype(np.float32, copy=False),
+        alpha=alpha.astype(np.float32),
+        ka=ka,
+        kd=kd_final,
+        ks=pick(table.ks, lambda: 0.04 * (1.0 - metallic) + rgb * metallic),
         ke=pick(table.ke, lambda: table.emissive[:, item]),
-        shininess=pick(table.shininess,
-                       lambda: 2.0 / np.maximum(roughness, 0.05) ** 4 - 2.0),
+        shininess=pick(table.shininess, lambda: 2.0 / np.maximum(roughness, 0.05) ** 4 - 2.0),
         unlit=table.unlit[item],
     )
 
@@ -231,9 +257,15 @@ class Shader:
     PIXEL_CHUNK = 1 << 16
     """Pixels shaded at once: keeps the temporaries in cache."""
 
-    def __init__(self, geometry: WorldGeometry, lights: list[WorldLight], camera: ViewCamera,
-                 settings: RenderSettings, max_texture_pixels: int = 4096 * 4096,
-                 environment: EnvironmentMap | None = None):
+    def __init__(
+        self,
+        geometry: WorldGeometry,
+        lights: list[WorldLight],
+        camera: ViewCamera,
+        settings: RenderSettings,
+        max_texture_pixels: int = 4096 * 4096,
+        environment: EnvironmentMap | None = None,
+    ):
         self.geometry = geometry
         self.lights = lights
         self.camera = camera
@@ -256,15 +288,18 @@ class Shader:
         for m, _ in self.mapped:
             preload(m, max_texture_pixels)
         self.needs_derivatives = bool(self.mapped) and settings.shading not in (
-            "normals", "wireframe")
+            "normals",
+            "wireframe",
+        )
         if self.mapped:
             self.uvs = [np.ascontiguousarray(u.T, np.float32) for u in geometry.uvs]
             self.tangents = np.ascontiguousarray(geometry.tangents.T, np.float32)
-            self.object_positions = np.ascontiguousarray(geometry.object_positions.T,
-                                                         np.float32)
-        self.shadow_maps = (build_shadow_maps(geometry, lights)
-                            if settings.shadows and lights and settings.shading in
-                            ("phong", "gouraud", "flat") else None)
+            self.object_positions = np.ascontiguousarray(geometry.object_positions.T, np.float32)
+        self.shadow_maps = (
+            build_shadow_maps(geometry, lights)
+            if settings.shadows and lights and settings.shading in ("phong", "gouraud", "flat")
+            else None
+        )
         self._vertex_sums: LightSums | None = None
         if settings.shading == "gouraud":
             self._vertex_sums = self._gouraud_vertex_sums()
@@ -282,9 +317,15 @@ class Shader:
         vertex_item = np.zeros(g.positions.shape[0], np.int32)
         vertex_item[g.faces.ravel()] = np.repeat(g.face_item, 3)
         terms = surface_terms(self.table, vertex_item, self.colors if self.has_colors else None)
-        return light_sums(self.positions, self.normals, self._view_dirs(self.positions),
-                          self.lights, terms.shininess, self.settings.reflectance,
-                          self._shadows(self.positions, self.normals))
+        return light_sums(
+            self.positions,
+            self.normals,
+            self._view_dirs(self.positions),
+            self.lights,
+            terms.shininess,
+            self.settings.reflectance,
+            self._shadows(self.positions, self.normals),
+        )
 
     def _shadows(self, points: np.ndarray, normals: np.ndarray) -> list[np.ndarray] | None:
         """S_i per light at (3, N) points, or None without shadows."""
@@ -303,8 +344,9 @@ class Shader:
             rgba[:, part], normals[:, part], keep[part] = self._shade_part(vis, part)
         return ShadedPixels(rgba, normals, keep)
 
-    def _shade_part(self, vis: Visibility, part: slice
-                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _shade_part(
+        self, vis: Visibility, part: slice
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         g = self.geometry
         mode = self.settings.shading
         sub = _take_visibility(vis, part)
@@ -324,8 +366,9 @@ class Shader:
                 alpha = alpha * vertex_color[3]
             keep = ~(alpha < cutoff)
         if self.mapped and mode not in ("normals", "wireframe"):
-            terms, normals, mapped_keep = self._apply_maps(sub, lerp, item, vertex_color, terms,
-                                                           normals)
+            terms, normals, mapped_keep = self._apply_maps(
+                sub, lerp, item, vertex_color, terms, normals
+            )
             keep &= mapped_keep
 
         if mode == "normals":
@@ -343,23 +386,45 @@ class Shader:
         else:
             points = lerp(self.positions)
             view_dirs = self._view_dirs(points)
-            sums = light_sums(points, normals, view_dirs, self.lights,
-                              terms.shininess, self.settings.reflectance,
-                              self._shadows(points, normals))
+            sums = light_sums(
+                points,
+                normals,
+                view_dirs,
+                self.lights,
+                terms.shininess,
+                self.settings.reflectance,
+                self._shadows(points, normals),
+            )
             rgb, alpha = combine(terms, sums, self.ambient), terms.alpha
             if self.environment is not None:
                 lit = ~terms.unlit
-                rgb = np.where(lit, add_environment(
-                    rgb, terms.ks, terms.shininess, normals, view_dirs, self.environment,
-                    self.settings.environment.intensity), rgb)
+                rgb = np.where(
+                    lit,
+                    add_environment(
+                        rgb,
+                        terms.ks,
+                        terms.shininess,
+                        normals,
+                        view_dirs,
+                        self.environment,
+                        self.settings.environment.intensity,
+                    ),
+                    rgb,
+                )
         rgba = np.empty((4, k), np.float32)
         rgba[:3] = rgb * alpha
         rgba[3] = alpha
         return rgba, normals, keep
 
-    def _apply_maps(self, vis: Visibility, lerp: PixelInterpolator, item: np.ndarray,
-                    vertex_color: np.ndarray | None, terms: SurfaceTerms, normals: np.ndarray
-                    ) -> tuple[SurfaceTerms, np.ndarray, np.ndarray]:
+    def _apply_maps(
+        self,
+        vis: Visibility,
+        lerp: PixelInterpolator,
+        item: np.ndarray,
+        vertex_color: np.ndarray | None,
+        terms: SurfaceTerms,
+        normals: np.ndarray,
+    ) -> tuple[SurfaceTerms, np.ndarray, np.ndarray]:
         """Texture maps of every mapped material, at its pixels of this chunk. Only the
         attributes a material's maps read are interpolated, only at its pixels."""
         k = item.shape[0]
@@ -382,8 +447,14 @@ class Shader:
             if vertex_color is not None:
                 base = base * vertex_color[:, idx]
             base, metallic, roughness, scale, normal = apply_maps(
-                material, surface, base, self.table.metallic[it], self.table.roughness[it],
-                self.settings, self.max_texture_pixels)
+                material,
+                surface,
+                base,
+                self.table.metallic[it],
+                self.table.roughness[it],
+                self.settings,
+                self.max_texture_pixels,
+            )
             sub = _terms(self.table, it, base, metallic, roughness)
             for name in ("ke", "kd", "ks", "shininess"):
                 if name in scale:
@@ -403,8 +474,9 @@ class Shader:
             normals[:, idx] = normal
         return terms, normals, keep
 
-    def _pixel_surface(self, material: Material, vis: Visibility, lerp: PixelInterpolator,
-                       normals: np.ndarray) -> PixelSurface:
+    def _pixel_surface(
+        self, material: Material, vis: Visibility, lerp: PixelInterpolator, normals: np.ndarray
+    ) -> PixelSurface:
         """The attributes ``material``'s maps need at the pixels of ``vis``."""
         refs = material.textures.values()
         sets = sorted({min(texcoord_of(r), len(self.uvs) - 1) for r in refs}) or [0]
@@ -428,11 +500,22 @@ class Shader:
         dp_dx = dp_dy = None
         if "bump" in material.textures and self.needs_derivatives:
             dp_dx, dp_dy = lerp.derivatives(self.positions)
-        obj = (lerp(self.object_positions) if material.solid_texture is not None
-               else np.zeros((3, vis.triangle.size), np.float32))
-        return PixelSurface(uv=uv, duv_dx=duv_dx, duv_dy=duv_dy, object_position=obj,
-                            normal=normals, front=vis.front, tangent=tangent, dp_dx=dp_dx,
-                            dp_dy=dp_dy)
+        obj = (
+            lerp(self.object_positions)
+            if material.solid_texture is not None
+            else np.zeros((3, vis.triangle.size), np.float32)
+        )
+        return PixelSurface(
+            uv=uv,
+            duv_dx=duv_dx,
+            duv_dy=duv_dy,
+            object_position=obj,
+            normal=normals,
+            front=vis.front,
+            tangent=tangent,
+            dp_dx=dp_dx,
+            dp_dy=dp_dy,
+        )
 
     def _shade_flat(self, vis: Visibility) -> tuple[np.ndarray, np.ndarray]:
         """One lighting computation per visible triangle, at its centroid with its face normal."""
@@ -447,21 +530,37 @@ class Shader:
         # Material terms at the centroid: vertex colours averaged over the triangle.
         centroid_color = self.colors[:, g.faces[tris]].mean(axis=2) if self.has_colors else None
         tri_terms = surface_terms(self.table, item, centroid_color)
-        sums = light_sums(centroid, face_n, self._view_dirs(centroid), self.lights,
-                          tri_terms.shininess, self.settings.reflectance,
-                          self._shadows(centroid, face_n))
+        sums = light_sums(
+            centroid,
+            face_n,
+            self._view_dirs(centroid),
+            self.lights,
+            tri_terms.shininess,
+            self.settings.reflectance,
+            self._shadows(centroid, face_n),
+        )
         per_tri = combine(tri_terms, sums, self.ambient)
         return per_tri[:, inverse], face_n[:, inverse]
 
 
 def _take_visibility(vis: Visibility, idx: np.ndarray | slice) -> Visibility:
     """The visibility buffer restricted to pixels ``idx`` (indices or a slice)."""
+
     def cut(a: np.ndarray | None) -> np.ndarray | None:
         return None if a is None else a[idx]
 
     return Visibility(
-        y0=vis.y0, width=vis.width, height=vis.height, pixel=vis.pixel[idx],
-        raster=vis.raster[idx], triangle=vis.triangle[idx], bary=vis.bary[idx],
-        depth=vis.depth[idx], front=vis.front[idx], dbary_dx=cut(vis.dbary_dx),
-        dbary_dy=cut(vis.dbary_dy), edge_distance=cut(vis.edge_distance), key=cut(vis.key),
+        y0=vis.y0,
+        width=vis.width,
+        height=vis.height,
+        pixel=vis.pixel[idx],
+        raster=vis.raster[idx],
+        triangle=vis.triangle[idx],
+        bary=vis.bary[idx],
+        depth=vis.depth[idx],
+        front=vis.front[idx],
+        dbary_dx=cut(vis.dbary_dx),
+        dbary_dy=cut(vis.dbary_dy),
+        edge_distance=cut(vis.edge_distance),
+        key=cut(vis.key),
     )

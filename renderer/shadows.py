@@ -42,12 +42,19 @@ class DepthMap:
     texel: float
 
 
-def _depth_map(geometry: WorldGeometry, view: np.ndarray, projection: np.ndarray,
-               perspective: bool, size: int, texel: float) -> DepthMap:
+def _depth_map(
+    geometry: WorldGeometry,
+    view: np.ndarray,
+    projection: np.ndarray,
+    perspective: bool,
+    size: int,
+    texel: float,
+) -> DepthMap:
     clip = to_clip(geometry.positions, view, projection)
     tris = clip_triangles(clip, geometry.faces, guard_band(size, size))
-    setup = setup_triangles(tris, size, size, perspective,
-                            ortho_z=(projection[2, 2], projection[2, 3]))
+    setup = setup_triangles(
+        tris, size, size, perspective, ortho_z=(projection[2, 2], projection[2, 3])
+    )
     depth = np.full(size * size, np.inf, np.float32)
     band = max(1, (1 << 20) // size)
     for y0 in range(0, size, band):
@@ -56,8 +63,9 @@ def _depth_map(geometry: WorldGeometry, view: np.ndarray, projection: np.ndarray
     return DepthMap(view, projection, perspective, depth.reshape(size, size), texel)
 
 
-def build_shadow_maps(geometry: WorldGeometry, lights: list[WorldLight],
-                      size: int = SHADOW_MAP_SIZE) -> list[list[DepthMap]]:
+def build_shadow_maps(
+    geometry: WorldGeometry, lights: list[WorldLight], size: int = SHADOW_MAP_SIZE
+) -> list[list[DepthMap]]:
     """The depth maps of each light (one, or six for a point light)."""
     lo, hi = geometry.positions.min(axis=0), geometry.positions.max(axis=0)
     centre = (lo + hi) / 2.0
@@ -78,15 +86,15 @@ def build_shadow_maps(geometry: WorldGeometry, lights: list[WorldLight],
             fov = min(2.0 * wl.light.outer_cone + 0.1, np.radians(170.0))
             view = np.linalg.inv(look_at(p, p + d, _up_for(d), ["lights"]))
             proj = perspective_matrix(fov, 1.0, znear, reach)
-            maps.append([_depth_map(geometry, view, proj, True, size,
-                                    2 * np.tan(fov / 2) / size)])
+            maps.append([_depth_map(geometry, view, proj, True, size, 2 * np.tan(fov / 2) / size)])
             continue
         faces = []
         for axis in np.vstack([np.eye(3), -np.eye(3)]):
             view = np.linalg.inv(look_at(p, p + axis, _up_for(axis), ["lights"]))
             proj = perspective_matrix(np.pi / 2 + 0.02, 1.0, znear, reach)
-            faces.append(_depth_map(geometry, view, proj, True, size,
-                                    2 * np.tan(np.pi / 4 + 0.01) / size))
+            faces.append(
+                _depth_map(geometry, view, proj, True, size, 2 * np.tan(np.pi / 4 + 0.01) / size)
+            )
         maps.append(faces)
     return maps
 
@@ -95,8 +103,7 @@ def _up_for(d: np.ndarray) -> np.ndarray:
     return np.array([0.0, 1.0, 0.0]) if abs(d[1]) < 0.99 else np.array([1.0, 0.0, 0.0])
 
 
-def shadow_factor(maps: list[DepthMap], points: np.ndarray, normals: np.ndarray
-                  ) -> np.ndarray:
+def shadow_factor(maps: list[DepthMap], points: np.ndarray, normals: np.ndarray) -> np.ndarray:
     """S in [0, 1] at N points for one light.
 
     Args:
@@ -122,7 +129,7 @@ def shadow_factor(maps: list[DepthMap], points: np.ndarray, normals: np.ndarray
         if not inside.any():
             continue
         idx = np.flatnonzero(inside)
-        depth = (-(m.view[2, :3] @ p[:, idx] + m.view[2, 3]))
+        depth = -(m.view[2, :3] @ p[:, idx] + m.view[2, 3])
         fx = (x[idx] + 1) * 0.5 * size - 0.5
         fy = (1 - y[idx]) * 0.5 * size - 0.5
         x0, y0 = np.floor(fx).astype(np.int64), np.floor(fy).astype(np.int64)

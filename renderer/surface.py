@@ -158,9 +158,7 @@ def bump_map_normal(
     grad = np.sign(det) * (hx * r1 + hy * r2)
     bumped = np.abs(det) * N - grad
     ok = (np.abs(det[:, 0]) > 1e-30) & np.isfinite(bumped).all(axis=1)
-    return np.where(ok[:, None], _normalize(np.where(ok[:, None], bumped, N)), N).astype(
-        np.float32
-    )
+    return np.where(ok[:, None], _normalize(np.where(ok[:, None], bumped, N)), N).astype(np.float32)
 
 
 def height_gradient(
@@ -190,15 +188,13 @@ def height_gradient(
     stacked = np.concatenate([uv + hx, uv - hx, uv + hy, uv - hy])
     dx4 = np.concatenate([duv_dx] * 4) if filter != "bilinear" else None
     dy4 = np.concatenate([duv_dy] * 4) if filter != "bilinear" else None
-    h = sample_texture(
-        tex, stacked, dx4, dy4, filter=filter, wrap_s=wrap_s, wrap_t=wrap_t
-    )[:, channel]
+    h = sample_texture(tex, stacked, dx4, dy4, filter=filter, wrap_s=wrap_s, wrap_t=wrap_t)[
+        :, channel
+    ]
     return h[:n] - h[n : 2 * n], h[2 * n : 3 * n] - h[3 * n :]
 
 
-def project_uvs(
-    positions: np.ndarray, normals: np.ndarray | None, kind: str
-) -> np.ndarray:
+def project_uvs(positions: np.ndarray, normals: np.ndarray | None, kind: str) -> np.ndarray:
     """Texture coordinates for a mesh without any, from its object-space geometry.
 
     Axes (object space, glTF: +Y up; "image up" is −v):

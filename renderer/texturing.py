@@ -29,8 +29,18 @@ from renderer.surface import bump_map_normal, height_gradient, perturb_normal_ta
 from renderer.textures import decode_texture, sample_ref, texcoord_of
 from renderer.textures.sampling import apply_texture_transform
 
-TEXTURE_SLOTS = ("base_color", "metallic_roughness", "normal", "occlusion", "emissive", "bump",
-                 "kd", "ks", "shininess", "alpha")
+TEXTURE_SLOTS = (
+    "base_color",
+    "metallic_roughness",
+    "normal",
+    "occlusion",
+    "emissive",
+    "bump",
+    "kd",
+    "ks",
+    "shininess",
+    "alpha",
+)
 
 
 def needs_maps(material: Material) -> bool:
@@ -68,20 +78,27 @@ class PixelSurface:
     dp_dy: np.ndarray | None
 
 
-def _sample(ref: TextureRef, s: PixelSurface, settings: RenderSettings, max_pixels: int
-            ) -> np.ndarray:
+def _sample(
+    ref: TextureRef, s: PixelSurface, settings: RenderSettings, max_pixels: int
+) -> np.ndarray:
     """(4, N) linear RGBA of one texture slot."""
     rows = [u.T for u in s.uv]
     dx = [d.T for d in s.duv_dx] if s.duv_dx is not None else None
     dy = [d.T for d in s.duv_dy] if s.duv_dy is not None else None
-    return sample_ref(ref, rows, dx, dy, texture_filter=settings.texture_filter,
-                      max_pixels=max_pixels).T
+    return sample_ref(
+        ref, rows, dx, dy, texture_filter=settings.texture_filter, max_pixels=max_pixels
+    ).T
 
 
-def apply_maps(material: Material, s: PixelSurface, base: np.ndarray, metallic: np.ndarray,
-               roughness: np.ndarray, settings: RenderSettings, max_pixels: int
-               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray],
-                          np.ndarray]:
+def apply_maps(
+    material: Material,
+    s: PixelSurface,
+    base: np.ndarray,
+    metallic: np.ndarray,
+    roughness: np.ndarray,
+    settings: RenderSettings,
+    max_pixels: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray], np.ndarray]:
     """Evaluates a material's maps at N pixels.
 
     Args:
@@ -131,10 +148,10 @@ def apply_maps(material: Material, s: PixelSurface, base: np.ndarray, metallic: 
         ref = tex["bump"]
         height = decode_texture(ref.image, srgb=False, max_pixels=max_pixels)
         k = min(texcoord_of(ref), len(s.uv) - 1)
-        uv, dx, dy = apply_texture_transform(s.uv[k].T, ref.transform, s.duv_dx[k].T,
-                                             s.duv_dy[k].T)
-        hx, hy = height_gradient(height, uv, dx, dy, wrap_s=ref.sampler.wrap_s,
-                                 wrap_t=ref.sampler.wrap_t)
+        uv, dx, dy = apply_texture_transform(s.uv[k].T, ref.transform, s.duv_dx[k].T, s.duv_dy[k].T)
+        hx, hy = height_gradient(
+            height, uv, dx, dy, wrap_s=ref.sampler.wrap_s, wrap_t=ref.sampler.wrap_t
+        )
         normal = bump_map_normal(normal.T, s.dp_dx.T, s.dp_dy.T, hx, hy, ref.scale).T
     return base, metallic, roughness, scale, np.ascontiguousarray(normal, np.float32)
 
@@ -144,9 +161,15 @@ def shininess_roughness(shininess: np.ndarray) -> np.ndarray:
     return (2.0 / (np.maximum(shininess, 0.0) + 2.0)) ** 0.25
 
 
-def add_environment(rgb: np.ndarray, ks: np.ndarray, shininess: np.ndarray,
-                    normals: np.ndarray, view_dirs: np.ndarray, env: EnvironmentMap,
-                    intensity: float) -> np.ndarray:
+def add_environment(
+    rgb: np.ndarray,
+    ks: np.ndarray,
+    shininess: np.ndarray,
+    normals: np.ndarray,
+    view_dirs: np.ndarray,
+    env: EnvironmentMap,
+    intensity: float,
+) -> np.ndarray:
     """rgb + K_S · I_S(R), R = 2 (N·V) N − V, roughness from the Phong exponent; (3, N)."""
     n_dot_v = (normals * view_dirs).sum(axis=0)
     reflected = 2.0 * n_dot_v * normals - view_dirs

@@ -15,8 +15,9 @@ DEPTH_TOLERANCE = 1e-3
 """Relative depth slack: a line on the visible surface must pass the depth test."""
 
 
-def wireframe_pixels(setup: RasterSetup, depth: np.ndarray, y0: int = 0,
-                     y1: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+def wireframe_pixels(
+    setup: RasterSetup, depth: np.ndarray, y0: int = 0, y1: int | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """The pixels of rows [y0, y1) on a visible edge.
 
     Args:
@@ -36,8 +37,9 @@ def wireframe_pixels(setup: RasterSetup, depth: np.ndarray, y0: int = 0,
     pieces = np.flatnonzero(setup.piece >= 0)
     if pieces.size:
         bary = setup.bary[setup.piece[pieces]]
-        on_source[pieces] = ((np.abs(bary[:, a_idx, :]) < 1e-6)
-                             & (np.abs(bary[:, b_idx, :]) < 1e-6)).any(-1)
+        on_source[pieces] = (
+            (np.abs(bary[:, a_idx, :]) < 1e-6) & (np.abs(bary[:, b_idx, :]) < 1e-6)
+        ).any(-1)
     tri, edge = np.nonzero(on_source)
     ia, ib = a_idx[edge], b_idx[edge]
     a = np.stack([setup.sx[ia, tri], setup.sy[ia, tri]], axis=1)

@@ -7,15 +7,29 @@ import numpy as np
 from renderer.scene import Material, Mesh, Node, Primitive, Scene
 
 
-def mesh_scene(positions: np.ndarray, indices: np.ndarray, *, normals: np.ndarray | None = None,
-               material: Material | None = None, colors: np.ndarray | None = None) -> Scene:
+def mesh_scene(
+    positions: np.ndarray,
+    indices: np.ndarray,
+    *,
+    normals: np.ndarray | None = None,
+    material: Material | None = None,
+    colors: np.ndarray | None = None,
+) -> Scene:
     """A one-node scene of one primitive."""
-    prim = Primitive(positions=np.asarray(positions, np.float32),
-                     indices=np.asarray(indices, np.int64).reshape(-1, 3),
-                     normals=None if normals is None else np.asarray(normals, np.float32),
-                     colors=colors, material=0 if material is not None else None)
-    return Scene(meshes=[Mesh(primitives=[prim])], materials=[material] if material else [],
-                 nodes=[Node(mesh=0)], roots=[0], scenes=[[0]])
+    prim = Primitive(
+        positions=np.asarray(positions, np.float32),
+        indices=np.asarray(indices, np.int64).reshape(-1, 3),
+        normals=None if normals is None else np.asarray(normals, np.float32),
+        colors=colors,
+        material=0 if material is not None else None,
+    )
+    return Scene(
+        meshes=[Mesh(primitives=[prim])],
+        materials=[material] if material else [],
+        nodes=[Node(mesh=0)],
+        roots=[0],
+        scenes=[[0]],
+    )
 
 
 def unlit(rgb: tuple[float, float, float] = (1.0, 1.0, 1.0)) -> Material:
@@ -23,8 +37,7 @@ def unlit(rgb: tuple[float, float, float] = (1.0, 1.0, 1.0)) -> Material:
 
 
 def camera_at_origin(yfov_deg: float = 60.0, **extra) -> dict:
-    return {"eye": [0, 0, 0], "target": [0, 0, -1], "up": [0, 1, 0], "yfov_deg": yfov_deg,
-            **extra}
+    return {"eye": [0, 0, 0], "target": [0, 0, -1], "up": [0, 1, 0], "yfov_deg": yfov_deg, **extra}
 
 
 def pixel_rays(width: int, height: int, yfov_deg: float) -> np.ndarray:

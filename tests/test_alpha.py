@@ -15,10 +15,13 @@ from renderer.settings import RenderSettings
 
 
 def _quad(z: float, material: int, half: float = 1.0) -> dict:
-    return {"type": "mesh", "positions": [[-half, -half, z], [half, -half, z], [half, half, z],
-                                          [-half, half, z]],
-            "indices": [[0, 1, 2], [0, 2, 3]], "uvs": [[0, 1], [1, 1], [1, 0], [0, 0]],
-            "material": material}
+    return {
+        "type": "mesh",
+        "positions": [[-half, -half, z], [half, -half, z], [half, half, z], [-half, half, z]],
+        "indices": [[0, 1, 2], [0, 2, 3]],
+        "uvs": [[0, 1], [1, 1], [1, 0], [0, 0]],
+        "material": material,
+    }
 
 
 CAM = {"eye": [0, 0, 0], "target": [0, 0, -1], "projection": "orthographic", "ymag": 1.0}
@@ -27,9 +30,13 @@ S = RenderSettings(width=16, height=16, camera=CAM, shading="unlit")
 
 def test_mask_discards_below_the_cutoff_and_shows_what_is_behind():
     for alpha, expected in ((0.3, [1, 0, 0]), (0.7, [0, 0, 1])):
-        doc = {"meshes": [_quad(-2, 0), _quad(-3, 1)],
-               "materials": [{"unlit": True, "color": [0, 0, 1, alpha], "alpha_mode": "mask"},
-                             {"unlit": True, "color": [1, 0, 0]}]}
+        doc = {
+            "meshes": [_quad(-2, 0), _quad(-3, 1)],
+            "materials": [
+                {"unlit": True, "color": [0, 0, 1, alpha], "alpha_mode": "mask"},
+                {"unlit": True, "color": [1, 0, 0]},
+            ],
+        }
         result = render(load_native(doc), S)
         assert np.allclose(result.color[8, 8], [*expected, 1.0])
         assert result.depth[8, 8] == np.float32(2.0 if alpha > 0.5 else 3.0)
@@ -42,19 +49,29 @@ def test_textured_mask_peels_per_pixel():
     buf = io.BytesIO()
     Image.fromarray(rgba, "RGBA").save(buf, format="PNG")
     tex = {"image": base64.b64encode(buf.getvalue()).decode()}
-    doc = {"meshes": [_quad(-2, 0), _quad(-3, 1)],
-           "materials": [{"unlit": True, "color": [1, 1, 1], "alpha_mode": "mask",
-                          "textures": {"base_color": tex}},
-                         {"unlit": True, "color": [1, 0, 0]}]}
+    doc = {
+        "meshes": [_quad(-2, 0), _quad(-3, 1)],
+        "materials": [
+            {
+                "unlit": True,
+                "color": [1, 1, 1],
+                "alpha_mode": "mask",
+                "textures": {"base_color": tex},
+            },
+            {"unlit": True, "color": [1, 0, 0]},
+        ],
+    }
     result = render(load_native(doc), S.model_copy(update={"texture_filter": "nearest"}))
     assert np.allclose(result.color[8, 2, :3], [0, 0, 1])
     assert np.allclose(result.color[8, 13, :3], [1, 0, 0])
 
 
 def test_blended_layers_composite_in_depth_order_whatever_the_draw_order():
-    materials = [{"unlit": True, "color": [1, 0, 0]},
-                 {"unlit": True, "color": [0, 0, 1, 0.5], "alpha_mode": "blend"},
-                 {"unlit": True, "color": [0, 1, 0, 0.5], "alpha_mode": "blend"}]
+    materials = [
+        {"unlit": True, "color": [1, 0, 0]},
+        {"unlit": True, "color": [0, 0, 1, 0.5], "alpha_mode": "blend"},
+        {"unlit": True, "color": [0, 1, 0, 0.5], "alpha_mode": "blend"},
+    ]
     quads = [_quad(-4, 0), _quad(-3, 1), _quad(-2, 2)]
     expected = [0.25, 0.5, 0.25, 1.0]  # green over blue over red
     for order in ([0, 1, 2], [2, 1, 0], [1, 2, 0]):
@@ -65,15 +82,21 @@ def test_blended_layers_composite_in_depth_order_whatever_the_draw_order():
 
 
 def test_blended_surface_over_the_background_keeps_partial_alpha():
-    doc = {"meshes": [_quad(-2, 0, half=0.5)],
-           "materials": [{"unlit": True, "color": [0, 0, 1, 0.25], "alpha_mode": "blend"}]}
+    doc = {
+        "meshes": [_quad(-2, 0, half=0.5)],
+        "materials": [{"unlit": True, "color": [0, 0, 1, 0.25], "alpha_mode": "blend"}],
+    }
     result = render(load_native(doc), S)
     assert np.allclose(result.color[8, 8], [0, 0, 0.25, 0.25])
     assert result.color[0, 0, 3] == 0.0
 
 
 def test_blended_surface_behind_an_opaque_one_is_hidden():
-    doc = {"meshes": [_quad(-2, 0), _quad(-3, 1)],
-           "materials": [{"unlit": True, "color": [1, 0, 0]},
-                         {"unlit": True, "color": [0, 0, 1, 0.5], "alpha_mode": "blend"}]}
+    doc = {
+        "meshes": [_quad(-2, 0), _quad(-3, 1)],
+        "materials": [
+            {"unlit": True, "color": [1, 0, 0]},
+            {"unlit": True, "color": [0, 0, 1, 0.5], "alpha_mode": "blend"},
+        ],
+    }
     assert np.allclose(render(load_native(doc), S).color[8, 8], [1, 0, 0, 1])

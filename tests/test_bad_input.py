@@ -80,10 +80,12 @@ def test_width_and_height_must_be_positive():
 def test_sizes_over_the_configured_limits_are_413():
     scene = load_native(_scene())
     limits = Limits(max_width=100, max_height=100, max_pixels=5000, max_samples=4)
-    cases = [({"width": 101}, ["settings", "width"]),
-             ({"width": 50, "height": 200}, ["settings", "height"]),
-             ({"width": 80, "height": 80}, ["settings", "width"]),
-             ({"width": 10, "height": 10, "samples": 9}, ["settings", "samples"])]
+    cases = [
+        ({"width": 101}, ["settings", "width"]),
+        ({"width": 50, "height": 200}, ["settings", "height"]),
+        ({"width": 80, "height": 80}, ["settings", "width"]),
+        ({"width": 10, "height": 10, "samples": 9}, ["settings", "samples"]),
+    ]
     for settings, loc in cases:
         with pytest.raises(LimitError) as exc:
             render(scene, RenderSettings(**settings), limits)
@@ -92,8 +94,10 @@ def test_sizes_over_the_configured_limits_are_413():
 
 def test_triangle_limit_is_checked_before_generating():
     with pytest.raises(LimitError) as exc:
-        load_native({"meshes": [{"type": "sphere", "segments": 8000, "rings": 8000}]},
-                    Limits(max_triangles=1_000_000))
+        load_native(
+            {"meshes": [{"type": "sphere", "segments": 8000, "rings": 8000}]},
+            Limits(max_triangles=1_000_000),
+        )
     assert exc.value.errors[0]["loc"] == ["scene", "meshes"]
 
 
@@ -121,19 +125,37 @@ def test_camera_errors_name_the_field():
 
 
 def test_settings_outside_the_schema():
-    bad = [{"samples": 3}, {"samples": 0}, {"shading": "toon"}, {"visibility": "raytrace"},
-           {"format": "gif"}, {"ambient": [0.1, 0.1]}, {"background": "environment"},
-           {"camera": {"eye": [0, 0, 1], "fx": 100}}, {"colour": 1},
-           {"outputs": ["secret.txt"]}, {"ambient": [float("nan"), 0, 0]}]
+    bad = [
+        {"samples": 3},
+        {"samples": 0},
+        {"shading": "toon"},
+        {"visibility": "raytrace"},
+        {"format": "gif"},
+        {"ambient": [0.1, 0.1]},
+        {"background": "environment"},
+        {"camera": {"eye": [0, 0, 1], "fx": 100}},
+        {"colour": 1},
+        {"outputs": ["secret.txt"]},
+        {"ambient": [float("nan"), 0, 0]},
+    ]
     for settings in bad:
         with pytest.raises(ValidationError):
             RenderSettings(**settings)
 
 
 def test_degenerate_triangles_are_skipped_silently():
-    scene = load_native({"meshes": [{"type": "mesh", "positions": [[0, 0, 0]] * 3 +
-                                     TRI["positions"], "indices": [[0, 1, 2], [3, 4, 5]]}],
-                         "camera": CAM})
+    scene = load_native(
+        {
+            "meshes": [
+                {
+                    "type": "mesh",
+                    "positions": [[0, 0, 0]] * 3 + TRI["positions"],
+                    "indices": [[0, 1, 2], [3, 4, 5]],
+                }
+            ],
+            "camera": CAM,
+        }
+    )
     result = render(scene, RenderSettings(width=32, height=32))
     assert set(np.unique(result.triangle_ids)) == {-1, 1}
 

@@ -22,8 +22,14 @@ print(covered, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
 
 
 def test_4096_square_frame_of_a_million_triangles_renders_in_under_3_gb():
-    proc = subprocess.run([sys.executable, "-c", SCRIPT], cwd=ROOT, capture_output=True,
-                          text=True, check=True, timeout=300)
+    proc = subprocess.run(
+        [sys.executable, "-c", SCRIPT],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        check=True,
+        timeout=300,
+    )
     covered, max_rss_kb = map(int, proc.stdout.split())
     assert covered > 4096 * 4096 // 4  # the sphere fills a good part of the frame
     assert max_rss_kb * 1024 < 3 * 1024**3

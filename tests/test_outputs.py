@@ -20,17 +20,25 @@ from renderer.render import render
 from renderer.settings import RenderSettings
 
 ROOT = Path(__file__).resolve().parents[1]
-QUAD = {"type": "mesh", "positions": [[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]],
-        "indices": [[0, 1, 2], [0, 2, 3]], "material": 0}
-SCENE = {"meshes": [QUAD], "materials": [{"color": [0.25, 0.5, 0.75], "unlit": True}],
-         "camera": {"eye": [0, 0, 2.5], "target": [0, 0, 0], "projection": "orthographic",
-                    "ymag": 2.0}}
+QUAD = {
+    "type": "mesh",
+    "positions": [[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]],
+    "indices": [[0, 1, 2], [0, 2, 3]],
+    "material": 0,
+}
+SCENE = {
+    "meshes": [QUAD],
+    "materials": [{"color": [0.25, 0.5, 0.75], "unlit": True}],
+    "camera": {"eye": [0, 0, 2.5], "target": [0, 0, 0], "projection": "orthographic", "ymag": 2.0},
+}
 
 
 @pytest.fixture(scope="module")
 def result():
-    return render(load_native(SCENE), RenderSettings(width=16, height=16, shading="unlit",
-                                                     outputs=["color.png"]))
+    return render(
+        load_native(SCENE),
+        RenderSettings(width=16, height=16, shading="unlit", outputs=["color.png"]),
+    )
 
 
 def _read_exr(data: bytes) -> dict[str, np.ndarray]:
@@ -48,8 +56,9 @@ def test_color_png_is_srgb_rgba8_with_coverage_alpha(result):
     expected = np.rint(linear_to_srgb(np.array([0.25, 0.5, 0.75])) * 255)
     assert np.array_equal(px[8, 8, :3], expected)
     assert np.array_equal(px[8, 8, :3], [137, 188, 225])  # by the IEC 61966-2-1 formula
-    linear = Image.open(io.BytesIO(encode_output(result, "color.png",
-                                                 RenderSettings(color_space="linear"))))
+    linear = Image.open(
+        io.BytesIO(encode_output(result, "color.png", RenderSettings(color_space="linear")))
+    )
     assert np.array_equal(np.asarray(linear)[8, 8, :3], [64, 128, 191])
 
 
@@ -102,9 +111,26 @@ def test_cli_renders_a_native_scene_with_depth_and_timing(tmp_path):
     scene.write_text(json.dumps(SCENE))
     out, depth = tmp_path / "out.png", tmp_path / "depth.exr"
     settings = json.dumps({"width": 16, "height": 16, "shading": "unlit"})
-    proc = subprocess.run([sys.executable, "-m", "renderer", str(scene), "-o", str(out),
-                           "--depth", str(depth), "--settings", settings, "--time", "2"],
-                          cwd=ROOT, capture_output=True, text=True, check=True)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "renderer",
+            str(scene),
+            "-o",
+            str(out),
+            "--depth",
+            str(depth),
+            "--settings",
+            settings,
+            "--time",
+            "2",
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     timing = json.loads(proc.stdout.strip().splitlines()[-1])
     assert set(timing) == {"median_ms", "min_ms", "triangles", "pixels"}
     assert timing["triangles"] == 2 and timing["pixels"] == 256
@@ -115,20 +141,44 @@ def test_cli_renders_a_native_scene_with_depth_and_timing(tmp_path):
 def test_cli_reports_bad_input_without_a_traceback(tmp_path):
     scene = tmp_path / "scene.json"
     scene.write_text(json.dumps({"meshes": [{**QUAD, "indices": [[0, 1, 9]]}]}))
-    proc = subprocess.run([sys.executable, "-m", "renderer", str(scene), "-o",
-                           str(tmp_path / "x.png")], cwd=ROOT, capture_output=True, text=True)
+    proc = subprocess.run(
+        [sys.executable, "-m", "renderer", str(scene), "-o", str(tmp_path / "x.png")],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 2
     assert "scene.meshes.0.indices" in proc.stderr and "Traceback" not in proc.stderr
-    proc = subprocess.run([sys.executable, "-m", "renderer", str(scene), "-o", "x.png",
-                           "--settings", '{"samples": 3}'], cwd=ROOT, capture_output=True,
-                          text=True)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "renderer",
+            str(scene),
+            "-o",
+            "x.png",
+            "--settings",
+            '{"samples": 3}',
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 2 and "settings.samples" in proc.stderr
 
 
-@pytest.mark.parametrize("shape,dtype", [((37, 53, 4), np.uint8), ((20, 31, 3), np.uint8),
-                                         ((19, 23), np.uint16), ((5, 7), np.uint8),
-                                         ((1, 1, 4), np.uint8), ((601, 700, 4), np.uint8),
-                                         ((1031, 1000), np.uint16)])
+@pytest.mark.parametrize(
+    "shape,dtype",
+    [
+        ((37, 53, 4), np.uint8),
+        ((20, 31, 3), np.uint8),
+        ((19, 23), np.uint16),
+        ((5, 7), np.uint8),
+        ((1, 1, 4), np.uint8),
+        ((601, 700, 4), np.uint8),
+        ((1031, 1000), np.uint16),
+    ],
+)
 def test_png_writer_round_trips_through_pillow_and_pngcheck(shape, dtype, tmp_path):
     from renderer.outputs import encode_png
 
@@ -149,9 +199,15 @@ def test_srgb_encoding_is_exactly_the_formula_at_every_code_step():
 
     s = (np.arange(1, 256) - 0.5) / 255.0
     steps = np.where(s <= 0.04045, s / 12.92, ((s + 0.055) / 1.055) ** 2.4).astype(np.float32)
-    around = np.concatenate([np.nextafter(steps, -np.inf), steps, np.nextafter(steps, np.inf),
-                             np.linspace(0, 1, 100_001, dtype=np.float32),
-                             np.float32([-1.0, -0.0, 0.0, 1.0, 2.0, 1e-30])])
+    around = np.concatenate(
+        [
+            np.nextafter(steps, -np.inf),
+            steps,
+            np.nextafter(steps, np.inf),
+            np.linspace(0, 1, 100_001, dtype=np.float32),
+            np.float32([-1.0, -0.0, 0.0, 1.0, 2.0, 1e-30]),
+        ]
+    )
     expected = np.rint(linear_to_srgb(around.astype(np.float64)) * 255).astype(np.uint8)
     assert np.array_equal(encode_srgb8(around), expected)
 

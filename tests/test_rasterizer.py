@@ -36,15 +36,15 @@ def test_tilted_plane_depth_matches_ray_plane_intersection():
     u = np.cross(n, [0, 0, 1.0])
     u /= np.linalg.norm(u)
     v = np.cross(n, u)
-    corners = np.array([p0 + 30 * (a * u + b * v) for a, b in ((-1, -1), (1, -1), (1, 1),
-                                                                (-1, 1))])
+    corners = np.array([p0 + 30 * (a * u + b * v) for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1))])
     # Orient the quad to face the camera (counter-clockwise seen from the origin).
     if np.dot(np.cross(corners[1] - corners[0], corners[2] - corners[0]), -p0) < 0:
         corners = corners[::-1]
     scene = mesh_scene(corners, QUAD_FACES, material=unlit())
     w, h, fov = 160, 120, 50.0
-    result = render(scene, RenderSettings(width=w, height=h, camera=camera_at_origin(fov),
-                                          cull_backfaces=True))
+    result = render(
+        scene, RenderSettings(width=w, height=h, camera=camera_at_origin(fov), cull_backfaces=True)
+    )
     rays = pixel_rays(w, h, fov)
     t = np.dot(n, p0) / (rays @ n)  # ray p = t·d with d_z = -1, so the view depth is t
     assert np.all(np.isfinite(result.depth))
@@ -55,8 +55,9 @@ def test_tilted_plane_depth_matches_ray_plane_intersection():
 def test_sphere_covers_its_analytic_projected_area():
     radius, distance, fov, size = 1.0, 4.0, 40.0, 400
     prim = icosphere(radius, 5)
-    scene = mesh_scene(prim.positions + np.float32([0, 0, -distance]), prim.indices,
-                       material=unlit())
+    scene = mesh_scene(
+        prim.positions + np.float32([0, 0, -distance]), prim.indices, material=unlit()
+    )
     result = render(scene, RenderSettings(width=size, height=size, camera=camera_at_origin(fov)))
     covered = int((result.triangle_ids >= 0).sum())
     # The silhouette of a sphere on the optical axis is a circle of angular radius asin(r/D).
@@ -110,10 +111,14 @@ def _two_crossing_triangles() -> Scene:
     prims = []
     for p in (a, b):
         from renderer.scene import Primitive
+
         prims.append(Primitive(positions=p, indices=np.array([[0, 1, 2]]), material=len(prims)))
-    scene = Scene(meshes=[Mesh(primitives=[prims[0]]), Mesh(primitives=[prims[1]])],
-                  materials=[unlit((1, 0, 0)), unlit((0, 0, 1))],
-                  nodes=[Node(mesh=0), Node(mesh=1)], roots=[0, 1])
+    scene = Scene(
+        meshes=[Mesh(primitives=[prims[0]]), Mesh(primitives=[prims[1]])],
+        materials=[unlit((1, 0, 0)), unlit((0, 0, 1))],
+        nodes=[Node(mesh=0), Node(mesh=1)],
+        roots=[0, 1],
+    )
     return scene
 
 
@@ -122,42 +127,55 @@ def test_zbuffer_resolves_intersection_per_pixel_and_painter_per_triangle():
     cam = camera_at_origin(60)
     z = render(scene, RenderSettings(width=120, height=120, camera=cam))
     p = render(scene, RenderSettings(width=120, height=120, camera=cam, visibility="painter"))
-    both = (z.labels > 0)
+    both = z.labels > 0
     row = 70
     cols = np.flatnonzero(both[row])
     left, right = z.labels[row, cols[5]], z.labels[row, cols[-5]]
     assert (left, right) == (1, 2)  # A nearer on the left, B nearer on the right
     # Expected per pixel: the label with the smaller analytic depth along the pixel's ray.
     rays = pixel_rays(120, 120, 60)
+
     def plane_depth(tri):
         nrm = np.cross(tri[1] - tri[0], tri[2] - tri[0])
         return np.dot(nrm, tri[0]) / (rays @ nrm)
+
     ta = plane_depth(np.array([[-1, -1, -2], [1, -1, -4], [0, 1, -3]], float))
     tb = np.full((120, 120), 3.0)
     overlap = (z.labels > 0) & (z.triangle_ids >= 0)
     # Only where both triangles cover the pixel (coverage of each from painter-free renders).
-    only_a = render(Scene(meshes=scene.meshes, materials=scene.materials, nodes=[Node(mesh=0)],
-                          roots=[0]), RenderSettings(width=120, height=120, camera=cam))
-    only_b = render(Scene(meshes=scene.meshes, materials=scene.materials, nodes=[Node(mesh=1)],
-                          roots=[0]), RenderSettings(width=120, height=120, camera=cam))
+    only_a = render(
+        Scene(meshes=scene.meshes, materials=scene.materials, nodes=[Node(mesh=0)], roots=[0]),
+        RenderSettings(width=120, height=120, camera=cam),
+    )
+    only_b = render(
+        Scene(meshes=scene.meshes, materials=scene.materials, nodes=[Node(mesh=1)], roots=[0]),
+        RenderSettings(width=120, height=120, camera=cam),
+    )
     both_cover = (only_a.labels > 0) & (only_b.labels > 0)
     margin = np.abs(ta - tb) > 1e-3
     expected = np.where(ta < tb, 1, 2)
-    assert np.array_equal(z.labels[both_cover & margin & overlap],
-                          expected[both_cover & margin & overlap])
+    assert np.array_equal(
+        z.labels[both_cover & margin & overlap], expected[both_cover & margin & overlap]
+    )
     # Painter: B's farthest vertex (3) is nearer than A's (4), so B is drawn last and wins
     # every shared pixel, even where A is in front.
     assert np.all(p.labels[both_cover] == 2)
 
 
 def test_ground_plane_passing_behind_the_camera():
-    ground = np.array([[-200, -1, -200], [200, -1, -200], [200, -1, 200], [-200, -1, 200]],
-                      np.float32)
+    ground = np.array(
+        [[-200, -1, -200], [200, -1, -200], [200, -1, 200], [-200, -1, 200]], np.float32
+    )
     faces = np.array([[0, 2, 1], [0, 3, 2]])  # facing +Y
     scene = mesh_scene(ground, faces, material=unlit())
     w, h, fov = 160, 120, 60.0
-    cam = {"eye": [0, 0, 0], "target": [0, -0.2, -1], "up": [0, 1, 0], "yfov_deg": fov,
-           "zfar": 10000}
+    cam = {
+        "eye": [0, 0, 0],
+        "target": [0, -0.2, -1],
+        "up": [0, 1, 0],
+        "yfov_deg": fov,
+        "zfar": 10000,
+    }
     result = render(scene, RenderSettings(width=w, height=h, camera=cam))
     # Analytic: rays through pixel centres in world space, hit y = -1 where d_y < 0.
     settings = RenderSettings(width=w, height=h, camera=cam)
@@ -177,14 +195,19 @@ def test_ground_plane_passing_behind_the_camera():
 def test_degenerate_triangles_are_skipped():
     positions = np.array([[-1, -1, -3], [1, -1, -3], [0, 1, -3], [0, 0, -3]], np.float32)
     faces = np.array([[0, 1, 2], [3, 3, 3], [0, 1, 1]])
-    result = render(mesh_scene(positions, faces, material=unlit()),
-                    RenderSettings(width=64, height=64, camera=camera_at_origin(60)))
+    result = render(
+        mesh_scene(positions, faces, material=unlit()),
+        RenderSettings(width=64, height=64, camera=camera_at_origin(60)),
+    )
     assert set(np.unique(result.triangle_ids)) == {-1, 0}
 
 
 def test_orthographic_depth_and_extent():
-    scene = mesh_scene(np.array([[-1, -1, -4], [1, -1, -4], [1, 1, -4], [-1, 1, -4]],
-                                np.float32), QUAD_FACES, material=unlit())
+    scene = mesh_scene(
+        np.array([[-1, -1, -4], [1, -1, -4], [1, 1, -4], [-1, 1, -4]], np.float32),
+        QUAD_FACES,
+        material=unlit(),
+    )
     cam = camera_at_origin(projection="orthographic", ymag=2.0)
     result = render(scene, RenderSettings(width=64, height=64, camera=cam))
     covered = result.triangle_ids >= 0
@@ -201,8 +224,10 @@ def test_pinhole_intrinsics_project_like_opencv():
     s = 0.0512
     quad = np.array([c + [-s, -s, 0], c + [s, -s, 0], c + [s, s, 0], c + [-s, s, 0]], np.float32)
     cam = camera_at_origin(fx=fx, fy=fy, cx=cx, cy=cy)
-    result = render(mesh_scene(quad, QUAD_FACES, material=unlit()),
-                    RenderSettings(width=160, height=90, camera=cam))
+    result = render(
+        mesh_scene(quad, QUAD_FACES, material=unlit()),
+        RenderSettings(width=160, height=90, camera=cam),
+    )
     ys, xs = np.nonzero(result.triangle_ids >= 0)
     u, v = fx * 0.5 / 2 + cx, fy * 0.25 / 2 + cy
     assert (xs + 0.5).mean() == pytest.approx(u, abs=0.05)
@@ -232,12 +257,16 @@ def test_geometry_behind_the_camera_is_clipped_not_mirrored():
     # A triangle entirely behind the camera must not appear; one crossing the eye plane must be
     # cut at znear and still cover the pixels in front.
     behind = np.array([[-1, -1, 3], [1, -1, 3], [0, 1, 3]], np.float32)
-    result = render(mesh_scene(behind, np.array([[0, 1, 2]]), material=unlit()),
-                    RenderSettings(width=32, height=32, camera=camera_at_origin(60)))
+    result = render(
+        mesh_scene(behind, np.array([[0, 1, 2]]), material=unlit()),
+        RenderSettings(width=32, height=32, camera=camera_at_origin(60)),
+    )
     assert (result.triangle_ids >= 0).sum() == 0
     crossing = np.array([[-5, -6, 5], [5, -6, 5], [0, 4, -5]], np.float32)
-    result = render(mesh_scene(crossing, np.array([[0, 1, 2]]), material=unlit()),
-                    RenderSettings(width=32, height=32, camera=camera_at_origin(60)))
+    result = render(
+        mesh_scene(crossing, np.array([[0, 1, 2]]), material=unlit()),
+        RenderSettings(width=32, height=32, camera=camera_at_origin(60)),
+    )
     covered = result.triangle_ids >= 0
     assert covered.sum() > 0
     assert np.all(result.depth[covered] >= 0.01 * (1 - 1e-6))
@@ -251,8 +280,9 @@ def test_material_double_sided_culling():
     s = RenderSettings(width=16, height=16, camera=cam, cull_backfaces=True)
     assert (render(single, s).triangle_ids >= 0).sum() == 0
     assert (render(double, s).triangle_ids >= 0).sum() == 256
-    assert (render(single, RenderSettings(width=16, height=16, camera=cam)).triangle_ids
-            >= 0).sum() == 256
+    assert (
+        render(single, RenderSettings(width=16, height=16, camera=cam)).triangle_ids >= 0
+    ).sum() == 256
 
 
 def test_interpolated_attributes_and_derivatives_match_the_ray_hit():
@@ -291,10 +321,14 @@ def test_interpolated_attributes_and_derivatives_match_the_ray_hit():
 def test_bands_drawn_by_forked_processes_match_one_process():
     from renderer.native import load_native
 
-    doc = {"meshes": [{"type": "sphere", "segments": 64, "rings": 32},
-                      {"type": "plane", "size": 8, "translation": [0, -1, 0]}],
-           "lights": [{"type": "point", "position": [2, 3, 2], "intensity": 9}],
-           "camera": {"eye": [0, 1, 4], "target": [0, 0, 0]}}
+    doc = {
+        "meshes": [
+            {"type": "sphere", "segments": 64, "rings": 32},
+            {"type": "plane", "size": 8, "translation": [0, -1, 0]},
+        ],
+        "lights": [{"type": "point", "position": [2, 3, 2], "intensity": 9}],
+        "camera": {"eye": [0, 1, 4], "target": [0, 0, 0]},
+    }
     settings = RenderSettings(width=256, height=1100)
     one = render(load_native(doc), settings)
     two = render(load_native(doc), settings, threads=3)
@@ -316,13 +350,17 @@ def test_painter_fails_on_cyclic_overlap_where_the_zbuffer_does_not():
         # Depth rises along the strip: near at its start, far at its end.
         pts = [a - 0.25 * n, b - 0.25 * n, b + 0.25 * n, a + 0.25 * n]
         zs = [-3.0, -3.6, -3.6, -3.0]
-        strips.append(np.array([[p[0], p[1], z] for p, z in zip(pts, zs, strict=True)],
-                               np.float32))
-    prims = [Primitive(positions=p, indices=np.array([[0, 1, 2], [0, 2, 3]]), material=i)
-             for i, p in enumerate(strips)]
-    scene = Scene(meshes=[Mesh(primitives=[p]) for p in prims],
-                  materials=[unlit((1, 0, 0)), unlit((0, 1, 0)), unlit((0, 0, 1))],
-                  nodes=[Node(mesh=i) for i in range(3)], roots=[0, 1, 2])
+        strips.append(np.array([[p[0], p[1], z] for p, z in zip(pts, zs, strict=True)], np.float32))
+    prims = [
+        Primitive(positions=p, indices=np.array([[0, 1, 2], [0, 2, 3]]), material=i)
+        for i, p in enumerate(strips)
+    ]
+    scene = Scene(
+        meshes=[Mesh(primitives=[p]) for p in prims],
+        materials=[unlit((1, 0, 0)), unlit((0, 1, 0)), unlit((0, 0, 1))],
+        nodes=[Node(mesh=i) for i in range(3)],
+        roots=[0, 1, 2],
+    )
     cam = camera_at_origin(60)
     z = render(scene, RenderSettings(width=160, height=160, camera=cam))
     p = render(scene, RenderSettings(width=160, height=160, camera=cam, visibility="painter"))
@@ -338,9 +376,16 @@ def test_automatic_framing_shows_the_whole_scene():
     from renderer.native import load_native
 
     for offset, size in (([0, 0, 0], 1.0), ([100, -40, 7], 30.0), ([0, 0, 0], 0.001)):
-        doc = {"meshes": [{"type": "cube", "size": size, "translation": offset},
-                          {"type": "sphere", "radius": size / 2,
-                           "translation": [offset[0] + size, offset[1], offset[2]]}]}
+        doc = {
+            "meshes": [
+                {"type": "cube", "size": size, "translation": offset},
+                {
+                    "type": "sphere",
+                    "radius": size / 2,
+                    "translation": [offset[0] + size, offset[1], offset[2]],
+                },
+            ]
+        }
         result = render(load_native(doc), RenderSettings(width=120, height=90))
         covered = result.triangle_ids >= 0
         assert covered.mean() > 0.05

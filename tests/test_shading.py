@@ -13,12 +13,23 @@ from renderer.settings import RenderSettings
 from tests.helpers import camera_at_origin, mesh_scene, pixel_rays
 
 
-def _sphere_scene(lights: list[tuple[Light, np.ndarray]], material: Material, segments: int,
-                  rings: int, centre: np.ndarray) -> Scene:
+def _sphere_scene(
+    lights: list[tuple[Light, np.ndarray]],
+    material: Material,
+    segments: int,
+    rings: int,
+    centre: np.ndarray,
+) -> Scene:
     prim = uv_sphere(1.0, segments, rings)
     prim.material = 0
-    nodes = [Node(mesh=0, matrix=np.array([[1, 0, 0, centre[0]], [0, 1, 0, centre[1]],
-                                           [0, 0, 1, centre[2]], [0, 0, 0, 1.0]]))]
+    nodes = [
+        Node(
+            mesh=0,
+            matrix=np.array(
+                [[1, 0, 0, centre[0]], [0, 1, 0, centre[1]], [0, 0, 1, centre[2]], [0, 0, 0, 1.0]]
+            ),
+        )
+    ]
     scene = Scene(meshes=[Mesh(primitives=[prim])], materials=[material], nodes=nodes)
     for i, (light, pose) in enumerate(lights):
         scene.lights.append(light)
@@ -61,19 +72,25 @@ def _phong_by_hand(p, n, v, kd, ks, shininess, ambient, lights):
 def test_phong_sphere_matches_the_formula_on_the_true_sphere():
     centre = np.array([0.0, 0.0, -4.0])
     kd, ks, shininess = np.array([0.7, 0.5, 0.3]), np.array([0.4, 0.4, 0.4]), 20.0
-    material = Material(phong={"kd": kd, "ks": ks, "shininess": shininess, "ka": kd,
-                               "ke": np.zeros(3)})
+    material = Material(
+        phong={"kd": kd, "ks": ks, "shininess": shininess, "ka": kd, "ke": np.zeros(3)}
+    )
     sun_dir = np.array([-0.4, -0.5, -1.0])
     lamp = np.array([2.0, 2.0, 0.0])
-    lights = [(Light(type="directional", color=np.array([0.8, 0.8, 0.8])), _pose([0, 0, 0],
-                                                                                    sun_dir)),
-              (Light(type="point", color=np.array([1.0, 0.9, 0.8]), intensity=6.0),
-               _pose(lamp, [0, 0, -1]))]
+    lights = [
+        (Light(type="directional", color=np.array([0.8, 0.8, 0.8])), _pose([0, 0, 0], sun_dir)),
+        (
+            Light(type="point", color=np.array([1.0, 0.9, 0.8]), intensity=6.0),
+            _pose(lamp, [0, 0, -1]),
+        ),
+    ]
     scene = _sphere_scene(lights, material, 512, 256, centre)
     w = h = 160
     fov = 40.0
-    result = render(scene, RenderSettings(width=w, height=h, camera=camera_at_origin(fov),
-                                          ambient=[0.1, 0.1, 0.1]))
+    result = render(
+        scene,
+        RenderSettings(width=w, height=h, camera=camera_at_origin(fov), ambient=[0.1, 0.1, 0.1]),
+    )
     # Ray–sphere intersection at every pixel centre.
     d = pixel_rays(w, h, fov).reshape(-1, 3)
     d /= np.linalg.norm(d, axis=1, keepdims=True)
@@ -82,10 +99,17 @@ def test_phong_sphere_matches_the_formula_on_the_true_sphere():
     hit = disc > 0
     t = b - np.sqrt(np.where(hit, disc, 0))
     p = d * t[:, None]
-    n = (p - centre)
-    expected = _phong_by_hand(p, n, -d, kd, ks, shininess, 0.1,
-                              [("directional", np.array([0.8] * 3), sun_dir),
-                               ("point", np.array([6.0, 5.4, 4.8]), lamp)])
+    n = p - centre
+    expected = _phong_by_hand(
+        p,
+        n,
+        -d,
+        kd,
+        ks,
+        shininess,
+        0.1,
+        [("directional", np.array([0.8] * 3), sun_dir), ("point", np.array([6.0, 5.4, 4.8]), lamp)],
+    )
     got = result.color.reshape(-1, 4)[:, :3]
     covered = result.color.reshape(-1, 4)[:, 3] == 1
     # Compare where both the true sphere and the mesh cover the pixel, away from the rim.
@@ -97,9 +121,11 @@ def test_phong_sphere_matches_the_formula_on_the_true_sphere():
 
 
 def test_flat_shading_is_uniform_inside_each_triangle():
-    doc = {"meshes": [{"type": "sphere", "kind": "ico", "subdivisions": 2}],
-           "lights": [{"type": "point", "position": [2, 2, 3], "intensity": 10}],
-           "camera": {"eye": [0, 0, 3], "target": [0, 0, 0]}}
+    doc = {
+        "meshes": [{"type": "sphere", "kind": "ico", "subdivisions": 2}],
+        "lights": [{"type": "point", "position": [2, 2, 3], "intensity": 10}],
+        "camera": {"eye": [0, 0, 3], "target": [0, 0, 0]},
+    }
     result = render(load_native(doc), RenderSettings(width=200, height=200, shading="flat"))
     ids = result.triangle_ids.ravel()
     colour = result.color.reshape(-1, 4)[:, :3]
@@ -116,8 +142,9 @@ def test_gouraud_loses_a_highlight_inside_a_large_triangle_and_phong_keeps_it():
     # A big quad facing the camera; a point light right in front of one triangle's interior.
     quad = np.array([[-4, -4, -5], [4, -4, -5], [4, 4, -5], [-4, 4, -5]], np.float32)
     normals = np.tile(np.float32([0, 0, 1]), (4, 1))
-    material = Material(phong={"kd": np.array([0.2, 0.2, 0.2]), "ks": np.array([1.0, 1, 1]),
-                               "shininess": 200.0})
+    material = Material(
+        phong={"kd": np.array([0.2, 0.2, 0.2]), "ks": np.array([1.0, 1, 1]), "shininess": 200.0}
+    )
     scene = mesh_scene(quad, [[0, 1, 2], [0, 2, 3]], normals=normals, material=material)
     scene.lights.append(Light(type="point", intensity=4.0))
     scene.nodes.append(Node(matrix=_pose([1.0, -1.0, -3.0], [0, 0, -1]), light=0))
@@ -137,8 +164,9 @@ def test_headlight_rule():
     scene = mesh_scene(quad, [[0, 1, 2], [0, 2, 3]], material=material)
     cam = camera_at_origin(60)
     lit = render(scene, RenderSettings(width=8, height=8, camera=cam, ambient=[0.2] * 3))
-    dark = render(scene, RenderSettings(width=8, height=8, camera=cam, ambient=[0.2] * 3,
-                                        headlight=False))
+    dark = render(
+        scene, RenderSettings(width=8, height=8, camera=cam, ambient=[0.2] * 3, headlight=False)
+    )
     # Headlight along the view axis: N·L = 1 on the facing plane, so I = K_D (1 + I_AL).
     assert np.allclose(lit.color[..., :3], [0.6, 0.3, 0.15], atol=1e-6)
     assert np.allclose(dark.color[..., :3], [0.1, 0.05, 0.025], atol=1e-6)
@@ -148,8 +176,9 @@ def test_point_and_spot_lights_follow_inverse_square_and_the_cone():
     quad = np.array([[-20, -20, -4], [20, -20, -4], [20, 20, -4], [-20, 20, -4]], np.float32)
     material = Material(phong={"kd": np.ones(3), "ks": np.zeros(3), "ka": np.zeros(3)})
     scene = mesh_scene(quad, [[0, 1, 2], [0, 2, 3]], material=material)
-    scene.lights = [Light(type="spot", intensity=8.0, inner_cone=np.radians(10),
-                          outer_cone=np.radians(20))]
+    scene.lights = [
+        Light(type="spot", intensity=8.0, inner_cone=np.radians(10), outer_cone=np.radians(20))
+    ]
     scene.nodes.append(Node(matrix=_pose([0, 0, -2.0], [0, 0, -1]), light=0))
     scene.roots.append(1)
     w = 101
@@ -194,19 +223,20 @@ def test_wireframe_draws_one_pixel_edges():
 def test_vertex_colours_modulate_the_base_colour():
     quad = np.array([[-9, -9, -2], [9, -9, -2], [9, 9, -2], [-9, 9, -2]], np.float32)
     colors = np.tile(np.float32([0.5, 1.0, 0.25, 1.0]), (4, 1))
-    scene = mesh_scene(quad, [[0, 1, 2], [0, 2, 3]], colors=colors,
-                       material=Material(unlit=True))
-    result = render(scene, RenderSettings(width=4, height=4, camera=camera_at_origin(60),
-                                          shading="unlit"))
+    scene = mesh_scene(quad, [[0, 1, 2], [0, 2, 3]], colors=colors, material=Material(unlit=True))
+    result = render(
+        scene, RenderSettings(width=4, height=4, camera=camera_at_origin(60), shading="unlit")
+    )
     assert np.allclose(result.color[..., :3], [0.5, 1.0, 0.25], atol=1e-6)
 
 
-@pytest.mark.parametrize("shading", ["phong", "gouraud", "flat", "unlit", "normals",
-                                     "wireframe"])
+@pytest.mark.parametrize("shading", ["phong", "gouraud", "flat", "unlit", "normals", "wireframe"])
 def test_every_shading_mode_is_deterministic(shading):
-    doc = {"meshes": [{"type": "torus"}, {"type": "cube", "translation": [0, 0, -1]}],
-           "lights": [{"type": "point", "position": [1, 2, 3], "intensity": 5}],
-           "camera": {"eye": [0, 2, 3], "target": [0, 0, 0]}}
+    doc = {
+        "meshes": [{"type": "torus"}, {"type": "cube", "translation": [0, 0, -1]}],
+        "lights": [{"type": "point", "position": [1, 2, 3], "intensity": 5}],
+        "camera": {"eye": [0, 2, 3], "target": [0, 0, 0]},
+    }
     settings = RenderSettings(width=64, height=48, shading=shading, samples=4)
     a = render(load_native(doc), settings)
     b = render(load_native(doc), settings)

@@ -9,16 +9,31 @@ from renderer.native import load_native
 from renderer.render import render
 from renderer.settings import RenderSettings
 
-GROUND = {"type": "mesh", "positions": [[-4, 0, 4], [4, 0, 4], [4, 0, -4], [-4, 0, -4]],
-          "indices": [[0, 1, 2], [0, 2, 3]], "material": 0}
+GROUND = {
+    "type": "mesh",
+    "positions": [[-4, 0, 4], [4, 0, 4], [4, 0, -4], [-4, 0, -4]],
+    "indices": [[0, 1, 2], [0, 2, 3]],
+    "material": 0,
+}
 # A 1 × 1 occluder at height 1, centred at (0.5, 1, 0.5), facing up.
-BLOCK = {"type": "mesh", "positions": [[0, 1, 1], [1, 1, 1], [1, 1, 0], [0, 1, 0]],
-         "indices": [[0, 1, 2], [0, 2, 3]], "material": 1}
-MATERIALS = [{"kd": [1, 1, 1], "ka": [0, 0, 0], "ks": [0, 0, 0]},
-             {"kd": [0, 0, 0], "ka": [0, 0, 0], "ks": [0, 0, 0]}]
+BLOCK = {
+    "type": "mesh",
+    "positions": [[0, 1, 1], [1, 1, 1], [1, 1, 0], [0, 1, 0]],
+    "indices": [[0, 1, 2], [0, 2, 3]],
+    "material": 1,
+}
+MATERIALS = [
+    {"kd": [1, 1, 1], "ka": [0, 0, 0], "ks": [0, 0, 0]},
+    {"kd": [0, 0, 0], "ka": [0, 0, 0], "ks": [0, 0, 0]},
+]
 # Looking straight down from above, orthographic: pixel = (x, z) on the ground.
-CAM = {"eye": [0, 10, 0], "target": [0, 0, 0], "up": [0, 0, -1], "projection": "orthographic",
-       "ymag": 4.0}
+CAM = {
+    "eye": [0, 10, 0],
+    "target": [0, 0, 0],
+    "up": [0, 0, -1],
+    "projection": "orthographic",
+    "ymag": 4.0,
+}
 
 
 def _ground_xz(n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -26,13 +41,22 @@ def _ground_xz(n: int) -> tuple[np.ndarray, np.ndarray]:
     return np.meshgrid(c, c)  # x along columns, z along rows (row 0 is z = -4)
 
 
-@pytest.mark.parametrize("light", [
-    {"type": "directional", "direction": [0, -1, 0]},
-    {"type": "directional", "direction": [1, -2, 0]},
-    {"type": "point", "position": [0.5, 3, 0.5], "intensity": 9.0},
-    {"type": "spot", "position": [0.5, 3, 0.5], "direction": [0, -1, 0], "intensity": 9.0,
-     "outer_cone_deg": 80, "inner_cone_deg": 79},
-])
+@pytest.mark.parametrize(
+    "light",
+    [
+        {"type": "directional", "direction": [0, -1, 0]},
+        {"type": "directional", "direction": [1, -2, 0]},
+        {"type": "point", "position": [0.5, 3, 0.5], "intensity": 9.0},
+        {
+            "type": "spot",
+            "position": [0.5, 3, 0.5],
+            "direction": [0, -1, 0],
+            "intensity": 9.0,
+            "outer_cone_deg": 80,
+            "inner_cone_deg": 79,
+        },
+    ],
+)
 def test_shadow_of_a_square_occluder_matches_its_analytic_footprint(light):
     doc = {"meshes": [GROUND, BLOCK], "materials": MATERIALS, "lights": [light], "camera": CAM}
     n = 128
@@ -62,10 +86,12 @@ def test_shadow_of_a_square_occluder_matches_its_analytic_footprint(light):
 
 
 def test_no_shadow_acne_on_a_lit_curved_surface():
-    doc = {"meshes": [{"type": "sphere", "segments": 96, "rings": 48, "material": 0}],
-           "materials": [{"kd": [1, 1, 1], "ka": [0, 0, 0], "ks": [0, 0, 0]}],
-           "lights": [{"type": "directional", "direction": [0, 0, -1]}],
-           "camera": {"eye": [0, 0, 4], "target": [0, 0, 0]}}
+    doc = {
+        "meshes": [{"type": "sphere", "segments": 96, "rings": 48, "material": 0}],
+        "materials": [{"kd": [1, 1, 1], "ka": [0, 0, 0], "ks": [0, 0, 0]}],
+        "lights": [{"type": "directional", "direction": [0, 0, -1]}],
+        "camera": {"eye": [0, 0, 4], "target": [0, 0, 0]},
+    }
     s = RenderSettings(width=96, height=96, shadows=True)
     a = render(load_native(doc), s).color[..., 0]
     b = render(load_native(doc), s.model_copy(update={"shadows": False})).color[..., 0]

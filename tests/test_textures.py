@@ -385,8 +385,11 @@ def test_anisotropic_with_an_isotropic_footprint_is_trilinear():
     angle = rng.uniform(0, 2 * np.pi, (300, 1))
     dx = (np.hstack([np.cos(angle), np.sin(angle)]) * scale).astype(np.float32)
     dy = (np.hstack([-np.sin(angle), np.cos(angle)]) * scale).astype(np.float32)
-    np.testing.assert_allclose(sample_texture(tex, uv, dx, dy, filter="anisotropic"),
-                               sample_texture(tex, uv, dx, dy, filter="trilinear"), atol=1e-5)
+    np.testing.assert_allclose(
+        sample_texture(tex, uv, dx, dy, filter="anisotropic"),
+        sample_texture(tex, uv, dx, dy, filter="trilinear"),
+        atol=1e-5,
+    )
 
 
 def test_sample_ref_reads_the_right_uv_set_with_transform_and_sampler():
@@ -403,8 +406,12 @@ def test_sample_ref_reads_the_right_uv_set_with_transform_and_sampler():
     Image.fromarray(pixels).save(buf, "PNG")
     ref = TextureRef(
         image=TextureImage(buf.getvalue(), "/images/0"),
-        sampler=Sampler(wrap_s="clamp_to_edge", wrap_t="clamp_to_edge", mag_filter="NEAREST",
-                        min_filter="NEAREST"),  # fmt: skip
+        sampler=Sampler(
+            wrap_s="clamp_to_edge",
+            wrap_t="clamp_to_edge",
+            mag_filter="NEAREST",
+            min_filter="NEAREST",
+        ),  # fmt: skip
         texcoord=0,
         transform=TextureTransform(offset=(0.5, 0.0), texcoord=1),
         srgb=True,

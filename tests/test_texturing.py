@@ -27,10 +27,20 @@ def _checker(n: int, texels_per_check: int = 1) -> np.ndarray:
 
 
 def _plane(texture: dict, uvs, positions, **material) -> dict:
-    return {"meshes": [{"type": "mesh", "positions": positions, "indices": [[0, 1, 2], [0, 2, 3]],
-                        "uvs": uvs, "material": 0}],
-            "materials": [{"unlit": True, "color": [1, 1, 1], "textures": {"base_color": texture},
-                           **material}]}
+    return {
+        "meshes": [
+            {
+                "type": "mesh",
+                "positions": positions,
+                "indices": [[0, 1, 2], [0, 2, 3]],
+                "uvs": uvs,
+                "material": 0,
+            }
+        ],
+        "materials": [
+            {"unlit": True, "color": [1, 1, 1], "textures": {"base_color": texture}, **material}
+        ],
+    }
 
 
 def test_nearest_checkerboard_at_a_grazing_angle_matches_the_analytic_texel():
@@ -41,8 +51,9 @@ def test_nearest_checkerboard_at_a_grazing_angle_matches_the_analytic_texel():
     doc = _plane({"image": _png_b64(_checker(n))}, uvs, pos)
     w, h, fov = 160, 120, 60.0
     cam = {"eye": [0, 0, 0], "target": [0, -0.35, -1], "yfov_deg": fov, "zfar": 100}
-    settings = RenderSettings(width=w, height=h, camera=cam, shading="unlit",
-                              texture_filter="nearest")
+    settings = RenderSettings(
+        width=w, height=h, camera=cam, shading="unlit", texture_filter="nearest"
+    )
     result = render(load_native(doc), settings)
     affine = render(load_native(doc), settings.model_copy(update={"interpolation": "affine"}))
     # Analytic: hit the plane along each pixel's ray, find the texel the uv falls in.
@@ -100,9 +111,19 @@ def test_constant_normal_map_shades_like_the_tilted_normal():
     pos = [[-1, -1, -2], [1, -1, -2], [1, 1, -2], [-1, 1, -2]]
     uvs = [[0, 1], [1, 1], [1, 0], [0, 0]]
     light = [{"type": "directional", "direction": [-0.6, -0.2, -1.0], "intensity": 1.0}]
-    base = {"meshes": [{"type": "mesh", "positions": pos, "indices": [[0, 1, 2], [0, 2, 3]],
-                        "uvs": uvs, "material": 0}], "lights": light,
-            "camera": {"eye": [0, 0, 0], "target": [0, 0, -1], "yfov_deg": 40}}
+    base = {
+        "meshes": [
+            {
+                "type": "mesh",
+                "positions": pos,
+                "indices": [[0, 1, 2], [0, 2, 3]],
+                "uvs": uvs,
+                "material": 0,
+            }
+        ],
+        "lights": light,
+        "camera": {"eye": [0, 0, 0], "target": [0, 0, -1], "yfov_deg": 40},
+    }
     phong = {"kd": [0.8, 0.8, 0.8], "ks": [0.5, 0.5, 0.5], "shininess": 16}
     mapped = {**base, "materials": [{**phong, "textures": {"normal": {"image": _png_b64(img)}}}]}
     # The tangent is +X (u grows with x) and the bitangent +Y (v grows downwards): the
@@ -126,11 +147,19 @@ def test_mirror_sphere_reflects_the_environment_analytically():
     d = np.stack([np.sin(theta) * np.sin(phi), np.cos(theta), -np.sin(theta) * np.cos(phi)], -1)
     srgb = np.rint(linear_to_srgb(0.5 + 0.5 * d) * 255).astype(np.uint8)
     env = {"image": _png_b64(srgb), "intensity": 1.0}
-    doc = {"meshes": [{"type": "sphere", "segments": 256, "rings": 128,
-                       "translation": [0, 0, -4], "material": 0}],
-           "materials": [{"kd": [0, 0, 0], "ka": [0, 0, 0], "ks": [1, 1, 1],
-                          "shininess": 1e9}],
-           "camera": {"eye": [0, 0, 0], "target": [0, 0, -1], "yfov_deg": 40}}
+    doc = {
+        "meshes": [
+            {
+                "type": "sphere",
+                "segments": 256,
+                "rings": 128,
+                "translation": [0, 0, -4],
+                "material": 0,
+            }
+        ],
+        "materials": [{"kd": [0, 0, 0], "ka": [0, 0, 0], "ks": [1, 1, 1], "shininess": 1e9}],
+        "camera": {"eye": [0, 0, 0], "target": [0, 0, -1], "yfov_deg": 40},
+    }
     w = 96
     s = RenderSettings(width=w, height=w, environment=env, headlight=False)
     result = render(load_native(doc), s)
@@ -154,8 +183,10 @@ def test_environment_background_fills_empty_pixels():
     img = np.zeros((8, 16, 3), np.uint8)
     img[:4] = (255, 0, 0)  # sky red (upper hemisphere), ground black
     env = {"image": _png_b64(img)}
-    doc = {"meshes": [{"type": "cube", "size": 0.2, "translation": [0, 0, -5]}],
-           "camera": {"eye": [0, 0, 0], "target": [0, 0.4, -1], "yfov_deg": 30}}
+    doc = {
+        "meshes": [{"type": "cube", "size": 0.2, "translation": [0, 0, -5]}],
+        "camera": {"eye": [0, 0, 0], "target": [0, 0.4, -1], "yfov_deg": 30},
+    }
     s = RenderSettings(width=32, height=32, environment=env, background="environment")
     result = render(load_native(doc), s)
     assert np.allclose(result.color[0, 16], [1, 0, 0, 1], atol=1e-3)
@@ -164,12 +195,25 @@ def test_environment_background_fills_empty_pixels():
 
 def test_checker3d_solid_texture_on_a_sphere_matches_the_pattern():
     colors = [[0, 0, 0], [1, 1, 1]]
-    doc = {"meshes": [{"type": "sphere", "segments": 256, "rings": 128,
-                       "translation": [0, 0, -4], "material": 0}],
-           "materials": [{"unlit": True, "color": [1, 1, 1],
-                          "solid_texture": {"type": "checker3d", "scale": 2.0,
-                                            "colors": colors}}],
-           "camera": {"eye": [0, 0, 0], "target": [0, 0, -1], "yfov_deg": 40}}
+    doc = {
+        "meshes": [
+            {
+                "type": "sphere",
+                "segments": 256,
+                "rings": 128,
+                "translation": [0, 0, -4],
+                "material": 0,
+            }
+        ],
+        "materials": [
+            {
+                "unlit": True,
+                "color": [1, 1, 1],
+                "solid_texture": {"type": "checker3d", "scale": 2.0, "colors": colors},
+            }
+        ],
+        "camera": {"eye": [0, 0, 0], "target": [0, 0, -1], "yfov_deg": 40},
+    }
     w = 128
     result = render(load_native(doc), RenderSettings(width=w, height=w, shading="unlit"))
     rays = pixel_rays(w, w, 40).reshape(-1, 3)
@@ -189,9 +233,11 @@ def test_texture_errors_name_the_texture():
 
     from renderer.errors import SceneError
 
-    doc = _plane({"image": base64.b64encode(b"not an image at all").decode()},
-                 [[0, 0], [1, 0], [1, 1], [0, 1]], [[-1, -1, -2], [1, -1, -2], [1, 1, -2],
-                                                    [-1, 1, -2]])
+    doc = _plane(
+        {"image": base64.b64encode(b"not an image at all").decode()},
+        [[0, 0], [1, 0], [1, 1], [0, 1]],
+        [[-1, -1, -2], [1, -1, -2], [1, 1, -2], [-1, 1, -2]],
+    )
     with pytest.raises(SceneError) as exc:
         render(load_native(doc), RenderSettings(width=8, height=8))
     assert "/materials/0/textures/base_color" in str(exc.value.errors[0]["loc"])
@@ -203,8 +249,9 @@ def test_a_texture_reading_a_missing_uv_set_is_an_error_naming_it():
     from renderer.errors import SceneError
 
     tex = {"image": _png_b64(_checker(4)), "texcoord": 1}
-    doc = _plane(tex, [[0, 0], [1, 0], [1, 1], [0, 1]],
-                 [[-1, -1, -2], [1, -1, -2], [1, 1, -2], [-1, 1, -2]])
+    doc = _plane(
+        tex, [[0, 0], [1, 0], [1, 1], [0, 1]], [[-1, -1, -2], [1, -1, -2], [1, 1, -2], [-1, 1, -2]]
+    )
     with pytest.raises(SceneError) as exc:
         load_native(doc)
     assert exc.value.errors[0]["loc"] == ["scene", "meshes", 0, "uvs1"]

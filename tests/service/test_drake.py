@@ -52,8 +52,14 @@ def drake_scene() -> bytes:
     blob = base64.b64decode(buffer["uri"].split(",", 1)[1])
     colors = np.tile(np.float32([0.2, 0.9, 0.4, 1.0]), (4, 1)).tobytes()
     doc["bufferViews"].append({"buffer": 0, "byteOffset": len(blob), "byteLength": len(colors)})
-    doc["accessors"].append({"bufferView": len(doc["bufferViews"]) - 1, "componentType": 5126,
-                             "count": 4, "type": "VEC4"})
+    doc["accessors"].append(
+        {
+            "bufferView": len(doc["bufferViews"]) - 1,
+            "componentType": 5126,
+            "count": 4,
+            "type": "VEC4",
+        }
+    )
     doc["meshes"][0]["primitives"][0]["attributes"]["COLOR_0"] = len(doc["accessors"]) - 1
     blob += colors
     buffer["byteLength"] = len(blob)
