@@ -57,7 +57,6 @@ class RasterSetup:
         front: (R,) bool: counter-clockwise on screen in NDC (front-facing).
         lam_plane: (6, R) float64: screen-space barycentrics λ1 = a1·x + b1·y + c1 and
             λ2 = a2·x + b2·y + c2 at pixel coordinates (x, y), from the unsnapped vertices.
-        clipped: (R,) bool: the triangle is a piece of a clipped one (``bary`` not identity).
         order: (R,) int64 painter's draw order (0 is drawn first), or None.
     """
 
@@ -76,11 +75,15 @@ class RasterSetup:
     piece: np.ndarray
     front: np.ndarray
     lam_plane: np.ndarray
-    clipped: np.ndarray
     order: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.source.shape[0])
+
+    @property
+    def clipped(self) -> np.ndarray:
+        """(R,) bool: the triangle is a piece of a clipped one."""
+        return self.piece >= 0
 
 
 @dataclass
@@ -97,8 +100,6 @@ class Visibility:
         depth: (K,) float32 distance along the viewing axis (always perspective-correct).
         dbary_dx, dbary_dy: (K, 3) float32 screen-space derivatives of ``bary`` per pixel,
             when asked for.
-        edge_distance: (K,) float32 distance in pixels to the nearest edge of the raster
-            triangle, when asked for (wireframe).
         front: (K,) bool whether the visible triangle faces the camera.
         key: (K,) uint64 the packed (depth, triangle) key that won each pixel (depth mode):
             the handle for peeling the next layer behind it.
@@ -115,7 +116,6 @@ class Visibility:
     front: np.ndarray
     dbary_dx: np.ndarray | None = None
     dbary_dy: np.ndarray | None = None
-    edge_distance: np.ndarray | None = None
     key: np.ndarray | None = None
 
 
@@ -237,11 +237,10 @@ def setup_triangles(
         ]
     )
     # Piece barycentrics with rows in the oriented vertex order.
-    pb = tris.piece_bary[piece[clipped]]
-    if pb.size:
+    bary = tris.piece_bary[piece[clipped]]
+    if bary.size:
         rows = np.stack([o[clipped] for o in order], axis=1).astype(np.int64)
-        pb = np.take_along_axis(pb, rows[:, :, None], axis=1)
-    bary = pb
+        bary = np.take_along_axis(bary, rows[:, :, None], axis=1)
     piece_index = np.full(idx.size, -1, np.int64)
     piece_index[np.flatnonzero(clipped)] = np.arange(int(clipped.sum()))
     return RasterSetup(
@@ -260,7 +259,6 @@ def setup_triangles(
         piece=piece_index,
         front=front,
         lam_plane=lam_plane,
-        clipped=clipped,
     )
 
 
@@ -456,7 +454,6 @@ def rasterize(
     painter: bool = False,
     perspective_correct: bool = True,
     derivatives: bool = False,
-    edge_distance: bool = False,
     cancel: Callable[[], bool] | None = None,
     include: np.ndarray | None = None,
     after: np.ndarray | None = None,
@@ -470,7 +467,6 @@ def rasterize(
         painter: resolve by draw order (``setup.order``) instead of depth.
         perspective_correct: barycentrics interpolated perspective-correctly (else affine).
         derivatives: also compute screen-space derivatives of the barycentrics.
-        edge_distance: also compute each pixel's distance to its triangle's nearest edge.
         cancel: polled between chunks; raises RenderCancelled when it returns True.
         include: (R,) bool: rasterize only these triangles.
         after, before: ((y1 − y0)·W,) uint64 per-pixel key bounds (depth mode): a fragment
@@ -487,7 +483,7 @@ def rasterize(
             if cancel is not None and cancel():
                 raise RenderCancelled()
             _rasterize_chunk(setup, band, y0, group, part, counts[part], mode, after, before)
-    return _resolve(setup, band, y0, y1, painter, perspective_correct, derivatives, edge_distance)
+    return _resolve(setup, band, y0, y1, painter, perspective_correct, derivatives)
 
 
 def _rasterize_chunk(
@@ -583,7 +579,6 @@ def _resolve(
     painter: bool,
     perspective_correct: bool,
     derivatives: bool,
-    edge_distance: bool,
 ) -> Visibility:
     """Barycentrics, depth and derivatives at the centre of every covered pixel of the band."""
     covered = np.flatnonzero(band != 0) if painter else np.flatnonzero(band != EMPTY)
@@ -601,7 +596,6 @@ def _resolve(
         front=setup.front[r],
         dbary_dx=np.empty((k, 3), np.float32) if derivatives else None,
         dbary_dy=np.empty((k, 3), np.float32) if derivatives else None,
-        edge_distance=np.empty(k, np.float32) if edge_distance else None,
         key=band[covered],
     )
     for start in range(0, k, RESOLVE_CHUNK):
@@ -670,11 +664,3 @@ def _resolve_chunk(
             db_dy = tuple(np.broadcast_to(v, l0.shape) for v in dl_dy)
         to_source(db_dx, vis.dbary_dx[part])
         to_source(db_dy, vis.dbary_dy[part])
-    if vis.edge_distance is not None:
-        g0 = np.hypot(a1 + a2, b1 + b2)
-        g1, g2 = np.hypot(a1, b1), np.hypot(a2, b2)
-        dist = np.minimum(
-            np.minimum(l0 / np.maximum(g0, 1e-30), l1 / np.maximum(g1, 1e-30)),
-            l2 / np.maximum(g2, 1e-30),
-        )
-        vis.edge_distance[part] = dist

@@ -561,6 +561,5 @@ def _take_visibility(vis: Visibility, idx: np.ndarray | slice) -> Visibility:
         front=vis.front[idx],
         dbary_dx=cut(vis.dbary_dx),
         dbary_dy=cut(vis.dbary_dy),
-        edge_distance=cut(vis.edge_distance),
         key=cut(vis.key),
     )

@@ -29,19 +29,6 @@ from renderer.surface import bump_map_normal, height_gradient, perturb_normal_ta
 from renderer.textures import decode_texture, sample_ref, texcoord_of
 from renderer.textures.sampling import apply_texture_transform
 
-TEXTURE_SLOTS = (
-    "base_color",
-    "metallic_roughness",
-    "normal",
-    "occlusion",
-    "emissive",
-    "bump",
-    "kd",
-    "ks",
-    "shininess",
-    "alpha",
-)
-
 
 def needs_maps(material: Material) -> bool:
     """Whether the material has per-pixel work beyond its constant terms."""
