@@ -3,6 +3,8 @@
 The barycentrics in the visibility buffer are already perspective-correct (or affine, on
 request), so interpolating any attribute is one gather and one weighted sum per pixel; the
 screen-space derivatives follow from the barycentrics' derivatives by the same linear map.
+:class:`PixelInterpolator` does both for the shading stage (structure of arrays, (C, K));
+:func:`interpolate` and :func:`interpolate_derivatives` are the same on (V, C) rows.
 """
 
 from __future__ import annotations
@@ -10,6 +12,48 @@ from __future__ import annotations
 import numpy as np
 
 from renderer.rasterize import Visibility
+
+
+def normalize_soa(v: np.ndarray) -> np.ndarray:
+    """Unit vectors of (3, N) ``v``; zero vectors stay zero."""
+    length = np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    return v * (1.0 / np.where(length > 0, length, 1.0))
+
+
+class PixelInterpolator:
+    """Interpolates per-vertex attributes at the covered pixels of one visibility buffer,
+    gathering the visible triangles' vertex indices once for all attributes."""
+
+    def __init__(self, faces: np.ndarray, vis: Visibility):
+        corner = faces[vis.triangle].T  # (3, K)
+        self.corner = [np.ascontiguousarray(c) for c in corner]
+        self.weight = [np.ascontiguousarray(b) for b in vis.bary.T]
+        self.vis = vis
+
+    def __call__(self, attribute: np.ndarray, weight: list[np.ndarray] | None = None) -> np.ndarray:
+        """(C, V) per-vertex values (structure of arrays) → (C, K) float32 at the pixels."""
+        c, w = self.corner, self.weight if weight is None else weight
+        out = np.empty((attribute.shape[0], c[0].shape[0]), np.float32)
+        derivative = weight is not None
+        for ch in range(attribute.shape[0]):
+            a = attribute[ch]
+            a0 = a[c[0]]
+            if derivative:
+                out[ch] = a0 * w[0] + a[c[1]] * w[1] + a[c[2]] * w[2]
+            else:
+                # a0 + b1 (a1 − a0) + b2 (a2 − a0): exact for constant attributes, whatever
+                # the rounding of b0 + b1 + b2.
+                out[ch] = a0 + w[1] * (a[c[1]] - a0) + w[2] * (a[c[2]] - a0)
+        return out
+
+    def derivatives(self, attribute: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Screen-space (d/dx, d/dy) of an attribute, each (C, K), from the visibility buffer's
+        analytic barycentric derivatives (rasterize with ``derivatives=True``)."""
+        if self.vis.dbary_dx is None or self.vis.dbary_dy is None:
+            raise ValueError("rasterize with derivatives=True")
+        wx = [np.ascontiguousarray(b) for b in self.vis.dbary_dx.T]
+        wy = [np.ascontiguousarray(b) for b in self.vis.dbary_dy.T]
+        return self(attribute, wx), self(attribute, wy)
 
 
 def interpolate(attribute: np.ndarray, faces: np.ndarray, vis: Visibility) -> np.ndarray:
@@ -23,8 +67,7 @@ def interpolate(attribute: np.ndarray, faces: np.ndarray, vis: Visibility) -> np
     Returns:
         (K, C) float32 interpolated values.
     """
-    corners = attribute[faces[vis.triangle]]  # (K, 3, C)
-    return np.einsum("kv,kvc->kc", vis.bary, corners.astype(np.float32, copy=False))
+    return PixelInterpolator(faces, vis)(np.ascontiguousarray(attribute.T)).T
 
 
 def interpolate_derivatives(
@@ -40,17 +83,5 @@ def interpolate_derivatives(
     Returns:
         (d/dx, d/dy), each (K, C) float32, in attribute units per pixel.
     """
-    if vis.dbary_dx is None or vis.dbary_dy is None:
-        raise ValueError("rasterize with derivatives=True to interpolate derivatives")
-    corners = attribute[faces[vis.triangle]].astype(np.float32, copy=False)
-    return (
-        np.einsum("kv,kvc->kc", vis.dbary_dx, corners),
-        np.einsum("kv,kvc->kc", vis.dbary_dy, corners),
-    )
-
-
-def normalize(v: np.ndarray, fallback: tuple[float, ...] = (0.0, 0.0, 1.0)) -> np.ndarray:
-    """Unit vectors along the rows of (N, 3) ``v``; zero rows become ``fallback``."""
-    length = np.sqrt(np.einsum("nc,nc->n", v, v))[:, None]
-    safe = np.where(length > 0, length, 1.0)
-    return np.where(length > 0, v / safe, np.asarray(fallback, v.dtype))
+    dx, dy = PixelInterpolator(faces, vis).derivatives(np.ascontiguousarray(attribute.T))
+    return dx.T, dy.T

@@ -14,6 +14,7 @@ import numpy as np
 from renderer.camera import ViewCamera
 from renderer.environment import EnvironmentMap
 from renderer.geometry import WorldGeometry
+from renderer.interpolate import PixelInterpolator, normalize_soa
 from renderer.lighting import LightSums, light_sums
 from renderer.rasterize import Visibility
 from renderer.scene import Material, WorldLight
@@ -21,49 +22,6 @@ from renderer.settings import RenderSettings
 from renderer.shadows import build_shadow_maps, shadow_factor
 from renderer.textures import texcoord_of
 from renderer.texturing import PixelSurface, add_environment, apply_maps, needs_maps, preload
-
-
-def normalize_soa(v: np.ndarray) -> np.ndarray:
-    """Unit vectors of (3, N) ``v``; zero vectors stay zero."""
-    length = np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
-    return v * (1.0 / np.where(length > 0, length, 1.0))
-
-
-class PixelInterpolator:
-    """Interpolates per-vertex attributes at the covered pixels of one visibility buffer,
-    gathering the visible triangles' vertex indices once for all attributes."""
-
-    def __init__(self, faces: np.ndarray, vis: Visibility):
-        corner = faces[vis.triangle].T  # (3, K)
-        self.corner = [np.ascontiguousarray(c) for c in corner]
-        self.weight = [np.ascontiguousarray(b) for b in vis.bary.T]
-
-        self.vis = vis
-
-    def __call__(self, attribute: np.ndarray, weight: list[np.ndarray] | None = None) -> np.ndarray:
-        """(C, V) per-vertex values (structure of arrays) → (C, K) float32 at the pixels."""
-        c, w = self.corner, self.weight if weight is None else weight
-        out = np.empty((attribute.shape[0], c[0].shape[0]), np.float32)
-        derivative = weight is not None
-        for ch in range(attribute.shape[0]):
-            a = attribute[ch]
-            a0 = a[c[0]]
-            if derivative:
-                out[ch] = a0 * w[0] + a[c[1]] * w[1] + a[c[2]] * w[2]
-            else:
-                # a0 + b1 (a1 − a0) + b2 (a2 − a0): exact for constant attributes, whatever
-                # the rounding of b0 + b1 + b2.
-                out[ch] = a0 + w[1] * (a[c[1]] - a0) + w[2] * (a[c[2]] - a0)
-        return out
-
-    def derivatives(self, attribute: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Screen-space (d/dx, d/dy) of an attribute, each (C, K), from the visibility buffer's
-        analytic barycentric derivatives (rasterize with ``derivatives=True``)."""
-        if self.vis.dbary_dx is None or self.vis.dbary_dy is None:
-            raise ValueError("rasterize with derivatives=True")
-        wx = [np.ascontiguousarray(b) for b in self.vis.dbary_dx.T]
-        wy = [np.ascontiguousarray(b) for b in self.vis.dbary_dy.T]
-        return self(attribute, wx), self(attribute, wy)
 
 
 @dataclass
