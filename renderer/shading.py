@@ -7,6 +7,7 @@ materials. Per-pixel arrays are structure-of-arrays, (C, K), like ``renderer.lig
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -57,6 +58,12 @@ class MaterialTable:
     double_sided: np.ndarray  # (I,) bool
     blend: np.ndarray  # (I,) bool: alpha_mode "blend" (others are opaque once drawn)
     mask_cutoff: np.ndarray  # (I,) alpha cutoff of "mask" materials, NaN for the others
+
+    @functools.cached_property
+    def item_terms(self) -> SurfaceTerms:
+        """The Phong terms of each item without vertex colours or maps, (C, I): computed once
+        per frame, gathered per pixel."""
+        return _terms(self, np.arange(self.base.shape[1]), self.base, self.metallic, self.roughness)
 
     @classmethod
     def from_geometry(cls, geometry: WorldGeometry) -> MaterialTable:
@@ -123,38 +130,20 @@ class SurfaceTerms:
 
 
 def surface_terms(
-    table: MaterialTable,
-    item: np.ndarray,
-    vertex_color: np.ndarray | None,
-    base_scale: np.ndarray | None = None,
-    metal_rough_scale: np.ndarray | None = None,
+    table: MaterialTable, item: np.ndarray, vertex_color: np.ndarray | None
 ) -> SurfaceTerms:
-    """API.md's material mapping evaluated per point.
+    """API.md's material mapping evaluated per point (texture maps come on top, in
+    ``Shader._apply_maps``).
 
     Args:
         table: per-item constants.
         item: (N,) draw item of each point.
         vertex_color: (4, N) interpolated vertex colour, or None (white).
-        base_scale: (4, N) texture factor for the base colour, or None.
-        metal_rough_scale: (2, N) texture factors (metallic, roughness), or None.
     """
-    if vertex_color is None and base_scale is None and metal_rough_scale is None:
-        # Constant per item: evaluate once per item, then gather.
-        per_item = _terms(
-            table, np.arange(table.base.shape[1]), table.base, table.metallic, table.roughness
-        )
-        return per_item.take(item)
-    base = table.base[:, item]
-    if vertex_color is not None:
-        base = base * vertex_color
-    if base_scale is not None:
-        base = base * base_scale
-    metallic = table.metallic[item]
-    roughness = table.roughness[item]
-    if metal_rough_scale is not None:
-        metallic = metallic * metal_rough_scale[0]
-        roughness = roughness * metal_rough_scale[1]
-    return _terms(table, item, base, metallic, roughness)
+    if vertex_color is None:
+        return table.item_terms.take(item)  # constant per item: gathered
+    base = table.base[:, item] * vertex_color
+    return _terms(table, item, base, table.metallic[item], table.roughness[item])
 
 
 def _terms(
