@@ -312,7 +312,7 @@ def encode_drake(result: Any, settings: Any, drake: DrakeRequest) -> tuple[bytes
     """Drake's reply body: RGBA PNG (colour, label) or float32 TIFF depth in metres."""
     from PIL import Image
 
-    from renderer.outputs import encode_output
+    from renderer.outputs import encode_output, encode_png
 
     if drake.image_type == "depth":
         lo = drake.min_depth if drake.min_depth is not None else 0.0
@@ -325,7 +325,5 @@ def encode_drake(result: Any, settings: Any, drake: DrakeRequest) -> tuple[bytes
         rgb = np.clip(np.rint(np.asarray(result.color[..., :3], np.float64) * 255.0), 0, 255)
         empty = np.asarray(result.labels) == 0
         rgb[empty] = 255.0
-        buffer = io.BytesIO()
-        Image.fromarray(rgb.astype(np.uint8)).save(buffer, format="PNG", compress_level=1)
-        return buffer.getvalue(), "image/png"
+        return encode_png(rgb.astype(np.uint8)), "image/png"
     return encode_output(result, "color.png", settings), "image/png"
