@@ -48,3 +48,19 @@ def pixel_rays(width: int, height: int, yfov_deg: float) -> np.ndarray:
     y = (1 - (np.arange(height) + 0.5) / height * 2) * t
     xx, yy = np.meshgrid(x, y)
     return np.stack([xx, yy, -np.ones_like(xx)], axis=-1)
+
+
+def unit_sphere_hits(
+    width: int, height: int, yfov_deg: float, centre: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Analytic hits of the pixel-centre rays of a camera at the origin on a unit sphere.
+
+    Returns:
+        (unit ray directions (H·W, 3), first-hit distance along each ray (H·W,), discriminant
+        (H·W,): > 0 where the ray hits, larger away from the silhouette).
+    """
+    rays = pixel_rays(width, height, yfov_deg).reshape(-1, 3)
+    rays /= np.linalg.norm(rays, axis=1, keepdims=True)
+    b = rays @ centre
+    disc = b**2 - (centre @ centre - 1.0)
+    return rays, b - np.sqrt(np.maximum(disc, 0.0)), disc

@@ -10,7 +10,7 @@ from renderer.primitives import uv_sphere
 from renderer.render import render
 from renderer.scene import Light, Material, Mesh, Node, Primitive, Scene
 from renderer.settings import RenderSettings
-from tests.helpers import camera_at_origin, mesh_scene, pixel_rays
+from tests.helpers import camera_at_origin, mesh_scene, unit_sphere_hits
 
 
 def _sphere_scene(
@@ -92,12 +92,8 @@ def test_phong_sphere_matches_the_formula_on_the_true_sphere():
         RenderSettings(width=w, height=h, camera=camera_at_origin(fov), ambient=[0.1, 0.1, 0.1]),
     )
     # Ray–sphere intersection at every pixel centre.
-    d = pixel_rays(w, h, fov).reshape(-1, 3)
-    d /= np.linalg.norm(d, axis=1, keepdims=True)
-    b = d @ centre
-    disc = b**2 - (centre @ centre - 1.0)
+    d, t, disc = unit_sphere_hits(w, h, fov, centre)
     hit = disc > 0
-    t = b - np.sqrt(np.where(hit, disc, 0))
     p = d * t[:, None]
     n = p - centre
     expected = _phong_by_hand(

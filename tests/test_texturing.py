@@ -12,7 +12,7 @@ from renderer.native import load_native
 from renderer.outputs import linear_to_srgb
 from renderer.render import render
 from renderer.settings import RenderSettings
-from tests.helpers import pixel_rays
+from tests.helpers import pixel_rays, unit_sphere_hits
 
 
 def _png_b64(array: np.ndarray) -> str:
@@ -163,13 +163,9 @@ def test_mirror_sphere_reflects_the_environment_analytically():
     w = 96
     s = RenderSettings(width=w, height=w, environment=env, headlight=False)
     result = render(load_native(doc), s)
-    rays = pixel_rays(w, w, 40).reshape(-1, 3)
-    rays /= np.linalg.norm(rays, axis=1, keepdims=True)
     c = np.array([0, 0, -4.0])
-    b = rays @ c
-    disc = b**2 - (c @ c - 1)
+    rays, t, disc = unit_sphere_hits(w, w, 40, c)
     ok = disc > 0.05
-    t = b - np.sqrt(np.where(ok, disc, 0))
     normal = rays * t[:, None] - c
     reflected = rays - 2 * (rays * normal).sum(1, keepdims=True) * normal
     expected = 0.5 + 0.5 * reflected
@@ -216,13 +212,10 @@ def test_checker3d_solid_texture_on_a_sphere_matches_the_pattern():
     }
     w = 128
     result = render(load_native(doc), RenderSettings(width=w, height=w, shading="unlit"))
-    rays = pixel_rays(w, w, 40).reshape(-1, 3)
-    rays /= np.linalg.norm(rays, axis=1, keepdims=True)
     c = np.array([0, 0, -4.0])
-    b = rays @ c
-    disc = b**2 - (c @ c - 1)
+    rays, t, disc = unit_sphere_hits(w, w, 40, c)
     ok = disc > 0.05
-    p = rays * (b - np.sqrt(np.where(ok, disc, 0)))[:, None] - c  # object space
+    p = rays * t[:, None] - c  # object space
     expected = np.floor(2 * p).astype(int).sum(axis=1) % 2
     got = result.color.reshape(-1, 4)[:, 0]
     assert (np.abs(got[ok] - expected[ok]) < 1e-6).mean() > 0.97
