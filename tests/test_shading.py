@@ -8,7 +8,7 @@ import pytest
 from renderer.native import load_native
 from renderer.primitives import uv_sphere
 from renderer.render import render
-from renderer.scene import Light, Material, Mesh, Node, Primitive, Scene
+from renderer.scene import Light, Material, Mesh, Node, Scene
 from renderer.settings import RenderSettings
 from tests.helpers import camera_at_origin, mesh_scene, unit_sphere_hits
 
@@ -240,6 +240,17 @@ def test_every_shading_mode_is_deterministic(shading):
     assert (a.color[..., 3] > 0).sum() > 200
 
 
-def test_primitive_normals_orientation():
-    prim = Primitive(positions=np.zeros((3, 3), np.float32), indices=np.array([[0, 1, 2]]))
-    assert prim.triangle_count == 1
+@pytest.mark.parametrize(
+    "name", ["cube", "uv_sphere", "icosphere", "plane", "cylinder", "cone", "torus"]
+)
+def test_generated_primitives_wind_counter_clockwise_along_their_normals(name):
+    from renderer import primitives
+
+    prim = getattr(primitives, name)()
+    p, f = prim.positions.astype(np.float64), prim.indices
+    face_n = np.cross(p[f[:, 1]] - p[f[:, 0]], p[f[:, 2]] - p[f[:, 0]])
+    area = np.linalg.norm(face_n, axis=1)
+    ok = area > 1e-9  # the UV sphere's pole triangles are degenerate
+    agree = np.einsum("ij,ij->i", face_n[ok], prim.normals[f[ok]].mean(axis=1))
+    assert ok.sum() > 0 and np.all(agree > 0)
+    assert np.allclose(np.linalg.norm(prim.normals, axis=1), 1.0, atol=1e-6)
