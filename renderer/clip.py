@@ -13,6 +13,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from renderer import clip_kernels
+from renderer.kernels import resolve_kernels
+
 
 @dataclass
 class ClippedTriangles:
@@ -62,8 +65,30 @@ def clip_planes(guard: float, far: bool) -> np.ndarray:
     return np.asarray(planes, np.float64)
 
 
+def outcodes(vertices: np.ndarray, planes: np.ndarray, kernels: str | None = None) -> np.ndarray:
+    """(V,) uint8: bit p set where vertex v lies outside plane p (``dot(plane, v) < 0``).
+
+    Args:
+        vertices: (V, 4) float64 clip-space positions.
+        planes: (P ≤ 8, 4) float64 planes from :func:`clip_planes`.
+    """
+    if resolve_kernels(kernels) == "numba":
+        out = np.empty(vertices.shape[0], np.uint8)
+        clip_kernels.outcode_kernel(np.ascontiguousarray(vertices), planes, out)
+        return out
+    code = np.zeros(vertices.shape[0], np.uint8)
+    x, y, z, w = (vertices[:, k] for k in range(4))
+    for p, (a, b, c, d) in enumerate(planes):
+        code |= ((a * x + b * y + c * z + d * w) < 0).astype(np.uint8) << np.uint8(p)
+    return code
+
+
 def clip_triangles(
-    clip_vertices: np.ndarray, faces: np.ndarray, guard: float, far: bool = True
+    clip_vertices: np.ndarray,
+    faces: np.ndarray,
+    guard: float,
+    far: bool = True,
+    kernels: str | None = None,
 ) -> ClippedTriangles:
     """Clips triangles against the view volume.
 
@@ -72,6 +97,8 @@ def clip_triangles(
         faces: (T, 3) int64 vertex indices.
         guard: guard-band half-extent (NDC units, see :func:`guard_band`).
         far: whether to clip against the far plane (False for an infinite projection).
+        kernels: ``numba`` or ``numpy`` for the outcodes and the classification (the few
+            triangles that are cut are cut by numpy either way).
 
     Returns:
         The triangles to rasterize: unclipped ones first, then the pieces of clipped ones.
@@ -79,14 +106,18 @@ def clip_triangles(
     planes = clip_planes(guard, far)
     viewport = clip_planes(1.0, far)
     # Outcodes: one bit per plane a vertex is outside of.
-    bits = (1 << np.arange(planes.shape[0])).astype(np.uint8)
-    view_code = ((clip_vertices @ viewport.T) < 0).astype(np.uint8) @ bits
-    guard_code = ((clip_vertices @ planes.T) < 0).astype(np.uint8) @ bits
-    vc, gc = view_code[faces], guard_code[faces]
-    rejected = (vc[:, 0] & vc[:, 1] & vc[:, 2]) != 0
-    crossing = (gc[:, 0] | gc[:, 1] | gc[:, 2]) != 0
-    cut = np.flatnonzero(~rejected & crossing)
-    kept = np.flatnonzero(~rejected & ~crossing)
+    view_code = outcodes(clip_vertices, viewport, kernels)
+    guard_code = outcodes(clip_vertices, planes, kernels)
+    if resolve_kernels(kernels) == "numba":
+        kind = np.empty(faces.shape[0], np.int8)
+        clip_kernels.classify_kernel(view_code, guard_code, np.ascontiguousarray(faces), kind)
+        cut, kept = np.flatnonzero(kind == 2), np.flatnonzero(kind == 1)
+    else:
+        vc, gc = view_code[faces], guard_code[faces]
+        rejected = (vc[:, 0] & vc[:, 1] & vc[:, 2]) != 0
+        crossing = (gc[:, 0] | gc[:, 1] | gc[:, 2]) != 0
+        cut = np.flatnonzero(~rejected & crossing)
+        kept = np.flatnonzero(~rejected & ~crossing)
 
     empty = ClippedTriangles(
         clip_vertices,

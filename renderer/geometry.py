@@ -10,7 +10,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from renderer import clip_kernels
 from renderer.errors import SceneError
+from renderer.kernels import resolve_kernels
 from renderer.scene import DrawItem, Scene
 from renderer.surface import generate_tangents, project_uvs
 
@@ -156,7 +158,19 @@ def gather_geometry(scene: Scene) -> WorldGeometry:
     )
 
 
-def to_clip(positions: np.ndarray, view: np.ndarray, projection: np.ndarray) -> np.ndarray:
-    """World (V, 3) → clip (V, 4) float64 homogeneous coordinates."""
-    m = projection @ view
-    return positions @ m[:, :3].T + m[:, 3]
+def to_clip(
+    positions: np.ndarray, view: np.ndarray, projection: np.ndarray, kernels: str | None = None
+) -> np.ndarray:
+    """World (V, 3) → clip (V, 4) float64 homogeneous coordinates.
+
+    Each coordinate is ``x·m0 + y·m1 + z·m2 + m3`` summed left to right (no BLAS, whose fused
+    multiply-adds would round differently from the compiled kernel).
+    """
+    m = np.ascontiguousarray(projection @ view, np.float64)
+    positions = np.ascontiguousarray(positions, np.float64)
+    if resolve_kernels(kernels) == "numba":
+        out = np.empty((positions.shape[0], 4))
+        clip_kernels.to_clip_kernel(positions, m, out)
+        return out
+    x, y, z = (positions[:, k : k + 1] for k in range(3))
+    return x * m[:, 0] + y * m[:, 1] + z * m[:, 2] + m[:, 3]

@@ -13,6 +13,8 @@ Threads: numba's thread pool uses every core unless :func:`set_kernel_threads` s
 from __future__ import annotations
 
 import os
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Literal, get_args
 
 Kernels = Literal["numba", "numpy"]
@@ -44,3 +46,20 @@ def set_kernel_threads(threads: int) -> int:
     n = max(1, min(int(threads), numba.config.NUMBA_NUM_THREADS))
     numba.set_num_threads(n)
     return n
+
+
+@contextmanager
+def kernel_threads(threads: int | None) -> Iterator[None]:
+    """Runs the block with ``threads`` numba threads (None: leave the setting as it is), then
+    restores the previous setting."""
+    if threads is None:
+        yield
+        return
+    import numba
+
+    previous = numba.get_num_threads()
+    set_kernel_threads(threads)
+    try:
+        yield
+    finally:
+        numba.set_num_threads(previous)

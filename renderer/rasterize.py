@@ -23,8 +23,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from renderer import rasterize_kernels as rk
 from renderer.clip import ClippedTriangles
 from renderer.errors import RenderCancelled
+from renderer.kernels import resolve_kernels
 
 SUBPIXEL_BITS = 8
 SUBPIXEL = 1 << SUBPIXEL_BITS
@@ -126,6 +128,7 @@ def setup_triangles(
     perspective: bool,
     cull_back: np.ndarray | None = None,
     ortho_z: tuple[float, float] = (1.0, 0.0),
+    kernels: str | None = None,
 ) -> RasterSetup:
     """Viewport transform, snapping, culling and edge setup.
 
@@ -139,11 +142,14 @@ def setup_triangles(
         cull_back: (T,) bool per source triangle: drop it when it faces away.
         ortho_z: (p22, p23) of an orthographic projection (z_ndc = p22·z + p23), to recover
             the view depth; unused for perspective.
+        kernels: ``numba`` or ``numpy`` (see renderer.kernels); both give identical arrays.
 
     Returns:
         The setup of the triangles that can cover a pixel centre; zero-area (degenerate)
         triangles and back faces to cull are gone.
     """
+    if resolve_kernels(kernels) == "numba":
+        return _setup_triangles_numba(tris, width, height, perspective, cull_back, ortho_z)
 
     def viewport(clip: np.ndarray) -> tuple[np.ndarray, ...]:
         w = clip[..., 3]
@@ -458,6 +464,7 @@ def rasterize(
     include: np.ndarray | None = None,
     after: np.ndarray | None = None,
     before: np.ndarray | None = None,
+    kernels: str | None = None,
 ) -> Visibility:
     """Rasterizes rows [y0, y1) of the frame into a visibility buffer.
 
@@ -472,10 +479,17 @@ def rasterize(
         after, before: ((y1 − y0)·W,) uint64 per-pixel key bounds (depth mode): a fragment
             counts only if after < key < before — depth peeling of the layers behind a
             discarded or translucent one, and translucent layers in front of the opaque one.
+        kernels: ``numba`` or ``numpy`` (see renderer.kernels); both give the same buffer.
     """
     if painter and setup.order is None:
         raise ValueError("painter visibility needs setup.order")
     band = np.full((y1 - y0) * setup.width, 0 if painter else EMPTY, np.uint64)
+    if resolve_kernels(kernels) == "numba":
+        if cancel is not None and cancel():
+            raise RenderCancelled()
+        mode = rk.MODE_PAINTER if painter else rk.MODE_DEPTH
+        _rasterize_numba(setup, band, y0, y1, mode, include, after, before)
+        return _resolve_numba(setup, band, y0, y1, painter, perspective_correct, derivatives)
     mode = "painter" if painter else "depth"
     for group in _span_groups(_spans(setup, y0, y1, include)):
         counts = group.w * group.h
@@ -552,7 +566,9 @@ def _rasterize_chunk(
     np.minimum.at(band, pixel, key)
 
 
-def coverage_count(setup: RasterSetup, y0: int = 0, y1: int | None = None) -> np.ndarray:
+def coverage_count(
+    setup: RasterSetup, y0: int = 0, y1: int | None = None, kernels: str | None = None
+) -> np.ndarray:
     """How many triangles cover each pixel centre of rows [y0, y1): (rows, width) int64.
 
     The watertightness check: inside a closed mesh seen from outside, front faces cover every
@@ -560,6 +576,9 @@ def coverage_count(setup: RasterSetup, y0: int = 0, y1: int | None = None) -> np
     """
     y1 = setup.height if y1 is None else y1
     band = np.zeros((y1 - y0) * setup.width, np.uint64)
+    if resolve_kernels(kernels) == "numba":
+        _rasterize_numba(setup, band, y0, y1, rk.MODE_COUNT, None, None, None)
+        return band.astype(np.int64).reshape(y1 - y0, setup.width)
     for group in _span_groups(_spans(setup, y0, y1)):
         counts = group.w * group.h
         for part in _chunks(counts):
@@ -664,3 +683,161 @@ def _resolve_chunk(
             db_dy = tuple(np.broadcast_to(v, l0.shape) for v in dl_dy)
         to_source(db_dx, vis.dbary_dx[part])
         to_source(db_dy, vis.dbary_dy[part])
+
+
+# --- the numba path (renderer.rasterize_kernels): same arrays, compiled loops ----------------
+
+_NONE_BOOL = np.zeros(0, bool)
+_NONE_KEYS = np.zeros(0, np.uint64)
+_NONE_INT = np.zeros(0, np.int64)
+
+
+def _setup_triangles_numba(
+    tris: ClippedTriangles,
+    width: int,
+    height: int,
+    perspective: bool,
+    cull_back: np.ndarray | None,
+    ortho_z: tuple[float, float],
+) -> RasterSetup:
+    vertices = np.ascontiguousarray(tris.vertices, np.float64)
+    faces = np.ascontiguousarray(tris.faces, np.int64).reshape(-1, 3)
+    pieces = np.ascontiguousarray(tris.pieces, np.float64).reshape(-1, 3, 4)
+    source = np.ascontiguousarray(tris.source, np.int64)
+    cull = _NONE_BOOL if cull_back is None else np.ascontiguousarray(cull_back, bool)
+    unclipped = tris.unclipped
+    keep = np.empty(source.shape[0], bool)
+    rk.setup_keep_kernel(vertices, faces, pieces, unclipped, source, cull, width, height, keep)
+    idx = np.flatnonzero(keep)
+    r = idx.size
+    edge = np.empty((r, 9), np.int64)
+    box = np.empty((r, 4), np.int64)
+    depth_plane = np.empty((r, 3))
+    sx, sy, inv_w, view_depth = (np.empty((3, r)) for _ in range(4))
+    front = np.empty(r, bool)
+    lam_plane = np.empty((6, r))
+    rk.setup_kernel(
+        vertices,
+        faces,
+        pieces,
+        unclipped,
+        idx,
+        width,
+        height,
+        perspective,
+        float(ortho_z[0]),
+        float(ortho_z[1]),
+        edge,
+        box,
+        depth_plane,
+        sx,
+        sy,
+        inv_w,
+        view_depth,
+        front,
+        lam_plane,
+    )
+    clipped = idx >= unclipped
+    bary = tris.piece_bary[idx[clipped] - unclipped]
+    if bary.size:  # rows in the oriented vertex order (1 and 2 swapped for front faces)
+        f = front[clipped]
+        rows = np.stack([np.zeros(f.size, np.int64), np.where(f, 2, 1), np.where(f, 1, 2)], 1)
+        bary = np.take_along_axis(bary, rows[:, :, None], axis=1)
+    piece_index = np.full(r, -1, np.int64)
+    piece_index[np.flatnonzero(clipped)] = np.arange(int(clipped.sum()))
+    return RasterSetup(
+        width=width,
+        height=height,
+        perspective=perspective,
+        edge=edge,
+        box=box,
+        depth_plane=depth_plane,
+        sx=sx,
+        sy=sy,
+        inv_w=inv_w,
+        view_depth=view_depth,
+        source=source[idx],
+        bary=bary,
+        piece=piece_index,
+        front=front,
+        lam_plane=lam_plane,
+    )
+
+
+def _rasterize_numba(
+    setup: RasterSetup,
+    band: np.ndarray,
+    y0: int,
+    y1: int,
+    mode: int,
+    include: np.ndarray | None,
+    after: np.ndarray | None,
+    before: np.ndarray | None,
+) -> None:
+    rk.rasterize_kernel(
+        setup.edge,
+        setup.box,
+        setup.depth_plane,
+        _NONE_INT if setup.order is None else np.ascontiguousarray(setup.order, np.int64),
+        setup.perspective,
+        setup.width,
+        y0,
+        y1,
+        _NONE_BOOL if include is None else np.ascontiguousarray(include, bool),
+        _NONE_KEYS if after is None else after,
+        _NONE_KEYS if before is None else before,
+        mode,
+        band,
+    )
+
+
+def _resolve_numba(
+    setup: RasterSetup,
+    band: np.ndarray,
+    y0: int,
+    y1: int,
+    painter: bool,
+    perspective_correct: bool,
+    derivatives: bool,
+) -> Visibility:
+    covered = np.flatnonzero(band != 0) if painter else np.flatnonzero(band != EMPTY)
+    key = band[covered]
+    r = (key & np.uint64(0xFFFFFFFF)).astype(np.int64)
+    k = covered.size
+    vis = Visibility(
+        y0=y0,
+        width=setup.width,
+        height=y1 - y0,
+        pixel=covered,
+        raster=r,
+        triangle=setup.source[r],
+        bary=np.empty((k, 3), np.float32),
+        depth=np.empty(k, np.float32),
+        front=setup.front[r],
+        dbary_dx=np.empty((k, 3), np.float32) if derivatives else None,
+        dbary_dy=np.empty((k, 3), np.float32) if derivatives else None,
+        key=key,
+    )
+    swapped = setup.front & (setup.piece < 0)
+    bary = setup.bary if setup.bary.size else np.zeros((1, 3, 3), np.float32)
+    none = np.empty((0, 3), np.float32)
+    rk.resolve_kernel(
+        covered,
+        r,
+        y0,
+        setup.width,
+        setup.lam_plane,
+        setup.inv_w,
+        setup.view_depth,
+        setup.perspective,
+        perspective_correct,
+        swapped,
+        setup.piece,
+        np.ascontiguousarray(bary, np.float32),
+        derivatives,
+        vis.bary,
+        vis.depth,
+        none if vis.dbary_dx is None else vis.dbary_dx,
+        none if vis.dbary_dy is None else vis.dbary_dy,
+    )
+    return vis

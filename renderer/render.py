@@ -7,8 +7,6 @@ band's pixels, never with the whole frame.
 
 from __future__ import annotations
 
-import mmap
-import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -20,6 +18,7 @@ from renderer.clip import clip_triangles, guard_band
 from renderer.environment import EnvironmentMap, environment_background, environment_from_settings
 from renderer.errors import LimitError, RenderCancelled, SceneError
 from renderer.geometry import gather_geometry, to_clip
+from renderer.kernels import kernel_threads, resolve_kernels
 from renderer.lighting import headlight
 from renderer.rasterize import (
     EMPTY,
@@ -40,8 +39,6 @@ MAX_PEEL_LAYERS = 8
 """Layers peeled behind masked-out (alphaMode "mask") fragments, at most."""
 MAX_BLEND_LAYERS = 4
 """Blended layers composited in front of the opaque surface, at most."""
-PARALLEL_MIN_PIXELS = 1 << 18
-"""Frames smaller than this are drawn by one process whatever ``threads`` says."""
 
 
 @dataclass
@@ -73,7 +70,8 @@ def render(
     *,
     cancel: Callable[[], bool] | None = None,
     progress: Callable[[float], None] | None = None,
-    threads: int = 1,
+    threads: int | None = None,
+    kernels: str | None = None,
 ) -> RenderResult:
     """Renders ``scene`` with ``settings``.
 
@@ -83,8 +81,10 @@ def render(
         limits: configured limits (checked before any work; defaults to ``Limits()``).
         cancel: polled between bands and chunks; a True answer raises RenderCancelled.
         progress: called with the fraction of rows done, in [0, 1].
-        threads: processes drawing bands of rows at once (forked, writing into shared
-            memory; 1 draws in this process). Only where ``fork`` exists.
+        threads: numba threads the kernels use for this render (None: the process's
+            setting, every core unless renderer.kernels.set_kernel_threads said otherwise).
+        kernels: ``numba`` (compiled kernels) or ``numpy`` (the reference); None reads
+            ``$RENDER_KERNELS`` (see renderer.kernels).
 
     Raises:
         SettingsError, SceneError: bad camera settings, an empty scene, non-finite positions.
@@ -101,6 +101,7 @@ def render(
         clock = now
 
     limits = limits or Limits()
+    kernels = resolve_kernels(kernels)
     check_limits(settings, limits)
     scene = scene.select_scene(settings.scene)
     geometry = gather_geometry(scene)
@@ -116,9 +117,13 @@ def render(
 
     s = settings.samples_per_axis
     width, height = settings.width * s, settings.height * s
-    clip = to_clip(geometry.positions, camera.view, camera.projection)
+    clip = to_clip(geometry.positions, camera.view, camera.projection, kernels)
     tris = clip_triangles(
-        clip, geometry.faces, guard_band(width, height), far=bool(np.isfinite(camera.zfar))
+        clip,
+        geometry.faces,
+        guard_band(width, height),
+        far=bool(np.isfinite(camera.zfar)),
+        kernels=kernels,
     )
     lap("transform_clip")
     cull = None
@@ -133,6 +138,7 @@ def render(
         perspective,
         cull,
         ortho_z=(camera.projection[2, 2], camera.projection[2, 3]),
+        kernels=kernels,
     )
     painter = settings.visibility == "painter"
     if painter:
@@ -147,12 +153,8 @@ def render(
     lap("triangle_setup")
 
     background = _background(settings)
-    if width * height < PARALLEL_MIN_PIXELS:
-        threads = 1  # forking costs more than it saves on small frames
-    frame = Frame.allocate(width, height, background, shared=threads > 1)
+    frame = Frame.allocate(width, height, background)
     band_rows = max(1, BAND_PIXELS // width)
-    if threads > 1:  # interleaved bands, several per process, balance the processes' work
-        band_rows = max(1, min(band_rows, -(-height // (threads * 8))))
     bands = [(y0, min(height, y0 + band_rows)) for y0 in range(0, height, band_rows)]
 
     blend_items = shader.table.blend
@@ -181,6 +183,7 @@ def render(
                     cancel=cancel,
                     include=opaque,
                     after=after,
+                    kernels=kernels,
                 )
                 t1 = time.perf_counter()
                 shaded = shader.shade(vis)
@@ -199,7 +202,16 @@ def render(
             if has_blend:
                 t0 = time.perf_counter()
                 _draw_translucent(
-                    setup, shader, frame, y0, y1, blend, opaque_key, perspective_correct, cancel
+                    setup,
+                    shader,
+                    frame,
+                    y0,
+                    y1,
+                    blend,
+                    opaque_key,
+                    perspective_correct,
+                    cancel,
+                    kernels,
                 )
                 shade_ms += (time.perf_counter() - t0) * 1000.0
             if settings.background == "environment" and environment is not None:
@@ -210,9 +222,7 @@ def render(
                 progress(y1 / height)
         return raster_ms, shade_ms
 
-    if threads > 1 and len(bands) > 1:
-        raster_ms, shade_ms = _draw_forked(draw, bands, threads)
-    else:
+    with kernel_threads(threads):
         raster_ms, shade_ms = draw(bands, True)
     color, depth, normals, triangle_ids = frame.color, frame.depth, frame.normals, frame.ids
     if settings.shading == "wireframe":
@@ -270,23 +280,14 @@ class Frame:
     width: int
 
     @classmethod
-    def allocate(cls, width: int, height: int, background: np.ndarray, shared: bool) -> Frame:
+    def allocate(cls, width: int, height: int, background: np.ndarray) -> Frame:
         n = width * height
-        sizes = [(4, n, np.float32), (1, n, np.float32), (3, n, np.float32), (1, n, np.int32)]
-        arrays = []
-        for rows, count, dtype in sizes:
-            nbytes = rows * count * np.dtype(dtype).itemsize
-            if shared:  # an anonymous shared mapping survives fork: children write into it
-                buf = mmap.mmap(-1, max(nbytes, 1))
-                arrays.append(np.frombuffer(buf, dtype, rows * count).reshape(rows, count))
-            else:
-                arrays.append(np.empty((rows, count), dtype))
-        color, depth, normals, ids = arrays
+        color = np.empty((4, n), np.float32)
         color[:] = background[:, None]
-        depth[:] = np.inf
-        normals[:] = 0.0
-        ids[:] = -1
-        return cls(color, depth[0], normals, ids[0], width)
+        depth = np.full(n, np.inf, np.float32)
+        normals = np.zeros((3, n), np.float32)
+        ids = np.full(n, -1, np.int32)
+        return cls(color, depth, normals, ids, width)
 
     def write(self, vis: Visibility, shaded: ShadedPixels, background: np.ndarray) -> None:
         """Composites one band's shaded pixels over the background."""
@@ -340,6 +341,7 @@ def _draw_translucent(
     opaque_key: np.ndarray,
     perspective_correct: bool,
     cancel: Callable[[], bool] | None,
+    kernels: str,
 ) -> None:
     """Blended (alphaMode "blend") surfaces in front of the opaque ones, peeled front to back
     (up to MAX_BLEND_LAYERS) and composited over the band's colour with the "under" operator.
@@ -360,6 +362,7 @@ def _draw_translucent(
             include=blend,
             after=after,
             before=opaque_key,
+            kernels=kernels,
         )
         if vis.pixel.size == 0:
             break
@@ -375,40 +378,6 @@ def _draw_translucent(
         q = p + y0 * width
         under = frame.color[:, q]
         frame.color[:, q] = acc[:, p] + (1.0 - acc[3, p]) * under
-
-
-CHILD_CANCELLED = 3
-
-
-def _draw_forked(
-    draw: Callable[[list[tuple[int, int]], bool], tuple[float, float]],
-    bands: list[tuple[int, int]],
-    threads: int,
-) -> tuple[float, float]:
-    """Runs ``draw`` on interleaved subsets of the bands in ``threads`` processes (this one
-    and forked children that write into the shared frame)."""
-    children = []
-    for worker in range(1, threads):
-        pid = os.fork()
-        if pid == 0:  # child: draw, then leave without running any of the parent's cleanup
-            code = 1
-            try:
-                draw(bands[worker::threads], False)
-                code = 0
-            except RenderCancelled:
-                code = CHILD_CANCELLED
-            finally:
-                os._exit(code)
-        children.append(pid)
-    try:
-        result = draw(bands[0::threads], True)
-    finally:
-        codes = [os.waitstatus_to_exitcode(os.waitpid(pid, 0)[1]) for pid in children]
-    if any(c == CHILD_CANCELLED for c in codes):
-        raise RenderCancelled()
-    if any(c != 0 for c in codes):
-        raise RuntimeError(f"a band process failed (exit codes {codes})")
-    return result
 
 
 def _draw_wireframe(

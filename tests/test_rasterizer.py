@@ -318,7 +318,7 @@ def test_interpolated_attributes_and_derivatives_match_the_ray_hit():
         assert np.abs(pa - expected).max() > 0.05  # affine interpolation visibly differs
 
 
-def test_bands_drawn_by_forked_processes_match_one_process():
+def test_one_kernel_thread_and_two_draw_the_same_frame():
     from renderer.native import load_native
 
     doc = {
@@ -330,8 +330,8 @@ def test_bands_drawn_by_forked_processes_match_one_process():
         "camera": {"eye": [0, 1, 4], "target": [0, 0, 0]},
     }
     settings = RenderSettings(width=256, height=1100)
-    one = render(load_native(doc), settings)
-    two = render(load_native(doc), settings, threads=3)
+    one = render(load_native(doc), settings, threads=1, kernels="numba")
+    two = render(load_native(doc), settings, threads=2, kernels="numba")
     for name in ("color", "depth", "normals", "labels", "triangle_ids"):
         assert np.array_equal(getattr(one, name), getattr(two, name)), name
 

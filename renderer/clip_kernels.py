@@ -1,0 +1,45 @@
+"""Compiled kernels of the vertex stage: world → clip transform and clip-plane outcodes.
+
+They evaluate the same float64 expressions, in the same order, as the numpy reference in
+``renderer.geometry.to_clip`` and ``renderer.clip``, so both give bit-identical results.
+"""
+
+from __future__ import annotations
+
+from numba import njit, prange
+
+
+@njit(cache=True, parallel=True)
+def to_clip_kernel(positions, m, out):  # noqa: ANN001
+    """out (V, 4) = m (4, 4) applied to positions (V, 3) (w = 1)."""
+    for v in prange(positions.shape[0]):
+        x, y, z = positions[v, 0], positions[v, 1], positions[v, 2]
+        for i in range(4):
+            out[v, i] = x * m[i, 0] + y * m[i, 1] + z * m[i, 2] + m[i, 3]
+
+
+@njit(cache=True, parallel=True)
+def outcode_kernel(vertices, planes, out):  # noqa: ANN001
+    """out (V,) uint8: bit p set where vertex v is outside plane p (dot(plane, v) < 0)."""
+    for v in prange(vertices.shape[0]):
+        x, y, z, w = vertices[v, 0], vertices[v, 1], vertices[v, 2], vertices[v, 3]
+        code = 0
+        for p in range(planes.shape[0]):
+            d = planes[p, 0] * x + planes[p, 1] * y + planes[p, 2] * z + planes[p, 3] * w
+            if d < 0:
+                code |= 1 << p
+        out[v] = code
+
+
+@njit(cache=True, parallel=True)
+def classify_kernel(view_code, guard_code, faces, out):  # noqa: ANN001
+    """out (T,) int8 per triangle: 0 rejected (all corners outside one view plane), 1 kept
+    (inside every guard plane), 2 to be cut."""
+    for t in prange(faces.shape[0]):
+        a, b, c = faces[t, 0], faces[t, 1], faces[t, 2]
+        if (view_code[a] & view_code[b] & view_code[c]) != 0:
+            out[t] = 0
+        elif (guard_code[a] | guard_code[b] | guard_code[c]) != 0:
+            out[t] = 2
+        else:
+            out[t] = 1

@@ -1,0 +1,398 @@
+"""Compiled kernels of triangle setup, scan conversion and visibility resolve (numba).
+
+They compute exactly what the numpy reference in ``renderer.rasterize`` computes: the same
+float64 operations in the same order for the setup (so every RasterSetup array is
+bit-identical), exact int64 edge functions with the top-left bias, and the same float32 depth
+keys, which the reference steps from the origin of each span (the triangle's band-clipped box,
+or a TILE × TILE tile of it for big triangles). Identical keys give identical triangle ids,
+coverage and depth.
+
+Where the reference expands candidate pixels and tests them, the kernel solves each scan line
+for the run of x where all three edge functions are non-negative (integer floor division,
+exact), so no pixel outside the triangle is visited. Bands of BIN_ROWS rows run in parallel
+(``prange``); each owns its rows of the key buffer, so no two threads write the same pixel.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+SUBPIXEL = 256
+HALF = 128
+TILE = 32
+BIN_ROWS = 16
+"""Rows of one parallel bin of the key buffer."""
+EMPTY_KEY = np.uint64(0xFFFFFFFFFFFFFFFF)
+LOW32 = np.uint64(0xFFFFFFFF)
+
+MODE_DEPTH, MODE_PAINTER, MODE_COUNT = 0, 1, 2
+
+
+@njit(cache=True, inline="always")
+def _viewport(x, y, z, w, half_w, half_h):  # noqa: ANN001, ANN202 - numba scalars
+    inv = 1.0 / w
+    return (x * inv + 1.0) * half_w, (1.0 - y * inv) * half_h, z * inv, w
+
+
+@njit(cache=True)
+def _corner(vertices, faces, pieces, unclipped, j, k):  # noqa: ANN001, ANN202
+    """Clip-space corner k of raster candidate j (an unclipped face, or a piece)."""
+    if j < unclipped:
+        v = faces[j, k]
+        return vertices[v, 0], vertices[v, 1], vertices[v, 2], vertices[v, 3]
+    p = j - unclipped
+    return pieces[p, k, 0], pieces[p, k, 1], pieces[p, k, 2], pieces[p, k, 3]
+
+
+@njit(cache=True, inline="always")
+def _snapped(vertices, faces, pieces, unclipped, j, k, half_w, half_h):  # noqa: ANN001, ANN202
+    """Corner k of candidate j: screen x, y (pixels), NDC z, w, and fixed-point x, y."""
+    x, y, z, w = _corner(vertices, faces, pieces, unclipped, j, k)
+    sx, sy, nz, w = _viewport(x, y, z, w, half_w, half_h)
+    return sx, sy, nz, w, np.rint(sx * SUBPIXEL), np.rint(sy * SUBPIXEL)
+
+
+@njit(cache=True, inline="always")
+def _box(fx0, fx1, fx2, fy0, fy1, fy2, width, height):  # noqa: ANN001, ANN202
+    """First and last pixel centres inside the fixed-point triangle, clipped to the frame."""
+    inv = 1.0 / SUBPIXEL
+    lo_x = max(np.ceil((min(min(fx0, fx1), fx2) - HALF) * inv), 0.0)
+    hi_x = min(np.floor((max(max(fx0, fx1), fx2) - HALF) * inv), width - 1.0)
+    lo_y = max(np.ceil((min(min(fy0, fy1), fy2) - HALF) * inv), 0.0)
+    hi_y = min(np.floor((max(max(fy0, fy1), fy2) - HALF) * inv), height - 1.0)
+    return lo_x, lo_y, hi_x, hi_y
+
+
+@njit(cache=True, parallel=True)
+def setup_keep_kernel(
+    vertices, faces, pieces, unclipped, source, cull_back, width, height, out_keep
+):  # noqa: ANN001
+    """Pass 1 of setup: which of the U + C candidates can cover a pixel centre.
+
+    Args:
+        vertices: (V, 4) float64 clip vertices; faces: (U, 3) int64; pieces: (C, 3, 4) float64.
+        source: (U + C,) int64 source triangle; cull_back: (T,) bool, or a (0,) array.
+        out_keep: (U + C,) bool, written.
+    """
+    half_w, half_h = 0.5 * width, 0.5 * height
+    cull = cull_back.shape[0] > 0
+    for j in prange(out_keep.shape[0]):
+        _, _, _, _, fx0, fy0 = _snapped(vertices, faces, pieces, unclipped, j, 0, half_w, half_h)
+        _, _, _, _, fx1, fy1 = _snapped(vertices, faces, pieces, unclipped, j, 1, half_w, half_h)
+        _, _, _, _, fx2, fy2 = _snapped(vertices, faces, pieces, unclipped, j, 2, half_w, half_h)
+        area = (fx1 - fx0) * (fy2 - fy0) - (fx2 - fx0) * (fy1 - fy0)
+        keep = area != 0
+        if cull and not area < 0 and cull_back[source[j]]:
+            keep = False
+        lo_x, lo_y, hi_x, hi_y = _box(fx0, fx1, fx2, fy0, fy1, fy2, width, height)
+        out_keep[j] = keep and lo_x <= hi_x and lo_y <= hi_y
+
+
+@njit(cache=True, inline="always")
+def _edge(xa, ya, xb, yb, px, py):  # noqa: ANN001, ANN202
+    """Edge function from a to b at (px, py) with the top-left bias, and its pixel steps."""
+    A = ya - yb
+    B = xb - xa
+    C = xa * yb - xb * ya
+    top_left = A > 0 or (A == 0 and B > 0)
+    value = A * px + B * py + C - (0.0 if top_left else 1.0)
+    return np.int64(value), np.int64(A * SUBPIXEL), np.int64(B * SUBPIXEL)
+
+
+@njit(cache=True, parallel=True)
+def setup_kernel(
+    vertices,
+    faces,
+    pieces,
+    unclipped,
+    idx,
+    width,
+    height,
+    perspective,
+    ortho_p22,
+    ortho_p23,
+    edge,
+    box,
+    depth_plane,
+    sx_out,
+    sy_out,
+    inv_w,
+    view_depth,
+    front_out,
+    lam_plane,
+):  # noqa: ANN001
+    """Pass 2 of setup: the RasterSetup columns of the kept candidates ``idx`` (R,), written
+    into the (pre-allocated) output arrays with the shapes RasterSetup documents."""
+    half_w, half_h = 0.5 * width, 0.5 * height
+    for r in prange(idx.shape[0]):
+        j = idx[r]
+        sx0, sy0, nz0, w0, fx0, fy0 = _snapped(
+            vertices, faces, pieces, unclipped, j, 0, half_w, half_h
+        )
+        sx1, sy1, nz1, w1, fx1, fy1 = _snapped(
+            vertices, faces, pieces, unclipped, j, 1, half_w, half_h
+        )
+        sx2, sy2, nz2, w2, fx2, fy2 = _snapped(
+            vertices, faces, pieces, unclipped, j, 2, half_w, half_h
+        )
+        area = (fx1 - fx0) * (fy2 - fy0) - (fx2 - fx0) * (fy1 - fy0)
+        front = area < 0
+        lo_x, lo_y, hi_x, hi_y = _box(fx0, fx1, fx2, fy0, fy1, fy2, width, height)
+        if front:  # positively oriented: swap vertices 1 and 2 of front faces
+            sx1, sx2, sy1, sy2, nz1, nz2 = sx2, sx1, sy2, sy1, nz2, nz1
+            w1, w2, fx1, fx2, fy1, fy2 = w2, w1, fx2, fx1, fy2, fy1
+        bx0, by0 = np.int64(lo_x), np.int64(lo_y)
+        box[r, 0], box[r, 1], box[r, 2], box[r, 3] = bx0, by0, np.int64(hi_x), np.int64(hi_y)
+        front_out[r] = front
+        px = bx0 * float(SUBPIXEL) + HALF
+        py = by0 * float(SUBPIXEL) + HALF
+        edge[r, 0], edge[r, 3], edge[r, 6] = _edge(fx1, fy1, fx2, fy2, px, py)
+        edge[r, 1], edge[r, 4], edge[r, 7] = _edge(fx2, fy2, fx0, fy0, px, py)
+        edge[r, 2], edge[r, 5], edge[r, 8] = _edge(fx0, fy0, fx1, fy1, px, py)
+        sx_out[0, r], sx_out[1, r], sx_out[2, r] = sx0, sx1, sx2
+        sy_out[0, r], sy_out[1, r], sy_out[2, r] = sy0, sy1, sy2
+        if perspective:
+            v0, v1, v2 = 1.0 / w0, 1.0 / w1, 1.0 / w2
+            inv_w[0, r], inv_w[1, r], inv_w[2, r] = v0, v1, v2
+            view_depth[0, r], view_depth[1, r], view_depth[2, r] = w0, w1, w2
+        else:
+            v0, v1, v2 = nz0, nz1, nz2
+            inv_w[0, r], inv_w[1, r], inv_w[2, r] = 1.0, 1.0, 1.0
+            view_depth[0, r] = -(nz0 - ortho_p23) / ortho_p22
+            view_depth[1, r] = -(nz1 - ortho_p23) / ortho_p22
+            view_depth[2, r] = -(nz2 - ortho_p23) / ortho_p22
+        e1x, e1y, e2x, e2y = sx1 - sx0, sy1 - sy0, sx2 - sx0, sy2 - sy0
+        det = e1x * e2y - e2x * e1y
+        det_p = 1e-300 if det == 0 else det
+        d1, d2 = v1 - v0, v2 - v0
+        pa = (d1 * e2y - d2 * e1y) / det_p
+        pb = (e1x * d2 - e2x * d1) / det_p
+        depth_plane[r, 0] = pa
+        depth_plane[r, 1] = pb
+        depth_plane[r, 2] = v0 + pa * (bx0 + 0.5 - sx0) + pb * (by0 + 0.5 - sy0)
+        inv_det = 1.0 / det_p
+        lam_plane[0, r] = e2y * inv_det
+        lam_plane[1, r] = -e2x * inv_det
+        lam_plane[2, r] = (e2x * sy0 - sx0 * e2y) * inv_det
+        lam_plane[3, r] = -e1y * inv_det
+        lam_plane[4, r] = e1x * inv_det
+        lam_plane[5, r] = (sx0 * e1y - e1x * sy0) * inv_det
+
+
+@njit(cache=True)
+def _bin_triangles(box, include, y0, y1):  # noqa: ANN001, ANN202
+    """Triangles overlapping each BIN_ROWS-row bin of rows [y0, y1): (start, members) CSR."""
+    nbins = (y1 - y0 + BIN_ROWS - 1) // BIN_ROWS
+    counts = np.zeros(nbins + 1, np.int64)
+    use_include = include.shape[0] > 0
+    n = box.shape[0]
+    for r in range(n):
+        if use_include and not include[r]:
+            continue
+        ty0, ty1 = max(box[r, 1], y0), min(box[r, 3], y1 - 1)
+        if ty0 > ty1:
+            continue
+        for b in range((ty0 - y0) // BIN_ROWS, (ty1 - y0) // BIN_ROWS + 1):
+            counts[b + 1] += 1
+    for b in range(nbins):
+        counts[b + 1] += counts[b]
+    members = np.empty(counts[nbins], np.int64)
+    fill = counts[:nbins].copy()
+    for r in range(n):
+        if use_include and not include[r]:
+            continue
+        ty0, ty1 = max(box[r, 1], y0), min(box[r, 3], y1 - 1)
+        if ty0 > ty1:
+            continue
+        for b in range((ty0 - y0) // BIN_ROWS, (ty1 - y0) // BIN_ROWS + 1):
+            members[fill[b]] = r
+            fill[b] += 1
+    return counts, members
+
+
+@njit(cache=True, inline="always")
+def _row_span(edge, r, ox, oy, x_lo, x_hi):  # noqa: ANN001, ANN202
+    """The x range [lo, hi] of row oy (relative to the box origin) where all three edge
+    functions of triangle r are non-negative, within [x_lo, x_hi] (relative)."""
+    lo, hi = x_lo, x_hi
+    for k in range(3):
+        e = edge[r, k] + edge[r, 6 + k] * oy
+        s = edge[r, 3 + k]
+        if s > 0:  # e + s·x ≥ 0  ⇔  x ≥ ceil(−e / s)
+            lo = max(lo, -((e) // s))
+        elif s < 0:  # x ≤ floor(e / −s)
+            hi = min(hi, e // (-s))
+        elif e < 0:
+            return 1, 0
+    return lo, hi
+
+
+@njit(cache=True, parallel=True)
+def rasterize_kernel(
+    edge, box, depth_plane, order, perspective, width, y0, y1, include, after, before, mode, band
+):  # noqa: ANN001
+    """Scan-converts rows [y0, y1) into ``band`` ((y1 − y0)·W uint64, pre-filled with the
+    mode's empty value): the minimum (depth, triangle) key per pixel (MODE_DEPTH), the maximum
+    (draw order, triangle) key (MODE_PAINTER), or the number of covering triangles
+    (MODE_COUNT). ``include`` (R,) bool, ``after``/``before`` (pixels,) uint64 key bounds and
+    ``order`` (R,) may be (0,) arrays for "none"."""
+    counts, members = _bin_triangles(box, include, y0, y1)
+    nbins = counts.shape[0] - 1
+    use_after = after.shape[0] > 0
+    use_before = before.shape[0] > 0
+    for b in prange(nbins):
+        row0 = y0 + b * BIN_ROWS
+        row1 = min(y1, row0 + BIN_ROWS)
+        vals = np.empty(TILE, np.float32)
+        ubits = vals.view(np.uint32)  # the bit patterns order like the non-negative values
+        for m in range(counts[b], counts[b + 1]):
+            r = members[m]
+            bx0, bx1 = box[r, 0], box[r, 2]
+            gy0, gy1 = max(box[r, 1], y0), min(box[r, 3], y1 - 1)  # band-clipped box rows
+            big = (bx1 - bx0) >= TILE or (gy1 - gy0) >= TILE
+            pa, pb, pc = depth_plane[r, 0], depth_plane[r, 1], depth_plane[r, 2]
+            fa, fb = np.float32(pa), np.float32(pb)
+            tri_bits = np.uint64(r)
+            if mode == MODE_PAINTER:
+                painter_key = ((np.uint64(order[r]) + np.uint64(1)) << np.uint64(32)) | tri_bits
+            for y in range(max(row0, gy0), min(row1 - 1, gy1) + 1):
+                lo, hi = _row_span(edge, r, 0, y - box[r, 1], 0, bx1 - bx0)
+                if lo > hi:
+                    continue
+                base = (y - y0) * width + bx0
+                if mode == MODE_COUNT:
+                    for x in range(lo, hi + 1):
+                        band[base + x] += np.uint64(1)
+                    continue
+                if mode == MODE_PAINTER:
+                    for x in range(lo, hi + 1):
+                        if painter_key > band[base + x]:
+                            band[base + x] = painter_key
+                    continue
+                # Depth keys stepped in float32 from the span origin, as the reference does.
+                sy0 = max((y // TILE) * TILE, gy0) if big else gy0
+                dyf = np.float32(y - sy0)
+                x = lo
+                while x <= hi:
+                    ax = bx0 + x
+                    if big:
+                        sx0 = max((ax // TILE) * TILE, bx0)
+                        seg_end = min(hi, (ax // TILE) * TILE + TILE - 1 - bx0)
+                    else:
+                        sx0 = bx0
+                        seg_end = hi
+                    d0 = np.float32(pc + pa * (sx0 - bx0) + pb * (sy0 - box[r, 1]))
+                    count = seg_end + 1 - x
+                    for t in range(count):  # segments lie in one tile: at most TILE pixels
+                        vals[t] = d0 + fa * np.float32(bx0 + x + t - sx0) + fb * dyf
+                        if perspective:
+                            vals[t] = max(vals[t], np.float32(0.0))
+                        else:
+                            vals[t] = vals[t] + np.float32(2.0)
+                    for t in range(count):
+                        if perspective:  # 1/w: larger is nearer; smaller keys must be nearer
+                            bits = np.uint64(0xFFFFFFFF) - np.uint64(ubits[t])
+                        else:
+                            bits = np.uint64(ubits[t])
+                        key = (bits << np.uint64(32)) | tri_bits
+                        p = base + x + t
+                        if use_after and not key > after[p]:
+                            continue
+                        if use_before and not key < before[p]:
+                            continue
+                        if key < band[p]:
+                            band[p] = key
+                    x = seg_end + 1
+
+
+@njit(cache=True, parallel=True)
+def resolve_kernel(
+    covered,
+    raster,
+    y0,
+    width,
+    lam_plane,
+    inv_w,
+    view_depth,
+    perspective,
+    perspective_correct,
+    swapped,
+    piece,
+    piece_bary,
+    derivatives,
+    bary_out,
+    depth_out,
+    dx_out,
+    dy_out,
+):  # noqa: ANN001
+    """Barycentrics (in the source triangle), depth and their screen derivatives at the
+    centres of the K covered pixels, in the reference's float64 arithmetic.
+
+    Args:
+        covered, raster: (K,) pixel in the band and its raster triangle.
+        swapped: (R,) bool: vertices 1 and 2 were swapped (an unclipped front face).
+        piece: (R,) int64 piece row of ``piece_bary`` ((P, 3, 3) float32), -1 if unclipped.
+        bary_out, dx_out, dy_out: (K, 3) float32; depth_out: (K,) float32.
+    """
+    correct = perspective_correct and perspective
+    for i in prange(covered.shape[0]):
+        r = raster[i]
+        row = covered[i] // width
+        px = np.float64(covered[i] - row * width) + 0.5
+        py = np.float64(row + y0) + 0.5
+        a1, b1, a2, b2 = lam_plane[0, r], lam_plane[1, r], lam_plane[3, r], lam_plane[4, r]
+        l1 = a1 * px + b1 * py + lam_plane[2, r]
+        l2 = a2 * px + b2 * py + lam_plane[5, r]
+        l0 = 1.0 - l1 - l2
+        iw0, iw1, iw2 = inv_w[0, r], inv_w[1, r], inv_w[2, r]
+        q0, q1, q2 = l0 * iw0, l1 * iw1, l2 * iw2
+        q_sum = q0 + q1 + q2
+        if perspective:
+            depth_out[i] = 1.0 / q_sum
+        else:
+            depth_out[i] = l0 * view_depth[0, r] + l1 * view_depth[1, r] + l2 * view_depth[2, r]
+        inv_sum = 1.0
+        if correct:
+            inv_sum = 1.0 / q_sum
+            v0, v1, v2 = q0 * inv_sum, q1 * inv_sum, q2 * inv_sum
+        else:
+            v0, v1, v2 = l0, l1, l2
+        _to_source(v0, v1, v2, swapped[r], piece[r], piece_bary, bary_out, i)
+        if derivatives:
+            dlx0, dlx1, dlx2 = -(a1 + a2), a1, a2
+            dly0, dly1, dly2 = -(b1 + b2), b1, b2
+            if correct:
+                dqx0, dqx1, dqx2 = dlx0 * iw0, dlx1 * iw1, dlx2 * iw2
+                dqy0, dqy1, dqy2 = dly0 * iw0, dly1 * iw1, dly2 * iw2
+                sx = dqx0 + dqx1 + dqx2
+                sy = dqy0 + dqy1 + dqy2
+                dlx0, dlx1, dlx2 = (
+                    (dqx0 - v0 * sx) * inv_sum,
+                    (dqx1 - v1 * sx) * inv_sum,
+                    (dqx2 - v2 * sx) * inv_sum,
+                )
+                dly0, dly1, dly2 = (
+                    (dqy0 - v0 * sy) * inv_sum,
+                    (dqy1 - v1 * sy) * inv_sum,
+                    (dqy2 - v2 * sy) * inv_sum,
+                )
+            _to_source(dlx0, dlx1, dlx2, swapped[r], piece[r], piece_bary, dx_out, i)
+            _to_source(dly0, dly1, dly2, swapped[r], piece[r], piece_bary, dy_out, i)
+
+
+@njit(cache=True, inline="always")
+def _to_source(v0, v1, v2, swapped, piece, piece_bary, out, i):  # noqa: ANN001, ANN202
+    """Raster-vertex weights → weights of the source triangle's vertices (undoing the swap
+    of front faces; through the piece's barycentrics for clipped triangles)."""
+    if piece >= 0:
+        for j in range(3):
+            out[i, j] = (
+                v0 * np.float64(piece_bary[piece, 0, j])
+                + v1 * np.float64(piece_bary[piece, 1, j])
+                + v2 * np.float64(piece_bary[piece, 2, j])
+            )
+    elif swapped:
+        out[i, 0], out[i, 1], out[i, 2] = v0, v2, v1
+    else:
+        out[i, 0], out[i, 1], out[i, 2] = v0, v1, v2

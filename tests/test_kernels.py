@@ -1,0 +1,184 @@
+"""The compiled kernels against the numpy reference (renderer.kernels).
+
+Every scene here is rendered both ways: triangle ids, labels, coverage and depth must be
+identical, colour and normals within 1e-5. Stage by stage, the setup arrays must be
+bit-identical and the rasterizer's packed keys equal, on jittered grids and random soups.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from renderer.clip import clip_triangles, guard_band
+from renderer.geometry import to_clip
+from renderer.kernels import KERNELS, resolve_kernels
+from renderer.native import load_native
+from renderer.rasterize import coverage_count, painter_order, rasterize, setup_triangles
+from renderer.render import render
+from renderer.settings import RenderSettings
+
+LIGHTS = [
+    {"type": "directional", "direction": [-1, -1, -1], "intensity": 1.5},
+    {"type": "point", "position": [2, 2, 2], "intensity": 8.0, "color": [1, 0.8, 0.6]},
+]
+PERSPECTIVE = {"eye": [0.3, 0.4, 3.0], "target": [0, 0, 0], "yfov_deg": 50}
+ORTHO = {"eye": [2, 2, 4], "target": [0, 0, 0], "projection": "orthographic", "ymag": 1.6}
+
+
+def _quad(z: float, material: int, half: float = 1.0) -> dict:
+    return {
+        "type": "mesh",
+        "positions": [[-half, -half, z], [half, -half, z], [half, half, z], [-half, half, z]],
+        "indices": [[0, 1, 2], [0, 2, 3]],
+        "uvs": [[0, 1], [1, 1], [1, 0], [0, 0]],
+        "material": material,
+    }
+
+
+SHAPES = [
+    {"type": "sphere", "radius": 0.8, "segments": 48, "rings": 24, "material": 0},
+    {"type": "cube", "size": 0.6, "material": 1, "translation": [0.9, 0.2, -0.4]},
+    {"type": "torus", "material": 2, "translation": [-0.8, -0.3, 0.3]},
+]
+MATERIALS = [
+    {"color": [0.8, 0.2, 0.2, 1], "roughness": 0.3},
+    {"color": [0.2, 0.7, 0.3, 1], "metallic": 0.6, "roughness": 0.5},
+    {"kd": [0.2, 0.3, 0.9], "ks": [0.5, 0.5, 0.5], "shininess": 40},
+]
+
+CASES = {
+    "phong_perspective": ({}, PERSPECTIVE),
+    "gouraud": ({"shading": "gouraud"}, PERSPECTIVE),
+    "flat": ({"shading": "flat"}, PERSPECTIVE),
+    "blinn_phong_orthographic": ({"reflectance": "blinn_phong"}, ORTHO),
+    "normals": ({"shading": "normals"}, PERSPECTIVE),
+    "unlit_affine": ({"shading": "unlit", "interpolation": "affine"}, PERSPECTIVE),
+    "wireframe": ({"shading": "wireframe"}, PERSPECTIVE),
+    "painter": ({"visibility": "painter"}, PERSPECTIVE),
+    "culled_supersampled": ({"cull_backfaces": True, "samples": 4}, PERSPECTIVE),
+    "shadows": ({"shadows": True}, PERSPECTIVE),
+    # The camera inside the scene: triangles cross the near plane and are cut.
+    "near_clipped": ({}, {"eye": [0, 0, 0.2], "target": [0, 0, -1], "znear": 0.05}),
+}
+
+
+def _assert_same(a, b) -> None:  # noqa: ANN001 - RenderResults
+    assert np.array_equal(a.triangle_ids, b.triangle_ids)
+    assert np.array_equal(a.labels, b.labels)
+    assert np.array_equal(a.depth, b.depth)  # +inf where empty on both
+    np.testing.assert_allclose(a.color, b.color, rtol=0, atol=1e-5)
+    np.testing.assert_allclose(a.normals, b.normals, rtol=0, atol=1e-5)
+
+
+def _both(doc: dict, settings: RenderSettings, monkeypatch: pytest.MonkeyPatch):  # noqa: ANN202
+    out = []
+    for kernels in ("numpy", "numba"):
+        monkeypatch.setenv("RENDER_KERNELS", kernels)  # stages called without the argument
+        out.append(render(load_native(doc), settings, kernels=kernels))
+    return out
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_render_is_the_same_with_both_kernels(case: str, monkeypatch: pytest.MonkeyPatch):
+    extra, camera = CASES[case]
+    doc = {"meshes": SHAPES, "materials": MATERIALS, "lights": LIGHTS, "camera": camera}
+    s = RenderSettings(width=96, height=72, **extra)
+    a, b = _both(doc, s, monkeypatch)
+    assert (a.triangle_ids >= 0).sum() > 500  # the scene is on screen
+    _assert_same(a, b)
+
+
+def test_alpha_mask_and_blend_are_the_same_with_both_kernels(monkeypatch: pytest.MonkeyPatch):
+    doc = {
+        "meshes": [_quad(-2, 0), _quad(-3, 1, 0.7), _quad(-4, 2, 1.5)],
+        "materials": [
+            {"color": [0, 0, 1, 0.4], "alpha_mode": "blend"},
+            {"color": [1, 0, 0, 0.3], "alpha_mode": "mask"},
+            {"color": [0, 1, 0, 1]},
+        ],
+        "camera": {"eye": [0.2, 0.1, 0], "target": [0, 0, -1]},
+    }
+    a, b = _both(doc, RenderSettings(width=64, height=48), monkeypatch)
+    _assert_same(a, b)
+
+
+def test_unknown_kernels_name_is_refused():
+    assert resolve_kernels(None) in KERNELS
+    with pytest.raises(ValueError, match="numba, numpy"):
+        resolve_kernels("cuda")
+
+
+def _random_setup(seed: int, n: int, width: int, height: int, cull: bool):  # noqa: ANN202
+    rng = np.random.default_rng(seed)
+    centres = rng.uniform(-1.2, 1.2, (n, 1, 3)) * [1, 1, 0] + [0, 0, -3]
+    vertices = (centres + rng.normal(0, 0.15, (n, 3, 3))).reshape(-1, 3)
+    faces = np.arange(3 * n).reshape(n, 3)
+    view = np.eye(4)
+    f = 1.0 / np.tan(0.4)
+    proj = np.array(
+        [[f * height / width, 0, 0, 0], [0, f, 0, 0], [0, 0, -1.02, -0.202], [0, 0, -1, 0]]
+    )
+    clip = to_clip(vertices, view, proj)
+    tris = clip_triangles(clip, faces, guard_band(width, height))
+    cull_back = np.ones(n, bool) if cull else None
+    return [setup_triangles(tris, width, height, True, cull_back, kernels=k) for k in KERNELS]
+
+
+@pytest.mark.parametrize("cull", [False, True])
+def test_setup_arrays_are_bit_identical(cull: bool):
+    a, b = _random_setup(1, 3000, 160, 120, cull)
+    assert len(a) > 1000
+    for name in ("edge", "box", "depth_plane", "sx", "sy", "inv_w", "view_depth", "source"):
+        assert np.array_equal(getattr(a, name), getattr(b, name)), name
+    for name in ("bary", "piece", "front", "lam_plane"):
+        assert np.array_equal(getattr(a, name), getattr(b, name)), name
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    seed=st.integers(0, 2**31),
+    n=st.integers(1, 400),
+    width=st.integers(1, 90),
+    height=st.integers(1, 70),
+    band=st.integers(1, 70),
+)
+def test_rasterizer_keys_coverage_and_barycentrics_agree(seed, n, width, height, band):
+    a, b = _random_setup(seed, n, width, height, False)
+    assert np.array_equal(coverage_count(a, kernels="numpy"), coverage_count(b, kernels="numba"))
+    for y0 in range(0, height, band):
+        y1 = min(height, y0 + band)
+        va = rasterize(a, y0, y1, derivatives=True, kernels="numpy")
+        vb = rasterize(b, y0, y1, derivatives=True, kernels="numba")
+        assert np.array_equal(va.pixel, vb.pixel)
+        assert np.array_equal(va.key, vb.key)
+        assert np.array_equal(va.depth, vb.depth)
+        np.testing.assert_allclose(va.bary, vb.bary, rtol=0, atol=1e-6)
+        np.testing.assert_allclose(va.dbary_dx, vb.dbary_dx, rtol=1e-5, atol=1e-7)
+        np.testing.assert_allclose(va.dbary_dy, vb.dbary_dy, rtol=1e-5, atol=1e-7)
+    a.order = b.order = painter_order(a, np.arange(n, dtype=np.float64))
+    pa = rasterize(a, 0, height, painter=True, kernels="numpy")
+    pb = rasterize(b, 0, height, painter=True, kernels="numba")
+    assert np.array_equal(pa.key, pb.key)
+
+
+def test_a_jittered_grid_is_covered_exactly_once_by_the_kernel():
+    """Independent of the reference: a grid of quads with jittered shared vertices tiles the
+    square, so the top-left rule must count every pixel centre inside it exactly once."""
+    rng = np.random.default_rng(7)
+    n = 12
+    g = np.stack(np.meshgrid(np.linspace(-1, 1, n + 1), np.linspace(-1, 1, n + 1)), -1)
+    inner = (slice(1, -1), slice(1, -1))
+    g[inner] += rng.uniform(-0.3, 0.3, g[inner].shape) * (2 / n)
+    verts = np.concatenate([g.reshape(-1, 2), np.full(((n + 1) ** 2, 1), -1.0)], axis=1)
+    idx = np.arange((n + 1) ** 2).reshape(n + 1, n + 1)
+    a, b, c, d = idx[:-1, :-1], idx[:-1, 1:], idx[1:, 1:], idx[1:, :-1]
+    faces = np.concatenate([np.stack([a, b, c], -1), np.stack([a, c, d], -1)]).reshape(-1, 3)
+    clip = np.concatenate([verts, np.ones((verts.shape[0], 1))], axis=1)
+    tris = clip_triangles(clip, faces, guard_band(97, 61))
+    setup = setup_triangles(tris, 97, 61, True, kernels="numba")
+    counts = coverage_count(setup, kernels="numba")
+    assert counts.shape == (61, 97)
+    assert np.all(counts == 1)
