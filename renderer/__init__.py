@@ -9,5 +9,7 @@ Public entry points:
 - :func:`renderer.outputs.encode_output` — PNG/EXR bytes of one named output.
 """
 
+from renderer import kernels as _kernels  # noqa: F401 - sets numba's threading layer first
+
 __all__ = ["__version__"]
 __version__ = "0.1.0"

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from renderer import shading_kernels
+from renderer.kernels import resolve_kernels
 from renderer.rasterize import Visibility
 
 
@@ -24,15 +26,33 @@ class PixelInterpolator:
     """Interpolates per-vertex attributes at the covered pixels of one visibility buffer,
     gathering the visible triangles' vertex indices once for all attributes."""
 
-    def __init__(self, faces: np.ndarray, vis: Visibility):
-        corner = faces[vis.triangle].T  # (3, K)
-        self.corner = [np.ascontiguousarray(c) for c in corner]
-        self.weight = [np.ascontiguousarray(b) for b in vis.bary.T]
+    def __init__(self, faces: np.ndarray, vis: Visibility, kernels: str | None = None):
+        self.faces = faces
         self.vis = vis
+        self.compiled = resolve_kernels(kernels) == "numba"
+        if not self.compiled:
+            corner = faces[vis.triangle].T  # (3, K)
+            self.corner = [np.ascontiguousarray(c) for c in corner]
+            self.weight = [np.ascontiguousarray(b) for b in vis.bary.T]
 
-    def __call__(self, attribute: np.ndarray, weight: list[np.ndarray] | None = None) -> np.ndarray:
-        """(C, V) per-vertex values (structure of arrays) → (C, K) float32 at the pixels."""
-        c, w = self.corner, self.weight if weight is None else weight
+    def __call__(self, attribute: np.ndarray, weight: np.ndarray | None = None) -> np.ndarray:
+        """(C, V) per-vertex values (structure of arrays) → (C, K) float32 at the pixels.
+
+        ``weight`` (K, 3) replaces the barycentrics (their derivatives, for
+        :meth:`derivatives`)."""
+        if self.compiled:
+            out = np.empty((attribute.shape[0], self.vis.triangle.shape[0]), np.float32)
+            shading_kernels.interpolate_kernel(
+                np.ascontiguousarray(attribute, np.float32),
+                np.ascontiguousarray(self.faces, np.int64),
+                np.ascontiguousarray(self.vis.triangle, np.int64),
+                np.ascontiguousarray(self.vis.bary if weight is None else weight, np.float32),
+                weight is None,
+                out,
+            )
+            return out
+        c = self.corner
+        w = self.weight if weight is None else [np.ascontiguousarray(b) for b in weight.T]
         out = np.empty((attribute.shape[0], c[0].shape[0]), np.float32)
         derivative = weight is not None
         for ch in range(attribute.shape[0]):
@@ -51,9 +71,7 @@ class PixelInterpolator:
         analytic barycentric derivatives (rasterize with ``derivatives=True``)."""
         if self.vis.dbary_dx is None or self.vis.dbary_dy is None:
             raise ValueError("rasterize with derivatives=True")
-        wx = [np.ascontiguousarray(b) for b in self.vis.dbary_dx.T]
-        wy = [np.ascontiguousarray(b) for b in self.vis.dbary_dy.T]
-        return self(attribute, wx), self(attribute, wy)
+        return self(attribute, self.vis.dbary_dx), self(attribute, self.vis.dbary_dy)
 
 
 def interpolate(attribute: np.ndarray, faces: np.ndarray, vis: Visibility) -> np.ndarray:

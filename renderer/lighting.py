@@ -16,6 +16,8 @@ from typing import Literal
 
 import numpy as np
 
+from renderer import shading_kernels
+from renderer.kernels import resolve_kernels
 from renderer.scene import Light, WorldLight
 
 
@@ -60,6 +62,8 @@ def light_sums(
     Returns:
         The diffuse and specular sums, (3, N) float32 each.
     """
+    if resolve_kernels() == "numba":
+        return _light_sums_numba(points, normals, view_dirs, lights, shininess, reflectance, shadow)
     n_points = points.shape[1]
     diffuse = np.zeros((3, n_points), np.float32)
     specular = np.zeros((3, n_points), np.float32)
@@ -106,4 +110,60 @@ def light_sums(
         for c in range(3):
             diffuse[c] += lit * radiance[c]
             specular[c] += spec * radiance[c]
+    return LightSums(diffuse, specular)
+
+
+def pack_lights(lights: list[WorldLight]) -> np.ndarray:
+    """(L, LIGHT_FIELDS) float64 rows for the light-sums kernel (see shading_kernels)."""
+    kinds = {"directional": shading_kernels.DIRECTIONAL, "point": shading_kernels.POINT}
+    out = np.zeros((len(lights), shading_kernels.LIGHT_FIELDS))
+    for i, wl in enumerate(lights):
+        light = wl.light
+        out[i, 0] = kinds.get(light.type, shading_kernels.SPOT)
+        out[i, 1:4] = np.asarray(light.color, np.float32) * np.float32(light.intensity)
+        out[i, 4:7] = wl.position
+        out[i, 7:10] = wl.direction
+        out[i, 10] = light.range if light.range is not None and light.range > 0 else 0.0
+        if light.type == "spot":
+            cos_outer, cos_inner = np.cos(light.outer_cone), np.cos(light.inner_cone)
+            out[i, 11] = cos_outer
+            out[i, 12] = np.float32(1.0 / max(1e-3, cos_inner - cos_outer))
+    return out
+
+
+def _light_sums_numba(
+    points: np.ndarray,
+    normals: np.ndarray,
+    view_dirs: np.ndarray,
+    lights: list[WorldLight],
+    shininess: np.ndarray | float,
+    reflectance: str,
+    shadow: list[np.ndarray | None] | None,
+) -> LightSums:
+    n = points.shape[1]
+    diffuse = np.empty((3, n), np.float32)
+    specular = np.empty((3, n), np.float32)
+    exponent = np.asarray(shininess, np.float32).reshape(-1)
+    if exponent.size > 1 and exponent.strides[0] == 0:
+        exponent = exponent[:1]  # a broadcast constant
+    views = view_dirs
+    if views.shape[1] > 1 and views.strides[1] == 0:
+        views = views[:, :1]  # one direction for every point (orthographic)
+    shadows = np.zeros((0, 0), np.float32)
+    if shadow is not None and any(s is not None for s in shadow):
+        shadows = np.ones((len(lights), n), np.float32)
+        for i, s in enumerate(shadow):
+            if s is not None:
+                shadows[i] = s
+    shading_kernels.light_sums_kernel(
+        np.ascontiguousarray(points, np.float32),
+        np.ascontiguousarray(normals, np.float32),
+        np.ascontiguousarray(views, np.float32),
+        pack_lights(lights),
+        np.ascontiguousarray(exponent),
+        reflectance == "blinn_phong",
+        shadows,
+        diffuse,
+        specular,
+    )
     return LightSums(diffuse, specular)

@@ -13,12 +13,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from renderer import shading_kernels
 from renderer.camera import ViewCamera, resolve_camera
 from renderer.clip import clip_triangles, guard_band
 from renderer.environment import EnvironmentMap, environment_background, environment_from_settings
 from renderer.errors import LimitError, RenderCancelled, SceneError
 from renderer.geometry import gather_geometry, to_clip
-from renderer.kernels import kernel_threads, resolve_kernels
+from renderer.kernels import KERNEL_LOCK, kernel_threads, resolve_kernels, using_kernels
 from renderer.lighting import headlight
 from renderer.rasterize import (
     EMPTY,
@@ -91,6 +92,20 @@ def render(
         LimitError: a setting or the triangle count over ``limits``.
         RenderCancelled: ``cancel()`` returned True.
     """
+    limits = limits or Limits()
+    with KERNEL_LOCK, using_kernels(kernels) as chosen:
+        return _render(scene, settings, limits, cancel, progress, threads, chosen)
+
+
+def _render(
+    scene: Scene,
+    settings: RenderSettings,
+    limits: Limits,
+    cancel: Callable[[], bool] | None,
+    progress: Callable[[float], None] | None,
+    threads: int | None,
+    kernels: str,
+) -> RenderResult:
     timings: dict[str, float] = {}
     clock = time.perf_counter()
 
@@ -100,8 +115,6 @@ def render(
         timings[name] = round((now - clock) * 1000.0, 3)
         clock = now
 
-    limits = limits or Limits()
-    kernels = resolve_kernels(kernels)
     check_limits(settings, limits)
     scene = scene.select_scene(settings.scene)
     geometry = gather_geometry(scene)
@@ -291,6 +304,22 @@ class Frame:
 
     def write(self, vis: Visibility, shaded: ShadedPixels, background: np.ndarray) -> None:
         """Composites one band's shaded pixels over the background."""
+        if resolve_kernels() == "numba":
+            shading_kernels.frame_write_kernel(
+                vis.pixel,
+                vis.y0 * self.width,
+                shaded.keep,
+                np.ascontiguousarray(shaded.rgba, np.float32),
+                np.ascontiguousarray(shaded.normals, np.float32),
+                vis.depth,
+                vis.triangle,
+                np.ascontiguousarray(background, np.float32),
+                self.color,
+                self.normals,
+                self.depth,
+                self.ids,
+            )
+            return
         keep = shaded.keep
         pixel = vis.pixel[keep] + vis.y0 * self.width
         rgba = shaded.rgba[:, keep]
