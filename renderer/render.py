@@ -245,19 +245,31 @@ def _render(
     clock = time.perf_counter()
 
     item_label = np.array([it.label for it in geometry.items], np.int32)
-    covered = triangle_ids >= 0
-    labels = np.zeros(height * width, np.int32)
-    labels[covered] = item_label[geometry.face_item[triangle_ids[covered]]]
-
-    color = np.ascontiguousarray(color.T).reshape(height, width, 4)
-    depth, triangle_ids = depth.copy(), triangle_ids.copy()
-    depth = depth.reshape(height, width)
-    normals = np.ascontiguousarray(normals.T).reshape(height, width, 3)
-    labels = labels.reshape(height, width)
-    triangle_ids = triangle_ids.reshape(height, width)
-    if s > 1:
-        color, depth, normals, labels, triangle_ids = _resolve_samples(
-            s, color, depth, normals, labels, triangle_ids
+    if kernels == "numba":
+        h, w = settings.height, settings.width
+        color_out = np.empty((h, w, 4), np.float32)
+        depth_out = np.empty((h, w), np.float32)
+        normals_out = np.empty((h, w, 3), np.float32)
+        labels_out = np.empty((h, w), np.int32)
+        ids_out = np.empty((h, w), np.int32)
+        shading_kernels.resolve_frame_kernel(
+            color,
+            depth,
+            normals,
+            triangle_ids,
+            item_label[geometry.face_item],
+            s,
+            color_out,
+            depth_out,
+            normals_out,
+            labels_out,
+            ids_out,
+        )
+        color, depth, normals = color_out, depth_out, normals_out
+        labels, triangle_ids = labels_out, ids_out
+    else:
+        color, depth, normals, labels, triangle_ids = _resolve_frame(
+            s, width, height, color, depth, normals, triangle_ids, item_label, geometry.face_item
         )
     lap("resolve")
     return RenderResult(
@@ -427,6 +439,33 @@ def _background(settings: RenderSettings) -> np.ndarray:
         return np.zeros(4, np.float32)
     bg = np.asarray(settings.background, np.float32)
     return np.concatenate([bg[:3] * bg[3], bg[3:]])
+
+
+def _resolve_frame(
+    s: int,
+    width: int,
+    height: int,
+    color: np.ndarray,
+    depth: np.ndarray,
+    normals: np.ndarray,
+    triangle_ids: np.ndarray,
+    item_label: np.ndarray,
+    face_item: np.ndarray,
+) -> tuple[np.ndarray, ...]:
+    """The frame's structure-of-arrays buffers ((C, H·W) at the supersampled size) → colour
+    (h, w, 4), depth (h, w), normals (h, w, 3), labels and triangle ids (h, w) per output
+    pixel."""
+    covered = triangle_ids >= 0
+    labels = np.zeros(height * width, np.int32)
+    labels[covered] = item_label[face_item[triangle_ids[covered]]]
+    color = np.ascontiguousarray(color.T).reshape(height, width, 4)
+    depth = depth.copy().reshape(height, width)
+    normals = np.ascontiguousarray(normals.T).reshape(height, width, 3)
+    labels = labels.reshape(height, width)
+    triangle_ids = triangle_ids.copy().reshape(height, width)
+    if s > 1:
+        return _resolve_samples(s, color, depth, normals, labels, triangle_ids)
+    return color, depth, normals, labels, triangle_ids
 
 
 def _resolve_samples(

@@ -160,3 +160,59 @@ def frame_write_kernel(
             f_normals[c, p] = normals[c, k]
         f_depth[p] = depth[k]
         f_ids[p] = triangle[k]
+
+
+@njit(cache=True, parallel=True)
+def resolve_frame_kernel(
+    color,
+    depth,
+    normals,
+    ids,
+    face_label,
+    s,
+    out_color,
+    out_depth,
+    out_normals,
+    out_labels,
+    out_ids,
+):  # noqa: ANN001
+    """The frame's structure-of-arrays buffers (H·s × W·s pixels) → (H, W, C) outputs.
+
+    Colour is the box mean of each pixel's s × s samples (accumulated in float64); depth,
+    normals, triangle ids and labels come from its nearest sample (the first in row-major
+    order on ties).
+
+    Args:
+        color (4, P), depth (P,), normals (3, P), ids (P,) int32: the frame, P = H·s · W·s.
+        face_label: (T,) int32 label of each source triangle.
+        out_color (H, W, 4), out_depth (H, W), out_normals (H, W, 3), out_labels (H, W),
+        out_ids (H, W): written.
+    """
+    h, w = out_depth.shape
+    frame_w = w * s
+    inv = 1.0 / (s * s)
+    for y in prange(h):
+        for x in range(w):
+            best = -1
+            best_depth = np.inf
+            a0 = a1 = a2 = a3 = 0.0
+            for i in range(s):
+                row = (y * s + i) * frame_w + x * s
+                for j in range(s):
+                    p = row + j
+                    a0 += color[0, p]
+                    a1 += color[1, p]
+                    a2 += color[2, p]
+                    a3 += color[3, p]
+                    if best < 0 or depth[p] < best_depth:
+                        best, best_depth = p, depth[p]
+            out_color[y, x, 0] = a0 * inv
+            out_color[y, x, 1] = a1 * inv
+            out_color[y, x, 2] = a2 * inv
+            out_color[y, x, 3] = a3 * inv
+            out_depth[y, x] = depth[best]
+            for c in range(3):
+                out_normals[y, x, c] = normals[c, best]
+            t = ids[best]
+            out_ids[y, x] = t
+            out_labels[y, x] = face_label[t] if t >= 0 else 0
