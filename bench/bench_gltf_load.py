@@ -1,4 +1,4 @@
-"""Times loading ReciprocatingSaw.glb (139,594 triangles, 366 nodes) with renderer.gltf.
+"""Times loading ReciprocatingSaw.glb (139,594 triangles, 366 nodes) with renderer.scene.gltf.
 
 Usage: python bench/bench_gltf_load.py [SAMPLES_DIR] [-n RUNS]
 Prints one JSON line {"model", "runs", "median_ms", "min_ms", "triangles", "nodes"}; exits 0
@@ -17,7 +17,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from renderer.gltf import load_gltf  # noqa: E402
+from renderer.scene.gltf import load_gltf  # noqa: E402
 
 
 def main() -> int:

@@ -16,9 +16,9 @@ import time
 
 import numpy as np
 
-from renderer.environment import EnvironmentMap, sample_environment
-from renderer.procedural import perlin_noise
+from renderer.shading.environment import EnvironmentMap, sample_environment
 from renderer.textures import Texture, build_pyramid, build_sat, sample_texture
+from renderer.textures.procedural import perlin_noise
 
 WIDTH, HEIGHT, TEX = 1920, 1080, 1024
 

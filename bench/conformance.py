@@ -24,7 +24,7 @@ sys.path.insert(0, str(REPO))
 
 from PIL import Image, ImageDraw, ImageFont  # noqa: E402
 
-from renderer.gltf import load_gltf  # noqa: E402
+from renderer.scene.gltf import load_gltf  # noqa: E402
 from renderer.settings import RenderSettings  # noqa: E402
 
 COLUMNS = 3

@@ -21,7 +21,7 @@ from pydantic import ValidationError
 from renderer.errors import RenderInputError
 from renderer.loading import load_scene_document, load_scene_file
 from renderer.outputs import encode_output
-from renderer.render import render
+from renderer.pipeline.render import render
 from renderer.settings import RenderSettings
 
 DEMO_SCENE = {

@@ -14,8 +14,8 @@ from pathlib import Path
 from typing import Any
 
 from renderer.errors import SceneError
-from renderer.native import load_native
-from renderer.scene import Scene
+from renderer.scene.model import Scene
+from renderer.scene.native import load_native
 from renderer.settings import Limits
 
 
@@ -32,7 +32,7 @@ def load_scene_document(
     if not isinstance(doc, dict):
         raise SceneError(["scene"], "the scene must be a JSON object")
     if "gltf" in doc or "glb" in doc:
-        from renderer.gltf import load_gltf
+        from renderer.scene.gltf import load_gltf
 
         if len(doc) != 1:
             raise SceneError(["scene"], "a scene is exactly one of {gltf}, {glb} or a native scene")
@@ -58,7 +58,7 @@ def load_scene_bytes(
 ) -> Scene:
     """A scene from file bytes: ``.glb``, ``.gltf`` or native ``.json`` (sniffed when the
     name says nothing)."""
-    from renderer.gltf import load_gltf
+    from renderer.scene.gltf import load_gltf
 
     suffix = Path(filename).suffix.lower()
     if data[:4] == b"glTF" or suffix == ".glb":

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from renderer.scene import Material, Mesh, Node, Primitive, Scene
+from renderer.scene.model import Material, Mesh, Node, Primitive, Scene
 
 
 def mesh_scene(

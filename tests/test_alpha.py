@@ -9,8 +9,8 @@ import io
 import numpy as np
 from PIL import Image
 
-from renderer.native import load_native
 from renderer.render import render
+from renderer.scene.native import load_native
 from renderer.settings import RenderSettings
 
 

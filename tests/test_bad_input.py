@@ -7,8 +7,8 @@ import pytest
 from pydantic import ValidationError
 
 from renderer.errors import LimitError, SceneError, SettingsError
-from renderer.native import load_native
 from renderer.render import render
+from renderer.scene.native import load_native
 from renderer.settings import Limits, RenderSettings
 
 TRI = {"type": "mesh", "positions": [[-1, -1, 0], [1, -1, 0], [0, 1, 0]], "indices": [[0, 1, 2]]}

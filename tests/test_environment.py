@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from renderer.environment import (
+from renderer.errors import SettingsError
+from renderer.shading.environment import (
     EnvironmentMap,
     cube_face_coords,
     decode_environment,
@@ -19,7 +20,6 @@ from renderer.environment import (
     roughness_lod,
     sample_environment,
 )
-from renderer.errors import SettingsError
 
 W, H = 64, 32
 
@@ -147,8 +147,8 @@ def test_decode_environment_from_base64_png_is_srgb_decoded():
 
 
 def test_environment_from_settings_model():
-    from renderer.environment import environment_from_settings
     from renderer.settings import EnvironmentSettings
+    from renderer.shading.environment import environment_from_settings
 
     img = np.zeros((4, 8, 3), np.uint8)
     img[:, 6:] = 255  # the right quarter: u ∈ [0.75, 1) → directions around +X … +Z

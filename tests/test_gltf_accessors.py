@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from renderer.errors import LimitError, SceneError
-from renderer.gltf import load_gltf
+from renderer.scene.gltf import load_gltf
 from renderer.settings import Limits
 from tests.test_gltf_builder import GltfBuilder
 
@@ -310,8 +310,8 @@ def test_unnormalized_integer_colours_are_read_as_normalized_with_a_warning() ->
 def test_matrix_accessors_skip_column_padding() -> None:
     # glTF §3.6.2.4: MAT3 of bytes puts each 3-byte column on a 4-byte boundary (12 bytes per
     # element); MAT2 of shorts needs none (4-byte columns)
-    from renderer.gltf.accessors import AccessorReader
-    from renderer.gltf.container import BufferSource, Container
+    from renderer.scene.gltf.accessors import AccessorReader
+    from renderer.scene.gltf.container import BufferSource, Container
 
     mat3 = bytes(
         [1, 2, 3, 0, 4, 5, 6, 0, 7, 8, 9, 0] + [10, 11, 12, 0, 13, 14, 15, 0, 16, 17, 18, 0]

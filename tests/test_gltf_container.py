@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from renderer.errors import SceneError
-from renderer.gltf import load_gltf
+from renderer.scene.gltf import load_gltf
 from tests.test_gltf_builder import QUAD_INDICES, QUAD_POSITIONS, GltfBuilder, pack_glb
 
 

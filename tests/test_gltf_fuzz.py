@@ -10,7 +10,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from renderer.errors import RenderInputError
-from renderer.gltf import load_gltf
+from renderer.scene.gltf import load_gltf
 from renderer.settings import Limits
 from tests.test_gltf_builder import QUAD_INDICES, QUAD_POSITIONS, QUAD_UVS, GltfBuilder, png_bytes
 

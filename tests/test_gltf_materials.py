@@ -11,8 +11,8 @@ import pytest
 from PIL import Image
 
 from renderer.errors import LimitError, SceneError
-from renderer.gltf import load_gltf
-from renderer.scene import DEFAULT_MATERIAL, TextureTransform
+from renderer.scene.gltf import load_gltf
+from renderer.scene.model import DEFAULT_MATERIAL, TextureTransform
 from renderer.settings import Limits
 from tests.test_gltf_builder import QUAD_INDICES, QUAD_POSITIONS, QUAD_UVS, GltfBuilder, png_bytes
 

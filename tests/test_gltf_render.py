@@ -11,8 +11,8 @@ import math
 import numpy as np
 import pytest
 
-from renderer.gltf import load_gltf
 from renderer.render import render
+from renderer.scene.gltf import load_gltf
 from renderer.settings import CameraSettings, RenderSettings
 from tests.test_gltf_builder import QUAD_INDICES, QUAD_POSITIONS, QUAD_UVS, GltfBuilder
 

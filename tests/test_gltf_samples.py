@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from renderer.gltf import load_gltf
+from renderer.scene.gltf import load_gltf
 
 SAMPLES = Path(
     os.environ.get("GLTF_SAMPLES", Path(__file__).resolve().parents[1] / "../shared/gltf-samples")
@@ -74,7 +74,7 @@ MIRROR = SAMPLES / "NormalTangentMirrorTest/glTF-Binary/NormalTangentMirrorTest.
 def test_generated_tangents_match_the_exporters_on_mirrored_uvs() -> None:
     # NormalTangentMirrorTest supplies MikkTSpace tangents with w = ±1 (mirrored uv islands):
     # regenerating them from positions, normals and uvs must give the same frames
-    from renderer.gltf.geometry import generate_tangents
+    from renderer.scene.gltf.geometry import generate_tangents
 
     prim = load_gltf(MIRROR.read_bytes()).meshes[0].primitives[0]
     generated = generate_tangents(prim.positions, prim.normals, prim.uvs[0], prim.indices)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from renderer.errors import LimitError, SceneError
-from renderer.gltf import load_gltf
+from renderer.scene.gltf import load_gltf
 from renderer.settings import Limits
 from tests.test_gltf_builder import QUAD_INDICES, QUAD_POSITIONS, GltfBuilder
 

@@ -10,7 +10,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 SCRIPT = """
 import resource, sys
-from renderer.native import load_native
+from renderer.scene.native import load_native
 from renderer.render import render
 from renderer.settings import RenderSettings
 scene = load_native({"meshes": [{"type": "sphere", "segments": 1000, "rings": 500}],

@@ -14,9 +14,9 @@ import OpenEXR
 import pytest
 from PIL import Image
 
-from renderer.native import load_native
 from renderer.outputs import encode_output, linear_to_srgb
 from renderer.render import render
+from renderer.scene.native import load_native
 from renderer.settings import RenderSettings
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from renderer.procedural import (
+from renderer.textures.procedural import (
     MARBLE_TURBULENCE,
     PERMUTATION,
     perlin_noise,

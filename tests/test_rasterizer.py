@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from renderer.camera import resolve_camera
-from renderer.clip import clip_triangles, guard_band
-from renderer.geometry import gather_geometry, to_clip
-from renderer.primitives import icosphere
-from renderer.rasterize import coverage_count, setup_triangles
+from renderer.pipeline.camera import resolve_camera
+from renderer.pipeline.clip import clip_triangles, guard_band
+from renderer.pipeline.geometry import gather_geometry, to_clip
+from renderer.pipeline.rasterize import coverage_count, setup_triangles
 from renderer.render import render
-from renderer.scene import Material, Mesh, Node, Scene
+from renderer.scene.model import Material, Mesh, Node, Scene
+from renderer.scene.primitives import icosphere
 from renderer.settings import RenderSettings
 from tests.helpers import camera_at_origin, mesh_scene, pixel_rays, unlit
 
@@ -110,7 +110,7 @@ def _two_crossing_triangles() -> Scene:
     b = np.array([[-1, -0.8, -3], [1, -0.8, -3], [0, 0.9, -3]], np.float32)
     prims = []
     for p in (a, b):
-        from renderer.scene import Primitive
+        from renderer.scene.model import Primitive
 
         prims.append(Primitive(positions=p, indices=np.array([[0, 1, 2]]), material=len(prims)))
     scene = Scene(
@@ -286,8 +286,8 @@ def test_material_double_sided_culling():
 
 
 def test_interpolated_attributes_and_derivatives_match_the_ray_hit():
-    from renderer.interpolate import interpolate, interpolate_derivatives
-    from renderer.rasterize import rasterize
+    from renderer.pipeline.interpolate import interpolate, interpolate_derivatives
+    from renderer.pipeline.rasterize import rasterize
 
     # A tilted quad; the attribute is the camera-space position itself (linear in space).
     corners = np.array([[-3, -2, -3], [3, -2, -7], [3, 2, -7], [-3, 2, -3]], np.float32)
@@ -319,7 +319,7 @@ def test_interpolated_attributes_and_derivatives_match_the_ray_hit():
 
 
 def test_bands_drawn_by_forked_processes_match_one_process():
-    from renderer.native import load_native
+    from renderer.scene.native import load_native
 
     doc = {
         "meshes": [
@@ -339,7 +339,7 @@ def test_bands_drawn_by_forked_processes_match_one_process():
 def test_painter_fails_on_cyclic_overlap_where_the_zbuffer_does_not():
     # Three long strips, each lying over the next and under the previous (the classic cycle):
     # no back-to-front order exists, so some overlap region must come out wrong in painter mode.
-    from renderer.scene import Primitive
+    from renderer.scene.model import Primitive
 
     strips = []
     for k in range(3):
@@ -373,7 +373,7 @@ def test_painter_fails_on_cyclic_overlap_where_the_zbuffer_does_not():
 
 
 def test_automatic_framing_shows_the_whole_scene():
-    from renderer.native import load_native
+    from renderer.scene.native import load_native
 
     for offset, size in (([0, 0, 0], 1.0), ([100, -40, 7], 30.0), ([0, 0, 0], 0.001)):
         doc = {

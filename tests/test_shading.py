@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from renderer.native import load_native
-from renderer.primitives import uv_sphere
 from renderer.render import render
-from renderer.scene import Light, Material, Mesh, Node, Scene
+from renderer.scene.model import Light, Material, Mesh, Node, Scene
+from renderer.scene.native import load_native
+from renderer.scene.primitives import uv_sphere
 from renderer.settings import RenderSettings
 from tests.helpers import camera_at_origin, mesh_scene, unit_sphere_hits
 
@@ -50,7 +50,7 @@ def _pose(position, direction) -> np.ndarray:
 
 
 def _phong_by_hand(p, n, v, kd, ks, shininess, ambient, lights):
-    """The API.md formula, evaluated independently of renderer.lighting: (N, 3)."""
+    """The API.md formula, evaluated independently of renderer.shading.lighting: (N, 3)."""
     out = np.tile(kd * ambient, (p.shape[0], 1))
     for kind, colour, pos_or_dir in lights:
         if kind == "directional":
@@ -244,7 +244,7 @@ def test_every_shading_mode_is_deterministic(shading):
     "name", ["cube", "uv_sphere", "icosphere", "plane", "cylinder", "cone", "torus"]
 )
 def test_generated_primitives_wind_counter_clockwise_along_their_normals(name):
-    from renderer import primitives
+    from renderer.scene import primitives
 
     prim = getattr(primitives, name)()
     p, f = prim.positions.astype(np.float64), prim.indices

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from renderer.native import load_native
 from renderer.render import render
+from renderer.scene.native import load_native
 from renderer.settings import RenderSettings
 
 GROUND = {

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from renderer.scene import Sampler, TextureTransform
+from renderer.scene.model import Sampler, TextureTransform
 from renderer.textures import (
     Texture,
     apply_texture_transform,
@@ -397,7 +397,7 @@ def test_sample_ref_reads_the_right_uv_set_with_transform_and_sampler():
 
     from PIL import Image
 
-    from renderer.scene import TextureImage, TextureRef
+    from renderer.scene.model import TextureImage, TextureRef
     from renderer.textures import TextureCache, sample_ref
 
     pixels = np.zeros((2, 2, 3), np.uint8)

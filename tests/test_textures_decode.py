@@ -12,7 +12,7 @@ import pytest
 from PIL import Image
 
 from renderer.errors import LimitError, SceneError
-from renderer.scene import TextureImage
+from renderer.scene.model import TextureImage
 from renderer.textures import (
     TextureCache,
     decode_radiance_hdr,

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from renderer.surface import (
+from renderer.shading.surface import (
     bump_map_normal,
     generate_tangents,
     height_gradient,

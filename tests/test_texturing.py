@@ -8,9 +8,9 @@ import io
 import numpy as np
 from PIL import Image
 
-from renderer.native import load_native
 from renderer.outputs import linear_to_srgb
 from renderer.render import render
+from renderer.scene.native import load_native
 from renderer.settings import RenderSettings
 from tests.helpers import pixel_rays, unit_sphere_hits
 
@@ -57,7 +57,7 @@ def test_nearest_checkerboard_at_a_grazing_angle_matches_the_analytic_texel():
     result = render(load_native(doc), settings)
     affine = render(load_native(doc), settings.model_copy(update={"interpolation": "affine"}))
     # Analytic: hit the plane along each pixel's ray, find the texel the uv falls in.
-    from renderer.camera import resolve_camera
+    from renderer.pipeline.camera import resolve_camera
 
     view = resolve_camera(load_native(doc), settings).view
     rays = pixel_rays(w, h, fov) @ view[:3, :3]

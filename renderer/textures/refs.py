@@ -6,7 +6,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from renderer.scene import TextureRef
+from renderer.scene.model import TextureRef
 from renderer.textures.sampling import apply_texture_transform, filter_for_sampler, sample_texture
 from renderer.textures.texture import TEXTURE_CACHE, TextureCache, decode_texture
 

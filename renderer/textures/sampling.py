@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from renderer.scene import Sampler, TextureTransform
+from renderer.scene.model import Sampler, TextureTransform
 from renderer.textures.texture import MipPyramid, SummedAreaTable, Texture
 
 FILTERS = ("nearest", "bilinear", "trilinear", "summed_area", "anisotropic")

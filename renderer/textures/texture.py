@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from renderer.errors import LimitError
-from renderer.scene import TextureImage
+from renderer.scene.model import TextureImage
 from renderer.textures.images import decode_image_rgba
 
 SAT_MAX_TEXELS = 1 << 22

@@ -75,7 +75,7 @@ def _rewrite_refs(node: Any, old_prefix: str, new_prefix: str) -> Any:
 def _native_schema() -> tuple[dict[str, Any], dict[str, Any]]:
     """(NativeScene schema, its definitions) with refs into components, names prefixed."""
     try:
-        from renderer.native import native_schema
+        from renderer.scene.native import native_schema
 
         schema = copy.deepcopy(native_schema())
     except ImportError:  # the library predates the native format

@@ -118,7 +118,7 @@ def test_playground_shows_problem_detail(page, service):
 
 
 def test_playground_uploads_a_glb(page, service, tmp_path):
-    pytest.importorskip("renderer.gltf")
+    pytest.importorskip("renderer.scene.gltf")
     from tests.service.scenes import glb_bytes, gltf_document, quad
 
     doc, blob = gltf_document([(*quad(-2.0, 0.5), [0.0, 1.0, 0.0, 1.0])], uri_mode="glb")

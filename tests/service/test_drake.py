@@ -105,7 +105,7 @@ def drake_form(scene: bytes, image_type: str, **depth: float) -> tuple[bytes, st
 
 @pytest.fixture
 def needs_gltf():
-    pytest.importorskip("renderer.gltf")
+    pytest.importorskip("renderer.scene.gltf")
 
 
 def _post(client, image_type: str, **depth: float):

@@ -141,7 +141,7 @@ def check_gltf_color(data: bytes) -> None:
 
 @pytest.fixture
 def needs_gltf():
-    pytest.importorskip("renderer.gltf")
+    pytest.importorskip("renderer.scene.gltf")
 
 
 def test_json_gltf(client, needs_gltf):

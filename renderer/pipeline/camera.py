@@ -13,7 +13,7 @@ from typing import Literal
 import numpy as np
 
 from renderer.errors import SceneError, SettingsError
-from renderer.scene import Camera, Scene
+from renderer.scene.model import Camera, Scene
 from renderer.settings import RenderSettings
 
 

@@ -1,7 +1,7 @@
 """The renderer's scene model: meshes, materials, textures, lights, cameras and a node hierarchy.
 
-Plain dataclasses holding numpy arrays; loaders (native JSON in ``renderer.native``, glTF in
-``renderer.gltf``) build them, the pipeline only reads them. Units are scene units (metres for
+Plain dataclasses holding numpy arrays; loaders (native JSON in ``renderer.scene.native``, glTF in
+``renderer.scene.gltf``) build them, the pipeline only reads them. Units are scene units (metres for
 glTF); all colours are linear RGB(A). Axes follow glTF: +Y up, cameras look down -Z.
 """
 

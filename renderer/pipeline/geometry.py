@@ -11,8 +11,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from renderer.errors import SceneError
-from renderer.scene import DrawItem, Scene
-from renderer.surface import generate_tangents, project_uvs
+from renderer.scene.model import DrawItem, Scene
+from renderer.shading.surface import generate_tangents, project_uvs
 
 
 @dataclass

@@ -1,4 +1,4 @@
-"""glTF materials → :class:`renderer.scene.Material` (API.md's Phong mapping), with textures,
+"""glTF materials → :class:`renderer.scene.model.Material` (API.md's Phong mapping), with textures,
 samplers, KHR_texture_transform, KHR_materials_unlit / emissive_strength and ``extras``.
 """
 
@@ -12,7 +12,7 @@ import numpy as np
 from PIL import Image, UnidentifiedImageError
 
 from renderer.errors import LimitError, SceneError
-from renderer.gltf._json import (
+from renderer.scene.gltf._json import (
     as_numbers,
     child,
     get_bool,
@@ -25,9 +25,9 @@ from renderer.gltf._json import (
     get_objects,
     get_str,
 )
-from renderer.gltf.accessors import AccessorReader
-from renderer.gltf.container import resolve_uri
-from renderer.scene import (
+from renderer.scene.gltf.accessors import AccessorReader
+from renderer.scene.gltf.container import resolve_uri
+from renderer.scene.model import (
     Material,
     Sampler,
     SolidTexture,

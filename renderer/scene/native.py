@@ -15,9 +15,9 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from renderer.camera import look_at
 from renderer.errors import LimitError, SceneError, SettingsError
-from renderer.scene import (
+from renderer.pipeline.camera import look_at
+from renderer.scene.model import (
     Camera,
     Light,
     Material,
@@ -358,7 +358,7 @@ def trs_matrix(t: np.ndarray, q: np.ndarray, s: np.ndarray) -> np.ndarray:
 
 
 def _mesh_primitive(mesh: BaseModel, i: int) -> Primitive:
-    from renderer import primitives as gen
+    from renderer.scene import primitives as gen
 
     if isinstance(mesh, CubeMesh):
         return gen.cube(mesh.size)

@@ -2,7 +2,7 @@
 
 Each mode shades once per visible pixel (never per fragment) from the visibility buffer;
 material terms are gathered per pixel from per-draw-item tables, so no loop runs over
-materials. Per-pixel arrays are structure-of-arrays, (C, K), like ``renderer.lighting``.
+materials. Per-pixel arrays are structure-of-arrays, (C, K), like ``renderer.shading.lighting``.
 """
 
 from __future__ import annotations
@@ -12,17 +12,23 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from renderer.camera import ViewCamera
-from renderer.environment import EnvironmentMap
-from renderer.geometry import WorldGeometry
-from renderer.interpolate import PixelInterpolator, normalize_soa
-from renderer.lighting import LightSums, light_sums
-from renderer.rasterize import Visibility
-from renderer.scene import Material, WorldLight
+from renderer.pipeline.camera import ViewCamera
+from renderer.pipeline.geometry import WorldGeometry
+from renderer.pipeline.interpolate import PixelInterpolator, normalize_soa
+from renderer.pipeline.rasterize import Visibility
+from renderer.scene.model import Material, WorldLight
 from renderer.settings import RenderSettings
-from renderer.shadows import build_shadow_maps, shadow_factor
+from renderer.shading.environment import EnvironmentMap
+from renderer.shading.lighting import LightSums, light_sums
+from renderer.shading.shadows import build_shadow_maps, shadow_factor
+from renderer.shading.texturing import (
+    PixelSurface,
+    add_environment,
+    apply_maps,
+    needs_maps,
+    preload,
+)
 from renderer.textures import texcoord_of
-from renderer.texturing import PixelSurface, add_environment, apply_maps, needs_maps, preload
 
 
 @dataclass

@@ -1,14 +1,15 @@
 """Procedural meshes: cube, UV sphere, icosphere, plane, cylinder, cone, torus.
 
-Each returns a :class:`renderer.scene.Primitive` (positions, normals, uvs, CCW indices) centred
-on the origin, +Y up. UV spheres are indexed quad by quad (rows of quads, two triangles each).
+Each returns a :class:`renderer.scene.model.Primitive` (positions, normals, uvs, CCW indices)
+centred on the origin, +Y up. UV spheres are indexed quad by quad (rows of quads, two triangles
+each).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from renderer.scene import Primitive
+from renderer.scene.model import Primitive
 
 
 def _primitive(p: np.ndarray, n: np.ndarray, uv: np.ndarray, f: np.ndarray) -> Primitive:

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from renderer.rasterize import RasterSetup
+from renderer.pipeline.rasterize import RasterSetup
 
 EDGE_SAMPLES_PER_CHUNK = 1 << 18
 DEPTH_TOLERANCE = 1e-3

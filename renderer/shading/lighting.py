@@ -16,7 +16,7 @@ from typing import Literal
 
 import numpy as np
 
-from renderer.scene import Light, WorldLight
+from renderer.scene.model import Light, WorldLight
 
 
 @dataclass

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from renderer.rasterize import Visibility
+from renderer.pipeline.rasterize import Visibility
 
 
 def normalize_soa(v: np.ndarray) -> np.ndarray:

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from urllib.parse import unquote
 
 from renderer.errors import SceneError
-from renderer.gltf._json import child, get_int, get_str
+from renderer.scene.gltf._json import child, get_int, get_str
 
 GLB_MAGIC = b"glTF"
 CHUNK_JSON = 0x4E4F534A

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from renderer.errors import SettingsError
-from renderer.scene import TextureImage
+from renderer.scene.model import TextureImage
 from renderer.textures.sampling import _trilinear
 from renderer.textures.texture import TEXTURE_CACHE, Texture, TextureCache, decode_texture
 

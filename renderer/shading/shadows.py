@@ -14,11 +14,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from renderer.camera import look_at, orthographic_matrix, perspective_matrix
-from renderer.clip import clip_triangles, guard_band
-from renderer.geometry import WorldGeometry, to_clip
-from renderer.rasterize import rasterize, setup_triangles
-from renderer.scene import WorldLight
+from renderer.pipeline.camera import look_at, orthographic_matrix, perspective_matrix
+from renderer.pipeline.clip import clip_triangles, guard_band
+from renderer.pipeline.geometry import WorldGeometry, to_clip
+from renderer.pipeline.rasterize import rasterize, setup_triangles
+from renderer.scene.model import WorldLight
 
 SHADOW_MAP_SIZE = 1024
 NORMAL_OFFSET_TEXELS = 1.5

@@ -10,8 +10,8 @@ from __future__ import annotations
 import numpy as np
 
 from renderer.errors import LimitError, SceneError
-from renderer.gltf._json import child, get_enum, get_index, get_int, get_object, get_objects
-from renderer.gltf.container import BufferSource
+from renderer.scene.gltf._json import child, get_enum, get_index, get_int, get_object, get_objects
+from renderer.scene.gltf.container import BufferSource
 
 COMPONENT_DTYPES: dict[int, np.dtype] = {
     5120: np.dtype("<i1"),

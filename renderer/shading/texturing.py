@@ -21,12 +21,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from renderer.environment import EnvironmentMap, sample_environment
-from renderer.procedural import solid_texture
-from renderer.scene import Material, TextureRef
+from renderer.scene.model import Material, TextureRef
 from renderer.settings import RenderSettings
-from renderer.surface import bump_map_normal, height_gradient, perturb_normal_tangent_space
+from renderer.shading.environment import EnvironmentMap, sample_environment
+from renderer.shading.surface import bump_map_normal, height_gradient, perturb_normal_tangent_space
 from renderer.textures import decode_texture, sample_ref, texcoord_of
+from renderer.textures.procedural import solid_texture
 from renderer.textures.sampling import apply_texture_transform
 
 

@@ -1,4 +1,5 @@
-"""glTF 2.0 document → :class:`renderer.scene.Scene`: meshes, nodes, scenes, cameras, lights."""
+"""glTF 2.0 document → :class:`renderer.scene.model.Scene`: meshes, nodes, scenes, cameras,
+lights."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from renderer.errors import LimitError, SceneError
-from renderer.gltf._json import (
+from renderer.scene.gltf._json import (
     as_numbers,
     child,
     get_enum,
@@ -20,9 +21,9 @@ from renderer.gltf._json import (
     get_objects,
     get_str,
 )
-from renderer.gltf.accessors import AccessorReader
-from renderer.gltf.container import BufferSource, Container, parse_container
-from renderer.gltf.geometry import (
+from renderer.scene.gltf.accessors import AccessorReader
+from renderer.scene.gltf.container import BufferSource, Container, parse_container
+from renderer.scene.gltf.geometry import (
     MODE_NAMES,
     flat_normals,
     generate_tangents,
@@ -30,8 +31,8 @@ from renderer.gltf.geometry import (
     smooth_normals,
     triangulate,
 )
-from renderer.gltf.materials import MaterialBuilder
-from renderer.scene import Camera, Light, Material, Mesh, Node, Primitive, Scene
+from renderer.scene.gltf.materials import MaterialBuilder
+from renderer.scene.model import Camera, Light, Material, Mesh, Node, Primitive, Scene
 from renderer.settings import Limits
 from renderer.textures.refs import texcoord_of
 

@@ -23,8 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from renderer.clip import ClippedTriangles
 from renderer.errors import RenderCancelled
+from renderer.pipeline.clip import ClippedTriangles
 
 SUBPIXEL_BITS = 8
 SUBPIXEL = 1 << SUBPIXEL_BITS

@@ -1,8 +1,0 @@
-"""glTF 2.0 importer: ``.glb`` / ``.gltf`` (+ supplied assets) → :class:`renderer.scene.Scene`.
-
-See docs/gltf.md for what is supported and the error paths.
-"""
-
-from renderer.gltf.loader import SUPPORTED_EXTENSIONS, load_gltf
-
-__all__ = ["SUPPORTED_EXTENSIONS", "load_gltf"]
