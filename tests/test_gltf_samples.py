@@ -74,7 +74,7 @@ MIRROR = SAMPLES / "NormalTangentMirrorTest/glTF-Binary/NormalTangentMirrorTest.
 def test_generated_tangents_match_the_exporters_on_mirrored_uvs() -> None:
     # NormalTangentMirrorTest supplies MikkTSpace tangents with w = ±1 (mirrored uv islands):
     # regenerating them from positions, normals and uvs must give the same frames
-    from renderer.scene.gltf.geometry import generate_tangents
+    from renderer.scene.meshops import generate_tangents
 
     prim = load_gltf(MIRROR.read_bytes()).meshes[0].primitives[0]
     generated = generate_tangents(prim.positions, prim.normals, prim.uvs[0], prim.indices)

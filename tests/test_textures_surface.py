@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
+from renderer.scene.meshops import generate_tangents
 from renderer.shading.surface import (
     bump_map_normal,
-    generate_tangents,
     height_gradient,
     perturb_normal_tangent_space,
     project_uvs,

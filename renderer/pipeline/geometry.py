@@ -11,8 +11,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from renderer.errors import SceneError
+from renderer.scene.meshops import generate_tangents, smooth_normals
 from renderer.scene.model import DrawItem, Scene
-from renderer.shading.surface import generate_tangents, project_uvs
+from renderer.shading.surface import project_uvs
 
 
 @dataclass
@@ -48,26 +49,6 @@ class WorldGeometry:
         return int(self.faces.shape[0])
 
 
-def vertex_normals(positions: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """Area-weighted smooth vertex normals.
-
-    Args:
-        positions: (V, 3) positions.
-        faces: (T, 3) vertex indices.
-
-    Returns:
-        (V, 3) float32 unit normals ((0, 0, 1) for vertices of no non-degenerate face).
-    """
-    p = positions.astype(np.float64)
-    face_n = np.cross(p[faces[:, 1]] - p[faces[:, 0]], p[faces[:, 2]] - p[faces[:, 0]])
-    n = np.zeros_like(p)
-    for k in range(3):
-        np.add.at(n, faces[:, k], face_n)
-    length = np.linalg.norm(n, axis=1, keepdims=True)
-    out = np.where(length > 0, n / np.where(length > 0, length, 1.0), [0.0, 0.0, 1.0])
-    return out.astype(np.float32)
-
-
 def gather_geometry(scene: Scene) -> WorldGeometry:
     """Transforms every draw item to world space and concatenates them.
 
@@ -93,7 +74,7 @@ def gather_geometry(scene: Scene) -> WorldGeometry:
         flip = np.linalg.det(linear) < 0
         if flip:
             f = f[:, [0, 2, 1]]
-        n = prim.normals if prim.normals is not None else vertex_normals(p, f)
+        n = prim.normals if prim.normals is not None else smooth_normals(p, f)
         try:
             normal_matrix = np.linalg.inv(linear).T
         except np.linalg.LinAlgError:

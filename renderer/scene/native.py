@@ -17,6 +17,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from renderer.errors import LimitError, SceneError, SettingsError
 from renderer.pipeline.camera import look_at
+from renderer.scene.meshops import normalize_rows, trs_matrix
 from renderer.scene.model import (
     Camera,
     Light,
@@ -338,23 +339,7 @@ def _placement(mesh: Placement, i: int) -> np.ndarray:
     qn = np.linalg.norm(q)
     if qn < 1e-12:
         raise SceneError(loc + ["rotation"], "rotation must be a non-zero quaternion")
-    return trs_matrix(t, q / qn, s)
-
-
-def trs_matrix(t: np.ndarray, q: np.ndarray, s: np.ndarray) -> np.ndarray:
-    """(4, 4) T · R · S from a translation (3,), unit quaternion (x, y, z, w) and scale (3,)."""
-    x, y, z, w = q
-    r = np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-    m = np.eye(4)
-    m[:3, :3] = r * s[None, :]
-    m[:3, 3] = t
-    return m
+    return trs_matrix(t, q, s)
 
 
 def _mesh_primitive(mesh: BaseModel, i: int) -> Primitive:
@@ -416,6 +401,8 @@ def _inline_primitive(mesh: InlineMesh, loc: list) -> Primitive:
         return arr
 
     normals = per_vertex("normals", mesh.normals, 3)
+    if normals is not None:  # unit length, as the glTF loader makes them (zero rows: +Z)
+        normals = normalize_rows(normals).astype(np.float32)
     uvs = [
         u
         for u in (per_vertex("uvs", mesh.uvs, 2), per_vertex("uvs1", mesh.uvs1, 2))

@@ -23,15 +23,15 @@ from renderer.scene.gltf._json import (
 )
 from renderer.scene.gltf.accessors import AccessorReader
 from renderer.scene.gltf.container import BufferSource, Container, parse_container
-from renderer.scene.gltf.geometry import (
-    MODE_NAMES,
+from renderer.scene.gltf.geometry import MODE_NAMES, triangulate
+from renderer.scene.gltf.materials import MaterialBuilder
+from renderer.scene.meshops import (
     flat_normals,
     generate_tangents,
     normalize_rows,
     smooth_normals,
-    triangulate,
+    trs_matrix,
 )
-from renderer.scene.gltf.materials import MaterialBuilder
 from renderer.scene.model import Camera, Light, Material, Mesh, Node, Primitive, Scene
 from renderer.settings import Limits
 from renderer.textures.refs import texcoord_of
@@ -436,35 +436,21 @@ def check_required_extensions(doc: dict) -> None:
             )
 
 
-def quaternion_matrix(q: list[float]) -> np.ndarray:
-    """(3, 3) rotation of the quaternion (x, y, z, w), normalized first (non-zero length)."""
-    length = math.sqrt(sum(c * c for c in q))
-    x, y, z, w = (c / length for c in q)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-
-
 def node_matrix(obj: dict, loc: str) -> np.ndarray:
     """(4, 4) float64 local matrix: ``matrix`` (column-major) or T · R · S."""
     if "matrix" in obj:
         values = get_numbers(obj, "matrix", loc, 16)
         return np.array(values, np.float64).reshape(4, 4).T
-    m = np.eye(4)
+    q = None
     if "rotation" in obj:
         q = get_numbers(obj, "rotation", loc, 4, minimum=-1.0, maximum=1.0)
         if math.sqrt(sum(c * c for c in q)) < 1e-6:
             raise SceneError(child(loc, "rotation"), "the rotation quaternion has zero length")
-        m[:3, :3] = quaternion_matrix(q)
-    if "scale" in obj:
-        m[:3, :3] *= np.array(get_numbers(obj, "scale", loc, 3))[None, :]
-    if "translation" in obj:
-        m[:3, 3] = get_numbers(obj, "translation", loc, 3)
-    return m
+    return trs_matrix(
+        get_numbers(obj, "translation", loc, 3) if "translation" in obj else None,
+        q,
+        get_numbers(obj, "scale", loc, 3) if "scale" in obj else None,
+    )
 
 
 def parse_camera(obj: dict, loc: str) -> Camera:

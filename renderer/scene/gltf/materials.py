@@ -35,6 +35,7 @@ from renderer.scene.model import (
     TextureRef,
     TextureTransform,
 )
+from renderer.textures.images import sniff_format
 from renderer.textures.sampling import GL_FILTER_NAMES
 
 WRAP_MODES = {10497: "repeat", 33071: "clamp_to_edge", 33648: "mirrored_repeat"}
@@ -43,17 +44,8 @@ MAG_FILTERS = {k: v for k, v in GL_FILTER_NAMES.items() if k in (9728, 9729)}
 ALPHA_MODES = {"OPAQUE": "opaque", "MASK": "mask", "BLEND": "blend"}
 SOLID_TYPES = ("checker3d", "perlin", "marble", "wood")
 PHONG_COLOURS = ("ka", "kd", "ks", "ke")
-
-
-def sniff_image(data: bytes) -> str | None:
-    """The MIME type the bytes' signature says (PNG, JPEG, WebP), whatever was declared."""
-    if data[:8] == b"\x89PNG\r\n\x1a\n":
-        return "image/png"
-    if data[:3] == b"\xff\xd8\xff":
-        return "image/jpeg"
-    if data[:4] == b"RIFF" and data[8:12] == b"WEBP":
-        return "image/webp"
-    return None
+GLTF_IMAGE_MIMES = {"png": "image/png", "jpeg": "image/jpeg", "webp": "image/webp"}
+"""The sniffed formats a glTF image may have (glTF 2.0 core PNG and JPEG, EXT_texture_webp)."""
 
 
 class MaterialBuilder:
@@ -231,7 +223,7 @@ def check_image(data: bytes, loc: str, max_pixels: int) -> str:
         SceneError: not a PNG/JPEG/WebP, or Pillow cannot read its header / verify it.
         LimitError: more than ``max_pixels`` pixels, or over Pillow's decompression-bomb size.
     """
-    mime = sniff_image(data)
+    mime = GLTF_IMAGE_MIMES.get(sniff_format(data))
     if mime is None:
         raise SceneError(loc, f"not a PNG, JPEG or WebP image (starts with {data[:8]!r})")
     try:
