@@ -13,6 +13,8 @@ from typing import Literal
 
 import numpy as np
 
+from renderer.shading.phong import phong_terms
+
 WrapMode = Literal["repeat", "mirrored_repeat", "clamp_to_edge"]
 
 
@@ -96,9 +98,9 @@ class SolidTexture:
 class Material:
     """A surface, described by glTF's metallic-roughness parameters plus Phong overrides.
 
-    The Phong terms follow API.md: K_D = base × (1 − metallic), K_S = 0.04 (1 − metallic) +
-    base × metallic, n = 2 / roughness⁴ − 2 (roughness ≥ 0.05), K_A = K_D, K_E = emissive;
-    any key of ``phong`` (``ka``, ``kd``, ``ks``, ``shininess``, ``ke``) overrides its term.
+    The Phong terms follow API.md's mapping (:mod:`renderer.shading.phong`, its one
+    definition); any key of ``phong`` (``ka``, ``kd``, ``ks``, ``shininess``, ``ke``) overrides
+    its term.
 
     Attributes:
         base_color: (4,) linear RGBA factor.
@@ -129,23 +131,11 @@ class Material:
     uv_projection: Literal["planar", "cylindrical", "spherical", "box"] | None = None
 
     def phong_terms(self) -> dict[str, np.ndarray | float]:
-        """Constant (untextured) Phong terms: ``ka, kd, ks`` (3,), ``ke`` (3,), ``shininess``."""
-        base = np.asarray(self.base_color[:3], np.float32)
-        m = float(self.metallic)
-        r = max(float(self.roughness), 0.05)
-        kd = base * (1.0 - m)
-        terms: dict[str, np.ndarray | float] = {
-            "kd": kd,
-            "ka": kd,
-            "ks": (0.04 * (1.0 - m) + base * m).astype(np.float32),
-            "shininess": 2.0 / r**4 - 2.0,
-            "ke": np.asarray(self.emissive, np.float32),
-        }
-        for key, value in self.phong.items():
-            terms[key] = value if key == "shininess" else np.asarray(value, np.float32)
-        if "kd" in self.phong and "ka" not in self.phong:
-            terms["ka"] = terms["kd"]
-        return terms
+        """Constant (untextured) Phong terms: ``ka, kd, ks`` (3,), ``ke`` (3,), ``shininess``
+        (:func:`renderer.shading.phong.phong_terms`)."""
+        return phong_terms(
+            self.base_color[:3], self.metallic, self.roughness, self.emissive, self.phong
+        )
 
 
 DEFAULT_MATERIAL = Material(name="default", metallic=0.0, roughness=0.5)

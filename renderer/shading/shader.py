@@ -18,6 +18,7 @@ from renderer.pipeline.interpolate import PixelInterpolator, normalize_soa
 from renderer.pipeline.rasterize import Visibility
 from renderer.scene.model import Material, WorldLight
 from renderer.settings import RenderSettings
+from renderer.shading import phong
 from renderer.shading.environment import EnvironmentMap
 from renderer.shading.lighting import LightSums, light_sums
 from renderer.shading.shadows import build_shadow_maps, shadow_factor
@@ -174,7 +175,7 @@ def _terms(
         return np.where(np.isnan(o), value, o).astype(np.float32)
 
     rgb = base[:3]
-    kd = rgb * (1.0 - metallic)
+    kd = phong.diffuse(rgb, metallic)
     kd_final = pick(table.kd, kd)
     ka = (
         pick(table.ka, kd_final if not np.isnan(table.kd[:, item[:1]]).any() else kd)
@@ -187,9 +188,9 @@ def _terms(
         alpha=alpha.astype(np.float32),
         ka=ka,
         kd=kd_final,
-        ks=pick(table.ks, lambda: 0.04 * (1.0 - metallic) + rgb * metallic),
+        ks=pick(table.ks, lambda: phong.specular(rgb, metallic)),
         ke=pick(table.ke, lambda: table.emissive[:, item]),
-        shininess=pick(table.shininess, lambda: 2.0 / np.maximum(roughness, 0.05) ** 4 - 2.0),
+        shininess=pick(table.shininess, lambda: phong.shininess(roughness)),
         unlit=table.unlit[item],
     )
 

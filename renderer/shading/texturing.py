@@ -23,6 +23,7 @@ import numpy as np
 
 from renderer.scene.model import Material, TextureRef
 from renderer.settings import RenderSettings
+from renderer.shading import phong
 from renderer.shading.environment import EnvironmentMap, sample_environment
 from renderer.shading.surface import bump_map_normal, height_gradient, perturb_normal_tangent_space
 from renderer.textures import decode_texture, sample_ref, texcoord_of
@@ -143,11 +144,6 @@ def apply_maps(
     return base, metallic, roughness, scale, np.ascontiguousarray(normal, np.float32)
 
 
-def shininess_roughness(shininess: np.ndarray) -> np.ndarray:
-    """The roughness whose API.md exponent 2 / r⁴ − 2 is ``shininess``: r = (2 / (n + 2))^¼."""
-    return (2.0 / (np.maximum(shininess, 0.0) + 2.0)) ** 0.25
-
-
 def add_environment(
     rgb: np.ndarray,
     ks: np.ndarray,
@@ -160,5 +156,7 @@ def add_environment(
     """rgb + K_S · I_S(R), R = 2 (N·V) N − V, roughness from the Phong exponent; (3, N)."""
     n_dot_v = (normals * view_dirs).sum(axis=0)
     reflected = 2.0 * n_dot_v * normals - view_dirs
-    radiance = sample_environment(env, reflected.T, shininess_roughness(shininess), intensity).T
+    radiance = sample_environment(
+        env, reflected.T, phong.roughness_for_shininess(shininess), intensity
+    ).T
     return rgb + ks * radiance

@@ -1,0 +1,57 @@
+"""The one glTF → Phong mapping (renderer.shading.phong): the per-material terms and the
+per-pixel terms the shading stage gathers agree, overrides included."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from renderer.pipeline.geometry import gather_geometry
+from renderer.scene.model import Material
+from renderer.shading import phong
+from renderer.shading.shader import MaterialTable
+from tests.helpers import mesh_scene
+
+MATERIALS = [
+    Material(base_color=np.float32([0.8, 0.2, 0.1, 1.0]), metallic=0.0, roughness=0.5),
+    Material(base_color=np.float32([0.3, 0.6, 0.9, 1.0]), metallic=1.0, roughness=0.01),
+    Material(
+        base_color=np.float32([0.5, 0.5, 0.5, 1.0]),
+        metallic=0.3,
+        roughness=0.8,
+        emissive=np.float32([0.1, 0.0, 0.2]),
+    ),  # fmt: skip
+    Material(metallic=0.2, roughness=0.4, phong={"kd": np.float32([0.1, 0.2, 0.3])}),
+    Material(
+        phong={
+            "ka": np.float32([0.5, 0.5, 0.5]),
+            "ks": np.float32([0.2, 0.2, 0.2]),
+            "shininess": 12.0,
+            "ke": np.float32([0.0, 0.1, 0.0]),
+        }
+    ),  # fmt: skip
+]
+
+
+def test_the_mapping_by_hand() -> None:
+    base = np.array([0.5, 0.25, 1.0])
+    np.testing.assert_allclose(phong.diffuse(base, 0.25), base * 0.75)
+    np.testing.assert_allclose(phong.specular(base, 0.25), 0.04 * 0.75 + base * 0.25)
+    assert phong.shininess(0.5) == pytest.approx(2 / 0.5**4 - 2)
+    assert phong.shininess(0.0) == pytest.approx(2 / 0.05**4 - 2)  # roughness clamped
+    assert phong.roughness_for_shininess(phong.shininess(0.5)) == pytest.approx(0.5)
+
+
+@pytest.mark.parametrize("material", MATERIALS)
+def test_material_terms_and_the_per_pixel_table_agree(material: Material) -> None:
+    tri = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], np.float32)
+    table = MaterialTable.from_geometry(
+        gather_geometry(mesh_scene(tri, [0, 1, 2], material=material))
+    )
+    gathered = table.item_terms
+    expected = material.phong_terms()
+    for name in ("ka", "kd", "ks", "ke"):
+        np.testing.assert_allclose(getattr(gathered, name)[:, 0], expected[name], rtol=1e-6)
+    assert gathered.shininess[0] == pytest.approx(expected["shininess"], rel=1e-5)
+    if "kd" in material.phong and "ka" not in material.phong:
+        np.testing.assert_array_equal(expected["ka"], expected["kd"])
