@@ -12,12 +12,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from renderer.clip import clip_triangles, guard_band
-from renderer.geometry import to_clip
 from renderer.kernels import KERNELS, resolve_kernels
-from renderer.native import load_native
-from renderer.rasterize import coverage_count, painter_order, rasterize, setup_triangles
+from renderer.pipeline.clip import clip_triangles, guard_band
+from renderer.pipeline.geometry import to_clip
+from renderer.pipeline.rasterize import coverage_count, painter_order, rasterize, setup_triangles
 from renderer.render import render
+from renderer.scene.native import load_native
 from renderer.settings import RenderSettings
 
 LIGHTS = [

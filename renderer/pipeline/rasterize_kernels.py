@@ -1,6 +1,6 @@
 """Compiled kernels of triangle setup, scan conversion and visibility resolve (numba).
 
-They compute exactly what the numpy reference in ``renderer.rasterize`` computes: the same
+They compute exactly what the numpy reference in ``renderer.pipeline.rasterize`` computes: the same
 float64 operations in the same order for the setup (so every RasterSetup array is
 bit-identical), exact int64 edge functions with the top-left bias, and the same float32 depth
 keys, which the reference steps from the origin of each span (the triangle's band-clipped box,

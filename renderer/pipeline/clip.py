@@ -13,8 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from renderer import clip_kernels
 from renderer.kernels import resolve_kernels
+from renderer.pipeline import clip_kernels
 
 
 @dataclass

@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from renderer import shading_kernels
 from renderer.kernels import resolve_kernels
-from renderer.rasterize import Visibility
+from renderer.pipeline import interpolate_kernels
+from renderer.pipeline.rasterize import Visibility
 
 
 def normalize_soa(v: np.ndarray) -> np.ndarray:
@@ -42,7 +42,7 @@ class PixelInterpolator:
         :meth:`derivatives`)."""
         if self.compiled:
             out = np.empty((attribute.shape[0], self.vis.triangle.shape[0]), np.float32)
-            shading_kernels.interpolate_kernel(
+            interpolate_kernels.interpolate_kernel(
                 np.ascontiguousarray(attribute, np.float32),
                 np.ascontiguousarray(self.faces, np.int64),
                 np.ascontiguousarray(self.vis.triangle, np.int64),

@@ -16,9 +16,9 @@ from typing import Literal
 
 import numpy as np
 
-from renderer import shading_kernels
 from renderer.kernels import resolve_kernels
-from renderer.scene import Light, WorldLight
+from renderer.scene.model import Light, WorldLight
+from renderer.shading import lighting_kernels
 
 
 @dataclass
@@ -114,12 +114,12 @@ def light_sums(
 
 
 def pack_lights(lights: list[WorldLight]) -> np.ndarray:
-    """(L, LIGHT_FIELDS) float64 rows for the light-sums kernel (see shading_kernels)."""
-    kinds = {"directional": shading_kernels.DIRECTIONAL, "point": shading_kernels.POINT}
-    out = np.zeros((len(lights), shading_kernels.LIGHT_FIELDS))
+    """(L, LIGHT_FIELDS) float64 rows for renderer.shading.lighting_kernels."""
+    kinds = {"directional": lighting_kernels.DIRECTIONAL, "point": lighting_kernels.POINT}
+    out = np.zeros((len(lights), lighting_kernels.LIGHT_FIELDS))
     for i, wl in enumerate(lights):
         light = wl.light
-        out[i, 0] = kinds.get(light.type, shading_kernels.SPOT)
+        out[i, 0] = kinds.get(light.type, lighting_kernels.SPOT)
         out[i, 1:4] = np.asarray(light.color, np.float32) * np.float32(light.intensity)
         out[i, 4:7] = wl.position
         out[i, 7:10] = wl.direction
@@ -155,7 +155,7 @@ def _light_sums_numba(
         for i, s in enumerate(shadow):
             if s is not None:
                 shadows[i] = s
-    shading_kernels.light_sums_kernel(
+    lighting_kernels.light_sums_kernel(
         np.ascontiguousarray(points, np.float32),
         np.ascontiguousarray(normals, np.float32),
         np.ascontiguousarray(views, np.float32),

@@ -23,10 +23,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from renderer import rasterize_kernels as rk
-from renderer.clip import ClippedTriangles
 from renderer.errors import RenderCancelled
 from renderer.kernels import resolve_kernels
+from renderer.pipeline import rasterize_kernels as rk
+from renderer.pipeline.clip import ClippedTriangles
 
 SUBPIXEL_BITS = 8
 SUBPIXEL = 1 << SUBPIXEL_BITS
