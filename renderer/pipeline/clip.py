@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from renderer.kernels import resolve_kernels
-from renderer.pipeline import clip_kernels
+from renderer.pipeline import vertex_kernels
 
 
 @dataclass
@@ -74,7 +74,7 @@ def outcodes(vertices: np.ndarray, planes: np.ndarray, kernels: str | None = Non
     """
     if resolve_kernels(kernels) == "numba":
         out = np.empty(vertices.shape[0], np.uint8)
-        clip_kernels.outcode_kernel(np.ascontiguousarray(vertices), planes, out)
+        vertex_kernels.outcode_kernel(np.ascontiguousarray(vertices), planes, out)
         return out
     code = np.zeros(vertices.shape[0], np.uint8)
     x, y, z, w = (vertices[:, k] for k in range(4))
@@ -110,7 +110,7 @@ def clip_triangles(
     guard_code = outcodes(clip_vertices, planes, kernels)
     if resolve_kernels(kernels) == "numba":
         kind = np.empty(faces.shape[0], np.int8)
-        clip_kernels.classify_kernel(view_code, guard_code, np.ascontiguousarray(faces), kind)
+        vertex_kernels.classify_kernel(view_code, guard_code, np.ascontiguousarray(faces), kind)
         cut, kept = np.flatnonzero(kind == 2), np.flatnonzero(kind == 1)
     else:
         vc, gc = view_code[faces], guard_code[faces]

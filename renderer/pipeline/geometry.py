@@ -12,7 +12,7 @@ import numpy as np
 
 from renderer.errors import SceneError
 from renderer.kernels import resolve_kernels
-from renderer.pipeline import clip_kernels
+from renderer.pipeline import vertex_kernels
 from renderer.scene.meshops import generate_tangents, smooth_normals
 from renderer.scene.model import DrawItem, Scene
 from renderer.shading.surface import project_uvs
@@ -81,13 +81,11 @@ def gather_geometry(scene: Scene) -> WorldGeometry:
             normal_matrix = np.linalg.inv(linear).T
         except np.linalg.LinAlgError:
             normal_matrix = linear
-        wn = np.asarray(n, np.float64).reshape(-1, 3) @ normal_matrix.T
-        length = np.linalg.norm(wn, axis=1, keepdims=True)
-        wn = np.where(length > 0, wn / np.where(length > 0, length, 1.0), 0.0)
         v = p.shape[0]
-        pos.append(p @ linear.T + world[:3, 3])
-        obj.append(p.astype(np.float32))
-        nrm.append(wn.astype(np.float32))
+        origin = np.zeros(3)
+        pos.append(transform(p, linear, world[:3, 3], np.float64))
+        obj.append(np.asarray(prim.positions, np.float32).reshape(-1, 3))
+        nrm.append(transform(np.asarray(n).reshape(-1, 3), normal_matrix, origin, normalize=True))
         uvs = [np.asarray(u, np.float32).reshape(-1, 2) for u in prim.uvs[:2]]
         material = item.material
         if not uvs and material.uv_projection is not None:
@@ -105,17 +103,10 @@ def gather_geometry(scene: Scene) -> WorldGeometry:
         else:
             col.append(np.ones((v, 4), np.float32))
         if prim.tangents is not None:
-            t = np.asarray(prim.tangents, np.float32).reshape(v, 4)
-            wt = t[:, :3].astype(np.float64) @ linear.T
-            wt /= np.maximum(np.linalg.norm(wt, axis=1, keepdims=True), 1e-20)
-            handed = t[:, 3:4] * (-1.0 if flip else 1.0)
-            tan.append(np.concatenate([wt, handed], axis=1).astype(np.float32))
+            tan.append(_world_tangents(np.asarray(prim.tangents).reshape(v, 4), linear, flip))
         elif uvs and ("normal" in material.textures or "bump" in material.textures):
             t = generate_tangents(p, np.asarray(n, np.float64), uvs[0], f)
-            wt = t[:, :3].astype(np.float64) @ linear.T
-            wt /= np.maximum(np.linalg.norm(wt, axis=1, keepdims=True), 1e-20)
-            handed = t[:, 3:4] * (-1.0 if flip else 1.0)
-            tan.append(np.concatenate([wt, handed], axis=1).astype(np.float32))
+            tan.append(_world_tangents(t, linear, flip))
         else:
             tan.append(np.zeros((v, 4), np.float32))
         faces.append(f + offset)
@@ -123,7 +114,9 @@ def gather_geometry(scene: Scene) -> WorldGeometry:
         offset += v
 
     def cat(parts: list[np.ndarray], shape: tuple[int, ...], dtype: type) -> np.ndarray:
-        return np.concatenate(parts) if parts else np.zeros(shape, dtype)
+        if len(parts) == 1:  # one draw item: no copy
+            return np.ascontiguousarray(parts[0], dtype)
+        return np.concatenate(parts).astype(dtype, copy=False) if parts else np.zeros(shape, dtype)
 
     return WorldGeometry(
         positions=cat(pos, (0, 3), np.float64),
@@ -139,6 +132,45 @@ def gather_geometry(scene: Scene) -> WorldGeometry:
     )
 
 
+def transform(
+    points: np.ndarray,
+    matrix: np.ndarray,
+    offset: np.ndarray,
+    dtype: type = np.float32,
+    *,
+    normalize: bool = False,
+) -> np.ndarray:
+    """``matrix · p + offset`` for each of the (V, 3) points, in float64 summed left to right
+    (no BLAS: its fused multiply-adds round differently from the compiled kernel), then
+    scaled to unit length if ``normalize`` (zero vectors stay zero).
+
+    Returns:
+        (V, 3) ``dtype``.
+    """
+    m = np.ascontiguousarray(matrix, np.float64)
+    t = np.ascontiguousarray(offset, np.float64)
+    if resolve_kernels() == "numba":
+        out = np.empty((points.shape[0], 3), dtype)
+        vertex_kernels.transform_kernel(np.ascontiguousarray(points), m, t, normalize, out)
+        return out
+    p = np.asarray(points, np.float64)
+    x, y, z = (p[:, k : k + 1] for k in range(3))
+    out = x * m[:, 0] + y * m[:, 1] + z * m[:, 2] + t
+    if normalize:
+        length = np.sqrt(out[:, 0:1] * out[:, 0:1] + out[:, 1:2] * out[:, 1:2] + out[:, 2:3] ** 2)
+        out = out * np.where(length > 0, 1.0 / np.where(length > 0, length, 1.0), 0.0)
+    return out.astype(dtype, copy=False)
+
+
+def _world_tangents(tangents: np.ndarray, linear: np.ndarray, flip: bool) -> np.ndarray:
+    """(V, 4) object tangents (xyz, handedness) → world unit tangents, handedness flipped with
+    a mirroring transform."""
+    out = np.empty((tangents.shape[0], 4), np.float32)
+    out[:, :3] = transform(tangents[:, :3], linear, np.zeros(3), normalize=True)
+    out[:, 3] = tangents[:, 3] * (-1.0 if flip else 1.0)
+    return out
+
+
 def to_clip(
     positions: np.ndarray, view: np.ndarray, projection: np.ndarray, kernels: str | None = None
 ) -> np.ndarray:
@@ -151,7 +183,7 @@ def to_clip(
     positions = np.ascontiguousarray(positions, np.float64)
     if resolve_kernels(kernels) == "numba":
         out = np.empty((positions.shape[0], 4))
-        clip_kernels.to_clip_kernel(positions, m, out)
+        vertex_kernels.to_clip_kernel(positions, m, out)
         return out
     x, y, z = (positions[:, k : k + 1] for k in range(3))
     return x * m[:, 0] + y * m[:, 1] + z * m[:, 2] + m[:, 3]
