@@ -35,7 +35,7 @@ def _viewport(x, y, z, w, half_w, half_h):  # noqa: ANN001, ANN202 - numba scala
     return (x * inv + 1.0) * half_w, (1.0 - y * inv) * half_h, z * inv, w
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _corner(vertices, faces, pieces, unclipped, j, k):  # noqa: ANN001, ANN202
     """Clip-space corner k of raster candidate j (an unclipped face, or a piece)."""
     if j < unclipped:
