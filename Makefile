@@ -11,6 +11,7 @@ $(STAMP): pyproject.toml
 	test -x $(PY) || $$(command -v $(PYTHON) || command -v python3) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -e '.[dev]'
+	$(PY) -m renderer --compile-kernels  # numba's on-disk cache: no render pays a compile
 	@touch $(STAMP)
 
 install: $(STAMP) system-packages

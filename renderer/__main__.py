@@ -67,9 +67,19 @@ def main(argv: list[str] | None = None) -> int:
         "--threads",
         type=int,
         default=os.cpu_count() or 1,
-        help="processes drawing bands of one frame (default: all cores)",
+        help="kernel threads drawing one frame (default: all cores)",
+    )
+    parser.add_argument(
+        "--compile-kernels",
+        action="store_true",
+        help="compile the numba kernels into their on-disk cache (make install does) and exit",
     )
     args = parser.parse_args(argv)
+    if args.compile_kernels:
+        from renderer.kernels import compile_kernels
+
+        print(f"kernels ready in {compile_kernels():.1f} s", file=sys.stderr)
+        return 0
 
     try:
         settings = RenderSettings.model_validate(json.loads(args.settings))

@@ -89,3 +89,60 @@ def using_kernels(kernels: str | None) -> Iterator[Kernels]:
         yield name
     finally:
         _ACTIVE.reset(token)
+
+
+def compile_kernels() -> float:
+    """Compiles (or loads from numba's on-disk cache) every kernel a render can use, by
+    rendering a tiny scene through each shading mode, texture filter and visibility mode.
+
+    The service's workers call it on start and ``make install`` calls it once, so that no
+    request pays a compile.
+
+    Returns:
+        Seconds it took (milliseconds when the cache is warm, seconds per kernel when cold).
+    """
+    import base64
+    import io
+    import time
+    from typing import get_args
+
+    import numpy as np
+    from PIL import Image
+
+    from renderer.pipeline.render import render
+    from renderer.scene.native import load_native
+    from renderer.settings import RenderSettings, Shading, TextureFilter
+
+    start = time.perf_counter()
+    checker = (np.indices((8, 8)).sum(axis=0) % 2 * 255).astype(np.uint8)
+    png = io.BytesIO()
+    Image.fromarray(np.stack([checker] * 3, axis=-1)).save(png, format="PNG")
+    texture = {"image": base64.b64encode(png.getvalue()).decode("ascii")}
+    doc = {
+        "meshes": [
+            {"type": "plane", "size": 4, "translation": [0, -1, 0], "material": 0},
+            {"type": "sphere", "segments": 8, "rings": 4, "material": 1},
+            {"type": "cube", "size": 0.5, "translation": [0.8, 0, 0.5], "material": 2},
+        ],
+        "materials": [
+            {"textures": {"base_color": texture, "normal": texture}},
+            {"color": [0.8, 0.2, 0.2, 1]},
+            {"color": [0.2, 0.2, 0.8, 0.5], "alpha_mode": "blend"},
+        ],
+        "lights": [
+            {"type": "directional", "direction": [-1, -1, -1]},
+            {"type": "point", "position": [1, 2, 2], "intensity": 5},
+            {"type": "spot", "position": [0, 3, 0], "direction": [0, -1, 0]},
+        ],
+        "camera": {"eye": [0.5, 1.0, 3.0], "target": [0, 0, 0]},
+    }
+    scene = load_native(doc)
+    variants: list[dict] = [{"shading": mode} for mode in get_args(Shading)]
+    variants += [{"texture_filter": f} for f in get_args(TextureFilter)]
+    variants += [{"visibility": "painter"}, {"samples": 4, "shadows": True}]
+    variants += [
+        {"camera": {"eye": [0, 0, 3], "target": [0, 0, 0], "projection": "orthographic", "ymag": 2}}
+    ]
+    for extra in variants:
+        render(scene, RenderSettings(width=16, height=16, **extra), kernels="numba")
+    return time.perf_counter() - start

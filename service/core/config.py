@@ -6,6 +6,7 @@ Every limit here is checked before work starts: a request over one is answered 4
 
 from __future__ import annotations
 
+import os
 from functools import cached_property
 from pathlib import Path
 from typing import Annotated
@@ -58,13 +59,24 @@ class ServiceSettings(BaseSettings):
     retry_after_seconds: int = Field(2, ge=1, description="Retry-After when the queue is full")
     worker_retries: int = Field(1, ge=0, le=5, description="reruns of a job whose worker died")
     render_threads: int = Field(
-        1, ge=1, le=64, description="processes one render forks to draw bands of a big frame"
+        0,
+        ge=0,
+        le=64,
+        description="kernel threads of each worker; 0 = the cores divided among the workers",
     )
 
     @field_validator("api_keys", "cors_origins", mode="before")
     @classmethod
     def _csv(cls, value: object) -> object:
         return _split_csv(value)
+
+    @property
+    def kernel_threads(self) -> int:
+        """Kernel (numba) threads per worker: ``render_threads``, or the cores divided among
+        the workers, so that workers × threads never oversubscribes the machine."""
+        if self.render_threads:
+            return self.render_threads
+        return max(1, (os.cpu_count() or 1) // self.workers)
 
     @cached_property
     def limits(self) -> Limits:

@@ -41,6 +41,7 @@ class Runtime:
             settings.queue_length,
             retries=settings.worker_retries,
             on_restart=self.metrics.worker_restarts.inc,
+            kernel_threads=settings.kernel_threads,
         )
         self._wake = asyncio.Event()
         self._tasks: set[asyncio.Task] = set()
@@ -184,7 +185,7 @@ class Runtime:
                 output_dir=str(self.store.output_dir(job.id)),
                 time_limit_s=self.settings.render_seconds,
                 limits=self.settings.limits,
-                threads=self.settings.render_threads,
+                threads=self.settings.kernel_threads,
             )
             log.info("job started", extra={"attempt": job.attempts})
             try:

@@ -64,8 +64,9 @@ class SupervisedProcessPool(Executor):
         self._executor = self._new()
 
     def _new(self) -> ProcessPoolExecutor:
-        # One render per process: BLAS/OpenMP thread pools inside each worker would only fight
-        # the other workers for the cores (children inherit the environment at spawn).
+        # One render per process, with the process's share of the cores for its numba kernels
+        # (init_worker): BLAS/OpenMP thread pools inside each worker would only fight the other
+        # workers for the cores (children inherit the environment at spawn).
         for name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
             os.environ.setdefault(name, "1")
         return ProcessPoolExecutor(
@@ -130,6 +131,7 @@ class RenderPool:
             on_restart); the default is :class:`SupervisedProcessPool`.
         grace_s: how long past its time limit a render may take to stop by itself before
             its worker is killed.
+        kernel_threads: numba threads of each worker process.
     """
 
     def __init__(
@@ -141,6 +143,7 @@ class RenderPool:
         executor_factory: Callable[..., Executor] | None = None,
         grace_s: float = 5.0,
         on_restart: Callable[[], None] | None = None,
+        kernel_threads: int = 1,
     ):
         self.workers = workers
         self.queue_length = queue_length
@@ -159,7 +162,7 @@ class RenderPool:
         self.executor: Executor = factory(
             workers,
             initializer=init_worker,
-            initargs=(self.cancel_flags, self.progress, self.pids, os.getpid()),
+            initargs=(self.cancel_flags, self.progress, self.pids, os.getpid(), kernel_threads),
             on_restart=self._restarted,
         )
         self.restarts = 0
@@ -171,7 +174,7 @@ class RenderPool:
             self._on_restart()
 
     async def start(self) -> None:
-        """Starts every worker process and waits until each has imported the renderer."""
+        """Starts every worker process and waits until each has loaded the compiled kernels."""
         loop = asyncio.get_running_loop()
         futures = [self.executor.submit(warm_up, 0.2) for _ in range(self.workers)]
         await asyncio.gather(*(asyncio.wrap_future(f, loop=loop) for f in futures))

@@ -11,8 +11,8 @@ task: ``cancel_flags[slot]`` (int8, set by the parent) is polled by the renderer
 
 from __future__ import annotations
 
-import contextlib
 import io
+import logging
 import os
 import time
 from dataclasses import dataclass, field, replace
@@ -22,6 +22,8 @@ from typing import Any
 import numpy as np
 
 from renderer.errors import RenderCancelled, RenderInputError
+
+log = logging.getLogger("service.worker")
 
 # Set in each worker by :func:`init_worker` (the pool's initializer).
 _CANCEL_FLAGS: Any = None
@@ -58,7 +60,7 @@ class RenderTask:
         time_limit_s: render time limit; the render stops at the next tile after it.
         limits: ``renderer.settings.Limits`` (picklable dataclass).
         drake: Drake protocol request, or None.
-        threads: processes the renderer may fork to draw bands of a big frame.
+        threads: kernel threads of this render (the worker's share of the cores).
     """
 
     settings: dict[str, Any]
@@ -75,14 +77,20 @@ class RenderTask:
     threads: int = 1
 
 
-def init_worker(cancel_flags: Any, progress: Any, pids: Any, parent_pid: int = 0) -> None:
-    """Pool initializer: dies with the service, keeps the shared arrays, imports the renderer."""
+def init_worker(
+    cancel_flags: Any, progress: Any, pids: Any, parent_pid: int = 0, kernel_threads: int = 1
+) -> None:
+    """Pool initializer: dies with the service, keeps the shared arrays, sets this worker's
+    kernel threads and loads every compiled kernel (so that no request pays a compile)."""
     global _CANCEL_FLAGS, _PROGRESS, _PIDS
     if parent_pid != os.getpid():  # a process of its own (not a thread of the service)
         _die_with_parent(parent_pid)
     _CANCEL_FLAGS, _PROGRESS, _PIDS = cancel_flags, progress, pids
-    with contextlib.suppress(ImportError):  # warm import: the first render pays none of it
-        import renderer.render  # noqa: F401
+    from renderer.kernels import compile_kernels, set_kernel_threads
+
+    set_kernel_threads(kernel_threads)
+    seconds = compile_kernels()
+    log.info("worker %d: kernels ready in %.2f s, %d threads", os.getpid(), seconds, kernel_threads)
 
 
 def _die_with_parent(parent_pid: int) -> None:

@@ -22,7 +22,8 @@ ALL_OUTPUTS = ["color.png", "image.exr", "depth.exr", "depth.png", "label.png", 
 
 
 def slow_body(size: int) -> dict:
-    """A real, slow render: 192 000 triangles at ``size``² × 16 samples (seconds of work)."""
+    """A real, slow render: 192 000 triangles at ``size``² × 16 samples (1024: seconds of work
+    with the compiled kernels)."""
     return {
         "scene": {
             "meshes": [{"type": "sphere", "kind": "uv", "segments": 400, "rings": 240}],
@@ -178,7 +179,7 @@ def test_cancel_queued_job(single):
 
 def test_sigkilled_worker_is_replaced_and_the_job_retried(single):
     with single.client() as c:
-        job = c.post("/v1/jobs", json=slow_body(384)).json()
+        job = c.post("/v1/jobs", json=slow_body(1024)).json()
         wait_status(c, job["id"], "running")
         time.sleep(0.5)
         pids = worker_pids(single.proc.pid)

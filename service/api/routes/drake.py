@@ -220,7 +220,7 @@ async def drake_render(request: Request) -> Response:
         filename=filename,
         time_limit_s=runtime.settings.render_seconds,
         limits=runtime.settings.limits,
-        threads=runtime.settings.render_threads,
+        threads=runtime.settings.kernel_threads,
         drake=DrakeRequest(image_type, min_depth, max_depth),
     )
     result = await runtime.render_now(task, "drake", request.is_disconnected)

@@ -82,7 +82,7 @@ async def render_now(request: Request) -> Response:
         assets=parsed.assets,
         time_limit_s=runtime.settings.render_seconds,
         limits=runtime.settings.limits,
-        threads=runtime.settings.render_threads,
+        threads=runtime.settings.kernel_threads,
     )
     result = await runtime.render_now(task, "render", request.is_disconnected)
     if not result.get("ok"):
