@@ -3,7 +3,7 @@ PYTHON ?= python3.11
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
-APT_PACKAGES := chromium openexr pngcheck libegl1 libegl-mesa0
+APT_PACKAGES := chromium openexr pngcheck libegl1 libegl-mesa0 postgresql
 
 .PHONY: install system-packages serve test lint bench conformance openapi clean
 
@@ -15,7 +15,8 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP) system-packages
 
-# Debian packages the tests use (a headless browser, EXR and PNG checkers); skipped when present.
+# Debian packages the tests use (a headless browser, EXR and PNG checkers, PostgreSQL for the
+# shared job store's tests); skipped when present.
 system-packages:
 	@missing=""; \
 	for p in $(APT_PACKAGES); do dpkg -s $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \

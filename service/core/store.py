@@ -1,10 +1,21 @@
-"""Durable job store: one SQLite database and one folder per job under the data dir.
+"""Durable job store: job rows in SQLite (embedded, the default) or PostgreSQL (shared by
+several replicas), and one folder per job under the data dir.
 
 Layout::
 
-    DATA_DIR/jobs.sqlite3               job rows (status, times, error, outputs, request info)
+    DATA_DIR/jobs.sqlite3               job rows (SQLite only; PostgreSQL keeps them itself)
     DATA_DIR/jobs/<id>/request/         the scene as uploaded (scene.json or scene.bin, assets/N)
     DATA_DIR/jobs/<id>/outputs/<name>   the encoded outputs, written by the worker
+
+``RENDER_DATABASE_URL=postgresql://…`` selects PostgreSQL; the data dir then holds only the
+files and must be shared by every replica. One schema and one set of queries serve both
+databases: the queries are written with ``?`` placeholders in the SQL both understand, and the
+few differences (placeholders, ``GREATEST`` vs ``MAX``, row locks) live in :class:`Dialect`.
+
+Several replicas on one database: a queued job is claimed by exactly one of them (one atomic
+``UPDATE … RETURNING``, ``FOR UPDATE SKIP LOCKED`` on PostgreSQL); a running job carries the
+replica that runs it and a lease that replica renews while it runs; a running job whose lease
+expired (its replica died) is re-queued by any replica, one whose lease is live is left alone.
 
 Calls are short (milliseconds) and serialized by a lock; the routes call them directly.
 """
@@ -12,11 +23,14 @@ Calls are short (milliseconds) and serialized by a lock; the routes call them di
 from __future__ import annotations
 
 import json
+import secrets
 import shutil
 import sqlite3
 import threading
 import time
 import uuid
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -25,14 +39,13 @@ from typing import Any
 STATUSES = ("queued", "running", "succeeded", "failed", "cancelled")
 FINISHED = ("succeeded", "failed", "cancelled")
 
-_SCHEMA = """
-CREATE TABLE IF NOT EXISTS jobs (
+_COLUMNS = """
     id TEXT PRIMARY KEY,
     status TEXT NOT NULL,
-    progress REAL NOT NULL DEFAULT 0,
-    created_at REAL NOT NULL,
-    started_at REAL,
-    finished_at REAL,
+    progress DOUBLE PRECISION NOT NULL DEFAULT 0,
+    created_at DOUBLE PRECISION NOT NULL,
+    started_at DOUBLE PRECISION,
+    finished_at DOUBLE PRECISION,
     error TEXT,
     outputs TEXT NOT NULL DEFAULT '[]',
     requested_outputs TEXT NOT NULL,
@@ -40,14 +53,35 @@ CREATE TABLE IF NOT EXISTS jobs (
     source TEXT NOT NULL,
     filename TEXT NOT NULL DEFAULT '',
     asset_names TEXT NOT NULL DEFAULT '[]',
-    idempotency_key TEXT UNIQUE,
+    idempotency_key TEXT,
     request_hash TEXT NOT NULL DEFAULT '',
     attempts INTEGER NOT NULL DEFAULT 0,
     stats TEXT,
-    timings TEXT
-);
-CREATE INDEX IF NOT EXISTS jobs_status ON jobs(status, created_at);
+    timings TEXT,
+    owner TEXT NOT NULL DEFAULT '',
+    owner_name TEXT NOT NULL DEFAULT '',
+    replica TEXT,
+    lease_until DOUBLE PRECISION
 """
+
+# One schema for both databases (DOUBLE PRECISION is REAL to SQLite).
+_TABLES = f"""
+CREATE TABLE IF NOT EXISTS jobs ({_COLUMNS});
+CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+"""
+_INDEXES = """
+CREATE INDEX IF NOT EXISTS jobs_status ON jobs(status, created_at);
+CREATE INDEX IF NOT EXISTS jobs_owner_created ON jobs(owner, created_at, id);
+CREATE INDEX IF NOT EXISTS jobs_created ON jobs(created_at, id);
+CREATE UNIQUE INDEX IF NOT EXISTS jobs_idempotency ON jobs(owner, idempotency_key);
+"""
+
+# Columns of the first schema (SQLite only), copied when an old database is upgraded.
+_V1_COLUMNS = (
+    "id, status, progress, created_at, started_at, finished_at, error, outputs,"
+    " requested_outputs, settings, source, filename, asset_names, idempotency_key,"
+    " request_hash, attempts, stats, timings"
+)
 
 
 def iso(t: float | None) -> str | None:
@@ -79,6 +113,10 @@ class Job:
     attempts: int
     stats: dict[str, Any] | None = None
     timings: dict[str, Any] | None = None
+    owner: str = ""
+    owner_name: str = ""
+    replica: str | None = None
+    lease_until: float | None = None
     extra: dict[str, Any] = field(default_factory=dict)
 
     def public(self, live_progress: float | None = None) -> dict[str, Any]:
@@ -104,26 +142,182 @@ class Job:
         }
 
 
-class JobStore:
-    """SQLite-backed jobs with their request and output files under ``root``."""
+@dataclass(frozen=True)
+class Dialect:
+    """What differs between the two databases; everything else is shared SQL."""
 
-    def __init__(self, root: Path):
+    name: str
+    placeholder: str  # what ``?`` becomes
+    greatest: str  # the two-argument maximum
+    skip_locked: str  # row lock of the claim's sub-select
+    distinct: str  # NULL-safe "is not equal"
+    shared: bool  # may several service processes use one database?
+
+
+SQLITE = Dialect("sqlite", "?", "MAX", "", "IS NOT", shared=False)
+POSTGRES = Dialect(
+    "postgresql", "%s", "GREATEST", " FOR UPDATE SKIP LOCKED", "IS DISTINCT FROM", shared=True
+)
+
+
+class _Database:
+    """One connection behind a lock; ``execute`` takes ``?`` placeholders for both dialects."""
+
+    dialect: Dialect
+
+    def __init__(self) -> None:
+        self.lock = threading.RLock()
+
+    def execute(self, sql: str, params: Sequence[Any] = ()) -> tuple[list[Any], int]:
+        """Runs one statement; returns (rows, rowcount)."""
+        sql = sql.replace("?", self.dialect.placeholder)
+        with self.lock:
+            return self._execute(sql, tuple(params))
+
+    def _execute(self, sql: str, params: tuple) -> tuple[list[Any], int]:
+        raise NotImplementedError
+
+    @contextmanager
+    def transaction(self) -> Iterator[None]:
+        raise NotImplementedError
+        yield
+
+    def close(self) -> None:
+        raise NotImplementedError
+
+
+class _Sqlite(_Database):
+    dialect = SQLITE
+
+    def __init__(self, path: Path):
+        super().__init__()
+        self.conn = sqlite3.connect(path, check_same_thread=False, isolation_level=None)
+        self.conn.row_factory = sqlite3.Row
+        self.conn.execute("PRAGMA journal_mode=WAL")
+        self.conn.execute("PRAGMA synchronous=NORMAL")
+        self.conn.execute("PRAGMA busy_timeout=5000")
+        with self.transaction():
+            columns = [r["name"] for r in self.conn.execute("PRAGMA table_info(jobs)")]
+            if columns and "owner" not in columns:  # a database of the first schema
+                self.conn.execute("ALTER TABLE jobs RENAME TO jobs_v1")
+                self.conn.execute("DROP INDEX IF EXISTS jobs_status")
+            for statement in filter(str.strip, (_TABLES + _INDEXES).split(";")):
+                self.conn.execute(statement)
+            if columns and "owner" not in columns:
+                self.conn.execute(
+                    f"INSERT INTO jobs ({_V1_COLUMNS}) SELECT {_V1_COLUMNS} FROM jobs_v1"
+                )
+                self.conn.execute("DROP TABLE jobs_v1")
+
+    def _execute(self, sql: str, params: tuple) -> tuple[list[Any], int]:
+        cursor = self.conn.execute(sql, params)
+        rows = cursor.fetchall()
+        return rows, cursor.rowcount
+
+    @contextmanager
+    def transaction(self) -> Iterator[None]:
+        with self.lock:
+            self.conn.execute("BEGIN IMMEDIATE")
+            try:
+                yield
+            except BaseException:
+                self.conn.execute("ROLLBACK")
+                raise
+            self.conn.execute("COMMIT")
+
+    def close(self) -> None:
+        with self.lock:
+            self.conn.close()
+
+
+class _Postgres(_Database):
+    dialect = POSTGRES
+    _SCHEMA_LOCK = 0x72656E64  # advisory lock: replicas starting together create it once
+
+    def __init__(self, url: str):
+        super().__init__()
+        import psycopg  # only needed with RENDER_DATABASE_URL
+
+        self._psycopg = psycopg
+        self.url = url
+        self.conn = self._connect()
+        with self.transaction():
+            self.conn.execute("SELECT pg_advisory_xact_lock(%s)", (self._SCHEMA_LOCK,))
+            for statement in filter(str.strip, (_TABLES + _INDEXES).split(";")):
+                self.conn.execute(statement)
+
+    def _connect(self) -> Any:
+        from psycopg.rows import dict_row
+
+        return self._psycopg.connect(self.url, autocommit=True, row_factory=dict_row)
+
+    def _execute(self, sql: str, params: tuple) -> tuple[list[Any], int]:
+        for attempt in (0, 1):
+            try:
+                cursor = self.conn.execute(sql, params)
+                rows = cursor.fetchall() if cursor.description else []
+                return rows, cursor.rowcount
+            except self._psycopg.OperationalError:
+                if attempt or not self.conn.closed:
+                    raise
+                self.conn = self._connect()  # the server restarted or dropped us: once more
+        raise AssertionError("unreachable")
+
+    @contextmanager
+    def transaction(self) -> Iterator[None]:
+        with self.lock, self.conn.transaction():
+            yield
+
+    def close(self) -> None:
+        with self.lock:
+            self.conn.close()
+
+
+def open_database(root: Path, url: str | None) -> _Database:
+    """PostgreSQL for a ``postgresql://`` URL, else SQLite in ``root/jobs.sqlite3``."""
+    if url:
+        if not url.startswith(("postgresql://", "postgres://")):
+            raise ValueError("RENDER_DATABASE_URL must be a postgresql:// URL")
+        return _Postgres(url)
+    return _Sqlite(root / "jobs.sqlite3")
+
+
+class JobStore:
+    """Job rows in SQLite or PostgreSQL with their request and output files under ``root``.
+
+    ``replica`` names this process in the rows it runs; ``lease_seconds`` is how long a
+    running job stays its own without a :meth:`heartbeat`.
+    """
+
+    def __init__(
+        self,
+        root: Path,
+        database_url: str | None = None,
+        *,
+        replica: str | None = None,
+        lease_seconds: float = 30.0,
+    ):
         self.root = Path(root)
         self.root.mkdir(parents=True, exist_ok=True)
         (self.root / "jobs").mkdir(exist_ok=True)
-        self._lock = threading.Lock()
-        self._db = sqlite3.connect(
-            self.root / "jobs.sqlite3", check_same_thread=False, isolation_level=None
-        )
-        self._db.row_factory = sqlite3.Row
-        with self._lock:
-            self._db.execute("PRAGMA journal_mode=WAL")
-            self._db.execute("PRAGMA synchronous=NORMAL")
-            self._db.executescript(_SCHEMA)
+        self.replica = replica or uuid.uuid4().hex
+        self.lease_seconds = lease_seconds
+        self._db = open_database(self.root, database_url)
+        self.dialect = self._db.dialect
 
     def close(self) -> None:
-        with self._lock:
-            self._db.close()
+        self._db.close()
+
+    # the key-hash secret
+    def secret(self) -> str:
+        """A random secret made once per database and kept in it (replicas share it)."""
+        self._db.execute(
+            "INSERT INTO meta (key, value) VALUES ('key_hash_secret', ?)"
+            " ON CONFLICT (key) DO NOTHING",
+            (secrets.token_hex(32),),
+        )
+        rows, _ = self._db.execute("SELECT value FROM meta WHERE key = 'key_hash_secret'")
+        return str(rows[0]["value"])
 
     # files
     def job_dir(self, job_id: str) -> Path:
@@ -151,13 +345,16 @@ class JobStore:
         assets: dict[str, bytes],
         idempotency_key: str | None,
         request_hash: str,
+        owner: str = "",
+        owner_name: str = "",
     ) -> tuple[Job, bool]:
         """Stores a new queued job with its request files.
 
-        Returns ``(job, created)``; with a known ``idempotency_key`` the existing job and False.
+        Returns ``(job, created)``; with an ``idempotency_key`` this ``owner`` used before,
+        the existing job and False (idempotency keys are scoped per owner).
         """
         if idempotency_key is not None:
-            existing = self.by_idempotency_key(idempotency_key)
+            existing = self.by_idempotency_key(idempotency_key, owner)
             if existing is not None:
                 return existing, False
         job_id = uuid.uuid4().hex
@@ -170,30 +367,30 @@ class JobStore:
         names = list(assets)
         for index, name in enumerate(names):
             (request_dir / "assets" / str(index)).write_bytes(assets[name])
-        now = time.time()
-        try:
-            with self._lock:
-                self._db.execute(
-                    "INSERT INTO jobs (id, status, created_at, requested_outputs, settings,"
-                    " source, filename, asset_names, idempotency_key, request_hash)"
-                    " VALUES (?, 'queued', ?, ?, ?, ?, ?, ?, ?, ?)",
-                    (
-                        job_id,
-                        now,
-                        json.dumps(requested_outputs),
-                        json.dumps(settings),
-                        source,
-                        filename,
-                        json.dumps(names),
-                        idempotency_key,
-                        request_hash,
-                    ),
-                )
-        except sqlite3.IntegrityError:  # the same key raced in
+        _, inserted = self._db.execute(
+            "INSERT INTO jobs (id, status, created_at, requested_outputs, settings, source,"
+            " filename, asset_names, idempotency_key, request_hash, owner, owner_name)"
+            " VALUES (?, 'queued', ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)"
+            " ON CONFLICT (owner, idempotency_key) DO NOTHING",
+            (
+                job_id,
+                time.time(),
+                json.dumps(requested_outputs),
+                json.dumps(settings),
+                source,
+                filename,
+                json.dumps(names),
+                idempotency_key,
+                request_hash,
+                owner,
+                owner_name,
+            ),
+        )
+        if inserted != 1:  # the same idempotency key raced in
             shutil.rmtree(self.job_dir(job_id), ignore_errors=True)
-            existing = self.by_idempotency_key(idempotency_key or "")
+            existing = self.by_idempotency_key(idempotency_key or "", owner)
             if existing is None:
-                raise
+                raise RuntimeError("job insert was refused and no job holds its key")
             return existing, False
         job = self.get(job_id)
         assert job is not None
@@ -213,7 +410,8 @@ class JobStore:
         }
         return document, scene_bytes, assets
 
-    def _row(self, row: sqlite3.Row | None) -> Job | None:
+    @staticmethod
+    def _row(row: Any) -> Job | None:
         if row is None:
             return None
         return Job(
@@ -235,39 +433,102 @@ class JobStore:
             attempts=row["attempts"],
             stats=json.loads(row["stats"]) if row["stats"] else None,
             timings=json.loads(row["timings"]) if row["timings"] else None,
+            owner=row["owner"],
+            owner_name=row["owner_name"],
+            replica=row["replica"],
+            lease_until=row["lease_until"],
         )
 
+    def _one(self, sql: str, params: Sequence[Any]) -> Job | None:
+        rows, _ = self._db.execute(sql, params)
+        return self._row(rows[0]) if rows else None
+
     def get(self, job_id: str) -> Job | None:
-        with self._lock:
-            row = self._db.execute("SELECT * FROM jobs WHERE id = ?", (job_id,)).fetchone()
-        return self._row(row)
+        return self._one("SELECT * FROM jobs WHERE id = ?", (job_id,))
 
-    def by_idempotency_key(self, key: str) -> Job | None:
-        with self._lock:
-            row = self._db.execute(
-                "SELECT * FROM jobs WHERE idempotency_key = ?", (key,)
-            ).fetchone()
-        return self._row(row)
+    def by_idempotency_key(self, key: str, owner: str = "") -> Job | None:
+        return self._one("SELECT * FROM jobs WHERE owner = ? AND idempotency_key = ?", (owner, key))
 
-    def count(self, status: str) -> int:
-        with self._lock:
-            row = self._db.execute("SELECT COUNT(*) FROM jobs WHERE status = ?", (status,))
-            return int(row.fetchone()[0])
-
-    def next_queued(self) -> Job | None:
-        """The oldest queued job, marked running (None when none waits)."""
-        with self._lock:
-            row = self._db.execute(
-                "SELECT * FROM jobs WHERE status = 'queued' ORDER BY created_at LIMIT 1"
-            ).fetchone()
-            if row is None:
-                return None
-            self._db.execute(
-                "UPDATE jobs SET status = 'running', started_at = ?, attempts = attempts + 1,"
-                " progress = 0 WHERE id = ? AND status = 'queued'",
-                (time.time(), row["id"]),
+    def count(self, status: str, owner: str | None = None) -> int:
+        """Jobs in ``status`` (of one owner when given)."""
+        if owner is None:
+            rows, _ = self._db.execute("SELECT COUNT(*) AS n FROM jobs WHERE status = ?", (status,))
+        else:
+            rows, _ = self._db.execute(
+                "SELECT COUNT(*) AS n FROM jobs WHERE status = ? AND owner = ?", (status, owner)
             )
-        return self.get(row["id"])
+        return int(rows[0]["n"])
+
+    def counts_by_owner(self, status: str) -> dict[str, int]:
+        """{owner: jobs in ``status``} for every owner that has some."""
+        rows, _ = self._db.execute(
+            "SELECT owner, COUNT(*) AS n FROM jobs WHERE status = ? GROUP BY owner", (status,)
+        )
+        return {r["owner"]: int(r["n"]) for r in rows}
+
+    def list_jobs(
+        self,
+        *,
+        owner: str | None = None,
+        statuses: Sequence[str] = (),
+        created_after: float | None = None,
+        created_before: float | None = None,
+        after: tuple[float, str] | None = None,
+        limit: int = 50,
+    ) -> list[Job]:
+        """Jobs newest first (``created_at``, then ``id``, both descending).
+
+        ``after`` is a keyset cursor: the (created_at, id) of the last job of the previous
+        page; rows inserted since then sort before it, so pages never repeat or skip a job.
+        """
+        where, params = [], []
+        if owner is not None:
+            where.append("owner = ?")
+            params.append(owner)
+        if statuses:
+            where.append(f"status IN ({', '.join('?' for _ in statuses)})")
+            params += list(statuses)
+        if created_after is not None:
+            where.append("created_at > ?")
+            params.append(created_after)
+        if created_before is not None:
+            where.append("created_at < ?")
+            params.append(created_before)
+        if after is not None:
+            where.append("(created_at < ? OR (created_at = ? AND id < ?))")
+            params += [after[0], after[0], after[1]]
+        sql = "SELECT * FROM jobs"
+        if where:
+            sql += " WHERE " + " AND ".join(where)
+        sql += " ORDER BY created_at DESC, id DESC LIMIT ?"
+        rows, _ = self._db.execute(sql, (*params, limit))
+        return [job for job in map(self._row, rows) if job is not None]
+
+    def next_queued(self, exclude_owners: Sequence[str] = ()) -> Job | None:
+        """Claims the oldest queued job (of an owner not in ``exclude_owners``) for this
+        replica: marked running with a lease, in one atomic statement, so two replicas never
+        claim the same job. None when none waits."""
+        now = time.time()
+        skip = ""
+        if exclude_owners:
+            skip = f" AND owner NOT IN ({', '.join('?' for _ in exclude_owners)})"
+        return self._one(
+            "UPDATE jobs SET status = 'running', started_at = ?, attempts = attempts + 1,"
+            " progress = 0, replica = ?, lease_until = ?"
+            " WHERE status = 'queued' AND id = (SELECT id FROM jobs WHERE status = 'queued'"
+            f"{skip} ORDER BY created_at, id LIMIT 1{self.dialect.skip_locked})"
+            " RETURNING *",
+            (now, self.replica, now + self.lease_seconds, *exclude_owners),
+        )
+
+    def heartbeat(self) -> set[str]:
+        """Renews the lease of every job this replica runs; returns their ids (a job missing
+        from the answer was cancelled, deleted or taken over meanwhile)."""
+        rows, _ = self._db.execute(
+            "UPDATE jobs SET lease_until = ? WHERE replica = ? AND status = 'running' RETURNING id",
+            (time.time() + self.lease_seconds, self.replica),
+        )
+        return {r["id"] for r in rows}
 
     def finish(
         self,
@@ -278,84 +539,100 @@ class JobStore:
         outputs: list[str] | None = None,
         stats: dict[str, Any] | None = None,
         timings: dict[str, Any] | None = None,
+        mine: bool = False,
     ) -> bool:
-        """Moves a queued or running job to a final status; False when it had one already."""
-        with self._lock:
-            cursor = self._db.execute(
-                "UPDATE jobs SET status = ?, finished_at = ?, error = ?, outputs = ?, stats = ?,"
-                " timings = ?, progress = CASE WHEN ? = 'succeeded' THEN 1 ELSE progress END"
-                " WHERE id = ? AND status IN ('queued', 'running')",
-                (
-                    status,
-                    time.time(),
-                    json.dumps(error) if error else None,
-                    json.dumps(outputs or []),
-                    json.dumps(stats) if stats else None,
-                    json.dumps(timings) if timings else None,
-                    status,
-                    job_id,
-                ),
-            )
-            return cursor.rowcount == 1
+        """Moves a queued or running job to a final status; False when it had one already.
+
+        ``mine``: only while this replica still runs it (a render whose lease was lost and
+        whose job another replica took over does not overwrite that replica's result).
+        """
+        guard = " AND status IN ('queued', 'running')"
+        params: list[Any] = [job_id]
+        if mine:
+            guard = " AND status = 'running' AND replica = ?"
+            params.append(self.replica)
+        _, changed = self._db.execute(
+            "UPDATE jobs SET status = ?, finished_at = ?, error = ?, outputs = ?, stats = ?,"
+            " timings = ?, progress = CASE WHEN ? = 'succeeded' THEN 1 ELSE progress END,"
+            " lease_until = NULL WHERE id = ?" + guard,
+            (
+                status,
+                time.time(),
+                json.dumps(error) if error else None,
+                json.dumps(outputs or []),
+                json.dumps(stats) if stats else None,
+                json.dumps(timings) if timings else None,
+                status,
+                *params,
+            ),
+        )
+        return changed == 1
 
     def set_progress(self, job_id: str, progress: float) -> None:
-        with self._lock:
-            self._db.execute(
-                "UPDATE jobs SET progress = ? WHERE id = ? AND status = 'running'",
-                (progress, job_id),
-            )
+        self._db.execute(
+            "UPDATE jobs SET progress = ? WHERE id = ? AND status = 'running' AND replica = ?",
+            (progress, job_id, self.replica),
+        )
 
     def requeue(self, job_id: str) -> None:
-        """A running job back to queued without counting the attempt (a clean shutdown)."""
-        with self._lock:
-            self._db.execute(
-                "UPDATE jobs SET status = 'queued', progress = 0, started_at = NULL,"
-                " attempts = MAX(attempts - 1, 0) WHERE id = ? AND status = 'running'",
-                (job_id,),
-            )
+        """A running job of this replica back to queued without counting the attempt (a clean
+        shutdown)."""
+        self._db.execute(
+            "UPDATE jobs SET status = 'queued', progress = 0, started_at = NULL, replica = NULL,"
+            f" lease_until = NULL, attempts = {self.dialect.greatest}(attempts - 1, 0)"
+            " WHERE id = ? AND status = 'running' AND replica = ?",
+            (job_id, self.replica),
+        )
 
     def delete(self, job_id: str) -> bool:
-        with self._lock:
-            cursor = self._db.execute("DELETE FROM jobs WHERE id = ?", (job_id,))
+        _, deleted = self._db.execute("DELETE FROM jobs WHERE id = ?", (job_id,))
         shutil.rmtree(self.job_dir(job_id), ignore_errors=True)
-        return cursor.rowcount == 1
+        return deleted == 1
 
-    def recover(self, max_attempts: int) -> tuple[int, int]:
-        """On start-up: jobs left ``running`` by a dead process are re-queued (while they have
-        attempts left) or failed with a reason. Returns (requeued, failed)."""
+    def recover(self, max_attempts: int, *, every: bool | None = None) -> tuple[int, int]:
+        """Jobs left ``running`` by a dead process are re-queued (while they have attempts
+        left) or failed with a reason. Returns (requeued, failed).
+
+        ``every``: take every running job (a process that owns its database alone, SQLite, at
+        start-up); else only those whose lease expired, so a live replica's jobs stay its
+        own. Default: every job with SQLite, expired leases with PostgreSQL.
+        """
         from service.core.problems import ProblemError
 
+        if every is None:
+            every = not self.dialect.shared
         problem = ProblemError(
             500,
             "Interrupted",
             "the service stopped while this job was running, and it had no retries left",
             slug="interrupted",
         ).body()
-        with self._lock:
-            requeued = self._db.execute(
-                "UPDATE jobs SET status = 'queued', progress = 0, started_at = NULL"
-                " WHERE status = 'running' AND attempts < ?",
-                (max_attempts,),
-            ).rowcount
-            failed = self._db.execute(
-                "UPDATE jobs SET status = 'failed', finished_at = ?, error = ?"
-                " WHERE status = 'running'",
-                (time.time(), json.dumps(problem)),
-            ).rowcount
+        if every:
+            stale, marker = f" AND replica {self.dialect.distinct} ?", self.replica
+        else:
+            stale, marker = " AND (lease_until IS NULL OR lease_until < ?)", time.time()
+        with self._db.transaction():
+            _, requeued = self._db.execute(
+                "UPDATE jobs SET status = 'queued', progress = 0, started_at = NULL,"
+                " replica = NULL, lease_until = NULL"
+                " WHERE status = 'running' AND attempts < ?" + stale,
+                (max_attempts, marker),
+            )
+            _, failed = self._db.execute(
+                "UPDATE jobs SET status = 'failed', finished_at = ?, error = ?,"
+                " lease_until = NULL WHERE status = 'running'" + stale,
+                (time.time(), json.dumps(problem), marker),
+            )
         return requeued, failed
 
     def expire(self, older_than_s: float) -> int:
         """Deletes finished jobs (and their files) that finished over ``older_than_s`` ago."""
         cutoff = time.time() - older_than_s
-        with self._lock:
-            ids = [
-                r[0]
-                for r in self._db.execute(
-                    "SELECT id FROM jobs WHERE status IN ('succeeded', 'failed', 'cancelled')"
-                    " AND finished_at < ?",
-                    (cutoff,),
-                ).fetchall()
-            ]
-        for job_id in ids:
-            self.delete(job_id)
-        return len(ids)
+        rows, _ = self._db.execute(
+            "SELECT id FROM jobs WHERE status IN ('succeeded', 'failed', 'cancelled')"
+            " AND finished_at < ?",
+            (cutoff,),
+        )
+        for row in rows:
+            self.delete(row["id"])
+        return len(rows)

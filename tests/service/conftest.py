@@ -115,3 +115,31 @@ def wait_job(client: httpx.Client, job_id: str, timeout: float = 60.0) -> dict:
             return job
         time.sleep(0.05)
     raise AssertionError(f"job {job_id} did not finish: {job}")
+
+
+@pytest.fixture(scope="session")
+def postgres_url():
+    """A PostgreSQL server for the session: ``RENDER_TEST_DATABASE_URL``, or a throwaway one
+    started from Debian's binaries (skipped, saying why, only when they are absent)."""
+    from tests.service.postgres import PostgresServer, binaries
+
+    given = os.environ.get("RENDER_TEST_DATABASE_URL")
+    if given:
+        yield given
+        return
+    bin_dir = binaries()
+    if bin_dir is None:
+        pytest.skip("PostgreSQL binaries (/usr/lib/postgresql/*/bin) absent: `make install`")
+    server = PostgresServer(bin_dir).start()
+    try:
+        yield server.url
+    finally:
+        server.stop()
+
+
+@pytest.fixture
+def database_url(postgres_url) -> str:
+    """A fresh, empty database on the session's PostgreSQL server."""
+    from tests.service.postgres import new_database
+
+    return new_database(postgres_url)
