@@ -71,15 +71,16 @@ class RequestContextMiddleware:
             if runtime is not None:
                 runtime.metrics.requests.labels(scope["method"], template, str(status)).inc()
                 runtime.metrics.latency.labels(template).observe(elapsed)
-            log.info(
-                "request",
-                extra={
-                    "method": scope["method"],
-                    "path": scope["path"],
-                    "status": status,
-                    "duration_ms": round(elapsed * 1000, 3),
-                },
-            )
+            extra = {
+                "method": scope["method"],
+                "path": scope["path"],
+                "status": status,
+                "duration_ms": round(elapsed * 1000, 3),
+            }
+            who = (scope.get("state") or {}).get("principal")
+            if who is not None:
+                extra["key"] = who.name  # the key's name, never the key
+            log.info("request", extra=extra)
             request_id_var.reset(token)
 
 

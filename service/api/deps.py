@@ -17,6 +17,8 @@ from starlette.datastructures import UploadFile
 
 from renderer.errors import RenderInputError
 from renderer.settings import RenderSettings, check_limits
+from service.core.keys import Principal
+from service.core.logging import key_name_var
 from service.core.problems import ProblemError, problem_from_input_error, problem_from_validation
 
 JSON_TYPES = ("application/json",)
@@ -47,27 +49,51 @@ def state(request: Request) -> Any:
     return request.app.state.runtime
 
 
+def bearer_token(request: Request) -> str:
+    """The token of ``Authorization: Bearer <token>`` ('' when there is none)."""
+    scheme, _, token = request.headers.get("authorization", "").partition(" ")
+    return token.strip() if scheme.lower() == "bearer" else ""
+
+
+def unauthorized() -> ProblemError:
+    return ProblemError(
+        401,
+        "Unauthorized",
+        "a valid API key is required: 'Authorization: Bearer <key>'",
+        headers={"WWW-Authenticate": 'Bearer realm="render"'},
+    )
+
+
 async def require_api_key(request: Request) -> None:
-    """When ``RENDER_API_KEYS`` is set, requires ``Authorization: Bearer <key>`` (401).
+    """With keys configured, requires ``Authorization: Bearer <key>`` (401) and takes a token
+    of the key's request bucket (429); the caller is ``request.state.principal`` (None
+    without keys: a private deployment where every caller sees every job).
 
     Every configured key is compared in constant time, so timing reveals nothing.
     """
-    keys: list[str] = request.app.state.runtime.settings.api_keys
-    if not keys:
+    runtime = request.app.state.runtime
+    request.state.principal = None
+    if not runtime.keys.enabled:
         return
-    header = request.headers.get("authorization", "")
-    scheme, _, token = header.partition(" ")
-    supplied = token.strip().encode() if scheme.lower() == "bearer" else b""
-    matched = False
-    for key in keys:
-        matched |= hmac.compare_digest(supplied, key.encode())
-    if not supplied or not matched:
-        raise ProblemError(
-            401,
-            "Unauthorized",
-            "a valid API key is required: 'Authorization: Bearer <key>'",
-            headers={"WWW-Authenticate": 'Bearer realm="render"'},
-        )
+    who = runtime.keys.authenticate(bearer_token(request))
+    if who is None:
+        raise unauthorized()
+    request.state.principal = who
+    key_name_var.set(who.name)
+    runtime.metrics.key_requests.labels(who.name).inc()
+    runtime.quotas.take_request(who)
+
+
+def principal(request: Request) -> Principal | None:
+    """The caller set by :func:`require_api_key` (None: no keys configured)."""
+    return getattr(request.state, "principal", None)
+
+
+def require_metrics_key(request: Request) -> None:
+    """``RENDER_METRICS_KEY``, when set, guards ``/metrics`` (401 without it)."""
+    wanted = request.app.state.runtime.settings.metrics_key
+    if wanted and not hmac.compare_digest(bearer_token(request).encode(), wanted.encode()):
+        raise unauthorized()
 
 
 async def read_body(request: Request, max_bytes: int, timeout_s: float | None = None) -> bytes:

@@ -29,14 +29,14 @@ PROBLEM_CONTENT = {"application/problem+json": {"schema": {"$ref": REF.format(mo
 
 STATUS_TEXT = {
     400: "Malformed request (JSON, multipart, header)",
-    401: "Missing or invalid API key (when RENDER_API_KEYS is set)",
+    401: "Missing or invalid API key (when keys, or a metrics key, are configured)",
     404: "No such job or output",
     408: "The request body took longer than RENDER_BODY_TIMEOUT_SECONDS to arrive",
     409: "The job is not in a state that allows this",
     413: "Over a configured limit (body bytes, pixels, samples, triangles, texture pixels)",
     415: "Unsupported Content-Type",
     422: "Invalid scene or settings",
-    429: "Queue full; see Retry-After",
+    429: "Queue full, or over a per-key limit (named in `limit`); see Retry-After",
     500: "A worker died or the service failed",
     503: "The worker pool is not ready; see Retry-After",
     504: "The render passed its time limit",

@@ -26,6 +26,11 @@ class Problem(BaseModel):
     status: int = Field(..., ge=400, le=599, examples=[422])
     detail: str = Field(..., examples=["settings.width: Input should be greater than 0"])
     errors: list[ProblemItem] = Field(default_factory=list)
+    limit: str | None = Field(
+        None,
+        description="429 over a per-key limit: which one",
+        examples=["requests_per_minute"],
+    )
 
 
 class GltfScene(BaseModel):
@@ -65,6 +70,15 @@ class Job(BaseModel):
     settings: dict[str, Any]
     stats: dict[str, Any] | None = None
     timings_ms: dict[str, float] | None = None
+
+
+class JobList(BaseModel):
+    """A page of jobs, newest first (AIP-158)."""
+
+    jobs: list[Job]
+    next_page_token: str = Field(
+        ..., description="pass as page_token for the next page; empty on the last page"
+    )
 
 
 class Health(BaseModel):

@@ -15,6 +15,15 @@ from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
 from renderer.settings import Limits
 
+# The per-key limits (``key_<name>`` settings, ``key_limits`` overrides by key name).
+KEY_LIMITS = (
+    "running_jobs",
+    "queued_jobs",
+    "requests_per_minute",
+    "request_burst",
+    "pixels_per_hour",
+)
+
 
 def _split_csv(value: object) -> object:
     """``"a,b"`` → ``["a", "b"]``; lists pass through (env values arrive as strings)."""
@@ -46,7 +55,42 @@ class ServiceSettings(BaseSettings):
         7 * 24 * 3600.0, gt=0, description="finished jobs and their outputs are deleted after"
     )
     api_keys: Annotated[list[str], NoDecode] = Field(
-        default_factory=list, description="comma-separated bearer tokens; empty = no auth"
+        default_factory=list,
+        description="comma-separated bearer keys, each `name:key` or a plain key; empty = no auth",
+    )
+    api_keys_file: Path | None = Field(
+        None, description="more keys, one `name:key` (or plain key) a line; re-read on SIGHUP"
+    )
+    admin_keys: Annotated[list[str], NoDecode] = Field(
+        default_factory=list, description="comma-separated `name:key` keys that see every job"
+    )
+    metrics_key: str = Field("", description="bearer key /metrics requires; empty = open")
+    key_hash_secret: str = Field(
+        "", description="HMAC secret of the stored key hashes; empty = made once, kept in the DB"
+    )
+    key_max_running_jobs: int = Field(0, ge=0, description="running jobs per key; 0 = no limit")
+    key_max_queued_jobs: int = Field(0, ge=0, description="queued jobs per key; 0 = no limit")
+    key_requests_per_minute: float = Field(
+        0.0, ge=0, description="API requests per key and minute (token bucket); 0 = no limit"
+    )
+    key_request_burst: int = Field(
+        0, ge=0, description="token bucket size; 0 = one minute's requests"
+    )
+    key_pixels_per_hour: int = Field(
+        0, ge=0, description="width × height rendered per key in the window; 0 = no limit"
+    )
+    key_pixels_window_seconds: float = Field(
+        3600.0, gt=0, description="the window of key_pixels_per_hour"
+    )
+    key_limits: dict[str, dict[str, float]] = Field(
+        default_factory=dict,
+        description='per key name overrides, JSON: {"name": {"requests_per_minute": 600}}',
+    )
+    database_url: str = Field(
+        "", description="postgresql://… : a job store shared by replicas; empty = SQLite"
+    )
+    job_lease_seconds: float = Field(
+        30.0, gt=0, description="a running job whose replica stops renewing is re-queued after"
     )
     cors_origins: Annotated[list[str], NoDecode] = Field(
         default_factory=list, description="comma-separated allowed CORS origins"
@@ -61,10 +105,26 @@ class ServiceSettings(BaseSettings):
         1, ge=1, le=64, description="processes one render forks to draw bands of a big frame"
     )
 
-    @field_validator("api_keys", "cors_origins", mode="before")
+    @field_validator("api_keys", "admin_keys", "cors_origins", mode="before")
     @classmethod
     def _csv(cls, value: object) -> object:
         return _split_csv(value)
+
+    @field_validator("key_limits")
+    @classmethod
+    def _known_limits(cls, value: dict[str, dict[str, float]]) -> dict[str, dict[str, float]]:
+        for name, limits in value.items():
+            unknown = sorted(set(limits) - set(KEY_LIMITS))
+            if unknown:
+                raise ValueError(f"key_limits.{name}: unknown limits {unknown} ({KEY_LIMITS})")
+            if any(v < 0 for v in limits.values()):
+                raise ValueError(f"key_limits.{name}: limits are >= 0")
+        return value
+
+    @property
+    def auth_enabled(self) -> bool:
+        """Whether requests need a key (any of the key settings given)."""
+        return bool(self.api_keys or self.admin_keys or self.api_keys_file)
 
     @cached_property
     def limits(self) -> Limits:

@@ -12,6 +12,8 @@ request_id_var: contextvars.ContextVar[str | None] = contextvars.ContextVar(
     "request_id", default=None
 )
 job_id_var: contextvars.ContextVar[str | None] = contextvars.ContextVar("job_id", default=None)
+# the API key's name (never the key) of the request or job being logged
+key_name_var: contextvars.ContextVar[str | None] = contextvars.ContextVar("key", default=None)
 
 _STANDARD = set(logging.LogRecord("", 0, "", 0, "", (), None).__dict__) | {
     "message",
@@ -37,6 +39,9 @@ class JsonFormatter(logging.Formatter):
         job_id = job_id_var.get()
         if job_id:
             entry["job_id"] = job_id
+        key_name = key_name_var.get()
+        if key_name:
+            entry.setdefault("key", key_name)
         for key, value in record.__dict__.items():
             if key not in _STANDARD and not key.startswith("_"):
                 entry[key] = value

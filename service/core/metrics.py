@@ -49,3 +49,28 @@ class Metrics:
             "requests refused because the queue was full",
             registry=self.registry,
         )
+        # per API key, labelled by the key's name (never the key)
+        self.key_requests = Counter(
+            "render_key_requests_total",
+            "authenticated API requests by key name",
+            ["key"],
+            registry=self.registry,
+        )
+        self.key_rejected = Counter(
+            "render_key_rejected_total",
+            "requests refused (429) by key name and the limit they passed",
+            ["key", "limit"],
+            registry=self.registry,
+        )
+        self.key_limit = Gauge(
+            "render_key_limit",
+            "configured per-key limits (0 = none) by key name",
+            ["key", "limit"],
+            registry=self.registry,
+        )
+        self.key_usage = Gauge(
+            "render_key_usage",
+            "what each key uses of its limits now (jobs: all replicas; the rest: this one)",
+            ["key", "limit"],
+            registry=self.registry,
+        )

@@ -50,6 +50,7 @@ class ProblemError(Exception):
         title: one line; ``detail``: what happened in this request.
         errors: ``[{"loc": str | list, "msg": str}]`` naming each field at fault.
         headers: extra response headers (``Retry-After``, ``WWW-Authenticate``, ``Allow``).
+        extensions: extra members of the document (RFC 9457 §3.2), e.g. ``{"limit": ...}``.
     """
 
     def __init__(
@@ -61,8 +62,10 @@ class ProblemError(Exception):
         errors: list[dict[str, Any]] | None = None,
         headers: dict[str, str] | None = None,
         slug: str | None = None,
+        extensions: dict[str, Any] | None = None,
     ):
         super().__init__(detail or title)
+        self.extensions = extensions or {}
         self.status = status
         self.title = title
         self.detail = detail or title
@@ -78,12 +81,14 @@ class ProblemError(Exception):
             "status": self.status,
             "detail": self.detail,
             "errors": self.errors,
+            **self.extensions,
         }
 
     @classmethod
     def from_dict(cls, problem: dict[str, Any], headers: dict[str, str] | None = None):
         """Rebuild from :meth:`body` (problems cross the worker boundary as dicts)."""
         slug = str(problem.get("type", "")).removeprefix(PROBLEM_BASE) or None
+        known = {"type", "title", "status", "detail", "errors"}
         return cls(
             int(problem["status"]),
             str(problem["title"]),
@@ -91,6 +96,7 @@ class ProblemError(Exception):
             errors=list(problem.get("errors", [])),
             headers=headers,
             slug=slug,
+            extensions={k: v for k, v in problem.items() if k not in known},
         )
 
 

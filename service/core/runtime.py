@@ -9,15 +9,20 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import json
 import logging
+import signal
 import time
+import uuid
 from collections.abc import Awaitable, Callable
 from typing import Any
 
 from service.core.config import ServiceSettings
-from service.core.logging import job_id_var
+from service.core.keys import KeyConfigError, KeyRing, Principal
+from service.core.logging import job_id_var, key_name_var
 from service.core.metrics import Metrics
 from service.core.problems import ProblemError
+from service.core.quotas import Quotas
 from service.core.store import Job, JobStore
 from service.workers.pool import QueueFull, RenderPool, WorkerDied
 from service.workers.tasks import RenderTask
@@ -35,7 +40,19 @@ class Runtime:
     def __init__(self, settings: ServiceSettings):
         self.settings = settings
         self.metrics = Metrics()
-        self.store = JobStore(settings.data_dir)
+        self.replica = uuid.uuid4().hex[:16]
+        self.store = JobStore(
+            settings.data_dir,
+            settings.database_url or None,
+            replica=self.replica,
+            lease_seconds=settings.job_lease_seconds,
+        )
+        secret = settings.key_hash_secret or self.store.secret()
+        self.keys = KeyRing(
+            secret.encode(), settings.api_keys, settings.admin_keys, settings.api_keys_file
+        )
+        self.quotas = Quotas(settings, self.metrics)
+        self._set_limit_gauges()
         self.pool = RenderPool(
             settings.workers,
             settings.queue_length,
@@ -59,9 +76,32 @@ class Runtime:
         await self.pool.start()
         self._background.append(asyncio.create_task(self._dispatch_loop()))
         self._background.append(asyncio.create_task(self._expire_loop()))
+        self._background.append(asyncio.create_task(self._lease_loop()))
+        with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):
+            asyncio.get_running_loop().add_signal_handler(signal.SIGHUP, self.reload_keys)
         self.wake()
 
+    def reload_keys(self) -> None:
+        """SIGHUP: re-reads RENDER_API_KEYS_FILE; a bad file keeps the keys in force."""
+        try:
+            count = self.keys.reload()
+        except KeyConfigError as exc:
+            log.error("key file not reloaded; the previous keys stay", extra={"error": str(exc)})
+            return
+        self._set_limit_gauges()
+        log.info("keys reloaded", extra={"keys": count})
+
+    def _set_limit_gauges(self) -> None:
+        for principal in self.keys.principals():
+            for limit, value in self.quotas.limits(principal.name).items():
+                self.metrics.key_limit.labels(principal.name, limit).set(value)
+
+    def names_by_owner(self) -> dict[str, str]:
+        return {p.owner: p.name for p in self.keys.principals()}
+
     async def stop(self) -> None:
+        with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):
+            asyncio.get_running_loop().remove_signal_handler(signal.SIGHUP)
         for task in self._background:
             task.cancel()
         interrupted = dict(self._running)
@@ -82,6 +122,18 @@ class Runtime:
         self.metrics.queue_depth.set(self.pool.waiting + self.store.count("queued"))
         self.metrics.in_flight.set(self.pool.in_flight)
         self.metrics.jobs_queued.set(self.store.count("queued"))
+        if self.keys.enabled:
+            running = self.store.counts_by_owner("running")
+            queued = self.store.counts_by_owner("queued")
+            for p in self.keys.principals():
+                usage = self.metrics.key_usage
+                busy = running.get(p.owner, 0) + self.quotas.sync_running[p.owner]
+                usage.labels(p.name, "running_jobs").set(busy)
+                usage.labels(p.name, "queued_jobs").set(queued.get(p.owner, 0))
+                usage.labels(p.name, "pixels_per_hour").set(self.quotas.pixels_used(p.owner))
+                tokens = self.quotas.tokens(p)
+                if tokens is not None:
+                    usage.labels(p.name, "request_burst").set(round(tokens, 3))
 
     # synchronous renders
     async def render_now(
@@ -89,22 +141,38 @@ class Runtime:
         task: RenderTask,
         kind: str,
         abandoned: Callable[[], Awaitable[bool]] | None = None,
+        who: Principal | None = None,
+        pixels: int = 0,
     ) -> dict[str, Any]:
-        """Runs a task now; raises ProblemError 429 (queue full), 500 (worker died).
+        """Runs a task now; raises ProblemError 429 (queue full, the key's running_jobs),
+        500 (worker died).
 
         ``abandoned`` (the request's ``is_disconnected``) cancels the render when it says so.
+        ``who``: the caller, whose synchronous renders count against its running_jobs and
+        whose ``pixels`` (width × height) count against its pixels_per_hour.
         """
+        if who is not None:
+            self.quotas.check_running(who, self.store.count("running", who.owner))
         try:
             slot = self.pool.acquire()
         except QueueFull:
             self.metrics.rejected.inc()
             raise self.queue_full() from None
+        if who is not None:
+            try:
+                self.quotas.take_pixels(who, pixels)
+            except ProblemError:
+                self.pool.release(slot)
+                raise
+            self.quotas.sync_running[who.owner] += 1
         started = time.monotonic()
         try:
             result = await self.pool.run(task, slot, abandoned)
         except WorkerDied as exc:
             raise ProblemError.from_dict(worker_died_problem(exc)) from None
         finally:
+            if who is not None:
+                self.quotas.sync_running[who.owner] -= 1
             self.pool.release(slot)
             self.wake()
         self.metrics.render_seconds.labels(kind).observe(time.monotonic() - started)
@@ -143,7 +211,12 @@ class Runtime:
             self._wake.clear()
             try:
                 while self.pool.ready and self.pool.has_idle_worker:
-                    job = self.store.next_queued()
+                    waiting: list[str] = []
+                    if self.keys.enabled:  # keys at their running_jobs limit wait
+                        waiting = self.quotas.owners_at_running_limit(
+                            self.store.counts_by_owner("running"), self.names_by_owner()
+                        )
+                    job = self.store.next_queued(exclude_owners=waiting)
                     if job is None:
                         break
                     slot = self.pool.acquire()
@@ -154,6 +227,33 @@ class Runtime:
             except Exception:
                 log.exception("job dispatcher failed; retrying")
                 await asyncio.sleep(1.0)
+
+    async def _lease_loop(self) -> None:
+        """Renews the leases of this replica's running jobs; stops renders whose job was
+        cancelled or deleted through another replica; re-queues jobs whose replica died."""
+        interval = min(1.0, self.settings.job_lease_seconds / 3)
+        while True:
+            await asyncio.sleep(interval)
+            try:
+                alive = await asyncio.to_thread(self.store.heartbeat)
+                for job_id, slot in list(self._running.items()):
+                    if job_id in alive:
+                        continue
+                    job = await asyncio.to_thread(self.store.get, job_id)
+                    if job_id in self._running and (job is None or job.status == "cancelled"):
+                        self.pool.cancel(slot)
+                if self.store.dialect.shared:
+                    requeued, failed = await asyncio.to_thread(
+                        self.store.recover, 1 + self.settings.worker_retries, every=False
+                    )
+                    if requeued or failed:
+                        log.warning(
+                            "recovered jobs whose replica stopped renewing their lease",
+                            extra={"requeued": requeued, "failed": failed},
+                        )
+                        self.wake()
+            except Exception:
+                log.exception("lease renewal failed")
 
     async def _expire_loop(self) -> None:
         while True:
@@ -169,11 +269,10 @@ class Runtime:
 
     async def _run_job(self, job: Job, slot: int) -> None:
         token = job_id_var.set(job.id)
+        key_token = key_name_var.set(job.owner_name or None)
         started = time.monotonic()
         try:
             document, scene_bytes, assets = await asyncio.to_thread(self.store.load_request, job)
-            import json
-
             task = RenderTask(
                 settings=job.settings,
                 document=json.loads(document) if document is not None else None,
@@ -190,7 +289,7 @@ class Runtime:
             try:
                 result = await self.pool.run(task, slot)
             except WorkerDied as exc:
-                self.store.finish(job.id, "failed", error=worker_died_problem(exc))
+                self.store.finish(job.id, "failed", error=worker_died_problem(exc), mine=True)
                 log.warning("job failed: its worker died", extra={"error": str(exc)})
                 return
             if result.get("ok"):
@@ -200,13 +299,14 @@ class Runtime:
                     outputs=result["written"],
                     stats=result.get("stats"),
                     timings=result.get("timings_ms"),
+                    mine=True,
                 )
                 log.info("job finished", extra={"status": "succeeded" if finished else "dropped"})
             elif result.get("cancelled"):
-                self.store.finish(job.id, "cancelled")
+                self.store.finish(job.id, "cancelled", mine=True)
                 log.info("job cancelled")
             else:
-                self.store.finish(job.id, "failed", error=result.get("problem"))
+                self.store.finish(job.id, "failed", error=result.get("problem"), mine=True)
                 log.info("job failed", extra={"error": (result.get("problem") or {}).get("detail")})
             self.metrics.render_seconds.labels("job").observe(time.monotonic() - started)
         except asyncio.CancelledError:
@@ -217,11 +317,13 @@ class Runtime:
                 job.id,
                 "failed",
                 error=ProblemError(500, "Internal error", f"{type(exc).__name__}: {exc}").body(),
+                mine=True,
             )
         finally:
             if self.store.get(job.id) is None:  # deleted while it ran: drop what it wrote
                 self.store.delete(job.id)
             self._running.pop(job.id, None)
             self.pool.release(slot)
+            key_name_var.reset(key_token)
             job_id_var.reset(token)
             self.wake()

@@ -374,7 +374,7 @@ class JobStore:
             " ON CONFLICT (owner, idempotency_key) DO NOTHING",
             (
                 job_id,
-                time.time(),
+                round(time.time(), 6),  # what the API shows (µs), so time filters are exact
                 json.dumps(requested_outputs),
                 json.dumps(settings),
                 source,

@@ -37,7 +37,13 @@ def free_port() -> int:
 class ServiceProcess:
     """``python -m service`` in a subprocess; restartable on the same data dir."""
 
-    def __init__(self, data_dir: Path, env: dict[str, str] | None = None, workers: int = 2):
+    def __init__(
+        self,
+        data_dir: Path,
+        env: dict[str, str] | None = None,
+        workers: int = 2,
+        name: str | None = None,
+    ):
         self.data_dir = data_dir
         self.env = {
             **os.environ,
@@ -50,7 +56,8 @@ class ServiceProcess:
         }
         self.proc: subprocess.Popen | None = None
         self.port = 0
-        self.log_path = data_dir.parent / f"{data_dir.name}-service.log"
+        # ``name`` tells apart the logs of replicas sharing one data dir
+        self.log_path = data_dir.parent / f"{name or data_dir.name}-service.log"
 
     @property
     def url(self) -> str:
@@ -90,6 +97,18 @@ class ServiceProcess:
 
     def client(self, **kwargs) -> httpx.Client:
         return httpx.Client(base_url=self.url, timeout=kwargs.pop("timeout", 60), **kwargs)
+
+    def log_records(self) -> list[dict]:
+        """The JSON lines of this process's log so far."""
+        import json
+
+        records = []
+        for line in self.log_path.read_text().splitlines():
+            try:
+                records.append(json.loads(line))
+            except ValueError:
+                continue
+        return records
 
 
 @pytest.fixture(scope="session")

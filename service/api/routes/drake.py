@@ -20,7 +20,7 @@ from pydantic import ValidationError
 from starlette.datastructures import UploadFile
 
 from renderer.settings import CameraSettings, RenderSettings, check_limits
-from service.api.deps import MULTIPART, media_type, read_body, state
+from service.api.deps import MULTIPART, media_type, principal, read_body, state
 from service.api.openapi import STATUS_TEXT
 from service.core.problems import ProblemError, problem_from_validation
 from service.workers.tasks import DrakeRequest, RenderTask
@@ -223,7 +223,13 @@ async def drake_render(request: Request) -> Response:
         threads=runtime.settings.render_threads,
         drake=DrakeRequest(image_type, min_depth, max_depth),
     )
-    result = await runtime.render_now(task, "drake", request.is_disconnected)
+    result = await runtime.render_now(
+        task,
+        "drake",
+        request.is_disconnected,
+        who=principal(request),
+        pixels=settings.width * settings.height,
+    )
     if not result.get("ok"):
         raise ProblemError.from_dict(result["problem"])
     return Response(result["body"], media_type=result["media_type"])

@@ -1,12 +1,14 @@
-"""Liveness, readiness and Prometheus metrics (open even when API keys are configured)."""
+"""Liveness, readiness and Prometheus metrics (open even when API keys are configured;
+``/metrics`` wants ``RENDER_METRICS_KEY`` when that is set)."""
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Request
+from fastapi import APIRouter, Depends, Request
 from fastapi.responses import JSONResponse, Response
 from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 
-from service.api.deps import state
+from service.api.deps import require_metrics_key, state
+from service.api.openapi import problem_responses
 from service.api.schemas import Health, Ready
 
 router = APIRouter(tags=["operations"])
@@ -45,8 +47,10 @@ async def readyz(request: Request) -> JSONResponse:
         200: {
             "content": {"text/plain": {"schema": {"type": "string"}}},
             "description": "Prometheus text format",
-        }
+        },
+        **problem_responses(401),
     },
+    dependencies=[Depends(require_metrics_key)],
 )
 async def metrics(request: Request) -> Response:
     runtime = state(request)

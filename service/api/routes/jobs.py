@@ -1,16 +1,30 @@
-"""Jobs: ``POST /v1/jobs`` queues a render; status, outputs, cancel and delete by id."""
+"""Jobs: ``POST /v1/jobs`` queues a render; the caller's jobs listed (``GET /v1/jobs``);
+status, outputs, cancel and delete by id.
+
+With API keys configured a job belongs to the key that made it: any other key gets the same
+404 as for an unknown id (the id's existence is not confirmed); admin keys see every job.
+"""
 
 from __future__ import annotations
 
+import base64
+import binascii
+import hashlib
+import hmac
+import json
 import re
+from datetime import UTC, datetime
+from typing import Annotated
 
-from fastapi import APIRouter, Header, Request
+from fastapi import APIRouter, Header, Query, Request
 from fastapi.responses import FileResponse, JSONResponse, Response
 
 from renderer.settings import OUTPUT_NAMES
-from service.api.deps import parse_render_request, state
+from service.api.deps import parse_render_request, principal, state
 from service.api.openapi import problem_responses, query_parameters, render_request_body
 from service.api.schemas import Job as JobSchema
+from service.api.schemas import JobList, JobStatus
+from service.core.keys import Principal
 from service.core.problems import ProblemError
 from service.core.store import FINISHED, Job
 
@@ -20,9 +34,18 @@ _JOB_ID = re.compile(r"^[0-9a-f]{32}$")
 _IDEMPOTENCY_KEY = re.compile(r"^[\x21-\x7e]{1,255}$")
 
 
+DEFAULT_PAGE_SIZE = 50
+MAX_PAGE_SIZE = 1000
+
+
+def _may_see(who: Principal | None, job: Job) -> bool:
+    """No keys configured, an admin key, or the key that made the job."""
+    return who is None or who.admin or hmac.compare_digest(job.owner, who.owner)
+
+
 def _job_or_404(request: Request, job_id: str) -> Job:
     job = state(request).store.get(job_id) if _JOB_ID.match(job_id) else None
-    if job is None:
+    if job is None or not _may_see(principal(request), job):
         raise ProblemError(
             404,
             "Job not found",
@@ -76,13 +99,18 @@ async def create_job(
             errors=[{"loc": ["header", "Idempotency-Key"], "msg": "invalid"}],
         )
     parsed = await parse_render_request(request, for_job=True)
-    if idempotency_key is not None:
-        existing = runtime.store.by_idempotency_key(idempotency_key)
+    who = principal(request)
+    owner = who.owner if who else ""
+    if idempotency_key is not None:  # idempotency keys are scoped per API key
+        existing = runtime.store.by_idempotency_key(idempotency_key, owner)
         if existing is not None:
             return _replay(request, existing, parsed.digest)
     if runtime.store.count("queued") >= max(runtime.settings.queue_length, 1):
         runtime.metrics.rejected.inc()
         raise runtime.queue_full()
+    if who is not None:
+        runtime.quotas.check_queued(who, runtime.store.count("queued", owner))
+        runtime.quotas.take_pixels(who, parsed.settings.width * parsed.settings.height)
     job, created = runtime.store.create(
         settings=parsed.settings.model_dump(mode="json"),
         requested_outputs=list(dict.fromkeys(parsed.settings.outputs)),
@@ -93,6 +121,8 @@ async def create_job(
         assets=parsed.assets,
         idempotency_key=idempotency_key,
         request_hash=parsed.digest,
+        owner=owner,
+        owner_name=who.name if who else "",
     )
     if not created:
         return _replay(request, job, parsed.digest)
@@ -111,6 +141,100 @@ def _replay(request: Request, job: Job, digest: str) -> JSONResponse:
         )
     return JSONResponse(
         _public(request, job), status_code=200, headers={"Location": f"/v1/jobs/{job.id}"}
+    )
+
+
+def _timestamp(value: datetime | None) -> float | None:
+    if value is None:
+        return None
+    if value.tzinfo is None:  # RFC 3339 without an offset: UTC
+        value = value.replace(tzinfo=UTC)
+    return value.timestamp()
+
+
+def _fingerprint(statuses: list[str], after: float | None, before: float | None) -> str:
+    text = json.dumps([sorted(set(statuses)), after, before])
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _encode_token(job: Job, fingerprint: str) -> str:
+    raw = json.dumps({"t": job.created_at, "i": job.id, "f": fingerprint}).encode()
+    return base64.urlsafe_b64encode(raw).decode().rstrip("=")
+
+
+def _bad_token(detail: str) -> ProblemError:
+    return ProblemError(
+        400,
+        "Invalid page token",
+        detail,
+        errors=[{"loc": ["query", "page_token"], "msg": detail}],
+    )
+
+
+def _decode_token(token: str, fingerprint: str) -> tuple[float, str]:
+    try:
+        raw = base64.urlsafe_b64decode(token + "=" * (-len(token) % 4))
+        cursor = json.loads(raw)
+        after = (float(cursor["t"]), str(cursor["i"]))
+        given = str(cursor["f"])
+    except (binascii.Error, ValueError, TypeError, KeyError):
+        raise _bad_token("page_token is not a token this service gave out") from None
+    if not _JOB_ID.match(after[1]):
+        raise _bad_token("page_token is not a token this service gave out")
+    if given != fingerprint:
+        raise _bad_token("page_token belongs to a listing with other filters")
+    return after
+
+
+@router.get(
+    "",
+    summary="The caller's jobs, newest first, a page at a time",
+    description=(
+        "Jobs of the calling API key (every job for an admin key, or when no keys are"
+        " configured), newest first (`created_at`, then `id`, descending). Pagination follows"
+        " AIP-158: `page_size` (default 50, at most 1000; 0 = the default), `page_token` from"
+        " the previous page's `next_page_token` (empty on the last page) with the same"
+        " filters. The token is a cursor on (`created_at`, `id`), so jobs created while"
+        " paging never shift a page: no job is repeated or skipped. Filters: `status`"
+        " (repeatable: any of them) and `created_after` / `created_before` (RFC 3339, exclusive)."
+    ),
+    response_model=JobList,
+    responses=problem_responses(400, 401, 422, 429),
+)
+async def list_jobs(
+    request: Request,
+    page_size: Annotated[int, Query(ge=0, le=2**31 - 1, description="jobs per page")] = 0,
+    page_token: Annotated[
+        str, Query(max_length=512, description="next_page_token of the previous page")
+    ] = "",
+    status: Annotated[list[JobStatus], Query(description="only jobs in these statuses")] = [],  # noqa: B006
+    created_after: Annotated[
+        datetime | None, Query(description="only jobs created after (RFC 3339)")
+    ] = None,
+    created_before: Annotated[
+        datetime | None, Query(description="only jobs created before (RFC 3339)")
+    ] = None,
+) -> JSONResponse:
+    runtime = state(request)
+    who = principal(request)
+    size = min(page_size or DEFAULT_PAGE_SIZE, MAX_PAGE_SIZE)
+    after_t, before_t = _timestamp(created_after), _timestamp(created_before)
+    fingerprint = _fingerprint(list(status), after_t, before_t)
+    cursor = _decode_token(page_token, fingerprint) if page_token else None
+    jobs = runtime.store.list_jobs(
+        owner=None if who is None or who.admin else who.owner,
+        statuses=sorted(set(status)),
+        created_after=after_t,
+        created_before=before_t,
+        after=cursor,
+        limit=size + 1,
+    )
+    page, more = jobs[:size], len(jobs) > size
+    return JSONResponse(
+        {
+            "jobs": [_public(request, job) for job in page],
+            "next_page_token": _encode_token(page[-1], fingerprint) if more else "",
+        }
     )
 
 

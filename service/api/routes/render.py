@@ -5,7 +5,7 @@ from __future__ import annotations
 from fastapi import APIRouter, Request
 from fastapi.responses import Response
 
-from service.api.deps import parse_render_request, state
+from service.api.deps import parse_render_request, principal, state
 from service.api.openapi import problem_responses, query_parameters, render_request_body
 from service.core.problems import ProblemError
 from service.workers.tasks import RenderTask
@@ -84,7 +84,13 @@ async def render_now(request: Request) -> Response:
         limits=runtime.settings.limits,
         threads=runtime.settings.render_threads,
     )
-    result = await runtime.render_now(task, "render", request.is_disconnected)
+    result = await runtime.render_now(
+        task,
+        "render",
+        request.is_disconnected,
+        who=principal(request),
+        pixels=parsed.settings.width * parsed.settings.height,
+    )
     if not result.get("ok"):
         raise ProblemError.from_dict(result["problem"])
     extension = {"image/png": "png", "image/x-exr": "exr"}.get(result["media_type"], "bin")
