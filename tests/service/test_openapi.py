@@ -31,6 +31,8 @@ def test_every_operation_documents_its_errors_and_examples():
     expected = {
         ("/v1/render", "post"): {"200", "400", "413", "415", "422", "429", "504"},
         ("/v1/jobs", "post"): {"202", "400", "413", "415", "422", "429"},
+        ("/v1/jobs", "get"): {"200", "400", "401", "422", "429"},
+        ("/metrics", "get"): {"200", "401"},
         ("/v1/jobs/{job_id}", "get"): {"200", "404"},
         ("/v1/jobs/{job_id}/outputs/{name}", "get"): {"200", "404", "409"},
         ("/v1/jobs/{job_id}/cancel", "post"): {"200", "404", "409"},
