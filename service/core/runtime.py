@@ -235,7 +235,7 @@ class Runtime:
         while True:
             await asyncio.sleep(interval)
             try:
-                alive = await asyncio.to_thread(self.store.heartbeat)
+                alive = await asyncio.to_thread(self.store.heartbeat) if self._running else set()
                 for job_id, slot in list(self._running.items()):
                     if job_id in alive:
                         continue

@@ -273,3 +273,15 @@ def test_logs_and_metrics_name_keys_and_never_show_them(keyed, clients):
     db = (keyed.data_dir / "jobs.sqlite3").read_bytes()
     db += (keyed.data_dir / "jobs.sqlite3-wal").read_bytes()
     assert not any(key.encode() in db for key in [*KEYS.values(), ADMIN])
+
+
+def test_an_unusable_key_setting_stops_start_up_naming_the_entry_not_the_key(tmp_path):
+    svc = ServiceProcess(
+        tmp_path / "data",
+        env={"RENDER_API_KEYS": "good:first-secret-1,bad name:second-secret-2"},
+        workers=1,
+    )
+    with pytest.raises(RuntimeError) as failed:
+        svc.start(timeout=30)
+    assert "RENDER_API_KEYS entry 2: the name before ':' must be" in str(failed.value)
+    assert "second-secret-2" not in svc.log_path.read_text()
