@@ -15,7 +15,7 @@ from tests.service.test_jobs import slow_body, wait_status
 from tests.service.test_render import CUBE
 
 ALICE, BOB = "alice-shared-key", "bob-shared-key"
-LEASE = 3
+LEASE = 2
 
 
 @pytest.fixture(scope="module")
@@ -135,7 +135,7 @@ def test_a_dead_replicas_job_is_taken_over_and_a_live_ones_is_not(replicas):
     with alive.client(headers=auth(ALICE)) as c:
         done = wait_job(c, job["id"], timeout=60)
         assert done["status"] == "succeeded", done
-        assert time.monotonic() - t0 >= LEASE - 1.5  # not before the lease lapsed
+        assert time.monotonic() - t0 >= LEASE - 1  # not before the lease lapsed
         messages = [r["msg"] for r in alive.log_records()]
         assert "recovered jobs whose replica stopped renewing their lease" in messages
         # the survivor runs a long job; the dead replica comes back and must leave it alone
