@@ -1,7 +1,7 @@
 """Two API replicas (real ``python -m service`` processes) on one PostgreSQL database and one
 shared data dir: a job made on one is readable, downloadable, cancellable and deletable through
 the other; every queued job runs on exactly one replica; a dead replica's running job is taken
-over once its lease lapses, a live replica's never; jobs survive a replica's restart."""
+over once its lease lapses, a live replica's never; jobs survive a restart of every replica."""
 
 from __future__ import annotations
 
@@ -155,3 +155,20 @@ def test_a_dead_replicas_job_is_taken_over_and_a_live_ones_is_not(replicas):
         again = c.get(f"/v1/jobs/{job['id']}").json()
         assert again["status"] == "succeeded"
         assert c.get(again["outputs"]["color.png"]).content.startswith(b"\x89PNG")
+
+
+def test_jobs_survive_a_clean_restart_of_every_replica(replicas):
+    a, b = replicas
+    with a.client(headers=auth(ALICE)) as c:
+        done = c.post("/v1/jobs", json={"scene": CUBE, "settings": {"width": 16}}).json()
+        done = wait_job(c, done["id"])
+        running = c.post("/v1/jobs", json=slow_body(384)).json()
+        wait_status(c, running["id"], "running")
+    a.stop(), b.stop()  # SIGTERM: each re-queues the job it runs, costing no attempt
+    a.start()
+    with a.client(headers=auth(ALICE)) as c:
+        again = c.get(f"/v1/jobs/{done['id']}").json()
+        assert again["status"] == "succeeded" and again["outputs"] == done["outputs"]
+        assert c.get(again["outputs"]["color.png"]).content.startswith(b"\x89PNG")
+        assert wait_job(c, running["id"], timeout=60)["status"] == "succeeded"
+    # (b stays stopped: this is the module's last test)

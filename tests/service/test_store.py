@@ -87,6 +87,23 @@ def test_a_live_replicas_running_job_is_not_taken_over(open_store):
     assert b.finish(job.id, "succeeded", outputs=["color.png"], mine=True)
 
 
+def test_a_clean_stop_requeues_only_its_own_jobs_without_counting_the_attempt(open_store):
+    a = open_store(replica="a")
+    b = open_store(replica="b")
+    job, _ = _create(a)
+    assert a.next_queued().attempts == 1
+    b.requeue(job.id)  # not b's job: nothing happens
+    assert a.get(job.id).status == "running"
+    a.requeue(job.id)
+    again = b.get(job.id)
+    assert (again.status, again.attempts, again.replica, again.started_at) == (
+        "queued",
+        0,
+        None,
+        None,
+    )
+
+
 def test_each_queued_job_is_claimed_exactly_once(open_store):
     stores = [open_store(replica=f"r{i}") for i in range(4)]
     ids = {_create(stores[0])[0].id for _ in range(40)}
