@@ -145,23 +145,28 @@ def wait_job(client: httpx.Client, job_id: str, timeout: float = 60.0) -> dict:
 
 
 @pytest.fixture(scope="session")
-def postgres_url():
-    """A PostgreSQL server for the session: ``RENDER_TEST_DATABASE_URL``, or a throwaway one
-    started from Debian's binaries (skipped, saying why, only when they are absent)."""
+def postgres_server():
+    """The session's throwaway PostgreSQL server started from Debian's binaries (None when
+    ``RENDER_TEST_DATABASE_URL`` names one; skipped, saying why, only when they are absent)."""
     from tests.service.postgres import PostgresServer, binaries
 
-    given = os.environ.get("RENDER_TEST_DATABASE_URL")
-    if given:
-        yield given
+    if os.environ.get("RENDER_TEST_DATABASE_URL"):
+        yield None
         return
     bin_dir = binaries()
     if bin_dir is None:
         pytest.skip("PostgreSQL binaries (/usr/lib/postgresql/*/bin) absent: `make install`")
     server = PostgresServer(bin_dir).start()
     try:
-        yield server.url
+        yield server
     finally:
         server.stop()
+
+
+@pytest.fixture(scope="session")
+def postgres_url(postgres_server) -> str:
+    """The PostgreSQL server of the session: ``RENDER_TEST_DATABASE_URL`` or the throwaway one."""
+    return postgres_server.url if postgres_server else os.environ["RENDER_TEST_DATABASE_URL"]
 
 
 @pytest.fixture

@@ -49,22 +49,20 @@ class PostgresServer:
         )
 
     def start(self) -> PostgresServer:
-        self._run(
-            str(self.bin_dir / "initdb"), "-D", str(self.data), "-A", "trust", "-U", "postgres"
-        )
-        options = f"-k {self.dir} -p {self.port} -c listen_addresses='' -c fsync=off"
-        self._run(
-            str(self.bin_dir / "pg_ctl"),
-            "-D",
-            str(self.data),
-            "-o",
-            options,
-            "-l",
-            str(self.dir / "server.log"),
-            "-w",
-            "start",
-        )
+        initdb = str(self.bin_dir / "initdb")
+        self._run(initdb, "-D", str(self.data), "-A", "trust", "-U", "postgres")
+        self._pg_ctl("start")
         return self
+
+    def _pg_ctl(self, action: str, *extra: str) -> None:
+        options = f"-k {self.dir} -p {self.port} -c listen_addresses='' -c fsync=off"
+        log = str(self.dir / "server.log")  # never our pipe: run() would wait for the server
+        pg_ctl = str(self.bin_dir / "pg_ctl")
+        self._run(pg_ctl, "-D", str(self.data), "-o", options, "-l", log, "-w", *extra, action)
+
+    def restart(self) -> None:
+        """A fast restart: every client connection is cut."""
+        self._pg_ctl("restart", "-m", "fast")
 
     @property
     def url(self) -> str:

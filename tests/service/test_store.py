@@ -200,3 +200,15 @@ def test_a_first_schema_sqlite_database_is_upgraded(tmp_path):
     _, created = _create(store, key="k", owner="a-key")  # the key is now scoped per owner
     assert created
     store.close()
+
+
+def test_the_postgresql_store_reconnects_after_a_server_restart(
+    postgres_server, database_url, tmp_path
+):
+    if postgres_server is None:
+        pytest.skip("RENDER_TEST_DATABASE_URL names a server these tests must not restart")
+    store = JobStore(tmp_path, database_url)
+    job, _ = _create(store)
+    postgres_server.restart()
+    assert store.get(job.id).status == "queued"  # the cut connection is replaced once
+    store.close()
