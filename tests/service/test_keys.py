@@ -126,10 +126,20 @@ def test_every_job_endpoint_and_form_answers_only_its_owner_and_the_admin(client
         job_id = jobs[form]["id"]
         assert alice.get(f"/v1/jobs/{job_id}").json() == not_found(job_id)
         assert admin.get(f"/v1/jobs/{job_id}").status_code == 404
-    # bob's own job is his, not alice's
-    his = bob.post("/v1/jobs", json={"scene": CUBE, "settings": SMALL}).json()
-    assert alice.get(f"/v1/jobs/{his['id']}").json() == not_found(his["id"])
-    assert bob.post(f"/v1/jobs/{his['id']}/cancel").status_code in (200, 409)
+    # bob's own job is his, not alice's; the admin key sees it too
+    his = wait_job(bob, bob.post("/v1/jobs", json={"scene": CUBE, "settings": SMALL}).json()["id"])
+    assert his["status"] == "succeeded"
+    assert bob.get(f"/v1/jobs/{his['id']}").json() == his
+    assert admin.get(f"/v1/jobs/{his['id']}").json() == his
+    for method, url in [
+        ("GET", f"/v1/jobs/{his['id']}"),
+        ("GET", f"/v1/jobs/{his['id']}/outputs/color.png"),
+        ("POST", f"/v1/jobs/{his['id']}/cancel"),
+        ("DELETE", f"/v1/jobs/{his['id']}"),
+    ]:
+        assert alice.request(method, url).json() == not_found(his["id"]), (method, url)
+    listed = {j["id"] for j in admin.get("/v1/jobs", params={"page_size": 1000}).json()["jobs"]}
+    assert {his["id"], jobs["raw"]["id"]} <= listed  # both keys' jobs
     assert bob.delete(f"/v1/jobs/{his['id']}").status_code == 204
 
 
