@@ -92,6 +92,8 @@ class Runtime:
         log.info("keys reloaded", extra={"keys": count})
 
     def _set_limit_gauges(self) -> None:
+        self.metrics.key_limit.clear()  # a key removed from the file leaves no stale series
+        self.metrics.key_usage.clear()
         for principal in self.keys.principals():
             for limit, value in self.quotas.limits(principal.name).items():
                 self.metrics.key_limit.labels(principal.name, limit).set(value)
