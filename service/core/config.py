@@ -68,7 +68,9 @@ class ServiceSettings(BaseSettings):
     key_hash_secret: str = Field(
         "", description="HMAC secret of the stored key hashes; empty = made once, kept in the DB"
     )
-    key_max_running_jobs: int = Field(0, ge=0, description="running jobs per key; 0 = no limit")
+    key_max_running_jobs: int = Field(
+        0, ge=0, description="renders per key on workers (jobs wait, renders 429); 0 = no limit"
+    )
     key_max_queued_jobs: int = Field(0, ge=0, description="queued jobs per key; 0 = no limit")
     key_requests_per_minute: float = Field(
         0.0, ge=0, description="API requests per key and minute (token bucket); 0 = no limit"

@@ -61,7 +61,7 @@ def limited(tmp_path_factory):
             "RENDER_API_KEYS": ",".join(f"{n}:{k}" for n, k in KEYS.items()),
             "RENDER_API_KEYS_FILE": str(keys_file),
             "RENDER_KEY_LIMITS": json.dumps(LIMITS),
-            "RENDER_KEY_PIXELS_WINDOW_SECONDS": "2",
+            "RENDER_KEY_PIXELS_WINDOW_SECONDS": "3",
             "RENDER_METRICS_KEY": METRICS_KEY,
             "RENDER_LOG_LEVEL": "INFO",
         },
@@ -136,11 +136,11 @@ def test_pixels_per_window_limit(clients):
     assert refused.json() == limit_problem(
         "pixels_per_hour",
         "RENDER_KEY_PIXELS_PER_HOUR",
-        "the key 'pixeler' asked for 2048 pixels in the last 2 s; 1024 more would pass its"
+        "the key 'pixeler' asked for 2048 pixels in the last 3 s; 1024 more would pass its"
         " pixels_per_hour limit of 2048",
     )
     retry = int(refused.headers["retry-after"])
-    assert 1 <= retry <= 2  # when the first render leaves the 2 s window
+    assert 1 <= retry <= 3  # when the first render leaves the 3 s window
     assert pixeler.post("/v1/jobs", json=body).status_code == 429  # jobs count too
     small = {"scene": CUBE, "settings": {"width": 8, "height": 8}}
     assert clients["other"].post("/v1/render", json=small).status_code == 200
@@ -185,12 +185,24 @@ def test_key_file_rotated_under_sighup_keeps_in_flight_requests(limited):
             timeout=30,
         )
 
+    def authenticated(c) -> float:
+        """Requests the service has authenticated for the key named "rotating"."""
+        text = c.get("/metrics", headers=auth(METRICS_KEY)).text
+        for line in text.splitlines():
+            if line.startswith('render_key_requests_total{key="rotating"}'):
+                return float(line.rsplit(" ", 1)[1])
+        return 0.0
+
     with limited.client() as c:
         assert c.get("/v1/jobs", headers=auth("first-file-key")).status_code == 200
         assert c.get("/v1/jobs", headers=auth("second-file-key")).status_code == 401
+        before = authenticated(c)
         in_flight = threading.Thread(target=upload)
         in_flight.start()
-        time.sleep(0.4)
+        deadline = time.monotonic() + 5
+        while authenticated(c) == before:  # the upload got past the key check
+            assert time.monotonic() < deadline and in_flight.is_alive()
+            time.sleep(0.02)
         limited.keys_file.write_text("rotating:second-file-key\n")
         os.kill(limited.proc.pid, signal.SIGHUP)
         deadline = time.monotonic() + 5
