@@ -120,13 +120,21 @@ class Runtime:
     def wake(self) -> None:
         self._wake.set()
 
-    def update_gauges(self) -> None:
-        self.metrics.queue_depth.set(self.pool.waiting + self.store.count("queued"))
+    async def db(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> Any:
+        """A store call from the event loop: direct with SQLite (microseconds, as always), in a
+        thread with PostgreSQL (a network round trip must not hold the loop)."""
+        if self.store.dialect.shared:
+            return await asyncio.to_thread(fn, *args, **kwargs)
+        return fn(*args, **kwargs)
+
+    async def update_gauges(self) -> None:
+        queued_jobs = await self.db(self.store.count, "queued")
+        self.metrics.queue_depth.set(self.pool.waiting + queued_jobs)
         self.metrics.in_flight.set(self.pool.in_flight)
-        self.metrics.jobs_queued.set(self.store.count("queued"))
+        self.metrics.jobs_queued.set(queued_jobs)
         if self.keys.enabled:
-            running = self.store.counts_by_owner("running")
-            queued = self.store.counts_by_owner("queued")
+            running = await self.db(self.store.counts_by_owner, "running")
+            queued = await self.db(self.store.counts_by_owner, "queued")
             for p in self.keys.principals():
                 usage = self.metrics.key_usage
                 busy = running.get(p.owner, 0) + self.quotas.sync_running[p.owner]
@@ -154,7 +162,7 @@ class Runtime:
         whose ``pixels`` (width × height) count against its pixels_per_hour.
         """
         if who is not None:
-            self.quotas.check_running(who, self.store.count("running", who.owner))
+            self.quotas.check_running(who, await self.db(self.store.count, "running", who.owner))
         try:
             slot = self.pool.acquire()
         except QueueFull:
@@ -213,15 +221,14 @@ class Runtime:
             self._wake.clear()
             try:
                 while self.pool.ready and self.pool.has_idle_worker:
-                    waiting: list[str] = []
-                    if self.keys.enabled:  # keys at their running_jobs limit wait
-                        waiting = self.quotas.owners_at_running_limit(
-                            self.store.counts_by_owner("running"), self.names_by_owner()
-                        )
-                    job = self.store.next_queued(exclude_owners=waiting)
+                    job = await self._claim()
                     if job is None:
                         break
-                    slot = self.pool.acquire()
+                    try:
+                        slot = self.pool.acquire()
+                    except QueueFull:  # synchronous renders filled the pool during the claim
+                        await self.db(self.store.requeue, job.id)
+                        break
                     self._running[job.id] = slot
                     task = asyncio.create_task(self._run_job(job, slot))
                     self._tasks.add(task)
@@ -230,6 +237,14 @@ class Runtime:
                 log.exception("job dispatcher failed; retrying")
                 await asyncio.sleep(1.0)
 
+    async def _claim(self) -> Job | None:
+        """The next queued job for this replica, skipping keys at their running_jobs limit."""
+        waiting: list[str] = []
+        if self.keys.enabled:
+            running = await self.db(self.store.counts_by_owner, "running")
+            waiting = self.quotas.owners_at_running_limit(running, self.names_by_owner())
+        return await self.db(self.store.next_queued, exclude_owners=waiting)
+
     async def _lease_loop(self) -> None:
         """Renews the leases of this replica's running jobs; stops renders whose job was
         cancelled or deleted through another replica; re-queues jobs whose replica died."""
@@ -237,7 +252,7 @@ class Runtime:
         while True:
             await asyncio.sleep(interval)
             try:
-                alive = await asyncio.to_thread(self.store.heartbeat) if self._running else set()
+                alive = await asyncio.to_thread(self.store.heartbeat, list(self._running))
                 for job_id, slot in list(self._running.items()):
                     if job_id in alive:
                         continue
@@ -291,11 +306,14 @@ class Runtime:
             try:
                 result = await self.pool.run(task, slot)
             except WorkerDied as exc:
-                self.store.finish(job.id, "failed", error=worker_died_problem(exc), mine=True)
+                await self.db(
+                    self.store.finish, job.id, "failed", error=worker_died_problem(exc), mine=True
+                )
                 log.warning("job failed: its worker died", extra={"error": str(exc)})
                 return
             if result.get("ok"):
-                finished = self.store.finish(
+                finished = await self.db(
+                    self.store.finish,
                     job.id,
                     "succeeded",
                     outputs=result["written"],
@@ -305,25 +323,28 @@ class Runtime:
                 )
                 log.info("job finished", extra={"status": "succeeded" if finished else "dropped"})
             elif result.get("cancelled"):
-                self.store.finish(job.id, "cancelled", mine=True)
+                await self.db(self.store.finish, job.id, "cancelled", mine=True)
                 log.info("job cancelled")
             else:
-                self.store.finish(job.id, "failed", error=result.get("problem"), mine=True)
+                await self.db(
+                    self.store.finish, job.id, "failed", error=result.get("problem"), mine=True
+                )
                 log.info("job failed", extra={"error": (result.get("problem") or {}).get("detail")})
             self.metrics.render_seconds.labels("job").observe(time.monotonic() - started)
         except asyncio.CancelledError:
             raise
         except Exception as exc:
             log.exception("job crashed")
-            self.store.finish(
+            await self.db(
+                self.store.finish,
                 job.id,
                 "failed",
                 error=ProblemError(500, "Internal error", f"{type(exc).__name__}: {exc}").body(),
                 mine=True,
             )
         finally:
-            if self.store.get(job.id) is None:  # deleted while it ran: drop what it wrote
-                self.store.delete(job.id)
+            if await self.db(self.store.get, job.id) is None:  # deleted while it ran:
+                await self.db(self.store.delete, job.id)  # drop what it wrote
             self._running.pop(job.id, None)
             self.pool.release(slot)
             key_name_var.reset(key_token)

@@ -17,7 +17,8 @@ Several replicas on one database: a queued job is claimed by exactly one of them
 replica that runs it and a lease that replica renews while it runs; a running job whose lease
 expired (its replica died) is re-queued by any replica, one whose lease is live is left alone.
 
-Calls are short (milliseconds) and serialized by a lock; the routes call them directly.
+Calls are short and serialized by a lock (one connection per process); the routes make them
+through ``Runtime.db``: directly with SQLite, in a thread with PostgreSQL (a round trip).
 """
 
 from __future__ import annotations
@@ -521,12 +522,18 @@ class JobStore:
             (now, self.replica, now + self.lease_seconds, *exclude_owners),
         )
 
-    def heartbeat(self) -> set[str]:
-        """Renews the lease of every job this replica runs; returns their ids (a job missing
-        from the answer was cancelled, deleted or taken over meanwhile)."""
+    def heartbeat(self, job_ids: Sequence[str]) -> set[str]:
+        """Renews the leases of the jobs this replica runs (``job_ids``: only those it really
+        has on its workers, so a claim it lost track of lapses); returns the ids still its
+        own and running (a job missing from the answer was cancelled, deleted or taken over).
+        """
+        if not job_ids:
+            return set()
+        marks = ", ".join("?" for _ in job_ids)
         rows, _ = self._db.execute(
-            "UPDATE jobs SET lease_until = ? WHERE replica = ? AND status = 'running' RETURNING id",
-            (time.time() + self.lease_seconds, self.replica),
+            "UPDATE jobs SET lease_until = ? WHERE replica = ? AND status = 'running'"
+            f" AND id IN ({marks}) RETURNING id",
+            (time.time() + self.lease_seconds, self.replica, *job_ids),
         )
         return {r["id"] for r in rows}
 

@@ -75,9 +75,9 @@ def test_a_live_replicas_running_job_is_not_taken_over(open_store):
     assert a.next_queued().replica == "a"
     assert b.recover(max_attempts=2, every=False) == (0, 0)  # a's lease is live
     assert b.get(job.id).status == "running"
-    assert a.heartbeat() == {job.id} and b.heartbeat() == set()
+    assert a.heartbeat([job.id]) == {job.id} and b.heartbeat([job.id]) == set()
     a.lease_seconds = 0
-    a.heartbeat()  # a's last renewal, then a dies
+    a.heartbeat([job.id])  # a's last renewal, then a dies
     time.sleep(0.01)
     assert b.recover(max_attempts=2, every=False) == (1, 0)
     again = b.next_queued()

@@ -33,7 +33,7 @@ async def readyz(request: Request) -> JSONResponse:
         "status": "ready" if ready else ("starting" if not pool.ready else "unavailable"),
         "workers": pool.workers,
         "in_flight": pool.in_flight,
-        "queued_jobs": runtime.store.count("queued"),
+        "queued_jobs": await runtime.db(runtime.store.count, "queued"),
     }
     headers = {} if ready else {"Retry-After": "1"}
     return JSONResponse(body, status_code=200 if ready else 503, headers=headers)
@@ -54,5 +54,5 @@ async def readyz(request: Request) -> JSONResponse:
 )
 async def metrics(request: Request) -> Response:
     runtime = state(request)
-    runtime.update_gauges()
+    await runtime.update_gauges()
     return Response(generate_latest(runtime.metrics.registry), media_type=CONTENT_TYPE_LATEST)

@@ -43,8 +43,9 @@ def _may_see(who: Principal | None, job: Job) -> bool:
     return who is None or who.admin or hmac.compare_digest(job.owner, who.owner)
 
 
-def _job_or_404(request: Request, job_id: str) -> Job:
-    job = state(request).store.get(job_id) if _JOB_ID.match(job_id) else None
+async def _job_or_404(request: Request, job_id: str) -> Job:
+    runtime = state(request)
+    job = await runtime.db(runtime.store.get, job_id) if _JOB_ID.match(job_id) else None
     if job is None or not _may_see(principal(request), job):
         raise ProblemError(
             404,
@@ -102,16 +103,17 @@ async def create_job(
     who = principal(request)
     owner = who.owner if who else ""
     if idempotency_key is not None:  # idempotency keys are scoped per API key
-        existing = runtime.store.by_idempotency_key(idempotency_key, owner)
+        existing = await runtime.db(runtime.store.by_idempotency_key, idempotency_key, owner)
         if existing is not None:
             return _replay(request, existing, parsed.digest)
-    if runtime.store.count("queued") >= max(runtime.settings.queue_length, 1):
+    if await runtime.db(runtime.store.count, "queued") >= max(runtime.settings.queue_length, 1):
         runtime.metrics.rejected.inc()
         raise runtime.queue_full()
     if who is not None:
-        runtime.quotas.check_queued(who, runtime.store.count("queued", owner))
+        runtime.quotas.check_queued(who, await runtime.db(runtime.store.count, "queued", owner))
         runtime.quotas.take_pixels(who, parsed.settings.width * parsed.settings.height)
-    job, created = runtime.store.create(
+    job, created = await runtime.db(
+        runtime.store.create,
         settings=parsed.settings.model_dump(mode="json"),
         requested_outputs=list(dict.fromkeys(parsed.settings.outputs)),
         source=parsed.source,
@@ -221,7 +223,8 @@ async def list_jobs(
     after_t, before_t = _timestamp(created_after), _timestamp(created_before)
     fingerprint = _fingerprint(list(status), after_t, before_t)
     cursor = _decode_token(page_token, fingerprint) if page_token else None
-    jobs = runtime.store.list_jobs(
+    jobs = await runtime.db(
+        runtime.store.list_jobs,
         owner=None if who is None or who.admin else who.owner,
         statuses=sorted(set(status)),
         created_after=after_t,
@@ -245,7 +248,7 @@ async def list_jobs(
     responses=problem_responses(401, 404),
 )
 async def get_job(request: Request, job_id: str) -> JSONResponse:
-    return JSONResponse(_public(request, _job_or_404(request, job_id)))
+    return JSONResponse(_public(request, await _job_or_404(request, job_id)))
 
 
 @router.get(
@@ -264,7 +267,7 @@ async def get_job(request: Request, job_id: str) -> JSONResponse:
     },
 )
 async def get_output(request: Request, job_id: str, name: str) -> Response:
-    job = _job_or_404(request, job_id)
+    job = await _job_or_404(request, job_id)
     if name not in OUTPUT_NAMES:
         raise ProblemError(
             404,
@@ -299,7 +302,7 @@ async def get_output(request: Request, job_id: str, name: str) -> Response:
 )
 async def cancel_job(request: Request, job_id: str) -> JSONResponse:
     runtime = state(request)
-    job = _job_or_404(request, job_id)
+    job = await _job_or_404(request, job_id)
     if job.status in FINISHED:
         if job.status == "cancelled":
             return JSONResponse(_public(request, job))
@@ -310,8 +313,8 @@ async def cancel_job(request: Request, job_id: str) -> JSONResponse:
             errors=[{"loc": ["path", "job_id"], "msg": f"status {job.status}"}],
         )
     runtime.cancel_running(job.id)
-    runtime.store.finish(job.id, "cancelled")
-    return JSONResponse(_public(request, runtime.store.get(job.id) or job))
+    await runtime.db(runtime.store.finish, job.id, "cancelled")
+    return JSONResponse(_public(request, await runtime.db(runtime.store.get, job.id) or job))
 
 
 @router.delete(
@@ -323,7 +326,7 @@ async def cancel_job(request: Request, job_id: str) -> JSONResponse:
 )
 async def delete_job(request: Request, job_id: str) -> Response:
     runtime = state(request)
-    job = _job_or_404(request, job_id)
+    job = await _job_or_404(request, job_id)
     runtime.cancel_running(job.id)
-    runtime.store.delete(job.id)
+    await runtime.db(runtime.store.delete, job.id)
     return Response(status_code=204)
