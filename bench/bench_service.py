@@ -1,6 +1,7 @@
 """Service benchmarks on a warm service (real uvicorn on loopback, real worker processes).
 
-1. latency: a small scene at 256² through ``POST /v1/render``, median of sequential requests;
+1. latency: a small scene at 256² through ``POST /v1/render``, median of sequential requests
+   (a native cube as JSON, and bench/scenes' small_scene.glb as a raw body);
 2. overhead at 1024²: the service's wall time per request (HTTP, queue, IPC, loading,
    encoding) beyond the render itself, measured two ways: against ``X-Render-Time-Ms`` (the
    worker's render() time) and against ``render()`` called in this process;
@@ -29,6 +30,7 @@ import httpx
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from bench.scenes import write_scenes  # noqa: E402
 from tests.service.conftest import ServiceProcess  # noqa: E402
 
 SMALL = {  # a lit cube: 12 triangles
@@ -64,6 +66,28 @@ def latency(client: httpx.Client, scene: dict, size: int, n: int) -> dict:
     for _ in range(n):
         t0 = time.perf_counter()
         r = client.post("/v1/render", json=body)
+        walls.append(time.perf_counter() - t0)
+        r.raise_for_status()
+        renders.append(float(r.headers["x-render-time-ms"]) / 1000)
+    return {
+        "median_ms": _median_ms(walls),
+        "render_median_ms": _median_ms(renders),
+        "min_ms": round(min(walls) * 1000, 2),
+        "requests": n,
+    }
+
+
+def glb_latency(client: httpx.Client, glb: bytes, size: int, n: int) -> dict:
+    """A .glb as a raw ``model/gltf-binary`` body, settings in the query string: the request
+    form with the least parsing."""
+    url = f"/v1/render?width={size}&height={size}&cull_backfaces=true"
+    headers = {"content-type": "model/gltf-binary"}
+    for _ in range(5):
+        client.post(url, content=glb, headers=headers).raise_for_status()
+    walls, renders = [], []
+    for _ in range(n):
+        t0 = time.perf_counter()
+        r = client.post(url, content=glb, headers=headers)
         walls.append(time.perf_counter() - t0)
         r.raise_for_status()
         renders.append(float(r.headers["x-render-time-ms"]) / 1000)
@@ -138,6 +162,8 @@ def main() -> None:
         try:
             with svc.client() as c:
                 results["small_256"] = latency(c, SMALL, 256, n)
+                glb = write_scenes(ROOT / "bench" / "scenes")["small_scene"].read_bytes()
+                results["small_scene_glb_256"] = glb_latency(c, glb, 256, n)
                 big = latency(c, MEDIUM, 1024, max(5, n // 5))
                 library = in_process_render_ms(MEDIUM, 1024, max(3, n // 10))
                 big["library_render_ms"] = library

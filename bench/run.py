@@ -42,7 +42,14 @@ START, END = "<!-- bench:start -->", "<!-- bench:end -->"
 
 
 def ours(
-    scene: Path, width: int, height: int, shading: str, extra: dict, n: int, png: Path
+    scene: Path,
+    width: int,
+    height: int,
+    shading: str,
+    extra: dict,
+    n: int,
+    png: Path,
+    threads: int,
 ) -> dict:
     # The peer culls back faces of single-sided materials; so do we here, for the same work.
     settings = {
@@ -64,6 +71,8 @@ def ours(
             json.dumps(settings),
             "--time",
             str(n),
+            "--threads",
+            str(threads),
         ],
         cwd=ROOT,
         capture_output=True,
@@ -150,7 +159,8 @@ def main() -> int:
             out_dir / f"{name}-{shading}-ours.png",
             out_dir / f"{name}-{shading}-peer.png",
         )
-        mine = ours(scenes[name], w, h, shading, extra, args.n, mine_png)
+        mine = ours(scenes[name], w, h, shading, extra, args.n, mine_png, 2)
+        one = ours(scenes[name], w, h, shading, extra, args.n, mine_png.with_suffix(".1.png"), 1)
         theirs = None
         if args.peer_python:
             theirs = peer(
@@ -172,6 +182,7 @@ def main() -> int:
                 "shading": shading,
                 "ours_ms": mine["median_ms"],
                 "ours_min_ms": mine["min_ms"],
+                "ours_1_thread_ms": one["median_ms"],
                 "peer_ms": peer_ms,
                 "ratio": round(mine["median_ms"] / peer_ms, 1) if peer_ms else None,
                 "psnr": psnr(mine_png, peer_png),
@@ -182,11 +193,12 @@ def main() -> int:
     today = datetime.date.today().isoformat()
     lines = [
         f"Measured {today} on {machine()}; medians of {args.n} frames after a warm-up "
-        "(rendering only), the peer's of 20 (draw + readback, LP_NUM_THREADS=2).",
+        "(rendering only, compiled kernels), the peer's of 20 (draw + readback, "
+        "LP_NUM_THREADS=2). The ratio compares two threads with the peer's two.",
         "",
-        "| scene | triangles | size | shading | ours median ms (min) | llvmpipe peer ms "
-        "| ratio | PSNR vs peer dB |",
-        "| --- | ---: | --- | --- | ---: | ---: | ---: | ---: |",
+        "| scene | triangles | size | shading | ours, 2 threads: median ms (min) "
+        "| ours, 1 thread | llvmpipe peer ms | ratio | PSNR vs peer dB |",
+        "| --- | ---: | --- | --- | ---: | ---: | ---: | ---: | ---: |",
     ]
     for r in rows:
         peer_txt = f"{r['peer_ms']:.1f}" if r["peer_ms"] else "n/a"
@@ -194,7 +206,8 @@ def main() -> int:
         ps = f"{r['psnr']:.1f}" if r["psnr"] not in (None, float("inf")) else "n/a"
         lines.append(
             f"| {r['scene']} | {r['triangles']:,} | {r['size']} | {r['shading']} | "
-            f"{r['ours_ms']:.1f} ({r['ours_min_ms']:.1f}) | {peer_txt} | {ratio} | "
+            f"{r['ours_ms']:.1f} ({r['ours_min_ms']:.1f}) | {r['ours_1_thread_ms']:.1f} | "
+            f"{peer_txt} | {ratio} | "
             f"{ps} |"
         )
     table = "\n".join(lines)

@@ -37,7 +37,13 @@ def free_port() -> int:
 class ServiceProcess:
     """``python -m service`` in a subprocess; restartable on the same data dir."""
 
-    def __init__(self, data_dir: Path, env: dict[str, str] | None = None, workers: int = 2):
+    def __init__(
+        self,
+        data_dir: Path,
+        env: dict[str, str] | None = None,
+        workers: int = 2,
+        name: str | None = None,
+    ):
         self.data_dir = data_dir
         self.env = {
             **os.environ,
@@ -50,13 +56,18 @@ class ServiceProcess:
         }
         self.proc: subprocess.Popen | None = None
         self.port = 0
-        self.log_path = data_dir.parent / f"{data_dir.name}-service.log"
+        # ``name`` tells apart the logs of replicas sharing one data dir
+        self.log_path = data_dir.parent / f"{name or data_dir.name}-service.log"
 
     @property
     def url(self) -> str:
         return f"http://127.0.0.1:{self.port}"
 
     def start(self, timeout: float = 60.0) -> ServiceProcess:
+        return self.spawn().wait_ready(timeout)
+
+    def spawn(self) -> ServiceProcess:
+        """Starts the process without waiting (several can then start side by side)."""
         self.port = free_port()
         with open(self.log_path, "ab") as log:  # the child keeps its own descriptor
             self.proc = subprocess.Popen(
@@ -66,6 +77,10 @@ class ServiceProcess:
                 stdout=log,
                 stderr=subprocess.STDOUT,
             )
+        return self
+
+    def wait_ready(self, timeout: float = 60.0) -> ServiceProcess:
+        assert self.proc is not None
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             if self.proc.poll() is not None:
@@ -91,6 +106,18 @@ class ServiceProcess:
     def client(self, **kwargs) -> httpx.Client:
         return httpx.Client(base_url=self.url, timeout=kwargs.pop("timeout", 60), **kwargs)
 
+    def log_records(self) -> list[dict]:
+        """The JSON lines of this process's log so far."""
+        import json
+
+        records = []
+        for line in self.log_path.read_text().splitlines():
+            try:
+                records.append(json.loads(line))
+            except ValueError:
+                continue
+        return records
+
 
 @pytest.fixture(scope="session")
 def service(tmp_path_factory) -> ServiceProcess:
@@ -115,3 +142,36 @@ def wait_job(client: httpx.Client, job_id: str, timeout: float = 60.0) -> dict:
             return job
         time.sleep(0.05)
     raise AssertionError(f"job {job_id} did not finish: {job}")
+
+
+@pytest.fixture(scope="session")
+def postgres_server():
+    """The session's throwaway PostgreSQL server started from Debian's binaries (None when
+    ``RENDER_TEST_DATABASE_URL`` names one; skipped, saying why, only when they are absent)."""
+    from tests.service.postgres import PostgresServer, binaries
+
+    if os.environ.get("RENDER_TEST_DATABASE_URL"):
+        yield None
+        return
+    bin_dir = binaries()
+    if bin_dir is None:
+        pytest.skip("PostgreSQL binaries (/usr/lib/postgresql/*/bin) absent: `make install`")
+    server = PostgresServer(bin_dir).start()
+    try:
+        yield server
+    finally:
+        server.stop()
+
+
+@pytest.fixture(scope="session")
+def postgres_url(postgres_server) -> str:
+    """The PostgreSQL server of the session: ``RENDER_TEST_DATABASE_URL`` or the throwaway one."""
+    return postgres_server.url if postgres_server else os.environ["RENDER_TEST_DATABASE_URL"]
+
+
+@pytest.fixture
+def database_url(postgres_url) -> str:
+    """A fresh, empty database on the session's PostgreSQL server."""
+    from tests.service.postgres import new_database
+
+    return new_database(postgres_url)
