@@ -22,11 +22,16 @@ ALL_OUTPUTS = ["color.png", "image.exr", "depth.exr", "depth.png", "label.png", 
 
 
 def slow_body(size: int) -> dict:
-    """A real, slow render: 192 000 triangles at ``size``² × 16 samples (1024: seconds of work
-    with the compiled kernels)."""
+    """A real, slow render: 192 000 triangles at ``size``² × 16 samples, lit by 16 point lights
+    (1024: seconds of work for one worker even with the compiled kernels)."""
+    lights = [
+        {"type": "point", "position": [3 * (i % 4 - 1.5), 2, 3 * (i // 4 - 1.5)], "intensity": 2}
+        for i in range(16)
+    ]
     return {
         "scene": {
             "meshes": [{"type": "sphere", "kind": "uv", "segments": 400, "rings": 240}],
+            "lights": lights,
             "camera": {"eye": [0, 0, 3], "target": [0, 0, 0]},
         },
         "settings": {"width": size, "height": size, "samples": 16, "outputs": ["color.png"]},
