@@ -7,6 +7,7 @@ Every limit here is checked before work starts: a request over one is answered 4
 from __future__ import annotations
 
 import os
+from dataclasses import fields
 from functools import cached_property
 from pathlib import Path
 from typing import Annotated
@@ -15,6 +16,8 @@ from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
 from renderer.settings import Limits
+
+_LIMITS = Limits()  # the defaults of the limits below
 
 # The per-key limits (``key_<name>`` settings, ``key_limits`` overrides by key name).
 KEY_LIMITS = (
@@ -41,13 +44,16 @@ class ServiceSettings(BaseSettings):
     workers: int = Field(2, ge=1, le=256, description="worker processes in the local pool")
     data_dir: Path = Field(Path("data"), description="job database and job outputs")
     max_body_bytes: int = Field(64 * 1024 * 1024, ge=1024, description="request body limit")
-    max_width: int = Field(8192, ge=1)
-    max_height: int = Field(8192, ge=1)
-    max_pixels: int = Field(4096 * 4096, ge=1, description="width × height")
-    max_samples: int = Field(16, ge=1, description="supersamples per pixel")
-    max_triangles: int = Field(2_000_000, ge=1)
-    max_texture_pixels: int = Field(4096 * 4096, ge=1, description="pixels of one texture")
-    max_supersampled_pixels: int = Field(64 * 1024 * 1024, ge=1)
+    # The renderer's limits: one definition (renderer.settings.Limits), defaults taken from it.
+    max_width: int = Field(_LIMITS.max_width, ge=1)
+    max_height: int = Field(_LIMITS.max_height, ge=1)
+    max_pixels: int = Field(_LIMITS.max_pixels, ge=1, description="width × height")
+    max_samples: int = Field(_LIMITS.max_samples, ge=1, description="supersamples per pixel")
+    max_triangles: int = Field(_LIMITS.max_triangles, ge=1)
+    max_texture_pixels: int = Field(
+        _LIMITS.max_texture_pixels, ge=1, description="pixels of one texture"
+    )
+    max_supersampled_pixels: int = Field(_LIMITS.max_supersampled_pixels, ge=1)
     render_seconds: float = Field(120.0, gt=0, description="time limit of one render (504)")
     queue_length: int = Field(
         16, ge=0, description="renders waiting for a worker; also queued jobs (429 beyond)"
@@ -143,15 +149,7 @@ class ServiceSettings(BaseSettings):
     @cached_property
     def limits(self) -> Limits:
         """The renderer's limits (a frozen dataclass) built from these settings."""
-        return Limits(
-            max_width=self.max_width,
-            max_height=self.max_height,
-            max_pixels=self.max_pixels,
-            max_samples=self.max_samples,
-            max_triangles=self.max_triangles,
-            max_texture_pixels=self.max_texture_pixels,
-            max_supersampled_pixels=self.max_supersampled_pixels,
-        )
+        return Limits(**{f.name: getattr(self, f.name) for f in fields(Limits)})
 
 
 def get_settings() -> ServiceSettings:

@@ -17,6 +17,7 @@ import uuid
 from collections.abc import Awaitable, Callable
 from typing import Any
 
+from renderer.settings import RenderSettings
 from service.core.config import ServiceSettings
 from service.core.keys import KeyConfigError, KeyRing, Principal
 from service.core.logging import job_id_var, key_name_var
@@ -25,13 +26,13 @@ from service.core.problems import ProblemError
 from service.core.quotas import Quotas
 from service.core.store import Job, JobStore
 from service.workers.pool import QueueFull, RenderPool, WorkerDied
-from service.workers.tasks import RenderTask
+from service.workers.tasks import RenderTask, TaskResult
 
 log = logging.getLogger("service.runtime")
 
 
-def worker_died_problem(exc: Exception) -> dict[str, Any]:
-    return ProblemError(500, "Worker died", str(exc), slug="worker-died").body()
+def worker_died_problem(exc: Exception) -> ProblemError:
+    return ProblemError(500, "Worker died", str(exc), slug="worker-died")
 
 
 class Runtime:
@@ -154,7 +155,7 @@ class Runtime:
         abandoned: Callable[[], Awaitable[bool]] | None = None,
         who: Principal | None = None,
         pixels: int = 0,
-    ) -> dict[str, Any]:
+    ) -> TaskResult:
         """Runs a task now; raises ProblemError 429 (queue full, the key's running_jobs),
         500 (worker died).
 
@@ -180,14 +181,14 @@ class Runtime:
         try:
             result = await self.pool.run(task, slot, abandoned)
         except WorkerDied as exc:
-            raise ProblemError.from_dict(worker_died_problem(exc)) from None
+            raise worker_died_problem(exc) from None
         finally:
             if who is not None:
                 self.quotas.sync_running[who.owner] -= 1
             self.pool.release(slot)
             self.wake()
         self.metrics.render_seconds.labels(kind).observe(time.monotonic() - started)
-        if result.get("cancelled"):  # only a client that hung up cancels a synchronous render
+        if result.cancelled:  # only a client that hung up cancels a synchronous render
             raise ProblemError(
                 499,
                 "Client closed request",
@@ -292,7 +293,7 @@ class Runtime:
         try:
             document, scene_bytes, assets = await asyncio.to_thread(self.store.load_request, job)
             task = RenderTask(
-                settings=job.settings,
+                settings=RenderSettings.model_validate(job.settings),
                 document=json.loads(document) if document is not None else None,
                 scene_bytes=scene_bytes,
                 filename=job.filename,
@@ -307,30 +308,27 @@ class Runtime:
             try:
                 result = await self.pool.run(task, slot)
             except WorkerDied as exc:
-                await self.db(
-                    self.store.finish, job.id, "failed", error=worker_died_problem(exc), mine=True
-                )
+                problem = worker_died_problem(exc).body()
+                await self.db(self.store.finish, job.id, "failed", error=problem, mine=True)
                 log.warning("job failed: its worker died", extra={"error": str(exc)})
                 return
-            if result.get("ok"):
+            if result.ok:
                 finished = await self.db(
                     self.store.finish,
                     job.id,
                     "succeeded",
-                    outputs=result["written"],
-                    stats=result.get("stats"),
-                    timings=result.get("timings_ms"),
+                    outputs=result.written,
+                    stats=result.stats,
+                    timings=result.timings_ms,
                     mine=True,
                 )
                 log.info("job finished", extra={"status": "succeeded" if finished else "dropped"})
-            elif result.get("cancelled"):
+            elif result.cancelled:
                 await self.db(self.store.finish, job.id, "cancelled", mine=True)
                 log.info("job cancelled")
             else:
-                await self.db(
-                    self.store.finish, job.id, "failed", error=result.get("problem"), mine=True
-                )
-                log.info("job failed", extra={"error": (result.get("problem") or {}).get("detail")})
+                await self.db(self.store.finish, job.id, "failed", error=result.problem, mine=True)
+                log.info("job failed", extra={"error": (result.problem or {}).get("detail")})
             self.metrics.render_seconds.labels("job").observe(time.monotonic() - started)
         except asyncio.CancelledError:
             raise

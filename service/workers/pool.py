@@ -24,7 +24,16 @@ from concurrent.futures import Executor, Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
-from service.workers.tasks import CANCELLED, TIMED_OUT, RenderTask, init_worker, run_task, warm_up
+from service.workers.tasks import (
+    CANCELLED,
+    TIMED_OUT,
+    RenderTask,
+    TaskResult,
+    init_worker,
+    run_task,
+    timeout_problem,
+    warm_up,
+)
 
 log = logging.getLogger("service.pool")
 
@@ -233,10 +242,10 @@ class RenderPool:
         task: RenderTask,
         slot: int,
         abandoned: Callable[[], Awaitable[bool]] | None = None,
-    ) -> dict[str, Any]:
+    ) -> TaskResult:
         """Runs ``task`` in ``slot`` (from :meth:`acquire`; released by the caller).
 
-        Returns the worker's result dict; raises :class:`WorkerDied` when its worker died on
+        Returns the worker's result; raises :class:`WorkerDied` when its worker died on
         every try. A render past its time limit plus ``grace_s`` has its worker killed and
         comes back as a 504 problem. ``abandoned`` is polled while it runs (a client that
         hung up): a True answer cancels the render at its next band.
@@ -251,9 +260,9 @@ class RenderPool:
                 return await self._wait(future, task, slot, abandoned)
             except BrokenProcessPool as exc:
                 if self.cancel_flags[slot] == TIMED_OUT:
-                    return _timeout_result(task)
+                    return TaskResult.failed(timeout_problem(task.time_limit_s))
                 if self.cancel_flags[slot] == CANCELLED:
-                    return {"ok": False, "cancelled": True, "problem": None}
+                    return TaskResult.was_cancelled()
                 if tries > self.retries:
                     raise WorkerDied(
                         "the worker process running this render died (killed or out of "
@@ -267,7 +276,7 @@ class RenderPool:
         task: RenderTask,
         slot: int,
         abandoned: Callable[[], Awaitable[bool]] | None,
-    ) -> dict[str, Any]:
+    ) -> TaskResult:
         wrapped = asyncio.wrap_future(future)
         limit = task.time_limit_s + self.grace_s
         started = None
@@ -285,7 +294,7 @@ class RenderPool:
                 self._kill(slot)
                 with contextlib.suppress(BaseException):
                     await asyncio.wait_for(asyncio.shield(wrapped), timeout=10)
-                return _timeout_result(task)
+                return TaskResult.failed(timeout_problem(task.time_limit_s))
 
     def _kill(self, slot: int) -> None:
         pid = int(self.pids[slot])
@@ -298,15 +307,3 @@ class RenderPool:
         """Kills the worker running ``slot`` now (a cancel that cannot wait for a tile)."""
         self.cancel_flags[slot] = CANCELLED
         self._kill(slot)
-
-
-def _timeout_result(task: RenderTask) -> dict[str, Any]:
-    from service.workers.tasks import _problem
-
-    return {
-        "ok": False,
-        "cancelled": False,
-        "problem": _problem(
-            504, "Render time limit", f"the render passed its time limit of {task.time_limit_s:g} s"
-        ),
-    }

@@ -1,8 +1,11 @@
 """What a worker process runs: load the scene, render it, encode the outputs.
 
-Everything here executes in a pool process, never in the service's event loop. A task and its
-result are plain picklable data (no exceptions cross the process boundary: a bad input comes
-back as a problem dict), so any ``concurrent.futures.Executor`` can run :func:`run_task`.
+Everything here executes in a worker (a pool process or a Dask worker), never in the service's
+event loop. The boundary is typed: a :class:`RenderTask` goes in, a :class:`TaskResult` comes
+out, both plain picklable dataclasses (no exception crosses the process boundary: a bad input
+comes back as a ``problem`` result whose document is built by the service's one problem
+builder, :class:`service.core.problems.ProblemError`), so any ``concurrent.futures.Executor``
+can run :func:`run_task`.
 
 Cancellation and progress use two shared arrays indexed by a *slot* the parent assigns to each
 task: ``cancel_flags[slot]`` (int8, set by the parent) is polled by the renderer between tiles,
@@ -11,17 +14,20 @@ task: ``cancel_flags[slot]`` (int8, set by the parent) is polled by the renderer
 
 from __future__ import annotations
 
+import errno
 import io
 import logging
 import os
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
 from renderer.errors import RenderCancelled, RenderInputError
+from renderer.settings import Limits, RenderSettings
+from service.core.problems import ProblemError
 
 log = logging.getLogger("service.worker")
 
@@ -40,17 +46,18 @@ TIMED_OUT = 2
 class DrakeRequest:
     """The parts of Drake's ``POST /render`` form that change what the worker produces."""
 
-    image_type: str  # "color" | "depth" | "label"
+    image_type: Literal["color", "depth", "label"]
     min_depth: float | None = None
     max_depth: float | None = None
 
 
 @dataclass
 class RenderTask:
-    """One render to do.
+    """One render to do; every field checked by the service before it is made.
 
     Attributes:
-        settings: ``RenderSettings.model_dump()`` (already validated by the service).
+        settings: the validated settings (their limits already checked, once, by the API).
+        limits: the configured limits (the loader's texture and triangle bounds).
         document: a JSON scene (``{"gltf": ...}``, ``{"glb": ...}`` or native), or None.
         scene_bytes, filename: an uploaded scene file (used when ``document`` is None).
         assets: uploaded files a ``.gltf`` may refer to, by file name.
@@ -58,12 +65,12 @@ class RenderTask:
         output_dir: where to write ``outputs`` (jobs); None returns the bytes.
         slot: index into the shared cancel/progress arrays (None: not cancellable).
         time_limit_s: render time limit; the render stops at the next tile after it.
-        limits: ``renderer.settings.Limits`` (picklable dataclass).
         drake: Drake protocol request, or None.
         threads: kernel threads of this render (the worker's share of the cores).
     """
 
-    settings: dict[str, Any]
+    settings: RenderSettings
+    limits: Limits
     document: dict[str, Any] | None = None
     scene_bytes: bytes | None = None
     filename: str = "scene.glb"
@@ -72,9 +79,58 @@ class RenderTask:
     output_dir: str | None = None
     slot: int | None = None
     time_limit_s: float = 120.0
-    limits: Any = None
     drake: DrakeRequest | None = None
     threads: int = 1
+
+
+@dataclass
+class TaskResult:
+    """What a render task gives back: exactly one of ``ok``, ``cancelled`` or ``problem``.
+
+    Attributes:
+        status: ``"ok"`` (``body``/``written`` hold the outputs), ``"cancelled"`` (the client
+            cancelled or hung up) or ``"problem"`` (``problem`` is the problem document).
+        body, media_type: the encoded image of a synchronous render.
+        written: output names written under the task's ``output_dir`` (jobs).
+        stats: ``triangles``, ``pixels``, ``warnings``.
+        timings_ms: ``load``, ``render``, ``encode``.
+        problem: an RFC 9457 document made by :class:`ProblemError` (``body()``).
+    """
+
+    status: Literal["ok", "cancelled", "problem"]
+    body: bytes | None = None
+    media_type: str = ""
+    written: list[str] = field(default_factory=list)
+    stats: dict[str, Any] = field(default_factory=dict)
+    timings_ms: dict[str, float] = field(default_factory=dict)
+    problem: dict[str, Any] | None = None
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "ok"
+
+    @property
+    def cancelled(self) -> bool:
+        return self.status == "cancelled"
+
+    @classmethod
+    def failed(cls, problem: ProblemError) -> TaskResult:
+        return cls("problem", problem=problem.body())
+
+    @classmethod
+    def was_cancelled(cls) -> TaskResult:
+        return cls("cancelled")
+
+    def error(self) -> ProblemError:
+        """The problem as the exception the routes raise."""
+        assert self.problem is not None, self.status
+        return ProblemError.from_dict(self.problem)
+
+
+def timeout_problem(limit_s: float) -> ProblemError:
+    return ProblemError(
+        504, "Render time limit", f"the render passed its time limit of {limit_s:g} s"
+    )
 
 
 def init_worker(
@@ -123,27 +179,8 @@ def warm_up(delay_s: float = 0.0) -> int:
     return os.getpid()
 
 
-def _problem(status: int, title: str, detail: str, errors: list | None = None) -> dict:
-    from service.core.problems import PROBLEM_BASE
-
-    slug = {413: "over-limit", 422: "invalid-input", 504: "render-timeout"}.get(status, "error")
-    return {
-        "type": PROBLEM_BASE + slug,
-        "title": title,
-        "status": status,
-        "detail": detail,
-        "errors": errors or [],
-    }
-
-
-def run_task(task: RenderTask) -> dict[str, Any]:
-    """Runs one render task in this process.
-
-    Returns:
-        ``{"ok": True, "body": bytes | None, "media_type": str, "written": [names],
-        "stats": {...}, "timings_ms": {"load", "render", "encode"}}`` or
-        ``{"ok": False, "problem": PROBLEM, "cancelled": bool}``.
-    """
+def run_task(task: RenderTask) -> TaskResult:
+    """Runs one render task in this process; never raises (every failure is a result)."""
     slot = task.slot
     started = time.monotonic()
     deadline = started + task.time_limit_s
@@ -170,104 +207,81 @@ def run_task(task: RenderTask) -> dict[str, Any]:
         return _run(task, cancel, progress, started)
     except RenderCancelled:
         if timed_out:
-            return {
-                "ok": False,
-                "cancelled": False,
-                "problem": _problem(
-                    504,
-                    "Render time limit",
-                    f"the render passed its time limit of {task.time_limit_s:g} s",
-                ),
-            }
-        return {
-            "ok": False,
-            "cancelled": True,
-            "problem": _problem(409, "Cancelled", "the job was cancelled"),
-        }
+            return TaskResult.failed(timeout_problem(task.time_limit_s))
+        return TaskResult.was_cancelled()
     except RenderInputError as exc:
-        return {
-            "ok": False,
-            "cancelled": False,
-            "problem": _problem(exc.status, exc.title, exc.detail, list(exc.errors)),
-        }
-    except ImportError as exc:
-        return {
-            "ok": False,
-            "cancelled": False,
-            "problem": _problem(500, "Renderer unavailable", f"the renderer is missing: {exc}"),
-        }
+        return TaskResult.failed(
+            ProblemError(exc.status, exc.title, exc.detail, errors=list(exc.errors))
+        )
     except MemoryError:
-        return {
-            "ok": False,
-            "cancelled": False,
-            "problem": _problem(413, "Over a configured limit", "the render ran out of memory"),
-        }
+        return TaskResult.failed(
+            ProblemError(413, "Over a configured limit", "the render ran out of memory")
+        )
+    except OSError as exc:
+        if exc.errno in DISK_FULL_ERRNOS:
+            return TaskResult.failed(disk_full_problem(exc))
+        log.exception("render failed")
+        return TaskResult.failed(ProblemError(500, "Render failed", f"{type(exc).__name__}: {exc}"))
     except Exception as exc:  # a renderer bug: a 500 naming it, never a dead worker
-        import logging
-
-        logging.getLogger("service.worker").exception("render failed")
-        return {
-            "ok": False,
-            "cancelled": False,
-            "problem": _problem(500, "Render failed", f"{type(exc).__name__}: {exc}"),
-        }
+        log.exception("render failed")
+        return TaskResult.failed(ProblemError(500, "Render failed", f"{type(exc).__name__}: {exc}"))
     finally:
         if slot is not None and _PIDS is not None:
             _PIDS[slot] = 0
 
 
-def _run(task: RenderTask, cancel, progress, started: float) -> dict[str, Any]:
-    from pydantic import ValidationError
+DISK_FULL_ERRNOS = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS)
+"""Errors of a data disk that cannot take more bytes (full, over quota or size, read-only)."""
 
+
+def disk_full_problem(exc: OSError) -> ProblemError:
+    """The 503 of a write refused by the data disk (the job may be retried once there is
+    room); ``Retry-After`` is added by the service when it answers a request with it."""
+    reason = os.strerror(exc.errno) if exc.errno else str(exc)
+    return ProblemError(
+        503,
+        "Data disk full",
+        f"the service could not write to its data disk: {reason}",
+        slug="disk-full",
+    )
+
+
+def _run(task: RenderTask, cancel, progress, started: float) -> TaskResult:
     from renderer.loading import load_scene_bytes, load_scene_document
     from renderer.render import render
-    from renderer.settings import RenderSettings, check_limits
 
-    try:
-        settings = RenderSettings.model_validate(task.settings)
-    except ValidationError as exc:  # the service validated already; keep the contract anyway
-        errors = [{"loc": ["settings", *e["loc"]], "msg": e["msg"]} for e in exc.errors()]
-        return {
-            "ok": False,
-            "cancelled": False,
-            "problem": _problem(
-                422, "Invalid settings", errors[0]["msg"] if errors else "invalid", errors
-            ),
-        }
-    limits = task.limits
-    if limits is not None:
-        check_limits(settings, limits)
+    settings, limits = task.settings, task.limits
     if task.document is not None:
         scene = load_scene_document(task.document, task.assets or None, limits)
     else:
         scene = load_scene_bytes(
             task.scene_bytes or b"", task.filename, task.assets or None, limits
         )
-    if limits is not None:
-        check_limits(settings, limits, scene.triangle_count)
     loaded = time.monotonic()
     if task.drake is not None and task.drake.image_type == "label":
         scene = label_scene(scene)
+    # render() checks the scene's triangles against the limits (the settings were checked
+    # by the API when the request came in)
     result = render(scene, settings, limits, cancel=cancel, progress=progress, threads=task.threads)
     rendered = time.monotonic()
-    out: dict[str, Any] = {"ok": True, "body": None, "media_type": "", "written": []}
+    out = TaskResult("ok")
     if task.drake is not None:
-        out["body"], out["media_type"] = encode_drake(result, settings, task.drake)
+        out.body, out.media_type = encode_drake(result, settings, task.drake)
     elif task.output_dir is not None:
-        out["written"] = write_outputs(result, settings, task.outputs, Path(task.output_dir))
+        out.written = write_outputs(result, settings, task.outputs, Path(task.output_dir))
     else:
         from renderer.outputs import encode_format
 
-        out["body"], out["media_type"] = encode_format(result, settings)
+        out.body, out.media_type = encode_format(result, settings)
     progress(1.0)
     finished = time.monotonic()
     stats = dict(result.stats)
-    out["stats"] = {
+    out.stats = {
         "triangles": int(stats.get("triangles", 0)),
         "pixels": int(stats.get("pixels", settings.width * settings.height)),
         "warnings": list(getattr(scene, "warnings", []) or []),
     }
-    out["timings_ms"] = {
+    out.timings_ms = {
         "load": round((loaded - started) * 1000, 3),
         "render": round((rendered - loaded) * 1000, 3),
         "encode": round((finished - rendered) * 1000, 3),
@@ -284,8 +298,12 @@ def write_outputs(result: Any, settings: Any, names: list[str], directory: Path)
     for name in names:
         data = encode_output(result, name, settings)
         tmp = directory / f".{name}.tmp"
-        tmp.write_bytes(data)
-        os.replace(tmp, directory / name)
+        try:
+            tmp.write_bytes(data)
+            os.replace(tmp, directory / name)
+        except OSError:  # a full disk leaves no partial file behind
+            tmp.unlink(missing_ok=True)
+            raise
         written.append(name)
     return written
 

@@ -8,7 +8,7 @@ import asyncio
 import threading
 from concurrent.futures import ThreadPoolExecutor
 
-from renderer.settings import Limits
+from renderer.settings import Limits, RenderSettings
 from service.workers.pool import QueueFull, RenderPool
 from service.workers.tasks import RenderTask
 from tests.service.images import png
@@ -21,7 +21,11 @@ def thread_executor(workers, initializer=None, initargs=(), on_restart=None):
 
 
 def _task(body: dict) -> RenderTask:
-    return RenderTask(settings=body["settings"], document=body["scene"], limits=Limits())
+    return RenderTask(
+        settings=RenderSettings.model_validate(body["settings"]),
+        document=body["scene"],
+        limits=Limits(),
+    )
 
 
 def test_any_executor_runs_the_tasks():
@@ -49,11 +53,11 @@ def test_any_executor_runs_the_tasks():
             pool.close()
 
     result = asyncio.run(main())
-    assert result["ok"] and result["media_type"] == "image/png"
-    rgba = png(result["body"])
+    assert result.ok and result.media_type == "image/png"
+    rgba = png(result.body)
     inside, outside = _masks()
     assert (rgba[inside] == [255, 0, 0, 255]).all() and (rgba[outside] == 0).all()
-    assert result["stats"]["triangles"] == 12
+    assert result.stats["triangles"] == 12
 
 
 def test_cancellation_through_the_shared_flags():
@@ -74,4 +78,25 @@ def test_cancellation_through_the_shared_flags():
             pool.close()
 
     result = asyncio.run(main())
-    assert result["ok"] is False and result["cancelled"] is True
+    assert result.status == "cancelled" and not result.ok and result.problem is None
+
+
+def test_the_boundary_is_typed_and_picklable():
+    """A task and each kind of result survive pickling (processes and Dask alike) with their
+    types: settings a RenderSettings, limits a Limits, the result a TaskResult."""
+    import pickle
+
+    from service.core.problems import ProblemError
+    from service.workers.tasks import TaskResult, run_task
+
+    task = _task({"scene": CUBE, "settings": {"width": W, "height": H}})
+    again = pickle.loads(pickle.dumps(task))
+    assert isinstance(again.settings, RenderSettings) and isinstance(again.limits, Limits)
+    assert again.settings == task.settings and again.limits == task.limits
+    result = pickle.loads(pickle.dumps(run_task(again)))
+    assert isinstance(result, TaskResult) and result.ok and result.body
+    bad = run_task(_task({"scene": {"meshes": [{"type": "teapot"}]}, "settings": {}}))
+    assert bad.status == "problem" and not bad.ok and not bad.cancelled
+    problem = pickle.loads(pickle.dumps(bad)).error()
+    assert isinstance(problem, ProblemError) and problem.status == 422
+    assert problem.body()["type"].endswith(":invalid-input")

@@ -215,7 +215,7 @@ async def drake_render(request: Request) -> Response:
     if not filename.lower().endswith((".gltf", ".glb")):
         filename = "scene.gltf"
     task = RenderTask(
-        settings=settings.model_dump(mode="json"),
+        settings=settings,
         scene_bytes=data,
         filename=filename,
         time_limit_s=runtime.settings.render_seconds,
@@ -230,6 +230,6 @@ async def drake_render(request: Request) -> Response:
         who=principal(request),
         pixels=settings.width * settings.height,
     )
-    if not result.get("ok"):
-        raise ProblemError.from_dict(result["problem"])
-    return Response(result["body"], media_type=result["media_type"])
+    if not result.ok:
+        raise result.error()
+    return Response(result.body, media_type=result.media_type)

@@ -8,7 +8,7 @@ from fastapi.responses import Response
 from service.api.deps import parse_render_request, principal, state
 from service.api.openapi import problem_responses, query_parameters, render_request_body
 from service.core.problems import ProblemError
-from service.workers.tasks import RenderTask
+from service.workers.tasks import RenderTask, TaskResult
 
 router = APIRouter(tags=["render"])
 
@@ -31,10 +31,10 @@ RENDER_HEADERS = {
 }
 
 
-def render_headers(result: dict) -> dict[str, str]:
+def render_headers(result: TaskResult) -> dict[str, str]:
     """Response headers describing a finished render."""
-    timings = result.get("timings_ms") or {}
-    stats = result.get("stats") or {}
+    timings = result.timings_ms
+    stats = result.stats
     headers = {
         "X-Render-Time-Ms": f"{timings.get('render', 0.0):.3f}",
         "X-Triangles": str(stats.get("triangles", 0)),
@@ -75,7 +75,7 @@ async def render_now(request: Request) -> Response:
         )
     parsed = await parse_render_request(request)
     task = RenderTask(
-        settings=parsed.settings.model_dump(mode="json"),
+        settings=parsed.settings,
         document=parsed.document,
         scene_bytes=parsed.scene_bytes,
         filename=parsed.filename,
@@ -91,9 +91,9 @@ async def render_now(request: Request) -> Response:
         who=principal(request),
         pixels=parsed.settings.width * parsed.settings.height,
     )
-    if not result.get("ok"):
-        raise ProblemError.from_dict(result["problem"])
-    extension = {"image/png": "png", "image/x-exr": "exr"}.get(result["media_type"], "bin")
+    if not result.ok:
+        raise result.error()
+    extension = {"image/png": "png", "image/x-exr": "exr"}.get(result.media_type, "bin")
     headers = render_headers(result)
     headers["Content-Disposition"] = f'inline; filename="render.{extension}"'
-    return Response(result["body"], media_type=result["media_type"], headers=headers)
+    return Response(result.body, media_type=result.media_type, headers=headers)
