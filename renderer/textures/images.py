@@ -107,8 +107,12 @@ def _decode_pillow(data: bytes, *, name: str, srgb: bool, max_pixels: int) -> np
             img = Image.open(io.BytesIO(data), formats=list(PILLOW_FORMATS))
             _check_size(img.width, img.height, name=name, max_pixels=max_pixels)
             img.load()
-        except (Image.DecompressionBombError, Image.DecompressionBombWarning) as exc:
-            raise LimitError(name, f"texture {name} is a decompression bomb: {exc}") from None
+        except (Image.DecompressionBombError, Image.DecompressionBombWarning):
+            raise LimitError(  # Pillow's own threshold is not the configured limit: quote ours
+                name,
+                f"texture {name} is over the limit of {max_pixels} pixels"
+                " (a decompression bomb by its header)",
+            ) from None
         except (UnidentifiedImageError, OSError, ValueError, SyntaxError, EOFError) as exc:
             raise SceneError(name, f"cannot decode the image: {exc}") from None
     mode = img.mode

@@ -14,9 +14,11 @@ from typing import Any
 from fastapi import Request
 from pydantic import ValidationError
 from starlette.datastructures import UploadFile
+from starlette.requests import ClientDisconnect
 
 from renderer.errors import RenderInputError
 from renderer.settings import RenderSettings, check_limits
+from service.api.json_depth import base64_glb_json_chunk, glb_json_chunk, json_depth
 from service.core.keys import Principal
 from service.core.logging import key_name_var
 from service.core.problems import ProblemError, problem_from_input_error, problem_from_validation
@@ -116,6 +118,9 @@ async def read_body(request: Request, max_bytes: int, timeout_s: float | None = 
                 if size > max_bytes:
                     raise _too_big(max_bytes)
                 chunks.append(chunk)
+    except ClientDisconnect:  # the client hung up mid-upload: its fault, not a 5xx
+        request.app.state.runtime.metrics.client_disconnects.labels("upload").inc()
+        raise client_closed("the client hung up before its body arrived") from None
     except TimeoutError:
         raise ProblemError(
             408,
@@ -126,6 +131,11 @@ async def read_body(request: Request, max_bytes: int, timeout_s: float | None = 
     body = b"".join(chunks)
     request._body = body  # later request.form() parses this instead of the spent stream
     return body
+
+
+def client_closed(detail: str) -> ProblemError:
+    """499 (nginx's "client closed request"): recorded, never answered to anyone."""
+    return ProblemError(499, "Client closed request", detail, slug="client-closed")
 
 
 def _too_big(max_bytes: int) -> ProblemError:
@@ -166,7 +176,30 @@ class ParsedRender:
     digest: str = ""
 
 
-def _loads(text: bytes | str, loc: list[Any]) -> Any:
+def check_depth(text: bytes | str, loc: list[Any], max_depth: int) -> None:
+    """400 naming ``RENDER_MAX_JSON_DEPTH`` when ``text`` nests deeper (before it is parsed)."""
+    depth = json_depth(text)
+    if depth > max_depth:
+        where = ".".join(map(str, loc)) or "body"
+        raise ProblemError(
+            400,
+            "JSON nested too deeply",
+            f"{where} nests arrays and objects {depth} deep, over RENDER_MAX_JSON_DEPTH ="
+            f" {max_depth}",
+            errors=[{"loc": loc, "msg": f"nested deeper than {max_depth}"}],
+            extensions={"limit": "max_json_depth", "max_json_depth": max_depth},
+        )
+
+
+def check_scene_file_depth(data: bytes, loc: list[Any], max_depth: int) -> None:
+    """The depth of an uploaded scene file's JSON: a GLB's JSON chunk, else the text."""
+    chunk = glb_json_chunk(data)
+    check_depth(chunk if chunk is not None else data, loc, max_depth)
+
+
+def _loads(text: bytes | str, loc: list[Any], max_depth: int | None = None) -> Any:
+    if max_depth is not None:
+        check_depth(text, loc, max_depth)
     try:
         return json.loads(text)
     except RecursionError:
@@ -308,14 +341,16 @@ async def parse_render_request(request: Request, *, for_job: bool = False) -> Pa
             errors=[{"loc": ["query"], "msg": "settings belong in the body"}],
         )
     body = await read_body(request, runtime.settings.max_body_bytes)
+    depth = runtime.settings.max_json_depth
     if kind in JSON_TYPES:
-        return await _parse_json(body, limits, for_job)
+        return await _parse_json(body, limits, for_job, depth)
     if kind == MULTIPART:
-        return await _parse_multipart(request, body, limits)
+        return await _parse_multipart(request, body, limits, depth)
     if not body:
         raise ProblemError(
             422, "Invalid scene", "the body is empty", errors=[{"loc": ["body"], "msg": "empty"}]
         )
+    await _off_loop(len(body), check_scene_file_depth, body, ["body"], depth)
     settings = validate_settings(_query_settings(request), limits, strict=False)
     filename = "scene.glb" if kind == GLB else "scene.gltf"
     return ParsedRender(
@@ -327,12 +362,16 @@ async def parse_render_request(request: Request, *, for_job: bool = False) -> Pa
     )
 
 
-async def _parse_json(body: bytes, limits: Any, for_job: bool) -> ParsedRender:
+async def _off_loop(size: int, fn: Any, /, *args: Any) -> Any:
+    """``fn(*args)``: in a thread when ``size`` bytes make it slow, else right here."""
+    if size > 1 << 20:
+        return await asyncio.to_thread(fn, *args)
+    return fn(*args)
+
+
+async def _parse_json(body: bytes, limits: Any, for_job: bool, max_depth: int) -> ParsedRender:
     big = len(body) > 1 << 20
-    if big:
-        doc = await asyncio.to_thread(_loads, body, ["body"])
-    else:
-        doc = _loads(body, ["body"])
+    doc = await _off_loop(len(body), _loads, body, ["body"], max_depth)
     if not isinstance(doc, dict):
         raise ProblemError(
             422,
@@ -358,6 +397,10 @@ async def _parse_json(body: bytes, limits: Any, for_job: bool) -> ParsedRender:
     settings = validate_settings(doc.get("settings"), limits)
     scene = doc["scene"]
     check_scene_shape(scene)
+    if isinstance(scene, dict) and isinstance(scene.get("glb"), str):
+        chunk = base64_glb_json_chunk(scene["glb"])
+        if chunk is not None:
+            check_depth(chunk, ["scene", "glb"], max_depth)
     if not for_job:
         return ParsedRender(settings=settings, source="document", document=scene)
     if big:
@@ -381,7 +424,9 @@ def _safe_name(name: str | None) -> str:
     return (name or "").replace("\\", "/").rsplit("/", 1)[-1]
 
 
-async def _parse_multipart(request: Request, body: bytes, limits: Any) -> ParsedRender:
+async def _parse_multipart(
+    request: Request, body: bytes, limits: Any, max_depth: int
+) -> ParsedRender:
     try:
         form = await request.form(max_files=1000, max_fields=100, max_part_size=16 << 20)
     except Exception as exc:  # python-multipart / starlette raise several kinds
@@ -442,7 +487,7 @@ async def _parse_multipart(request: Request, body: bytes, limits: Any) -> Parsed
             part = settings_parts[0]
             text = await part.read() if isinstance(part, UploadFile) else part
             if text.strip() if isinstance(text, str) else text.strip():
-                raw_settings = _loads(text, ["settings"])
+                raw_settings = _loads(text, ["settings"], max_depth)
         settings = validate_settings(raw_settings, limits)
     finally:
         await form.close()
@@ -453,6 +498,8 @@ async def _parse_multipart(request: Request, body: bytes, limits: Any) -> Parsed
             "the scene file is empty",
             errors=[{"loc": ["body", "scene"], "msg": "empty file"}],
         )
+    loc = ["body", "scene"]
+    await _off_loop(len(scene_bytes), check_scene_file_depth, scene_bytes, loc, max_depth)
     parts = [b"multipart", filename.encode(), scene_bytes, settings.model_dump_json().encode()]
     for name, data in sorted(assets.items()):
         parts += [name.encode(), data]

@@ -54,6 +54,17 @@ class ServiceSettings(BaseSettings):
         _LIMITS.max_texture_pixels, ge=1, description="pixels of one texture"
     )
     max_supersampled_pixels: int = Field(_LIMITS.max_supersampled_pixels, ge=1)
+    max_json_depth: int = Field(
+        64,
+        ge=8,
+        le=500,
+        description="nesting of arrays and objects in any JSON the service reads (400 beyond)",
+    )
+    texture_cache_bytes: int = Field(
+        256 * 1024 * 1024,
+        ge=0,
+        description="decoded textures each worker keeps for later renders; 0 = none kept",
+    )
     render_seconds: float = Field(120.0, gt=0, description="time limit of one render (504)")
     queue_length: int = Field(
         16, ge=0, description="renders waiting for a worker; also queued jobs (429 beyond)"

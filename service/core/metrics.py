@@ -1,4 +1,5 @@
-"""Prometheus metrics: requests, latency, render time, queue depth, worker restarts."""
+"""Prometheus metrics: requests, latency, render time, queue depth and wait, worker restarts,
+client disconnects, disk-full refusals."""
 
 from __future__ import annotations
 
@@ -47,6 +48,25 @@ class Metrics:
         self.rejected = Counter(
             "render_rejected_total",
             "requests refused because the queue was full",
+            registry=self.registry,
+        )
+        self.client_disconnects = Counter(
+            "render_client_disconnects_total",
+            "requests whose client hung up (499), by stage: upload (mid-body) or render",
+            ["stage"],
+            registry=self.registry,
+        )
+        self.queue_wait = Histogram(
+            "render_queue_wait_seconds",
+            "time from a render's admission (a job's creation) to a worker starting it, by kind",
+            ["kind"],
+            buckets=(0.001, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1, 2.5, 5, 10, 30, 60, 300),
+            registry=self.registry,
+        )
+        self.disk_full = Counter(
+            "render_disk_full_total",
+            "writes the data disk refused (full, read-only, over quota), by what was written",
+            ["what"],
             registry=self.registry,
         )
         # per API key, labelled by the key's name (never the key)

@@ -42,6 +42,26 @@ _SLUGS = {
 }
 
 
+MAX_LISTED_ERRORS = 20
+"""Errors a problem lists; the count of the rest is its ``errors_omitted`` member."""
+
+
+def encodable(value: Any) -> Any:
+    """``value`` (strings, lists, dicts of them) with every lone surrogate written as ``\\udXXX``
+    text, so that a message quoting the input (a JSON key ``"\\ud800"``) is valid UTF-8."""
+    if isinstance(value, str):
+        try:
+            value.encode("utf-8")
+            return value
+        except UnicodeEncodeError:
+            return value.encode("utf-8", "backslashreplace").decode("utf-8")
+    if isinstance(value, list | tuple):
+        return [encodable(v) for v in value]
+    if isinstance(value, dict):
+        return {encodable(k): encodable(v) for k, v in value.items()}
+    return value
+
+
 class ProblemError(Exception):
     """An error answered as problem+json.
 
@@ -68,8 +88,12 @@ class ProblemError(Exception):
         self.extensions = extensions or {}
         self.status = status
         self.title = title
-        self.detail = detail or title
-        self.errors = errors or []
+        self.detail = encodable(detail or title)
+        errors = errors or []
+        if len(errors) > MAX_LISTED_ERRORS:  # a body of junk gets a short answer, not an echo
+            self.extensions = {**self.extensions, "errors_omitted": len(errors) - MAX_LISTED_ERRORS}
+            errors = errors[:MAX_LISTED_ERRORS]
+        self.errors = encodable(errors)
         self.headers = headers or {}
         self.slug = slug or _SLUGS.get(status, "error")
 
@@ -110,12 +134,18 @@ def problem_from_validation(
 ) -> ProblemError:
     """Pydantic errors as a 422 naming each location (``["settings", "width"]``)."""
     errors = []
-    for item in exc.errors():
+    for item in exc.errors(include_url=False, include_context=False, include_input=False):
+        if len(errors) > MAX_LISTED_ERRORS:  # the rest are counted, not formatted
+            break
         loc = list(prefix) + [p for p in item.get("loc", ()) if p != "body"]
         errors.append({"loc": loc, "msg": str(item.get("msg", "invalid"))})
+    total = exc.error_count()
     first = errors[0] if errors else {"loc": [], "msg": "invalid"}
     detail = f"{'.'.join(str(p) for p in first['loc'])}: {first['msg']}"
-    return ProblemError(422, "Invalid input", detail, errors=errors)
+    problem = ProblemError(422, "Invalid input", detail, errors=errors[:MAX_LISTED_ERRORS])
+    if total > MAX_LISTED_ERRORS:
+        problem.extensions["errors_omitted"] = total - MAX_LISTED_ERRORS
+    return problem
 
 
 def problem_response(problem: ProblemError, *, plain: bool = False) -> JSONResponse:

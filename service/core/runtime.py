@@ -60,6 +60,7 @@ class Runtime:
             retries=settings.worker_retries,
             on_restart=self.metrics.worker_restarts.inc,
             kernel_threads=settings.kernel_threads,
+            texture_cache_bytes=settings.texture_cache_bytes,
         )
         self._wake = asyncio.Event()
         self._tasks: set[asyncio.Task] = set()
@@ -189,6 +190,7 @@ class Runtime:
             self.wake()
         self.metrics.render_seconds.labels(kind).observe(time.monotonic() - started)
         if result.cancelled:  # only a client that hung up cancels a synchronous render
+            self.metrics.client_disconnects.labels("render").inc()
             raise ProblemError(
                 499,
                 "Client closed request",

@@ -141,6 +141,7 @@ class RenderPool:
         grace_s: how long past its time limit a render may take to stop by itself before
             its worker is killed.
         kernel_threads: numba threads of each worker process.
+        texture_cache_bytes: decoded textures each worker keeps (None: the renderer's default).
     """
 
     def __init__(
@@ -153,6 +154,7 @@ class RenderPool:
         grace_s: float = 5.0,
         on_restart: Callable[[], None] | None = None,
         kernel_threads: int = 1,
+        texture_cache_bytes: int | None = None,
     ):
         self.workers = workers
         self.queue_length = queue_length
@@ -171,7 +173,14 @@ class RenderPool:
         self.executor: Executor = factory(
             workers,
             initializer=init_worker,
-            initargs=(self.cancel_flags, self.progress, self.pids, os.getpid(), kernel_threads),
+            initargs=(
+                self.cancel_flags,
+                self.progress,
+                self.pids,
+                os.getpid(),
+                kernel_threads,
+                texture_cache_bytes,
+            ),
             on_restart=self._restarted,
         )
         self.restarts = 0

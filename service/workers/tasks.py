@@ -134,16 +134,31 @@ def timeout_problem(limit_s: float) -> ProblemError:
 
 
 def init_worker(
-    cancel_flags: Any, progress: Any, pids: Any, parent_pid: int = 0, kernel_threads: int = 1
+    cancel_flags: Any,
+    progress: Any,
+    pids: Any,
+    parent_pid: int = 0,
+    kernel_threads: int = 1,
+    texture_cache_bytes: int | None = None,
 ) -> None:
     """Pool initializer: dies with the service, keeps the shared arrays, sets this worker's
-    kernel threads and loads every compiled kernel (so that no request pays a compile)."""
+    kernel threads and texture cache size, and loads every compiled kernel (so that no
+    request pays a compile)."""
     global _CANCEL_FLAGS, _PROGRESS, _PIDS
     if parent_pid != os.getpid():  # a process of its own (not a thread of the service)
         _die_with_parent(parent_pid)
     _CANCEL_FLAGS, _PROGRESS, _PIDS = cancel_flags, progress, pids
-    from renderer.kernels import compile_kernels, set_kernel_threads
+    setup_worker(kernel_threads, texture_cache_bytes)
 
+
+def setup_worker(kernel_threads: int, texture_cache_bytes: int | None = None) -> None:
+    """What every render worker does once (pool process or Dask worker): its kernel threads,
+    its texture cache bound (``RENDER_TEXTURE_CACHE_BYTES``) and the compiled kernels loaded."""
+    from renderer.kernels import compile_kernels, set_kernel_threads
+    from renderer.textures import TEXTURE_CACHE
+
+    if texture_cache_bytes is not None:
+        TEXTURE_CACHE.max_bytes = texture_cache_bytes
     set_kernel_threads(kernel_threads)
     seconds = compile_kernels()
     log.info("worker %d: kernels ready in %.2f s, %d threads", os.getpid(), seconds, kernel_threads)
@@ -228,6 +243,15 @@ def run_task(task: RenderTask) -> TaskResult:
     finally:
         if slot is not None and _PIDS is not None:
             _PIDS[slot] = 0
+        _release_textures()
+
+
+def _release_textures() -> None:
+    """With ``RENDER_TEXTURE_CACHE_BYTES=0`` no decoded texture outlives its render."""
+    from renderer.textures import TEXTURE_CACHE
+
+    if TEXTURE_CACHE.max_bytes == 0:
+        TEXTURE_CACHE.clear()
 
 
 DISK_FULL_ERRNOS = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS)

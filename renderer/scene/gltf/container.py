@@ -41,6 +41,12 @@ def parse_container(document: dict | bytes | bytearray | memoryview) -> Containe
     data = bytes(document)
     if data[:4] == GLB_MAGIC:
         return parse_glb(data)
+    if not data.removeprefix(b"\xef\xbb\xbf").lstrip(b" \t\r\n").startswith(b"{"):
+        raise SceneError(
+            "/glb/header/magic",
+            f"neither a GLB file (it starts with {data[:4]!r}, not the magic {GLB_MAGIC!r})"
+            " nor glTF JSON text (which starts with '{')",
+        )
     return Container(parse_json_text(data, "/"))
 
 

@@ -236,8 +236,10 @@ def check_image(data: bytes, loc: str, max_pixels: int) -> str:
                         loc, f"{width}×{height} image is over the limit of {max_pixels} pixels"
                     )
                 img.verify()
-    except (Image.DecompressionBombError, Image.DecompressionBombWarning) as exc:
-        raise LimitError(loc, f"image too large: {exc}") from None
+    except (Image.DecompressionBombError, Image.DecompressionBombWarning):
+        raise LimitError(  # Pillow's own threshold is not the configured limit: quote ours
+            loc, f"the image is over the limit of {max_pixels} pixels (a decompression bomb)"
+        ) from None
     except LimitError:
         raise
     except UnidentifiedImageError:

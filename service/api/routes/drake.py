@@ -20,7 +20,14 @@ from pydantic import ValidationError
 from starlette.datastructures import UploadFile
 
 from renderer.settings import CameraSettings, RenderSettings, check_limits
-from service.api.deps import MULTIPART, media_type, principal, read_body, state
+from service.api.deps import (
+    MULTIPART,
+    check_scene_file_depth,
+    media_type,
+    principal,
+    read_body,
+    state,
+)
 from service.api.openapi import STATUS_TEXT
 from service.core.problems import ProblemError, problem_from_validation
 from service.workers.tasks import DrakeRequest, RenderTask
@@ -178,6 +185,7 @@ async def drake_render(request: Request) -> Response:
         await form.close()
     if not data:
         raise _bad(422, "the scene file is empty", "scene")
+    check_scene_file_depth(data, ["scene"], runtime.settings.max_json_depth)
     if (
         image_type == "depth"
         and min_depth is not None
