@@ -9,7 +9,7 @@ import pytest
 from renderer.pipeline.geometry import gather_geometry
 from renderer.scene.model import Material
 from renderer.shading import phong
-from renderer.shading.shader import MaterialTable
+from renderer.shading.materials import MaterialTable
 from tests.helpers import mesh_scene
 
 MATERIALS = [
@@ -55,3 +55,13 @@ def test_material_terms_and_the_per_pixel_table_agree(material: Material) -> Non
     assert gathered.shininess[0] == pytest.approx(expected["shininess"], rel=1e-5)
     if "kd" in material.phong and "ka" not in material.phong:
         np.testing.assert_array_equal(expected["ka"], expected["kd"])
+
+
+def test_every_shading_setting_has_one_mode() -> None:
+    from typing import get_args
+
+    from renderer.settings import Shading
+    from renderer.shading.modes import SHADING_MODES
+
+    assert sorted(SHADING_MODES) == sorted(get_args(Shading))
+    assert all(mode.name == name for name, mode in SHADING_MODES.items())

@@ -85,3 +85,25 @@ def interpolate_derivatives(
     """
     dx, dy = PixelInterpolator(faces, vis).derivatives(np.ascontiguousarray(attribute.T))
     return dx.T, dy.T
+
+
+def take_visibility(vis: Visibility, idx: np.ndarray | slice) -> Visibility:
+    """The visibility buffer restricted to pixels ``idx`` (indices or a slice)."""
+
+    def cut(a: np.ndarray | None) -> np.ndarray | None:
+        return None if a is None else a[idx]
+
+    return Visibility(
+        y0=vis.y0,
+        width=vis.width,
+        height=vis.height,
+        pixel=vis.pixel[idx],
+        raster=vis.raster[idx],
+        triangle=vis.triangle[idx],
+        bary=vis.bary[idx],
+        depth=vis.depth[idx],
+        front=vis.front[idx],
+        dbary_dx=cut(vis.dbary_dx),
+        dbary_dy=cut(vis.dbary_dy),
+        key=cut(vis.key),
+    )

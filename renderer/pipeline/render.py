@@ -27,7 +27,6 @@ from renderer.pipeline.rasterize import (
     rasterize,
     setup_triangles,
 )
-from renderer.pipeline.wireframe import wireframe_pixels
 from renderer.scene.model import Scene
 from renderer.settings import Limits, RenderSettings, check_limits
 from renderer.shading.environment import (
@@ -219,8 +218,7 @@ def render(
     else:
         raster_ms, shade_ms = draw(bands, True)
     color, depth, normals, triangle_ids = frame.color, frame.depth, frame.normals, frame.ids
-    if settings.shading == "wireframe":
-        _draw_wireframe(setup, shader, depth, color, background)
+    shader.finish(setup, depth, color, background)  # the mode's pass over the frame
     timings["rasterize"] = round(raster_ms, 3)
     timings["shade"] = round(shade_ms, 3)
     clock = time.perf_counter()
@@ -413,18 +411,6 @@ def _draw_forked(
     if any(c != 0 for c in codes):
         raise RuntimeError(f"a band process failed (exit codes {codes})")
     return result
-
-
-def _draw_wireframe(
-    setup: RasterSetup, shader: Shader, depth: np.ndarray, color: np.ndarray, background: np.ndarray
-) -> None:
-    """Replaces the (4, H·W) colour with the visible triangle edges in each triangle's base
-    colour, over the background."""
-    pixel, raster = wireframe_pixels(setup, depth)
-    item = shader.geometry.face_item[setup.source[raster]]
-    color[:] = background[:, None]
-    color[:3, pixel] = shader.table.base[:3, item]
-    color[3, pixel] = 1.0
 
 
 def _background(settings: RenderSettings) -> np.ndarray:

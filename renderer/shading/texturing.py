@@ -12,19 +12,24 @@ library's (N, C) rows at its calls):
   gradient tilts the normal).
 
 Environment reflections (K_S · I_S along R = 2 (N·V) N − V, blurrier for rougher surfaces)
-come last, in :func:`add_environment`.
+come last, in :func:`add_environment`. :class:`MaterialMaps` is the frame's collaborator that
+applies every mapped material's maps at its pixels of a chunk.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
+from renderer.pipeline.geometry import WorldGeometry
+from renderer.pipeline.interpolate import PixelInterpolator, take_visibility
+from renderer.pipeline.rasterize import Visibility
 from renderer.scene.model import Material, TextureRef
 from renderer.settings import RenderSettings
 from renderer.shading import phong
 from renderer.shading.environment import EnvironmentMap, sample_environment
+from renderer.shading.materials import MaterialTable, SurfaceTerms, material_terms
 from renderer.shading.surface import bump_map_normal, height_gradient, perturb_normal_tangent_space
 from renderer.textures import decode_texture, sample_ref, texcoord_of
 from renderer.textures.procedural import solid_texture
@@ -160,3 +165,144 @@ def add_environment(
         env, reflected.T, phong.roughness_for_shininess(shininess), intensity
     ).T
     return rgb + ks * radiance
+
+
+class MaterialMaps:
+    """The texture maps of a frame's materials: which draw items have maps, and their
+    evaluation at a chunk's pixels (a collaborator the shading modes are handed).
+
+    Per material with maps, only the attributes its maps read are interpolated, only at its
+    pixels, and its terms are recomputed from the mapped base colour, metallic and roughness.
+    """
+
+    def __init__(
+        self,
+        geometry: WorldGeometry,
+        table: MaterialTable,
+        positions: np.ndarray,
+        settings: RenderSettings,
+        max_texture_pixels: int,
+        derivatives: bool,
+    ):
+        groups: dict[int, tuple[Material, list[int]]] = {}
+        for i, it in enumerate(geometry.items):
+            if needs_maps(it.material):
+                groups.setdefault(id(it.material), (it.material, []))[1].append(i)
+        self.mapped = [(m, np.asarray(items)) for m, items in groups.values()]
+        for m, _ in self.mapped:
+            preload(m, max_texture_pixels)
+        self.geometry = geometry
+        self.table = table
+        self.settings = settings
+        self.max_texture_pixels = max_texture_pixels
+        self.derivatives = derivatives and bool(self.mapped)
+        """Whether the maps are sampled with screen-space derivatives (footprints, bumps)."""
+        self.positions = positions
+        if self.mapped:
+            self.uvs = [np.ascontiguousarray(u.T, np.float32) for u in geometry.uvs]
+            self.tangents = np.ascontiguousarray(geometry.tangents.T, np.float32)
+            self.object_positions = np.ascontiguousarray(geometry.object_positions.T, np.float32)
+
+    def __bool__(self) -> bool:
+        return bool(self.mapped)
+
+    def apply(
+        self,
+        vis: Visibility,
+        lerp: PixelInterpolator,
+        item: np.ndarray,
+        vertex_color: np.ndarray | None,
+        terms: SurfaceTerms,
+        normals: np.ndarray,
+    ) -> tuple[SurfaceTerms, np.ndarray, np.ndarray]:
+        """The terms, normals and mask coverage of a chunk's K pixels with every mapped
+        material's maps applied at its pixels."""
+        k = item.shape[0]
+        keep = np.ones(k, bool)
+        materialized = False
+        for material, items in self.mapped:
+            if items.size == 1:
+                mask = item == items[0]
+            else:
+                mask = np.isin(item, items)
+            full = bool(mask.all())
+            idx = slice(None) if full else np.flatnonzero(mask)
+            if not full and idx.size == 0:
+                continue
+            sub_vis = vis if full else take_visibility(vis, idx)
+            sl = lerp if full else PixelInterpolator(self.geometry.faces, sub_vis)
+            surface = self._pixel_surface(material, sub_vis, sl, normals[:, idx])
+            it = item[idx]
+            base = self.table.base[:, it]
+            if vertex_color is not None:
+                base = base * vertex_color[:, idx]
+            base, metallic, roughness, scale, normal = apply_maps(
+                material,
+                surface,
+                base,
+                self.table.metallic[it],
+                self.table.roughness[it],
+                self.settings,
+                self.max_texture_pixels,
+            )
+            sub = material_terms(self.table, it, base, metallic, roughness)
+            for name in ("ke", "kd", "ks", "shininess"):
+                if name in scale:
+                    setattr(sub, name, (getattr(sub, name) * scale[name]).astype(np.float32))
+            if "ambient" in scale:
+                sub.ka = (sub.ka * scale["ambient"]).astype(np.float32)
+            if material.alpha_mode == "mask":
+                keep[idx] = base[3] >= material.alpha_cutoff
+            if full:
+                return sub, normal, keep
+            if not materialized:
+                terms = SurfaceTerms(*(np.array(getattr(terms, f.name)) for f in fields(terms)))
+                normals = normals.copy()
+                materialized = True
+            for f in fields(terms):
+                getattr(terms, f.name)[..., idx] = getattr(sub, f.name)
+            normals[:, idx] = normal
+        return terms, normals, keep
+
+    def _pixel_surface(
+        self, material: Material, vis: Visibility, lerp: PixelInterpolator, normals: np.ndarray
+    ) -> PixelSurface:
+        """The attributes ``material``'s maps need at the pixels of ``vis``."""
+        refs = material.textures.values()
+        sets = sorted({min(texcoord_of(r), len(self.uvs) - 1) for r in refs}) or [0]
+        uv: list[np.ndarray] = [np.zeros((2, 0), np.float32)] * len(self.uvs)
+        duv_dx = list(uv) if self.derivatives else None
+        duv_dy = list(uv) if self.derivatives else None
+        for k in sets:
+            uv[k] = lerp(self.uvs[k])
+            if duv_dx is not None and duv_dy is not None:
+                duv_dx[k], duv_dy[k] = lerp.derivatives(self.uvs[k])
+        for k in range(len(uv)):  # unused sets alias a used one (sample_ref falls back to 0)
+            if k not in sets:
+                uv[k] = uv[sets[0]]
+                if duv_dx is not None and duv_dy is not None:
+                    duv_dx[k], duv_dy[k] = duv_dx[sets[0]], duv_dy[sets[0]]
+        tangent = None
+        if "normal" in material.textures:
+            tangent = lerp(self.tangents)
+            if not np.any(tangent[:3]):
+                tangent = None
+        dp_dx = dp_dy = None
+        if "bump" in material.textures and self.derivatives:
+            dp_dx, dp_dy = lerp.derivatives(self.positions)
+        obj = (
+            lerp(self.object_positions)
+            if material.solid_texture is not None
+            else np.zeros((3, vis.triangle.size), np.float32)
+        )
+        return PixelSurface(
+            uv=uv,
+            duv_dx=duv_dx,
+            duv_dy=duv_dy,
+            object_position=obj,
+            normal=normals,
+            front=vis.front,
+            tangent=tangent,
+            dp_dx=dp_dx,
+            dp_dy=dp_dy,
+        )

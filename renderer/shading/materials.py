@@ -1,0 +1,183 @@
+"""Materials in the shading stage: per-draw-item constant tables and the Phong terms at pixels.
+
+:class:`MaterialTable` holds every draw item's material constants (I items, colours (3, I));
+:func:`surface_terms` / :func:`material_terms` evaluate API.md's mapping
+(:mod:`renderer.shading.phong`) at N points by gathering from it, so no loop runs over
+materials; :func:`combine` weighs the light sums with the terms.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass, fields
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from renderer.shading import phong
+
+if TYPE_CHECKING:
+    from renderer.pipeline.geometry import WorldGeometry
+    from renderer.shading.lighting import LightSums
+
+
+@dataclass
+class MaterialTable:
+    """Constant material terms per draw item (I items), colours as (3, I); NaN in an override
+    means "not overridden"."""
+
+    base: np.ndarray  # (4, I) base colour factor
+    metallic: np.ndarray  # (I,)
+    roughness: np.ndarray  # (I,)
+    emissive: np.ndarray  # (3, I)
+    ka: np.ndarray  # (3, I) override or NaN
+    kd: np.ndarray
+    ks: np.ndarray
+    ke: np.ndarray
+    shininess: np.ndarray  # (I,) override or NaN
+    unlit: np.ndarray  # (I,) bool
+    double_sided: np.ndarray  # (I,) bool
+    blend: np.ndarray  # (I,) bool: alpha_mode "blend" (others are opaque once drawn)
+    mask_cutoff: np.ndarray  # (I,) alpha cutoff of "mask" materials, NaN for the others
+
+    @functools.cached_property
+    def item_terms(self) -> SurfaceTerms:
+        """The Phong terms of each item without vertex colours or maps, (C, I): computed once
+        per frame, gathered per pixel."""
+        return material_terms(
+            self, np.arange(self.base.shape[1]), self.base, self.metallic, self.roughness
+        )
+
+    @classmethod
+    def from_geometry(cls, geometry: WorldGeometry) -> MaterialTable:
+        mats = [item.material for item in geometry.items]
+        n = len(mats)
+
+        def override(key: str, size: int) -> np.ndarray:
+            out = np.full((size, n), np.nan, np.float32)
+            for i, m in enumerate(mats):
+                if key in m.phong:
+                    out[:, i] = np.broadcast_to(np.asarray(m.phong[key], np.float32), (size,))
+            return out
+
+        return cls(
+            base=np.array([np.asarray(m.base_color, np.float32) for m in mats], np.float32)
+            .reshape(n, 4)
+            .T.copy(),
+            metallic=np.array([m.metallic for m in mats], np.float32),
+            roughness=np.array([m.roughness for m in mats], np.float32),
+            emissive=np.array([np.asarray(m.emissive, np.float32) for m in mats], np.float32)
+            .reshape(n, 3)
+            .T.copy(),
+            ka=override("ka", 3),
+            kd=override("kd", 3),
+            ks=override("ks", 3),
+            ke=override("ke", 3),
+            shininess=override("shininess", 1)[0],
+            unlit=np.array([m.unlit for m in mats], bool),
+            double_sided=np.array([m.double_sided for m in mats], bool),
+            blend=np.array([m.alpha_mode == "blend" for m in mats], bool),
+            mask_cutoff=np.array(
+                [m.alpha_cutoff if m.alpha_mode == "mask" else np.nan for m in mats], np.float32
+            ),
+        )
+
+
+@dataclass
+class SurfaceTerms:
+    """Phong terms at N points: colours (3, N), ``alpha`` and ``shininess`` (N,)."""
+
+    base: np.ndarray
+    alpha: np.ndarray
+    ka: np.ndarray
+    kd: np.ndarray
+    ks: np.ndarray
+    ke: np.ndarray
+    shininess: np.ndarray
+    unlit: np.ndarray
+
+    def take(self, index: np.ndarray) -> SurfaceTerms:
+        """The terms at points ``index`` (N',); a broadcast view when all are the same."""
+        if index.size and index.min() == index.max():
+            i = int(index[0])
+            return SurfaceTerms(
+                *(
+                    np.broadcast_to(
+                        getattr(self, f.name)[..., i : i + 1],
+                        getattr(self, f.name).shape[:-1] + index.shape,
+                    )
+                    for f in fields(self)
+                )
+            )
+        return SurfaceTerms(*(getattr(self, f.name)[..., index] for f in fields(self)))
+
+
+def surface_terms(
+    table: MaterialTable, item: np.ndarray, vertex_color: np.ndarray | None
+) -> SurfaceTerms:
+    """API.md's material mapping evaluated per point (texture maps come on top, in
+    :class:`renderer.shading.texturing.MaterialMaps`).
+
+    Args:
+        table: per-item constants.
+        item: (N,) draw item of each point.
+        vertex_color: (4, N) interpolated vertex colour, or None (white).
+    """
+    if vertex_color is None:
+        return table.item_terms.take(item)  # constant per item: gathered
+    base = table.base[:, item] * vertex_color
+    return material_terms(table, item, base, table.metallic[item], table.roughness[item])
+
+
+def material_terms(
+    table: MaterialTable,
+    item: np.ndarray,
+    base: np.ndarray,
+    metallic: np.ndarray,
+    roughness: np.ndarray,
+) -> SurfaceTerms:
+    """The Phong terms (:mod:`renderer.shading.phong`) at N points of draw items ``item`` from
+    their base colour (4, N), metallic and roughness (N,), the items' overrides taking
+    precedence; only the terms no override replaces are computed."""
+    n = item.shape[0]
+    uniform = n > 0 and item.min() == item.max()
+
+    def pick(ovr: np.ndarray, default) -> np.ndarray:  # noqa: ANN001 - array or a thunk
+        if uniform:
+            o = ovr[..., int(item[0])]
+            if not np.isnan(o).any():
+                return np.broadcast_to(np.asarray(o, np.float32)[..., None], o.shape + (n,))
+            value = default() if callable(default) else default
+            return np.asarray(value, np.float32)
+        value = default() if callable(default) else default
+        o = ovr[..., item]
+        return np.where(np.isnan(o), value, o).astype(np.float32)
+
+    rgb = base[:3]
+    kd = phong.diffuse(rgb, metallic)
+    kd_final = pick(table.kd, kd)
+    ka = (
+        pick(table.ka, kd_final if not np.isnan(table.kd[:, item[:1]]).any() else kd)
+        if uniform
+        else pick(table.ka, np.where(np.isnan(table.kd[:, item]), kd, kd_final))
+    )
+    alpha = np.where(table.blend[item], base[3], 1.0)
+    return SurfaceTerms(
+        base=rgb.astype(np.float32, copy=False),
+        alpha=alpha.astype(np.float32),
+        ka=ka,
+        kd=kd_final,
+        ks=pick(table.ks, lambda: phong.specular(rgb, metallic)),
+        ke=pick(table.ke, lambda: table.emissive[:, item]),
+        shininess=pick(table.shininess, lambda: phong.shininess(roughness)),
+        unlit=table.unlit[item],
+    )
+
+
+def combine(terms: SurfaceTerms, sums: LightSums, ambient: np.ndarray) -> np.ndarray:
+    """I = K_E + K_A I_AL + K_D ΣD + K_S ΣS, (3, N) float32; unlit points take the base colour."""
+    lit = terms.ke + terms.ka * ambient[:, None] + terms.kd * sums.diffuse
+    lit += terms.ks * sums.specular
+    if terms.unlit.any():
+        lit = np.where(terms.unlit, terms.base, lit)
+    return lit.astype(np.float32, copy=False)

@@ -1,0 +1,198 @@
+"""The shading modes, one class each, keyed by the ``Shading`` literal of the settings.
+
+A mode says what it needs from the frame (class attributes read once per frame), may prepare
+per-frame work in its constructor (Gouraud's per-vertex lighting), and colours a chunk of the
+visibility buffer: :meth:`ShadingMode.shade` gets the chunk's pixels with the work every mode
+shares already done (interpolated normals facing the viewer, material terms, texture maps) and
+returns their linear colour, alpha and output normals. :meth:`ShadingMode.finish` runs once
+after every band (the wireframe's edge pass).
+
+Lighting everywhere is API.md's I = K_E + K_A I_AL + Σ_i (K_D (N·L_i) + K_S (V·R_i)^n) S_i I_i
+(:mod:`renderer.shading.lighting`, :func:`renderer.shading.materials.combine`); unlit
+materials take their base colour in every lit mode.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, ClassVar, get_args
+
+import numpy as np
+
+from renderer.pipeline.interpolate import PixelInterpolator, normalize_soa
+from renderer.pipeline.rasterize import RasterSetup, Visibility
+from renderer.pipeline.wireframe import wireframe_pixels
+from renderer.settings import Shading
+from renderer.shading.lighting import LightSums
+from renderer.shading.materials import SurfaceTerms, combine
+from renderer.shading.texturing import add_environment
+
+if TYPE_CHECKING:
+    from renderer.shading.shader import FrameShading
+
+
+@dataclass
+class ChunkPixels:
+    """A chunk of K visible pixels, ready for a mode's colour.
+
+    Attributes:
+        vis: the chunk's visibility buffer.
+        lerp: interpolates vertex attributes (and their derivatives) at its pixels.
+        item: (K,) draw item of each pixel.
+        terms: material terms at each pixel (maps applied where the mode applies them).
+        normals: (3, K) unit normals facing the viewer (normal/bump-mapped likewise).
+    """
+
+    vis: Visibility
+    lerp: PixelInterpolator
+    item: np.ndarray
+    terms: SurfaceTerms
+    normals: np.ndarray
+
+
+Shaded = tuple[np.ndarray, np.ndarray, np.ndarray]
+"""(rgb (3, K), alpha (K,), normals (3, K)) of a chunk."""
+
+
+class ShadingMode:
+    """One way of colouring visible pixels."""
+
+    name: ClassVar[Shading]
+    applies_maps: ClassVar[bool] = True
+    """Texture maps (and the derivatives their filtering needs) are evaluated."""
+    masks: ClassVar[bool] = True
+    """Alpha-masked materials discard pixels below their cutoff."""
+    lit: ClassVar[bool] = False
+    """Lights are evaluated: shadow maps are built when the settings ask for shadows."""
+
+    def __init__(self, frame: FrameShading):
+        self.frame = frame
+
+    def shade(self, px: ChunkPixels) -> Shaded:
+        raise NotImplementedError
+
+    def finish(
+        self, setup: RasterSetup, depth: np.ndarray, color: np.ndarray, background: np.ndarray
+    ) -> None:
+        """A pass over the whole (4, H·W) colour after every band; nothing by default."""
+
+
+class PhongMode(ShadingMode):
+    """Per-pixel lighting with the interpolated (and mapped) normal; environment reflections."""
+
+    name = "phong"
+    lit = True
+
+    def shade(self, px: ChunkPixels) -> Shaded:
+        f, terms, normals = self.frame, px.terms, px.normals
+        points = px.lerp(f.positions)
+        view_dirs = f.view_dirs(points)
+        sums = f.light(points, normals, terms.shininess, view_dirs)
+        rgb = combine(terms, sums, f.ambient)
+        if f.environment is not None:
+            reflected = add_environment(
+                rgb,
+                terms.ks,
+                terms.shininess,
+                normals,
+                view_dirs,
+                f.environment,
+                f.settings.environment.intensity,
+            )
+            rgb = np.where(~terms.unlit, reflected, rgb)
+        return rgb, terms.alpha, normals
+
+
+class GouraudMode(ShadingMode):
+    """Lighting at the vertices (once per frame), its light sums interpolated per pixel."""
+
+    name = "gouraud"
+    lit = True
+
+    def __init__(self, frame: FrameShading):
+        super().__init__(frame)
+        g = frame.geometry
+        vertex_item = np.zeros(g.positions.shape[0], np.int32)
+        vertex_item[g.faces.ravel()] = np.repeat(g.face_item, 3)
+        terms = frame.terms(vertex_item, frame.colors if frame.has_colors else None)
+        self.vertex_sums = frame.light(frame.positions, frame.normals, terms.shininess)
+
+    def shade(self, px: ChunkPixels) -> Shaded:
+        sums = LightSums(px.lerp(self.vertex_sums.diffuse), px.lerp(self.vertex_sums.specular))
+        return combine(px.terms, sums, self.frame.ambient), px.terms.alpha, px.normals
+
+
+class FlatMode(ShadingMode):
+    """One lighting computation per visible triangle, at its centroid with its face normal
+    (which is also the output normal)."""
+
+    name = "flat"
+    lit = True
+
+    def shade(self, px: ChunkPixels) -> Shaded:
+        f = self.frame
+        g = f.geometry
+        vis = px.vis
+        tris, first, inverse = np.unique(vis.triangle, return_index=True, return_inverse=True)
+        corners = g.positions[g.faces[tris]]  # (U, 3, 3)
+        centroid = np.ascontiguousarray(corners.mean(axis=1).T, np.float32)
+        face_n = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+        face_n = normalize_soa(np.ascontiguousarray(face_n.T, np.float32))
+        face_n = np.where(vis.front[first], face_n, -face_n)
+        item = g.face_item[tris]
+        # Material terms at the centroid: vertex colours averaged over the triangle.
+        centroid_color = f.colors[:, g.faces[tris]].mean(axis=2) if f.has_colors else None
+        tri_terms = f.terms(item, centroid_color)
+        sums = f.light(centroid, face_n, tri_terms.shininess)
+        per_tri = combine(tri_terms, sums, f.ambient)
+        return per_tri[:, inverse], px.terms.alpha, face_n[:, inverse]
+
+
+class UnlitMode(ShadingMode):
+    """The (mapped) base colour, no lighting."""
+
+    name = "unlit"
+
+    def shade(self, px: ChunkPixels) -> Shaded:
+        return px.terms.base, px.terms.alpha, px.normals
+
+
+class NormalsMode(ShadingMode):
+    """The world normal as a colour, n · 0.5 + 0.5 (no maps, opaque)."""
+
+    name = "normals"
+    applies_maps = False
+
+    def shade(self, px: ChunkPixels) -> Shaded:
+        return px.normals * 0.5 + 0.5, np.ones(px.item.shape[0], np.float32), px.normals
+
+
+class WireframeMode(ShadingMode):
+    """The visible triangle edges in each triangle's base colour, over the background.
+
+    The bands fill depth and ids as any mode does (with unlit colours); :meth:`finish` then
+    replaces the colour with the edges of the visible triangles."""
+
+    name = "wireframe"
+    applies_maps = False
+    masks = False
+
+    def shade(self, px: ChunkPixels) -> Shaded:
+        return px.terms.base, px.terms.alpha, px.normals
+
+    def finish(
+        self, setup: RasterSetup, depth: np.ndarray, color: np.ndarray, background: np.ndarray
+    ) -> None:
+        pixel, raster = wireframe_pixels(setup, depth)
+        item = self.frame.geometry.face_item[setup.source[raster]]
+        color[:] = background[:, None]
+        color[:3, pixel] = self.frame.table.base[:3, item]
+        color[3, pixel] = 1.0
+
+
+SHADING_MODES: dict[Shading, type[ShadingMode]] = {
+    mode.name: mode
+    for mode in (PhongMode, GouraudMode, FlatMode, UnlitMode, NormalsMode, WireframeMode)
+}
+"""Every shading mode by its settings name."""
+assert set(SHADING_MODES) == set(get_args(Shading)), "a Shading value without a mode"
