@@ -1,0 +1,153 @@
+"""Compositing: the frame buffers, shaded pixels written over the background, blended layers
+composited "under" the opaque surface, the environment behind everything.
+"""
+
+from __future__ import annotations
+
+import mmap
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from renderer.pipeline.camera import ViewCamera
+from renderer.pipeline.rasterize import EMPTY, RasterSetup, Visibility, rasterize
+from renderer.settings import RenderSettings
+from renderer.shading.environment import EnvironmentMap, environment_background
+from renderer.shading.shader import ShadedPixels, Shader
+
+MAX_BLEND_LAYERS = 4
+"""Blended layers composited in front of the opaque surface, at most."""
+
+
+@dataclass
+class Frame:
+    """The frame buffers, structure of arrays over the H·W pixels (row-major).
+
+    Attributes:
+        color: (4, H·W) float32 premultiplied linear RGBA, initialised to the background.
+        depth: (H·W,) float32 view depth, +inf where empty.
+        normals: (3, H·W) float32 world normals, 0 where empty.
+        ids: (H·W,) int32 visible source triangle, -1 where empty.
+    """
+
+    color: np.ndarray
+    depth: np.ndarray
+    normals: np.ndarray
+    ids: np.ndarray
+    width: int
+
+    @classmethod
+    def allocate(cls, width: int, height: int, background: np.ndarray, shared: bool) -> Frame:
+        n = width * height
+        sizes = [(4, n, np.float32), (1, n, np.float32), (3, n, np.float32), (1, n, np.int32)]
+        arrays = []
+        for rows, count, dtype in sizes:
+            nbytes = rows * count * np.dtype(dtype).itemsize
+            if shared:  # an anonymous shared mapping survives fork: children write into it
+                buf = mmap.mmap(-1, max(nbytes, 1))
+                arrays.append(np.frombuffer(buf, dtype, rows * count).reshape(rows, count))
+            else:
+                arrays.append(np.empty((rows, count), dtype))
+        color, depth, normals, ids = arrays
+        color[:] = background[:, None]
+        depth[:] = np.inf
+        normals[:] = 0.0
+        ids[:] = -1
+        return cls(color, depth[0], normals, ids[0], width)
+
+    def write(self, vis: Visibility, shaded: ShadedPixels, background: np.ndarray) -> None:
+        """Composites one band's shaded pixels over the background."""
+        keep = shaded.keep
+        pixel = vis.pixel[keep] + vis.y0 * self.width
+        rgba = shaded.rgba[:, keep]
+        if not np.all(rgba[3] == 1.0):
+            rgba = rgba + (1.0 - rgba[3]) * background[:, None]
+        for c in range(4):
+            self.color[c, pixel] = rgba[c]
+        for c in range(3):
+            self.normals[c, pixel] = shaded.normals[c, keep]
+        self.depth[pixel] = vis.depth[keep]
+        self.ids[pixel] = vis.triangle[keep]
+
+    def environment_background(
+        self, y0: int, y1: int, camera: ViewCamera, env: EnvironmentMap, intensity: float
+    ) -> None:
+        """Fills the empty pixels of rows [y0, y1) with the environment seen along their rays
+        (composited under any partly covered pixel)."""
+        start, stop = y0 * self.width, y1 * self.width
+        alpha = self.color[3, start:stop]
+        empty = np.flatnonzero(alpha < 1.0)
+        if empty.size == 0:
+            return
+        pixel = empty + start
+        height = self.depth.size // self.width
+        px = (pixel % self.width + 0.5) / self.width * 2.0 - 1.0
+        py = 1.0 - (pixel // self.width + 0.5) / height * 2.0
+        inv = np.linalg.inv(camera.projection @ camera.view)
+        if camera.kind == "orthographic":
+            dirs = np.broadcast_to(camera.forward, (empty.size, 3))
+        else:
+            ndc = np.stack([px, py, np.ones_like(px), np.ones_like(px)], axis=1)
+            far = ndc @ inv.T
+            far = far[:, :3] / far[:, 3:4]
+            dirs = far - camera.eye
+        radiance = environment_background(env, dirs, intensity).T
+        a = alpha[empty]
+        self.color[:3, pixel] = self.color[:3, pixel] * (a > 0) + (1.0 - a) * radiance
+        self.color[3, pixel] = 1.0
+
+
+def draw_translucent(
+    setup: RasterSetup,
+    shader: Shader,
+    frame: Frame,
+    y0: int,
+    y1: int,
+    blend: np.ndarray,
+    opaque_key: np.ndarray,
+    perspective_correct: bool,
+    cancel: Callable[[], bool] | None,
+) -> None:
+    """Blended (alphaMode "blend") surfaces in front of the opaque ones, peeled front to back
+    (up to MAX_BLEND_LAYERS) and composited over the band's colour with the "under" operator.
+    Depth, normals and ids stay those of the opaque surface."""
+    width = setup.width
+    n = (y1 - y0) * width
+    acc = np.zeros((4, n), np.float32)
+    after = None
+    touched = np.zeros(n, bool)
+    for _layer in range(MAX_BLEND_LAYERS):
+        vis = rasterize(
+            setup,
+            y0,
+            y1,
+            perspective_correct=perspective_correct,
+            derivatives=shader.needs_derivatives,
+            cancel=cancel,
+            include=blend,
+            after=after,
+            before=opaque_key,
+        )
+        if vis.pixel.size == 0:
+            break
+        shaded = shader.shade(vis)
+        p = vis.pixel[shaded.keep]
+        rgba = shaded.rgba[:, shaded.keep]
+        acc[:, p] += (1.0 - acc[3, p]) * rgba
+        touched[p] = True
+        after = np.full(n, EMPTY, np.uint64)
+        after[vis.pixel] = vis.key
+    p = np.flatnonzero(touched)
+    if p.size:
+        q = p + y0 * width
+        under = frame.color[:, q]
+        frame.color[:, q] = acc[:, p] + (1.0 - acc[3, p]) * under
+
+
+def background_color(settings: RenderSettings) -> np.ndarray:
+    """(4,) premultiplied linear background colour."""
+    if isinstance(settings.background, str):
+        return np.zeros(4, np.float32)
+    bg = np.asarray(settings.background, np.float32)
+    return np.concatenate([bg[:3] * bg[3], bg[3:]])
