@@ -16,6 +16,7 @@ import time
 
 import numpy as np
 
+from renderer.settings import TEXTURE_FILTERS
 from renderer.shading.environment import EnvironmentMap, sample_environment
 from renderer.textures import Texture, build_pyramid, build_sat, sample_texture
 from renderer.textures.procedural import perlin_noise
@@ -59,7 +60,7 @@ def timed(fn, repeat: int) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=5)
-    parser.add_argument("--filters", default="trilinear,nearest,bilinear,anisotropic,summed_area")
+    parser.add_argument("--filters", default=",".join(TEXTURE_FILTERS))
     args = parser.parse_args()
     rng = np.random.default_rng(0)
     data = rng.random((TEX, TEX, 4), dtype=np.float32)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Annotated, Literal
+from typing import Annotated, Literal, get_args
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
@@ -18,8 +18,13 @@ from renderer.errors import LimitError
 Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
 Vec4 = Annotated[list[float], Field(min_length=4, max_length=4)]
 
-OUTPUT_NAMES = ("color.png", "image.exr", "depth.exr", "depth.png", "label.png", "normal.exr")
+# Every list of allowed values is defined once, as a Literal here; the tuples are derived from it
+# (get_args) for the code, the service and the error messages.
 OutputName = Literal["color.png", "image.exr", "depth.exr", "depth.png", "label.png", "normal.exr"]
+OUTPUT_NAMES: tuple[str, ...] = get_args(OutputName)
+OutputFormat = Literal["png", "exr", "depth_png", "depth_exr"]
+OUTPUT_FORMATS: tuple[str, ...] = get_args(OutputFormat)
+CameraProjection = Literal["perspective", "orthographic"]
 
 
 class CameraSettings(BaseModel):
@@ -35,7 +40,7 @@ class CameraSettings(BaseModel):
     eye: Vec3 | None = None
     target: Vec3 = Field(default_factory=lambda: [0.0, 0.0, 0.0])
     up: Vec3 = Field(default_factory=lambda: [0.0, 1.0, 0.0])
-    projection: Literal["perspective", "orthographic"] = "perspective"
+    projection: CameraProjection = "perspective"
     yfov_deg: float = Field(45.0, gt=0.0, lt=180.0)
     ymag: float | None = Field(None, gt=0.0)
     znear: float = Field(0.01, gt=0.0)
@@ -73,7 +78,13 @@ class EnvironmentSettings(BaseModel):
 
 
 Shading = Literal["phong", "gouraud", "flat", "wireframe", "unlit", "normals"]
+SHADINGS: tuple[str, ...] = get_args(Shading)
 TextureFilter = Literal["trilinear", "nearest", "bilinear", "summed_area", "anisotropic"]
+TEXTURE_FILTERS: tuple[str, ...] = get_args(TextureFilter)
+Reflectance = Literal["phong", "blinn_phong"]
+Visibility = Literal["zbuffer", "painter"]
+Interpolation = Literal["perspective", "affine"]
+ColorSpace = Literal["srgb", "linear"]
 
 
 class RenderSettings(BaseModel):
@@ -86,9 +97,9 @@ class RenderSettings(BaseModel):
     camera: CameraSettings | None = None
     scene: int | None = Field(None, ge=0, description="glTF scene index (default: the file's)")
     shading: Shading = "phong"
-    reflectance: Literal["phong", "blinn_phong"] = "phong"
-    visibility: Literal["zbuffer", "painter"] = "zbuffer"
-    interpolation: Literal["perspective", "affine"] = "perspective"
+    reflectance: Reflectance = "phong"
+    visibility: Visibility = "zbuffer"
+    interpolation: Interpolation = "perspective"
     texture_filter: TextureFilter = "trilinear"
     samples: int = Field(1, ge=1, description="supersamples per pixel: a square number")
     cull_backfaces: bool = False
@@ -97,11 +108,11 @@ class RenderSettings(BaseModel):
     headlight: bool = True
     environment: EnvironmentSettings | None = None
     background: Vec4 | Literal["environment"] = Field(default_factory=lambda: [0.0, 0.0, 0.0, 0.0])
-    format: Literal["png", "exr", "depth_png", "depth_exr"] = "png"
+    format: OutputFormat = "png"
     outputs: list[OutputName] = Field(
         default_factory=lambda: ["color.png", "depth.exr"], min_length=1
     )
-    color_space: Literal["srgb", "linear"] = "srgb"
+    color_space: ColorSpace = "srgb"
 
     @field_validator("samples")
     @classmethod

@@ -8,13 +8,12 @@ Conventions: camera space looks down -Z with +Y up (glTF); clip space is OpenGL'
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
 
 import numpy as np
 
 from renderer.errors import SceneError, SettingsError
 from renderer.scene.model import Camera, Scene
-from renderer.settings import RenderSettings
+from renderer.settings import CameraProjection, RenderSettings
 
 
 @dataclass(frozen=True)
@@ -32,7 +31,7 @@ class ViewCamera:
 
     view: np.ndarray
     projection: np.ndarray
-    kind: Literal["perspective", "orthographic"]
+    kind: CameraProjection
     znear: float
     zfar: float
     eye: np.ndarray

@@ -9,13 +9,39 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
-from typing import Literal
+from typing import Literal, get_args
 
 import numpy as np
 
 from renderer.shading.phong import phong_terms
 
+# The scene's lists of allowed values, each defined once (the native schema, the glTF loader,
+# the texture sampler and the shading stage use these).
 WrapMode = Literal["repeat", "mirrored_repeat", "clamp_to_edge"]
+WRAP_MODES: tuple[str, ...] = get_args(WrapMode)
+AlphaMode = Literal["opaque", "mask", "blend"]
+ALPHA_MODES: tuple[str, ...] = get_args(AlphaMode)
+SolidTextureType = Literal["checker3d", "perlin", "marble", "wood"]
+SOLID_TEXTURES: tuple[str, ...] = get_args(SolidTextureType)
+UvProjection = Literal["planar", "cylindrical", "spherical", "box"]
+UV_PROJECTIONS: tuple[str, ...] = get_args(UvProjection)
+LightType = Literal["directional", "point", "spot"]
+LIGHT_TYPES: tuple[str, ...] = get_args(LightType)
+TextureSlot = Literal[
+    "base_color",
+    "metallic_roughness",
+    "normal",
+    "occlusion",
+    "emissive",
+    "bump",
+    "kd",
+    "ks",
+    "shininess",
+    "alpha",
+]
+TEXTURE_SLOTS: tuple[str, ...] = get_args(TextureSlot)
+COLOR_SLOTS = ("base_color", "emissive", "kd", "ks")
+"""The texture slots holding sRGB-encoded colour; the others hold linear data."""
 
 
 @dataclass
@@ -86,7 +112,7 @@ class TextureRef:
 class SolidTexture:
     """A procedural 3D texture of the object-space position (API.md ``extras.solid_texture``)."""
 
-    type: Literal["checker3d", "perlin", "marble", "wood"]
+    type: SolidTextureType
     scale: float = 1.0
     colors: tuple[tuple[float, float, float], tuple[float, float, float]] = (
         (0.0, 0.0, 0.0),
@@ -123,12 +149,12 @@ class Material:
     emissive: np.ndarray = field(default_factory=lambda: np.zeros(3, np.float32))
     phong: dict[str, np.ndarray | float] = field(default_factory=dict)
     textures: dict[str, TextureRef] = field(default_factory=dict)
-    alpha_mode: Literal["opaque", "mask", "blend"] = "opaque"
+    alpha_mode: AlphaMode = "opaque"
     alpha_cutoff: float = 0.5
     double_sided: bool = False
     unlit: bool = False
     solid_texture: SolidTexture | None = None
-    uv_projection: Literal["planar", "cylindrical", "spherical", "box"] | None = None
+    uv_projection: UvProjection | None = None
 
     def phong_terms(self) -> dict[str, np.ndarray | float]:
         """Constant (untextured) Phong terms: ``ka, kd, ks`` (3,), ``ke`` (3,), ``shininess``
@@ -187,7 +213,7 @@ class Light:
         inner_cone, outer_cone: spot cone half-angles in radians.
     """
 
-    type: Literal["directional", "point", "spot"] = "directional"
+    type: LightType = "directional"
     color: np.ndarray = field(default_factory=lambda: np.ones(3, np.float32))
     intensity: float = 1.0
     range: float | None = None

@@ -19,8 +19,11 @@ from renderer.errors import LimitError, SceneError, SettingsError
 from renderer.pipeline.camera import look_at
 from renderer.scene.meshops import normalize_rows, trs_matrix
 from renderer.scene.model import (
+    COLOR_SLOTS,
+    AlphaMode,
     Camera,
     Light,
+    LightType,
     Material,
     Mesh,
     Node,
@@ -28,10 +31,15 @@ from renderer.scene.model import (
     Sampler,
     Scene,
     SolidTexture,
+    SolidTextureType,
     TextureImage,
     TextureRef,
+    TextureSlot,
+    UvProjection,
+    WrapMode,
 )
 from renderer.settings import CameraSettings, Limits
+from renderer.shading.phong import PHONG_COLOURS
 
 Vec2 = Annotated[list[float], Field(min_length=2, max_length=2)]
 Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
@@ -120,32 +128,18 @@ class NativeTexture(_Strict):
     """A texture image as base64 PNG/JPEG, with its sampling state."""
 
     image: str = Field(..., min_length=1, description="base64 PNG or JPEG")
-    wrap_s: Literal["repeat", "mirrored_repeat", "clamp_to_edge"] = "repeat"
-    wrap_t: Literal["repeat", "mirrored_repeat", "clamp_to_edge"] = "repeat"
+    wrap_s: WrapMode = "repeat"
+    wrap_t: WrapMode = "repeat"
     texcoord: int = Field(0, ge=0, le=1)
     scale: float = 1.0
 
 
 class NativeSolidTexture(_Strict):
-    type: Literal["checker3d", "perlin", "marble", "wood"]
+    type: SolidTextureType
     scale: float = Field(1.0, gt=0)
     colors: Annotated[list[Vec3], Field(min_length=2, max_length=2)] = Field(
         default_factory=lambda: [[0.0, 0.0, 0.0], [1.0, 1.0, 1.0]]
     )
-
-
-TextureSlot = Literal[
-    "base_color",
-    "metallic_roughness",
-    "normal",
-    "occlusion",
-    "emissive",
-    "bump",
-    "kd",
-    "ks",
-    "shininess",
-    "alpha",
-]
 
 
 class NativeMaterial(_Strict):
@@ -162,19 +156,19 @@ class NativeMaterial(_Strict):
     ks: Vec3 | None = None
     shininess: float | None = Field(None, ge=0)
     ke: Vec3 | None = None
-    alpha_mode: Literal["opaque", "mask", "blend"] = "opaque"
+    alpha_mode: AlphaMode = "opaque"
     alpha_cutoff: float = 0.5
     double_sided: bool = False
     unlit: bool = False
     solid_texture: NativeSolidTexture | None = None
-    uv_projection: Literal["planar", "cylindrical", "spherical", "box"] | None = None
+    uv_projection: UvProjection | None = None
     textures: dict[TextureSlot, NativeTexture] = Field(default_factory=dict)
 
 
 class NativeLight(_Strict):
     """A punctual light; radiance = colour × intensity, ÷ d² for point and spot lights."""
 
-    type: Literal["directional", "point", "spot"] = "directional"
+    type: LightType = "directional"
     color: Vec3 = Field(default_factory=lambda: [1.0, 1.0, 1.0])
     intensity: float = Field(1.0, ge=0)
     position: Vec3 = Field(default_factory=lambda: [0.0, 0.0, 0.0])
@@ -420,7 +414,7 @@ def _inline_primitive(mesh: InlineMesh, loc: list) -> Primitive:
 def _material(m: NativeMaterial, i: int) -> Material:
     color = list(m.color) + [1.0] * (4 - len(m.color))
     phong: dict[str, np.ndarray | float] = {}
-    for key in ("ka", "kd", "ks", "ke"):
+    for key in PHONG_COLOURS:
         value = getattr(m, key)
         if value is not None:
             phong[key] = np.asarray(value, np.float32)
@@ -440,7 +434,7 @@ def _material(m: NativeMaterial, i: int) -> Material:
             sampler=Sampler(wrap_s=tex.wrap_s, wrap_t=tex.wrap_t),
             texcoord=tex.texcoord,
             scale=tex.scale,
-            srgb=slot in ("base_color", "emissive", "kd", "ks"),
+            srgb=slot in COLOR_SLOTS,
         )
     solid = None
     if m.solid_texture is not None:

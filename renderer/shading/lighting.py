@@ -12,11 +12,11 @@ about three times faster than (N, 3) rows.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
 
 import numpy as np
 
 from renderer.scene.model import Light, WorldLight
+from renderer.settings import Reflectance
 
 
 @dataclass
@@ -43,7 +43,7 @@ def light_sums(
     view_dirs: np.ndarray,
     lights: list[WorldLight],
     shininess: np.ndarray | float,
-    reflectance: Literal["phong", "blinn_phong"] = "phong",
+    reflectance: Reflectance = "phong",
     shadow: list[np.ndarray | None] | None = None,
 ) -> LightSums:
     """Evaluates every light at N points.

@@ -19,7 +19,9 @@ DIELECTRIC_SPECULAR = 0.04
 """K_S of a non-metal (glTF's F0 = 0.04)."""
 MIN_ROUGHNESS = 0.05
 """Roughness is clamped here before the exponent: n(0.05) = 2 / 0.05⁴ − 2 ≈ 320 000."""
-PHONG_TERMS = ("ka", "kd", "ks", "ke", "shininess")
+PHONG_COLOURS = ("ka", "kd", "ks", "ke")
+"""The colour terms (3 numbers each); ``shininess`` is the one scalar."""
+PHONG_TERMS = (*PHONG_COLOURS, "shininess")
 
 Value = np.ndarray | float
 

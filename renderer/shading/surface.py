@@ -10,10 +10,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from renderer.scene.model import UV_PROJECTIONS
 from renderer.textures.sampling import sample_texture
 from renderer.textures.texture import Texture
 
-PROJECTIONS = ("planar", "cylindrical", "spherical", "box")
 _EPS = 1e-12
 
 
@@ -146,7 +146,7 @@ def project_uvs(positions: np.ndarray, normals: np.ndarray | None, kind: str) ->
     Returns:
         (V, 2) float32.
     """
-    if kind not in PROJECTIONS:
+    if kind not in UV_PROJECTIONS:
         raise ValueError(f"unknown uv projection {kind!r}")
     P = np.asarray(positions, np.float64)
     if P.shape[0] == 0:

@@ -20,6 +20,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from renderer.scene.model import SOLID_TEXTURES
+
 PERMUTATION = np.array(
     [151, 160, 137, 91, 90, 15, 131, 13, 201, 95, 96, 53, 194, 233, 7, 225, 140, 36, 103, 30,
      69, 142, 8, 99, 37, 240, 21, 10, 23, 190, 6, 148, 247, 120, 234, 75, 0, 26, 197, 62, 94,
@@ -53,7 +55,6 @@ for _h in range(16):
 
 _GX, _GY, _GZ = (np.ascontiguousarray(_GRADIENTS[:, k], np.float32) for k in range(3))
 
-SOLID_KINDS = ("checker3d", "perlin", "marble", "wood")
 CHUNK = 1 << 17
 TURBULENCE_OCTAVES = 4
 MARBLE_TURBULENCE = 5.0
@@ -141,7 +142,7 @@ def turbulence(p: np.ndarray, octaves: int = TURBULENCE_OCTAVES) -> np.ndarray:
 
 def solid_texture_scalar(kind: str, p: np.ndarray, scale: float = 1.0) -> np.ndarray:
     """The scalar t ∈ [0, 1] of a solid texture at (N, 3) object-space points, (N,) float32."""
-    if kind not in SOLID_KINDS:
+    if kind not in SOLID_TEXTURES:
         raise ValueError(f"unknown solid texture {kind!r}")
     p = np.asarray(p, np.float64)
     if p.ndim != 2 or p.shape[1] != 3:

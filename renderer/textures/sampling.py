@@ -20,11 +20,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from renderer.scene.model import Sampler, TextureTransform
+from renderer.scene.model import WRAP_MODES, Sampler, TextureTransform
+from renderer.settings import TEXTURE_FILTERS as FILTERS
 from renderer.textures.texture import MipPyramid, SummedAreaTable, Texture
 
-FILTERS = ("nearest", "bilinear", "trilinear", "summed_area", "anisotropic")
-WRAP_MODES = ("repeat", "mirrored_repeat", "clamp_to_edge")
 CHUNK = 1 << 17
 """Pixels per chunk: 131072 pixels keep every temporary around 2 MB (cache friendly)."""
 MAX_COORD = np.float32(1 << 22)

@@ -32,7 +32,7 @@ from renderer.scene.meshops import (
     smooth_normals,
     trs_matrix,
 )
-from renderer.scene.model import Camera, Light, Material, Mesh, Node, Primitive, Scene
+from renderer.scene.model import LIGHT_TYPES, Camera, Light, Material, Mesh, Node, Primitive, Scene
 from renderer.settings import Limits
 from renderer.textures.refs import texcoord_of
 
@@ -499,7 +499,7 @@ def parse_lights(doc: dict) -> list[Light]:
     lights = []
     for i, obj in enumerate(get_objects(punctual, "lights", base)):
         loc = f"{base}/lights/{i}"
-        kind = get_enum(obj, "type", loc, {k: k for k in ("directional", "point", "spot")})
+        kind = get_enum(obj, "type", loc, {k: k for k in LIGHT_TYPES})
         light = Light(
             type=kind,
             color=np.array(

@@ -27,7 +27,10 @@ from renderer.scene.gltf._json import (
 )
 from renderer.scene.gltf.accessors import AccessorReader
 from renderer.scene.gltf.container import resolve_uri
+from renderer.scene.model import ALPHA_MODES as OUR_ALPHA_MODES
 from renderer.scene.model import (
+    COLOR_SLOTS,
+    SOLID_TEXTURES,
     Material,
     Sampler,
     SolidTexture,
@@ -35,6 +38,8 @@ from renderer.scene.model import (
     TextureRef,
     TextureTransform,
 )
+from renderer.scene.model import WRAP_MODES as OUR_WRAP_MODES
+from renderer.shading.phong import PHONG_COLOURS, PHONG_TERMS
 from renderer.textures.images import sniff_format
 from renderer.textures.sampling import GL_FILTER_NAMES
 
@@ -42,8 +47,8 @@ WRAP_MODES = {10497: "repeat", 33071: "clamp_to_edge", 33648: "mirrored_repeat"}
 MIN_FILTERS = GL_FILTER_NAMES
 MAG_FILTERS = {k: v for k, v in GL_FILTER_NAMES.items() if k in (9728, 9729)}
 ALPHA_MODES = {"OPAQUE": "opaque", "MASK": "mask", "BLEND": "blend"}
-SOLID_TYPES = ("checker3d", "perlin", "marble", "wood")
-PHONG_COLOURS = ("ka", "kd", "ks", "ke")
+assert set(WRAP_MODES.values()) == set(OUR_WRAP_MODES)
+assert set(ALPHA_MODES.values()) == set(OUR_ALPHA_MODES)
 GLTF_IMAGE_MIMES = {"png": "image/png", "jpeg": "image/jpeg", "webp": "image/webp"}
 """The sniffed formats a glTF image may have (glTF 2.0 core PNG and JPEG, EXT_texture_webp)."""
 
@@ -108,17 +113,17 @@ class MaterialBuilder:
             unlit=get_object(extensions, "KHR_materials_unlit", eloc) is not None,
         )
         slots = [
-            ("base_color", pbr, ploc, "baseColorTexture", True, None),
-            ("metallic_roughness", pbr, ploc, "metallicRoughnessTexture", False, None),
-            ("normal", obj, loc, "normalTexture", False, "scale"),
-            ("occlusion", obj, loc, "occlusionTexture", False, "strength"),
-            ("emissive", obj, loc, "emissiveTexture", True, None),
+            ("base_color", pbr, ploc, "baseColorTexture", None),
+            ("metallic_roughness", pbr, ploc, "metallicRoughnessTexture", None),
+            ("normal", obj, loc, "normalTexture", "scale"),
+            ("occlusion", obj, loc, "occlusionTexture", "strength"),
+            ("emissive", obj, loc, "emissiveTexture", None),
         ]
-        for slot, parent, parent_loc, key, srgb, scale_key in slots:
+        for slot, parent, parent_loc, key, scale_key in slots:
             info = get_object(parent, key, parent_loc)
             if info is None:
                 continue
-            ref = self.texture_ref(info, child(parent_loc, key), srgb, scale_key)
+            ref = self.texture_ref(info, child(parent_loc, key), slot in COLOR_SLOTS, scale_key)
             if ref is not None:
                 material.textures[slot] = ref
         extras = obj.get("extras")
@@ -271,13 +276,13 @@ def parse_phong(obj: dict, loc: str) -> dict[str, np.ndarray | float]:
         elif key == "shininess":
             out[key] = get_number(obj, key, loc, minimum=0.0)
         else:
-            raise SceneError(child(loc, key), "unknown Phong term (ka, kd, ks, ke, shininess)")
+            raise SceneError(child(loc, key), f"unknown Phong term ({', '.join(PHONG_TERMS)})")
     return out
 
 
 def parse_solid_texture(obj: dict, loc: str) -> SolidTexture:
     """``extras.solid_texture``: type, scale, two colours."""
-    kind = get_enum(obj, "type", loc, {k: k for k in SOLID_TYPES})
+    kind = get_enum(obj, "type", loc, {k: k for k in SOLID_TEXTURES})
     scale = get_number(obj, "scale", loc, 1.0, exclusive_minimum=0.0)
     colors = obj.get("colors", [[0.0, 0.0, 0.0], [1.0, 1.0, 1.0]])
     if not isinstance(colors, list) or len(colors) != 2:
