@@ -22,7 +22,9 @@ import numpy as np
 _EPS = 1e-12
 
 
-def _normalize(v: np.ndarray) -> np.ndarray:
+def unit_rows(v: np.ndarray) -> np.ndarray:
+    """Rows (last axis) of ``v`` scaled to unit length; rows shorter than 1e-12 are left as
+    they are (see :func:`normalize_rows` for a fallback direction instead)."""
     norm = np.sqrt((v * v).sum(axis=-1, keepdims=True))
     return v / np.where(norm > _EPS, norm, 1.0)
 
@@ -32,7 +34,7 @@ def any_perpendicular(n: np.ndarray) -> np.ndarray:
     axis = np.zeros_like(n)
     smallest = np.argmin(np.abs(n), axis=1)
     axis[np.arange(n.shape[0]), smallest] = 1.0
-    return _normalize(np.cross(n, axis))
+    return unit_rows(np.cross(n, axis))
 
 
 def face_normals(positions: np.ndarray, indices: np.ndarray) -> np.ndarray:
@@ -90,7 +92,7 @@ def generate_tangents(
         (V, 4) float32 (unit xyz orthogonal to the normal, w = ±1).
     """
     P = np.asarray(positions, np.float64)
-    Nv = _normalize(np.asarray(normals, np.float64))
+    Nv = unit_rows(np.asarray(normals, np.float64))
     UV = np.asarray(uvs, np.float64)
     tri = np.asarray(indices, np.int64).reshape(-1, 3)
     V = P.shape[0]
@@ -109,11 +111,11 @@ def generate_tangents(
     corners = [(tri[:, 0], p1 - p0, p2 - p0), (tri[:, 1], p2 - p1, p0 - p1),
                (tri[:, 2], p0 - p2, p1 - p2)]  # fmt: skip
     for vertex, a, b in corners:
-        cos_angle = (_normalize(a) * _normalize(b)).sum(axis=1)
+        cos_angle = (unit_rows(a) * unit_rows(b)).sum(axis=1)
         angle = np.arccos(np.clip(cos_angle, -1.0, 1.0)) * valid
         n = Nv[vertex]
-        t_proj = _normalize(dpdu - n * (dpdu * n).sum(axis=1, keepdims=True))
-        b_proj = _normalize(dpdv - n * (dpdv * n).sum(axis=1, keepdims=True))
+        t_proj = unit_rows(dpdu - n * (dpdu * n).sum(axis=1, keepdims=True))
+        b_proj = unit_rows(dpdv - n * (dpdv * n).sum(axis=1, keepdims=True))
         for k in range(3):
             tang[:, k] += np.bincount(vertex, weights=t_proj[:, k] * angle, minlength=V)
             bitang[:, k] += np.bincount(vertex, weights=b_proj[:, k] * angle, minlength=V)

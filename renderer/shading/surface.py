@@ -10,16 +10,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from renderer.scene.meshops import unit_rows
 from renderer.scene.model import UV_PROJECTIONS
 from renderer.textures.sampling import sample_texture
 from renderer.textures.texture import Texture
-
-_EPS = 1e-12
-
-
-def _normalize(v: np.ndarray) -> np.ndarray:
-    norm = np.sqrt((v * v).sum(axis=-1, keepdims=True))
-    return v / np.where(norm > _EPS, norm, 1.0)
 
 
 def perturb_normal_tangent_space(
@@ -40,7 +34,7 @@ def perturb_normal_tangent_space(
         (N, 3) float32 unit normals. Where the tangent is degenerate (parallel to N or zero) the
         unperturbed normal is returned.
     """
-    N = _normalize(np.asarray(n, np.float64))
+    N = unit_rows(np.asarray(n, np.float64))
     t = np.asarray(t, np.float64)
     T = t[:, :3] - N * (t[:, :3] * N).sum(axis=1, keepdims=True)
     t_len = np.sqrt((T * T).sum(axis=1))
@@ -53,7 +47,7 @@ def perturb_normal_tangent_space(
     x = (2.0 * rgb[:, 0:1] - 1.0) * s
     y = (2.0 * rgb[:, 1:2] - 1.0) * s
     z = 2.0 * rgb[:, 2:3] - 1.0
-    out = _normalize(T * x + B * y + N * z)
+    out = unit_rows(T * x + B * y + N * z)
     return np.where(ok[:, None], out, N).astype(np.float32)
 
 
@@ -79,7 +73,7 @@ def bump_map_normal(
     Returns:
         (N, 3) float32 unit normals (n itself where the derivatives are degenerate).
     """
-    N = _normalize(np.asarray(n, np.float64))
+    N = unit_rows(np.asarray(n, np.float64))
     sx = np.asarray(dpdx, np.float64)
     sy = np.asarray(dpdy, np.float64)
     r1 = np.cross(sy, N)
@@ -90,7 +84,7 @@ def bump_map_normal(
     grad = np.sign(det) * (hx * r1 + hy * r2)
     bumped = np.abs(det) * N - grad
     ok = (np.abs(det[:, 0]) > 1e-30) & np.isfinite(bumped).all(axis=1)
-    return np.where(ok[:, None], _normalize(np.where(ok[:, None], bumped, N)), N).astype(np.float32)
+    return np.where(ok[:, None], unit_rows(np.where(ok[:, None], bumped, N)), N).astype(np.float32)
 
 
 def height_gradient(
