@@ -27,18 +27,15 @@ MAX_PEEL_LAYERS = 8
 """Layers peeled behind masked-out (alphaMode "mask") fragments, at most."""
 
 
-def band_ranges(width: int, height: int, processes: int) -> list[tuple[int, int]]:
-    """The bands of rows [y0, y1): at most BAND_PIXELS pixels each; with several processes,
-    at least 8 per process (interleaved bands balance the processes' work)."""
+def band_ranges(width: int, height: int) -> list[tuple[int, int]]:
+    """The bands of rows [y0, y1): at most BAND_PIXELS pixels each."""
     band_rows = max(1, BAND_PIXELS // width)
-    if processes > 1:
-        band_rows = max(1, min(band_rows, -(-height // (processes * 8))))
     return [(y0, min(height, y0 + band_rows)) for y0 in range(0, height, band_rows)]
 
 
 @dataclass
 class BandDrawer:
-    """Draws bands of the frame; ``drawer(bands, report)`` → (rasterize ms, shade ms).
+    """Draws bands of the frame; ``drawer(bands)`` → (rasterize ms, shade ms).
 
     Attributes:
         setup: the triangles set up for the rasterizer.
@@ -47,6 +44,7 @@ class BandDrawer:
         background: (4,) premultiplied background colour.
         painter: painter's algorithm instead of the z-buffer (no peeling, no blend pass).
         perspective_correct: perspective-correct (else affine) barycentrics.
+        kernels: ``numba`` or ``numpy`` (renderer.kernels).
         environment: (camera, map, intensity) to draw behind the surfaces, or None.
         cancel: polled per band and inside the rasterizer; progress: the fraction of rows done.
     """
@@ -57,6 +55,7 @@ class BandDrawer:
     background: np.ndarray
     painter: bool
     perspective_correct: bool
+    kernels: str
     environment: tuple[ViewCamera, EnvironmentMap, float] | None = None
     cancel: Callable[[], bool] | None = None
     progress: Callable[[float], None] | None = None
@@ -69,7 +68,7 @@ class BandDrawer:
         self.blend = blend if blend is not None and bool(blend.any()) else None
         self.opaque = ~self.blend if self.blend is not None else None
 
-    def __call__(self, bands: list[tuple[int, int]], report: bool) -> tuple[float, float]:
+    def __call__(self, bands: list[tuple[int, int]]) -> tuple[float, float]:
         raster_ms = shade_ms = 0.0
         height = self.frame.depth.size // self.frame.width
         for y0, y1 in bands:
@@ -78,7 +77,7 @@ class BandDrawer:
             r, s = self.draw_band(y0, y1)
             raster_ms += r
             shade_ms += s
-            if report and self.progress is not None:
+            if self.progress is not None:
                 self.progress(y1 / height)
         return raster_ms, shade_ms
 
@@ -101,6 +100,7 @@ class BandDrawer:
                 cancel=self.cancel,
                 include=self.opaque,
                 after=after,
+                kernels=self.kernels,
             )
             t1 = time.perf_counter()
             shaded = self.shader.shade(vis)
@@ -128,6 +128,7 @@ class BandDrawer:
                 opaque_key,
                 self.perspective_correct,
                 self.cancel,
+                self.kernels,
             )
             shade_ms += (time.perf_counter() - t0) * 1000.0
         if self.environment is not None:

@@ -4,12 +4,13 @@ composited "under" the opaque surface, the environment behind everything.
 
 from __future__ import annotations
 
-import mmap
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
+from renderer.kernels import resolve_kernels
+from renderer.pipeline import frame_kernels
 from renderer.pipeline.camera import ViewCamera
 from renderer.pipeline.rasterize import EMPTY, RasterSetup, Visibility, rasterize
 from renderer.settings import RenderSettings
@@ -38,26 +39,33 @@ class Frame:
     width: int
 
     @classmethod
-    def allocate(cls, width: int, height: int, background: np.ndarray, shared: bool) -> Frame:
+    def allocate(cls, width: int, height: int, background: np.ndarray) -> Frame:
         n = width * height
-        sizes = [(4, n, np.float32), (1, n, np.float32), (3, n, np.float32), (1, n, np.int32)]
-        arrays = []
-        for rows, count, dtype in sizes:
-            nbytes = rows * count * np.dtype(dtype).itemsize
-            if shared:  # an anonymous shared mapping survives fork: children write into it
-                buf = mmap.mmap(-1, max(nbytes, 1))
-                arrays.append(np.frombuffer(buf, dtype, rows * count).reshape(rows, count))
-            else:
-                arrays.append(np.empty((rows, count), dtype))
-        color, depth, normals, ids = arrays
+        color = np.empty((4, n), np.float32)
         color[:] = background[:, None]
-        depth[:] = np.inf
-        normals[:] = 0.0
-        ids[:] = -1
-        return cls(color, depth[0], normals, ids[0], width)
+        depth = np.full(n, np.inf, np.float32)
+        normals = np.zeros((3, n), np.float32)
+        ids = np.full(n, -1, np.int32)
+        return cls(color, depth, normals, ids, width)
 
     def write(self, vis: Visibility, shaded: ShadedPixels, background: np.ndarray) -> None:
         """Composites one band's shaded pixels over the background."""
+        if resolve_kernels() == "numba":
+            frame_kernels.frame_write_kernel(
+                vis.pixel,
+                vis.y0 * self.width,
+                shaded.keep,
+                np.ascontiguousarray(shaded.rgba, np.float32),
+                np.ascontiguousarray(shaded.normals, np.float32),
+                vis.depth,
+                vis.triangle,
+                np.ascontiguousarray(background, np.float32),
+                self.color,
+                self.normals,
+                self.depth,
+                self.ids,
+            )
+            return
         keep = shaded.keep
         pixel = vis.pixel[keep] + vis.y0 * self.width
         rgba = shaded.rgba[:, keep]
@@ -108,6 +116,7 @@ def draw_translucent(
     opaque_key: np.ndarray,
     perspective_correct: bool,
     cancel: Callable[[], bool] | None,
+    kernels: str,
 ) -> None:
     """Blended (alphaMode "blend") surfaces in front of the opaque ones, peeled front to back
     (up to MAX_BLEND_LAYERS) and composited over the band's colour with the "under" operator.
@@ -128,6 +137,7 @@ def draw_translucent(
             include=blend,
             after=after,
             before=opaque_key,
+            kernels=kernels,
         )
         if vis.pixel.size == 0:
             break

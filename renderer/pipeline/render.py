@@ -2,9 +2,9 @@
 
 :func:`render` is the orchestration only, one named call per stage: set up (scene, geometry,
 camera, lights) → transform and clip → triangle setup (and the frame's shader) → draw the
-bands (per band of rows: rasterize → shade → composite, :mod:`renderer.pipeline.bands`; in
-forked processes with ``threads > 1``, :mod:`renderer.pipeline.forked`) → the shading mode's
-frame pass → resolve supersamples (:mod:`renderer.pipeline.resolve`).
+bands (per band of rows: rasterize → shade → composite, :mod:`renderer.pipeline.bands`) → the
+shading mode's frame pass → resolve supersamples (:mod:`renderer.pipeline.resolve`). The hot
+stages run as numba kernels or the numpy reference (:mod:`renderer.kernels`).
 """
 
 from __future__ import annotations
@@ -16,14 +16,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from renderer.errors import LimitError, SceneError
+from renderer.kernels import KERNEL_LOCK, kernel_threads, using_kernels
 from renderer.pipeline.bands import BandDrawer, band_ranges
 from renderer.pipeline.camera import ViewCamera, resolve_camera
 from renderer.pipeline.clip import ClippedTriangles, clip_triangles, guard_band
 from renderer.pipeline.composite import Frame, background_color
-from renderer.pipeline.forked import PARALLEL_MIN_PIXELS, draw_forked
 from renderer.pipeline.geometry import WorldGeometry, gather_geometry, to_clip
 from renderer.pipeline.rasterize import RasterSetup, painter_order, setup_triangles
-from renderer.pipeline.resolve import frame_images, resolve_samples
+from renderer.pipeline.resolve import resolve_frame
 from renderer.scene.model import Scene, WorldLight
 from renderer.settings import Limits, RenderSettings, check_limits
 from renderer.shading.environment import EnvironmentMap, environment_from_settings
@@ -60,7 +60,8 @@ def render(
     *,
     cancel: Callable[[], bool] | None = None,
     progress: Callable[[float], None] | None = None,
-    threads: int = 1,
+    threads: int | None = None,
+    kernels: str | None = None,
 ) -> RenderResult:
     """Renders ``scene`` with ``settings``.
 
@@ -70,25 +71,41 @@ def render(
         limits: configured limits (checked before any work; defaults to ``Limits()``).
         cancel: polled between bands and chunks; a True answer raises RenderCancelled.
         progress: called with the fraction of rows done, in [0, 1].
-        threads: processes drawing bands of rows at once (forked, writing into shared
-            memory; 1 draws in this process). Only where ``fork`` exists.
+        threads: numba threads the kernels use for this render (None: the process's
+            setting, every core unless renderer.kernels.set_kernel_threads said otherwise).
+        kernels: ``numba`` (compiled kernels) or ``numpy`` (the reference); None reads
+            ``$RENDER_KERNELS`` (see renderer.kernels).
 
     Raises:
         SettingsError, SceneError: bad camera settings, an empty scene, non-finite positions.
         LimitError: a setting or the triangle count over ``limits``.
         RenderCancelled: ``cancel()`` returned True.
     """
-    laps = _Laps()
     limits = limits or Limits()
+    with KERNEL_LOCK, using_kernels(kernels) as chosen:
+        return _render(scene, settings, limits, cancel, progress, threads, chosen)
+
+
+def _render(
+    scene: Scene,
+    settings: RenderSettings,
+    limits: Limits,
+    cancel: Callable[[], bool] | None,
+    progress: Callable[[float], None] | None,
+    threads: int | None,
+    kernels: str,
+) -> RenderResult:
+    """:func:`render` with the kernels chosen: the stages in order."""
+    laps = _Laps()
     scene, geometry, camera, lights = set_up(scene, settings, limits)
     laps.lap("setup")
 
     s = settings.samples_per_axis
     width, height = settings.width * s, settings.height * s
-    tris = transform_and_clip(geometry, camera, width, height)
+    tris = transform_and_clip(geometry, camera, width, height, kernels)
     laps.lap("transform_clip")
 
-    setup = set_up_triangles(tris, geometry, camera, settings, width, height)
+    setup = set_up_triangles(tris, geometry, camera, settings, width, height, kernels)
     environment = None
     if settings.environment is not None:
         environment = environment_from_settings(
@@ -97,18 +114,17 @@ def render(
     shader = Shader(geometry, lights, camera, settings, limits.max_texture_pixels, environment)
     laps.lap("triangle_setup")
 
-    frame, raster_ms, shade_ms = draw_bands(
-        setup, shader, settings, camera, environment, threads, cancel, progress
-    )
+    with kernel_threads(threads):
+        frame, raster_ms, shade_ms = draw_bands(
+            setup, shader, settings, camera, environment, kernels, cancel, progress
+        )
     laps.record("rasterize", raster_ms)
     laps.record("shade", shade_ms)
     laps.restart()
 
-    color, depth, normals, labels, triangle_ids = frame_images(frame, geometry, width, height)
-    if s > 1:
-        color, depth, normals, labels, triangle_ids = resolve_samples(
-            s, color, depth, normals, labels, triangle_ids
-        )
+    color, depth, normals, labels, triangle_ids = resolve_frame(
+        frame, geometry, s, width, height, kernels
+    )
     laps.lap("resolve")
     return RenderResult(
         color=np.ascontiguousarray(color, np.float32),
@@ -146,12 +162,16 @@ def set_up(
 
 
 def transform_and_clip(
-    geometry: WorldGeometry, camera: ViewCamera, width: int, height: int
+    geometry: WorldGeometry, camera: ViewCamera, width: int, height: int, kernels: str
 ) -> ClippedTriangles:
     """The triangles in clip space, clipped to near, far and the guard band."""
-    clip = to_clip(geometry.positions, camera.view, camera.projection)
+    clip = to_clip(geometry.positions, camera.view, camera.projection, kernels)
     return clip_triangles(
-        clip, geometry.faces, guard_band(width, height), far=bool(np.isfinite(camera.zfar))
+        clip,
+        geometry.faces,
+        guard_band(width, height),
+        far=bool(np.isfinite(camera.zfar)),
+        kernels=kernels,
     )
 
 
@@ -162,6 +182,7 @@ def set_up_triangles(
     settings: RenderSettings,
     width: int,
     height: int,
+    kernels: str,
 ) -> RasterSetup:
     """The rasterizer's triangle setup: back faces culled where asked (not of double-sided
     materials), drawing order for the painter's algorithm."""
@@ -176,6 +197,7 @@ def set_up_triangles(
         camera.kind == "perspective",
         cull,
         ortho_z=(camera.projection[2, 2], camera.projection[2, 3]),
+        kernels=kernels,
     )
     if settings.visibility == "painter":
         view_z = -(geometry.positions @ camera.view[2, :3] + camera.view[2, 3])
@@ -189,7 +211,7 @@ def draw_bands(
     settings: RenderSettings,
     camera: ViewCamera,
     environment: EnvironmentMap | None,
-    threads: int,
+    kernels: str,
     cancel: Callable[[], bool] | None,
     progress: Callable[[float], None] | None,
 ) -> tuple[Frame, float, float]:
@@ -197,9 +219,7 @@ def draw_bands(
     over the whole frame; with the milliseconds spent rasterizing and shading."""
     width, height = setup.width, setup.height
     background = background_color(settings)
-    if width * height < PARALLEL_MIN_PIXELS:
-        threads = 1  # forking costs more than it saves on small frames
-    frame = Frame.allocate(width, height, background, shared=threads > 1)
+    frame = Frame.allocate(width, height, background)
     behind = None
     if settings.background == "environment" and environment is not None:
         behind = (camera, environment, settings.environment.intensity)
@@ -210,15 +230,12 @@ def draw_bands(
         background,
         painter=settings.visibility == "painter",
         perspective_correct=settings.interpolation == "perspective",
+        kernels=kernels,
         environment=behind,
         cancel=cancel,
         progress=progress,
     )
-    bands = band_ranges(width, height, threads)
-    if threads > 1 and len(bands) > 1:
-        raster_ms, shade_ms = draw_forked(drawer, bands, threads)
-    else:
-        raster_ms, shade_ms = drawer(bands, True)
+    raster_ms, shade_ms = drawer(band_ranges(width, height))
     shader.finish(setup, frame.depth, frame.color, background)  # the mode's pass over the frame
     return frame, raster_ms, shade_ms
 
