@@ -1,5 +1,5 @@
 """Compiled kernels of the frame buffers (numba): compositing shaded pixels into the frame
-(renderer.pipeline.render.Frame.write) and resolving it into the outputs (box-filtered
+(renderer.pipeline.composite.Frame.write) and resolving it into the outputs (box-filtered
 supersamples, nearest-sample depth, normals, ids and labels)."""
 
 from __future__ import annotations
