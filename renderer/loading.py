@@ -59,9 +59,10 @@ def load_scene_bytes(
     """A scene from file bytes: ``.glb``, ``.gltf`` or native ``.json`` (sniffed when the
     name says nothing)."""
     from renderer.scene.gltf import load_gltf
+    from renderer.scene.gltf.container import GLB_MAGIC
 
     suffix = Path(filename).suffix.lower()
-    if data[:4] == b"glTF" or suffix == ".glb":
+    if data[: len(GLB_MAGIC)] == GLB_MAGIC or suffix == ".glb":
         return load_gltf(data, assets, limits=limits)
     try:
         doc = json.loads(data)
