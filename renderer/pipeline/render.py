@@ -1,8 +1,10 @@
 """The pipeline, end to end: scene + settings → colour, depth, normals, labels.
 
-transform → clip → set up → (per band of rows: rasterize → shade) → resolve supersamples.
-Bands bound the memory of a frame: the rasterizer's and the shader's temporaries scale with a
-band's pixels, never with the whole frame.
+:func:`render` is the orchestration only, one named call per stage: set up (scene, geometry,
+camera, lights) → transform and clip → triangle setup (and the frame's shader) → draw the
+bands (per band of rows: rasterize → shade → composite, :mod:`renderer.pipeline.bands`) → the
+shading mode's frame pass → resolve supersamples (:mod:`renderer.pipeline.resolve`). The hot
+stages run as numba kernels or the numpy reference (:mod:`renderer.kernels`).
 """
 
 from __future__ import annotations
@@ -13,37 +15,20 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from renderer.errors import LimitError, RenderCancelled, SceneError
-from renderer.kernels import KERNEL_LOCK, kernel_threads, resolve_kernels, using_kernels
-from renderer.pipeline import frame_kernels
+from renderer.errors import LimitError, SceneError
+from renderer.kernels import KERNEL_LOCK, kernel_threads, using_kernels
+from renderer.pipeline.bands import BandDrawer, band_ranges
 from renderer.pipeline.camera import ViewCamera, resolve_camera
-from renderer.pipeline.clip import clip_triangles, guard_band
-from renderer.pipeline.geometry import gather_geometry, to_clip
-from renderer.pipeline.rasterize import (
-    EMPTY,
-    RasterSetup,
-    Visibility,
-    painter_order,
-    rasterize,
-    setup_triangles,
-)
-from renderer.pipeline.wireframe import wireframe_pixels
-from renderer.scene.model import Scene
+from renderer.pipeline.clip import ClippedTriangles, clip_triangles, guard_band
+from renderer.pipeline.composite import Frame, background_color
+from renderer.pipeline.geometry import WorldGeometry, gather_geometry, to_clip
+from renderer.pipeline.rasterize import RasterSetup, painter_order, setup_triangles
+from renderer.pipeline.resolve import resolve_frame
+from renderer.scene.model import Scene, WorldLight
 from renderer.settings import Limits, RenderSettings, check_limits
-from renderer.shading.environment import (
-    EnvironmentMap,
-    environment_background,
-    environment_from_settings,
-)
+from renderer.shading.environment import EnvironmentMap, environment_from_settings
 from renderer.shading.lighting import headlight
-from renderer.shading.shader import ShadedPixels, Shader
-
-BAND_PIXELS = 1 << 20
-"""Pixels rasterized and shaded at once (at the supersampled resolution)."""
-MAX_PEEL_LAYERS = 8
-"""Layers peeled behind masked-out (alphaMode "mask") fragments, at most."""
-MAX_BLEND_LAYERS = 4
-"""Blended layers composited in front of the opaque surface, at most."""
+from renderer.shading.shader import Shader
 
 
 @dataclass
@@ -110,15 +95,58 @@ def _render(
     threads: int | None,
     kernels: str,
 ) -> RenderResult:
-    timings: dict[str, float] = {}
-    clock = time.perf_counter()
+    """:func:`render` with the kernels chosen: the stages in order."""
+    laps = _Laps()
+    scene, geometry, camera, lights = set_up(scene, settings, limits)
+    laps.lap("setup")
 
-    def lap(name: str) -> None:
-        nonlocal clock
-        now = time.perf_counter()
-        timings[name] = round((now - clock) * 1000.0, 3)
-        clock = now
+    s = settings.samples_per_axis
+    width, height = settings.width * s, settings.height * s
+    tris = transform_and_clip(geometry, camera, width, height, kernels)
+    laps.lap("transform_clip")
 
+    setup = set_up_triangles(tris, geometry, camera, settings, width, height, kernels)
+    environment = None
+    if settings.environment is not None:
+        environment = environment_from_settings(
+            settings.environment, max_pixels=limits.max_texture_pixels
+        )
+    shader = Shader(geometry, lights, camera, settings, limits.max_texture_pixels, environment)
+    laps.lap("triangle_setup")
+
+    with kernel_threads(threads):
+        frame, raster_ms, shade_ms = draw_bands(
+            setup, shader, settings, camera, environment, kernels, cancel, progress
+        )
+    laps.record("rasterize", raster_ms)
+    laps.record("shade", shade_ms)
+    laps.restart()
+
+    color, depth, normals, labels, triangle_ids = resolve_frame(
+        frame, geometry, s, width, height, kernels
+    )
+    laps.lap("resolve")
+    return RenderResult(
+        color=np.ascontiguousarray(color, np.float32),
+        depth=depth,
+        normals=normals,
+        labels=labels,
+        triangle_ids=triangle_ids,
+        stats={
+            "triangles": geometry.triangle_count,
+            "pixels": settings.width * settings.height,
+            "timings_ms": laps.timings,
+            "warnings": list(scene.warnings),
+        },
+    )
+
+
+def set_up(
+    scene: Scene, settings: RenderSettings, limits: Limits
+) -> tuple[Scene, WorldGeometry, ViewCamera, list[WorldLight]]:
+    """The scene to draw, its world geometry, the camera and the lights (with the headlight
+    where the scene has none), the settings and the triangle count checked against ``limits``.
+    """
     check_limits(settings, limits)
     scene = scene.select_scene(settings.scene)
     geometry = gather_geometry(scene)
@@ -130,369 +158,102 @@ def _render(
     lights = scene.world_lights()
     if not lights and settings.headlight:
         lights = [headlight(camera.forward)]
-    lap("setup")
+    return scene, geometry, camera, lights
 
-    s = settings.samples_per_axis
-    width, height = settings.width * s, settings.height * s
+
+def transform_and_clip(
+    geometry: WorldGeometry, camera: ViewCamera, width: int, height: int, kernels: str
+) -> ClippedTriangles:
+    """The triangles in clip space, clipped to near, far and the guard band."""
     clip = to_clip(geometry.positions, camera.view, camera.projection, kernels)
-    tris = clip_triangles(
+    return clip_triangles(
         clip,
         geometry.faces,
         guard_band(width, height),
         far=bool(np.isfinite(camera.zfar)),
         kernels=kernels,
     )
-    lap("transform_clip")
+
+
+def set_up_triangles(
+    tris: ClippedTriangles,
+    geometry: WorldGeometry,
+    camera: ViewCamera,
+    settings: RenderSettings,
+    width: int,
+    height: int,
+    kernels: str,
+) -> RasterSetup:
+    """The rasterizer's triangle setup: back faces culled where asked (not of double-sided
+    materials), drawing order for the painter's algorithm."""
     cull = None
     if settings.cull_backfaces:
         double_sided = np.array([it.material.double_sided for it in geometry.items], bool)
         cull = ~double_sided[geometry.face_item]
-    perspective = camera.kind == "perspective"
     setup = setup_triangles(
         tris,
         width,
         height,
-        perspective,
+        camera.kind == "perspective",
         cull,
         ortho_z=(camera.projection[2, 2], camera.projection[2, 3]),
         kernels=kernels,
     )
-    painter = settings.visibility == "painter"
-    if painter:
+    if settings.visibility == "painter":
         view_z = -(geometry.positions @ camera.view[2, :3] + camera.view[2, 3])
         setup.order = painter_order(setup, view_z[geometry.faces].max(axis=1))
-    environment = None
-    if settings.environment is not None:
-        environment = environment_from_settings(
-            settings.environment, max_pixels=limits.max_texture_pixels
-        )
-    shader = Shader(geometry, lights, camera, settings, limits.max_texture_pixels, environment)
-    lap("triangle_setup")
-
-    background = _background(settings)
-    frame = Frame.allocate(width, height, background)
-    band_rows = max(1, BAND_PIXELS // width)
-    bands = [(y0, min(height, y0 + band_rows)) for y0 in range(0, height, band_rows)]
-
-    blend_items = shader.table.blend
-    blend = blend_items[geometry.face_item[setup.source]] if not painter else None
-    has_blend = blend is not None and bool(blend.any())
-    opaque = ~blend if has_blend else None
-    perspective_correct = settings.interpolation == "perspective"
-
-    def draw(my_bands: list[tuple[int, int]], report: bool) -> tuple[float, float]:
-        raster_ms = shade_ms = 0.0
-        for y0, y1 in my_bands:
-            if cancel is not None and cancel():
-                raise RenderCancelled()
-            t0 = time.perf_counter()
-            opaque_key = None if painter else np.full((y1 - y0) * width, EMPTY, np.uint64)
-            after = None
-            # Opaque and masked surfaces; pixels a mask discards peel to the layer behind.
-            for _layer in range(MAX_PEEL_LAYERS):
-                vis = rasterize(
-                    setup,
-                    y0,
-                    y1,
-                    painter=painter,
-                    perspective_correct=perspective_correct,
-                    derivatives=shader.needs_derivatives,
-                    cancel=cancel,
-                    include=opaque,
-                    after=after,
-                    kernels=kernels,
-                )
-                t1 = time.perf_counter()
-                shaded = shader.shade(vis)
-                frame.write(vis, shaded, background)
-                raster_ms += (t1 - t0) * 1000.0
-                t0 = time.perf_counter()
-                shade_ms += (t0 - t1) * 1000.0
-                if painter:
-                    break
-                opaque_key[vis.pixel[shaded.keep]] = vis.key[shaded.keep]
-                discarded = ~shaded.keep
-                if not discarded.any():
-                    break
-                after = np.full((y1 - y0) * width, EMPTY, np.uint64)
-                after[vis.pixel[discarded]] = vis.key[discarded]
-            if has_blend:
-                t0 = time.perf_counter()
-                _draw_translucent(
-                    setup,
-                    shader,
-                    frame,
-                    y0,
-                    y1,
-                    blend,
-                    opaque_key,
-                    perspective_correct,
-                    cancel,
-                    kernels,
-                )
-                shade_ms += (time.perf_counter() - t0) * 1000.0
-            if settings.background == "environment" and environment is not None:
-                frame.environment_background(
-                    y0, y1, camera, environment, settings.environment.intensity
-                )
-            if report and progress is not None:
-                progress(y1 / height)
-        return raster_ms, shade_ms
-
-    with kernel_threads(threads):
-        raster_ms, shade_ms = draw(bands, True)
-    color, depth, normals, triangle_ids = frame.color, frame.depth, frame.normals, frame.ids
-    if settings.shading == "wireframe":
-        _draw_wireframe(setup, shader, depth, color, background)
-    timings["rasterize"] = round(raster_ms, 3)
-    timings["shade"] = round(shade_ms, 3)
-    clock = time.perf_counter()
-
-    item_label = np.array([it.label for it in geometry.items], np.int32)
-    if kernels == "numba":
-        h, w = settings.height, settings.width
-        color_out = np.empty((h, w, 4), np.float32)
-        depth_out = np.empty((h, w), np.float32)
-        normals_out = np.empty((h, w, 3), np.float32)
-        labels_out = np.empty((h, w), np.int32)
-        ids_out = np.empty((h, w), np.int32)
-        frame_kernels.resolve_frame_kernel(
-            color,
-            depth,
-            normals,
-            triangle_ids,
-            item_label[geometry.face_item],
-            s,
-            color_out,
-            depth_out,
-            normals_out,
-            labels_out,
-            ids_out,
-        )
-        color, depth, normals = color_out, depth_out, normals_out
-        labels, triangle_ids = labels_out, ids_out
-    else:
-        color, depth, normals, labels, triangle_ids = _resolve_frame(
-            s, width, height, color, depth, normals, triangle_ids, item_label, geometry.face_item
-        )
-    lap("resolve")
-    return RenderResult(
-        color=np.ascontiguousarray(color, np.float32),
-        depth=depth,
-        normals=normals,
-        labels=labels,
-        triangle_ids=triangle_ids,
-        stats={
-            "triangles": geometry.triangle_count,
-            "pixels": settings.width * settings.height,
-            "timings_ms": timings,
-            "warnings": list(scene.warnings),
-        },
-    )
+    return setup
 
 
-@dataclass
-class Frame:
-    """The frame buffers, structure of arrays over the H·W pixels (row-major).
-
-    Attributes:
-        color: (4, H·W) float32 premultiplied linear RGBA, initialised to the background.
-        depth: (H·W,) float32 view depth, +inf where empty.
-        normals: (3, H·W) float32 world normals, 0 where empty.
-        ids: (H·W,) int32 visible source triangle, -1 where empty.
-    """
-
-    color: np.ndarray
-    depth: np.ndarray
-    normals: np.ndarray
-    ids: np.ndarray
-    width: int
-
-    @classmethod
-    def allocate(cls, width: int, height: int, background: np.ndarray) -> Frame:
-        n = width * height
-        color = np.empty((4, n), np.float32)
-        color[:] = background[:, None]
-        depth = np.full(n, np.inf, np.float32)
-        normals = np.zeros((3, n), np.float32)
-        ids = np.full(n, -1, np.int32)
-        return cls(color, depth, normals, ids, width)
-
-    def write(self, vis: Visibility, shaded: ShadedPixels, background: np.ndarray) -> None:
-        """Composites one band's shaded pixels over the background."""
-        if resolve_kernels() == "numba":
-            frame_kernels.frame_write_kernel(
-                vis.pixel,
-                vis.y0 * self.width,
-                shaded.keep,
-                np.ascontiguousarray(shaded.rgba, np.float32),
-                np.ascontiguousarray(shaded.normals, np.float32),
-                vis.depth,
-                vis.triangle,
-                np.ascontiguousarray(background, np.float32),
-                self.color,
-                self.normals,
-                self.depth,
-                self.ids,
-            )
-            return
-        keep = shaded.keep
-        pixel = vis.pixel[keep] + vis.y0 * self.width
-        rgba = shaded.rgba[:, keep]
-        if not np.all(rgba[3] == 1.0):
-            rgba = rgba + (1.0 - rgba[3]) * background[:, None]
-        for c in range(4):
-            self.color[c, pixel] = rgba[c]
-        for c in range(3):
-            self.normals[c, pixel] = shaded.normals[c, keep]
-        self.depth[pixel] = vis.depth[keep]
-        self.ids[pixel] = vis.triangle[keep]
-
-    def environment_background(
-        self, y0: int, y1: int, camera: ViewCamera, env: EnvironmentMap, intensity: float
-    ) -> None:
-        """Fills the empty pixels of rows [y0, y1) with the environment seen along their rays
-        (composited under any partly covered pixel)."""
-        start, stop = y0 * self.width, y1 * self.width
-        alpha = self.color[3, start:stop]
-        empty = np.flatnonzero(alpha < 1.0)
-        if empty.size == 0:
-            return
-        pixel = empty + start
-        height = self.depth.size // self.width
-        px = (pixel % self.width + 0.5) / self.width * 2.0 - 1.0
-        py = 1.0 - (pixel // self.width + 0.5) / height * 2.0
-        inv = np.linalg.inv(camera.projection @ camera.view)
-        if camera.kind == "orthographic":
-            dirs = np.broadcast_to(camera.forward, (empty.size, 3))
-        else:
-            ndc = np.stack([px, py, np.ones_like(px), np.ones_like(px)], axis=1)
-            far = ndc @ inv.T
-            far = far[:, :3] / far[:, 3:4]
-            dirs = far - camera.eye
-        radiance = environment_background(env, dirs, intensity).T
-        a = alpha[empty]
-        self.color[:3, pixel] = self.color[:3, pixel] * (a > 0) + (1.0 - a) * radiance
-        self.color[3, pixel] = 1.0
-
-
-def _draw_translucent(
+def draw_bands(
     setup: RasterSetup,
     shader: Shader,
-    frame: Frame,
-    y0: int,
-    y1: int,
-    blend: np.ndarray,
-    opaque_key: np.ndarray,
-    perspective_correct: bool,
-    cancel: Callable[[], bool] | None,
+    settings: RenderSettings,
+    camera: ViewCamera,
+    environment: EnvironmentMap | None,
     kernels: str,
-) -> None:
-    """Blended (alphaMode "blend") surfaces in front of the opaque ones, peeled front to back
-    (up to MAX_BLEND_LAYERS) and composited over the band's colour with the "under" operator.
-    Depth, normals and ids stay those of the opaque surface."""
-    width = setup.width
-    n = (y1 - y0) * width
-    acc = np.zeros((4, n), np.float32)
-    after = None
-    touched = np.zeros(n, bool)
-    for _layer in range(MAX_BLEND_LAYERS):
-        vis = rasterize(
-            setup,
-            y0,
-            y1,
-            perspective_correct=perspective_correct,
-            derivatives=shader.needs_derivatives,
-            cancel=cancel,
-            include=blend,
-            after=after,
-            before=opaque_key,
-            kernels=kernels,
-        )
-        if vis.pixel.size == 0:
-            break
-        shaded = shader.shade(vis)
-        p = vis.pixel[shaded.keep]
-        rgba = shaded.rgba[:, shaded.keep]
-        acc[:, p] += (1.0 - acc[3, p]) * rgba
-        touched[p] = True
-        after = np.full(n, EMPTY, np.uint64)
-        after[vis.pixel] = vis.key
-    p = np.flatnonzero(touched)
-    if p.size:
-        q = p + y0 * width
-        under = frame.color[:, q]
-        frame.color[:, q] = acc[:, p] + (1.0 - acc[3, p]) * under
+    cancel: Callable[[], bool] | None,
+    progress: Callable[[float], None] | None,
+) -> tuple[Frame, float, float]:
+    """The frame, band by band (rasterize → shade → composite), then the shading mode's pass
+    over the whole frame; with the milliseconds spent rasterizing and shading."""
+    width, height = setup.width, setup.height
+    background = background_color(settings)
+    frame = Frame.allocate(width, height, background)
+    behind = None
+    if settings.background == "environment" and environment is not None:
+        behind = (camera, environment, settings.environment.intensity)
+    drawer = BandDrawer(
+        setup,
+        shader,
+        frame,
+        background,
+        painter=settings.visibility == "painter",
+        perspective_correct=settings.interpolation == "perspective",
+        kernels=kernels,
+        environment=behind,
+        cancel=cancel,
+        progress=progress,
+    )
+    raster_ms, shade_ms = drawer(band_ranges(width, height))
+    shader.finish(setup, frame.depth, frame.color, background)  # the mode's pass over the frame
+    return frame, raster_ms, shade_ms
 
 
-def _draw_wireframe(
-    setup: RasterSetup, shader: Shader, depth: np.ndarray, color: np.ndarray, background: np.ndarray
-) -> None:
-    """Replaces the (4, H·W) colour with the visible triangle edges in each triangle's base
-    colour, over the background."""
-    pixel, raster = wireframe_pixels(setup, depth)
-    item = shader.geometry.face_item[setup.source[raster]]
-    color[:] = background[:, None]
-    color[:3, pixel] = shader.table.base[:3, item]
-    color[3, pixel] = 1.0
+class _Laps:
+    """Milliseconds per stage, for ``stats["timings_ms"]``."""
 
+    def __init__(self) -> None:
+        self.timings: dict[str, float] = {}
+        self.clock = time.perf_counter()
 
-def _background(settings: RenderSettings) -> np.ndarray:
-    """(4,) premultiplied linear background colour."""
-    if isinstance(settings.background, str):
-        return np.zeros(4, np.float32)
-    bg = np.asarray(settings.background, np.float32)
-    return np.concatenate([bg[:3] * bg[3], bg[3:]])
+    def lap(self, name: str) -> None:
+        now = time.perf_counter()
+        self.timings[name] = round((now - self.clock) * 1000.0, 3)
+        self.clock = now
 
+    def record(self, name: str, ms: float) -> None:
+        self.timings[name] = round(ms, 3)
 
-def _resolve_frame(
-    s: int,
-    width: int,
-    height: int,
-    color: np.ndarray,
-    depth: np.ndarray,
-    normals: np.ndarray,
-    triangle_ids: np.ndarray,
-    item_label: np.ndarray,
-    face_item: np.ndarray,
-) -> tuple[np.ndarray, ...]:
-    """The frame's structure-of-arrays buffers ((C, H·W) at the supersampled size) → colour
-    (h, w, 4), depth (h, w), normals (h, w, 3), labels and triangle ids (h, w) per output
-    pixel."""
-    covered = triangle_ids >= 0
-    labels = np.zeros(height * width, np.int32)
-    labels[covered] = item_label[face_item[triangle_ids[covered]]]
-    color = np.ascontiguousarray(color.T).reshape(height, width, 4)
-    depth = depth.copy().reshape(height, width)
-    normals = np.ascontiguousarray(normals.T).reshape(height, width, 3)
-    labels = labels.reshape(height, width)
-    triangle_ids = triangle_ids.copy().reshape(height, width)
-    if s > 1:
-        return _resolve_samples(s, color, depth, normals, labels, triangle_ids)
-    return color, depth, normals, labels, triangle_ids
-
-
-def _resolve_samples(
-    s: int,
-    color: np.ndarray,
-    depth: np.ndarray,
-    normals: np.ndarray,
-    labels: np.ndarray,
-    triangle_ids: np.ndarray,
-) -> tuple[np.ndarray, ...]:
-    """Box-filter s × s supersamples per pixel; depth, normals, labels and triangle ids come from
-    each pixel's nearest sample."""
-    h, w = depth.shape[0] // s, depth.shape[1] // s
-
-    def blocks(a: np.ndarray) -> np.ndarray:
-        rest = a.shape[2:]
-        return a.reshape(h, s, w, s, *rest).swapaxes(1, 2).reshape(h, w, s * s, *rest)
-
-    out_color = blocks(color).mean(axis=2, dtype=np.float64).astype(np.float32)
-    d = blocks(depth)
-    nearest = np.argmin(d, axis=2)[..., None]
-    out_depth = np.take_along_axis(d, nearest, axis=2)[..., 0]
-    out_normals = np.take_along_axis(blocks(normals), nearest[..., None], axis=2)[:, :, 0]
-    out_labels = np.take_along_axis(blocks(labels), nearest, axis=2)[..., 0]
-    out_ids = np.take_along_axis(blocks(triangle_ids), nearest, axis=2)[..., 0]
-    return out_color, out_depth, out_normals, out_labels, out_ids
+    def restart(self) -> None:
+        self.clock = time.perf_counter()
