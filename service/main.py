@@ -23,6 +23,7 @@ from service.core.config import ServiceSettings, get_settings
 from service.core.logging import configure_logging, request_id_var
 from service.core.problems import install_handlers
 from service.core.runtime import Runtime
+from service.core.store import DataDirError
 
 log = logging.getLogger("service")
 
@@ -91,7 +92,11 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
-        runtime = Runtime(settings)
+        try:
+            runtime = Runtime(settings)
+        except DataDirError as exc:  # one clear line, not a traceback
+            log.error("cannot start: %s", exc)
+            raise SystemExit(f"cannot start: {exc}") from None
         app.state.runtime = runtime
         await runtime.start()
         log.info(

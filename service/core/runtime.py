@@ -24,7 +24,7 @@ from service.core.logging import job_id_var, key_name_var
 from service.core.metrics import Metrics
 from service.core.problems import ProblemError
 from service.core.quotas import Quotas
-from service.core.store import Job, JobStore
+from service.core.store import Job, JobStore, is_disk_full
 from service.workers.pool import QueueFull, RenderPool, WorkerDied
 from service.workers.tasks import RenderTask, TaskResult
 
@@ -199,6 +199,53 @@ class Runtime:
             )
         return result
 
+    def disk_full(self, exc: BaseException, what: str) -> ProblemError:
+        """The 503 of a write the data disk refused (``what``: request, result), counted."""
+        self.metrics.disk_full.labels(what).inc()
+        log.error("the data disk refused a write", extra={"what": what, "error": str(exc)})
+        return ProblemError(
+            503,
+            "Data disk full",
+            f"the service's data disk refused the write ({exc}); retry once it has room",
+            headers={"Retry-After": str(max(5, self.settings.retry_after_seconds))},
+            slug="disk-full",
+        )
+
+    async def _finish(self, job_id: str, status: str, **fields: Any) -> bool:
+        """Records a job's end; a disk too full for it is retried in the background until the
+        record is written (the job never stays ``running`` for want of space)."""
+        try:
+            return await self.db(self.store.finish, job_id, status, mine=True, **fields)
+        except Exception as exc:
+            if not is_disk_full(exc):
+                raise
+            self.disk_full(exc, "result")
+            task = asyncio.create_task(self._finish_later(job_id, status, fields))
+            self._background.append(task)
+            return False
+
+    async def _finish_later(self, job_id: str, status: str, fields: dict[str, Any]) -> None:
+        delay = 0.5
+        while True:
+            await asyncio.sleep(delay)
+            delay = min(delay * 2, 5.0)
+            if status == "succeeded" and any(
+                not self.store.output_path(job_id, n).is_file() for n in fields.get("outputs", [])
+            ):  # an output lost meanwhile: the job cannot claim success
+                status, fields = "failed", {"error": self._lost_outputs().body()}
+            try:
+                await self.db(self.store.finish, job_id, status, mine=True, **fields)
+            except Exception as exc:
+                if is_disk_full(exc):
+                    continue
+                log.exception("recording a job's end failed", extra={"job": job_id})
+            log.info("job end recorded once the disk had room", extra={"job": job_id})
+            return
+
+    @staticmethod
+    def _lost_outputs() -> ProblemError:
+        return ProblemError(500, "Outputs lost", "the job's outputs were lost", slug="disk-full")
+
     def queue_full(self) -> ProblemError:
         retry = str(self.settings.retry_after_seconds)
         return ProblemError(
@@ -310,39 +357,36 @@ class Runtime:
             try:
                 result = await self.pool.run(task, slot)
             except WorkerDied as exc:
-                problem = worker_died_problem(exc).body()
-                await self.db(self.store.finish, job.id, "failed", error=problem, mine=True)
+                await self._finish(job.id, "failed", error=worker_died_problem(exc).body())
                 log.warning("job failed: its worker died", extra={"error": str(exc)})
                 return
             if result.ok:
-                finished = await self.db(
-                    self.store.finish,
+                finished = await self._finish(
                     job.id,
                     "succeeded",
                     outputs=result.written,
                     stats=result.stats,
                     timings=result.timings_ms,
-                    mine=True,
                 )
                 log.info("job finished", extra={"status": "succeeded" if finished else "dropped"})
             elif result.cancelled:
-                await self.db(self.store.finish, job.id, "cancelled", mine=True)
+                await self._finish(job.id, "cancelled")
                 log.info("job cancelled")
             else:
-                await self.db(self.store.finish, job.id, "failed", error=result.problem, mine=True)
+                if (result.problem or {}).get("type", "").endswith(":disk-full"):
+                    self.metrics.disk_full.labels("output").inc()
+                await self._finish(job.id, "failed", error=result.problem)
                 log.info("job failed", extra={"error": (result.problem or {}).get("detail")})
             self.metrics.render_seconds.labels("job").observe(time.monotonic() - started)
         except asyncio.CancelledError:
             raise
         except Exception as exc:
             log.exception("job crashed")
-            await self.db(
-                self.store.finish,
-                job.id,
-                "failed",
-                error=ProblemError(500, "Internal error", f"{type(exc).__name__}: {exc}").body(),
-                mine=True,
-            )
+            if is_disk_full(exc):
+                problem = self.disk_full(exc, "output")
+            else:
+                problem = ProblemError(500, "Internal error", f"{type(exc).__name__}: {exc}")
+            await self._finish(job.id, "failed", error=problem.body())
         finally:
             if await self.db(self.store.get, job.id) is None:  # deleted while it ran:
                 await self.db(self.store.delete, job.id)  # drop what it wrote

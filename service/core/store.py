@@ -23,7 +23,9 @@ through ``Runtime.db``: directly with SQLite, in a thread with PostgreSQL (a rou
 
 from __future__ import annotations
 
+import errno
 import json
+import os
 import secrets
 import shutil
 import sqlite3
@@ -83,6 +85,24 @@ _V1_COLUMNS = (
     " requested_outputs, settings, source, filename, asset_names, idempotency_key,"
     " request_hash, attempts, stats, timings"
 )
+
+
+DISK_FULL_ERRNOS = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS)
+"""A data disk that takes no more bytes: full, over quota, over a file size limit, read-only."""
+
+
+def is_disk_full(exc: BaseException) -> bool:
+    """Whether ``exc`` is a write the data disk or the database refused for want of room."""
+    if isinstance(exc, OSError) and exc.errno in DISK_FULL_ERRNOS:
+        return True
+    if isinstance(exc, sqlite3.DatabaseError):
+        text = str(exc).lower()
+        return "disk is full" in text or "disk i/o error" in text or "readonly" in text
+    return type(exc).__name__ in ("DiskFull", "ReadOnlySqlTransaction")  # psycopg's
+
+
+class DataDirError(RuntimeError):
+    """The data dir cannot be used (read-only, not a directory): the service does not start."""
 
 
 def iso(t: float | None) -> str | None:
@@ -299,8 +319,18 @@ class JobStore:
         lease_seconds: float = 30.0,
     ):
         self.root = Path(root)
-        self.root.mkdir(parents=True, exist_ok=True)
-        (self.root / "jobs").mkdir(exist_ok=True)
+        try:
+            self.root.mkdir(parents=True, exist_ok=True)
+            (self.root / "jobs").mkdir(exist_ok=True)
+            probe = self.root / f".write-probe-{os.getpid()}"
+            probe.write_bytes(b"ok")
+            probe.unlink()
+        except OSError as exc:
+            reason = os.strerror(exc.errno) if exc.errno else str(exc)
+            kind = "read-only" if exc.errno == errno.EROFS else "not writable"
+            raise DataDirError(
+                f"the data dir {self.root} (RENDER_DATA_DIR) is {kind}: {reason}"
+            ) from None
         self.replica = replica or uuid.uuid4().hex
         self.lease_seconds = lease_seconds
         self._db = open_database(self.root, database_url)
@@ -359,6 +389,41 @@ class JobStore:
             if existing is not None:
                 return existing, False
         job_id = uuid.uuid4().hex
+        try:
+            return self._create(
+                job_id,
+                settings=settings,
+                requested_outputs=requested_outputs,
+                source=source,
+                filename=filename,
+                document=document,
+                scene_bytes=scene_bytes,
+                assets=assets,
+                idempotency_key=idempotency_key,
+                request_hash=request_hash,
+                owner=owner,
+                owner_name=owner_name,
+            )
+        except BaseException:  # a full disk (or anything else) leaves no half-written job
+            shutil.rmtree(self.job_dir(job_id), ignore_errors=True)
+            raise
+
+    def _create(
+        self,
+        job_id: str,
+        *,
+        settings: dict[str, Any],
+        requested_outputs: list[str],
+        source: str,
+        filename: str,
+        document: bytes | None,
+        scene_bytes: bytes | None,
+        assets: dict[str, bytes],
+        idempotency_key: str | None,
+        request_hash: str,
+        owner: str,
+        owner_name: str,
+    ) -> tuple[Job, bool]:
         request_dir = self.request_dir(job_id)
         (request_dir / "assets").mkdir(parents=True)
         if document is not None:

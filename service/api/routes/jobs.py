@@ -26,7 +26,7 @@ from service.api.schemas import Job as JobSchema
 from service.api.schemas import JobList, JobStatus
 from service.core.keys import Principal
 from service.core.problems import ProblemError
-from service.core.store import FINISHED, Job
+from service.core.store import FINISHED, Job, is_disk_full
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
 
@@ -112,7 +112,21 @@ async def create_job(
     if who is not None:
         runtime.quotas.check_queued(who, await runtime.db(runtime.store.count, "queued", owner))
         runtime.quotas.take_pixels(who, parsed.settings.width * parsed.settings.height)
-    job, created = await runtime.db(
+    try:
+        job, created = await _create(runtime, parsed, idempotency_key, owner, who)
+    except Exception as exc:
+        if not is_disk_full(exc):
+            raise
+        raise runtime.disk_full(exc, "request") from None
+    if not created:
+        return _replay(request, job, parsed.digest)
+    runtime.wake()
+    location = f"/v1/jobs/{job.id}"
+    return JSONResponse(_public(request, job), status_code=202, headers={"Location": location})
+
+
+async def _create(runtime, parsed, idempotency_key: str | None, owner: str, who) -> tuple:
+    return await runtime.db(
         runtime.store.create,
         settings=parsed.settings.model_dump(mode="json"),
         requested_outputs=list(dict.fromkeys(parsed.settings.outputs)),
@@ -126,11 +140,6 @@ async def create_job(
         owner=owner,
         owner_name=who.name if who else "",
     )
-    if not created:
-        return _replay(request, job, parsed.digest)
-    runtime.wake()
-    location = f"/v1/jobs/{job.id}"
-    return JSONResponse(_public(request, job), status_code=202, headers={"Location": location})
 
 
 def _replay(request: Request, job: Job, digest: str) -> JSONResponse:
