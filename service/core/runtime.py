@@ -61,7 +61,9 @@ class Runtime:
             on_restart=self.metrics.worker_restarts.inc,
             kernel_threads=settings.kernel_threads,
             texture_cache_bytes=settings.texture_cache_bytes,
+            on_wait=lambda kind, s: self.metrics.queue_wait.labels(kind).observe(s),
         )
+        self._unstarted: set[str] = set()  # jobs given to the pool and waiting for a turn
         self._wake = asyncio.Event()
         self._tasks: set[asyncio.Task] = set()
         self._running: dict[str, int] = {}  # job id -> pool slot
@@ -180,7 +182,7 @@ class Runtime:
             self.quotas.sync_running[who.owner] += 1
         started = time.monotonic()
         try:
-            result = await self.pool.run(task, slot, abandoned)
+            result = await self.pool.run(task, slot, abandoned, kind=kind)
         except WorkerDied as exc:
             raise worker_died_problem(exc) from None
         finally:
@@ -271,7 +273,8 @@ class Runtime:
                 await asyncio.wait_for(self._wake.wait(), timeout=1.0)
             self._wake.clear()
             try:
-                while self.pool.ready and self.pool.has_idle_worker:
+                # one claimed job at a time waits for a worker's turn (pool.py: fairness)
+                while self.pool.ready and self.pool.has_room and not self._unstarted:
                     job = await self._claim()
                     if job is None:
                         break
@@ -281,12 +284,17 @@ class Runtime:
                         await self.db(self.store.requeue, job.id)
                         break
                     self._running[job.id] = slot
+                    self._unstarted.add(job.id)
                     task = asyncio.create_task(self._run_job(job, slot))
                     self._tasks.add(task)
                     task.add_done_callback(self._tasks.discard)
             except Exception:
                 log.exception("job dispatcher failed; retrying")
                 await asyncio.sleep(1.0)
+
+    def _started(self, job_id: str) -> None:
+        self._unstarted.discard(job_id)
+        self.wake()  # the next job may be claimed
 
     async def _claim(self) -> Job | None:
         """The next queued job for this replica, skipping keys at their running_jobs limit."""
@@ -355,7 +363,14 @@ class Runtime:
             )
             log.info("job started", extra={"attempt": job.attempts})
             try:
-                result = await self.pool.run(task, slot)
+                waited = max(0.0, time.time() - job.created_at)  # queued in the store too
+                result = await self.pool.run(
+                    task,
+                    slot,
+                    kind="job",
+                    waiting_since=time.monotonic() - waited,
+                    on_start=lambda: self._started(job.id),
+                )
             except WorkerDied as exc:
                 await self._finish(job.id, "failed", error=worker_died_problem(exc).body())
                 log.warning("job failed: its worker died", extra={"error": str(exc)})
@@ -391,6 +406,7 @@ class Runtime:
             if await self.db(self.store.get, job.id) is None:  # deleted while it ran:
                 await self.db(self.store.delete, job.id)  # drop what it wrote
             self._running.pop(job.id, None)
+            self._unstarted.discard(job.id)
             self.pool.release(slot)
             key_name_var.reset(key_token)
             job_id_var.reset(token)

@@ -1,17 +1,26 @@
 """The worker pool: renders run in processes, never in the event loop.
 
-:class:`SupervisedProcessPool` is a ``concurrent.futures.Executor`` over a
-``ProcessPoolExecutor`` that it rebuilds when a worker dies (``BrokenProcessPool``), so a
-SIGKILLed worker costs the tasks it was running, never the service. :class:`RenderPool` is
-what the routes use: a bounded number of tasks in flight (running + waiting), slots in the
-shared cancel/progress arrays, a watchdog that kills a worker stuck past its time limit, and
-one retry of a task whose worker died. Any other Executor (a distributed one) can be passed in
+:class:`SupervisedProcessPool` is a ``concurrent.futures.Executor`` over one single-process
+``ProcessPoolExecutor`` per worker, each replaced when its process dies, so a SIGKILLed worker
+costs only the task it was running, never the other workers' tasks nor the service.
+:class:`RenderPool` is what the routes use: a bounded number of tasks in flight (running +
+waiting), slots in the shared cancel/progress arrays, a watchdog that kills a worker stuck past
+its time limit, one retry of a task whose worker died, and the fair turn policy between
+synchronous renders and jobs (below). Any other Executor (a distributed one) can be passed in
 place of the process pool; cancellation and the watchdog then degrade to best effort.
+
+Fairness: the executor is never given more tasks than there are workers; the waiting happens
+here, in two FIFO lines, ``render`` (synchronous renders, Drake's too) and ``job``. When a
+worker frees and both lines wait, the line that did not get the previous worker gets this one:
+the two kinds alternate, so a job waits behind at most one synchronous render per free worker
+(and at most one claimed job waits here; the other queued jobs wait in the store), and a burst
+of jobs cannot starve the synchronous renders either.
 """
 
 from __future__ import annotations
 
 import asyncio
+import collections
 import contextlib
 import logging
 import multiprocessing
@@ -47,12 +56,15 @@ class WorkerDied(Exception):
 
 
 class SupervisedProcessPool(Executor):
-    """A process pool that replaces itself when one of its processes dies.
+    """Worker processes, each in a pool of its own (a *lane*) that is replaced when its process
+    dies: a SIGKILLed worker costs only the task it was running, never the other workers'
+    tasks (one ``ProcessPoolExecutor`` over every worker breaks them all, ``BrokenProcessPool``)
+    nor the service.
 
     Args:
-        workers: processes.
+        workers: processes (lanes).
         initializer, initargs: run once in each process.
-        on_restart: called (with no arguments) after each rebuild, e.g. to count restarts.
+        on_restart: called (with no arguments) after each replaced process, e.g. to count.
     """
 
     def __init__(
@@ -70,7 +82,8 @@ class SupervisedProcessPool(Executor):
         self._lock = threading.Lock()
         self._shutdown = False
         self.restarts = 0
-        self._executor = self._new()
+        self._lanes = [self._new() for _ in range(workers)]
+        self._load = [0] * workers  # tasks submitted to each lane and not done
 
     def _new(self) -> ProcessPoolExecutor:
         # One render per process, with the process's share of the cores for its numba kernels
@@ -79,54 +92,77 @@ class SupervisedProcessPool(Executor):
         for name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
             os.environ.setdefault(name, "1")
         return ProcessPoolExecutor(
-            self._workers,
+            1,
             mp_context=self._context,
             initializer=self._initializer,
             initargs=self._initargs,
         )
 
-    def _rebuild(self, broken: ProcessPoolExecutor) -> None:
+    def _rebuild(self, lane: int, broken: ProcessPoolExecutor) -> None:
         with self._lock:
-            if self._shutdown or broken is not self._executor:
+            if self._shutdown or broken is not self._lanes[lane]:
                 return
-            log.warning("worker pool broken: a worker died; starting a new pool")
-            self._executor = self._new()
+            log.warning("a worker died; replacing it", extra={"lane": lane})
+            self._lanes[lane] = replacement = self._new()
             self.restarts += 1
+            with contextlib.suppress(Exception):  # started now: kernels loaded before work
+                replacement.submit(warm_up)
         broken.shutdown(wait=False, cancel_futures=True)
         if self._on_restart is not None:
             self._on_restart()
 
     def submit(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> Future:
-        """Submits to the current pool, rebuilding it first if it is broken."""
+        """Submits to the least loaded lane, replacing its process first if it died."""
         for _ in range(2):
-            executor = self._executor
-            try:
-                future = executor.submit(fn, *args, **kwargs)
-            except BrokenProcessPool:
-                self._rebuild(executor)
+            with self._lock:
+                if self._shutdown:
+                    raise RuntimeError("the worker pool is shut down")
+                lane = min(range(self._workers), key=self._load.__getitem__)
+                executor = self._lanes[lane]
+                try:
+                    future = executor.submit(fn, *args, **kwargs)
+                except BrokenProcessPool:
+                    future = None
+                else:
+                    self._load[lane] += 1
+            if future is None:
+                self._rebuild(lane, executor)
                 continue
-            future.add_done_callback(lambda f, ex=executor: self._check(f, ex))
+            future.add_done_callback(lambda f, i=lane, ex=executor: self._done(f, i, ex))
             return future
-        raise BrokenProcessPool("the worker pool could not be restarted")
+        raise BrokenProcessPool("the worker process could not be restarted")
 
-    def _check(self, future: Future, executor: ProcessPoolExecutor) -> None:
+    def _done(self, future: Future, lane: int, executor: ProcessPoolExecutor) -> None:
+        with self._lock:
+            if self._lanes[lane] is executor:
+                self._load[lane] -= 1
         if not future.cancelled() and isinstance(future.exception(), BrokenProcessPool):
-            self._rebuild(executor)
+            with self._lock:
+                if self._lanes[lane] is executor:
+                    self._load[lane] = 0
+            self._rebuild(lane, executor)
 
     def pids(self) -> list[int]:
-        """Process ids of the current pool's live workers."""
-        processes = getattr(self._executor, "_processes", None) or {}
-        return [pid for pid, proc in list(processes.items()) if proc.is_alive()]
+        """Process ids of the live workers."""
+        pids = []
+        for executor in list(self._lanes):
+            processes = getattr(executor, "_processes", None) or {}
+            pids += [pid for pid, proc in list(processes.items()) if proc.is_alive()]
+        return pids
 
     @property
     def broken(self) -> bool:
-        return bool(getattr(self._executor, "_broken", False))
+        return any(getattr(executor, "_broken", False) for executor in self._lanes)
 
     def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
         with self._lock:
             self._shutdown = True
-            executor = self._executor
-        executor.shutdown(wait=wait, cancel_futures=cancel_futures)
+            lanes = list(self._lanes)
+        for executor in lanes:
+            executor.shutdown(wait=False, cancel_futures=cancel_futures)
+        if wait:
+            for executor in lanes:
+                executor.shutdown(wait=True, cancel_futures=cancel_futures)
 
 
 class RenderPool:
@@ -142,6 +178,7 @@ class RenderPool:
             its worker is killed.
         kernel_threads: numba threads of each worker process.
         texture_cache_bytes: decoded textures each worker keeps (None: the renderer's default).
+        on_wait: called with (kind, seconds) when a task gets its turn (the queue wait).
     """
 
     def __init__(
@@ -155,6 +192,7 @@ class RenderPool:
         on_restart: Callable[[], None] | None = None,
         kernel_threads: int = 1,
         texture_cache_bytes: int | None = None,
+        on_wait: Callable[[str, float], None] | None = None,
     ):
         self.workers = workers
         self.queue_length = queue_length
@@ -185,11 +223,65 @@ class RenderPool:
         )
         self.restarts = 0
         self.ready = False
+        self._started = 0  # tasks given a worker's turn and not finished
+        self._lines: dict[str, collections.deque[asyncio.Future]] = {
+            "render": collections.deque(),
+            "job": collections.deque(),
+        }
+        self._last_line = "job"
+        self._on_wait = on_wait
 
     def _restarted(self) -> None:
         self.restarts += 1
         if self._on_restart is not None:
             self._on_restart()
+
+    # the fair turn policy (module docstring)
+    async def _turn(self, kind: str) -> None:
+        """Waits until this task may have a worker (its line's turn); counts it as started."""
+        line = "job" if kind == "job" else "render"
+        if self._started < self.workers and not any(self._lines.values()):
+            self._grant_to(line)
+            return
+        turn = asyncio.get_running_loop().create_future()
+        self._lines[line].append(turn)
+        try:
+            await turn
+        except asyncio.CancelledError:
+            if turn.done() and not turn.cancelled():  # granted as it was cancelled: give back
+                self._end_turn()
+            else:
+                with contextlib.suppress(ValueError):
+                    self._lines[line].remove(turn)
+            raise
+
+    def _grant_to(self, line: str) -> None:
+        self._started += 1
+        self._last_line = line
+
+    def _end_turn(self) -> None:
+        self._started -= 1
+        while self._started < self.workers:
+            order = ("job", "render") if self._last_line == "render" else ("render", "job")
+            for line in order:
+                waiting = self._lines[line]
+                while waiting and waiting[0].done():  # cancelled while waiting
+                    waiting.popleft()
+                if waiting:
+                    self._grant_to(line)
+                    waiting.popleft().set_result(None)
+                    break
+            else:
+                return
+
+    @property
+    def jobs_waiting(self) -> int:
+        """Claimed jobs waiting here for a worker's turn."""
+        return sum(1 for turn in self._lines["job"] if not turn.done())
+
+    @property
+    def renders_waiting(self) -> int:
+        return sum(1 for turn in self._lines["render"] if not turn.done())
 
     async def start(self) -> None:
         """Starts every worker process and waits until each has loaded the compiled kernels."""
@@ -251,15 +343,35 @@ class RenderPool:
         task: RenderTask,
         slot: int,
         abandoned: Callable[[], Awaitable[bool]] | None = None,
+        kind: str = "render",
+        waiting_since: float | None = None,
+        on_start: Callable[[], None] | None = None,
     ) -> TaskResult:
-        """Runs ``task`` in ``slot`` (from :meth:`acquire`; released by the caller).
+        """Runs ``task`` in ``slot`` (from :meth:`acquire`; released by the caller) once its
+        line (``kind``: ``job`` or a synchronous kind) has a worker's turn.
 
         Returns the worker's result; raises :class:`WorkerDied` when its worker died on
         every try. A render past its time limit plus ``grace_s`` has its worker killed and
         comes back as a 504 problem. ``abandoned`` is polled while it runs (a client that
-        hung up): a True answer cancels the render at its next band.
+        hung up): a True answer cancels the render at its next band. ``waiting_since`` (a
+        ``time.monotonic()`` value) is when the task began to wait (default: now);
+        ``on_start`` is called when it gets its turn.
         """
         task.slot = slot
+        queued = time.monotonic() if waiting_since is None else waiting_since
+        await self._turn(kind)
+        try:
+            if on_start is not None:
+                on_start()
+            if self._on_wait is not None:
+                self._on_wait(kind, max(0.0, time.monotonic() - queued))
+            return await self._tries(task, slot, abandoned)
+        finally:
+            self._end_turn()
+
+    async def _tries(
+        self, task: RenderTask, slot: int, abandoned: Callable[[], Awaitable[bool]] | None
+    ) -> TaskResult:
         tries = 0
         while True:
             tries += 1

@@ -100,3 +100,31 @@ def test_the_boundary_is_typed_and_picklable():
     problem = pickle.loads(pickle.dumps(bad)).error()
     assert isinstance(problem, ProblemError) and problem.status == 422
     assert problem.body()["type"].endswith(":invalid-input")
+
+
+def test_free_workers_alternate_between_renders_and_jobs():
+    """The fair policy: with synchronous renders and jobs both waiting, each freed worker goes
+    to the line that did not get the previous one (each line FIFO)."""
+
+    async def main():
+        pool = RenderPool(1, 8, executor_factory=thread_executor)
+        order: list[str] = []
+        await pool._turn("render")  # the one worker is busy with a render
+
+        async def wait(kind: str, name: str) -> None:
+            await pool._turn(kind)
+            order.append(name)
+
+        names = [("render", "r0"), ("render", "r1"), ("render", "r2"), ("job", "j0")]
+        names += [("job", "j1"), ("drake", "d0")]
+        tasks = [asyncio.create_task(wait(kind, name)) for kind, name in names]
+        await asyncio.sleep(0)
+        assert pool.jobs_waiting == 2 and pool.renders_waiting == 4
+        for _ in names:
+            pool._end_turn()
+            await asyncio.sleep(0)
+        await asyncio.gather(*tasks)
+        pool.close()
+        return order
+
+    assert asyncio.run(main()) == ["j0", "r0", "j1", "r1", "r2", "d0"]
