@@ -9,7 +9,7 @@ from __future__ import annotations
 import base64
 import binascii
 import json
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -20,7 +20,11 @@ from renderer.settings import Limits
 
 
 def load_scene_document(
-    doc: Any, assets: Mapping[str, bytes] | None = None, limits: Limits | None = None
+    doc: Any,
+    assets: Mapping[str, bytes] | None = None,
+    limits: Limits | None = None,
+    *,
+    cancel: Callable[[], bool] | None = None,
 ) -> Scene:
     """A scene from the JSON ``scene`` field of a request.
 
@@ -28,6 +32,8 @@ def load_scene_document(
         doc: ``{"gltf": {...}}``, ``{"glb": "<base64>"}`` or a native scene object.
         assets: uploaded files by name, for a glTF's relative URIs.
         limits: configured limits.
+        cancel: polled while a native scene's objects are converted (every 1024); a True
+            answer raises RenderCancelled.
     """
     if not isinstance(doc, dict):
         raise SceneError(["scene"], "the scene must be a JSON object")
@@ -47,7 +53,7 @@ def load_scene_document(
         except (binascii.Error, ValueError):
             raise SceneError(["scene", "glb"], "not valid base64") from None
         return load_gltf(data, assets, limits=limits)
-    return load_native(doc, limits)
+    return load_native(doc, limits, cancel=cancel)
 
 
 def load_scene_bytes(
@@ -55,9 +61,11 @@ def load_scene_bytes(
     filename: str = "",
     assets: Mapping[str, bytes] | None = None,
     limits: Limits | None = None,
+    *,
+    cancel: Callable[[], bool] | None = None,
 ) -> Scene:
     """A scene from file bytes: ``.glb``, ``.gltf`` or native ``.json`` (sniffed when the
-    name says nothing)."""
+    name says nothing); ``cancel`` as for :func:`load_scene_document`."""
     from renderer.scene.gltf import load_gltf
     from renderer.scene.gltf.container import GLB_MAGIC
 
@@ -70,7 +78,7 @@ def load_scene_bytes(
         raise SceneError(["scene"], f"not a GLB and not valid JSON: {exc}") from None
     if suffix == ".gltf" or (isinstance(doc, dict) and "asset" in doc):
         return load_gltf(doc, assets, limits=limits)
-    return load_scene_document(doc, assets, limits)
+    return load_scene_document(doc, assets, limits, cancel=cancel)
 
 
 def load_scene_file(path: str | Path, limits: Limits | None = None) -> Scene:

@@ -60,7 +60,21 @@ def gather_geometry(scene: Scene) -> WorldGeometry:
     items = scene.draw_items()
     pos, obj, nrm, uv0, uv1, col, tan, faces, face_item, uv_sets = ([] for _ in range(10))
     offset = 0
-    for i, item in enumerate(items):
+    i = 0
+    while i < len(items):
+        run = _shared_run(items, i)
+        if run > 1:  # consecutive items sharing one primitive's arrays: one batch
+            parts = _gather_run(items[i : i + run], i, offset)
+            for out, part in zip(
+                (pos, obj, nrm, uv0, uv1, col, tan, faces, face_item), parts, strict=True
+            ):
+                out.append(part)
+            uv_sets.extend([len(items[i].primitive.uvs[:2])] * run)
+            offset += run * items[i].primitive.positions.reshape(-1, 3).shape[0]
+            i += run
+            continue
+        item = items[i]
+        i += 1
         prim = item.primitive
         loc = ["scene", "nodes", item.node, "mesh"]
         p = np.asarray(prim.positions, np.float64).reshape(-1, 3)
@@ -110,7 +124,7 @@ def gather_geometry(scene: Scene) -> WorldGeometry:
         else:
             tan.append(np.zeros((v, 4), np.float32))
         faces.append(f + offset)
-        face_item.append(np.full(f.shape[0], i, np.int32))
+        face_item.append(np.full(f.shape[0], i - 1, np.int32))
         offset += v
 
     def cat(parts: list[np.ndarray], shape: tuple[int, ...], dtype: type) -> np.ndarray:
@@ -130,6 +144,95 @@ def gather_geometry(scene: Scene) -> WorldGeometry:
         items=items,
         item_uv_sets=np.asarray(uv_sets, np.int8),
     )
+
+
+def _run_key(item: DrawItem) -> tuple | None:
+    """What items must share to be gathered as one batch (None: never batched)."""
+    prim, material = item.primitive, item.material
+    if prim.tangents is not None or prim.normals is None or prim.colors is not None:
+        return None
+    if len(prim.uvs) == 0 and material.uv_projection is not None:
+        return None
+    if "normal" in material.textures or "bump" in material.textures:
+        return None
+    return (id(prim.positions), id(prim.indices), id(prim.normals), *map(id, prim.uvs[:2]))
+
+
+def _shared_run(items: list[DrawItem], start: int) -> int:
+    """How many items from ``start`` on share one primitive's arrays (1: none)."""
+    key = _run_key(items[start])
+    if key is None:
+        return 1
+    end = start + 1
+    while end < len(items) and _run_key(items[end]) == key:
+        end += 1
+    return end - start
+
+
+def _gather_run(run: list[DrawItem], first: int, offset: int) -> list[np.ndarray]:
+    """The vertex stage of ``run`` (items sharing a primitive's arrays) as whole-array
+    operations over (items, vertices): the same arithmetic, in the same order, as
+    :func:`transform` item by item, so the result is identical to the loop's."""
+    prim = run[0].primitive
+    k = len(run)
+    p = np.asarray(prim.positions, np.float64).reshape(-1, 3)
+    f = np.asarray(prim.indices, np.int64).reshape(-1, 3)
+    v = p.shape[0]
+    loc = ["scene", "nodes", run[0].node, "mesh"]
+    if not np.all(np.isfinite(p)):
+        raise SceneError(loc, "positions contain NaN or infinity")
+    if f.size and (f.min() < 0 or f.max() >= v):
+        raise SceneError(loc, f"an index is out of range (vertex count {v})")
+    worlds = np.stack([np.asarray(item.world, np.float64) for item in run])
+    finite = np.isfinite(worlds).all(axis=(1, 2))
+    if not finite.all():
+        node = run[int(np.argmin(finite))].node
+        raise SceneError(["scene", "nodes", node, "matrix"], "matrix is not finite")
+    linear = worlds[:, :3, :3]
+    flip = np.linalg.det(linear) < 0
+    try:
+        normal_matrices = np.linalg.inv(linear).transpose(0, 2, 1)
+    except np.linalg.LinAlgError:  # a singular one among them: each alone, as the loop does
+        normal_matrices = np.empty_like(linear)
+        for j in range(k):
+            try:
+                normal_matrices[j] = np.linalg.inv(linear[j]).T
+            except np.linalg.LinAlgError:
+                normal_matrices[j] = linear[j]
+
+    def apply(points: np.ndarray, m: np.ndarray, t: np.ndarray | None) -> np.ndarray:
+        x, y, z = (points[None, :, c : c + 1] for c in range(3))
+        out = x * m[:, None, :, 0] + y * m[:, None, :, 1] + z * m[:, None, :, 2]
+        if t is not None:
+            out = out + t[:, None, :]
+        return out
+
+    world_positions = apply(p, linear, worlds[:, :3, 3]).reshape(-1, 3)
+    n = apply(np.asarray(prim.normals, np.float64).reshape(-1, 3), normal_matrices, None)
+    n = n + np.zeros(3)  # the loop adds a zero offset: keep its rounding of -0.0
+    length = np.sqrt(n[..., 0:1] * n[..., 0:1] + n[..., 1:2] * n[..., 1:2] + n[..., 2:3] ** 2)
+    n = n * np.where(length > 0, 1.0 / np.where(length > 0, length, 1.0), 0.0)
+    item_faces = np.broadcast_to(f, (k, *f.shape)).copy()
+    item_faces[flip] = item_faces[flip][:, :, [0, 2, 1]]
+    item_faces += offset + (np.arange(k, dtype=np.int64) * v)[:, None, None]
+    uvs = [np.asarray(u, np.float32).reshape(-1, 2) for u in prim.uvs[:2]]
+    uv_a = uvs[0] if uvs else np.zeros((v, 2), np.float32)
+    uv_b = uvs[1] if len(uvs) > 1 else uv_a
+
+    def tile(a: np.ndarray) -> np.ndarray:
+        return np.broadcast_to(a, (k, *a.shape)).reshape(-1, a.shape[-1])
+
+    return [
+        world_positions,
+        tile(np.asarray(prim.positions, np.float32).reshape(-1, 3)),
+        n.reshape(-1, 3).astype(np.float32),
+        tile(uv_a),
+        tile(uv_b),
+        np.ones((k * v, 4), np.float32),
+        np.zeros((k * v, 4), np.float32),
+        item_faces.reshape(-1, 3),
+        np.repeat(np.arange(first, first + k, dtype=np.int32), f.shape[0]),
+    ]
 
 
 def transform(

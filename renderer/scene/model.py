@@ -323,7 +323,7 @@ class Scene:
 
     def walk(self) -> Iterator[tuple[int, np.ndarray]]:
         """Yields (node index, (4, 4) world matrix) depth-first; cycles are ignored."""
-        stack = [(r, np.eye(4)) for r in reversed(self.roots)]
+        stack: list[tuple[int, np.ndarray | None]] = [(r, None) for r in reversed(self.roots)]
         seen: set[int] = set()
         while stack:
             index, parent = stack.pop()
@@ -331,7 +331,8 @@ class Scene:
                 continue
             seen.add(index)
             node = self.nodes[index]
-            world = parent @ node.matrix
+            # a root's world is its matrix (I · M, without a product per object)
+            world = np.asarray(node.matrix, np.float64) if parent is None else parent @ node.matrix
             yield index, world
             stack.extend((c, world) for c in reversed(node.children))
 

@@ -10,12 +10,14 @@ from __future__ import annotations
 
 import base64
 import binascii
+from collections.abc import Callable
+from operator import attrgetter
 from typing import Annotated, Any, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from renderer.errors import LimitError, SceneError, SettingsError
+from renderer.errors import LimitError, RenderCancelled, SceneError, SettingsError
 from renderer.pipeline.camera import look_at
 from renderer.scene.meshops import normalize_rows, trs_matrix
 from renderer.scene.model import (
@@ -210,8 +212,14 @@ def _expected_triangles(mesh: BaseModel) -> int:
     return 12
 
 
-def load_native(doc: dict[str, Any], limits: Limits | None = None) -> Scene:
-    """Converts a native scene document into a Scene.
+def load_native(
+    doc: dict[str, Any],
+    limits: Limits | None = None,
+    *,
+    cancel: Callable[[], bool] | None = None,
+) -> Scene:
+    """Converts a native scene document into a Scene (``cancel`` polled every 1024 objects:
+    a True answer raises RenderCancelled).
 
     Raises:
         SceneError: schema errors (loc ``["scene", ...]``), bad arrays, unknown materials.
@@ -231,8 +239,12 @@ def load_native(doc: dict[str, Any], limits: Limits | None = None) -> Scene:
     scene = Scene()
     names = {m.name: i for i, m in enumerate(model.materials) if m.name}
     scene.materials = [_material(m, i) for i, m in enumerate(model.materials)]
+    generated: dict[tuple, Primitive] = {}  # one set of arrays per distinct primitive shape
+    placements = _placements(model.meshes)
     for i, mesh in enumerate(model.meshes):
-        prim = _mesh_primitive(mesh, i)
+        if cancel is not None and i % 1024 == 1023 and cancel():
+            raise RenderCancelled()
+        prim = _shared_primitive(mesh, i, generated)
         if mesh.material is not None:
             ref = mesh.material
             index = names.get(ref) if isinstance(ref, str) else ref
@@ -241,7 +253,7 @@ def load_native(doc: dict[str, Any], limits: Limits | None = None) -> Scene:
             prim.material = index
             _check_texcoords(scene.materials[index], prim, ["scene", "meshes", i])
         scene.meshes.append(Mesh(name=mesh.name, primitives=[prim]))
-        scene.nodes.append(Node(name=mesh.name or f"mesh {i}", matrix=_placement(mesh, i), mesh=i))
+        scene.nodes.append(Node(name=mesh.name or f"mesh {i}", matrix=placements[i], mesh=i))
     for i, light in enumerate(model.lights):
         scene.lights.append(
             Light(
@@ -317,6 +329,48 @@ def _light_pose(light: NativeLight, loc: list) -> np.ndarray:
         raise SceneError(loc, str(exc)) from None
 
 
+def _placements(meshes: list) -> np.ndarray:
+    """(N, 4, 4) placements of every mesh: T · R · S of all of them as whole-array operations
+    (the same arithmetic as :func:`trs_matrix`), a ``matrix`` taken as given; a mesh with a bad
+    placement is checked alone, so its error names it."""
+    out = np.empty((len(meshes), 4, 4))
+    composed = [i for i, mesh in enumerate(meshes) if mesh.matrix is None]
+    for i, mesh in enumerate(meshes):
+        if mesh.matrix is not None:
+            out[i] = _placement(mesh, i)
+    if not composed:
+        return out
+    t = np.array([meshes[i].translation for i in composed], np.float64)
+    q = np.array([meshes[i].rotation for i in composed], np.float64)
+    s = np.array(
+        [[s] * 3 if isinstance(s := meshes[i].scale, int | float) else s for i in composed],
+        np.float64,
+    )
+    length = np.sqrt(np.sum(q * q, axis=1))
+    good = np.isfinite(t).all(1) & np.isfinite(q).all(1) & np.isfinite(s).all(1)
+    good &= np.linalg.norm(q, axis=1) >= 1e-12
+    if not good.all():
+        j = composed[int(np.argmin(good))]
+        _placement(meshes[j], j)  # raises, naming the field
+    x, y, z, w = (q / length[:, None]).T
+    r = np.empty((len(composed), 3, 3))
+    r[:, 0, 0] = 1 - 2 * (y * y + z * z)
+    r[:, 0, 1] = 2 * (x * y - z * w)
+    r[:, 0, 2] = 2 * (x * z + y * w)
+    r[:, 1, 0] = 2 * (x * y + z * w)
+    r[:, 1, 1] = 1 - 2 * (x * x + z * z)
+    r[:, 1, 2] = 2 * (y * z - x * w)
+    r[:, 2, 0] = 2 * (x * z - y * w)
+    r[:, 2, 1] = 2 * (y * z + x * w)
+    r[:, 2, 2] = 1 - 2 * (x * x + y * y)
+    m = np.zeros((len(composed), 4, 4))
+    m[:, 3, 3] = 1.0
+    m[:, :3, :3] = r * s[:, None, :]
+    m[:, :3, 3] = t
+    out[composed] = m
+    return out
+
+
 def _placement(mesh: Placement, i: int) -> np.ndarray:
     loc = ["scene", "meshes", i]
     if mesh.matrix is not None:
@@ -334,6 +388,27 @@ def _placement(mesh: Placement, i: int) -> np.ndarray:
     if qn < 1e-12:
         raise SceneError(loc + ["rotation"], "rotation must be a non-zero quaternion")
     return trs_matrix(t, q, s)
+
+
+_SHAPE_FIELDS = {  # the fields of each generated primitive that shape its arrays
+    cls: attrgetter(*[name for name in cls.model_fields if name not in Placement.model_fields])
+    for cls in (CubeMesh, SphereMesh, PlaneMesh, CylinderMesh, ConeMesh, TorusMesh)
+}
+
+
+def _shared_primitive(mesh: BaseModel, i: int, generated: dict[tuple, Primitive]) -> Primitive:
+    """The primitive of ``mesh``; generated ones with the same shape share their arrays (never
+    written after loading), so cubes by the thousand cost one cube's generation, and the
+    vertex stage transforms them as one batch (renderer.pipeline.geometry)."""
+    if isinstance(mesh, InlineMesh):
+        return _mesh_primitive(mesh, i)
+    key = (type(mesh), _SHAPE_FIELDS[type(mesh)](mesh))
+    first = generated.get(key)
+    if first is None:
+        first = generated[key] = _mesh_primitive(mesh, i)
+    return Primitive(
+        first.positions, first.indices, first.normals, list(first.uvs), first.colors, first.tangents
+    )
 
 
 def _mesh_primitive(mesh: BaseModel, i: int) -> Primitive:

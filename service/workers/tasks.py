@@ -276,11 +276,13 @@ def _run(task: RenderTask, cancel, progress, started: float) -> TaskResult:
 
     settings, limits = task.settings, task.limits
     if task.document is not None:
-        scene = load_scene_document(task.document, task.assets or None, limits)
+        scene = load_scene_document(task.document, task.assets or None, limits, cancel=cancel)
     else:
         scene = load_scene_bytes(
-            task.scene_bytes or b"", task.filename, task.assets or None, limits
+            task.scene_bytes or b"", task.filename, task.assets or None, limits, cancel=cancel
         )
+    if cancel():  # a client gone while the scene loaded: no render for nobody
+        raise RenderCancelled()
     loaded = time.monotonic()
     if task.drake is not None and task.drake.image_type == "label":
         scene = label_scene(scene)

@@ -43,7 +43,7 @@ def parse_container(document: dict | bytes | bytearray | memoryview) -> Containe
         return parse_glb(data)
     if not data.removeprefix(b"\xef\xbb\xbf").lstrip(b" \t\r\n").startswith(b"{"):
         raise SceneError(
-            "/glb/header/magic",
+            "/",
             f"neither a GLB file (it starts with {data[:4]!r}, not the magic {GLB_MAGIC!r})"
             " nor glTF JSON text (which starts with '{')",
         )
