@@ -10,9 +10,9 @@ import os
 from dataclasses import fields
 from functools import cached_property
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Literal
 
-from pydantic import Field, field_validator
+from pydantic import Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
 from renderer.settings import Limits
@@ -41,7 +41,18 @@ class ServiceSettings(BaseSettings):
 
     model_config = SettingsConfigDict(env_prefix="RENDER_", extra="ignore", frozen=True)
 
-    workers: int = Field(2, ge=1, le=256, description="worker processes in the local pool")
+    workers: int = Field(
+        2,
+        ge=1,
+        le=256,
+        description="worker processes in the local pool; with Dask, renders in flight on it",
+    )
+    executor: Literal["local", "dask"] = Field(
+        "local", description="where renders run: local worker processes or a Dask cluster"
+    )
+    dask_scheduler: str = Field(
+        "", description="the Dask scheduler (tcp://host:port) when executor is dask"
+    )
     data_dir: Path = Field(Path("data"), description="job database and job outputs")
     max_body_bytes: int = Field(64 * 1024 * 1024, ge=1024, description="request body limit")
     # The renderer's limits: one definition (renderer.settings.Limits), defaults taken from it.
@@ -127,6 +138,12 @@ class ServiceSettings(BaseSettings):
         le=64,
         description="kernel threads of each worker; 0 = the cores divided among the workers",
     )
+
+    @model_validator(mode="after")
+    def _dask_needs_a_scheduler(self) -> ServiceSettings:
+        if self.executor == "dask" and not self.dask_scheduler:
+            raise ValueError("RENDER_EXECUTOR=dask needs RENDER_DASK_SCHEDULER=tcp://host:port")
+        return self
 
     @field_validator("api_keys", "admin_keys", "cors_origins", mode="before")
     @classmethod

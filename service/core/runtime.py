@@ -62,6 +62,7 @@ class Runtime:
             kernel_threads=settings.kernel_threads,
             texture_cache_bytes=settings.texture_cache_bytes,
             on_wait=lambda kind, s: self.metrics.queue_wait.labels(kind).observe(s),
+            executor_factory=self._dask_executor if settings.executor == "dask" else None,
         )
         self._unstarted: set[str] = set()  # jobs given to the pool and waiting for a turn
         self._wake = asyncio.Event()
@@ -85,6 +86,12 @@ class Runtime:
         with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):
             asyncio.get_running_loop().add_signal_handler(signal.SIGHUP, self.reload_keys)
         self.wake()
+
+    def _dask_executor(self, workers: int, **_: Any) -> Any:
+        """The Dask backend (the local pool's initializer is its worker plugin there)."""
+        from service.workers.dask_backend import DaskExecutor
+
+        return DaskExecutor(self.settings.dask_scheduler)
 
     def reload_keys(self) -> None:
         """SIGHUP: re-reads RENDER_API_KEYS_FILE; a bad file keeps the keys in force."""
@@ -368,6 +375,7 @@ class Runtime:
                     task,
                     slot,
                     kind="job",
+                    patient=True,
                     waiting_since=time.monotonic() - waited,
                     on_start=lambda: self._started(job.id),
                 )

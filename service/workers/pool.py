@@ -28,11 +28,13 @@ import os
 import signal
 import threading
 import time
+import uuid
 from collections.abc import Awaitable, Callable
 from concurrent.futures import Executor, Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
+from service.workers.dask_backend import ExecutorLost
 from service.workers.tasks import (
     CANCELLED,
     TIMED_OUT,
@@ -230,6 +232,8 @@ class RenderPool:
         }
         self._last_line = "job"
         self._on_wait = on_wait
+        self.remote_cancel = bool(getattr(self.executor, "remote_cancel", False))
+        self._events: dict[int, str] = {}  # slot -> cancel event of a render on a cluster
 
     def _restarted(self) -> None:
         self.restarts += 1
@@ -333,7 +337,15 @@ class RenderPool:
 
     def cancel(self, slot: int) -> None:
         """Asks the render in ``slot`` to stop at its next tile."""
-        self.cancel_flags[slot] = CANCELLED
+        self._flag(slot, CANCELLED)
+
+    def _flag(self, slot: int, value: int) -> None:
+        self.cancel_flags[slot] = value
+        event = self._events.get(slot)
+        if event is not None:  # a render on a cluster polls its event instead
+            threading.Thread(
+                target=self.executor.set_cancel, args=(event,), daemon=True, name="cancel"
+            ).start()
 
     def slot_progress(self, slot: int) -> float:
         return float(self.progress[slot])
@@ -346,6 +358,7 @@ class RenderPool:
         kind: str = "render",
         waiting_since: float | None = None,
         on_start: Callable[[], None] | None = None,
+        patient: bool = False,
     ) -> TaskResult:
         """Runs ``task`` in ``slot`` (from :meth:`acquire`; released by the caller) once its
         line (``kind``: ``job`` or a synchronous kind) has a worker's turn.
@@ -355,7 +368,9 @@ class RenderPool:
         comes back as a 504 problem. ``abandoned`` is polled while it runs (a client that
         hung up): a True answer cancels the render at its next band. ``waiting_since`` (a
         ``time.monotonic()`` value) is when the task began to wait (default: now);
-        ``on_start`` is called when it gets its turn.
+        ``on_start`` is called when it gets its turn. A task lost with a distributed
+        executor's scheduler is submitted again once it is back, without counting a try:
+        ``patient`` (jobs) waits for that as long as it takes, else up to the time limit.
         """
         task.slot = slot
         queued = time.monotonic() if waiting_since is None else waiting_since
@@ -365,31 +380,71 @@ class RenderPool:
                 on_start()
             if self._on_wait is not None:
                 self._on_wait(kind, max(0.0, time.monotonic() - queued))
-            return await self._tries(task, slot, abandoned)
+            return await self._tries(task, slot, abandoned, patient)
         finally:
             self._end_turn()
 
     async def _tries(
-        self, task: RenderTask, slot: int, abandoned: Callable[[], Awaitable[bool]] | None
+        self,
+        task: RenderTask,
+        slot: int,
+        abandoned: Callable[[], Awaitable[bool]] | None,
+        patient: bool,
     ) -> TaskResult:
         tries = 0
-        while True:
-            tries += 1
-            self.pids[slot] = 0
-            try:
-                future = self.executor.submit(run_task, task)
-                return await self._wait(future, task, slot, abandoned)
-            except BrokenProcessPool as exc:
-                if self.cancel_flags[slot] == TIMED_OUT:
-                    return TaskResult.failed(timeout_problem(task.time_limit_s))
-                if self.cancel_flags[slot] == CANCELLED:
-                    return TaskResult.was_cancelled()
-                if tries > self.retries:
-                    raise WorkerDied(
-                        "the worker process running this render died (killed or out of "
-                        f"memory) on each of {tries} tries"
-                    ) from exc
-                log.warning("worker died; retrying the render", extra={"slot": slot})
+        lost_since: float | None = None
+        if self.remote_cancel:
+            task.cancel_event = f"render-cancel-{uuid.uuid4().hex}"
+            self._events[slot] = task.cancel_event
+        try:
+            while True:
+                tries += 1
+                self.pids[slot] = 0
+                try:
+                    future = self.executor.submit(run_task, task)
+                    return await self._wait(future, task, slot, abandoned)
+                except ExecutorLost as exc:  # the scheduler went away: not the task's fault
+                    tries -= 1
+                    lost_since = lost_since or time.monotonic()
+                    if not patient and time.monotonic() - lost_since > task.time_limit_s:
+                        raise WorkerDied(f"the render cluster is unreachable: {exc}") from exc
+                    log.warning("render cluster lost; resubmitting", extra={"error": str(exc)})
+                    await self._reconnected()
+                    continue
+                except BrokenProcessPool as exc:
+                    result = self._after_death(task, slot, tries, exc)
+                    if result is not None:
+                        return result
+        finally:
+            event = self._events.pop(slot, None)
+            if event is not None:
+                await asyncio.to_thread(self.executor.clear_cancel, event)
+
+    async def _reconnected(self) -> None:
+        """Waits until the executor can take tasks again (a Dask client reconnected)."""
+        wait = getattr(self.executor, "wait_connected", None)
+        if wait is None:
+            await asyncio.sleep(0.5)
+            return
+        while not await asyncio.to_thread(wait, 1.0):
+            pass
+
+    def _after_death(
+        self, task: RenderTask, slot: int, tries: int, exc: BaseException
+    ) -> TaskResult | None:
+        """A dead worker: the task's end (timed out, cancelled), None to try again, or
+        :class:`WorkerDied` when it died on every try."""
+        if self.cancel_flags[slot] == TIMED_OUT:
+            return TaskResult.failed(timeout_problem(task.time_limit_s))
+        if self.cancel_flags[slot] == CANCELLED:
+            return TaskResult.was_cancelled()
+        if tries > self.retries:
+            raise WorkerDied(
+                "the worker process running this render died (killed or out of "
+                f"memory) on each of {tries} tries"
+            ) from exc
+        log.warning("worker died; retrying the render", extra={"slot": slot})
+        return None
 
     async def _wait(
         self,
@@ -407,12 +462,15 @@ class RenderPool:
                 return wrapped.result()
             if abandoned is not None and not self.cancel_flags[slot] and await abandoned():
                 log.info("client went away; cancelling its render", extra={"slot": slot})
-                self.cancel_flags[slot] = CANCELLED
-            if self.pids[slot] and started is None:
+                self._flag(slot, CANCELLED)
+            if started is None and (self.pids[slot] or self.remote_cancel):
                 started = time.monotonic()  # queued time does not count against the limit
             if started is not None and time.monotonic() - started > limit:
-                self.cancel_flags[slot] = TIMED_OUT
+                self._flag(slot, TIMED_OUT)
                 self._kill(slot)
+                abandon = getattr(self.executor, "abandon", None)
+                if abandon is not None:  # no process to kill on a cluster: drop the task
+                    abandon(future)
                 with contextlib.suppress(BaseException):
                     await asyncio.wait_for(asyncio.shield(wrapped), timeout=10)
                 return TaskResult.failed(timeout_problem(task.time_limit_s))
@@ -426,5 +484,5 @@ class RenderPool:
 
     def kill_slot(self, slot: int) -> None:
         """Kills the worker running ``slot`` now (a cancel that cannot wait for a tile)."""
-        self.cancel_flags[slot] = CANCELLED
+        self._flag(slot, CANCELLED)
         self._kill(slot)

@@ -67,6 +67,7 @@ class RenderTask:
         time_limit_s: render time limit; the render stops at the next tile after it.
         drake: Drake protocol request, or None.
         threads: kernel threads of this render (the worker's share of the cores).
+        cancel_event: on a Dask worker, the ``distributed.Event`` that cancels it.
     """
 
     settings: RenderSettings
@@ -81,6 +82,7 @@ class RenderTask:
     time_limit_s: float = 120.0
     drake: DrakeRequest | None = None
     threads: int = 1
+    cancel_event: str | None = None
 
 
 @dataclass
@@ -203,11 +205,18 @@ def run_task(task: RenderTask) -> TaskResult:
         _PIDS[slot] = os.getpid()
         _PROGRESS[slot] = 0.0
     timed_out = False
+    remote = None
+    if task.cancel_event is not None and _CANCEL_FLAGS is None:  # on a Dask worker
+        from service.workers.dask_backend import remote_cancel_poll
+
+        remote = remote_cancel_poll(task.cancel_event)
 
     def cancel() -> bool:
         nonlocal timed_out
         if slot is not None and _CANCEL_FLAGS is not None and _CANCEL_FLAGS[slot]:
             timed_out = _CANCEL_FLAGS[slot] == TIMED_OUT
+            return True
+        if remote is not None and remote():
             return True
         if time.monotonic() > deadline:
             timed_out = True

@@ -1,0 +1,132 @@
+"""The Dask backend for real: a ``dask scheduler`` and two ``dask worker --nthreads 1``
+processes on 127.0.0.1, the service with ``RENDER_EXECUTOR=dask`` in front; every request form,
+jobs and Drake's endpoint render through the cluster; a worker SIGKILLed mid-render has its
+task rerun on the other; a scheduler restart loses no accepted job."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+
+pytest.importorskip("distributed")
+
+from tests.service import test_drake, test_jobs, test_render  # noqa: E402
+from tests.service.conftest import ServiceProcess, wait_job  # noqa: E402
+from tests.service.dask_cluster import DaskCluster, tasks_done, worker_pid  # noqa: E402
+from tests.service.test_jobs import slow_body, wait_status  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def cluster(tmp_path_factory):
+    cluster = DaskCluster(tmp_path_factory.mktemp("dask")).start()
+    yield cluster
+    cluster.stop()
+
+
+@pytest.fixture(scope="module")
+def dask_service(cluster, tmp_path_factory):
+    svc = ServiceProcess(
+        tmp_path_factory.mktemp("dask-svc") / "data",
+        workers=2,
+        env={"RENDER_EXECUTOR": "dask", "RENDER_DASK_SCHEDULER": cluster.address},
+    ).start()
+    yield svc
+    svc.stop()
+
+
+@pytest.fixture(scope="module")
+def dask_client(dask_service):
+    with dask_service.client() as c:
+        yield c
+
+
+FORMS = [
+    test_render.test_json_native_png,
+    test_render.test_json_native_formats,
+    test_render.test_multipart_native_file,
+    test_render.test_json_gltf,
+    test_render.test_json_glb_base64,
+    test_render.test_multipart_gltf_with_assets,
+    test_render.test_raw_glb_with_query_settings,
+    test_render.test_raw_gltf_json_body_with_query_settings,
+    test_jobs.test_job_lifecycle_all_outputs,
+    test_jobs.test_job_multipart_form,
+    test_jobs.test_job_with_a_bad_scene_fails_with_a_problem,
+    test_drake.test_depth_is_float32_tiff_metres_with_sentinels,
+    test_drake.test_label_is_exact_colours_on_white,
+    test_drake.test_color_is_rgba_png,
+]
+
+
+@pytest.mark.parametrize("check", FORMS, ids=[f.__name__ for f in FORMS])
+def test_every_request_form_renders_on_the_cluster(dask_client, check):
+    """The same assertions as against the local pool, through the Dask workers."""
+    import inspect
+
+    args = [dask_client] + [None] * (len(inspect.signature(check).parameters) - 1)
+    check(*args)
+
+
+def test_the_renders_ran_on_the_dask_workers(cluster, dask_client):
+    with cluster.client() as c:
+        before = sum(c.run(tasks_done).values())
+    r = dask_client.post("/v1/render", json={"scene": test_render.CUBE})
+    assert r.status_code == 200
+    with cluster.client() as c:
+        assert sum(c.run(tasks_done).values()) > before
+
+
+def test_a_cancelled_job_stops_on_its_dask_worker(dask_client):
+    job = dask_client.post("/v1/jobs", json=slow_body(1024)).json()
+    wait_status(dask_client, job["id"], "running")
+    time.sleep(1.0)
+    cancelled = dask_client.post(f"/v1/jobs/{job['id']}/cancel")
+    assert cancelled.json()["status"] == "cancelled"
+    started = time.monotonic()  # the worker is free again soon (not after the whole render)
+    r = dask_client.post("/v1/render", json={"scene": test_render.CUBE})
+    r2 = dask_client.post("/v1/render", json={"scene": test_render.CUBE})
+    assert r.status_code == r2.status_code == 200
+    assert time.monotonic() - started < 15
+
+
+def test_a_worker_killed_mid_render_has_its_task_rerun_on_the_other(cluster, dask_client):
+    job = dask_client.post("/v1/jobs", json=slow_body(1024)).json()
+    wait_status(dask_client, job["id"], "running")
+    busy = None
+    deadline = time.monotonic() + 30
+    with cluster.client() as c:
+        while busy is None and time.monotonic() < deadline:
+            busy = next((w for w, keys in c.processing().items() if keys), None)
+            time.sleep(0.1)
+        assert busy is not None
+        pid = c.run(worker_pid, workers=[busy])[busy]
+    victim = next(p for p in cluster.worker_procs if p.pid == pid)
+    time.sleep(0.5)
+    victim.kill()
+    done = wait_job(dask_client, job["id"], timeout=180)
+    assert done["status"] == "succeeded", done
+    assert len(cluster.live_workers()) == 1
+    cluster.start_worker()  # back to two for the tests after
+    cluster.wait_workers(2)
+
+
+def test_a_scheduler_restart_loses_no_accepted_job(cluster, dask_client):
+    """SIGKILL the scheduler with a job rendering and two queued; a new scheduler on the same
+    address and new workers (as a supervisor would start them): every job succeeds."""
+    jobs = [dask_client.post("/v1/jobs", json=slow_body(512)).json()]
+    jobs += [
+        dask_client.post("/v1/jobs", json={"scene": test_render.CUBE}).json() for _ in range(2)
+    ]
+    wait_status(dask_client, jobs[0]["id"], "running")
+    time.sleep(0.5)
+    cluster.kill_scheduler()  # its workers (no nanny) shut down with it
+    time.sleep(2)
+    cluster.start_scheduler()
+    cluster.start_worker()
+    cluster.start_worker()
+    cluster.wait_workers(2)
+    for job in jobs:
+        assert wait_job(dask_client, job["id"], timeout=120)["status"] == "succeeded"
+    r = dask_client.post("/v1/render", json={"scene": test_render.CUBE})
+    assert r.status_code == 200
