@@ -134,12 +134,16 @@ def problem_from_validation(
 ) -> ProblemError:
     """Pydantic errors as a 422 naming each location (``["settings", "width"]``)."""
     errors = []
-    for item in exc.errors(include_url=False, include_context=False, include_input=False):
+    if isinstance(exc, ValidationError):  # not formatting the input: fast on a body of junk
+        items = exc.errors(include_url=False, include_context=False, include_input=False)
+    else:
+        items = exc.errors()
+    for item in items:
         if len(errors) > MAX_LISTED_ERRORS:  # the rest are counted, not formatted
             break
         loc = list(prefix) + [p for p in item.get("loc", ()) if p != "body"]
         errors.append({"loc": loc, "msg": str(item.get("msg", "invalid"))})
-    total = exc.error_count()
+    total = exc.error_count() if isinstance(exc, ValidationError) else len(items)
     first = errors[0] if errors else {"loc": [], "msg": "invalid"}
     detail = f"{'.'.join(str(p) for p in first['loc'])}: {first['msg']}"
     problem = ProblemError(422, "Invalid input", detail, errors=errors[:MAX_LISTED_ERRORS])
