@@ -7,6 +7,7 @@ one JSON line of figures; every check that fails is listed and makes the exit st
     .venv/bin/python bench/reliability.py load [--backend local|dask] [--ops 500] [--concurrency 16]
     .venv/bin/python bench/reliability.py faults [--backend local|dask]
     .venv/bin/python bench/reliability.py hostile
+    .venv/bin/python bench/reliability.py throughput    # 16 512² jobs on 1, 2, 4 Dask workers
     .venv/bin/python bench/reliability.py all
 
 The suite runs bounded versions of each (tests/service/test_reliability.py).
@@ -311,8 +312,13 @@ def disk_faults(failures: list[str]) -> dict:
                     failures.append(f"disk full: {rows['disk full']}")
         finally:
             svc.stop()
-        subprocess.run(["mount", "-o", "remount,ro", str(mnt)], check=True)
-        ro = ServiceProcess(mnt, workers=1)
+    finally:
+        subprocess.run(["umount", "-l", str(mnt)])
+    ro_mnt = mnt.parent / "ro"
+    ro_mnt.mkdir()
+    subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m,ro", "tmpfs", str(ro_mnt)], check=True)
+    try:
+        ro = ServiceProcess(ro_mnt, workers=1)
         try:
             ro.start(timeout=60)
             failures.append("a read-only data dir started")
@@ -323,7 +329,7 @@ def disk_faults(failures: list[str]) -> dict:
         finally:
             ro.stop()
     finally:
-        subprocess.run(["umount", "-l", str(mnt)])
+        subprocess.run(["umount", "-l", str(ro_mnt)])
     return rows
 
 
@@ -614,9 +620,41 @@ def hostile(limit_s: float = 10.0) -> dict:
     }
 
 
+# ---------------------------------------------------------------- throughput
+FRAME = {
+    "scene": {
+        "meshes": [{"type": "sphere", "segments": 256, "rings": 128}],
+        "lights": [{"type": "point", "position": [2, 2, 2], "intensity": 8}],
+        "camera": {"eye": [0, 0, 3], "target": [0, 0, 0]},
+    },
+    "settings": {"width": 512, "height": 512, "samples": 4, "outputs": ["color.png"]},
+}
+
+
+def throughput(workers: int, frames: int = 16) -> dict:
+    """Frames/s of ``frames`` 512² jobs (one frame each; there is no batch-job API yet) on
+    ``workers`` Dask workers of one kernel thread each."""
+    env = {"RENDER_QUEUE_LENGTH": str(frames)}
+    with service("dask", workers=workers, env=env) as svc, svc.client(timeout=120) as c:
+        c.post("/v1/render", json={"scene": CUBE, "settings": SMALL})  # warm
+        started = time.monotonic()
+        ids = [c.post("/v1/jobs", json=FRAME).json()["id"] for _ in range(frames)]
+        ends = [_wait(c, job_id, timeout=600)["status"] for job_id in ids]
+        wall = time.monotonic() - started
+    return {
+        "section": "throughput",
+        "backend": "dask",
+        "workers": workers,
+        "frames": frames,
+        "frames_per_s": round(frames / wall, 2),
+        "wall_s": round(wall, 1),
+        "failures": [] if ends == ["succeeded"] * frames else [f"jobs: {ends}"],
+    }
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("section", choices=["load", "faults", "hostile", "all"])
+    parser.add_argument("section", choices=["load", "faults", "hostile", "throughput", "all"])
     parser.add_argument("--backend", choices=["local", "dask"], default="local")
     parser.add_argument("--ops", type=int, default=500)
     parser.add_argument("--concurrency", type=int, default=16)
@@ -630,6 +668,8 @@ def main() -> int:
         runs += [faults(b) for b in backends]
     if args.section in ("hostile", "all"):
         runs.append(hostile())
+    if args.section in ("throughput", "all"):
+        runs += [throughput(w) for w in (1, 2, 4)]
     for run in runs:
         print(json.dumps(run))
     return 1 if any(run["failures"] for run in runs) else 0
