@@ -21,12 +21,17 @@ from tests.service.test_render import CUBE, H, W, _masks, check_color, check_dep
 ALL_OUTPUTS = ["color.png", "image.exr", "depth.exr", "depth.png", "label.png", "normal.exr"]
 
 
-def slow_body(size: int) -> dict:
-    """A real, slow render: 192 000 triangles at ``size``² × 16 samples, lit by 16 point lights
-    (1024: seconds of work for one worker even with the compiled kernels)."""
+def slow_body(size: int, lights: int = 16) -> dict:
+    """A real, slow render: 192 000 triangles at ``size``² × 16 samples, lit by ``lights``
+    point lights (1024 and 16 lights: seconds of work for one worker even with the compiled
+    kernels; the time grows with the lights)."""
     lights = [
-        {"type": "point", "position": [3 * (i % 4 - 1.5), 2, 3 * (i // 4 - 1.5)], "intensity": 2}
-        for i in range(16)
+        {
+            "type": "point",
+            "position": [3 * (i % 4 - 1.5), 2, 3 * (i // 4 % 4 - 1.5)],
+            "intensity": 2,
+        }
+        for i in range(lights)
     ]
     return {
         "scene": {

@@ -139,7 +139,7 @@ def test_a_dead_replicas_job_is_taken_over_and_a_live_ones_is_not(replicas):
         messages = [r["msg"] for r in alive.log_records()]
         assert "recovered jobs whose replica stopped renewing their lease" in messages
         # the survivor runs a long job; the dead replica comes back and must leave it alone
-        long = c.post("/v1/jobs", json=slow_body(1024)).json()
+        long = c.post("/v1/jobs", json=slow_body(1024, lights=64)).json()  # outlasts a restart
         before = wait_status(c, long["id"], "running")
         dead.start()
         deadline = time.monotonic() + 1.5  # its start-up recovery, then a periodic one
