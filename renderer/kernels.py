@@ -109,6 +109,7 @@ def compile_kernels() -> float:
     import numpy as np
     from PIL import Image
 
+    from renderer.outputs import color_to_rgba8
     from renderer.pipeline.render import render
     from renderer.scene.native import load_native
     from renderer.settings import RenderSettings, Shading, TextureFilter
@@ -144,5 +145,8 @@ def compile_kernels() -> float:
         {"camera": {"eye": [0, 0, 3], "target": [0, 0, 0], "projection": "orthographic", "ymag": 2}}
     ]
     for extra in variants:
-        render(scene, RenderSettings(width=16, height=16, **extra), kernels="numba")
+        settings = RenderSettings(width=16, height=16, **extra)
+        result = render(scene, settings, kernels="numba")
+    for space in ("srgb", "linear"):
+        color_to_rgba8(result.color, space, kernels="numba")
     return time.perf_counter() - start

@@ -13,6 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
+from renderer import output_kernels
+from renderer.kernels import KERNEL_LOCK, resolve_kernels
 from renderer.settings import RenderSettings
 
 PNG_COMPRESS_LEVEL = 1
@@ -89,9 +91,22 @@ def encode_srgb8(linear: np.ndarray) -> np.ndarray:
     return code
 
 
-def color_to_rgba8(color: np.ndarray, color_space: str = "srgb") -> np.ndarray:
+def color_to_rgba8(
+    color: np.ndarray, color_space: str = "srgb", kernels: str | None = None
+) -> np.ndarray:
     """(H, W, 4) premultiplied linear float → (H, W, 4) uint8 straight-alpha RGBA (big images
-    in two threads, one half of the rows each)."""
+    in two threads, one half of the rows each; the numba kernel runs rows in parallel)."""
+    if resolve_kernels(kernels) == "numba":
+        out = np.empty(color.shape, np.uint8)
+        with KERNEL_LOCK:  # one parallel region at a time per process (renderer.kernels)
+            output_kernels.rgba8_kernel(
+                np.ascontiguousarray(color, np.float32),
+                color_space == "srgb",
+                _SRGB_TABLE,
+                _SRGB_STEP,
+                out,
+            )
+        return out
     h = color.shape[0]
     if color.shape[0] * color.shape[1] >= PARALLEL_ENCODE_PIXELS and h >= 2:
         mid = h // 2
@@ -175,7 +190,7 @@ def _deflate_part(raw: np.ndarray, last: bool) -> bytes:
     """A raw deflate segment; non-final segments end on a full flush (byte-aligned, no shared
     history), so segments compressed independently concatenate into one valid stream."""
     c = zlib.compressobj(PNG_COMPRESS_LEVEL, zlib.DEFLATED, -15)
-    return c.compress(raw.tobytes()) + c.flush(zlib.Z_FINISH if last else zlib.Z_FULL_FLUSH)
+    return c.compress(raw) + c.flush(zlib.Z_FINISH if last else zlib.Z_FULL_FLUSH)
 
 
 def encode_png(array: np.ndarray) -> bytes:
@@ -197,10 +212,10 @@ def encode_png(array: np.ndarray) -> bytes:
         head = pool.submit(_deflate_part, high, False)
         tail = _deflate_part(low, True)
         body = head.result() + tail
-        checksum = zlib.adler32(low.tobytes(), zlib.adler32(high.tobytes()))
+        checksum = zlib.adler32(low, zlib.adler32(high))
         stream = b"\x78\x01" + body + struct.pack(">I", checksum & 0xFFFFFFFF)
     else:
-        stream = zlib.compress(_filter_sub(rows, bpp).tobytes(), PNG_COMPRESS_LEVEL)
+        stream = zlib.compress(_filter_sub(rows, bpp), PNG_COMPRESS_LEVEL)
     header = struct.pack(
         ">IIBBBBB", rows.shape[1] // bpp, h, depth, PNG_COLOR_TYPES[channels], 0, 0, 0
     )

@@ -13,6 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from renderer.kernels import KERNELS, resolve_kernels
+from renderer.outputs import color_to_rgba8
 from renderer.pipeline.clip import clip_triangles, guard_band
 from renderer.pipeline.geometry import to_clip
 from renderer.pipeline.rasterize import coverage_count, painter_order, rasterize, setup_triangles
@@ -182,3 +183,24 @@ def test_a_jittered_grid_is_covered_exactly_once_by_the_kernel():
     counts = coverage_count(setup, kernels="numba")
     assert counts.shape == (61, 97)
     assert np.all(counts == 1)
+
+
+def test_8_bit_encode_gives_the_same_codes_with_both_kernels():
+    """Every float32 bin of the sRGB table (and its steps), partial alpha, out-of-range and
+    NaN values: the compiled encode gives exactly the reference's codes."""
+    rng = np.random.default_rng(3)
+    color = rng.uniform(-0.2, 1.3, (64, 80, 4)).astype(np.float32)
+    color[..., 3] = rng.choice([0.0, 1.0, 0.5, 0.25, 1.2, -0.1], (64, 80))
+    color[0, 0, 0] = np.nan
+    ramp = np.zeros((256, 1024, 4), np.float32)
+    ramp[..., :3] = np.linspace(0, 1, 256 * 1024 * 3, dtype=np.float32).reshape(256, 1024, 3)
+    ramp[..., 3] = 1.0
+    for image in (color, ramp):
+        for space in ("srgb", "linear"):
+            with np.errstate(invalid="ignore"):
+                expected = color_to_rgba8(image, space, kernels="numpy")
+            assert np.array_equal(color_to_rgba8(image, space, kernels="numba"), expected)
+    # and by hand: linear 0.5 is sRGB code round(255 · (1.055 · 0.5^(1/2.4) − 0.055)) = 188
+    half = np.full((1, 1, 4), 0.5, np.float32)
+    half[..., 3] = 1.0
+    assert color_to_rgba8(half, "srgb", kernels="numba")[0, 0].tolist() == [188, 188, 188, 255]

@@ -23,7 +23,11 @@ MAX_BLEND_LAYERS = 4
 
 @dataclass
 class Frame:
-    """The frame buffers, structure of arrays over the H·W pixels (row-major).
+    """The frame buffers over the H·W pixels (row-major).
+
+    ``color`` and ``normals`` are indexed channel first (structure of arrays, as the shading
+    stage produces them) but stored pixel first: they are transposed views of (H·W, C) arrays,
+    so that a frame drawn without supersampling *is* its (H, W, C) output images (no copy).
 
     Attributes:
         color: (4, H·W) float32 premultiplied linear RGBA, initialised to the background.
@@ -41,10 +45,10 @@ class Frame:
     @classmethod
     def allocate(cls, width: int, height: int, background: np.ndarray) -> Frame:
         n = width * height
-        color = np.empty((4, n), np.float32)
+        color = np.empty((n, 4), np.float32).T
         color[:] = background[:, None]
         depth = np.full(n, np.inf, np.float32)
-        normals = np.zeros((3, n), np.float32)
+        normals = np.zeros((n, 3), np.float32).T
         ids = np.full(n, -1, np.int32)
         return cls(color, depth, normals, ids, width)
 

@@ -102,3 +102,11 @@ def resolve_frame_kernel(
             t = ids[best]
             out_ids[y, x] = t
             out_labels[y, x] = face_label[t] if t >= 0 else 0
+
+
+@njit(cache=True, parallel=True)
+def labels_kernel(ids, face_label, out):  # noqa: ANN001
+    """out (P,) int32 = the label of each pixel's triangle (0 where ids is -1)."""
+    for p in prange(ids.shape[0]):
+        t = ids[p]
+        out[p] = face_label[t] if t >= 0 else 0

@@ -22,6 +22,16 @@ def resolve_frame(
             s, width, height, color, depth, normals, triangle_ids, item_label, geometry.face_item
         )
     h, w = height // s, width // s
+    if s == 1:  # the frame's buffers are the images: only the labels are new
+        labels = np.empty((h, w), np.int32)
+        frame_kernels.labels_kernel(triangle_ids, item_label[geometry.face_item], labels.ravel())
+        return (
+            color.T.reshape(h, w, 4),
+            depth.reshape(h, w),
+            normals.T.reshape(h, w, 3),
+            labels,
+            triangle_ids.reshape(h, w),
+        )
     color_out = np.empty((h, w, 4), np.float32)
     depth_out = np.empty((h, w), np.float32)
     normals_out = np.empty((h, w, 3), np.float32)
@@ -60,11 +70,11 @@ def _resolve_frame_numpy(
     covered = triangle_ids >= 0
     labels = np.zeros(height * width, np.int32)
     labels[covered] = item_label[face_item[triangle_ids[covered]]]
-    color = np.ascontiguousarray(color.T).reshape(height, width, 4)
-    depth = depth.copy().reshape(height, width)
+    color = np.ascontiguousarray(color.T).reshape(height, width, 4)  # a view of the frame
+    depth = depth.reshape(height, width)
     normals = np.ascontiguousarray(normals.T).reshape(height, width, 3)
     labels = labels.reshape(height, width)
-    triangle_ids = triangle_ids.copy().reshape(height, width)
+    triangle_ids = triangle_ids.reshape(height, width)
     if s > 1:
         return resolve_samples(s, color, depth, normals, labels, triangle_ids)
     return color, depth, normals, labels, triangle_ids
