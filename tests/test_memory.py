@@ -1,4 +1,4 @@
-"""Memory is bounded by tiling: a 4096 × 4096 frame of a million triangles stays under 3 GB."""
+"""Memory is bounded by tiling: a 4096 × 4096 frame of a million triangles stays under 1.5 GB."""
 
 from __future__ import annotations
 
@@ -21,7 +21,7 @@ print(covered, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
 """
 
 
-def test_4096_square_frame_of_a_million_triangles_renders_in_under_3_gb():
+def test_4096_square_frame_of_a_million_triangles_renders_in_under_1_5_gb():
     proc = subprocess.run(
         [sys.executable, "-c", SCRIPT],
         cwd=ROOT,
@@ -32,4 +32,4 @@ def test_4096_square_frame_of_a_million_triangles_renders_in_under_3_gb():
     )
     covered, max_rss_kb = map(int, proc.stdout.split())
     assert covered > 4096 * 4096 // 4  # the sphere fills a good part of the frame
-    assert max_rss_kb * 1024 < 3 * 1024**3
+    assert max_rss_kb * 1024 < 1.5 * 1024**3
