@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from renderer.kernels import resolve_kernels
 from renderer.scene import Sampler, TextureTransform
 from renderer.textures.texture import MipPyramid, SummedAreaTable, Texture
 
@@ -56,6 +57,7 @@ def sample_texture(
     wrap_t: str = "repeat",
     lod_bias: float = 0.0,
     max_anisotropy: int = 16,
+    kernels: str | None = None,
 ) -> np.ndarray:
     """Samples ``tex`` at N texture coordinates.
 
@@ -72,6 +74,9 @@ def sample_texture(
         wrap_s, wrap_t: ``repeat``, ``mirrored_repeat`` or ``clamp_to_edge`` for u and v.
         lod_bias: added to λ (trilinear, anisotropic).
         max_anisotropy: the most taps per pixel of the anisotropic filter.
+        kernels: ``numba`` (the compiled kernels of :mod:`.sampling_kernels`) or ``numpy``
+            (this module's reference code); None: ``$RENDER_KERNELS``, else numba (see
+            :func:`renderer.kernels.resolve_kernels`). Both give the same result (1e-5).
     Returns:
         (N, 4) float32 linear RGBA.
     """
@@ -88,20 +93,25 @@ def sample_texture(
         raise ValueError("give both duv_dx and duv_dy or neither")
     if dx is not None and (dx.shape[0] != n or dy.shape[0] != n):
         raise ValueError("uv and its derivatives must have the same length")
+    kind = _effective_filter(filter, dx is not None, lod_bias)
+    if resolve_kernels(kernels) == "numba":
+        from renderer.textures.sampling_kernels import sample_numba
+
+        return sample_numba(tex, uv, dx, dy, kind, wrap_s, wrap_t, lod_bias, max_anisotropy)
     out = np.empty((n, 4), np.float32)
     for start in range(0, n, CHUNK):
         sl = slice(start, min(start + CHUNK, n))
         u, v = _finite(uv[sl, 0]), _finite(uv[sl, 1])
         cdx = None if dx is None else _finite_derivative(dx[sl])
         cdy = None if dy is None else _finite_derivative(dy[sl])
-        if filter == "nearest":
+        if kind == "nearest":
             out[sl] = _nearest(tex.pyramid, u, v, wrap_s, wrap_t)
-        elif filter == "bilinear" or (cdx is None and lod_bias <= 0.0 and filter != "summed_area"):
+        elif kind == "bilinear":
             out[sl] = _bilinear(tex.pyramid, 0, u, v, wrap_s, wrap_t)
-        elif filter == "trilinear":
+        elif kind == "trilinear":
             lam = _lod(tex, cdx, cdy, u.shape[0], lod_bias)
             out[sl] = _trilinear(tex.pyramid, lam, u, v, wrap_s, wrap_t)
-        elif filter == "anisotropic":
+        elif kind == "anisotropic":
             out[sl] = _anisotropic(tex, u, v, cdx, cdy, wrap_s, wrap_t, lod_bias, max_anisotropy)
         else:
             out[sl] = _summed_area(tex, u, v, cdx, cdy, wrap_s, wrap_t)
@@ -184,6 +194,15 @@ def wrap_texel_index(i: np.ndarray, n: int | np.ndarray, mode: str) -> np.ndarra
 
 
 # --- helpers ---------------------------------------------------------------------------------
+
+
+def _effective_filter(filter: str, has_derivatives: bool, lod_bias: float) -> str:  # noqa: A002
+    """The filter that actually runs: without derivatives (λ = lod_bias everywhere) trilinear
+    and anisotropic are bilinear on level 0 when λ ≤ 0 and trilinear at λ otherwise (one tap:
+    no footprint, no anisotropy); summed_area keeps its one-texel box."""
+    if filter in ("trilinear", "anisotropic") and not has_derivatives:
+        return "bilinear" if lod_bias <= 0.0 else "trilinear"
+    return filter
 
 
 def _gl_name(value: str | int | None) -> str | None:

@@ -1,0 +1,500 @@
+"""Compiled numba kernels for :func:`renderer.textures.sampling.sample_texture`.
+
+One parallel kernel, :func:`sample_kernel`, samples N pixels with any of the five filters and
+any pair of wrap modes; the filter and the wrap modes are small integers, so there is one
+specialization for all calls (the wrapper makes every array contiguous with a fixed dtype).
+Pixels go in blocks of :data:`BLOCK`; ``prange`` runs over the blocks in a scrambled order so
+that the threads' static shares each cover the whole frame (a perspective plane is cheap at
+the bottom and expensive near the horizon; contiguous halves would leave one thread idle).
+
+Each ``_px_*``/``_`` helper here is the per-pixel (scalar) twin of the numpy reference helper
+of the same name in :mod:`renderer.textures.sampling`, with the same operations in the same
+order and the same float32/float64 types, so the results agree to rounding (the tests compare
+both paths within 1e-5). The reference's helpers are array code (``np.clip``, ``np.where``,
+``astype``, string modes) that numba cannot run on scalars, hence the two shapes; the numpy
+path stays the readable reference.
+
+The compiled code is cached on disk (``cache=True``): the first call in a fresh environment
+compiles (a few seconds), later processes load it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from renderer.textures.sampling import FILTERS, MAX_COORD, MAX_DERIVATIVE, WRAP_MODES
+
+BLOCK = 1024
+"""Pixels per parallel work item."""
+
+REPEAT = WRAP_MODES.index("repeat")
+MIRRORED = WRAP_MODES.index("mirrored_repeat")
+CLAMP = WRAP_MODES.index("clamp_to_edge")
+NEAREST = FILTERS.index("nearest")
+BILINEAR = FILTERS.index("bilinear")
+TRILINEAR = FILTERS.index("trilinear")
+SUMMED_AREA = FILTERS.index("summed_area")
+ANISOTROPIC = FILTERS.index("anisotropic")
+
+_F0 = np.float32(0.0)
+_F1 = np.float32(1.0)
+_F2 = np.float32(2.0)
+_HALF = np.float32(0.5)
+_MAX_COORD = np.float32(MAX_COORD)
+_MAX_COORD64 = float(MAX_COORD)
+_MAX_DERIVATIVE = np.float32(MAX_DERIVATIVE)
+_RHO2_MIN = np.float32(1e-30)
+_P_MIN = np.float32(1e-12)
+_TAP_SLACK = np.float32(0.01)
+_LAM_MIN64 = float(np.float32(1e-30))  # the reference compares float64 with float32(1e-30)
+
+
+# --- scalar twins of the reference helpers ---------------------------------------------------
+
+
+@njit(cache=True, inline="always")
+def _finite(x):
+    """``sampling._finite`` for one float32: NaN/inf → 0."""
+    return x if np.isfinite(x) else _F0
+
+
+@njit(cache=True, inline="always")
+def _finite_derivative(x):
+    """``sampling._finite_derivative`` for one float32: NaN/inf → 0, clipped to ±MAX_DERIVATIVE."""
+    return min(max(_finite(x), -_MAX_DERIVATIVE), _MAX_DERIVATIVE)
+
+
+@njit(cache=True, inline="always")
+def _raw_lod(w2, h2, dx0, dx1, dy0, dy1):
+    """``sampling._raw_lod`` for one pixel (float32)."""
+    rho2_x = dx0 * dx0 * w2 + dx1 * dx1 * h2
+    rho2_y = dy0 * dy0 * w2 + dy1 * dy1 * h2
+    rho2 = max(max(rho2_x, rho2_y), _RHO2_MIN)
+    return np.log2(rho2) * _HALF
+
+
+@njit(cache=True, inline="always")
+def _normalize_coord(u, mode):
+    """``sampling._normalize_coord`` for one coordinate (float32, or float64 for the
+    anisotropic taps, as in the reference)."""
+    if mode == REPEAT:
+        return u - np.floor(u)
+    if mode == CLAMP:
+        return min(max(u, _F0), _F1)
+    m = u - _F2 * np.floor(u * _HALF)
+    m = min(m, _F2 - m)
+    return min(max(m, _F0), _F1)
+
+
+@njit(cache=True, inline="always")
+def _texel_axis(u01, nf, repeat):
+    """``sampling._texel_axis``: normalized coordinate → (i0, i1, weight of i1)."""
+    x = u01 * nf - _HALF
+    if not repeat:
+        x = min(max(x, _F0), nf - _F1)
+    x0 = np.floor(x)
+    frac = x - x0
+    if repeat:
+        i0 = x0 + nf if x0 < 0 else x0
+        i1 = x0 + _F1
+        if i1 >= nf:
+            i1 -= nf
+    else:
+        i0 = x0
+        i1 = min(x0 + _F1, nf - _F1)
+    return np.int64(i0), np.int64(i1), frac
+
+
+@njit(cache=True, inline="always")
+def _wrap_one(x, n, mode):
+    """``sampling._wrap_one`` for one float32 texel coordinate: the nearest texel's index."""
+    x0 = np.floor(min(max(x, -_MAX_COORD), _MAX_COORD))
+    nf = np.float32(n)
+    if mode == CLAMP:
+        i = min(max(x0, _F0), nf - _F1)
+    elif mode == REPEAT:
+        i = x0 - nf * np.floor(x0 / nf)
+        i = min(i, nf - _F1)
+    else:
+        period = np.float32(2 * n)
+        m = x0 - period * np.floor(x0 / period)
+        i = min(m, period - _F1 - m)
+        i = min(max(i, _F0), nf - _F1)
+    return np.int64(i)
+
+
+@njit(cache=True, inline="always")
+def _lerp(a, b, f):
+    """a + (b − a)·f rounded to float32 as the reference's in-place ``t -= a; t *= f; t += a``
+    (f may be float64: numpy multiplies in float64 and stores float32)."""
+    return a + np.float32((b - a) * f)
+
+
+@njit(cache=True, inline="always")
+def _bilinear(texels, offsets, widths, heights, level, u, v, ws, wt):
+    """``sampling._bilinear`` (``normalized=True``) at one pixel: RGBA as a 4-tuple."""
+    w = np.int64(widths[level])
+    wf = np.float32(widths[level])
+    hf = np.float32(heights[level])
+    i0, i1, fx = _texel_axis(u, wf, ws == REPEAT)
+    j0, j1, fy = _texel_axis(v, hf, wt == REPEAT)
+    base = offsets[level]
+    r0 = j0 * w + base
+    r1 = j1 * w + base
+    # unsigned indices: numba then skips its negative-index wraparound on each read
+    a00, a01 = np.uint64(r0 + i0), np.uint64(r0 + i1)
+    a10, a11 = np.uint64(r1 + i0), np.uint64(r1 + i1)
+    c0 = _lerp(
+        _lerp(texels[a00, 0], texels[a01, 0], fx), _lerp(texels[a10, 0], texels[a11, 0], fx), fy
+    )
+    c1 = _lerp(
+        _lerp(texels[a00, 1], texels[a01, 1], fx), _lerp(texels[a10, 1], texels[a11, 1], fx), fy
+    )
+    c2 = _lerp(
+        _lerp(texels[a00, 2], texels[a01, 2], fx), _lerp(texels[a10, 2], texels[a11, 2], fx), fy
+    )
+    c3 = _lerp(
+        _lerp(texels[a00, 3], texels[a01, 3], fx), _lerp(texels[a10, 3], texels[a11, 3], fx), fy
+    )
+    return c0, c1, c2, c3
+
+
+@njit(cache=True, inline="always")
+def _trilinear(texels, offsets, widths, heights, lam, u, v, ws, wt):
+    """``sampling._trilinear`` at one pixel (u, v already normalized; λ unclamped)."""
+    last = offsets.shape[0] - 1
+    lam = min(max(lam, _F0), np.float32(last))
+    level0 = np.floor(lam)
+    frac = lam - level0
+    k = np.int64(level0)
+    lo = _bilinear(texels, offsets, widths, heights, k, u, v, ws, wt)
+    if not frac > 0:
+        return lo
+    hi = _bilinear(texels, offsets, widths, heights, min(k + 1, last), u, v, ws, wt)
+    return (
+        _lerp(lo[0], hi[0], frac),
+        _lerp(lo[1], hi[1], frac),
+        _lerp(lo[2], hi[2], frac),
+        _lerp(lo[3], hi[3], frac),
+    )
+
+
+@njit(cache=True, inline="always")
+def _anisotropic(
+    texels, offsets, widths, heights, w, h, u, v, dx0, dx1, dy0, dy1, ws, wt, bias, max_aniso
+):
+    """``sampling._anisotropic`` at one pixel (float64 tap positions and λ, as the reference's
+    float32 ÷ int32 promotions give)."""
+    ax, ay, bx, by = dx0 * w, dx1 * h, dy0 * w, dy1 * h  # float32, squared exactly below
+    len_x = np.sqrt(ax * ax + ay * ay)
+    len_y = np.sqrt(bx * bx + by * by)
+    major_is_x = len_x >= len_y
+    p_max = max(len_x, len_y)
+    p_min = min(len_x, len_y)
+    taps_f = np.ceil(p_max / max(p_min, _P_MIN) - _TAP_SLACK)
+    taps = np.int64(min(max(taps_f, _F1), np.float32(max_aniso)))
+    lam = math.log2(max(np.float64(p_max) / taps, _LAM_MIN64)) + bias  # (np.log2 here trips numba)
+    au = dx0 if major_is_x else dy0
+    av = dx1 if major_is_x else dy1
+    t0 = _F0
+    t1 = _F0
+    t2 = _F0
+    t3 = _F0
+    for k in range(taps):
+        t = (np.float32(k) + _HALF) / taps - _HALF
+        us = _normalize_coord(u + au * t, ws)
+        vs = _normalize_coord(v + av * t, wt)
+        s = _trilinear(texels, offsets, widths, heights, lam, us, vs, ws, wt)
+        t0 += s[0]
+        t1 += s[1]
+        t2 += s[2]
+        t3 += s[3]
+    n = np.float32(taps)
+    return t0 / n, t1 / n, t2 / n, t3 / n
+
+
+@njit(cache=True, inline="always")
+def _integral_terms(x, n, mode):
+    """``sampling._integral_terms`` for one float64 coordinate: (c_n, i, c_b, c_c)."""
+    nf = float(n)
+    if mode == CLAMP:
+        xi = min(max(x, 0.0), nf)
+        i = min(np.floor(xi), nf - 1.0)
+        f = xi - i
+        c_n, c_b, c_c = 0.0, 1.0 - f, f
+        if x < 0.0:
+            c_b, c_c = 0.0, x
+        if x > nf:
+            excess = x - nf
+            c_n, c_b, c_c = 1.0 + excess, -excess, 0.0
+        return c_n, np.int64(i), c_b, c_c
+    if mode == REPEAT:
+        q = np.floor(x / nf)
+        r = min(max(x - q * nf, 0.0), nf)
+        i = min(np.floor(r), nf - 1.0)
+        f = r - i
+        return q, np.int64(i), 1.0 - f, f
+    period = 2.0 * nf
+    q = np.floor(x / period)
+    r = min(max(x - q * period, 0.0), period)
+    second = r > nf
+    rr = period - r if second else r
+    sign = -1.0 if second else 1.0
+    i = min(np.floor(rr), nf - 1.0)
+    f = rr - i
+    c_n = 2.0 * q + (2.0 if second else 0.0)
+    return c_n, np.int64(i), sign * (1.0 - f), sign * f
+
+
+@njit(cache=True, inline="always")
+def _box_terms(lo, hi, n, mode):
+    """``sampling._box_terms`` for one box: 5 SAT indices and 5 coefficients (slot 0 P[n])."""
+    cn1, i1, b1, c1 = _integral_terms(hi, n, mode)
+    cn0, i0, b0, c0 = _integral_terms(lo, n, mode)
+    idx = (np.int64(n), i1, i1 + 1, i0, i0 + 1)
+    coef = (cn1 - cn0, b1, c1, -b0, -c0)
+    return idx, coef
+
+
+@njit(cache=True, inline="always")
+def _shift_to_base_period(c, n, mode):
+    """``sampling._shift_to_base_period`` for one float64 box centre."""
+    if mode == CLAMP:
+        return c
+    period = float(n if mode == REPEAT else 2 * n)
+    return c - period * np.floor(c / period)
+
+
+@njit(cache=True, inline="always")
+def _summed_area(sat, sw, sh, u, v, has_d, dx0, dx1, dy0, dy1, ws, wt):
+    """``sampling._summed_area`` at one pixel (float64 arithmetic, float32 result)."""
+    cx = np.float64(u) * sw
+    cy = np.float64(v) * sh
+    if has_d:
+        half_x = 0.5 * np.float64(abs(dx0) + abs(dy0)) * sw
+        half_y = 0.5 * np.float64(abs(dx1) + abs(dy1)) * sh
+    else:
+        half_x = 0.5
+        half_y = 0.5
+    half_x = min(max(half_x, 0.5), float(sw))
+    half_y = min(max(half_y, 0.5), float(sh))
+    cx = _shift_to_base_period(min(max(cx, -_MAX_COORD64), _MAX_COORD64), sw, ws)
+    cy = _shift_to_base_period(min(max(cy, -_MAX_COORD64), _MAX_COORD64), sh, wt)
+    ix, kx = _box_terms(cx - half_x, cx + half_x, sw, ws)
+    iy, ky = _box_terms(cy - half_y, cy + half_y, sh, wt)
+    stride = sw + 1
+    first = 1 if kx[0] == 0.0 and ky[0] == 0.0 else 0  # no whole-period term: 4 × 4 reads
+    s0 = 0.0
+    s1 = 0.0
+    s2 = 0.0
+    s3 = 0.0
+    for b in range(first, 5):
+        row = iy[b] * stride
+        for a in range(first, 5):
+            weight = kx[a] * ky[b]
+            k = row + ix[a]
+            s0 += weight * sat[k, 0]
+            s1 += weight * sat[k, 1]
+            s2 += weight * sat[k, 2]
+            s3 += weight * sat[k, 3]
+    area = 4.0 * half_x * half_y
+    f32 = np.float32
+    return f32(s0 / area), f32(s1 / area), f32(s2 / area), f32(s3 / area)
+
+
+# --- the kernel ------------------------------------------------------------------------------
+
+
+@njit(cache=True, inline="always")
+def _pixel(uv, dx, dy, has_d, p):
+    """Pixel p's uv and derivatives after the reference's non-finite handling."""
+    u = _finite(uv[p, 0])
+    v = _finite(uv[p, 1])
+    if has_d:
+        return (
+            u,
+            v,
+            _finite_derivative(dx[p, 0]),
+            _finite_derivative(dx[p, 1]),
+            _finite_derivative(dy[p, 0]),
+            _finite_derivative(dy[p, 1]),
+        )
+    return u, v, _F0, _F0, _F0, _F0
+
+
+@njit(cache=True, inline="always")
+def _store(out, p, s):
+    out[p, 0] = s[0]
+    out[p, 1] = s[1]
+    out[p, 2] = s[2]
+    out[p, 3] = s[3]
+
+
+# One serial loop per filter (every helper inlined: no per-pixel calls, no per-pixel reference
+# counting of the arrays, and each loop's code stays small).
+
+
+@njit(cache=True)
+def _block_nearest(uv, texels, widths, heights, ws, wt, start, stop, out):
+    w0 = np.int64(widths[0])
+    wf = np.float32(widths[0])
+    hf = np.float32(heights[0])
+    for p in range(start, stop):
+        i = _wrap_one(_finite(uv[p, 0]) * wf, w0, ws)
+        j = _wrap_one(_finite(uv[p, 1]) * hf, heights[0], wt)
+        k = j * w0 + i
+        for c in range(4):
+            out[p, c] = texels[k, c]
+
+
+@njit(cache=True)
+def _block_bilinear(uv, texels, offsets, widths, heights, ws, wt, start, stop, out):
+    for p in range(start, stop):
+        u = _normalize_coord(_finite(uv[p, 0]), ws)
+        v = _normalize_coord(_finite(uv[p, 1]), wt)
+        _store(out, p, _bilinear(texels, offsets, widths, heights, 0, u, v, ws, wt))
+
+
+@njit(cache=True)
+def _block_trilinear(
+    uv, dx, dy, has_d, texels, offsets, widths, heights, ws, wt, bias, start, stop, out
+):
+    w2 = np.float32(widths[0] * widths[0])
+    h2 = np.float32(heights[0] * heights[0])
+    for p in range(start, stop):
+        u, v, dx0, dx1, dy0, dy1 = _pixel(uv, dx, dy, has_d, p)
+        lam = bias
+        if has_d:
+            lam = _raw_lod(w2, h2, dx0, dx1, dy0, dy1) + bias
+        un = _normalize_coord(u, ws)
+        vn = _normalize_coord(v, wt)
+        _store(out, p, _trilinear(texels, offsets, widths, heights, lam, un, vn, ws, wt))
+
+
+@njit(cache=True)
+def _block_anisotropic(
+    uv, dx, dy, has_d, texels, offsets, widths, heights, ws, wt, bias, max_aniso, start, stop,
+    out,
+):  # fmt: skip
+    wf = np.float32(widths[0])
+    hf = np.float32(heights[0])
+    for p in range(start, stop):
+        u, v, dx0, dx1, dy0, dy1 = _pixel(uv, dx, dy, has_d, p)
+        s = _anisotropic(
+            texels, offsets, widths, heights, wf, hf, u, v, dx0, dx1, dy0, dy1, ws, wt, bias,
+            max_aniso,
+        )  # fmt: skip
+        _store(out, p, s)
+
+
+@njit(cache=True)
+def _block_summed_area(uv, dx, dy, has_d, sat, sat_w, sat_h, ws, wt, start, stop, out):
+    for p in range(start, stop):
+        u, v, dx0, dx1, dy0, dy1 = _pixel(uv, dx, dy, has_d, p)
+        s = _summed_area(sat, sat_w, sat_h, u, v, has_d, dx0, dx1, dy0, dy1, ws, wt)
+        _store(out, p, s)
+
+
+@njit(cache=True, parallel=True, fastmath=False)
+def sample_kernel(
+    mode, uv, dx, dy, has_d, texels, offsets, widths, heights, sat, sat_w, sat_h,
+    ws, wt, bias, max_aniso, order_step, out,
+):  # fmt: skip
+    """Samples ``out[p] = texture(uv[p])`` for every pixel p, blocks of pixels in ``prange``.
+
+    Args:
+        mode: the filter that runs (an index into ``FILTERS``; the caller has already turned
+            "no derivatives" into bilinear or trilinear as the reference does).
+        uv, dx, dy: (N, 2) float32 (dx, dy (0, 2) when ``has_d`` is False); raw values, the
+            non-finite handling happens here.
+        texels, offsets, widths, heights: the ``MipPyramid`` arrays.
+        sat, sat_w, sat_h: the summed-area table as (T, 4) float64 and its level's size
+            (a dummy when mode is not summed_area).
+        ws, wt: wrap mode indices (into ``WRAP_MODES``); bias: float32 λ bias;
+        max_aniso: ≥ 1; order_step: a step coprime with the block count (block order).
+        out: (N, 4) float32.
+    """
+    n = uv.shape[0]
+    blocks = (n + BLOCK - 1) // BLOCK
+    for q in prange(blocks):
+        start = ((q * order_step) % blocks) * BLOCK
+        stop = min(start + BLOCK, n)
+        if mode == NEAREST:
+            _block_nearest(uv, texels, widths, heights, ws, wt, start, stop, out)
+        elif mode == BILINEAR:
+            _block_bilinear(uv, texels, offsets, widths, heights, ws, wt, start, stop, out)
+        elif mode == TRILINEAR:
+            _block_trilinear(
+                uv, dx, dy, has_d, texels, offsets, widths, heights, ws, wt, bias, start, stop,
+                out,
+            )  # fmt: skip
+        elif mode == ANISOTROPIC:
+            _block_anisotropic(
+                uv, dx, dy, has_d, texels, offsets, widths, heights, ws, wt, bias, max_aniso,
+                start, stop, out,
+            )  # fmt: skip
+        else:
+            _block_summed_area(uv, dx, dy, has_d, sat, sat_w, sat_h, ws, wt, start, stop, out)
+
+
+_NO_DERIVATIVES = np.zeros((0, 2), np.float32)
+_NO_SAT = np.zeros((1, 4), np.float64)
+
+
+def block_order_step(n: int) -> int:
+    """A step coprime with the block count near its golden section (scrambles the blocks)."""
+    blocks = max(1, -(-n // BLOCK))
+    step = max(1, int(blocks * 0.6180339887))
+    while np.gcd(step, blocks) != 1:
+        step += 1
+    return step
+
+
+def sample_numba(
+    tex,
+    uv: np.ndarray,
+    dx: np.ndarray | None,
+    dy: np.ndarray | None,
+    kind: str,
+    wrap_s: str,
+    wrap_t: str,
+    lod_bias: float,
+    max_anisotropy: int,
+) -> np.ndarray:
+    """Runs :func:`sample_kernel` for ``sample_texture`` (arguments already checked; ``kind``
+    the filter that runs, from ``sampling._effective_filter``)."""
+    n = uv.shape[0]
+    out = np.empty((n, 4), np.float32)
+    if n == 0:
+        return out
+    pyr = tex.pyramid
+    has_d = dx is not None
+    if kind == "summed_area":
+        sat = tex.sat
+        table, sat_w, sat_h = sat.table.reshape(-1, 4), sat.width, sat.height
+    else:
+        table, sat_w, sat_h = _NO_SAT, 1, 1
+    sample_kernel(
+        FILTERS.index(kind),
+        np.ascontiguousarray(uv, np.float32),
+        np.ascontiguousarray(dx, np.float32) if has_d else _NO_DERIVATIVES,
+        np.ascontiguousarray(dy, np.float32) if has_d else _NO_DERIVATIVES,
+        has_d,
+        np.ascontiguousarray(pyr.texels, np.float32),
+        np.ascontiguousarray(pyr.offsets, np.int64),
+        np.ascontiguousarray(pyr.widths, np.int32),
+        np.ascontiguousarray(pyr.heights, np.int32),
+        np.ascontiguousarray(table, np.float64),
+        int(sat_w),
+        int(sat_h),
+        WRAP_MODES.index(wrap_s),
+        WRAP_MODES.index(wrap_t),
+        np.float32(lod_bias),
+        max(1, int(max_anisotropy)),
+        block_order_step(n),
+        out,
+    )
+    return out
