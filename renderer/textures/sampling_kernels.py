@@ -55,19 +55,19 @@ _LAM_MIN64 = float(np.float32(1e-30))  # the reference compares float64 with flo
 # --- scalar twins of the reference helpers ---------------------------------------------------
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _finite(x):
     """``sampling._finite`` for one float32: NaN/inf → 0."""
     return x if np.isfinite(x) else _F0
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _finite_derivative(x):
     """``sampling._finite_derivative`` for one float32: NaN/inf → 0, clipped to ±MAX_DERIVATIVE."""
     return min(max(_finite(x), -_MAX_DERIVATIVE), _MAX_DERIVATIVE)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _raw_lod(w2, h2, dx0, dx1, dy0, dy1):
     """``sampling._raw_lod`` for one pixel (float32)."""
     rho2_x = dx0 * dx0 * w2 + dx1 * dx1 * h2
@@ -76,7 +76,7 @@ def _raw_lod(w2, h2, dx0, dx1, dy0, dy1):
     return np.log2(rho2) * _HALF
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _normalize_coord(u, mode):
     """``sampling._normalize_coord`` for one coordinate (float32, or float64 for the
     anisotropic taps, as in the reference)."""
@@ -89,7 +89,7 @@ def _normalize_coord(u, mode):
     return min(max(m, _F0), _F1)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _texel_axis(u01, nf, repeat):
     """``sampling._texel_axis``: normalized coordinate → (i0, i1, weight of i1)."""
     x = u01 * nf - _HALF
@@ -108,7 +108,7 @@ def _texel_axis(u01, nf, repeat):
     return np.int64(i0), np.int64(i1), frac
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _wrap_one(x, n, mode):
     """``sampling._wrap_one`` for one float32 texel coordinate: the nearest texel's index."""
     x0 = np.floor(min(max(x, -_MAX_COORD), _MAX_COORD))
@@ -126,7 +126,7 @@ def _wrap_one(x, n, mode):
     return np.int64(i)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _lerp(a, b, f):
     """a + (b − a)·f rounded to float32 as the reference's in-place ``t -= a; t *= f; t += a``
     (f may be float64: numpy multiplies in float64 and stores float32)."""
@@ -134,14 +134,24 @@ def _lerp(a, b, f):
 
 
 @njit(cache=True, inline="always")
-def _bilinear(texels, offsets, widths, heights, level, u, v, ws, wt):
-    """``sampling._bilinear`` (``normalized=True``) at one pixel: RGBA as a 4-tuple."""
-    w = np.int64(widths[level])
-    wf = np.float32(widths[level])
-    hf = np.float32(heights[level])
+def _level(offsets, widths, heights, k):
+    """Level k's (width, first texel, width as float32, height as float32)."""
+    return np.int64(widths[k]), offsets[k], np.float32(widths[k]), np.float32(heights[k])
+
+
+@njit(cache=True, inline="always")
+def _bilinear_at(texels, w, base, wf, hf, u, v, ws, wt, single):
+    """``sampling._bilinear`` (``normalized=True``) on one level: RGBA as a 4-tuple.
+
+    ``single``: round the blend weights to float32 first (the anisotropic taps: their
+    coordinates are float64 as in the reference, their weights then cost float32 arithmetic;
+    the difference is < 1e-7).
+    """
     i0, i1, fx = _texel_axis(u, wf, ws == REPEAT)
     j0, j1, fy = _texel_axis(v, hf, wt == REPEAT)
-    base = offsets[level]
+    if single:
+        fx = np.float32(fx)
+        fy = np.float32(fy)
     r0 = j0 * w + base
     r1 = j1 * w + base
     # unsigned indices: numba then skips its negative-index wraparound on each read
@@ -163,17 +173,7 @@ def _bilinear(texels, offsets, widths, heights, level, u, v, ws, wt):
 
 
 @njit(cache=True, inline="always")
-def _trilinear(texels, offsets, widths, heights, lam, u, v, ws, wt):
-    """``sampling._trilinear`` at one pixel (u, v already normalized; λ unclamped)."""
-    last = offsets.shape[0] - 1
-    lam = min(max(lam, _F0), np.float32(last))
-    level0 = np.floor(lam)
-    frac = lam - level0
-    k = np.int64(level0)
-    lo = _bilinear(texels, offsets, widths, heights, k, u, v, ws, wt)
-    if not frac > 0:
-        return lo
-    hi = _bilinear(texels, offsets, widths, heights, min(k + 1, last), u, v, ws, wt)
+def _blend(lo, hi, frac):
     return (
         _lerp(lo[0], hi[0], frac),
         _lerp(lo[1], hi[1], frac),
@@ -183,11 +183,33 @@ def _trilinear(texels, offsets, widths, heights, lam, u, v, ws, wt):
 
 
 @njit(cache=True, inline="always")
+def _mip_levels(count, lam):
+    """``sampling._trilinear``'s level choice: (level0, level1, frac) for unclamped λ."""
+    last = count - 1
+    lam = min(max(lam, _F0), np.float32(last))
+    level0 = np.floor(lam)
+    k = np.int64(level0)
+    return k, min(k + 1, last), lam - level0
+
+
+@njit(cache=True, inline="always")
+def _trilinear(texels, offsets, widths, heights, lam, u, v, ws, wt):
+    """``sampling._trilinear`` at one pixel (u, v already normalized; λ unclamped)."""
+    k0, k1, frac = _mip_levels(offsets.shape[0], lam)
+    w, base, wf, hf = _level(offsets, widths, heights, k0)
+    lo = _bilinear_at(texels, w, base, wf, hf, u, v, ws, wt, False)
+    if not frac > 0:
+        return lo
+    w, base, wf, hf = _level(offsets, widths, heights, k1)
+    return _blend(lo, _bilinear_at(texels, w, base, wf, hf, u, v, ws, wt, False), frac)
+
+
+@njit(cache=True, inline="always")
 def _anisotropic(
     texels, offsets, widths, heights, w, h, u, v, dx0, dx1, dy0, dy1, ws, wt, bias, max_aniso
 ):
-    """``sampling._anisotropic`` at one pixel (float64 tap positions and λ, as the reference's
-    float32 ÷ int32 promotions give)."""
+    """``sampling._anisotropic`` at one pixel: float64 tap positions and λ, as the reference's
+    float32 ÷ int32 promotions give; the levels are chosen once for all taps (they share λ)."""
     ax, ay, bx, by = dx0 * w, dx1 * h, dy0 * w, dy1 * h  # float32, squared exactly below
     len_x = np.sqrt(ax * ax + ay * ay)
     len_y = np.sqrt(bx * bx + by * by)
@@ -197,26 +219,36 @@ def _anisotropic(
     taps_f = np.ceil(p_max / max(p_min, _P_MIN) - _TAP_SLACK)
     taps = np.int64(min(max(taps_f, _F1), np.float32(max_aniso)))
     lam = math.log2(max(np.float64(p_max) / taps, _LAM_MIN64)) + bias  # (np.log2 here trips numba)
+    k0, k1, frac = _mip_levels(offsets.shape[0], lam)
+    frac = np.float32(frac)
+    blend = frac > 0
+    w0, base0, wf0, hf0 = _level(offsets, widths, heights, k0)
+    w1, base1, wf1, hf1 = _level(offsets, widths, heights, k1)
     au = dx0 if major_is_x else dy0
     av = dx1 if major_is_x else dy1
     t0 = _F0
     t1 = _F0
     t2 = _F0
     t3 = _F0
+    step = 1.0 / taps  # t = (k + ½)/taps − ½ to ~1e-16 (the reference divides)
     for k in range(taps):
-        t = (np.float32(k) + _HALF) / taps - _HALF
+        t = (np.float32(k) + _HALF) * step - _HALF
         us = _normalize_coord(u + au * t, ws)
         vs = _normalize_coord(v + av * t, wt)
-        s = _trilinear(texels, offsets, widths, heights, lam, us, vs, ws, wt)
+        s = _bilinear_at(texels, w0, base0, wf0, hf0, us, vs, ws, wt, True)
+        if blend:
+            s = _blend(s, _bilinear_at(texels, w1, base1, wf1, hf1, us, vs, ws, wt, True), frac)
         t0 += s[0]
         t1 += s[1]
         t2 += s[2]
         t3 += s[3]
     n = np.float32(taps)
+    if taps == 1:
+        return t0, t1, t2, t3
     return t0 / n, t1 / n, t2 / n, t3 / n
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _integral_terms(x, n, mode):
     """``sampling._integral_terms`` for one float64 coordinate: (c_n, i, c_b, c_c)."""
     nf = float(n)
@@ -249,7 +281,7 @@ def _integral_terms(x, n, mode):
     return c_n, np.int64(i), sign * (1.0 - f), sign * f
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _box_terms(lo, hi, n, mode):
     """``sampling._box_terms`` for one box: 5 SAT indices and 5 coefficients (slot 0 P[n])."""
     cn1, i1, b1, c1 = _integral_terms(hi, n, mode)
@@ -259,7 +291,7 @@ def _box_terms(lo, hi, n, mode):
     return idx, coef
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _shift_to_base_period(c, n, mode):
     """``sampling._shift_to_base_period`` for one float64 box centre."""
     if mode == CLAMP:
@@ -352,10 +384,11 @@ def _block_nearest(uv, texels, widths, heights, ws, wt, start, stop, out):
 
 @njit(cache=True)
 def _block_bilinear(uv, texels, offsets, widths, heights, ws, wt, start, stop, out):
+    w, base, wf, hf = _level(offsets, widths, heights, 0)
     for p in range(start, stop):
         u = _normalize_coord(_finite(uv[p, 0]), ws)
         v = _normalize_coord(_finite(uv[p, 1]), wt)
-        _store(out, p, _bilinear(texels, offsets, widths, heights, 0, u, v, ws, wt))
+        _store(out, p, _bilinear_at(texels, w, base, wf, hf, u, v, ws, wt, False))
 
 
 @njit(cache=True)
