@@ -9,6 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from renderer.kernels import KERNELS, KERNELS_ENV
 from renderer.scene import Sampler, TextureTransform
 from renderer.textures import (
     Texture,
@@ -20,6 +21,13 @@ from renderer.textures import (
 )
 
 RNG = np.random.default_rng(1234)
+
+
+@pytest.fixture(autouse=True, params=KERNELS)
+def kernels(request, monkeypatch):
+    """Every test here runs on the numba kernels and on the numpy reference."""
+    monkeypatch.setenv(KERNELS_ENV, request.param)
+    return request.param
 
 
 def random_texture(h: int, w: int, seed: int = 0) -> tuple[Texture, np.ndarray]:
