@@ -20,8 +20,6 @@ compiles (a few seconds), later processes load it.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from numba import njit, prange
 
@@ -49,7 +47,6 @@ _MAX_DERIVATIVE = np.float32(MAX_DERIVATIVE)
 _RHO2_MIN = np.float32(1e-30)
 _P_MIN = np.float32(1e-12)
 _TAP_SLACK = np.float32(0.01)
-_LAM_MIN64 = float(np.float32(1e-30))  # the reference compares float64 with float32(1e-30)
 
 
 # --- scalar twins of the reference helpers ---------------------------------------------------
@@ -205,11 +202,12 @@ def _trilinear(texels, offsets, widths, heights, lam, u, v, ws, wt):
 
 
 @njit(cache=True, inline="always")
-def _anisotropic(
-    texels, offsets, widths, heights, w, h, u, v, dx0, dx1, dy0, dy1, ws, wt, bias, max_aniso
-):
-    """``sampling._anisotropic`` at one pixel: float64 tap positions and λ, as the reference's
-    float32 ÷ int32 promotions give; the levels are chosen once for all taps (they share λ)."""
+def _footprint(w, h, dx0, dx1, dy0, dy1, bias, max_aniso):
+    """``sampling._anisotropic``'s footprint: (taps, λ, major axis u, v) of one pixel.
+
+    The tap count is computed exactly as the reference (float32); λ in float32 where the
+    reference promotes to float64 (a difference < 1e-6 in λ, far below 1e-5 in colour).
+    """
     ax, ay, bx, by = dx0 * w, dx1 * h, dy0 * w, dy1 * h  # float32, squared exactly below
     len_x = np.sqrt(ax * ax + ay * ay)
     len_y = np.sqrt(bx * bx + by * by)
@@ -217,15 +215,22 @@ def _anisotropic(
     p_max = max(len_x, len_y)
     p_min = min(len_x, len_y)
     taps_f = np.ceil(p_max / max(p_min, _P_MIN) - _TAP_SLACK)
-    taps = np.int64(min(max(taps_f, _F1), np.float32(max_aniso)))
-    lam = math.log2(max(np.float64(p_max) / taps, _LAM_MIN64)) + bias  # (np.log2 here trips numba)
+    taps_f = min(max(taps_f, _F1), np.float32(max_aniso))
+    lam = np.log2(max(p_max / taps_f, _RHO2_MIN)) + bias
+    if major_is_x:
+        return np.int64(taps_f), lam, dx0, dx1
+    return np.int64(taps_f), lam, dy0, dy1
+
+
+@njit(cache=True, inline="always")
+def _anisotropic_taps(texels, offsets, widths, heights, u, v, taps, lam, au, av, ws, wt):
+    """``sampling._anisotropic``'s taps: the mean of ``taps`` trilinear samples along (au, av)
+    at λ. Tap positions are float64 as in the reference (float32 ÷ int32 promotes there); the
+    levels are chosen once for all taps (they share λ) and the blend weights are float32."""
     k0, k1, frac = _mip_levels(offsets.shape[0], lam)
-    frac = np.float32(frac)
     blend = frac > 0
     w0, base0, wf0, hf0 = _level(offsets, widths, heights, k0)
     w1, base1, wf1, hf1 = _level(offsets, widths, heights, k1)
-    au = dx0 if major_is_x else dy0
-    av = dx1 if major_is_x else dy1
     t0 = _F0
     t1 = _F0
     t2 = _F0
@@ -242,9 +247,9 @@ def _anisotropic(
         t1 += s[1]
         t2 += s[2]
         t3 += s[3]
-    n = np.float32(taps)
     if taps == 1:
         return t0, t1, t2, t3
+    n = np.float32(taps)
     return t0 / n, t1 / n, t2 / n, t3 / n
 
 
@@ -412,13 +417,26 @@ def _block_anisotropic(
     uv, dx, dy, has_d, texels, offsets, widths, heights, ws, wt, bias, max_aniso, start, stop,
     out,
 ):  # fmt: skip
+    """Two passes over the block: the footprints (independent per pixel, so the CPU overlaps
+    their long sqrt/divide/log chains), then the taps."""
     wf = np.float32(widths[0])
     hf = np.float32(heights[0])
-    for p in range(start, stop):
-        u, v, dx0, dx1, dy0, dy1 = _pixel(uv, dx, dy, has_d, p)
-        s = _anisotropic(
-            texels, offsets, widths, heights, wf, hf, u, v, dx0, dx1, dy0, dy1, ws, wt, bias,
-            max_aniso,
+    m = stop - start
+    taps = np.empty(m, np.int64)
+    lam = np.empty(m, np.float32)
+    axis = np.empty((m, 2), np.float32)
+    for q in range(m):
+        _, _, dx0, dx1, dy0, dy1 = _pixel(uv, dx, dy, has_d, start + q)
+        taps[q], lam[q], axis[q, 0], axis[q, 1] = _footprint(
+            wf, hf, dx0, dx1, dy0, dy1, bias, max_aniso
+        )
+    for q in range(m):
+        p = start + q
+        u = _finite(uv[p, 0])
+        v = _finite(uv[p, 1])
+        s = _anisotropic_taps(
+            texels, offsets, widths, heights, u, v, taps[q], lam[q], axis[q, 0], axis[q, 1],
+            ws, wt,
         )  # fmt: skip
         _store(out, p, s)
 
