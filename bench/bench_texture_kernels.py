@@ -3,9 +3,10 @@
 The frame is ``bench_textures``' perspective ground plane (2,073,600 pixels with the analytic
 uv derivatives the rasterizer supplies; magnified near the camera, ~60× minified at the
 horizon) sampling a 1024² RGBA texture with its mip pyramid and summed-area table. Prints a
-markdown table: the median of ``--repeat`` steady-state runs (after a warm-up call, so no
-compile is timed) of ``sample_texture`` with ``kernels="numpy"``, and with ``kernels="numba"``
-on 1 and on 2 numba threads, plus the largest difference between the two paths.
+markdown table: the best (and the median) of ``--repeat`` steady-state runs (after a warm-up
+call, so no compile is timed; the best is the robust figure on a shared machine) of
+``sample_texture`` with ``kernels="numpy"``, and with ``kernels="numba"`` on 1 and on 2 numba
+threads, plus the largest difference between the two paths.
 
 ``--compile`` also measures the kernels' compile cost: the first call in a fresh process with
 an empty numba cache (cold), then in a second fresh process that loads that cache (warm).
@@ -48,15 +49,15 @@ print(f"{imported - start:.3f} {time.perf_counter() - imported:.3f}")
 """
 
 
-def timed(fn, repeat: int) -> float:
-    """Median milliseconds of ``repeat`` calls after one warm-up call."""
+def timed(fn, repeat: int) -> str:
+    """ "best (median)" milliseconds of ``repeat`` calls after one warm-up call."""
     fn()
     runs = []
     for _ in range(repeat):
         start = time.perf_counter()
         fn()
         runs.append((time.perf_counter() - start) * 1e3)
-    return statistics.median(runs)
+    return f"{min(runs):.1f} ({statistics.median(runs):.1f})"
 
 
 def compile_times() -> list[tuple[str, float, float]]:
@@ -94,7 +95,8 @@ def main() -> None:
     tex = Texture(rng.random((TEX, TEX, 4), dtype=np.float32), "bench")
     uv, dx, dy = perspective_plane_uv()
     tex.pyramid, tex.sat  # noqa: B018 - built once, outside the timings
-    print(f"{uv.shape[0]:,} pixels from a {TEX}² RGBA texture; median of {args.repeat} runs, ms")
+    print(f"{uv.shape[0]:,} pixels from a {TEX}² RGBA texture; ms, best (median) of the runs;")
+    print(f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f} at the start")
     print()
     print("| filter | numpy ms | numba ms, 1 thread | numba ms, 2 threads | max abs diff |")
     print("| --- | ---: | ---: | ---: | ---: |")
@@ -111,7 +113,7 @@ def main() -> None:
             times.append(timed(lambda: run("numba"), args.repeat))
         set_kernel_threads(os.cpu_count() or 1)
         diff = float(np.abs(run("numpy") - run("numba")).max())
-        print(f"| {name} | {t_numpy:.1f} | {times[0]:.1f} | {times[1]:.1f} | {diff:.1e} |")
+        print(f"| {name} | {t_numpy} | {times[0]} | {times[1]} | {diff:.1e} |")
 
 
 if __name__ == "__main__":

@@ -20,6 +20,8 @@ compiles (a few seconds), later processes load it.
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 from numba import njit, prange
 
@@ -493,6 +495,18 @@ def sample_kernel(
 
 _NO_DERIVATIVES = np.zeros((0, 2), np.float32)
 _NO_SAT = np.zeros((1, 4), np.float64)
+
+
+def warm_up() -> float:
+    """Compiles :func:`sample_kernel` (or loads it from numba's on-disk cache) by sampling a
+    1 × 1 texture; one specialization serves every filter. Returns the seconds it took."""
+    from renderer.textures.texture import Texture
+
+    start = time.perf_counter()
+    tex = Texture(np.zeros((1, 1, 4), np.float32), "warm-up")
+    uv = np.zeros((1, 2), np.float32)
+    sample_numba(tex, uv, uv, uv, "trilinear", "repeat", "repeat", 0.0, 16)
+    return time.perf_counter() - start
 
 
 def block_order_step(n: int) -> int:
