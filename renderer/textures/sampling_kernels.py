@@ -271,13 +271,13 @@ def _integral_terms(x, n, mode):
             c_n, c_b, c_c = 1.0 + excess, -excess, 0.0
         return c_n, np.int64(i), c_b, c_c
     if mode == REPEAT:
-        q = np.floor(x / nf)
-        r = min(max(x - q * nf, 0.0), nf)
+        q = np.floor(x * (1.0 / nf))  # a product (the reference divides): an edge case off
+        r = min(max(x - q * nf, 0.0), nf)  # by one period still integrates the same
         i = min(np.floor(r), nf - 1.0)
         f = r - i
         return q, np.int64(i), 1.0 - f, f
     period = 2.0 * nf
-    q = np.floor(x / period)
+    q = np.floor(x * (0.5 / nf))
     r = min(max(x - q * period, 0.0), period)
     second = r > nf
     rr = period - r if second else r
@@ -304,7 +304,7 @@ def _shift_to_base_period(c, n, mode):
     if mode == CLAMP:
         return c
     period = float(n if mode == REPEAT else 2 * n)
-    return c - period * np.floor(c / period)
+    return c - period * np.floor(c * (1.0 / period))
 
 
 @njit(cache=True, inline="always")
@@ -334,7 +334,7 @@ def _summed_area(sat, sw, sh, u, v, has_d, dx0, dx1, dy0, dy1, ws, wt):
         row = iy[b] * stride
         for a in range(first, 5):
             weight = kx[a] * ky[b]
-            k = row + ix[a]
+            k = np.uint64(row + ix[a])
             s0 += weight * sat[k, 0]
             s1 += weight * sat[k, 1]
             s2 += weight * sat[k, 2]
@@ -402,16 +402,22 @@ def _block_bilinear(uv, texels, offsets, widths, heights, ws, wt, start, stop, o
 def _block_trilinear(
     uv, dx, dy, has_d, texels, offsets, widths, heights, ws, wt, bias, start, stop, out
 ):
+    """Two passes over the block, as the anisotropic one: λ of every pixel, then the taps."""
     w2 = np.float32(widths[0] * widths[0])
     h2 = np.float32(heights[0] * heights[0])
-    for p in range(start, stop):
-        u, v, dx0, dx1, dy0, dy1 = _pixel(uv, dx, dy, has_d, p)
+    m = stop - start
+    lams = np.empty(m, np.float32)
+    for q in range(m):
         lam = bias
         if has_d:
+            _, _, dx0, dx1, dy0, dy1 = _pixel(uv, dx, dy, has_d, start + q)
             lam = _raw_lod(w2, h2, dx0, dx1, dy0, dy1) + bias
-        un = _normalize_coord(u, ws)
-        vn = _normalize_coord(v, wt)
-        _store(out, p, _trilinear(texels, offsets, widths, heights, lam, un, vn, ws, wt))
+        lams[q] = lam
+    for q in range(m):
+        p = start + q
+        un = _normalize_coord(_finite(uv[p, 0]), ws)
+        vn = _normalize_coord(_finite(uv[p, 1]), wt)
+        _store(out, p, _trilinear(texels, offsets, widths, heights, lams[q], un, vn, ws, wt))
 
 
 @njit(cache=True)
