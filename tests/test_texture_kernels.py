@@ -277,3 +277,18 @@ def test_any_input_layout_runs_the_one_compiled_specialization():
         sample_texture(tex, uv, dx, dy, filter=filt, kernels="numba")
         sample_texture(tex, uv, filter=filt, kernels="numba")
     assert len(sk.sample_kernel.signatures) == 1
+
+
+@pytest.mark.parametrize("filt", ["nearest", "bilinear", "trilinear", "anisotropic"])
+def test_a_texel_never_sampled_does_not_leak_into_the_result(filt):
+    """The kernels read only the texels the reference reads (a NaN texel elsewhere stays out)."""
+    data = np.random.default_rng(19).random((16, 16, 4), dtype=np.float32)
+    data[0, 0] = np.nan
+    tex = Texture(data, "nan-corner")
+    rng = np.random.default_rng(20)
+    uv = rng.uniform(0.3, 0.7, (500, 2)).astype(np.float32)
+    dx = np.stack([rng.uniform(0, 0.02, 500), np.zeros(500)], 1).astype(np.float32)
+    dy = np.stack([np.zeros(500), rng.uniform(0, 0.005, 500)], 1).astype(np.float32)
+    ref, fast = both(tex, uv, dx, dy, filter=filt, wrap_s="clamp_to_edge", wrap_t="clamp_to_edge")
+    assert np.isfinite(ref).all() and np.isfinite(fast).all()
+    np.testing.assert_allclose(fast, ref, rtol=0, atol=ATOL)

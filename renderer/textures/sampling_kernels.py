@@ -67,12 +67,15 @@ def _finite_derivative(x):
 
 
 @njit(cache=True)
-def _raw_lod(w2, h2, dx0, dx1, dy0, dy1):
-    """``sampling._raw_lod`` for one pixel (float32)."""
+def _raw_lod(w2, h2, dx0, dx1, dy0, dy1, bias):
+    """``sampling._raw_lod`` + bias for one pixel (float32), where a magnified pixel (ρ ≤ 1,
+    bias ≤ 0: λ ≤ 0, which every filter clamps to level 0) skips the logarithm."""
     rho2_x = dx0 * dx0 * w2 + dx1 * dx1 * h2
     rho2_y = dy0 * dy0 * w2 + dy1 * dy1 * h2
     rho2 = max(max(rho2_x, rho2_y), _RHO2_MIN)
-    return np.log2(rho2) * _HALF
+    if rho2 <= _F1 and bias <= _F0:
+        return bias
+    return np.log2(rho2) * _HALF + bias
 
 
 @njit(cache=True)
@@ -218,37 +221,93 @@ def _footprint(w, h, dx0, dx1, dy0, dy1, bias, max_aniso):
     p_min = min(len_x, len_y)
     taps_f = np.ceil(p_max / max(p_min, _P_MIN) - _TAP_SLACK)
     taps_f = min(max(taps_f, _F1), np.float32(max_aniso))
-    lam = np.log2(max(p_max / taps_f, _RHO2_MIN)) + bias
+    ratio = max(p_max / taps_f, _RHO2_MIN)
+    lam = bias if ratio <= _F1 and bias <= _F0 else np.log2(ratio) + bias  # as _raw_lod
     if major_is_x:
         return np.int64(taps_f), lam, dx0, dx1
     return np.int64(taps_f), lam, dy0, dy1
 
 
 @njit(cache=True, inline="always")
-def _anisotropic_taps(texels, offsets, widths, heights, u, v, taps, lam, au, av, ws, wt):
-    """``sampling._anisotropic``'s taps: the mean of ``taps`` trilinear samples along (au, av)
-    at λ. Tap positions are float64 as in the reference (float32 ÷ int32 promotes there); the
-    levels are chosen once for all taps (they share λ) and the blend weights are float32."""
-    k0, k1, frac = _mip_levels(offsets.shape[0], lam)
-    blend = frac > 0
+def _quad(texels, w, base, wf, hf, u, v, ws, wt):
+    """The 2 × 2 texels (indices) and float32 blend weights of a bilinear lookup."""
+    i0, i1, fx = _texel_axis(u, wf, ws == REPEAT)
+    j0, j1, fy = _texel_axis(v, hf, wt == REPEAT)
+    r0 = j0 * w + base
+    r1 = j1 * w + base
+    return (
+        np.uint64(r0 + i0),
+        np.uint64(r0 + i1),
+        np.uint64(r1 + i0),
+        np.uint64(r1 + i1),
+        (np.float32(fx)),
+        np.float32(fy),
+    )
+
+
+@njit(cache=True, inline="always")
+def _weighted(texels, a00, a01, a10, a11, w00, w01, w10, w11, c):
+    return w00 * texels[a00, c] + w01 * texels[a01, c] + w10 * texels[a10, c] + w11 * texels[a11, c]
+
+
+@njit(cache=True, inline="always")
+def _anisotropic_taps(texels, offsets, widths, heights, u, v, taps, k0, k1, frac, au, av, ws, wt):
+    """``sampling._anisotropic``'s taps: the mean of ``taps`` trilinear samples along (au, av).
+
+    Tap positions are float64 as in the reference (float32 ÷ int32 promotes there); the levels
+    are chosen once for all taps (they share λ). On one level (λ ≤ 0 or an integer: most
+    taps), consecutive taps inside the same 2 × 2 texels (80 % of them on a magnified plane)
+    only add up their bilinear weights, and the texels are read once per run; with two levels
+    every tap is a full trilinear sample. Either way the weights are float32 and the result
+    differs from the reference's per-tap lerps by rounding (< 1e-6).
+    """
     w0, base0, wf0, hf0 = _level(offsets, widths, heights, k0)
-    w1, base1, wf1, hf1 = _level(offsets, widths, heights, k1)
+    step = 1.0 / taps  # t = (k + ½)/taps − ½ to ~1e-16 (the reference divides)
     t0 = _F0
     t1 = _F0
     t2 = _F0
     t3 = _F0
-    step = 1.0 / taps  # t = (k + ½)/taps − ½ to ~1e-16 (the reference divides)
-    for k in range(taps):
-        t = (np.float32(k) + _HALF) * step - _HALF
-        us = _normalize_coord(u + au * t, ws)
-        vs = _normalize_coord(v + av * t, wt)
-        s = _bilinear_at(texels, w0, base0, wf0, hf0, us, vs, ws, wt, True)
-        if blend:
-            s = _blend(s, _bilinear_at(texels, w1, base1, wf1, hf1, us, vs, ws, wt, True), frac)
-        t0 += s[0]
-        t1 += s[1]
-        t2 += s[2]
-        t3 += s[3]
+    if frac > 0:
+        w1, base1, wf1, hf1 = _level(offsets, widths, heights, k1)
+        for k in range(taps):
+            t = (np.float32(k) + _HALF) * step - _HALF
+            us = _normalize_coord(u + au * t, ws)
+            vs = _normalize_coord(v + av * t, wt)
+            s = _blend(
+                _bilinear_at(texels, w0, base0, wf0, hf0, us, vs, ws, wt, True),
+                _bilinear_at(texels, w1, base1, wf1, hf1, us, vs, ws, wt, True),
+                frac,
+            )
+            t0 += s[0]
+            t1 += s[1]
+            t2 += s[2]
+            t3 += s[3]
+    else:
+        b00 = b01 = b10 = b11 = np.uint64(0)
+        w00 = w01 = w10 = w11 = _F0
+        for k in range(taps):
+            t = (np.float32(k) + _HALF) * step - _HALF
+            us = _normalize_coord(u + au * t, ws)
+            vs = _normalize_coord(v + av * t, wt)
+            a00, a01, a10, a11, fx, fy = _quad(texels, w0, base0, wf0, hf0, us, vs, ws, wt)
+            if k == 0 or a00 != b00:  # a new 2 × 2: add the previous run's texels
+                if k > 0:
+                    t0 += _weighted(texels, b00, b01, b10, b11, w00, w01, w10, w11, 0)
+                    t1 += _weighted(texels, b00, b01, b10, b11, w00, w01, w10, w11, 1)
+                    t2 += _weighted(texels, b00, b01, b10, b11, w00, w01, w10, w11, 2)
+                    t3 += _weighted(texels, b00, b01, b10, b11, w00, w01, w10, w11, 3)
+                b00, b01, b10, b11 = a00, a01, a10, a11
+                w00 = w01 = w10 = w11 = _F0
+            gx = _F1 - fx
+            gy = _F1 - fy
+            w00 += gx * gy
+            w01 += fx * gy
+            w10 += gx * fy
+            w11 += fx * fy
+        t0 += _weighted(texels, b00, b01, b10, b11, w00, w01, w10, w11, 0)
+        t1 += _weighted(texels, b00, b01, b10, b11, w00, w01, w10, w11, 1)
+        t2 += _weighted(texels, b00, b01, b10, b11, w00, w01, w10, w11, 2)
+        t3 += _weighted(texels, b00, b01, b10, b11, w00, w01, w10, w11, 3)
     if taps == 1:
         return t0, t1, t2, t3
     n = np.float32(taps)
@@ -411,7 +470,7 @@ def _block_trilinear(
         lam = bias
         if has_d:
             _, _, dx0, dx1, dy0, dy1 = _pixel(uv, dx, dy, has_d, start + q)
-            lam = _raw_lod(w2, h2, dx0, dx1, dy0, dy1) + bias
+            lam = _raw_lod(w2, h2, dx0, dx1, dy0, dy1, bias)
         lams[q] = lam
     for q in range(m):
         p = start + q
@@ -426,25 +485,27 @@ def _block_anisotropic(
     out,
 ):  # fmt: skip
     """Two passes over the block: the footprints (independent per pixel, so the CPU overlaps
-    their long sqrt/divide/log chains), then the taps."""
+    their sqrt/divide/log chains), then the taps."""
     wf = np.float32(widths[0])
     hf = np.float32(heights[0])
+    count = offsets.shape[0]
     m = stop - start
     taps = np.empty(m, np.int64)
-    lam = np.empty(m, np.float32)
+    level0 = np.empty(m, np.int64)
+    level1 = np.empty(m, np.int64)
+    frac = np.empty(m, np.float32)
     axis = np.empty((m, 2), np.float32)
     for q in range(m):
         _, _, dx0, dx1, dy0, dy1 = _pixel(uv, dx, dy, has_d, start + q)
-        taps[q], lam[q], axis[q, 0], axis[q, 1] = _footprint(
+        taps[q], lam, axis[q, 0], axis[q, 1] = _footprint(
             wf, hf, dx0, dx1, dy0, dy1, bias, max_aniso
         )
+        level0[q], level1[q], frac[q] = _mip_levels(count, lam)
     for q in range(m):
         p = start + q
-        u = _finite(uv[p, 0])
-        v = _finite(uv[p, 1])
         s = _anisotropic_taps(
-            texels, offsets, widths, heights, u, v, taps[q], lam[q], axis[q, 0], axis[q, 1],
-            ws, wt,
+            texels, offsets, widths, heights, _finite(uv[p, 0]), _finite(uv[p, 1]), taps[q],
+            level0[q], level1[q], frac[q], axis[q, 0], axis[q, 1], ws, wt,
         )  # fmt: skip
         _store(out, p, s)
 
