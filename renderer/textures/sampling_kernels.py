@@ -367,6 +367,26 @@ def _shift_to_base_period(c, n, mode):
 
 
 @njit(cache=True, inline="always")
+def _sat_sum(sat, stride, ix, kx, iy, ky, first):
+    """Σ kx[a]·ky[b]·SAT[iy[b], ix[a]] over a, b ≥ ``first`` (a literal 0 or 1 at each call,
+    so the loops unroll and the tuple reads are constant)."""
+    s0 = 0.0
+    s1 = 0.0
+    s2 = 0.0
+    s3 = 0.0
+    for b in range(first, 5):
+        row = iy[b] * stride
+        for a in range(first, 5):
+            weight = kx[a] * ky[b]
+            k = np.uint64(row + ix[a])
+            s0 += weight * sat[k, 0]
+            s1 += weight * sat[k, 1]
+            s2 += weight * sat[k, 2]
+            s3 += weight * sat[k, 3]
+    return s0, s1, s2, s3
+
+
+@njit(cache=True, inline="always")
 def _summed_area(sat, sw, sh, u, v, has_d, dx0, dx1, dy0, dy1, ws, wt):
     """``sampling._summed_area`` at one pixel (float64 arithmetic, float32 result)."""
     cx = np.float64(u) * sw
@@ -384,23 +404,13 @@ def _summed_area(sat, sw, sh, u, v, has_d, dx0, dx1, dy0, dy1, ws, wt):
     ix, kx = _box_terms(cx - half_x, cx + half_x, sw, ws)
     iy, ky = _box_terms(cy - half_y, cy + half_y, sh, wt)
     stride = sw + 1
-    first = 1 if kx[0] == 0.0 and ky[0] == 0.0 else 0  # no whole-period term: 4 × 4 reads
-    s0 = 0.0
-    s1 = 0.0
-    s2 = 0.0
-    s3 = 0.0
-    for b in range(first, 5):
-        row = iy[b] * stride
-        for a in range(first, 5):
-            weight = kx[a] * ky[b]
-            k = np.uint64(row + ix[a])
-            s0 += weight * sat[k, 0]
-            s1 += weight * sat[k, 1]
-            s2 += weight * sat[k, 2]
-            s3 += weight * sat[k, 3]
+    if kx[0] == 0.0 and ky[0] == 0.0:  # no whole-period term: 4 × 4 reads
+        s = _sat_sum(sat, stride, ix, kx, iy, ky, 1)
+    else:
+        s = _sat_sum(sat, stride, ix, kx, iy, ky, 0)
     area = 4.0 * half_x * half_y
     f32 = np.float32
-    return f32(s0 / area), f32(s1 / area), f32(s2 / area), f32(s3 / area)
+    return f32(s[0] / area), f32(s[1] / area), f32(s[2] / area), f32(s[3] / area)
 
 
 # --- the kernel ------------------------------------------------------------------------------
