@@ -250,70 +250,6 @@ def _weighted(texels, a00, a01, a10, a11, w00, w01, w10, w11, c):
     return w00 * texels[a00, c] + w01 * texels[a01, c] + w10 * texels[a10, c] + w11 * texels[a11, c]
 
 
-@njit(cache=True, inline="always")
-def _anisotropic_taps(texels, offsets, widths, heights, u, v, taps, k0, k1, frac, au, av, ws, wt):
-    """``sampling._anisotropic``'s taps: the mean of ``taps`` trilinear samples along (au, av).
-
-    Tap positions are float64 as in the reference (float32 ÷ int32 promotes there); the levels
-    are chosen once for all taps (they share λ). On one level (λ ≤ 0 or an integer: most
-    taps), consecutive taps inside the same 2 × 2 texels (80 % of them on a magnified plane)
-    only add up their bilinear weights, and the texels are read once per run; with two levels
-    every tap is a full trilinear sample. Either way the weights are float32 and the result
-    differs from the reference's per-tap lerps by rounding (< 1e-6).
-    """
-    w0, base0, wf0, hf0 = _level(offsets, widths, heights, k0)
-    step = 1.0 / taps  # t = (k + ½)/taps − ½ to ~1e-16 (the reference divides)
-    t0 = _F0
-    t1 = _F0
-    t2 = _F0
-    t3 = _F0
-    if frac > 0:
-        w1, base1, wf1, hf1 = _level(offsets, widths, heights, k1)
-        for k in range(taps):
-            t = (np.float32(k) + _HALF) * step - _HALF
-            us = _normalize_coord(u + au * t, ws)
-            vs = _normalize_coord(v + av * t, wt)
-            s = _blend(
-                _bilinear_at(texels, w0, base0, wf0, hf0, us, vs, ws, wt, True),
-                _bilinear_at(texels, w1, base1, wf1, hf1, us, vs, ws, wt, True),
-                frac,
-            )
-            t0 += s[0]
-            t1 += s[1]
-            t2 += s[2]
-            t3 += s[3]
-    else:
-        b00 = b01 = b10 = b11 = np.uint64(0)
-        w00 = w01 = w10 = w11 = _F0
-        for k in range(taps):
-            t = (np.float32(k) + _HALF) * step - _HALF
-            us = _normalize_coord(u + au * t, ws)
-            vs = _normalize_coord(v + av * t, wt)
-            a00, a01, a10, a11, fx, fy = _quad(texels, w0, base0, wf0, hf0, us, vs, ws, wt)
-            if k == 0 or a00 != b00:  # a new 2 × 2: add the previous run's texels
-                if k > 0:
-                    t0 += _weighted(texels, b00, b01, b10, b11, w00, w01, w10, w11, 0)
-                    t1 += _weighted(texels, b00, b01, b10, b11, w00, w01, w10, w11, 1)
-                    t2 += _weighted(texels, b00, b01, b10, b11, w00, w01, w10, w11, 2)
-                    t3 += _weighted(texels, b00, b01, b10, b11, w00, w01, w10, w11, 3)
-                b00, b01, b10, b11 = a00, a01, a10, a11
-                w00 = w01 = w10 = w11 = _F0
-            gx = _F1 - fx
-            gy = _F1 - fy
-            w00 += gx * gy
-            w01 += fx * gy
-            w10 += gx * fy
-            w11 += fx * fy
-        t0 += _weighted(texels, b00, b01, b10, b11, w00, w01, w10, w11, 0)
-        t1 += _weighted(texels, b00, b01, b10, b11, w00, w01, w10, w11, 1)
-        t2 += _weighted(texels, b00, b01, b10, b11, w00, w01, w10, w11, 2)
-        t3 += _weighted(texels, b00, b01, b10, b11, w00, w01, w10, w11, 3)
-    if taps == 1:
-        return t0, t1, t2, t3
-    n = np.float32(taps)
-    return t0 / n, t1 / n, t2 / n, t3 / n
-
-
 @njit(cache=True)
 def _integral_terms(x, n, mode):
     """``sampling._integral_terms`` for one float64 coordinate: (c_n, i, c_b, c_c)."""
@@ -495,29 +431,95 @@ def _block_anisotropic(
     out,
 ):  # fmt: skip
     """Two passes over the block: the footprints (independent per pixel, so the CPU overlaps
-    their sqrt/divide/log chains), then the taps."""
+    their sqrt/divide/log chains), then the taps.
+
+    The taps: the mean of ``taps`` trilinear samples along (au, av).
+
+    Tap positions are float64 as in the reference (float32 ÷ int32 promotes there); the levels
+    are chosen once for all taps (they share λ). On one level (λ ≤ 0 or an integer: most
+    taps), consecutive taps inside the same 2 × 2 texels (80 % of them on a magnified plane)
+    only add up their bilinear weights, and the texels are read once per run; with two levels
+    every tap is a full trilinear sample. Either way the weights are float32 and the result
+    differs from the reference's per-tap lerps by rounding (< 1e-6).
+    """
     wf = np.float32(widths[0])
     hf = np.float32(heights[0])
     count = offsets.shape[0]
     m = stop - start
-    taps = np.empty(m, np.int64)
+    tap_counts = np.empty(m, np.int64)
     level0 = np.empty(m, np.int64)
     level1 = np.empty(m, np.int64)
-    frac = np.empty(m, np.float32)
+    fracs = np.empty(m, np.float32)
     axis = np.empty((m, 2), np.float32)
     for q in range(m):
         _, _, dx0, dx1, dy0, dy1 = _pixel(uv, dx, dy, has_d, start + q)
-        taps[q], lam, axis[q, 0], axis[q, 1] = _footprint(
+        tap_counts[q], lam, axis[q, 0], axis[q, 1] = _footprint(
             wf, hf, dx0, dx1, dy0, dy1, bias, max_aniso
         )
-        level0[q], level1[q], frac[q] = _mip_levels(count, lam)
-    for q in range(m):
+        level0[q], level1[q], fracs[q] = _mip_levels(count, lam)
+    for q in range(m):  # the taps (written out here: inlined from a helper, numba would
+        # reference-count the arrays per pixel)
         p = start + q
-        s = _anisotropic_taps(
-            texels, offsets, widths, heights, _finite(uv[p, 0]), _finite(uv[p, 1]), taps[q],
-            level0[q], level1[q], frac[q], axis[q, 0], axis[q, 1], ws, wt,
-        )  # fmt: skip
-        _store(out, p, s)
+        u = _finite(uv[p, 0])
+        v = _finite(uv[p, 1])
+        taps = tap_counts[q]
+        k0 = level0[q]
+        k1 = level1[q]
+        frac = fracs[q]
+        au = axis[q, 0]
+        av = axis[q, 1]
+        w0, base0, wf0, hf0 = _level(offsets, widths, heights, k0)
+        step = 1.0 / taps  # t = (k + ½)/taps − ½ to ~1e-16 (the reference divides)
+        t0 = _F0
+        t1 = _F0
+        t2 = _F0
+        t3 = _F0
+        if frac > 0:
+            w1, base1, wf1, hf1 = _level(offsets, widths, heights, k1)
+            for k in range(taps):
+                t = (np.float32(k) + _HALF) * step - _HALF
+                us = _normalize_coord(u + au * t, ws)
+                vs = _normalize_coord(v + av * t, wt)
+                s = _blend(
+                    _bilinear_at(texels, w0, base0, wf0, hf0, us, vs, ws, wt, True),
+                    _bilinear_at(texels, w1, base1, wf1, hf1, us, vs, ws, wt, True),
+                    frac,
+                )
+                t0 += s[0]
+                t1 += s[1]
+                t2 += s[2]
+                t3 += s[3]
+        else:
+            b00 = b01 = b10 = b11 = np.uint64(0)
+            w00 = w01 = w10 = w11 = _F0
+            for k in range(taps):
+                t = (np.float32(k) + _HALF) * step - _HALF
+                us = _normalize_coord(u + au * t, ws)
+                vs = _normalize_coord(v + av * t, wt)
+                a00, a01, a10, a11, fx, fy = _quad(texels, w0, base0, wf0, hf0, us, vs, ws, wt)
+                if k == 0 or a00 != b00:  # a new 2 × 2: add the previous run's texels
+                    if k > 0:
+                        t0 += _weighted(texels, b00, b01, b10, b11, w00, w01, w10, w11, 0)
+                        t1 += _weighted(texels, b00, b01, b10, b11, w00, w01, w10, w11, 1)
+                        t2 += _weighted(texels, b00, b01, b10, b11, w00, w01, w10, w11, 2)
+                        t3 += _weighted(texels, b00, b01, b10, b11, w00, w01, w10, w11, 3)
+                    b00, b01, b10, b11 = a00, a01, a10, a11
+                    w00 = w01 = w10 = w11 = _F0
+                gx = _F1 - fx
+                gy = _F1 - fy
+                w00 += gx * gy
+                w01 += fx * gy
+                w10 += gx * fy
+                w11 += fx * fy
+            t0 += _weighted(texels, b00, b01, b10, b11, w00, w01, w10, w11, 0)
+            t1 += _weighted(texels, b00, b01, b10, b11, w00, w01, w10, w11, 1)
+            t2 += _weighted(texels, b00, b01, b10, b11, w00, w01, w10, w11, 2)
+            t3 += _weighted(texels, b00, b01, b10, b11, w00, w01, w10, w11, 3)
+        if taps == 1:
+            _store(out, p, (t0, t1, t2, t3))
+        else:
+            n = np.float32(taps)
+            _store(out, p, (t0 / n, t1 / n, t2 / n, t3 / n))
 
 
 @njit(cache=True)
