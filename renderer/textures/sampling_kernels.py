@@ -303,28 +303,9 @@ def _shift_to_base_period(c, n, mode):
 
 
 @njit(cache=True, inline="always")
-def _sat_sum(sat, stride, ix, kx, iy, ky, first):
-    """Σ kx[a]·ky[b]·SAT[iy[b], ix[a]] over a, b ≥ ``first`` (a literal 0 or 1 at each call,
-    so the loops unroll and the tuple reads are constant)."""
-    s0 = 0.0
-    s1 = 0.0
-    s2 = 0.0
-    s3 = 0.0
-    for b in range(first, 5):
-        row = iy[b] * stride
-        for a in range(first, 5):
-            weight = kx[a] * ky[b]
-            k = np.uint64(row + ix[a])
-            s0 += weight * sat[k, 0]
-            s1 += weight * sat[k, 1]
-            s2 += weight * sat[k, 2]
-            s3 += weight * sat[k, 3]
-    return s0, s1, s2, s3
-
-
-@njit(cache=True, inline="always")
-def _summed_area(sat, sw, sh, u, v, has_d, dx0, dx1, dy0, dy1, ws, wt):
-    """``sampling._summed_area`` at one pixel (float64 arithmetic, float32 result)."""
+def _sat_box(sw, sh, u, v, has_d, dx0, dx1, dy0, dy1, ws, wt):
+    """``sampling._summed_area``'s box at one pixel (float64): per axis 5 SAT indices and
+    coefficients (slot 0: whole periods), and the box area."""
     cx = np.float64(u) * sw
     cy = np.float64(v) * sh
     if has_d:
@@ -339,14 +320,7 @@ def _summed_area(sat, sw, sh, u, v, has_d, dx0, dx1, dy0, dy1, ws, wt):
     cy = _shift_to_base_period(min(max(cy, -_MAX_COORD64), _MAX_COORD64), sh, wt)
     ix, kx = _box_terms(cx - half_x, cx + half_x, sw, ws)
     iy, ky = _box_terms(cy - half_y, cy + half_y, sh, wt)
-    stride = sw + 1
-    if kx[0] == 0.0 and ky[0] == 0.0:  # no whole-period term: 4 × 4 reads
-        s = _sat_sum(sat, stride, ix, kx, iy, ky, 1)
-    else:
-        s = _sat_sum(sat, stride, ix, kx, iy, ky, 0)
-    area = 4.0 * half_x * half_y
-    f32 = np.float32
-    return f32(s[0] / area), f32(s[1] / area), f32(s[2] / area), f32(s[3] / area)
+    return ix, kx, iy, ky, 4.0 * half_x * half_y
 
 
 # --- the kernel ------------------------------------------------------------------------------
@@ -524,10 +498,29 @@ def _block_anisotropic(
 
 @njit(cache=True)
 def _block_summed_area(uv, dx, dy, has_d, sat, sat_w, sat_h, ws, wt, start, stop, out):
+    """``sampling._summed_area``: Σ kx[a]·ky[b]·SAT[iy[b], ix[a]] / area per pixel, over
+    a, b ≥ 1 when the box has no whole-period term (4 × 4 reads), else all 5 × 5. (The sum is
+    written out here: inlined from a helper, numba would reference-count the table per pixel.)"""
+    stride = sat_w + 1
     for p in range(start, stop):
         u, v, dx0, dx1, dy0, dy1 = _pixel(uv, dx, dy, has_d, p)
-        s = _summed_area(sat, sat_w, sat_h, u, v, has_d, dx0, dx1, dy0, dy1, ws, wt)
-        _store(out, p, s)
+        ix, kx, iy, ky, area = _sat_box(sat_w, sat_h, u, v, has_d, dx0, dx1, dy0, dy1, ws, wt)
+        first = 1 if kx[0] == 0.0 and ky[0] == 0.0 else 0
+        s0 = 0.0
+        s1 = 0.0
+        s2 = 0.0
+        s3 = 0.0
+        for b in range(first, 5):
+            row = iy[b] * stride
+            for a in range(first, 5):
+                weight = kx[a] * ky[b]
+                k = np.uint64(row + ix[a])
+                s0 += weight * sat[k, 0]
+                s1 += weight * sat[k, 1]
+                s2 += weight * sat[k, 2]
+                s3 += weight * sat[k, 3]
+        f32 = np.float32
+        _store(out, p, (f32(s0 / area), f32(s1 / area), f32(s2 / area), f32(s3 / area)))
 
 
 @njit(cache=True, parallel=True, fastmath=False)
