@@ -7,15 +7,25 @@ Pixels go in blocks of :data:`BLOCK`; ``prange`` runs over the blocks in a scram
 that the threads' static shares each cover the whole frame (a perspective plane is cheap at
 the bottom and expensive near the horizon; contiguous halves would leave one thread idle).
 
-Each ``_px_*``/``_`` helper here is the per-pixel (scalar) twin of the numpy reference helper
-of the same name in :mod:`renderer.textures.sampling`, with the same operations in the same
-order and the same float32/float64 types, so the results agree to rounding (the tests compare
-both paths within 1e-5). The reference's helpers are array code (``np.clip``, ``np.where``,
-``astype``, string modes) that numba cannot run on scalars, hence the two shapes; the numpy
-path stays the readable reference.
+Within a block each filter has its own serial loop (``_block_*``) with every per-pixel helper
+inlined: no per-pixel calls, no numpy temporaries per pixel (small per-block scratch arrays
+only), and no per-pixel reference counting of the arrays (the loops that read them are
+written out in the block functions). The trilinear, anisotropic and summed-area loops make
+two passes over a block (λ or footprints first, then the texel reads), which lets the CPU
+overlap the pixels' long dependency chains.
 
-The compiled code is cached on disk (``cache=True``): the first call in a fresh environment
-compiles (a few seconds), later processes load it.
+The helpers named after a reference helper (``_finite``, ``_finite_derivative``, ``_raw_lod``,
+``_normalize_coord``, ``_texel_axis``, ``_wrap_one``, ``_integral_terms``, ``_box_terms``,
+``_shift_to_base_period``) are its per-pixel (scalar) twins in
+:mod:`renderer.textures.sampling`, with the same operations in the same order and the same
+float32/float64 types, so the results agree to rounding (the tests compare both paths within
+1e-5). The reference's helpers are array code (``np.clip``, ``np.where``, ``astype``, string
+modes) that numba cannot run on scalars, hence the two shapes; the numpy path stays the
+readable reference. Deliberate differences, by rounding only, are documented where they are
+(anisotropic λ and weights in float32, shared 2 × 2 runs; products by reciprocals).
+
+The compiled code is cached on disk (``cache=True``, in ``__pycache__`` beside this file): the
+first call in a fresh environment compiles (~10 s), later processes load it (:func:`warm_up`).
 """
 
 from __future__ import annotations
@@ -229,7 +239,7 @@ def _footprint(w, h, dx0, dx1, dy0, dy1, bias, max_aniso):
 
 
 @njit(cache=True, inline="always")
-def _quad(texels, w, base, wf, hf, u, v, ws, wt):
+def _quad(w, base, wf, hf, u, v, ws, wt):
     """The 2 × 2 texels (indices) and float32 blend weights of a bilinear lookup."""
     i0, i1, fx = _texel_axis(u, wf, ws == REPEAT)
     j0, j1, fy = _texel_axis(v, hf, wt == REPEAT)
@@ -240,7 +250,7 @@ def _quad(texels, w, base, wf, hf, u, v, ws, wt):
         np.uint64(r0 + i1),
         np.uint64(r1 + i0),
         np.uint64(r1 + i1),
-        (np.float32(fx)),
+        np.float32(fx),
         np.float32(fy),
     )
 
@@ -470,7 +480,7 @@ def _block_anisotropic(
                 t = (np.float32(k) + _HALF) * step - _HALF
                 us = _normalize_coord(u + au * t, ws)
                 vs = _normalize_coord(v + av * t, wt)
-                a00, a01, a10, a11, fx, fy = _quad(texels, w0, base0, wf0, hf0, us, vs, ws, wt)
+                a00, a01, a10, a11, fx, fy = _quad(w0, base0, wf0, hf0, us, vs, ws, wt)
                 if k == 0 or a00 != b00:  # a new 2 × 2: add the previous run's texels
                     if k > 0:
                         t0 += _weighted(texels, b00, b01, b10, b11, w00, w01, w10, w11, 0)
