@@ -41,6 +41,7 @@ import time
 import numpy as np
 start = time.perf_counter()
 from renderer.textures import Texture, sample_texture
+import numba
 imported = time.perf_counter()
 tex = Texture(np.zeros((4, 4, 4), np.float32))
 uv = np.zeros((8, 2), np.float32)
@@ -61,7 +62,8 @@ def timed(fn, repeat: int) -> str:
 
 
 def compile_times() -> list[tuple[str, float, float]]:
-    """(label, import s, first call s) for a cold (empty cache) and a warm (cached) process."""
+    """(label, import s, first call s) for a cold (empty cache) and a warm (cached) process
+    (the import: ``renderer.textures`` and numba; the first call: compile or cache load)."""
     rows = []
     with tempfile.TemporaryDirectory() as cache:
         env = dict(os.environ, NUMBA_CACHE_DIR=cache, PYTHONPATH=str(ROOT))
@@ -86,7 +88,7 @@ def main() -> None:
     parser.add_argument("--compile", action="store_true", help="also measure compile/load time")
     args = parser.parse_args()
     if args.compile:
-        print("| process | import s | first sample_texture call s |")
+        print("| process | import (renderer.textures, numba) s | first sample_texture call s |")
         print("| --- | ---: | ---: |")
         for label, imported, first in compile_times():
             print(f"| {label} | {imported:.2f} | {first:.2f} |")
