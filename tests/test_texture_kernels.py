@@ -244,6 +244,10 @@ def test_bad_arguments_raise_the_same_errors_on_both_paths(kernels):
         sample_texture(tex, uv, uv, None, kernels=kernels)
     with pytest.raises(ValueError, match="same length"):
         sample_texture(tex, uv, uv[:2], uv[:2], kernels=kernels)
+    with pytest.raises(ValueError, match="NaN"):  # the reference used to raise an IndexError
+        sample_texture(tex, uv, uv, uv, lod_bias=float("nan"), kernels=kernels)
+    for bias in (float("inf"), -float("inf")):  # the last level, level 0
+        assert np.isfinite(sample_texture(tex, uv, uv, uv, lod_bias=bias, kernels=kernels)).all()
     assert sample_texture(tex, uv[:0], kernels=kernels).shape == (0, 4)
 
 
@@ -292,3 +296,13 @@ def test_a_texel_never_sampled_does_not_leak_into_the_result(filt):
     ref, fast = both(tex, uv, dx, dy, filter=filt, wrap_s="clamp_to_edge", wrap_t="clamp_to_edge")
     assert np.isfinite(ref).all() and np.isfinite(fast).all()
     np.testing.assert_allclose(fast, ref, rtol=0, atol=ATOL)
+
+
+@pytest.mark.parametrize("filt", ["trilinear", "anisotropic"])
+@pytest.mark.parametrize("bias", [float("inf"), -float("inf"), 40.0, -40.0])
+def test_numba_equals_numpy_for_extreme_lod_bias(filt, bias):
+    tex, _ = texture(20, 12, seed=21)
+    uv, dx, dy = hostile_inputs(400, seed=22)
+    for d in ((dx, dy), (None, None)):
+        ref, fast = both(tex, uv, *d, filter=filt, lod_bias=bias)
+        np.testing.assert_allclose(fast, ref, rtol=0, atol=ATOL)

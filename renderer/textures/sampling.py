@@ -85,6 +85,8 @@ def sample_texture(
     for mode in (wrap_s, wrap_t):
         if mode not in WRAP_MODES:
             raise ValueError(f"unknown wrap mode {mode!r}")
+    if lod_bias != lod_bias:  # NaN (±inf are fine: they pick the last or the first level)
+        raise ValueError("lod_bias must not be NaN")
     uv = _as_n2(uv, "uv")
     n = uv.shape[0]
     dx = _as_n2(duv_dx, "duv_dx") if duv_dx is not None else None
