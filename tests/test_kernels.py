@@ -106,6 +106,49 @@ def test_alpha_mask_and_blend_are_the_same_with_both_kernels(monkeypatch: pytest
     _assert_same(a, b)
 
 
+def _png_b64(rgb: np.ndarray) -> str:
+    import base64
+    import io
+
+    from PIL import Image
+
+    out = io.BytesIO()
+    Image.fromarray(rgb).save(out, format="PNG")
+    return base64.b64encode(out.getvalue()).decode("ascii")
+
+
+@pytest.mark.parametrize("texture_filter", ["trilinear", "anisotropic", "summed_area"])
+def test_textured_scene_is_the_same_with_both_kernels(texture_filter, monkeypatch):
+    """Base colour, normal and metallic-roughness maps on a grazing plane and a sphere, a
+    masked textured quad, vertex-colour-free materials with overrides beside them."""
+    rng = np.random.default_rng(5)
+    colour = _png_b64(rng.integers(0, 256, (32, 32, 3), dtype=np.uint8))
+    normal = _png_b64(
+        np.clip(rng.normal([128, 128, 230], 20, (16, 16, 3)), 0, 255).astype(np.uint8)
+    )
+    mr = _png_b64(rng.integers(0, 256, (8, 8, 3), dtype=np.uint8))
+    doc = {
+        "meshes": [
+            {"type": "plane", "size": 6, "translation": [0, -1, 0], "material": 0},
+            {"type": "sphere", "radius": 0.6, "material": 1},
+            _quad(-0.5, 2, 0.5),
+            {"type": "cube", "size": 0.5, "translation": [1.0, -0.5, 0.3], "material": 3},
+        ],
+        "materials": [
+            {"textures": {"base_color": {"image": colour}, "normal": {"image": normal}}},
+            {"textures": {"metallic_roughness": {"image": mr}, "base_color": {"image": colour}}},
+            {"alpha_mode": "mask", "textures": {"base_color": {"image": colour}}},
+            {"kd": [0.3, 0.3, 0.9], "shininess": 12},
+        ],
+        "lights": LIGHTS,
+        "camera": {"eye": [0.4, 0.3, 2.6], "target": [0, -0.4, 0]},
+    }
+    s = RenderSettings(width=120, height=80, texture_filter=texture_filter)
+    a, b = _both(doc, s, monkeypatch)
+    assert (a.triangle_ids >= 0).sum() > 5000
+    _assert_same(a, b)
+
+
 def test_unknown_kernels_name_is_refused():
     assert resolve_kernels(None) in KERNELS
     with pytest.raises(ValueError, match="numba, numpy"):

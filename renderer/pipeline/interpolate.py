@@ -35,13 +35,18 @@ class PixelInterpolator:
             self.corner = [np.ascontiguousarray(c) for c in corner]
             self.weight = [np.ascontiguousarray(b) for b in vis.bary.T]
 
-    def __call__(self, attribute: np.ndarray, weight: np.ndarray | None = None) -> np.ndarray:
+    def __call__(
+        self, attribute: np.ndarray, weight: np.ndarray | None = None, *, pixel_major: bool = False
+    ) -> np.ndarray:
         """(C, V) per-vertex values (structure of arrays) → (C, K) float32 at the pixels.
 
         ``weight`` (K, 3) replaces the barycentrics (their derivatives, for
-        :meth:`derivatives`)."""
+        :meth:`derivatives`). ``pixel_major`` stores the result pixel first (a transposed view
+        of a (K, C) array) for consumers that read (K, C) rows, such as the texture sampler;
+        the values are the same."""
         if self.compiled:
-            out = np.empty((attribute.shape[0], self.vis.triangle.shape[0]), np.float32)
+            c, k = attribute.shape[0], self.vis.triangle.shape[0]
+            out = np.empty((k, c), np.float32).T if pixel_major else np.empty((c, k), np.float32)
             interpolate_kernels.interpolate_kernel(
                 np.ascontiguousarray(attribute, np.float32),
                 np.ascontiguousarray(self.faces, np.int64),
@@ -66,12 +71,17 @@ class PixelInterpolator:
                 out[ch] = a0 + w[1] * (a[c[1]] - a0) + w[2] * (a[c[2]] - a0)
         return out
 
-    def derivatives(self, attribute: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def derivatives(
+        self, attribute: np.ndarray, *, pixel_major: bool = False
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Screen-space (d/dx, d/dy) of an attribute, each (C, K), from the visibility buffer's
         analytic barycentric derivatives (rasterize with ``derivatives=True``)."""
         if self.vis.dbary_dx is None or self.vis.dbary_dy is None:
             raise ValueError("rasterize with derivatives=True")
-        return self(attribute, self.vis.dbary_dx), self(attribute, self.vis.dbary_dy)
+        return (
+            self(attribute, self.vis.dbary_dx, pixel_major=pixel_major),
+            self(attribute, self.vis.dbary_dy, pixel_major=pixel_major),
+        )
 
 
 def interpolate(attribute: np.ndarray, faces: np.ndarray, vis: Visibility) -> np.ndarray:

@@ -14,7 +14,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from renderer.shading import phong
+from renderer.kernels import resolve_kernels
+from renderer.shading import materials_kernels, phong
 
 if TYPE_CHECKING:
     from renderer.pipeline.geometry import WorldGeometry
@@ -139,6 +140,8 @@ def material_terms(
     """The Phong terms (:mod:`renderer.shading.phong`) at N points of draw items ``item`` from
     their base colour (4, N), metallic and roughness (N,), the items' overrides taking
     precedence; only the terms no override replaces are computed."""
+    if resolve_kernels() == "numba":
+        return _material_terms_numba(table, item, base, metallic, roughness)
     n = item.shape[0]
     uniform = n > 0 and item.min() == item.max()
 
@@ -176,8 +179,75 @@ def material_terms(
 
 def combine(terms: SurfaceTerms, sums: LightSums, ambient: np.ndarray) -> np.ndarray:
     """I = K_E + K_A I_AL + K_D ΣD + K_S ΣS, (3, N) float32; unlit points take the base colour."""
+    if resolve_kernels() == "numba":
+        return _combine_numba(terms, sums, ambient)
     lit = terms.ke + terms.ka * ambient[:, None] + terms.kd * sums.diffuse
     lit += terms.ks * sums.specular
     if terms.unlit.any():
         lit = np.where(terms.unlit, terms.base, lit)
     return lit.astype(np.float32, copy=False)
+
+
+def _material_terms_numba(
+    table: MaterialTable,
+    item: np.ndarray,
+    base: np.ndarray,
+    metallic: np.ndarray,
+    roughness: np.ndarray,
+) -> SurfaceTerms:
+    n = item.shape[0]
+    colours = [np.empty((3, n), np.float32) for _ in range(4)]
+    shininess, alpha = np.empty(n, np.float32), np.empty(n, np.float32)
+    unlit = np.empty(n, bool)
+    rgba = np.ascontiguousarray(np.broadcast_to(base, (4, n)), np.float32)
+    materials_kernels.material_terms_kernel(
+        rgba,
+        np.ascontiguousarray(np.broadcast_to(metallic, (n,)), np.float32),
+        np.ascontiguousarray(np.broadcast_to(roughness, (n,)), np.float32),
+        np.ascontiguousarray(item, np.int64),
+        table.kd,
+        table.ka,
+        table.ks,
+        table.ke,
+        table.shininess,
+        np.ascontiguousarray(table.emissive, np.float32),
+        table.blend,
+        table.unlit,
+        *colours,
+        shininess,
+        alpha,
+        unlit,
+    )
+    ka, kd, ks, ke = colours
+    return SurfaceTerms(rgba[:3], alpha, ka, kd, ks, ke, shininess, unlit)
+
+
+def _column(a: np.ndarray) -> np.ndarray:
+    """A (3, N) term as the kernel takes it: one (3, 1) column when every point shares it."""
+    if a.ndim == 2 and a.shape[1] > 1 and a.strides[1] == 0:
+        return np.ascontiguousarray(a[:, :1], np.float32)
+    return np.ascontiguousarray(a, np.float32)
+
+
+def _combine_numba(terms: SurfaceTerms, sums: LightSums, ambient: np.ndarray) -> np.ndarray:
+    n = sums.diffuse.shape[1]
+    out = np.empty((3, n), np.float32)
+    columns = [_column(np.broadcast_to(getattr(terms, f), (3, n))) for f in COMBINED]
+    if len({c.shape[1] for c in columns}) > 1:  # some shared, some not: all per point
+        columns = [np.ascontiguousarray(np.broadcast_to(c, (3, n))) for c in columns]
+    unlit = terms.unlit
+    if unlit.shape[0] > 1 and unlit.strides[0] == 0:
+        unlit = unlit[:1]
+    materials_kernels.combine_kernel(
+        *columns,
+        np.ascontiguousarray(unlit, bool),
+        np.ascontiguousarray(sums.diffuse, np.float32),
+        np.ascontiguousarray(sums.specular, np.float32),
+        np.ascontiguousarray(ambient, np.float32),
+        out,
+    )
+    return out
+
+
+COMBINED = ("base", "ka", "kd", "ks", "ke")
+"""The terms combine() reads, in the kernel's argument order."""

@@ -194,7 +194,6 @@ class Shader:
         vertex_color = lerp(f.colors) if f.has_colors else None
         normals = normalize_soa(lerp(f.normals))
         normals = np.where(sub.front, normals, -normals)
-        terms = f.terms(item, vertex_color)
         keep = np.ones(k, bool)
         if self.has_mask:
             # Masked materials without maps: coverage = base alpha × vertex alpha.
@@ -204,10 +203,13 @@ class Shader:
                 alpha = alpha * vertex_color[3]
             keep = ~(alpha < cutoff)
         if f.maps and self.mode.applies_maps:
+            # The plain terms only where no map replaces them (often nowhere in the chunk).
             terms, normals, mapped_keep = f.maps.apply(
-                sub, lerp, item, vertex_color, terms, normals
+                sub, lerp, item, vertex_color, lambda: f.terms(item, vertex_color), normals
             )
             keep &= mapped_keep
+        else:
+            terms = f.terms(item, vertex_color)
         rgb, alpha, normals = self.mode.shade(ChunkPixels(sub, lerp, item, terms, normals))
         rgba = np.empty((4, k), np.float32)
         rgba[:3] = rgb * alpha

@@ -18,6 +18,7 @@ applies every mapped material's maps at its pixels of a chunk.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -212,11 +213,12 @@ class MaterialMaps:
         lerp: PixelInterpolator,
         item: np.ndarray,
         vertex_color: np.ndarray | None,
-        terms: SurfaceTerms,
+        plain_terms: Callable[[], SurfaceTerms],
         normals: np.ndarray,
     ) -> tuple[SurfaceTerms, np.ndarray, np.ndarray]:
         """The terms, normals and mask coverage of a chunk's K pixels with every mapped
-        material's maps applied at its pixels."""
+        material's maps applied at its pixels (``plain_terms()`` gives the terms of the
+        others; it is called only when the chunk has some)."""
         k = item.shape[0]
         keep = np.ones(k, bool)
         materialized = False
@@ -256,13 +258,14 @@ class MaterialMaps:
             if full:
                 return sub, normal, keep
             if not materialized:
+                terms = plain_terms()
                 terms = SurfaceTerms(*(np.array(getattr(terms, f.name)) for f in fields(terms)))
                 normals = normals.copy()
                 materialized = True
             for f in fields(terms):
                 getattr(terms, f.name)[..., idx] = getattr(sub, f.name)
             normals[:, idx] = normal
-        return terms, normals, keep
+        return (terms if materialized else plain_terms()), normals, keep
 
     def _pixel_surface(
         self, material: Material, vis: Visibility, lerp: PixelInterpolator, normals: np.ndarray
@@ -273,10 +276,10 @@ class MaterialMaps:
         uv: list[np.ndarray] = [np.zeros((2, 0), np.float32)] * len(self.uvs)
         duv_dx = list(uv) if self.derivatives else None
         duv_dy = list(uv) if self.derivatives else None
-        for k in sets:
-            uv[k] = lerp(self.uvs[k])
+        for k in sets:  # pixel first: the sampler reads (K, 2) rows
+            uv[k] = lerp(self.uvs[k], pixel_major=True)
             if duv_dx is not None and duv_dy is not None:
-                duv_dx[k], duv_dy[k] = lerp.derivatives(self.uvs[k])
+                duv_dx[k], duv_dy[k] = lerp.derivatives(self.uvs[k], pixel_major=True)
         for k in range(len(uv)):  # unused sets alias a used one (sample_ref falls back to 0)
             if k not in sets:
                 uv[k] = uv[sets[0]]
