@@ -13,6 +13,10 @@ COPY renderer ./renderer
 COPY service ./service
 # The project's runtime dependencies, as `make install` installs them minus the dev extra.
 RUN pip install --no-cache-dir .
+# The numba kernels compiled into a cache the image carries (a worker on a CPU of another kind
+# recompiles once at start, before it reports ready).
+ENV NUMBA_CACHE_DIR=/opt/numba-cache
+RUN python -m renderer --compile-kernels
 
 FROM python:${PYTHON_VERSION}-slim-bookworm AS runtime
 LABEL org.opencontainers.image.title="render-service" \
@@ -22,7 +26,9 @@ RUN groupadd --system --gid 10001 render \
     && mkdir -p /app /data \
     && chown render:render /app /data
 COPY --from=build /opt/venv /opt/venv
+COPY --from=build --chown=render:render /opt/numba-cache /opt/numba-cache
 ENV PATH=/opt/venv/bin:$PATH \
+    NUMBA_CACHE_DIR=/opt/numba-cache \
     PYTHONUNBUFFERED=1 \
     PYTHONDONTWRITEBYTECODE=1 \
     RENDER_DATA_DIR=/data \
