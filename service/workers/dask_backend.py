@@ -143,8 +143,12 @@ class DaskExecutor(concurrent.futures.Executor):
             return
         with self._lock:
             self._ours.add(key)
-        with contextlib.suppress(Exception):  # the scheduler may be gone too
-            dask_future.cancel()
+
+        def cancel() -> None:  # a round trip: never on the event loop
+            with contextlib.suppress(Exception):  # the scheduler may be gone too
+                dask_future.cancel()
+
+        threading.Thread(target=cancel, daemon=True, name="dask-abandon").start()
 
     def set_cancel(self, name: str) -> None:
         """Sets the cancel event a render polls (RenderTask.cancel_event)."""
