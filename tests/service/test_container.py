@@ -102,6 +102,24 @@ def test_compose_runs_the_api_image():
     assert "/healthz" in " ".join(api["healthcheck"]["test"])
 
 
+def test_compose_has_the_cluster_services_on_the_one_image():
+    compose = yaml.safe_load((ROOT / "docker-compose.yml").read_text())
+    services = compose["services"]
+    scheduler, worker = services["scheduler"], services["worker"]
+    assert scheduler["image"] == worker["image"] == services["api"]["image"]
+    assert scheduler["command"][:2] == ["dask", "scheduler"]
+    command = worker["command"]
+    assert command[:3] == ["dask", "worker", "tcp://scheduler:8786"]
+    assert command[command.index("--nthreads") + 1] == "1"
+    assert command[command.index("--preload") + 1] == "service.workers.dask_preload"
+    assert any(v.endswith(":/data") for v in worker["volumes"])  # outputs where the API reads
+    assert services["postgres"]["image"].startswith("postgres:")
+    assert services["api"]["environment"]["RENDER_DASK_SCHEDULER"] == "tcp://scheduler:8786"
+    import importlib
+
+    importlib.import_module("service.workers.dask_preload").dask_setup  # noqa: B018
+
+
 def test_dockerignore_keeps_the_sources():
     ignored = (ROOT / ".dockerignore").read_text().split()
     for needed in ("renderer", "service", "pyproject.toml"):
