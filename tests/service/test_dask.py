@@ -90,6 +90,27 @@ def test_a_cancelled_job_stops_on_its_dask_worker(dask_client):
     assert time.monotonic() - started < 15
 
 
+def test_the_time_limit_holds_on_the_cluster(cluster, tmp_path):
+    """A second service on the same cluster with a 0.5 s limit: the slow job fails with the
+    504 problem (the worker stops at its own deadline; nothing to kill there)."""
+    svc = ServiceProcess(
+        tmp_path / "data",
+        workers=2,
+        env={
+            "RENDER_EXECUTOR": "dask",
+            "RENDER_DASK_SCHEDULER": cluster.address,
+            "RENDER_RENDER_SECONDS": "0.5",
+        },
+    ).start()
+    try:
+        with svc.client() as c:
+            job = c.post("/v1/jobs", json=slow_body(1024)).json()
+            done = wait_job(c, job["id"], timeout=60)
+            assert done["status"] == "failed" and done["error"]["status"] == 504, done
+    finally:
+        svc.stop()
+
+
 def test_a_worker_killed_mid_render_has_its_task_rerun_on_the_other(cluster, dask_client):
     job = dask_client.post("/v1/jobs", json=slow_body(1024)).json()
     wait_status(dask_client, job["id"], "running")
