@@ -177,6 +177,7 @@ def load(backend: str = "local", ops: int = 500, concurrency: int = 16, seed: in
             with concurrent.futures.ThreadPoolExecutor(concurrency) as pool:
                 results = list(pool.map(lambda k: one_op(client, k), plan))
             healthy = client.get("/readyz").status_code == 200
+            waits = queue_waits(client.get("/metrics").text)
         wall = time.monotonic() - started
         sampler.running = False
         sampler.join()
@@ -196,6 +197,7 @@ def load(backend: str = "local", ops: int = 500, concurrency: int = 16, seed: in
         "p99_ms": round(latencies[int(len(latencies) * 0.99) - 1] * 1000, 1) if latencies else None,
         "wall_s": round(wall, 1),
         "rss_peak_mib": round(sampler.peak / 1024, 1),
+        "queue_wait": waits,
         "failures": [],
     }
     if fives:
@@ -205,6 +207,37 @@ def load(backend: str = "local", ops: int = 500, concurrency: int = 16, seed: in
     if not healthy:
         figures["failures"].append("not ready after the load")
     return figures
+
+
+def queue_waits(metrics: str) -> dict:
+    """Per kind, from ``render_queue_wait_seconds``: count, mean and the bucket bound under
+    which 99 % of the waits fall (ms)."""
+    buckets: dict[str, list[tuple[float, float]]] = {}
+    sums: dict[str, float] = {}
+    counts: dict[str, float] = {}
+    for line in metrics.splitlines():
+        if not line.startswith("render_queue_wait_seconds"):
+            continue
+        name, value = line.rsplit(" ", 1)
+        kind = name.split('kind="', 1)[1].split('"', 1)[0]
+        if name.startswith("render_queue_wait_seconds_bucket"):
+            bound = name.split('le="', 1)[1].split('"', 1)[0]
+            buckets.setdefault(kind, []).append((float(bound), float(value)))
+        elif name.startswith("render_queue_wait_seconds_sum"):
+            sums[kind] = float(value)
+        elif name.startswith("render_queue_wait_seconds_count"):
+            counts[kind] = float(value)
+    out = {}
+    for kind, count in counts.items():
+        if not count:
+            continue
+        p99 = next(b for b, c in sorted(buckets[kind]) if c >= 0.99 * count)
+        out[kind] = {
+            "count": int(count),
+            "mean_ms": round(sums[kind] / count * 1000, 1),
+            "p99_under_ms": p99 * 1000 if p99 != float("inf") else None,
+        }
+    return out
 
 
 # ---------------------------------------------------------------- faults
