@@ -337,7 +337,9 @@ def disk_faults(failures: list[str]) -> dict:
                 filler = fill(mnt)
                 refused = c.post("/v1/jobs", json={"scene": CUBE})
                 ok = refused.status_code == 503 and "retry-after" in refused.headers
-                time.sleep(6)
+                from tests.service.test_disk import met_full_disk
+
+                met_full_disk(c, job)
                 filler.unlink()
                 end = _wait(c, job)
                 rows["disk full"] = {"submission": refused.status_code, "job": end["status"]}

@@ -47,6 +47,18 @@ def fill(directory: Path) -> Path:
     return filler
 
 
+def met_full_disk(client, job_id: str, timeout: float = 180.0) -> None:
+    """Waits until the job's outputs were refused by the disk (or the job ended)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if 'render_disk_full_total{what="output"}' in client.get("/metrics").text:
+            return
+        if client.get(f"/v1/jobs/{job_id}").json()["status"] != "running":
+            return
+        time.sleep(0.2)
+    raise AssertionError("the job never met the full disk")
+
+
 def test_a_full_disk_fails_the_running_job_and_refuses_new_ones_with_503(small_disk):
     svc = ServiceProcess(small_disk / "data", workers=1).start()
     try:
@@ -63,7 +75,7 @@ def test_a_full_disk_fails_the_running_job_and_refuses_new_ones_with_503(small_d
             assert int(refused.headers["Retry-After"]) >= 1
             problem = refused.json()
             assert problem["type"].endswith(":disk-full") and "disk" in problem["detail"]
-            time.sleep(8)  # the render ends and its outputs meet the full disk
+            met_full_disk(c, job["id"])  # the render ended and its outputs met the full disk
             filler.unlink()  # room again: no restart
             failed = wait_job(c, job["id"], timeout=60)
             assert failed["status"] == "failed", failed
