@@ -56,6 +56,32 @@ class RenderCancelled(Exception):
     """The render was cancelled cooperatively (checked between tiles)."""
 
 
+def loc_path(loc: str | Sequence[Any]) -> list[Any]:
+    """Any location as a list of path segments from the top of a request (docs/service.md,
+    "Errors"): strings, and integers for array indices.
+
+    - a list stays a list (digit strings inside it stay strings; integers stay integers);
+    - a glTF JSON pointer (RFC 6901) becomes ``["scene", "gltf", ...]`` — ``/images/0/uri``
+      is ``["scene", "gltf", "images", 0, "uri"]`` — whatever the container (a JSON body's
+      ``{"gltf"}``, an uploaded ``.gltf``, the JSON chunk of a ``.glb``), and a GLB's own
+      structure ``/glb/...`` becomes ``["scene", "glb", ...]``; ``/`` alone is ``["scene"]``;
+    - a dotted string (``settings.environment.image``) splits at the dots.
+    """
+    if not isinstance(loc, str):
+        return [p if isinstance(p, int) and not isinstance(p, bool) else str(p) for p in loc]
+    if loc.startswith("/"):
+        parts = [p.replace("~1", "/").replace("~0", "~") for p in loc[1:].split("/") if p != ""]
+        segments: list[Any] = [int(p) if p.isdigit() else p for p in parts]
+        if segments[:1] == ["glb"]:
+            if segments[1:3] == ["chunks", 0] and len(segments) > 3:
+                return ["scene", "gltf", *segments[3:]]
+            return ["scene", *segments]
+        return ["scene", "gltf", *segments] if segments else ["scene"]
+    if not loc:
+        return []
+    return [int(p) if p.isdigit() else p for p in loc.split(".")]
+
+
 def _loc(loc: str | Sequence[Any]) -> str | list[Any]:
     return loc if isinstance(loc, str) else list(loc)
 

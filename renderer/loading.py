@@ -61,8 +61,13 @@ def load_scene_bytes(
     from renderer.scene.gltf import load_gltf
 
     suffix = Path(filename).suffix.lower()
-    if data[:4] == b"glTF" or suffix == ".glb":
+    if data[:4] == b"glTF":
         return load_gltf(data, assets, limits=limits)
+    if suffix == ".glb" and data.lstrip()[:1] != b"{":
+        raise SceneError(
+            "/glb/header/magic",
+            f"not a GLB file: it starts with {bytes(data[:4])!r}, a GLB with b'glTF'",
+        )
     try:
         doc = json.loads(data)
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:

@@ -54,7 +54,7 @@ def test_empty_scene_is_an_error_at_render_time():
 def test_scene_schema_errors_carry_their_location():
     with pytest.raises(SceneError) as exc:
         load_native({"meshes": [{"type": "sphere", "radius": -1}]})
-    assert exc.value.errors[0]["loc"] == ["scene", "meshes", 0, "sphere", "radius"]
+    assert exc.value.errors[0]["loc"] == ["scene", "meshes", 0, "radius"]  # no union tag
     with pytest.raises(SceneError) as exc:
         load_native({"meshes": [{"type": "teapot"}]})
     assert exc.value.errors[0]["loc"][:3] == ["scene", "meshes", 0]

@@ -216,6 +216,28 @@ def _expected_triangles(mesh: BaseModel) -> int:
     return 12
 
 
+def _document_path(doc: Any, loc: tuple) -> list:
+    """Pydantic's error location as a path into the document: a discriminated union's tag
+    (``meshes.0.sphere.radius``) is not a key of the document and is left out."""
+    path: list = []
+    node = doc
+    for part in loc:
+        if isinstance(node, dict) and isinstance(part, str) and part not in node:
+            if path and isinstance(path[-1], int) and node.get("type") == part:
+                continue  # the union's tag
+            path.append(part)
+            node = None
+            continue
+        path.append(part)
+        if isinstance(node, dict):
+            node = node.get(part)
+        elif isinstance(node, list) and isinstance(part, int) and 0 <= part < len(node):
+            node = node[part]
+        else:
+            node = None
+    return path
+
+
 def load_native(doc: dict[str, Any], limits: Limits | None = None) -> Scene:
     """Converts a native scene document into a Scene.
 
@@ -227,7 +249,10 @@ def load_native(doc: dict[str, Any], limits: Limits | None = None) -> Scene:
     try:
         model = NativeScene.model_validate(doc)
     except ValidationError as exc:
-        errs = [{"loc": ["scene", *e["loc"]], "msg": e["msg"]} for e in exc.errors()]
+        errs = [
+            {"loc": ["scene", *_document_path(doc, e["loc"])], "msg": e["msg"]}
+            for e in exc.errors()
+        ]
         first = errs[0]
         raise SceneError(first["loc"], first["msg"], more=errs[1:]) from None
     total = sum(_expected_triangles(m) for m in model.meshes)

@@ -172,14 +172,14 @@ def _loads(text: bytes | str, loc: list[Any]) -> Any:
     except RecursionError:
         raise ProblemError(
             400,
-            "Malformed JSON",
+            "Bad request",
             "the JSON is nested too deeply",
             errors=[{"loc": loc, "msg": "nested too deeply"}],
         ) from None
     except (UnicodeDecodeError, ValueError) as exc:
         raise ProblemError(
             400,
-            "Malformed JSON",
+            "Bad request",
             f"{'.'.join(map(str, loc)) or 'body'} is not valid JSON: {exc}",
             errors=[{"loc": loc, "msg": str(exc)}],
         ) from None
@@ -271,7 +271,7 @@ def _query_settings(request: Request) -> dict[str, Any]:
             out[name] = value
     if errors:
         raise ProblemError(
-            422, "Invalid settings", f"{errors[0]['loc'][1]}: {errors[0]['msg']}", errors=errors
+            422, "Invalid settings", f"query.{errors[0]['loc'][1]}: {errors[0]['msg']}", errors=errors
         )
     return out
 
@@ -314,7 +314,7 @@ async def parse_render_request(request: Request, *, for_job: bool = False) -> Pa
         return await _parse_multipart(request, body, limits)
     if not body:
         raise ProblemError(
-            422, "Invalid scene", "the body is empty", errors=[{"loc": ["body"], "msg": "empty"}]
+            422, "Invalid scene", "the body is empty", errors=[{"loc": ["scene"], "msg": "empty"}]
         )
     settings = validate_settings(_query_settings(request), limits, strict=False)
     filename = "scene.glb" if kind == GLB else "scene.gltf"
@@ -336,7 +336,7 @@ async def _parse_json(body: bytes, limits: Any, for_job: bool) -> ParsedRender:
     if not isinstance(doc, dict):
         raise ProblemError(
             422,
-            "Invalid input",
+            "Invalid request",
             'the body must be a JSON object {"scene", "settings"}',
             errors=[{"loc": ["body"], "msg": "must be an object"}],
         )
@@ -344,14 +344,14 @@ async def _parse_json(body: bytes, limits: Any, for_job: bool) -> ParsedRender:
     if unknown:
         raise ProblemError(
             422,
-            "Invalid input",
+            "Invalid request",
             f"unknown top-level keys {unknown}",
             errors=[{"loc": [k], "msg": "unknown key"} for k in unknown],
         )
     if "scene" not in doc:
         raise ProblemError(
             422,
-            "Invalid input",
+            "Invalid request",
             "scene is required",
             errors=[{"loc": ["scene"], "msg": "required"}],
         )
@@ -387,7 +387,7 @@ async def _parse_multipart(request: Request, body: bytes, limits: Any) -> Parsed
     except Exception as exc:  # python-multipart / starlette raise several kinds
         raise ProblemError(
             400,
-            "Malformed multipart body",
+            "Bad request",
             f"the multipart body could not be parsed: {exc}",
             errors=[{"loc": ["body"], "msg": str(exc)}],
         ) from None
@@ -396,17 +396,17 @@ async def _parse_multipart(request: Request, body: bytes, limits: Any) -> Parsed
         if unknown:
             raise ProblemError(
                 422,
-                "Invalid input",
+                "Invalid request",
                 f"unknown form parts {unknown}",
-                errors=[{"loc": ["body", k], "msg": "unknown part"} for k in unknown],
+                errors=[{"loc": [k], "msg": "unknown part"} for k in unknown],
             )
         scenes = form.getlist("scene")
         if len(scenes) != 1 or not isinstance(scenes[0], UploadFile):
             raise ProblemError(
                 422,
-                "Invalid input",
+                "Invalid request",
                 "exactly one file part 'scene' is required",
-                errors=[{"loc": ["body", "scene"], "msg": "one file required"}],
+                errors=[{"loc": ["scene"], "msg": "one file required"}],
             )
         scene_file = scenes[0]
         scene_bytes = await scene_file.read()
@@ -416,17 +416,17 @@ async def _parse_multipart(request: Request, body: bytes, limits: Any) -> Parsed
             if not isinstance(part, UploadFile) or not part.filename:
                 raise ProblemError(
                     422,
-                    "Invalid input",
+                    "Invalid request",
                     "each 'assets' part must be a file with a file name",
-                    errors=[{"loc": ["body", "assets", index], "msg": "not a named file"}],
+                    errors=[{"loc": ["assets", index], "msg": "not a named file"}],
                 )
             name = part.filename
             if name in assets:
                 raise ProblemError(
                     422,
-                    "Invalid input",
+                    "Invalid request",
                     f"two assets are named {name!r}",
-                    errors=[{"loc": ["body", "assets", index], "msg": "duplicate name"}],
+                    errors=[{"loc": ["assets", index], "msg": "duplicate name"}],
                 )
             assets[name] = await part.read()
         raw_settings: Any = None
@@ -436,7 +436,7 @@ async def _parse_multipart(request: Request, body: bytes, limits: Any) -> Parsed
                 422,
                 "Invalid settings",
                 "give one 'settings' part",
-                errors=[{"loc": ["body", "settings"], "msg": "given more than once"}],
+                errors=[{"loc": ["settings"], "msg": "given more than once"}],
             )
         if settings_parts:
             part = settings_parts[0]
@@ -451,7 +451,7 @@ async def _parse_multipart(request: Request, body: bytes, limits: Any) -> Parsed
             422,
             "Invalid scene",
             "the scene file is empty",
-            errors=[{"loc": ["body", "scene"], "msg": "empty file"}],
+            errors=[{"loc": ["scene"], "msg": "empty file"}],
         )
     parts = [b"multipart", filename.encode(), scene_bytes, settings.model_dump_json().encode()]
     for name, data in sorted(assets.items()):

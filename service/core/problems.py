@@ -1,9 +1,16 @@
 """RFC 9457 problem+json errors: one exception type, the handlers that answer with it.
 
-Every 4xx/5xx body of the ``/v1`` API is ``application/problem+json``::
+Every 4xx/5xx body of the ``/v1`` API is ``application/problem+json`` (docs/service.md
+"Errors", the ``Problem`` schema of the OpenAPI document)::
 
-    {"type": "https://render.example/problems/<slug>", "title": ..., "status": ...,
-     "detail": ..., "errors": [{"loc": ..., "msg": ...}]}
+    {"type": "urn:render-service:problem:<kind>", "title": ..., "status": ...,
+     "detail": ..., "errors": [{"loc": ["settings", "width"], "msg": ...}]}
+
+``errors[].loc`` is always an array of path segments (strings, and integers for array
+indices) from the top of the request: ``["settings", ...]``, ``["scene", ...]`` (a glTF
+path ``/images/0/uri`` is ``["scene", "gltf", "images", 0, "uri"]``, GLB structure
+``["scene", "glb", "header", "magic"]``), ``["assets", i]``, ``["query", name]``,
+``["header", name]``, ``["path", name]``, ``["body"]``.
 """
 
 from __future__ import annotations
@@ -17,14 +24,41 @@ from fastapi.responses import JSONResponse, PlainTextResponse
 from pydantic import ValidationError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from renderer.errors import RenderInputError
+from renderer.errors import RenderInputError, loc_path
 
 PROBLEM_MEDIA_TYPE = "application/problem+json"
 PROBLEM_BASE = "urn:render-service:problem:"
 
 log = logging.getLogger("service.problems")
 
-_SLUGS = {
+# One kind of mistake, one problem type, one title (docs/service.md "Errors"): the type's
+# slug -> (status, title). The title never varies within a type; ``detail`` says what happened.
+KINDS: dict[str, tuple[int, str]] = {
+    "bad-request": (400, "Bad request"),
+    "unauthorized": (401, "Unauthorized"),
+    "not-found": (404, "Not found"),
+    "method-not-allowed": (405, "Method not allowed"),
+    "not-acceptable": (406, "Not acceptable"),
+    "request-timeout": (408, "Request timeout"),
+    "conflict": (409, "Conflict"),
+    "cancelled": (409, "Cancelled"),
+    "over-limit": (413, "Over a configured limit"),
+    "unsupported-media-type": (415, "Unsupported media type"),
+    "invalid-request": (422, "Invalid request"),
+    "invalid-settings": (422, "Invalid settings"),
+    "invalid-scene": (422, "Invalid scene"),
+    "idempotency-key-reused": (422, "Idempotency-Key reused"),
+    "queue-full": (429, "Queue full"),
+    "limit-reached": (429, "Limit reached"),
+    "client-closed": (499, "Client closed request"),
+    "internal-error": (500, "Internal error"),
+    "worker-died": (500, "Worker died"),
+    "interrupted": (500, "Interrupted"),
+    "unavailable": (503, "Unavailable"),
+    "render-timeout": (504, "Render time limit"),
+}
+
+_BY_STATUS = {
     400: "bad-request",
     401: "unauthorized",
     404: "not-found",
@@ -34,21 +68,72 @@ _SLUGS = {
     409: "conflict",
     413: "over-limit",
     415: "unsupported-media-type",
-    422: "invalid-input",
+    422: "invalid-request",
     429: "queue-full",
+    499: "client-closed",
     500: "internal-error",
     503: "unavailable",
     504: "render-timeout",
 }
 
+# A 422 is about the part of the request its first error's loc starts with.
+_PART_KIND = {
+    "settings": "invalid-settings",
+    "query": "invalid-settings",
+    "scene": "invalid-scene",
+    "assets": "invalid-scene",
+}
+
+# What pydantic puts before the message of an error raised in a validator.
+_PYDANTIC_PREFIXES = ("Value error, ", "Assertion failed, ")
+
+
+def clean_msg(msg: Any) -> str:
+    """An error message without pydantic's "Value error, " decoration."""
+    text = str(msg)
+    for prefix in _PYDANTIC_PREFIXES:
+        text = text.replace(prefix, "")
+    return text
+
+
+def normalize_errors(errors: list[dict[str, Any]] | None) -> list[dict[str, Any]]:
+    """Every error as ``{"loc": [segments], "msg": str}`` (see :func:`loc_path`)."""
+    out = []
+    for item in errors or []:
+        out.append({"loc": loc_path(item.get("loc", [])), "msg": clean_msg(item.get("msg", ""))})
+    return out
+
+
+def loc_text(loc: list[Any]) -> str:
+    """``["settings", "camera", "eye"]`` as ``settings.camera.eye`` (for one-line details)."""
+    return ".".join(str(p) for p in loc)
+
+
+def problem_kind(status: int, slug: str | None, errors: list[dict[str, Any]]) -> str:
+    """The problem type of an error: the slug given, else by status (a 422 by the request part
+    its first error names)."""
+    if slug and slug in KINDS:
+        return slug
+    if status == 422 and errors and errors[0]["loc"]:
+        return _PART_KIND.get(str(errors[0]["loc"][0]), "invalid-request")
+    if status in _BY_STATUS:
+        return _BY_STATUS[status]
+    return slug or "error"
+
 
 class ProblemError(Exception):
-    """An error answered as problem+json.
+    """An error answered as problem+json: the one builder of every error the service sends.
+
+    The type and title come from :data:`KINDS` (the slug given, else the status; a 422 from
+    the part of the request its first error names), so that one kind of mistake always has
+    one title; ``title`` passed in is used only for a status outside the table. Every
+    ``errors[].loc`` is a JSON array of path segments (:func:`loc_path`), every message free
+    of pydantic's decoration.
 
     Attributes:
         status: the HTTP status.
-        title: one line; ``detail``: what happened in this request.
-        errors: ``[{"loc": str | list, "msg": str}]`` naming each field at fault.
+        title: one line per kind; ``detail``: what happened in this request.
+        errors: ``[{"loc": [str | int, ...], "msg": str}]`` naming each field at fault.
         headers: extra response headers (``Retry-After``, ``WWW-Authenticate``, ``Allow``).
         extensions: extra members of the document (RFC 9457 §3.2), e.g. ``{"limit": ...}``.
     """
@@ -56,7 +141,7 @@ class ProblemError(Exception):
     def __init__(
         self,
         status: int,
-        title: str,
+        title: str = "",
         detail: str = "",
         *,
         errors: list[dict[str, Any]] | None = None,
@@ -64,14 +149,14 @@ class ProblemError(Exception):
         slug: str | None = None,
         extensions: dict[str, Any] | None = None,
     ):
-        super().__init__(detail or title)
-        self.extensions = extensions or {}
+        self.errors = normalize_errors(errors)
+        self.slug = problem_kind(status, slug, self.errors)
         self.status = status
-        self.title = title
-        self.detail = detail or title
-        self.errors = errors or []
+        self.title = KINDS[self.slug][1] if self.slug in KINDS else (title or "Error")
+        self.detail = clean_msg(detail or title or self.title)
+        super().__init__(self.detail)
+        self.extensions = extensions or {}
         self.headers = headers or {}
-        self.slug = slug or _SLUGS.get(status, "error")
 
     def body(self) -> dict[str, Any]:
         """The problem document."""
@@ -100,9 +185,30 @@ class ProblemError(Exception):
         )
 
 
+def problem_body(
+    status: int,
+    detail: str,
+    errors: list[dict[str, Any]] | None = None,
+    *,
+    slug: str | None = None,
+) -> dict[str, Any]:
+    """The problem document (a plain dict: what a worker hands back across processes)."""
+    return ProblemError(status, "", detail, errors=errors, slug=slug).body()
+
+
 def problem_from_input_error(exc: RenderInputError) -> ProblemError:
     """A renderer input error (SceneError/SettingsError 422, LimitError 413) as a problem."""
-    return ProblemError(exc.status, exc.title, exc.detail, errors=list(exc.errors))
+    errors = normalize_errors(list(exc.errors))
+    if not errors:
+        return ProblemError(exc.status, "", exc.detail)
+    return ProblemError(exc.status, "", details(errors), errors=errors)
+
+
+def details(errors: list[dict[str, Any]], most: int = 10) -> str:
+    """``loc: msg`` of each error (the first ``most``), joined by ``; ``."""
+    parts = [f"{loc_text(e['loc'])}: {e['msg']}" if e["loc"] else e["msg"] for e in errors]
+    more = f"; and {len(parts) - most} more" if len(parts) > most else ""
+    return "; ".join(parts[:most]) + more
 
 
 def problem_from_validation(
@@ -112,10 +218,8 @@ def problem_from_validation(
     errors = []
     for item in exc.errors():
         loc = list(prefix) + [p for p in item.get("loc", ()) if p != "body"]
-        errors.append({"loc": loc, "msg": str(item.get("msg", "invalid"))})
-    first = errors[0] if errors else {"loc": [], "msg": "invalid"}
-    detail = f"{'.'.join(str(p) for p in first['loc'])}: {first['msg']}"
-    return ProblemError(422, "Invalid input", detail, errors=errors)
+        errors.append({"loc": loc, "msg": clean_msg(item.get("msg", "invalid"))})
+    return ProblemError(422, "", details(errors) if errors else "invalid", errors=errors)
 
 
 def problem_response(problem: ProblemError, *, plain: bool = False) -> JSONResponse:
@@ -155,6 +259,8 @@ def install_handlers(app: FastAPI) -> None:
         headers = dict(exc.headers or {})
         title = {404: "Not found", 405: "Method not allowed"}.get(exc.status_code, "Error")
         detail = exc.detail if isinstance(exc.detail, str) else title
+        if exc.status_code == 405 and detail == "Method Not Allowed":
+            detail = f"{request.method} is not allowed on {request.url.path}"
         if exc.status_code == 404 and detail == "Not Found":
             detail = f"no resource at {request.url.path}"
         problem = ProblemError(exc.status_code, title, detail, headers=headers)
@@ -163,5 +269,5 @@ def install_handlers(app: FastAPI) -> None:
     @app.exception_handler(Exception)
     async def _unexpected(request: Request, exc: Exception):
         log.exception("unhandled error", extra={"path": request.url.path})
-        problem = ProblemError(500, "Internal error", "the service failed; see its logs")
+        problem = ProblemError(500, "", "the service failed; see its logs")
         return problem_response(problem, plain=_is_drake(request))

@@ -124,16 +124,18 @@ def warm_up(delay_s: float = 0.0) -> int:
 
 
 def _problem(status: int, title: str, detail: str, errors: list | None = None) -> dict:
-    from service.core.problems import PROBLEM_BASE
+    """A problem document from the service's one builder (``title`` names the kind only for
+    the reader here: the builder's table decides it)."""
+    from service.core.problems import problem_body
 
-    slug = {413: "over-limit", 422: "invalid-input", 504: "render-timeout"}.get(status, "error")
-    return {
-        "type": PROBLEM_BASE + slug,
-        "title": title,
-        "status": status,
-        "detail": detail,
-        "errors": errors or [],
-    }
+    slug = {409: "cancelled"}.get(status)
+    return problem_body(status, detail, errors, slug=slug)
+
+
+def _input_problem(exc: RenderInputError) -> dict:
+    from service.core.problems import problem_from_input_error
+
+    return problem_from_input_error(exc).body()
 
 
 def run_task(task: RenderTask) -> dict[str, Any]:
@@ -188,13 +190,13 @@ def run_task(task: RenderTask) -> dict[str, Any]:
         return {
             "ok": False,
             "cancelled": False,
-            "problem": _problem(exc.status, exc.title, exc.detail, list(exc.errors)),
+            "problem": _input_problem(exc),
         }
     except ImportError as exc:
         return {
             "ok": False,
             "cancelled": False,
-            "problem": _problem(500, "Renderer unavailable", f"the renderer is missing: {exc}"),
+            "problem": _problem(500, "Internal error", f"the renderer is missing: {exc}"),
         }
     except MemoryError:
         return {
@@ -209,7 +211,7 @@ def run_task(task: RenderTask) -> dict[str, Any]:
         return {
             "ok": False,
             "cancelled": False,
-            "problem": _problem(500, "Render failed", f"{type(exc).__name__}: {exc}"),
+            "problem": _problem(500, "Internal error", f"{type(exc).__name__}: {exc}"),
         }
     finally:
         if slot is not None and _PIDS is not None:

@@ -385,26 +385,186 @@ CASES = [
 ]
 
 
+# One problem type per kind of mistake, one title per type (docs/service.md "Errors"),
+# written out here independently of the service's table.
+TITLES = {
+    "bad-request": "Bad request",
+    "not-found": "Not found",
+    "method-not-allowed": "Method not allowed",
+    "over-limit": "Over a configured limit",
+    "unsupported-media-type": "Unsupported media type",
+    "invalid-request": "Invalid request",
+    "invalid-settings": "Invalid settings",
+    "invalid-scene": "Invalid scene",
+}
+
+S, SC = "settings", "scene"
+# id -> (status, problem type, the first error's full loc; None: no errors listed)
+EXPECTED = {
+    "malformed-json": (400, "bad-request", ["body"]),
+    "deeply-nested-json": (400, "bad-request", ["body"]),
+    "json-not-object": (422, "invalid-request", ["body"]),
+    "missing-scene": (422, "invalid-scene", [SC]),
+    "unknown-top-key": (422, "invalid-request", ["x"]),
+    "width-wrong-type": (422, "invalid-settings", [S, "width"]),
+    "width-zero": (422, "invalid-settings", [S, "width"]),
+    "samples-not-square": (422, "invalid-settings", [S, "samples"]),
+    "unknown-shading": (422, "invalid-settings", [S, "shading"]),
+    "unknown-setting": (422, "invalid-settings", [S, "speed"]),
+    "unknown-format": (422, "invalid-settings", [S, "format"]),
+    "unknown-output": (422, "invalid-settings", [S, "outputs", 0]),
+    "bad-camera": (422, "invalid-settings", [S, "camera"]),
+    "settings-not-object": (422, "invalid-settings", [S]),
+    "width-over-limit": (413, "over-limit", [S, "width"]),
+    "pixels-over-limit": (413, "over-limit", [S, "width"]),
+    "samples-over-limit": (413, "over-limit", [S, "samples"]),
+    "body-over-limit": (413, "over-limit", ["body"]),
+    "chunked-body-over-limit": (413, "over-limit", ["body"]),
+    "unknown-content-type": (415, "unsupported-media-type", ["header", "content-type"]),
+    "no-content-type": (415, "unsupported-media-type", ["header", "content-type"]),
+    "scene-not-object": (422, "invalid-scene", [SC]),
+    "gltf-with-extra-key": (422, "invalid-scene", [SC, "glb"]),
+    "glb-not-string": (422, "invalid-scene", [SC, "glb"]),
+    "glb-bad-base64": (422, "invalid-scene", [SC, "glb"]),
+    "path-escaping-uri": (422, "invalid-scene", [SC, "gltf", "buffers", 0, "uri"]),
+    "absolute-file-uri": (422, "invalid-scene", [SC, "gltf", "buffers", 0, "uri"]),
+    "network-uri": (422, "invalid-scene", [SC, "gltf", "buffers", 0, "uri"]),
+    "accessor-out-of-range": (
+        422,
+        "invalid-scene",
+        [SC, "gltf", "meshes", 0, "primitives", 0, "indices"],
+    ),
+    "triangles-over-limit": (413, "over-limit", [SC, "gltf", "accessors", 1, "count"]),
+    "texture-over-limit": (413, "over-limit", [SC, "gltf", "images", 0]),
+    "truncated-glb": (422, "invalid-scene", [SC, "glb", "header", "length"]),
+    "empty-glb-body": (422, "invalid-scene", [SC]),
+    "unknown-query-setting": (422, "invalid-settings", ["query", "speed"]),
+    "query-bool-not-bool": (422, "invalid-settings", ["query", "shadows"]),
+    "query-int-not-int": (422, "invalid-settings", ["query", "width"]),
+    "query-settings-with-json": (422, "invalid-settings", ["query"]),
+    "multipart-no-scene": (422, "invalid-scene", [SC]),
+    "multipart-unknown-part": (422, "invalid-request", ["extra"]),
+    "multipart-bad-settings-json": (400, "bad-request", [S]),
+    "multipart-duplicate-assets": (422, "invalid-scene", ["assets", 1]),
+    "multipart-missing-asset": (422, "invalid-scene", [SC, "gltf", "buffers", 0, "uri"]),
+    "multipart-scene-not-gltf": (422, "invalid-scene", [SC]),
+    "multipart-garbage-glb": (422, "invalid-scene", [SC, "glb", "header", "magic"]),
+    "multipart-gltf-assets-missing": (422, "invalid-scene", [SC, "gltf", "buffers", 0, "uri"]),
+    "native-bad-radius": (422, "invalid-scene", [SC, "meshes", 0, "radius"]),
+    "native-unknown-material": (422, "invalid-scene", [SC, "meshes", 0, "material"]),
+    "environment-not-base64": (422, "invalid-settings", [S, "environment", "image"]),
+    "environment-not-an-image": (422, "invalid-settings", [S, "environment", "image"]),
+    "multipart-boundary-broken": (400, "bad-request", ["body"]),
+    "unknown-job": (404, "not-found", ["path", "job_id"]),
+    "malformed-job-id": (404, "not-found", None),
+    "cancel-unknown-job": (404, "not-found", ["path", "job_id"]),
+    "delete-unknown-job": (404, "not-found", ["path", "job_id"]),
+    "output-of-unknown-job": (404, "not-found", ["path", "job_id"]),
+    "bad-idempotency-key": (400, "bad-request", ["header", "Idempotency-Key"]),
+    "method-not-allowed": (405, "method-not-allowed", None),
+    "unknown-path": (404, "not-found", None),
+}
+
+_TWO_MISSING = two_quads_scene()
+_TWO_MISSING["buffers"][0]["uri"] = "geometry.bin"
+_TWO_MISSING["images"] = [{"uri": "albedo.png"}, {"uri": "normal%20map.png"}]
+
+CASES += [
+    (
+        "multipart-garbage-glb",
+        "POST",
+        "/v1/render",
+        _multipart({"scene": ("model.glb", b"PK\x03\x04 this is a zip, not a GLB" * 4)}),
+        None,
+        None,
+    ),
+    (
+        "multipart-gltf-assets-missing",
+        "POST",
+        "/v1/render",
+        _multipart({"scene": ("s.gltf", json.dumps(_TWO_MISSING).encode())}),
+        None,
+        None,
+    ),
+    (
+        "native-bad-radius",
+        "POST",
+        "/v1/render",
+        _json({"scene": {"meshes": [{"type": "sphere", "radius": -1}]}}),
+        None,
+        None,
+    ),
+    (
+        "native-unknown-material",
+        "POST",
+        "/v1/render",
+        _json({"scene": {"meshes": [{"type": "cube", "material": "gold"}]}}),
+        None,
+        None,
+    ),
+    (
+        "environment-not-base64",
+        "POST",
+        "/v1/render",
+        _json({"scene": _scene(), "settings": {"environment": {"image": "%%%"}}}),
+        None,
+        None,
+    ),
+    (
+        "environment-not-an-image",
+        "POST",
+        "/v1/render",
+        _json({"scene": _scene(), "settings": {"environment": {"image": "aGVsbG8gd29ybGQ="}}}),
+        None,
+        None,
+    ),
+]
+
+
+def _loc_ok(loc) -> bool:
+    return isinstance(loc, list) and all(
+        isinstance(p, str) or (isinstance(p, int) and not isinstance(p, bool)) for p in loc
+    )
+
+
 @pytest.mark.parametrize(
-    ("method", "path", "kwargs", "status", "loc"),
-    [c[1:] for c in CASES],
+    ("name", "method", "path", "kwargs"),
+    [c[:4] for c in CASES],
     ids=[c[0] for c in CASES],
 )
-def test_bad_request_is_problem_json(client, method, path, kwargs, status, loc):
+def test_bad_request_is_problem_json(client, name, method, path, kwargs):
+    """Every kind of mistake: its status, its one type and title, and every loc an array of
+    path segments from the top of the request (a glTF path under ["scene", "gltf"])."""
+    status, kind, loc = EXPECTED[name]
     response = client.request(method, path, **kwargs)
-    if status is None:  # either 400 or 422 is right; it must be one of them
-        assert response.status_code in (400, 422), response.text
-    else:
-        assert response.status_code == status, response.text
+    assert response.status_code == status, response.text
     assert response.headers["content-type"].startswith("application/problem+json")
     problem = response.json()
     assert set(problem) >= {"type", "title", "status", "detail", "errors"}
     assert problem["status"] == response.status_code
-    assert problem["type"].startswith("urn:render-service:problem:")
+    assert problem["type"] == f"urn:render-service:problem:{kind}", problem
+    assert problem["title"] == TITLES[kind], problem
     assert isinstance(problem["errors"], list)
+    for error in problem["errors"]:
+        assert set(error) == {"loc", "msg"} and _loc_ok(error["loc"]), error
+        assert not error["msg"].startswith(("Value error", "Assertion failed")), error
+    assert "Value error, " not in problem["detail"]
     if loc is not None:
-        locs = json.dumps([e["loc"] for e in problem["errors"]])
-        assert loc in locs, problem
+        assert problem["errors"] and problem["errors"][0]["loc"] == loc, problem
+
+
+def test_every_missing_gltf_asset_in_one_error(client):
+    response = client.post(
+        "/v1/render", files={"scene": ("s.gltf", json.dumps(_TWO_MISSING).encode())}
+    )
+    problem = response.json()
+    assert [e["loc"] for e in problem["errors"]] == [
+        ["scene", "gltf", "buffers", 0, "uri"],
+        ["scene", "gltf", "images", 0, "uri"],
+        ["scene", "gltf", "images", 1, "uri"],
+    ]
+    for name in ("geometry.bin", "albedo.png", "normal map.png"):
+        assert name in problem["detail"]
 
 
 def test_at_least_25_kinds():

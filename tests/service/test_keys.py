@@ -74,7 +74,7 @@ def request_forms() -> dict[str, dict]:
 def not_found(job_id: str) -> dict:
     return {
         "type": "urn:render-service:problem:not-found",
-        "title": "Job not found",
+        "title": "Not found",
         "status": 404,
         "detail": f"no job {job_id!r}",
         "errors": [{"loc": ["path", "job_id"], "msg": "unknown job"}],
@@ -239,7 +239,7 @@ def test_listing_filters_and_bad_tokens(clients):
     assert other.status_code == 400
     assert other.json() == {
         "type": "urn:render-service:problem:bad-request",
-        "title": "Invalid page token",
+        "title": "Bad request",
         "status": 400,
         "detail": "page_token belongs to a listing with other filters",
         "errors": [

@@ -164,6 +164,38 @@ def resolve_uri(uri: str, loc: str, assets: Mapping[str, bytes]) -> tuple[bytes,
     raise SceneError(loc, f"asset {name!r} was not supplied (uploaded assets: {supplied})")
 
 
+def check_assets(document: dict, assets: Mapping[str, bytes]) -> None:
+    """Every relative URI of ``buffers`` and ``images`` names a supplied asset.
+
+    Raises:
+        SceneError: one error naming every missing asset (``/buffers/0/uri``,
+            ``/images/2/uri``, ...), so that one retry can send them all.
+    """
+    missing: list[dict] = []
+    for kind in ("buffers", "images"):
+        items = document.get(kind)
+        if not isinstance(items, list):
+            continue
+        for index, item in enumerate(items):
+            uri = item.get("uri") if isinstance(item, dict) else None
+            if not isinstance(uri, str) or uri[:5].lower() == "data:":
+                continue
+            name = unquote(uri)
+            if ":" in name.split("/", 1)[0] or name.startswith(("/", "\\")) or ".." in name:
+                continue  # not a plain name: resolve_uri refuses it, naming why
+            plain = "/".join(s for s in name.replace("\\", "/").split("/") if s != ".")
+            if name not in assets and plain not in assets:
+                missing.append({"loc": f"/{kind}/{index}/uri", "msg": f"{name!r} not supplied"})
+    if missing:
+        supplied = ", ".join(sorted(assets)[:10]) or "none"
+        first = missing[0]
+        raise SceneError(
+            first["loc"],
+            f"{first['msg']} ({len(missing)} missing asset(s); uploaded assets: {supplied})",
+            more=missing[1:],
+        )
+
+
 class BufferSource:
     """The bytes of each buffer, loaded on first use and checked against ``byteLength``."""
 

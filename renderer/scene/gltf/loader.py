@@ -22,7 +22,7 @@ from renderer.scene.gltf._json import (
     get_str,
 )
 from renderer.scene.gltf.accessors import AccessorReader
-from renderer.scene.gltf.container import BufferSource, Container, parse_container
+from renderer.scene.gltf.container import BufferSource, Container, check_assets, parse_container
 from renderer.scene.gltf.geometry import MODE_NAMES, triangulate
 from renderer.scene.gltf.materials import MaterialBuilder
 from renderer.scene.meshops import (
@@ -81,6 +81,7 @@ def load_gltf(
     limits = limits or Limits()
     assets = assets or {}
     container = parse_container(document)
+    check_assets(container.document, assets)
     return _Loader(container, assets, limits).load()
 
 

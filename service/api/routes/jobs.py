@@ -49,7 +49,7 @@ async def _job_or_404(request: Request, job_id: str) -> Job:
     if job is None or not _may_see(principal(request), job):
         raise ProblemError(
             404,
-            "Job not found",
+            "Not found",
             f"no job {job_id!r}",
             errors=[{"loc": ["path", "job_id"], "msg": "unknown job"}],
         )
@@ -140,6 +140,7 @@ def _replay(request: Request, job: Job, digest: str) -> JSONResponse:
             "Idempotency-Key reused",
             "this Idempotency-Key was used for a different request",
             errors=[{"loc": ["header", "Idempotency-Key"], "msg": "reused with another body"}],
+            slug="idempotency-key-reused",
         )
     return JSONResponse(
         _public(request, job), status_code=200, headers={"Location": f"/v1/jobs/{job.id}"}
@@ -167,7 +168,7 @@ def _encode_token(job: Job, fingerprint: str) -> str:
 def _bad_token(detail: str) -> ProblemError:
     return ProblemError(
         400,
-        "Invalid page token",
+        "Bad request",
         detail,
         errors=[{"loc": ["query", "page_token"], "msg": detail}],
     )
@@ -271,21 +272,21 @@ async def get_output(request: Request, job_id: str, name: str) -> Response:
     if name not in OUTPUT_NAMES:
         raise ProblemError(
             404,
-            "Output not found",
+            "Not found",
             f"{name!r} is not an output name ({', '.join(OUTPUT_NAMES)})",
             errors=[{"loc": ["path", "name"], "msg": "unknown output"}],
         )
     if job.status != "succeeded":
         raise ProblemError(
             409,
-            "Job not finished",
+            "Conflict",
             f"the job is {job.status}; outputs exist once it succeeded",
             errors=[{"loc": ["path", "job_id"], "msg": f"status {job.status}"}],
         )
     if name not in job.outputs:
         raise ProblemError(
             404,
-            "Output not found",
+            "Not found",
             f"the job did not make {name!r} (made: {job.outputs})",
             errors=[{"loc": ["path", "name"], "msg": "not requested"}],
         )
@@ -308,7 +309,7 @@ async def cancel_job(request: Request, job_id: str) -> JSONResponse:
             return JSONResponse(_public(request, job))
         raise ProblemError(
             409,
-            "Job finished",
+            "Conflict",
             f"the job already {job.status}",
             errors=[{"loc": ["path", "job_id"], "msg": f"status {job.status}"}],
         )
