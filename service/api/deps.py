@@ -270,8 +270,9 @@ def _query_settings(request: Request) -> dict[str, Any]:
         else:
             out[name] = value
     if errors:
+        first = errors[0]
         raise ProblemError(
-            422, "Invalid settings", f"query.{errors[0]['loc'][1]}: {errors[0]['msg']}", errors=errors
+            422, "Invalid settings", f"query.{first['loc'][1]}: {first['msg']}", errors=errors
         )
     return out
 
