@@ -43,11 +43,62 @@ STATUS_TEXT = {
 }
 
 
+# One example problem per status (built by the service's own builder, so they cannot drift).
+_EXAMPLES: dict[int, list[tuple[str, str, str, list]]] = {
+    400: [("bad-request", "malformed JSON", "body is not valid JSON: Expecting value", ["body"])],
+    401: [("unauthorized", "no key", "a valid API key is required", ["header", "authorization"])],
+    404: [("not-found", "unknown job", "no job 'f00'", ["path", "job_id"])],
+    408: [("request-timeout", "stalled body", "the body did not arrive within 30 s", ["body"])],
+    409: [("conflict", "not finished", "the job is running", ["path", "job_id"])],
+    413: [("over-limit", "too wide", "settings.width: width 9000 > 4096", ["settings", "width"])],
+    415: [
+        ("unsupported-media-type", "text", "Content-Type 'text/plain'", ["header", "content-type"])
+    ],
+    422: [
+        (
+            "invalid-settings",
+            "bad setting",
+            "settings.samples: must be a square",
+            ["settings", "samples"],
+        ),
+        (
+            "invalid-scene",
+            "missing asset",
+            "scene.gltf.images.0.uri: 'a.png' not supplied",
+            ["scene", "gltf", "images", 0, "uri"],
+        ),
+        ("invalid-request", "unknown key", "unknown top-level keys ['x']", ["x"]),
+    ],
+    429: [("queue-full", "queue full", "every worker is busy; retry later", [])],
+    500: [("internal-error", "a bug", "ZeroDivisionError: division by zero", [])],
+    503: [("unavailable", "starting", "the worker pool is starting", [])],
+    504: [("render-timeout", "too slow", "the render passed its time limit of 120 s", [])],
+}
+
+
+def _problem_examples(code: int) -> dict[str, Any]:
+    from service.core.problems import ProblemError
+
+    out = {}
+    for slug, summary, detail, loc in _EXAMPLES[code]:
+        errors = [{"loc": loc, "msg": detail.split(": ", 1)[-1]}] if loc else []
+        value = ProblemError(code, "", detail, errors=errors, slug=slug).body()
+        out[slug] = {"summary": summary, "value": value}
+    return out
+
+
 def problem_responses(*codes: int) -> dict[int | str, dict[str, Any]]:
-    """``responses=`` entries for the given statuses, each a problem+json body."""
+    """``responses=`` entries for the given statuses, each a problem+json body with an
+    example of its own."""
     out: dict[int | str, dict[str, Any]] = {}
     for code in codes:
-        entry: dict[str, Any] = {"description": STATUS_TEXT[code], "content": PROBLEM_CONTENT}
+        content = {
+            "application/problem+json": {
+                "schema": {"$ref": REF.format(model="Problem")},
+                "examples": _problem_examples(code),
+            }
+        }
+        entry: dict[str, Any] = {"description": STATUS_TEXT[code], "content": content}
         if code in (429, 503):
             entry["headers"] = {
                 "Retry-After": {"description": "seconds", "schema": {"type": "integer"}}
@@ -58,22 +109,28 @@ def problem_responses(*codes: int) -> dict[int | str, dict[str, Any]]:
     return out
 
 
-def _rewrite_refs(node: Any, old_prefix: str, new_prefix: str) -> Any:
+def _map_refs(node: Any, names: dict[str, str]) -> Any:
+    """``#/$defs/X`` (or ``#/definitions/X``) refs as ``#/components/schemas/names[X]``."""
     if isinstance(node, dict):
         out = {}
         for key, value in node.items():
-            if key == "$ref" and isinstance(value, str) and value.startswith(old_prefix):
-                out[key] = new_prefix + value[len(old_prefix) :]
+            if (
+                key == "$ref"
+                and isinstance(value, str)
+                and value.startswith(("#/$defs/", "#/definitions/"))
+            ):
+                out[key] = REF.format(model=names[value.rsplit("/", 1)[-1]])
             else:
-                out[key] = _rewrite_refs(value, old_prefix, new_prefix)
+                out[key] = _map_refs(value, names)
         return out
     if isinstance(node, list):
-        return [_rewrite_refs(v, old_prefix, new_prefix) for v in node]
+        return [_map_refs(v, names) for v in node]
     return node
 
 
-def _native_schema() -> tuple[dict[str, Any], dict[str, Any]]:
-    """(NativeScene schema, its definitions) with refs into components, names prefixed."""
+def _native_schema(existing: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
+    """(NativeScene schema, its definitions) with refs into components: a definition the
+    settings already have (the camera) is shared, the others are named ``Native…`` once."""
     try:
         from renderer.scene.native import native_schema
 
@@ -81,21 +138,19 @@ def _native_schema() -> tuple[dict[str, Any], dict[str, Any]]:
     except ImportError:  # the library predates the native format
         schema = {"type": "object", "title": "NativeScene"}
     defs = schema.pop("$defs", {}) or schema.pop("definitions", {})
-    schema = _rewrite_refs(schema, "#/$defs/", "#/components/schemas/Native")
-    schema = _rewrite_refs(schema, "#/definitions/", "#/components/schemas/Native")
-    defs = {
-        "Native" + name: _rewrite_refs(
-            _rewrite_refs(d, "#/$defs/", "#/components/schemas/Native"),
-            "#/definitions/",
-            "#/components/schemas/Native",
-        )
-        for name, d in defs.items()
-    }
+    names: dict[str, str] = {}
+    for name in defs:
+        names[name] = name if name.startswith("Native") else "Native" + name
+    for name, definition in defs.items():  # identical to a settings schema: the same name
+        if name in existing and _map_refs(definition, {**names, name: name}) == existing[name]:
+            names[name] = name
+    mapped = {names[n]: _map_refs(d, names) for n, d in defs.items() if names[n] not in existing}
+    schema = _map_refs(schema, names)
     schema.setdefault("title", "NativeScene")
     schema.setdefault(
         "description", "A native scene: meshes (primitives or inline), materials, lights, camera."
     )
-    return schema, defs
+    return schema, mapped
 
 
 def component_schemas() -> dict[str, Any]:
@@ -105,7 +160,7 @@ def component_schemas() -> dict[str, Any]:
         schema = TypeAdapter(model).json_schema(ref_template=REF, mode="validation")
         components.update(schema.pop("$defs", {}))
         components[model.__name__] = schema
-    native, native_defs = _native_schema()
+    native, native_defs = _native_schema(components)
     components.update(native_defs)
     components["NativeScene"] = native
     components["Scene"] = {
@@ -144,8 +199,9 @@ def component_schemas() -> dict[str, Any]:
             },
             "settings": {
                 "type": "string",
-                "description": "RenderSettings as JSON text",
-                "contentMediaType": "application/json",
+                "description": "RenderSettings (the RenderSettings schema) as JSON text: a text"
+                " field, not a file",
+                "examples": ['{"width": 256, "height": 256, "shading": "phong"}'],
             },
         },
     }
@@ -253,6 +309,13 @@ def install_openapi(app: FastAPI) -> None:
                 "description": "required only when RENDER_API_KEYS is set",
             }
         }
+        for item in document.get("paths", {}).values():  # FastAPI's default 422 is ours
+            for operation in item.values():
+                response = operation.get("responses", {}).get("422", {})
+                if "HTTPValidationError" in json.dumps(response):
+                    operation["responses"]["422"] = problem_responses(422)[422]
+        for unused in ("HTTPValidationError", "ValidationError"):
+            schemas.pop(unused, None)
         for path, item in document.get("paths", {}).items():
             if path.startswith("/v1") or path == "/render":
                 for operation in item.values():

@@ -12,17 +12,25 @@ JobStatus = Literal["queued", "running", "succeeded", "failed", "cancelled"]
 
 
 class ProblemItem(BaseModel):
-    """One fault: where (a field path, JSON pointer or glTF path) and what."""
+    """One fault: where (path segments from the top of the request) and what."""
 
-    loc: str | list[str | int] = Field(..., examples=[["settings", "width"]])
+    loc: list[str | int] = Field(
+        ...,
+        description=(
+            "path segments from the top of the request: strings, integers for array indices;"
+            ' a glTF path /images/0/uri is ["scene", "gltf", "images", 0, "uri"]'
+        ),
+        examples=[["settings", "width"], ["scene", "gltf", "images", 0, "uri"]],
+    )
     msg: str = Field(..., examples=["Input should be greater than 0"])
 
 
 class Problem(BaseModel):
-    """An RFC 9457 problem document (``application/problem+json``)."""
+    """An RFC 9457 problem document (``application/problem+json``): one ``title`` per
+    ``type``, each ``type`` one kind of mistake (docs/service.md "Errors")."""
 
-    type: str = Field(..., examples=["urn:render-service:problem:invalid-input"])
-    title: str = Field(..., examples=["Invalid input"])
+    type: str = Field(..., examples=["urn:render-service:problem:invalid-settings"])
+    title: str = Field(..., examples=["Invalid settings"])
     status: int = Field(..., ge=400, le=599, examples=[422])
     detail: str = Field(..., examples=["settings.width: Input should be greater than 0"])
     errors: list[ProblemItem] = Field(default_factory=list)
@@ -52,7 +60,7 @@ class GlbScene(BaseModel):
 
 
 class Job(BaseModel):
-    """A render job (API.md "Jobs")."""
+    """A render job (docs/service.md, "Request forms")."""
 
     id: str = Field(..., examples=["5f0c7d0b0a2e4d43a7e1c52c0d3f9e11"])
     status: JobStatus

@@ -67,3 +67,32 @@ def test_every_documented_example_renders(client):
             assert r.status_code in (200, 202), (path, name, r.text)
             if path == "/v1/render":
                 assert r.content[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_problems_settings_part_and_schema_names_are_documented_once():
+    """Each error status has its own example problem (valid against the one shape), the
+    multipart settings part is a text field, and no schema is there twice under two names."""
+    doc = json.loads(COMMITTED.read_text())
+    schemas = doc["components"]["schemas"]
+    loc = schemas["ProblemItem"]["properties"]["loc"]
+    assert loc["type"] == "array" and "anyOf" in loc["items"]  # strings and integers, never a str
+    for path, item in doc["paths"].items():
+        for method, operation in item.items():
+            if not path.startswith("/v1"):  # Drake's errors are text/plain, /readyz its own
+                continue
+            for status, response in operation["responses"].items():
+                if not status.startswith(("4", "5")):
+                    continue
+                examples = response["content"]["application/problem+json"]["examples"]
+                for example in examples.values():
+                    value = example["value"]
+                    assert value["status"] == int(status), (path, method, status)
+                    assert value["type"].startswith("urn:render-service:problem:")
+                    assert all(isinstance(e["loc"], list) for e in value["errors"])
+    settings_part = schemas["RenderMultipart"]["properties"]["settings"]
+    assert settings_part["type"] == "string"
+    assert "format" not in settings_part and "contentMediaType" not in settings_part
+    assert not any(name.startswith("NativeNative") for name in schemas)
+    bodies = [json.dumps(s, sort_keys=True) for s in schemas.values()]
+    assert len(bodies) == len(set(bodies)), "one schema under two names"
+    assert "NativeCameraSettings" not in schemas  # the native camera is CameraSettings
