@@ -54,8 +54,9 @@ class RenderTask:
         document: a JSON scene (``{"gltf": ...}``, ``{"glb": ...}`` or native), or None.
         scene_bytes, filename: an uploaded scene file (used when ``document`` is None).
         assets: uploaded files a ``.gltf`` may refer to, by file name.
-        outputs: names of output files to encode (jobs), or empty for ``settings.format``.
-        output_dir: where to write ``outputs`` (jobs); None returns the bytes.
+        outputs: names of output files to encode (jobs, or ``POST /v1/render`` with
+            ``settings.outputs``), or empty for ``settings.format``.
+        output_dir: where to write ``outputs`` (jobs); None returns their bytes as ``parts``.
         slot: index into the shared cancel/progress arrays (None: not cancellable).
         time_limit_s: render time limit; the render stops at the next tile after it.
         limits: ``renderer.settings.Limits`` (picklable dataclass).
@@ -143,6 +144,7 @@ def run_task(task: RenderTask) -> dict[str, Any]:
 
     Returns:
         ``{"ok": True, "body": bytes | None, "media_type": str, "written": [names],
+        "parts": [(name, media type, bytes)] (outputs without an output_dir),
         "stats": {...}, "timings_ms": {"load", "render", "encode"}}`` or
         ``{"ok": False, "problem": PROBLEM, "cancelled": bool}``.
     """
@@ -250,13 +252,25 @@ def _run(task: RenderTask, cancel, progress, started: float) -> dict[str, Any]:
     loaded = time.monotonic()
     if task.drake is not None and task.drake.image_type == "label":
         scene = label_scene(scene)
-    result = render(scene, settings, limits, cancel=cancel, progress=progress, threads=task.threads)
+    result = render(
+        scene,
+        settings,
+        limits,
+        cancel=cancel,
+        progress=lambda f: progress(RENDER_SHARE * f),
+        threads=task.threads,
+    )
+    progress(RENDER_SHARE)
     rendered = time.monotonic()
     out: dict[str, Any] = {"ok": True, "body": None, "media_type": "", "written": []}
     if task.drake is not None:
         out["body"], out["media_type"] = encode_drake(result, settings, task.drake)
     elif task.output_dir is not None:
-        out["written"] = write_outputs(result, settings, task.outputs, Path(task.output_dir))
+        out["written"] = write_outputs(
+            result, settings, task.outputs, Path(task.output_dir), progress
+        )
+    elif task.outputs:
+        out["parts"] = encode_outputs(result, settings, task.outputs, progress)
     else:
         from renderer.outputs import encode_format
 
@@ -277,19 +291,46 @@ def _run(task: RenderTask, cancel, progress, started: float) -> dict[str, Any]:
     return out
 
 
-def write_outputs(result: Any, settings: Any, names: list[str], directory: Path) -> list[str]:
-    """Encodes each named output and writes it atomically under ``directory``."""
+RENDER_SHARE = 0.9
+"""The part of a task's progress that is rendering; encoding the outputs is the rest."""
+
+
+def _encoded(progress: Any, index: int, count: int) -> None:
+    if progress is not None:
+        progress(RENDER_SHARE + (1.0 - RENDER_SHARE) * (index + 1) / max(count, 1))
+
+
+def write_outputs(
+    result: Any, settings: Any, names: list[str], directory: Path, progress: Any = None
+) -> list[str]:
+    """Encodes each named output and writes it atomically under ``directory``; progress
+    moves from 0.9 to 1 as each is written."""
     from renderer.outputs import encode_output
 
     directory.mkdir(parents=True, exist_ok=True)
     written = []
-    for name in names:
+    for index, name in enumerate(names):
         data = encode_output(result, name, settings)
         tmp = directory / f".{name}.tmp"
         tmp.write_bytes(data)
         os.replace(tmp, directory / name)
         written.append(name)
+        _encoded(progress, index, len(names))
     return written
+
+
+def encode_outputs(
+    result: Any, settings: Any, names: list[str], progress: Any = None
+) -> list[tuple[str, str, bytes]]:
+    """``(name, media type, bytes)`` of each named output (``POST /v1/render`` with
+    ``settings.outputs``)."""
+    from renderer.outputs import OUTPUT_MEDIA_TYPES, encode_output
+
+    parts = []
+    for index, name in enumerate(names):
+        parts.append((name, OUTPUT_MEDIA_TYPES[name], encode_output(result, name, settings)))
+        _encoded(progress, index, len(names))
+    return parts
 
 
 def label_scene(scene: Any) -> Any:

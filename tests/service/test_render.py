@@ -218,3 +218,48 @@ def test_raw_gltf_json_body_with_query_settings(client, needs_gltf):
     assert r.status_code == 200, r.text
     mm = png(r.content)
     assert mm[H // 2, W // 2] == 2000 and mm[0, 0] == 0  # the quad at 2 m; nothing in the corner
+
+
+def _mixed_parts(response) -> list[tuple[str, str, bytes]]:
+    """A multipart/mixed body split by the standard library's MIME parser (not ours)."""
+    import email.parser
+    import email.policy
+
+    head = f"Content-Type: {response.headers['content-type']}\r\n\r\n".encode()
+    message = email.parser.BytesParser(policy=email.policy.HTTP).parsebytes(head + response.content)
+    assert message.is_multipart()
+    return [
+        (
+            part.get_param("name", header="content-disposition"),
+            part.get_content_type(),
+            part.get_payload(decode=True),
+        )
+        for part in message.iter_parts()
+    ]
+
+
+def test_render_outputs_are_exactly_those_asked(client):
+    """settings.outputs with several names: a multipart/mixed body, one named part per
+    output in the order asked; one name: that file as the body."""
+    settings = _settings(outputs=["depth.exr", "color.png", "label.png"])
+    r = client.post("/v1/render", json={"scene": CUBE, "settings": settings})
+    assert r.status_code == 200, r.text
+    assert r.headers["content-type"].startswith("multipart/mixed; boundary=")
+    parts = _mixed_parts(r)
+    assert [(name, media) for name, media, _ in parts] == [
+        ("depth.exr", "image/x-exr"),
+        ("color.png", "image/png"),
+        ("label.png", "image/png"),
+    ]
+    check_depth_exr(exr(parts[0][2]))
+    check_color(parts[1][2])
+    labels = png(parts[2][2])
+    inside, outside = _masks()
+    assert (labels[inside] == 1).all() and (labels[outside] == 0).all()
+
+    one = client.post(
+        "/v1/render", json={"scene": CUBE, "settings": _settings(outputs=["depth.exr"])}
+    )
+    assert one.status_code == 200 and one.headers["content-type"] == "image/x-exr"
+    assert 'filename="depth.exr"' in one.headers["content-disposition"]
+    check_depth_exr(exr(one.content))

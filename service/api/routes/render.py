@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import secrets
+
 from fastapi import APIRouter, Request
 from fastapi.responses import Response
 
@@ -15,6 +17,7 @@ router = APIRouter(tags=["render"])
 IMAGE_CONTENT = {
     "image/png": {"schema": {"type": "string", "format": "binary"}},
     "image/x-exr": {"schema": {"type": "string", "format": "binary"}},
+    "multipart/mixed": {"schema": {"type": "string", "format": "binary"}},
 }
 
 RENDER_HEADERS = {
@@ -48,14 +51,41 @@ def render_headers(result: dict) -> dict[str, str]:
     return headers
 
 
+def requested_outputs(settings) -> list[str]:  # noqa: ANN001
+    """The outputs a request named explicitly (``settings.outputs`` or ``?outputs=``), once
+    each; [] when it named none (then ``settings.format`` picks the one body)."""
+    if "outputs" not in settings.model_fields_set:
+        return []
+    return list(dict.fromkeys(settings.outputs))
+
+
+def multipart_mixed(parts: list[tuple[str, str, bytes]]) -> tuple[bytes, str]:
+    """A ``multipart/mixed`` body (RFC 2046) of named files, and its Content-Type."""
+    boundary = "render-" + secrets.token_hex(16)
+    chunks = []
+    for name, media, data in parts:
+        chunks.append(
+            f"--{boundary}\r\nContent-Type: {media}\r\n"
+            f'Content-Disposition: attachment; name="{name}"; filename="{name}"\r\n'
+            f"Content-Length: {len(data)}\r\n\r\n".encode()
+        )
+        chunks.append(data)
+        chunks.append(b"\r\n")
+    chunks.append(f"--{boundary}--\r\n".encode())
+    return b"".join(chunks), f'multipart/mixed; boundary="{boundary}"'
+
+
 @router.post(
     "/v1/render",
     summary="Render now; the response body is the image",
     description=(
         'Send the scene as JSON (`{"scene", "settings"}`), as a multipart upload (`scene`,'
         " `assets`, `settings` parts) or as a raw `model/gltf-binary` body with the scalar"
-        " settings in the query string. `settings.format` picks the body: `png`, `exr`,"
-        " `depth_png` or `depth_exr`."
+        " settings in the query string (the query parameters apply only to that raw-body"
+        " form). `settings.format` picks the body: `png`, `exr`, `depth_png` or `depth_exr`."
+        " With `settings.outputs` given, exactly those files come back: one output is the"
+        " body itself, several are a `multipart/mixed` body with a part per output in the"
+        ' order asked, each named (`Content-Disposition: attachment; name="depth.exr"`).'
     ),
     openapi_extra={
         "requestBody": render_request_body(jobs=False),
@@ -74,7 +104,9 @@ async def render_now(request: Request) -> Response:
             503, "Unavailable", "the worker pool is starting", headers={"Retry-After": "1"}
         )
     parsed = await parse_render_request(request)
+    outputs = requested_outputs(parsed.settings)
     task = RenderTask(
+        outputs=outputs,
         settings=parsed.settings.model_dump(mode="json"),
         document=parsed.document,
         scene_bytes=parsed.scene_bytes,
@@ -93,7 +125,15 @@ async def render_now(request: Request) -> Response:
     )
     if not result.get("ok"):
         raise ProblemError.from_dict(result["problem"])
-    extension = {"image/png": "png", "image/x-exr": "exr"}.get(result["media_type"], "bin")
     headers = render_headers(result)
+    if outputs:
+        parts = result["parts"]
+        if len(parts) == 1:
+            name, media, body = parts[0]
+            headers["Content-Disposition"] = f'inline; filename="{name}"'
+            return Response(body, media_type=media, headers=headers)
+        body, content_type = multipart_mixed(parts)
+        return Response(body, media_type=content_type, headers=headers)
+    extension = {"image/png": "png", "image/x-exr": "exr"}.get(result["media_type"], "bin")
     headers["Content-Disposition"] = f'inline; filename="render.{extension}"'
     return Response(result["body"], media_type=result["media_type"], headers=headers)
