@@ -338,3 +338,24 @@ def test_client_hanging_up_cancels_its_synchronous_render(single):
         check_color(r.content)
         # the one worker was freed within a band of the hang-up, not after the whole render
         assert time.monotonic() - t0 < 4.0
+
+
+def test_progress_moves_through_rendering_and_encoding(client):
+    """Polled over HTTP, a job's progress rises while it renders (0 to 0.9) and keeps rising
+    while its outputs are encoded (0.9 to 1, one step per output), never backwards."""
+    body = slow_body(1024)
+    body["settings"].update(samples=4, outputs=ALL_OUTPUTS)
+    job = client.post("/v1/jobs", json=body).json()
+    seen: list[float] = []
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        live = client.get(f"/v1/jobs/{job['id']}").json()
+        if live["status"] in ("succeeded", "failed", "cancelled"):
+            break
+        if live["status"] == "running":
+            seen.append(live["progress"])
+        time.sleep(0.02)
+    assert live["status"] == "succeeded" and live["progress"] == 1.0, live
+    assert seen == sorted(seen), seen
+    assert any(0.0 < p < 0.9 for p in seen), seen  # rendering
+    assert any(0.9 <= p < 1.0 for p in seen), seen  # encoding, before the job is done
