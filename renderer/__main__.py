@@ -1,9 +1,11 @@
-"""Command line: ``python -m renderer SCENE -o OUT [--depth FILE] [--settings JSON] [--time N]``.
+"""Command line: ``python -m renderer SCENE -o OUT [--depth FILE] [--settings JSON|@FILE]``.
 
 OUT's suffix picks the format (``.png`` colour, ``.exr`` RGBA + Z); ``--depth`` adds a depth
 file (``.exr`` float32 Z or ``.png`` 16-bit millimetres). ``--time N`` renders N times after a
 warm-up and prints one JSON line ``{"median_ms", "min_ms", "triangles", "pixels"}`` (rendering
-only: no loading, no encoding).
+only: no loading, no encoding). On a terminal a render over a second shows a progress bar on
+stderr (rows, then encoding); a summary line (files, sizes, time, triangles) ends every run
+unless ``--quiet``. Bad input exits with 2 and one ``error:`` line per fault.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ from pathlib import Path
 
 from pydantic import ValidationError
 
-from renderer.errors import RenderInputError
+from renderer.errors import RenderInputError, loc_path
 from renderer.loading import load_scene_document, load_scene_file
 from renderer.outputs import encode_output
 from renderer.pipeline.render import render
@@ -49,12 +51,118 @@ DEMO_SCENE = {
 }
 
 
+def _settings_help() -> str:
+    """The settings fields and their defaults, from the RenderSettings model itself."""
+    import typing
+
+    lines = ["settings (--settings JSON or @file.json; every field optional):"]
+    for name, info in RenderSettings.model_fields.items():
+        default = info.get_default(call_default_factory=True)
+        choices = ""
+        annotation = info.annotation
+        for arg in (annotation, *typing.get_args(annotation)):
+            if typing.get_origin(arg) is typing.Literal:
+                choices = " (" + " | ".join(map(str, typing.get_args(arg))) + ")"
+        shown = "null" if default is None else json.dumps(default, default=str)
+        lines.append(f"  {name:<16} {shown}{choices}")
+    return "\n".join(lines)
+
+
+def _parse_settings(text: str) -> RenderSettings:
+    """``--settings``: JSON text, or ``@path`` to a JSON file."""
+    source = "--settings"
+    if text.startswith("@"):
+        try:
+            text = Path(text[1:]).read_text()
+        except OSError as exc:
+            raise _CliError(f"--settings: cannot read {text[1:]!r}: {exc.strerror}") from None
+    try:
+        raw = json.loads(text or "{}")
+    except json.JSONDecodeError as exc:
+        raise _CliError(
+            f"{source}: not valid JSON ({exc.msg} at line {exc.lineno} column {exc.colno});"
+            " give JSON text or @file.json"
+        ) from None
+    if not isinstance(raw, dict):
+        raise _CliError(f"{source}: must be a JSON object")
+    return RenderSettings.model_validate(raw)
+
+
+class _CliError(Exception):
+    """A usage error printed as one ``error:`` line (exit status 2)."""
+
+
+def _check_target(option: str, path: str) -> None:
+    parent = Path(path).resolve().parent
+    if not parent.is_dir():
+        raise _CliError(f"{option}: directory {str(Path(path).parent)!r} does not exist")
+
+
+class _Progress:
+    """A progress bar on stderr for renders that pass ``after_s`` on a terminal: rows done,
+    then each file encoded; nothing at all when stderr is not a TTY or ``quiet``."""
+
+    def __init__(self, enabled: bool, after_s: float = 1.0, width: int = 30):
+        self.enabled = enabled
+        self.after_s = after_s
+        self.width = width
+        self.start = time.monotonic()
+        self.shown = False
+
+    def rows(self, fraction: float) -> None:
+        if self._due():
+            filled = int(round(self.width * fraction))
+            bar = "#" * filled + "." * (self.width - filled)
+            self._write(f"rendering [{bar}] {100 * fraction:3.0f}% of rows")
+
+    def encoding(self, name: str) -> None:
+        if self._due():
+            self._write(f"encoding {name}")
+
+    def done(self) -> None:
+        if self.shown:
+            sys.stderr.write("\r\x1b[2K")
+            sys.stderr.flush()
+
+    def _due(self) -> bool:
+        return self.enabled and time.monotonic() - self.start >= self.after_s
+
+    def _write(self, text: str) -> None:
+        self.shown = True
+        sys.stderr.write("\r\x1b[2K" + text)
+        sys.stderr.flush()
+
+
+def _size(n: int) -> str:
+    for unit in ("B", "KB", "MB"):
+        if n < 1024 or unit == "MB":
+            return f"{n} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1024
+    return str(n)
+
+
+def _input_error_lines(exc: RenderInputError) -> list[str]:
+    return [f"error: {'.'.join(map(str, loc_path(e['loc'])))}: {e['msg']}" for e in exc.errors]
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m renderer", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m renderer",
+        description=__doc__.split("\n")[0],
+        epilog=_settings_help(),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     parser.add_argument("scene", nargs="?", help=".glb, .gltf or native .json scene")
-    parser.add_argument("-o", "--output", help="output file: .png or .exr")
+    parser.add_argument(
+        "-o", "--output", help="output file: .png or .exr (its directory must exist)"
+    )
     parser.add_argument("--depth", help="depth file: .exr (float32 Z) or .png (16-bit mm)")
-    parser.add_argument("--settings", default="{}", help="render settings as JSON text")
+    parser.add_argument(
+        "--settings",
+        default="{}",
+        metavar="JSON|@FILE",
+        help="render settings as JSON text, or @file.json (fields below)",
+    )
     parser.add_argument(
         "--time",
         type=int,
@@ -70,6 +178,9 @@ def main(argv: list[str] | None = None) -> int:
         help="kernel threads drawing one frame (default: all cores)",
     )
     parser.add_argument(
+        "-q", "--quiet", action="store_true", help="no progress bar and no summary line"
+    )
+    parser.add_argument(
         "--compile-kernels",
         action="store_true",
         help="compile the numba kernels into their on-disk cache (make install does) and exit",
@@ -82,15 +193,29 @@ def main(argv: list[str] | None = None) -> int:
         return 0
 
     try:
-        settings = RenderSettings.model_validate(json.loads(args.settings))
+        settings = _parse_settings(args.settings)
         if args.demo:
-            scene = load_scene_document(DEMO_SCENE)
             output = args.demo
         else:
             if not args.scene or not (args.output or args.time):
                 parser.error("SCENE and -o OUT (or --time N) are required")
-            scene = load_scene_file(args.scene)
             output = args.output
+        targets = []
+        if output:
+            name = {".png": "color.png", ".exr": "image.exr"}.get(Path(output).suffix.lower())
+            if name is None:
+                parser.error(f"unknown output format {Path(output).suffix!r}: use .png or .exr")
+            _check_target("--demo" if args.demo else "-o", output)
+            targets.append((output, name))
+        if args.depth:
+            name = {".png": "depth.png", ".exr": "depth.exr"}.get(Path(args.depth).suffix.lower())
+            if name is None:
+                parser.error(f"unknown depth format {Path(args.depth).suffix!r}: use .png or .exr")
+            _check_target("--depth", args.depth)
+            targets.append((args.depth, name))
+        started = time.monotonic()
+        scene = load_scene_document(DEMO_SCENE) if args.demo else load_scene_file(args.scene)
+        bar = _Progress(sys.stderr.isatty() and not args.quiet and not args.time)
         if args.time:
             render(scene, settings, threads=args.threads)
             times = []
@@ -109,34 +234,37 @@ def main(argv: list[str] | None = None) -> int:
                 )
             )
         else:
-            result = render(scene, settings, threads=args.threads)
-        if output:
-            suffix = Path(output).suffix.lower()
-            name = {".png": "color.png", ".exr": "image.exr"}.get(suffix)
-            if name is None:
-                parser.error(f"unknown output format {suffix!r}: use .png or .exr")
-            Path(output).parent.mkdir(parents=True, exist_ok=True)
-            Path(output).write_bytes(encode_output(result, name, settings))
-            if args.demo:
-                print(f"wrote {Path(output).resolve()}")
-        if args.depth:
-            suffix = Path(args.depth).suffix.lower()
-            name = {".png": "depth.png", ".exr": "depth.exr"}.get(suffix)
-            if name is None:
-                parser.error(f"unknown depth format {suffix!r}: use .png or .exr")
-            Path(args.depth).write_bytes(encode_output(result, name, settings))
+            result = render(scene, settings, threads=args.threads, progress=bar.rows)
+        written = []
+        for path, name in targets:
+            bar.encoding(name)
+            data = encode_output(result, name, settings)
+            Path(path).write_bytes(data)
+            written.append(f"{path} ({_size(len(data))})")
+        bar.done()
         for warning in result.stats.get("warnings", []):
             print(f"warning: {warning}", file=sys.stderr)
+        if written and not args.quiet:
+            print(
+                f"wrote {', '.join(written)} in {time.monotonic() - started:.2f} s,"
+                f" {result.stats['triangles']} triangles, {settings.width}×{settings.height}",
+                file=sys.stderr,
+            )
     except ValidationError as exc:
         for err in exc.errors():
+            msg = str(err["msg"]).replace("Value error, ", "")
             print(
-                f"error: settings.{'.'.join(map(str, err['loc']))}: {err['msg']}", file=sys.stderr
+                f"error: --settings: settings.{'.'.join(map(str, err['loc']))}: {msg}",
+                file=sys.stderr,
             )
         return 2
     except RenderInputError as exc:
+        print("\n".join(_input_error_lines(exc)), file=sys.stderr)
+        return 2
+    except _CliError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    except (OSError, json.JSONDecodeError) as exc:
+    except OSError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     return 0

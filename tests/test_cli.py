@@ -1,0 +1,129 @@
+"""The command line, run as a user runs it (subprocess; a pseudo-terminal for the progress
+bar): --settings as JSON text or @file, errors naming the option, no silent mkdir, the summary
+line, --quiet, and --help listing every settings field with its default."""
+
+from __future__ import annotations
+
+import json
+import os
+import pty
+import select
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from renderer.settings import RenderSettings
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "renderer", *args],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+    )
+
+
+SMALL = '{"width": 48, "height": 32}'
+
+
+def test_settings_as_text_and_as_file_and_a_summary_line(tmp_path):
+    done = cli("--demo", "a.png", "--settings", SMALL, cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert (tmp_path / "a.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    size = (tmp_path / "a.png").stat().st_size
+    line = done.stderr.strip().splitlines()[-1]
+    assert line.startswith("wrote a.png (") and "triangles" in line and " s," in line, line
+    assert f"{size} B" in line or "KB" in line
+    (tmp_path / "s.json").write_text('{"width": 40, "height": 20, "shading": "flat"}')
+    from_file = cli("--demo", "b.png", "--settings", "@s.json", "--quiet", cwd=tmp_path)
+    assert from_file.returncode == 0 and from_file.stderr == "", from_file.stderr
+    from PIL import Image
+
+    assert Image.open(tmp_path / "b.png").size == (40, 20)
+
+
+@pytest.mark.parametrize(
+    ("args", "expected"),
+    [
+        (["--settings", "{width: 3}"], "error: --settings: not valid JSON"),
+        (["--settings", "@missing.json"], "error: --settings: cannot read 'missing.json'"),
+        (["--settings", "[1]"], "error: --settings: must be a JSON object"),
+        (["--settings", '{"samples": 3}'], "error: --settings: settings.samples: samples must"),
+    ],
+)
+def test_bad_settings_name_the_option(tmp_path, args, expected):
+    done = cli("--demo", "a.png", *args, cwd=tmp_path)
+    assert done.returncode == 2 and done.stderr.startswith(expected), done.stderr
+    assert "Value error" not in done.stderr and not (tmp_path / "a.png").exists()
+
+
+def test_output_into_a_missing_directory_is_an_error(tmp_path):
+    done = cli("--demo", "nowhere/a.png", "--settings", SMALL, cwd=tmp_path)
+    assert done.returncode == 2
+    assert done.stderr.strip() == "error: --demo: directory 'nowhere' does not exist"
+    scene = tmp_path / "s.json"
+    scene.write_text(json.dumps({"meshes": [{"type": "cube"}]}))
+    done = cli("s.json", "-o", "out/x.png", cwd=tmp_path)
+    assert done.returncode == 2 and "error: -o: directory 'out' does not exist" in done.stderr
+    done = cli("s.json", "-o", "x.png", "--depth", "d/x.exr", cwd=tmp_path)
+    assert done.returncode == 2 and "error: --depth: directory 'd' does not exist" in done.stderr
+    assert not (tmp_path / "out").exists() and not (tmp_path / "x.png").exists()
+
+
+def test_help_lists_every_setting_with_its_default(tmp_path):
+    text = cli("--help", cwd=tmp_path).stdout
+    for name, field in RenderSettings.model_fields.items():
+        default = field.get_default(call_default_factory=True)
+        shown = "null" if default is None else json.dumps(default)
+        assert any(line.split()[:1] == [name] and shown in line for line in text.splitlines()), (
+            name,
+            shown,
+        )
+    assert "--quiet" in text and "@file.json" in text
+
+
+def test_progress_bar_on_a_terminal_only(tmp_path):
+    """A render over a second on a TTY: the bar (rows, then encoding) on stderr, erased before
+    the summary; the same render with stderr a pipe shows no bar."""
+    slow = '{"width": 1024, "height": 1024, "samples": 9}'
+    args = [sys.executable, "-m", "renderer", "--demo", "big.png", "--threads", "1"]
+    master, slave = pty.openpty()
+    proc = subprocess.Popen(
+        [*args, "--settings", slow],
+        cwd=tmp_path,
+        stdout=subprocess.DEVNULL,
+        stderr=slave,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+    )
+    os.close(slave)
+    seen = b""
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        ready, _, _ = select.select([master], [], [], 0.5)
+        if ready:
+            try:
+                chunk = os.read(master, 4096)
+            except OSError:
+                break
+            if not chunk:
+                break
+            seen += chunk
+        elif proc.poll() is not None:
+            break
+    proc.wait(timeout=30)
+    os.close(master)
+    text = seen.decode()
+    assert proc.returncode == 0, text
+    assert "rendering [" in text and "% of rows" in text, text
+    assert "encoding color.png" in text, text
+    assert text.rstrip().splitlines()[-1].split("\x1b[2K")[-1].startswith("wrote big.png")
+    piped = cli("--demo", "big2.png", "--settings", SMALL, cwd=tmp_path)
+    assert "rendering [" not in piped.stderr and "\r" not in piped.stderr
