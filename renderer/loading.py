@@ -59,14 +59,15 @@ def load_scene_bytes(
     """A scene from file bytes: ``.glb``, ``.gltf`` or native ``.json`` (sniffed when the
     name says nothing)."""
     from renderer.scene.gltf import load_gltf
+    from renderer.scene.gltf.container import GLB_MAGIC
 
     suffix = Path(filename).suffix.lower()
-    if data[:4] == b"glTF":
+    if data[: len(GLB_MAGIC)] == GLB_MAGIC:
         return load_gltf(data, assets, limits=limits)
     if suffix == ".glb" and data.lstrip()[:1] != b"{":
         raise SceneError(
             "/glb/header/magic",
-            f"not a GLB file: it starts with {bytes(data[:4])!r}, a GLB with b'glTF'",
+            f"not a GLB file: it starts with {bytes(data[:4])!r}, a GLB with {GLB_MAGIC!r}",
         )
     try:
         doc = json.loads(data)

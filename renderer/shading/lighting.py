@@ -12,12 +12,12 @@ about three times faster than (N, 3) rows.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
 
 import numpy as np
 
 from renderer.kernels import resolve_kernels
 from renderer.scene.model import Light, WorldLight
+from renderer.settings import Reflectance
 from renderer.shading import lighting_kernels
 
 
@@ -45,7 +45,7 @@ def light_sums(
     view_dirs: np.ndarray,
     lights: list[WorldLight],
     shininess: np.ndarray | float,
-    reflectance: Literal["phong", "blinn_phong"] = "phong",
+    reflectance: Reflectance = "phong",
     shadow: list[np.ndarray | None] | None = None,
 ) -> LightSums:
     """Evaluates every light at N points.
