@@ -233,7 +233,7 @@ def encode_exr(channels: dict[str, np.ndarray]) -> bytes:
 
 
 def encode_output(result, name: str, settings: RenderSettings) -> bytes:  # noqa: ANN001
-    """Bytes of one named output (API.md "Outputs") of a RenderResult."""
+    """Bytes of one named output (docs/service.md) of a RenderResult."""
     if name == "color.png":
         return encode_png(color_to_rgba8(result.color, settings.color_space))
     if name == "depth.png":

@@ -1,4 +1,4 @@
-"""Render settings (API.md "Settings"), shared by the CLI, the library and the web API.
+"""Render settings (README "Settings"), shared by the CLI, the library and the web API.
 
 Pydantic v2 models with explicit defaults. Schema errors (a non-square ``samples``, an unknown
 ``shading``) are validation errors (422); values over a configured limit are checked separately

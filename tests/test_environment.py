@@ -1,4 +1,4 @@
-"""Environment maps: API.md's equirectangular mapping, rotation, roughness blur, cube faces."""
+"""Environment maps: docs/textures.md's equirectangular map, rotation, blur, cube faces."""
 
 from __future__ import annotations
 
@@ -31,7 +31,7 @@ def coordinate_image() -> np.ndarray:
 
 
 def api_uv(d: np.ndarray) -> tuple[float, float]:
-    """API.md: u = 0.5 + atan2(x, −z)/2π, v = acos(y)/π (d unit)."""
+    """docs/textures.md: u = 0.5 + atan2(x, −z)/2π, v = acos(y)/π (d unit)."""
     x, y, z = d / np.linalg.norm(d)
     return 0.5 + math.atan2(x, -z) / (2 * math.pi), math.acos(y) / math.pi
 

@@ -1,4 +1,4 @@
-"""Material mapping (API.md): factors, textures and their slots, samplers, texture transforms,
+"""Material mapping (docs/gltf.md): factors, textures and their slots, samplers, texture transforms,
 alpha modes, unlit, emissive strength, extras.phong / solid_texture, images."""
 
 from __future__ import annotations
@@ -58,7 +58,7 @@ def test_factors_and_flags() -> None:
     np.testing.assert_array_equal(m.emissive, [1, 0.5, 0])
     assert (m.alpha_mode, m.alpha_cutoff, m.double_sided, m.unlit) == ("mask", 0.3, True, False)
     assert m.textures == {}
-    # API.md: K_D = base (1 − m), K_S = 0.04 (1 − m) + base m, n = 2 / r⁴ − 2
+    # README: K_D = base (1 − m), K_S = 0.04 (1 − m) + base m, n = 2 / r⁴ − 2
     terms = m.phong_terms()
     np.testing.assert_allclose(terms["kd"], [0.4, 0.2, 0.8], rtol=1e-6)
     np.testing.assert_allclose(terms["ks"], [0.132, 0.082, 0.232], rtol=1e-6)

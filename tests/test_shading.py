@@ -50,7 +50,7 @@ def _pose(position, direction) -> np.ndarray:
 
 
 def _phong_by_hand(p, n, v, kd, ks, shininess, ambient, lights):
-    """The API.md formula, evaluated independently of renderer.shading.lighting: (N, 3)."""
+    """The README's formula, evaluated independently of renderer.shading.lighting: (N, 3)."""
     out = np.tile(kd * ambient, (p.shape[0], 1))
     for kind, colour, pos_or_dir in lights:
         if kind == "directional":

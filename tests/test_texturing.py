@@ -140,7 +140,7 @@ def test_constant_normal_map_shades_like_the_tilted_normal():
 
 def test_mirror_sphere_reflects_the_environment_analytically():
     # Environment whose linear colour at direction d is 0.5 + 0.5 d (smooth, so bilinear
-    # filtering is nearly exact); API.md's equirectangular mapping.
+    # filtering is nearly exact); docs/textures.md's equirectangular mapping.
     H, W = 128, 256
     v, u = (np.mgrid[0:H, 0:W] + 0.5) / np.array([H, W])[:, None, None]
     phi, theta = (u - 0.5) * 2 * np.pi, v * np.pi

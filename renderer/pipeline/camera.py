@@ -132,7 +132,7 @@ def frame_bounds(
 
 def resolve_camera(scene: Scene, settings: RenderSettings) -> ViewCamera:
     """The camera to render with: the settings' camera, else the scene's first camera, else
-    automatic framing of the scene's bounds (API.md "Settings": ``camera``).
+    automatic framing of the scene's bounds (README "Settings": ``camera``).
 
     Raises:
         SettingsError: a degenerate look-at camera, a missing ``gltf_camera``, an orthographic

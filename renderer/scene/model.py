@@ -110,7 +110,7 @@ class TextureRef:
 
 @dataclass
 class SolidTexture:
-    """A procedural 3D texture of the object-space position (API.md ``extras.solid_texture``)."""
+    """A procedural 3D texture of the object-space position (docs/gltf.md ``solid_texture``)."""
 
     type: SolidTextureType
     scale: float = 1.0
@@ -124,7 +124,7 @@ class SolidTexture:
 class Material:
     """A surface, described by glTF's metallic-roughness parameters plus Phong overrides.
 
-    The Phong terms follow API.md's mapping (:mod:`renderer.shading.phong`, its one
+    The Phong terms follow the README's mapping (:mod:`renderer.shading.phong`, its one
     definition); any key of ``phong`` (``ka``, ``kd``, ``ks``, ``shininess``, ``ke``) overrides
     its term.
 

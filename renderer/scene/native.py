@@ -143,7 +143,7 @@ class NativeSolidTexture(_Strict):
 
 
 class NativeMaterial(_Strict):
-    """A material: glTF-style base colour, metallic and roughness (mapped onto Phong as API.md
+    """A material: glTF-style base colour, metallic and roughness (mapped onto Phong as the README
     says), or explicit Phong terms ``ka``, ``kd``, ``ks``, ``shininess``, ``ke``."""
 
     name: str = ""

@@ -1,6 +1,6 @@
 """Environment maps: an equirectangular (or cube-map) image of the radiance around the scene.
 
-Direction convention (API.md, glTF axes, +Y up): the world direction d = (x, y, z), |d| = 1,
+Direction convention (docs/textures.md, +Y up): the world direction d = (x, y, z), |d| = 1,
 maps to u = 0.5 + atan2(x, −z) / 2π, v = acos(y) / π, with v = 0 the top row (straight up)
 and u = 0.5 the image centre column, seen looking down −Z (the default camera's view).
 u grows towards +X (to the right of a camera looking down −Z).
@@ -12,7 +12,7 @@ along R_y(θ) · d. Equivalently a lookup along d reads the image at u(d) + θ /
 Filtering: the map keeps a box-filtered mip pyramid (of the equirectangular image, wrapping
 horizontally, clamped vertically). ``sample_environment`` reads level
 lod = log2(max(1, W · θ_lobe / π)) with θ_lobe = PHONG_LOBE · roughness² the half-width of
-the Phong lobe cos^n with API.md's n = 2/roughness⁴ − 2 (cos^n θ = ½ at θ ≈ 0.83 r²): a mirror
+the Phong lobe cos^n with the mapping's n = 2/roughness⁴ − 2 (cos^n θ = ½ at θ ≈ 0.83 r²): a mirror
 (roughness 0) reads level 0, rougher surfaces read blurrier levels whose texels span the lobe.
 Levels are blended linearly (trilinear). The pyramid is built in equirectangular space, so
 near the poles the blur is narrower in angle than at the equator (documented limitation).
@@ -109,7 +109,7 @@ def environment_from_settings(
 
 
 def direction_to_equirect(directions: np.ndarray, rotation_deg: float = 0.0) -> np.ndarray:
-    """(N, 3) directions (need not be unit) → (N, 2) float32 (u, v) per API.md, after rotation.
+    """(N, 3) directions (need not be unit) → (N, 2) float32 (u, v) (docs/textures.md), rotated.
 
     Zero or non-finite directions map to straight up's row, u = 0.5.
     """

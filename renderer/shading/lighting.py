@@ -35,7 +35,8 @@ class LightSums:
 
 
 def headlight(forward: np.ndarray) -> WorldLight:
-    """API.md's headlight: a white directional light of intensity 1 along the view direction."""
+    """The headlight (README "Settings"): a white directional light of intensity 1 along the
+    view direction."""
     return WorldLight(Light(type="directional", name="headlight"), np.zeros(3), forward.copy())
 
 

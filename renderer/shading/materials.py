@@ -1,7 +1,7 @@
 """Materials in the shading stage: per-draw-item constant tables and the Phong terms at pixels.
 
 :class:`MaterialTable` holds every draw item's material constants (I items, colours (3, I));
-:func:`surface_terms` / :func:`material_terms` evaluate API.md's mapping
+:func:`surface_terms` / :func:`material_terms` evaluate the README's Phong mapping
 (:mod:`renderer.shading.phong`) at N points by gathering from it, so no loop runs over
 materials; :func:`combine` weighs the light sums with the terms.
 """
@@ -115,7 +115,7 @@ class SurfaceTerms:
 def surface_terms(
     table: MaterialTable, item: np.ndarray, vertex_color: np.ndarray | None
 ) -> SurfaceTerms:
-    """API.md's material mapping evaluated per point (texture maps come on top, in
+    """The README's material mapping evaluated per point (texture maps come on top, in
     :class:`renderer.shading.texturing.MaterialMaps`).
 
     Args:

@@ -7,7 +7,7 @@ shares already done (interpolated normals facing the viewer, material terms, tex
 returns their linear colour, alpha and output normals. :meth:`ShadingMode.finish` runs once
 after every band (the wireframe's edge pass).
 
-Lighting everywhere is API.md's I = K_E + K_A I_AL + Σ_i (K_D (N·L_i) + K_S (V·R_i)^n) S_i I_i
+Lighting everywhere is the README's I = K_E + K_A I_AL + Σ_i (K_D (N·L_i) + K_S (V·R_i)^n) S_i I_i
 (:mod:`renderer.shading.lighting`, :func:`renderer.shading.materials.combine`); unlit
 materials take their base colour in every lit mode.
 """

@@ -1,4 +1,4 @@
-"""API.md's glTF metallic-roughness → Phong mapping: the one definition every caller uses.
+"""The glTF metallic-roughness → Phong mapping (README): the one definition every caller uses.
 
 K_D = base × (1 − metallic), K_A = K_D, K_S = 0.04 (1 − metallic) + base × metallic,
 n = 2 / r⁴ − 2 with r = max(roughness, 0.05), K_E = emissive. An explicit Phong term (a

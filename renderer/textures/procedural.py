@@ -1,4 +1,4 @@
-"""Procedural solid textures of the object-space position (API.md ``extras.solid_texture``).
+"""Procedural solid textures of the object-space position (docs/gltf.md ``solid_texture``).
 
 All functions are pure and deterministic, vectorized over N points, and chunked so the
 temporaries stay bounded. Noise is Ken Perlin's *improved noise* (SIGGRAPH 2002, reference

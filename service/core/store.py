@@ -121,7 +121,7 @@ class Job:
     extra: dict[str, Any] = field(default_factory=dict)
 
     def public(self, live_progress: float | None = None) -> dict[str, Any]:
-        """The job as the API shows it (API.md "Jobs")."""
+        """The job as the API shows it (the OpenAPI document's Job schema)."""
         progress = self.progress
         if self.status == "running" and live_progress is not None:
             progress = live_progress

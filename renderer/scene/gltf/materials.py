@@ -1,4 +1,4 @@
-"""glTF materials → :class:`renderer.scene.model.Material` (API.md's Phong mapping), with textures,
+"""glTF materials → :class:`renderer.scene.model.Material` (README's Phong mapping), with textures,
 samplers, KHR_texture_transform, KHR_materials_unlit / emissive_strength and ``extras``.
 """
 
