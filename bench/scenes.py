@@ -10,7 +10,7 @@
 Materials carry ``extras.phong`` = {ks: 0.5, shininess: 32}, the peer's defaults, so both
 renderers evaluate the same Phong model.
 
-usage: python bench/scenes.py OUT_DIR
+usage: python bench/scenes.py [OUT_DIR]  (from any directory; default: bench/scenes beside it)
 """
 
 from __future__ import annotations
@@ -325,6 +325,6 @@ def write_scenes(out: Path) -> dict[str, Path]:
 
 if __name__ == "__main__":
     for name, path in write_scenes(
-        Path(sys.argv[1] if len(sys.argv) > 1 else "bench/scenes")
+        Path(sys.argv[1]) if len(sys.argv) > 1 else Path(__file__).resolve().parent / "scenes"
     ).items():
         print(name, path)

@@ -1,0 +1,235 @@
+"""Writes the sample files the README's and docs' examples use (run from any directory):
+
+- ``examples/lamp/``: a multi-file glTF 2.0 of our own making — ``lamp.gltf`` naming
+  ``lamp.bin`` (geometry), ``base_color.png`` and ``normal.png`` (textures) by relative
+  URI — a textured floor, a pedestal and a lamp shade lit by KHR_lights_punctual (a spot
+  and a point light): the multipart example uploads all four files;
+- ``examples/small_scene.glb``: the benchmark's small scene (``bench/scenes.py``).
+
+The files are committed (a few KB each); this script is how they were made, and it makes
+them again byte for byte. usage: python examples/make_examples.py
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+
+HERE = Path(__file__).resolve().parent
+
+
+def box(center, size):
+    """24 vertices (4 per face, outward normals), 12 triangles, uvs per face."""
+    cx, cy, cz = center
+    sx, sy, sz = (s / 2 for s in size)
+    faces = [  # normal, u axis, v axis
+        ((1, 0, 0), (0, 0, -1), (0, 1, 0)),
+        ((-1, 0, 0), (0, 0, 1), (0, 1, 0)),
+        ((0, 1, 0), (1, 0, 0), (0, 0, -1)),
+        ((0, -1, 0), (1, 0, 0), (0, 0, 1)),
+        ((0, 0, 1), (1, 0, 0), (0, 1, 0)),
+        ((0, 0, -1), (-1, 0, 0), (0, 1, 0)),
+    ]
+    pos, nor, uv, idx = [], [], [], []
+    half = np.array([sx, sy, sz])
+    for n, u, v in faces:
+        n, u, v = (np.array(a, float) for a in (n, u, v))
+        base = len(pos)
+        for du, dv in ((-1, -1), (1, -1), (1, 1), (-1, 1)):
+            p = (n + du * u + dv * v) * half + (cx, cy, cz)
+            pos.append(p)
+            nor.append(n)
+            uv.append(((du + 1) / 2, (1 - dv) / 2))
+        idx += [base, base + 1, base + 2, base, base + 2, base + 3]
+    return np.array(pos), np.array(nor), np.array(uv), np.array(idx)
+
+
+def cone(apex, radius, height, segments=24):
+    """An open cone (a lamp shade), its apex up; outward normals."""
+    ax, ay, az = apex
+    pos, nor, uv, idx = [], [], [], []
+    slope = radius / height
+    for i in range(segments + 1):
+        a = 2 * math.pi * i / segments
+        c, s = math.cos(a), math.sin(a)
+        n = np.array([c, slope, s]) / math.hypot(1, slope)
+        pos += [(ax, ay, az), (ax + radius * c, ay - height, az + radius * s)]
+        nor += [n, n]
+        uv += [(i / segments, 0), (i / segments, 1)]
+    for i in range(segments):
+        a, b, c2, d = 2 * i, 2 * i + 1, 2 * i + 2, 2 * i + 3
+        idx += [a, c2, b, b, c2, d]
+    return np.array(pos), np.array(nor), np.array(uv), np.array(idx)
+
+
+def textures() -> tuple[bytes, bytes]:
+    n = 64
+    y, x = np.mgrid[0:n, 0:n]
+    checker = ((x // 8 + y // 8) % 2).astype(np.float64)
+    rgb = np.stack([0.55 + 0.35 * checker, 0.45 + 0.3 * checker, 0.35 + 0.2 * checker], -1)
+    base = Image.fromarray((rgb * 255).round().astype(np.uint8))
+    bumps = np.sin(x / n * 8 * math.pi) * 0.35  # ridges along x: a tangent-space normal map
+    normal = np.stack([bumps, np.zeros_like(bumps), np.sqrt(1 - bumps**2)], -1)
+    normal_img = Image.fromarray(((normal * 0.5 + 0.5) * 255).round().astype(np.uint8))
+    out = []
+    for image in (base, normal_img):
+        buffer = io.BytesIO()
+        image.save(buffer, format="PNG", optimize=True)
+        out.append(buffer.getvalue())
+    return out[0], out[1]
+
+
+def lamp(directory: Path) -> None:
+    parts = [
+        ("floor", box((0, -0.05, 0), (4, 0.1, 4)), 0),
+        ("pedestal", box((0, 0.5, 0), (0.3, 1.0, 0.3)), 1),
+        ("shade", cone((0, 1.6, 0), 0.45, 0.45), 2),
+    ]
+    blob = bytearray()
+    accessors, views, meshes = [], [], []
+
+    def add(array: np.ndarray, ctype: int, kind: str, target: int) -> int:
+        data = np.ascontiguousarray(array, np.float32 if ctype == 5126 else np.uint16).tobytes()
+        while len(blob) % 4:
+            blob.append(0)
+        views.append(
+            {"buffer": 0, "byteOffset": len(blob), "byteLength": len(data), "target": target}
+        )
+        blob.extend(data)
+        accessor = {
+            "bufferView": len(views) - 1,
+            "componentType": ctype,
+            "count": len(array),
+            "type": kind,
+        }
+        if kind == "VEC3" and ctype == 5126:
+            accessor["min"] = [float(v) for v in array.min(0)]
+            accessor["max"] = [float(v) for v in array.max(0)]
+        accessors.append(accessor)
+        return len(accessors) - 1
+
+    for name, (pos, nor, uv, idx), material in parts:
+        attributes = {
+            "POSITION": add(pos, 5126, "VEC3", 34962),
+            "NORMAL": add(nor, 5126, "VEC3", 34962),
+            "TEXCOORD_0": add(uv, 5126, "VEC2", 34962),
+        }
+        indices = add(idx, 5123, "SCALAR", 34963)
+        meshes.append(
+            {
+                "name": name,
+                "primitives": [
+                    {"attributes": attributes, "indices": indices, "material": material}
+                ],
+            }
+        )
+    base_png, normal_png = textures()
+    doc = {
+        "asset": {"version": "2.0", "generator": "render-service examples/make_examples.py"},
+        "extensionsUsed": ["KHR_lights_punctual"],
+        "extensions": {
+            "KHR_lights_punctual": {
+                "lights": [
+                    {
+                        "type": "spot",
+                        "color": [1, 0.85, 0.6],
+                        "intensity": 12,
+                        "spot": {"innerConeAngle": 0.5, "outerConeAngle": 0.8},
+                    },
+                    {"type": "point", "color": [0.6, 0.7, 1], "intensity": 8},
+                ]
+            }
+        },
+        "scene": 0,
+        "scenes": [{"nodes": [0, 1, 2, 3, 4, 5]}],
+        "nodes": [
+            {"mesh": 0},
+            {"mesh": 1},
+            {"mesh": 2},
+            {
+                "name": "bulb",
+                "translation": [0, 1.45, 0],
+                "rotation": [-0.7071068, 0, 0, 0.7071068],
+                "extensions": {"KHR_lights_punctual": {"light": 0}},
+            },
+            {
+                "name": "fill",
+                "translation": [2, 2.5, 2],
+                "extensions": {"KHR_lights_punctual": {"light": 1}},
+            },
+            {
+                "name": "camera",
+                "camera": 0,
+                "translation": [2.6, 2.0, 2.6],
+                "rotation": [-0.1985, 0.3734, 0.0841, 0.9023],
+            },
+        ],
+        "cameras": [
+            {
+                "type": "perspective",
+                "perspective": {"yfov": 0.8, "znear": 0.05, "zfar": 50, "aspectRatio": 1},
+            }
+        ],
+        "meshes": meshes,
+        "materials": [
+            {
+                "name": "floor",
+                "pbrMetallicRoughness": {
+                    "baseColorTexture": {"index": 0},
+                    "metallicFactor": 0,
+                    "roughnessFactor": 0.8,
+                },
+                "normalTexture": {"index": 1},
+            },
+            {
+                "name": "pedestal",
+                "pbrMetallicRoughness": {
+                    "baseColorFactor": [0.2, 0.2, 0.25, 1],
+                    "metallicFactor": 0.6,
+                    "roughnessFactor": 0.4,
+                },
+            },
+            {
+                "name": "shade",
+                "doubleSided": True,
+                "pbrMetallicRoughness": {
+                    "baseColorFactor": [0.9, 0.3, 0.2, 1],
+                    "metallicFactor": 0,
+                    "roughnessFactor": 0.6,
+                },
+            },
+        ],
+        "textures": [{"source": 0, "sampler": 0}, {"source": 1, "sampler": 0}],
+        "samplers": [{"wrapS": 10497, "wrapT": 10497}],
+        "images": [{"uri": "base_color.png"}, {"uri": "normal.png"}],
+        "buffers": [{"uri": "lamp.bin", "byteLength": len(blob)}],
+        "bufferViews": views,
+        "accessors": accessors,
+    }
+    directory.mkdir(parents=True, exist_ok=True)
+    (directory / "lamp.gltf").write_text(json.dumps(doc, indent=1) + "\n")
+    (directory / "lamp.bin").write_bytes(bytes(blob))
+    (directory / "base_color.png").write_bytes(base_png)
+    (directory / "normal.png").write_bytes(normal_png)
+
+
+def main() -> int:
+    lamp(HERE / "lamp")
+    sys.path.insert(0, str(HERE.parent / "bench"))
+    from scenes import SCENES
+
+    target = HERE / "small_scene.glb"
+    SCENES["small_scene"](target)
+    for path in sorted([*(HERE / "lamp").iterdir(), target]):
+        print(path.relative_to(HERE.parent), path.stat().st_size)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
