@@ -27,12 +27,22 @@ OUTPUT_FORMATS: tuple[str, ...] = get_args(OutputFormat)
 CameraProjection = Literal["perspective", "orthographic"]
 
 
+AUTO_AZIMUTH_DEG = 45.0
+"""Automatic framing's default direction: a 3/4 view (a camera object that asks for it)."""
+AUTO_ELEVATION_DEG = 30.0
+AUTO_MARGIN = 0.05
+
+
 class CameraSettings(BaseModel):
     """A camera given by the request, replacing the scene's.
 
     Either a look-at camera (``eye``, ``target``, ``up``) with a perspective ``yfov_deg``,
     an orthographic ``ymag`` (half height) or pinhole intrinsics ``fx, fy, cx, cy`` in pixels;
-    or ``gltf_camera``: the index of one of the scene's cameras.
+    or ``gltf_camera``: the index of one of the scene's cameras; or automatic framing
+    (``auto``, or neither ``eye`` nor ``gltf_camera``): the camera looks at the centre of the
+    scene's bounds from the direction ``azimuth_deg`` (about +Y, 0 = from +Z, 90 = from +X)
+    and ``elevation_deg`` (above the horizon), far enough that the bounding sphere, grown by
+    ``margin`` (a fraction of its radius), fills the frame's smaller field of view.
     """
 
     model_config = ConfigDict(extra="forbid")
@@ -50,11 +60,41 @@ class CameraSettings(BaseModel):
     cx: float | None = None
     cy: float | None = None
     gltf_camera: int | None = Field(None, ge=0)
+    auto: bool | None = Field(
+        None,
+        description="frame the scene's bounds automatically (also when neither eye nor"
+        " gltf_camera is given), even when the scene has cameras",
+    )
+    azimuth_deg: float = Field(
+        AUTO_AZIMUTH_DEG, description="auto: direction about +Y, 0 = from +Z, 90 = from +X"
+    )
+    elevation_deg: float = Field(
+        AUTO_ELEVATION_DEG, ge=-90.0, le=90.0, description="auto: degrees above the horizon"
+    )
+    margin: float = Field(
+        AUTO_MARGIN, ge=0.0, le=10.0, description="auto: room around the bounding sphere"
+    )
+
+    @property
+    def is_auto(self) -> bool:
+        """Automatic framing: ``auto`` true, or neither ``eye`` nor ``gltf_camera``."""
+        return bool(self.auto) or (
+            self.auto is None and self.eye is None and self.gltf_camera is None
+        )
 
     @model_validator(mode="after")
     def _consistent(self) -> CameraSettings:
-        if self.gltf_camera is None and self.eye is None:
-            raise ValueError("either 'eye' (with 'target') or 'gltf_camera' is required")
+        if self.auto is False and self.gltf_camera is None and self.eye is None:
+            raise ValueError(
+                "either 'eye' (with 'target'), 'gltf_camera' or auto framing is required"
+            )
+        if self.auto and (self.eye is not None or self.gltf_camera is not None):
+            raise ValueError("auto framing picks the eye itself: give no 'eye' or 'gltf_camera'")
+        framing = {"azimuth_deg", "elevation_deg", "margin"} & self.model_fields_set
+        if framing and not self.is_auto:
+            raise ValueError(f"{sorted(framing)[0]!r} applies only to auto framing")
+        if self.is_auto and "target" in self.model_fields_set:
+            raise ValueError("auto framing looks at the centre of the scene: give no 'target'")
         if self.zfar <= self.znear:
             raise ValueError("zfar must be greater than znear")
         intrinsics = [self.fx, self.fy, self.cx, self.cy]

@@ -112,10 +112,25 @@ def scene_bounds(scene: Scene) -> tuple[np.ndarray, np.ndarray] | None:
     return (lo, hi) if np.all(np.isfinite(lo)) else None
 
 
+def auto_direction(azimuth_deg: float, elevation_deg: float) -> np.ndarray:
+    """The unit direction from the target to the eye: azimuth about +Y from +Z towards +X,
+    elevation above the horizon."""
+    az, el = np.radians(azimuth_deg), np.radians(elevation_deg)
+    return np.array([np.cos(el) * np.sin(az), np.sin(el), np.cos(el) * np.cos(az)])
+
+
 def frame_bounds(
-    lo: np.ndarray, hi: np.ndarray, yfov: float, aspect: float
+    lo: np.ndarray,
+    hi: np.ndarray,
+    yfov: float,
+    aspect: float,
+    azimuth_deg: float = 0.0,
+    elevation_deg: float = 0.0,
+    margin: float = 0.05,
 ) -> tuple[np.ndarray, float, float, float]:
-    """Automatic framing: a camera on +Z of the bounds' centre that sees their bounding sphere.
+    """Automatic framing: a camera looking at the bounds' centre from the direction
+    (``azimuth_deg``, ``elevation_deg``) that sees their bounding sphere grown by ``margin``
+    (a fraction of its radius) within the smaller of the two fields of view.
 
     Returns:
         (camera → world (4, 4), yfov, znear, zfar).
@@ -123,9 +138,14 @@ def frame_bounds(
     centre = (lo + hi) / 2.0
     radius = max(float(np.linalg.norm(hi - lo)) / 2.0, 1e-6)
     half_fov = min(yfov, 2.0 * np.arctan(np.tan(yfov / 2.0) * aspect)) / 2.0
-    distance = radius / np.sin(half_fov) * 1.05
-    eye = centre + np.array([0.0, 0.0, distance])
-    pose = look_at(eye, centre, np.array([0.0, 1.0, 0.0]), ["settings", "camera"])
+    distance = radius / np.sin(half_fov) * (1.0 + margin)
+    direction = auto_direction(azimuth_deg, elevation_deg)
+    up = np.array([0.0, 1.0, 0.0])
+    if abs(direction[1]) > 1.0 - 1e-9:  # straight above or below: up is the azimuth's -Z
+        az = np.radians(azimuth_deg)
+        up = -np.sign(direction[1]) * np.array([np.sin(az), 0.0, np.cos(az)])
+    eye = centre + direction * distance
+    pose = look_at(eye, centre, up, ["settings", "camera"])
     znear = max(distance - radius * 1.5, radius * 1e-3)
     return pose, yfov, znear, (distance + radius) * 2.0
 
@@ -142,6 +162,8 @@ def resolve_camera(scene: Scene, settings: RenderSettings) -> ViewCamera:
     aspect = width / height
     cam = settings.camera
     loc = ["settings", "camera"]
+    if cam is not None and cam.is_auto:
+        return _auto_camera(scene, settings, cam)
     if cam is not None and cam.gltf_camera is None:
         pose = look_at(np.array(cam.eye), np.array(cam.target), np.array(cam.up), loc)
         znear, zfar = cam.znear, cam.zfar
@@ -180,6 +202,30 @@ def resolve_camera(scene: Scene, settings: RenderSettings) -> ViewCamera:
     camera, pose = found
     pose = _orthonormal_pose(pose)
     return _scene_camera(camera, pose, settings)
+
+
+def _auto_camera(scene: Scene, settings: RenderSettings, cam) -> ViewCamera:  # noqa: ANN001
+    """``camera: {"auto": true, "azimuth_deg", "elevation_deg", "margin"}``."""
+    aspect = settings.width / settings.height
+    bounds = scene_bounds(scene)
+    if bounds is None:
+        raise SceneError(["scene"], "the scene has nothing to draw")
+    yfov = np.radians(cam.yfov_deg)
+    pose, yfov, znear, zfar = frame_bounds(
+        *bounds, yfov, aspect, cam.azimuth_deg, cam.elevation_deg, cam.margin
+    )
+    if "znear" in cam.model_fields_set:
+        znear = cam.znear
+    if "zfar" in cam.model_fields_set:
+        zfar = cam.zfar
+    if cam.projection == "orthographic":
+        radius = max(float(np.linalg.norm(bounds[1] - bounds[0])) / 2.0, 1e-6)
+        ymag = cam.ymag or radius * (1.0 + cam.margin) * max(1.0, 1.0 / aspect)
+        proj = orthographic_matrix(ymag * aspect, ymag, znear, zfar)
+        return _view_camera(pose, proj, "orthographic", znear, zfar)
+    return _view_camera(
+        pose, perspective_matrix(yfov, aspect, znear, zfar), "perspective", znear, zfar
+    )
 
 
 def _scene_camera(camera: Camera, pose: np.ndarray, settings: RenderSettings) -> ViewCamera:
