@@ -31,6 +31,11 @@ AUTO_AZIMUTH_DEG = 45.0
 """Automatic framing's default direction: a 3/4 view (a camera object that asks for it)."""
 AUTO_ELEVATION_DEG = 30.0
 AUTO_MARGIN = 0.05
+AUTO_FIELDS = {
+    "azimuth_deg": AUTO_AZIMUTH_DEG,
+    "elevation_deg": AUTO_ELEVATION_DEG,
+    "margin": AUTO_MARGIN,
+}
 
 
 class CameraSettings(BaseModel):
@@ -90,10 +95,12 @@ class CameraSettings(BaseModel):
             )
         if self.auto and (self.eye is not None or self.gltf_camera is not None):
             raise ValueError("auto framing picks the eye itself: give no 'eye' or 'gltf_camera'")
-        framing = {"azimuth_deg", "elevation_deg", "margin"} & self.model_fields_set
+        # compared with the defaults, not by the fields set: settings cross the worker
+        # boundary as a full dump, which sets every field
+        framing = [name for name in AUTO_FIELDS if getattr(self, name) != AUTO_FIELDS[name]]
         if framing and not self.is_auto:
-            raise ValueError(f"{sorted(framing)[0]!r} applies only to auto framing")
-        if self.is_auto and "target" in self.model_fields_set:
+            raise ValueError(f"{framing[0]!r} applies only to auto framing")
+        if self.is_auto and self.target != [0.0, 0.0, 0.0]:
             raise ValueError("auto framing looks at the centre of the scene: give no 'target'")
         if self.zfar <= self.znear:
             raise ValueError("zfar must be greater than znear")

@@ -90,7 +90,7 @@ def test_auto_sees_the_face_it_looks_at_and_fits_the_frame():
     "camera",
     [
         {"auto": True, "eye": [0, 0, 3]},
-        {"auto": True, "target": [0, 0, 0]},
+        {"auto": True, "target": [1, 0, 0]},
         {"eye": [0, 0, 3], "azimuth_deg": 10},
         {"auto": True, "elevation_deg": 91},
         {"auto": False},
@@ -99,3 +99,11 @@ def test_auto_sees_the_face_it_looks_at_and_fits_the_frame():
 def test_contradictions_are_refused(camera):
     with pytest.raises(ValidationError):
         RenderSettings(camera=camera)
+
+
+def test_auto_settings_survive_a_dump_round_trip():
+    """The service hands settings to its workers as a full dump (every field set)."""
+    for camera in ({"auto": True, "azimuth_deg": 10}, {"eye": [0, 0, 3]}, {"yfov_deg": 30}):
+        settings = RenderSettings(camera=camera)
+        again = RenderSettings.model_validate(settings.model_dump(mode="json"))
+        assert again.camera == settings.camera

@@ -214,9 +214,10 @@ def _auto_camera(scene: Scene, settings: RenderSettings, cam) -> ViewCamera:  # 
     pose, yfov, znear, zfar = frame_bounds(
         *bounds, yfov, aspect, cam.azimuth_deg, cam.elevation_deg, cam.margin
     )
-    if "znear" in cam.model_fields_set:
+    defaults = type(cam).model_fields  # values, not fields set: a dump sets every field
+    if cam.znear != defaults["znear"].default:
         znear = cam.znear
-    if "zfar" in cam.model_fields_set:
+    if cam.zfar != defaults["zfar"].default:
         zfar = cam.zfar
     if cam.projection == "orthographic":
         radius = max(float(np.linalg.norm(bounds[1] - bounds[0])) / 2.0, 1e-6)

@@ -153,6 +153,18 @@ def _native_schema(existing: dict[str, Any]) -> tuple[dict[str, Any], dict[str, 
     return schema, mapped
 
 
+def _factory_defaults(components: dict[str, Any]) -> None:
+    """Pydantic leaves the defaults made by a ``default_factory`` out of a schema; the
+    settings' (``ambient``, ``outputs``, the camera's ``target``…) are written in."""
+    from renderer.settings import CameraSettings, EnvironmentSettings
+
+    for model in (RenderSettings, CameraSettings, EnvironmentSettings):
+        properties = components.get(model.__name__, {}).get("properties", {})
+        for name, info in model.model_fields.items():
+            if info.default_factory is not None and name in properties:
+                properties[name].setdefault("default", info.get_default(call_default_factory=True))
+
+
 def component_schemas() -> dict[str, Any]:
     """Component schemas for the hand-read bodies (settings, scenes, problems)."""
     components: dict[str, Any] = {}
@@ -160,6 +172,7 @@ def component_schemas() -> dict[str, Any]:
         schema = TypeAdapter(model).json_schema(ref_template=REF, mode="validation")
         components.update(schema.pop("$defs", {}))
         components[model.__name__] = schema
+    _factory_defaults(components)
     native, native_defs = _native_schema(components)
     components.update(native_defs)
     components["NativeScene"] = native

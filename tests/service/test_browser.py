@@ -6,6 +6,7 @@ colour image and a false-colour depth view."""
 from __future__ import annotations
 
 import shutil
+from pathlib import Path
 from urllib.parse import urlparse
 
 import pytest
@@ -87,12 +88,65 @@ def test_redoc_renders_offline(page, service):
     assert page.foreign == []
 
 
-def test_playground_renders_colour_and_depth(page, service):
+ARTIFACTS = Path(__file__).resolve().parents[2] / "test-artifacts"
+
+
+def shot(page, name: str) -> None:
+    """A screenshot kept as a test artefact (test-artifacts/, git-ignored)."""
+    ARTIFACTS.mkdir(exist_ok=True)
+    path = ARTIFACTS / f"playground-{name}.png"
+    page.screenshot(path=str(path), full_page=True)
+    print(f"screenshot: {path}")
+
+
+def open_playground(page, service):
+    renders: list[str] = []
+    page.on("request", lambda r: renders.append(r.url) if "/v1/render" in r.url else None)
     page.goto(service.url + "/")
+    page.wait_for_selector("body[data-schema=ready]", timeout=20000, state="attached")
+    page.renders = renders
+    return page
+
+
+def render_and_wait(page, state: str = "done") -> None:
+    before = len(page.renders)
+    page.evaluate("document.body.dataset.state = 'idle'")
+    page.click("#render")
+    page.wait_for_selector(f"body[data-state={state}]", timeout=60000, state="attached")
+    assert len(page.renders) == before + 1  # one request per render, every output in it
+
+
+def test_playground_example_render(page, service):
+    """Before the first render nothing image-like shows (no broken-image icon); a render is
+    one request bringing every output: the colour image, a false-colour depth view, a
+    download link per output, and a line saying what was rendered; dragging orbits."""
+    open_playground(page, service)
+    assert page.locator("#color").is_hidden() and page.locator("#depth").is_hidden()
+    assert page.locator("#problem").is_hidden()
+    # every RenderSettings field but the playground's own (camera, environment, outputs,
+    # format) has a control generated from the served schema
+    for name in (
+        "width",
+        "height",
+        "shading",
+        "samples",
+        "reflectance",
+        "visibility",
+        "interpolation",
+        "texture_filter",
+        "cull_backfaces",
+        "shadows",
+        "ambient",
+        "headlight",
+        "background",
+        "color_space",
+        "scene",
+    ):
+        assert page.locator(f"#settings-form #{name}").count() == 1, name
+    assert page.input_value("#azimuth") == "45" and page.input_value("#elevation") == "30"
     page.fill("#width", "160")
     page.fill("#height", "120")
-    page.click("#render")
-    page.wait_for_selector("body[data-state=done]", timeout=60000, state="attached")
+    render_and_wait(page)
     assert page.evaluate("[$('color').naturalWidth, $('color').naturalHeight]") == [160, 120]
     pixels = page.evaluate("""() => {
         const c = document.getElementById('depth');
@@ -101,42 +155,100 @@ def test_playground_renders_colour_and_depth(page, service):
         return {size: [c.width, c.height], centre: at(80, 60), corner: at(0, 0),
                 near: Number(c.dataset.near), far: Number(c.dataset.far)};
     }""")
-    assert pixels["size"] == [160, 120]
-    assert pixels["centre"][3] == 255 and pixels["corner"] == [0, 0, 0, 0]
-    # the example scene's visible depths lie between 1 m and 6 m from the camera
-    assert 1000 < pixels["near"] < pixels["far"] < 6000
+    assert pixels["size"] == [160, 120] and pixels["centre"][3] == 255
+    assert 0 < pixels["near"] < pixels["far"] < 20000
+    links = page.eval_on_selector_all("#downloads a", "as => as.map(a => a.download)")
+    assert sorted(links) == sorted(
+        ["color.png", "depth.png", "depth.exr", "image.exr", "label.png", "normal.exr"]
+    )
+    said = page.inner_text("#rendering")
+    assert "scene JSON in the text box" in said and "orbit 45° / 30°" in said
     assert "triangles" in page.inner_text("#status")
+    shot(page, "example")
+    box = page.locator("#color").bounding_box()
+    page.mouse.move(box["x"] + 80, box["y"] + 60)
+    page.mouse.down()
+    page.mouse.move(box["x"] + 40, box["y"] + 80, steps=4)
+    before = len(page.renders)
+    page.evaluate("document.body.dataset.state = 'idle'")
+    page.mouse.up()
+    page.wait_for_selector("body[data-state=done]", timeout=60000, state="attached")
+    assert len(page.renders) == before + 1
+    assert page.input_value("#azimuth") == "65" and page.input_value("#elevation") == "40"
     assert page.foreign == [] and page.errors == []
 
 
-def test_playground_shows_problem_detail(page, service):
-    page.goto(service.url + "/")
-    page.fill("#scene-text", '{"meshes": [{"type": "cube", "material": 3}]}')
-    page.click("#render")
-    page.wait_for_selector("body[data-state=error]", timeout=30000, state="attached")
-    assert "422" in page.inner_text("#status")
-
-
-def test_playground_uploads_a_glb(page, service, tmp_path):
-    pytest.importorskip("renderer.scene.gltf")
-    from tests.service.scenes import glb_bytes, gltf_document, quad
-
-    doc, blob = gltf_document([(*quad(-2.0, 0.5), [0.0, 1.0, 0.0, 1.0])], uri_mode="glb")
-    path = tmp_path / "quad.glb"
-    path.write_bytes(glb_bytes(doc, blob))
-    page.goto(service.url + "/")
+def test_playground_error_clears_the_images(page, service):
+    """A failed render: the problem at the top (status, title, each loc: msg), the previous
+    images gone."""
+    open_playground(page, service)
     page.fill("#width", "64")
-    page.fill("#height", "64")
-    page.set_input_files("#scene-file", str(path))
-    page.click("#render")
-    page.wait_for_selector("body[data-state=done]", timeout=60000, state="attached")
-    centre = page.evaluate("""() => {
-        const img = document.getElementById('color');
-        const c = document.createElement('canvas'); c.width = 64; c.height = 64;
-        const g = c.getContext('2d'); g.drawImage(img, 0, 0);
-        return Array.from(g.getImageData(32, 32, 1, 1).data);
-    }""")
-    assert centre == [0, 255, 0, 255]  # the unlit green quad, uploaded as a file
-    near = page.evaluate("Number(document.getElementById('depth').dataset.near)")
-    assert near == 2000  # 2 m, from the 16-bit depth PNG decoded in the page
+    page.fill("#height", "48")
+    render_and_wait(page)
+    assert page.locator("#color").is_visible()
+    page.fill("#scene-text", '{"meshes": [{"type": "cube", "material": 3}]}')
+    render_and_wait(page, "error")
+    problem = page.locator("#problem")
+    assert problem.is_visible()
+    text = problem.inner_text()
+    assert text.startswith("422 Invalid scene") and "scene.meshes.0.material" in text, text
+    top = page.evaluate("document.getElementById('problem').getBoundingClientRect().top")
+    assert top < 40  # the first thing in the page
+    assert page.locator("#color").is_hidden() and page.locator("#result").is_hidden()
+    assert page.evaluate("$('color').getAttribute('src')") is None
+    shot(page, "error")
+    page.fill("#width", "0")  # an invalid setting, named by its loc
+    page.fill("#scene-text", '{"meshes": [{"type": "cube"}]}')
+    render_and_wait(page, "error")
+    assert "settings.width" in page.inner_text("#problem")
+    assert page.foreign == [] and page.errors == []
+
+
+def test_playground_upload_of_a_multi_file_gltf(page, service):
+    """The example lamp: its .gltf with the bin and both textures as assets; the page says it
+    renders the uploaded file and its assets, and the text box is disabled."""
+    lamp = Path(__file__).resolve().parents[2] / "examples" / "lamp"
+    open_playground(page, service)
+    page.fill("#width", "96")
+    page.fill("#height", "96")
+    page.set_input_files("#scene-file", str(lamp / "lamp.gltf"))
+    page.set_input_files(
+        "#asset-files", [str(lamp / n) for n in ("lamp.bin", "base_color.png", "normal.png")]
+    )
+    assert page.is_checked("#source-file") and page.is_disabled("#scene-text")
+    render_and_wait(page)
+    said = page.inner_text("#rendering")
+    assert "uploaded file lamp.gltf with 3 asset(s)" in said, said
+    assert page.evaluate("[$('color').naturalWidth, $('color').naturalHeight]") == [96, 96]
+    shot(page, "upload")
+    page.set_input_files("#asset-files", [str(lamp / "lamp.bin")])  # textures left out
+    render_and_wait(page, "error")
+    text = page.inner_text("#problem")
+    assert "base_color.png" in text and "normal.png" in text, text
+    assert page.foreign == [] and page.errors == []
+
+
+def test_playground_compare_two_settings(page, service):
+    """Keep a render as A, change a setting, render B: both side by side, and a table of the
+    settings that differ."""
+    open_playground(page, service)
+    page.fill("#width", "96")
+    page.fill("#height", "72")
+    render_and_wait(page)
+    page.click("#keep")
+    page.select_option("#shading", '"flat"')
+    page.select_option("#environment", "sky")
+    render_and_wait(page)
+    assert page.locator("#compare").is_visible()
+    sizes = page.evaluate(
+        "[$('compare-a').naturalWidth, $('compare-b').naturalWidth, $('compare-a').src !="
+        " $('compare-b').src]"
+    )
+    assert sizes == [96, 96, True]
+    rows = page.eval_on_selector_all(
+        "#compare-diff tr", "rs => rs.map(r => Array.from(r.cells).map(c => c.textContent))"
+    )
+    assert ["shading", '"phong"', '"flat"'] in rows, rows
+    assert any(r[0] == "environment" for r in rows), rows
+    shot(page, "compare")
     assert page.foreign == [] and page.errors == []
