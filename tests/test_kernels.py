@@ -13,6 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from renderer.kernels import KERNELS, resolve_kernels
+from renderer.outputs import color_to_rgba8
 from renderer.pipeline.clip import clip_triangles, guard_band
 from renderer.pipeline.geometry import to_clip
 from renderer.pipeline.rasterize import coverage_count, painter_order, rasterize, setup_triangles
@@ -105,6 +106,49 @@ def test_alpha_mask_and_blend_are_the_same_with_both_kernels(monkeypatch: pytest
     _assert_same(a, b)
 
 
+def _png_b64(rgb: np.ndarray) -> str:
+    import base64
+    import io
+
+    from PIL import Image
+
+    out = io.BytesIO()
+    Image.fromarray(rgb).save(out, format="PNG")
+    return base64.b64encode(out.getvalue()).decode("ascii")
+
+
+@pytest.mark.parametrize("texture_filter", ["trilinear", "anisotropic", "summed_area"])
+def test_textured_scene_is_the_same_with_both_kernels(texture_filter, monkeypatch):
+    """Base colour, normal and metallic-roughness maps on a grazing plane and a sphere, a
+    masked textured quad, vertex-colour-free materials with overrides beside them."""
+    rng = np.random.default_rng(5)
+    colour = _png_b64(rng.integers(0, 256, (32, 32, 3), dtype=np.uint8))
+    normal = _png_b64(
+        np.clip(rng.normal([128, 128, 230], 20, (16, 16, 3)), 0, 255).astype(np.uint8)
+    )
+    mr = _png_b64(rng.integers(0, 256, (8, 8, 3), dtype=np.uint8))
+    doc = {
+        "meshes": [
+            {"type": "plane", "size": 6, "translation": [0, -1, 0], "material": 0},
+            {"type": "sphere", "radius": 0.6, "material": 1},
+            _quad(-0.5, 2, 0.5),
+            {"type": "cube", "size": 0.5, "translation": [1.0, -0.5, 0.3], "material": 3},
+        ],
+        "materials": [
+            {"textures": {"base_color": {"image": colour}, "normal": {"image": normal}}},
+            {"textures": {"metallic_roughness": {"image": mr}, "base_color": {"image": colour}}},
+            {"alpha_mode": "mask", "textures": {"base_color": {"image": colour}}},
+            {"kd": [0.3, 0.3, 0.9], "shininess": 12},
+        ],
+        "lights": LIGHTS,
+        "camera": {"eye": [0.4, 0.3, 2.6], "target": [0, -0.4, 0]},
+    }
+    s = RenderSettings(width=120, height=80, texture_filter=texture_filter)
+    a, b = _both(doc, s, monkeypatch)
+    assert (a.triangle_ids >= 0).sum() > 5000
+    _assert_same(a, b)
+
+
 def test_unknown_kernels_name_is_refused():
     assert resolve_kernels(None) in KERNELS
     with pytest.raises(ValueError, match="numba, numpy"):
@@ -182,3 +226,24 @@ def test_a_jittered_grid_is_covered_exactly_once_by_the_kernel():
     counts = coverage_count(setup, kernels="numba")
     assert counts.shape == (61, 97)
     assert np.all(counts == 1)
+
+
+def test_8_bit_encode_gives_the_same_codes_with_both_kernels():
+    """Every float32 bin of the sRGB table (and its steps), partial alpha, out-of-range and
+    NaN values: the compiled encode gives exactly the reference's codes."""
+    rng = np.random.default_rng(3)
+    color = rng.uniform(-0.2, 1.3, (64, 80, 4)).astype(np.float32)
+    color[..., 3] = rng.choice([0.0, 1.0, 0.5, 0.25, 1.2, -0.1], (64, 80))
+    color[0, 0, 0] = np.nan
+    ramp = np.zeros((256, 1024, 4), np.float32)
+    ramp[..., :3] = np.linspace(0, 1, 256 * 1024 * 3, dtype=np.float32).reshape(256, 1024, 3)
+    ramp[..., 3] = 1.0
+    for image in (color, ramp):
+        for space in ("srgb", "linear"):
+            with np.errstate(invalid="ignore"):
+                expected = color_to_rgba8(image, space, kernels="numpy")
+            assert np.array_equal(color_to_rgba8(image, space, kernels="numba"), expected)
+    # and by hand: linear 0.5 is sRGB code round(255 · (1.055 · 0.5^(1/2.4) − 0.055)) = 188
+    half = np.full((1, 1, 4), 0.5, np.float32)
+    half[..., 3] = 1.0
+    assert color_to_rgba8(half, "srgb", kernels="numba")[0, 0].tolist() == [188, 188, 188, 255]
