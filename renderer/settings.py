@@ -124,6 +124,22 @@ class EnvironmentSettings(BaseModel):
     rotation_deg: float = 0.0
 
 
+class WireframeSettings(BaseModel):
+    """How ``shading: "wireframe"`` draws the edges."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    line_width: float = Field(
+        1.0, gt=0.0, le=64.0, description="in output pixels, whatever samples is"
+    )
+    line_color: Vec4 | None = Field(
+        None, description="linear RGBA; null: each triangle's base colour"
+    )
+    hidden_line_removal: bool = Field(
+        True, description="false: every edge, also those behind surfaces"
+    )
+
+
 Shading = Literal["phong", "gouraud", "flat", "wireframe", "unlit", "normals"]
 SHADINGS: tuple[str, ...] = get_args(Shading)
 TextureFilter = Literal["trilinear", "nearest", "bilinear", "summed_area", "anisotropic"]
@@ -154,6 +170,7 @@ class RenderSettings(BaseModel):
     ambient: Vec3 = Field(default_factory=lambda: [0.1, 0.1, 0.1])
     headlight: bool = True
     environment: EnvironmentSettings | None = None
+    wireframe: WireframeSettings = Field(default_factory=WireframeSettings)
     background: Vec4 | Literal["environment"] = Field(default_factory=lambda: [0.0, 0.0, 0.0, 0.0])
     format: OutputFormat = "png"
     outputs: list[OutputName] = Field(

@@ -201,19 +201,20 @@ def test_normals_and_unlit_modes():
     assert np.allclose(u.color[..., :3], [0.3, 0.6, 0.9], atol=1e-6)
 
 
-def test_wireframe_draws_one_pixel_edges():
+def test_wireframe_draws_the_edges_anti_aliased():
+    """The quad's edges lie on pixel boundaries 10 and 90: a 1-pixel line on a boundary
+    covers half of each pixel beside it (tests/test_wireframe.py checks coverage in detail);
+    inside, only the diagonal."""
     quad = np.array([[-1, -1, -2], [1, -1, -2], [1, 1, -2], [-1, 1, -2]], np.float32)
     scene = mesh_scene(quad, [[0, 1, 2], [0, 2, 3]], material=Material(unlit=True))
     cam = camera_at_origin(projection="orthographic", ymag=1.25)
     result = render(scene, RenderSettings(width=100, height=100, camera=cam, shading="wireframe"))
-    drawn = result.color[..., 3] > 0
-    # The quad's edges lie on pixel boundaries 10 and 90: four border lines and one
-    # diagonal, each 1 pixel wide (a line on a boundary takes the pixel right of / below it).
-    assert drawn[50, 10] and drawn[10, 50] and drawn[50, 90] and drawn[90, 50]
-    assert drawn[50, 49] and not drawn[30, 60] and not drawn[5, 5]
-    assert np.all(drawn[11:89, 11:90].sum(axis=1) == 1)  # only the diagonal inside
-    assert drawn[:, 10].sum() == 81 and drawn[10, :].sum() == 81
-    assert drawn.sum() == 5 * 80 - 3  # the diagonal meets two borders; two borders meet
+    alpha = result.color[..., 3]
+    for y, x in ((50, 9), (50, 10), (50, 89), (50, 90), (9, 50), (10, 50), (89, 50), (90, 50)):
+        assert alpha[y, x] == pytest.approx(0.5, abs=1e-3), (y, x)
+    assert alpha[50, 8] == 0 and alpha[50, 11] == 0 and alpha[5, 5] == 0 and alpha[30, 60] == 0
+    inside = alpha[12:88, 12:88] > 0
+    assert np.all((inside.sum(axis=1) >= 1) & (inside.sum(axis=1) <= 3))  # the diagonal
 
 
 def test_vertex_colours_modulate_the_base_colour():

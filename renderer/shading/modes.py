@@ -21,7 +21,7 @@ import numpy as np
 
 from renderer.pipeline.interpolate import PixelInterpolator, normalize_soa
 from renderer.pipeline.rasterize import RasterSetup, Visibility
-from renderer.pipeline.wireframe import wireframe_pixels
+from renderer.pipeline.wireframe import wireframe_coverage
 from renderer.settings import Shading
 from renderer.shading.lighting import LightSums
 from renderer.shading.materials import SurfaceTerms, combine
@@ -168,10 +168,12 @@ class NormalsMode(ShadingMode):
 
 
 class WireframeMode(ShadingMode):
-    """The visible triangle edges in each triangle's base colour, over the background.
+    """The triangle edges as anti-aliased lines over the background (``settings.wireframe``:
+    width in output pixels, colour — each triangle's base colour by default — and whether
+    hidden lines are removed).
 
     The bands fill depth and ids as any mode does (with unlit colours); :meth:`finish` then
-    replaces the colour with the edges of the visible triangles."""
+    replaces the colour with the lines."""
 
     name = "wireframe"
     applies_maps = False
@@ -183,11 +185,24 @@ class WireframeMode(ShadingMode):
     def finish(
         self, setup: RasterSetup, depth: np.ndarray, color: np.ndarray, background: np.ndarray
     ) -> None:
-        pixel, raster = wireframe_pixels(setup, depth)
-        item = self.frame.geometry.face_item[setup.source[raster]]
+        settings = self.frame.settings
+        lines = settings.wireframe
+        pixel, coverage, raster = wireframe_coverage(
+            setup,
+            depth,
+            width=lines.line_width * settings.samples_per_axis,
+            hidden_removed=lines.hidden_line_removal,
+        )
+        if lines.line_color is not None:
+            rgba = np.asarray(lines.line_color, np.float32)
+            rgb, alpha = rgba[:3, None], coverage * rgba[3]
+        else:
+            item = self.frame.geometry.face_item[setup.source[raster]]
+            rgb, alpha = self.frame.table.base[:3, item], coverage
         color[:] = background[:, None]
-        color[:3, pixel] = self.frame.table.base[:3, item]
-        color[3, pixel] = 1.0
+        under = 1.0 - alpha
+        color[:3, pixel] = rgb * alpha + background[:3, None] * under
+        color[3, pixel] = alpha + background[3] * under
 
 
 SHADING_MODES: dict[Shading, type[ShadingMode]] = {

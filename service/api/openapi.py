@@ -156,13 +156,16 @@ def _native_schema(existing: dict[str, Any]) -> tuple[dict[str, Any], dict[str, 
 def _factory_defaults(components: dict[str, Any]) -> None:
     """Pydantic leaves the defaults made by a ``default_factory`` out of a schema; the
     settings' (``ambient``, ``outputs``, the camera's ``target``…) are written in."""
-    from renderer.settings import CameraSettings, EnvironmentSettings
+    from renderer.settings import CameraSettings, EnvironmentSettings, WireframeSettings
 
-    for model in (RenderSettings, CameraSettings, EnvironmentSettings):
+    for model in (RenderSettings, CameraSettings, EnvironmentSettings, WireframeSettings):
         properties = components.get(model.__name__, {}).get("properties", {})
         for name, info in model.model_fields.items():
             if info.default_factory is not None and name in properties:
-                properties[name].setdefault("default", info.get_default(call_default_factory=True))
+                value = info.get_default(call_default_factory=True)
+                if hasattr(value, "model_dump"):
+                    value = value.model_dump(mode="json")
+                properties[name].setdefault("default", value)
 
 
 def component_schemas() -> dict[str, Any]:
@@ -172,9 +175,9 @@ def component_schemas() -> dict[str, Any]:
         schema = TypeAdapter(model).json_schema(ref_template=REF, mode="validation")
         components.update(schema.pop("$defs", {}))
         components[model.__name__] = schema
-    _factory_defaults(components)
     native, native_defs = _native_schema(components)
     components.update(native_defs)
+    _factory_defaults(components)  # after the native scene shares the camera's schema
     components["NativeScene"] = native
     components["Scene"] = {
         "title": "Scene",
