@@ -18,7 +18,7 @@ import sys
 import time
 from pathlib import Path
 
-from pydantic import ValidationError
+from pydantic import BaseModel, ValidationError
 
 from renderer.errors import RenderInputError, loc_path
 from renderer.loading import load_scene_document, load_scene_file
@@ -58,6 +58,8 @@ def _settings_help() -> str:
     lines = ["settings (--settings JSON or @file.json; every field optional):"]
     for name, info in RenderSettings.model_fields.items():
         default = info.get_default(call_default_factory=True)
+        if isinstance(default, BaseModel):
+            default = default.model_dump(mode="json")
         choices = ""
         annotation = info.annotation
         for arg in (annotation, *typing.get_args(annotation)):

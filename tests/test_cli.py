@@ -82,6 +82,8 @@ def test_help_lists_every_setting_with_its_default(tmp_path):
     text = cli("--help", cwd=tmp_path).stdout
     for name, field in RenderSettings.model_fields.items():
         default = field.get_default(call_default_factory=True)
+        if hasattr(default, "model_dump"):
+            default = default.model_dump(mode="json")
         shown = "null" if default is None else json.dumps(default)
         assert any(line.split()[:1] == [name] and shown in line for line in text.splitlines()), (
             name,
