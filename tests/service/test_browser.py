@@ -252,3 +252,20 @@ def test_playground_compare_two_settings(page, service):
     assert any(r[0] == "environment" for r in rows), rows
     shot(page, "compare")
     assert page.foreign == [] and page.errors == []
+
+
+def test_swagger_multipart_settings_is_a_text_field(page, service):
+    page.goto(service.url + "/docs")
+    page.wait_for_selector(".opblock-summary-path", timeout=20000)
+    block = page.locator("#operations-render-render_now_v1_render_post")
+    block.locator(".opblock-summary").click()
+    block.locator("button.try-out__btn").click()
+    block.locator(".opblock-section-request-body select").first.select_option("multipart/form-data")
+    page.wait_for_timeout(300)
+    inputs = block.locator(".opblock-section-request-body").evaluate(
+        """el => Object.fromEntries(Array.from(el.querySelectorAll('tr')).filter(r =>
+            r.querySelector('.parameter__name')).map(r => [
+            r.querySelector('.parameter__name').textContent.replace(/[^a-z]/g, ''),
+            r.querySelector('input').type]))"""
+    )
+    assert inputs == {"scene": "file", "assets": "file", "settings": "text"}, inputs

@@ -118,3 +118,17 @@ def test_example_runs_as_written(clone, served, where, text):
         magic = MAGIC.get(path.suffix)
         if magic:
             assert path.read_bytes().startswith(magic), (where, name, path.read_bytes()[:200])
+
+
+def test_bench_scenes_runs_from_any_directory(clone, tmp_path):
+    """`python bench/scenes.py` with no argument writes beside itself, wherever it is run."""
+    done = subprocess.run(
+        [sys.executable, str(clone / "bench" / "scenes.py")],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert done.returncode == 0, done.stderr
+    assert (clone / "bench" / "scenes" / "small_scene.glb").stat().st_size > 1000
+    assert not (tmp_path / "bench").exists()
