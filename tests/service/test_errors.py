@@ -614,3 +614,38 @@ def test_a_stalled_body_is_408(tmp_path):
         assert "application/problem+json" in reply
     finally:
         svc.stop()
+
+
+def test_a_renderer_crash_and_a_service_crash_are_one_problem_type():
+    """A worker whose render raises something unexpected (here: limits that are not a
+    Limits) answers the same internal-error problem as the app's handler of a crash."""
+    import asyncio
+
+    import httpx
+    from fastapi import FastAPI
+
+    from service.core.problems import install_handlers
+    from service.workers.tasks import RenderTask, run_task
+
+    crashed = run_task(
+        RenderTask(settings={"width": 8, "height": 8}, document=_scene(), limits="not limits")
+    )
+    assert not crashed["ok"]
+    worker = crashed["problem"]
+    app = FastAPI()
+    install_handlers(app)
+
+    @app.get("/boom")
+    def boom():
+        raise ZeroDivisionError("a bug")
+
+    async def get() -> dict:
+        transport = httpx.ASGITransport(app=app, raise_app_exceptions=False)
+        async with httpx.AsyncClient(transport=transport, base_url="http://app") as client:
+            return (await client.get("/boom")).json()
+
+    served = asyncio.run(get())
+    assert worker["type"] == served["type"] == "urn:render-service:problem:internal-error"
+    assert worker["title"] == served["title"] == "Internal error"
+    assert worker["status"] == served["status"] == 500
+    assert "AttributeError" in worker["detail"]
