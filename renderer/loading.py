@@ -70,8 +70,13 @@ def load_scene_bytes(
     from renderer.scene.gltf.container import GLB_MAGIC
 
     suffix = Path(filename).suffix.lower()
-    if data[: len(GLB_MAGIC)] == GLB_MAGIC or suffix == ".glb":
+    if data[: len(GLB_MAGIC)] == GLB_MAGIC:
         return load_gltf(data, assets, limits=limits)
+    if suffix == ".glb" and data.lstrip()[:1] != b"{":
+        raise SceneError(
+            "/glb/header/magic",
+            f"not a GLB file: it starts with {bytes(data[:4])!r}, a GLB with {GLB_MAGIC!r}",
+        )
     try:
         doc = json.loads(data)
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:

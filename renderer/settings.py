@@ -1,4 +1,4 @@
-"""Render settings (API.md "Settings"), shared by the CLI, the library and the web API.
+"""Render settings (README "Settings"), shared by the CLI, the library and the web API.
 
 Pydantic v2 models with explicit defaults. Schema errors (a non-square ``samples``, an unknown
 ``shading``) are validation errors (422); values over a configured limit are checked separately
@@ -27,12 +27,27 @@ OUTPUT_FORMATS: tuple[str, ...] = get_args(OutputFormat)
 CameraProjection = Literal["perspective", "orthographic"]
 
 
+AUTO_AZIMUTH_DEG = 45.0
+"""Automatic framing's default direction: a 3/4 view (a camera object that asks for it)."""
+AUTO_ELEVATION_DEG = 30.0
+AUTO_MARGIN = 0.05
+AUTO_FIELDS = {
+    "azimuth_deg": AUTO_AZIMUTH_DEG,
+    "elevation_deg": AUTO_ELEVATION_DEG,
+    "margin": AUTO_MARGIN,
+}
+
+
 class CameraSettings(BaseModel):
     """A camera given by the request, replacing the scene's.
 
     Either a look-at camera (``eye``, ``target``, ``up``) with a perspective ``yfov_deg``,
     an orthographic ``ymag`` (half height) or pinhole intrinsics ``fx, fy, cx, cy`` in pixels;
-    or ``gltf_camera``: the index of one of the scene's cameras.
+    or ``gltf_camera``: the index of one of the scene's cameras; or automatic framing
+    (``auto``, or neither ``eye`` nor ``gltf_camera``): the camera looks at the centre of the
+    scene's bounds from the direction ``azimuth_deg`` (about +Y, 0 = from +Z, 90 = from +X)
+    and ``elevation_deg`` (above the horizon), far enough that the bounding sphere, grown by
+    ``margin`` (a fraction of its radius), fills the frame's smaller field of view.
     """
 
     model_config = ConfigDict(extra="forbid")
@@ -50,11 +65,43 @@ class CameraSettings(BaseModel):
     cx: float | None = None
     cy: float | None = None
     gltf_camera: int | None = Field(None, ge=0)
+    auto: bool | None = Field(
+        None,
+        description="frame the scene's bounds automatically (also when neither eye nor"
+        " gltf_camera is given), even when the scene has cameras",
+    )
+    azimuth_deg: float = Field(
+        AUTO_AZIMUTH_DEG, description="auto: direction about +Y, 0 = from +Z, 90 = from +X"
+    )
+    elevation_deg: float = Field(
+        AUTO_ELEVATION_DEG, ge=-90.0, le=90.0, description="auto: degrees above the horizon"
+    )
+    margin: float = Field(
+        AUTO_MARGIN, ge=0.0, le=10.0, description="auto: room around the bounding sphere"
+    )
+
+    @property
+    def is_auto(self) -> bool:
+        """Automatic framing: ``auto`` true, or neither ``eye`` nor ``gltf_camera``."""
+        return bool(self.auto) or (
+            self.auto is None and self.eye is None and self.gltf_camera is None
+        )
 
     @model_validator(mode="after")
     def _consistent(self) -> CameraSettings:
-        if self.gltf_camera is None and self.eye is None:
-            raise ValueError("either 'eye' (with 'target') or 'gltf_camera' is required")
+        if self.auto is False and self.gltf_camera is None and self.eye is None:
+            raise ValueError(
+                "either 'eye' (with 'target'), 'gltf_camera' or auto framing is required"
+            )
+        if self.auto and (self.eye is not None or self.gltf_camera is not None):
+            raise ValueError("auto framing picks the eye itself: give no 'eye' or 'gltf_camera'")
+        # compared with the defaults, not by the fields set: settings cross the worker
+        # boundary as a full dump, which sets every field
+        framing = [name for name in AUTO_FIELDS if getattr(self, name) != AUTO_FIELDS[name]]
+        if framing and not self.is_auto:
+            raise ValueError(f"{framing[0]!r} applies only to auto framing")
+        if self.is_auto and self.target != [0.0, 0.0, 0.0]:
+            raise ValueError("auto framing looks at the centre of the scene: give no 'target'")
         if self.zfar <= self.znear:
             raise ValueError("zfar must be greater than znear")
         intrinsics = [self.fx, self.fy, self.cx, self.cy]
@@ -75,6 +122,22 @@ class EnvironmentSettings(BaseModel):
     image: str = Field(..., min_length=1)
     intensity: float = Field(1.0, ge=0.0)
     rotation_deg: float = 0.0
+
+
+class WireframeSettings(BaseModel):
+    """How ``shading: "wireframe"`` draws the edges."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    line_width: float = Field(
+        1.0, gt=0.0, le=64.0, description="in output pixels, whatever samples is"
+    )
+    line_color: Vec4 | None = Field(
+        None, description="linear RGBA; null: each triangle's base colour"
+    )
+    hidden_line_removal: bool = Field(
+        True, description="false: every edge, also those behind surfaces"
+    )
 
 
 Shading = Literal["phong", "gouraud", "flat", "wireframe", "unlit", "normals"]
@@ -107,6 +170,7 @@ class RenderSettings(BaseModel):
     ambient: Vec3 = Field(default_factory=lambda: [0.1, 0.1, 0.1])
     headlight: bool = True
     environment: EnvironmentSettings | None = None
+    wireframe: WireframeSettings = Field(default_factory=WireframeSettings)
     background: Vec4 | Literal["environment"] = Field(default_factory=lambda: [0.0, 0.0, 0.0, 0.0])
     format: OutputFormat = "png"
     outputs: list[OutputName] = Field(

@@ -205,14 +205,14 @@ def _loads(text: bytes | str, loc: list[Any], max_depth: int | None = None) -> A
     except RecursionError:
         raise ProblemError(
             400,
-            "Malformed JSON",
+            "Bad request",
             "the JSON is nested too deeply",
             errors=[{"loc": loc, "msg": "nested too deeply"}],
         ) from None
     except (UnicodeDecodeError, ValueError) as exc:
         raise ProblemError(
             400,
-            "Malformed JSON",
+            "Bad request",
             f"{'.'.join(map(str, loc)) or 'body'} is not valid JSON: {exc}",
             errors=[{"loc": loc, "msg": str(exc)}],
         ) from None
@@ -303,8 +303,9 @@ def _query_settings(request: Request) -> dict[str, Any]:
         else:
             out[name] = value
     if errors:
+        first = errors[0]
         raise ProblemError(
-            422, "Invalid settings", f"{errors[0]['loc'][1]}: {errors[0]['msg']}", errors=errors
+            422, "Invalid settings", f"query.{first['loc'][1]}: {first['msg']}", errors=errors
         )
     return out
 
@@ -348,7 +349,7 @@ async def parse_render_request(request: Request, *, for_job: bool = False) -> Pa
         return await _parse_multipart(request, body, limits, depth)
     if not body:
         raise ProblemError(
-            422, "Invalid scene", "the body is empty", errors=[{"loc": ["body"], "msg": "empty"}]
+            422, "Invalid scene", "the body is empty", errors=[{"loc": ["scene"], "msg": "empty"}]
         )
     await _off_loop(len(body), check_scene_file_depth, body, ["body"], depth)
     settings = validate_settings(_query_settings(request), limits, strict=False)
@@ -375,7 +376,7 @@ async def _parse_json(body: bytes, limits: Any, for_job: bool, max_depth: int) -
     if not isinstance(doc, dict):
         raise ProblemError(
             422,
-            "Invalid input",
+            "Invalid request",
             'the body must be a JSON object {"scene", "settings"}',
             errors=[{"loc": ["body"], "msg": "must be an object"}],
         )
@@ -383,14 +384,14 @@ async def _parse_json(body: bytes, limits: Any, for_job: bool, max_depth: int) -
     if unknown:
         raise ProblemError(
             422,
-            "Invalid input",
+            "Invalid request",
             f"unknown top-level keys {unknown}",
             errors=[{"loc": [k], "msg": "unknown key"} for k in unknown],
         )
     if "scene" not in doc:
         raise ProblemError(
             422,
-            "Invalid input",
+            "Invalid request",
             "scene is required",
             errors=[{"loc": ["scene"], "msg": "required"}],
         )
@@ -432,7 +433,7 @@ async def _parse_multipart(
     except Exception as exc:  # python-multipart / starlette raise several kinds
         raise ProblemError(
             400,
-            "Malformed multipart body",
+            "Bad request",
             f"the multipart body could not be parsed: {exc}",
             errors=[{"loc": ["body"], "msg": str(exc)}],
         ) from None
@@ -441,17 +442,17 @@ async def _parse_multipart(
         if unknown:
             raise ProblemError(
                 422,
-                "Invalid input",
+                "Invalid request",
                 f"unknown form parts {unknown}",
-                errors=[{"loc": ["body", k], "msg": "unknown part"} for k in unknown],
+                errors=[{"loc": [k], "msg": "unknown part"} for k in unknown],
             )
         scenes = form.getlist("scene")
         if len(scenes) != 1 or not isinstance(scenes[0], UploadFile):
             raise ProblemError(
                 422,
-                "Invalid input",
+                "Invalid request",
                 "exactly one file part 'scene' is required",
-                errors=[{"loc": ["body", "scene"], "msg": "one file required"}],
+                errors=[{"loc": ["scene"], "msg": "one file required"}],
             )
         scene_file = scenes[0]
         scene_bytes = await scene_file.read()
@@ -461,17 +462,17 @@ async def _parse_multipart(
             if not isinstance(part, UploadFile) or not part.filename:
                 raise ProblemError(
                     422,
-                    "Invalid input",
+                    "Invalid request",
                     "each 'assets' part must be a file with a file name",
-                    errors=[{"loc": ["body", "assets", index], "msg": "not a named file"}],
+                    errors=[{"loc": ["assets", index], "msg": "not a named file"}],
                 )
             name = part.filename
             if name in assets:
                 raise ProblemError(
                     422,
-                    "Invalid input",
+                    "Invalid request",
                     f"two assets are named {name!r}",
-                    errors=[{"loc": ["body", "assets", index], "msg": "duplicate name"}],
+                    errors=[{"loc": ["assets", index], "msg": "duplicate name"}],
                 )
             assets[name] = await part.read()
         raw_settings: Any = None
@@ -481,7 +482,7 @@ async def _parse_multipart(
                 422,
                 "Invalid settings",
                 "give one 'settings' part",
-                errors=[{"loc": ["body", "settings"], "msg": "given more than once"}],
+                errors=[{"loc": ["settings"], "msg": "given more than once"}],
             )
         if settings_parts:
             part = settings_parts[0]
@@ -496,7 +497,7 @@ async def _parse_multipart(
             422,
             "Invalid scene",
             "the scene file is empty",
-            errors=[{"loc": ["body", "scene"], "msg": "empty file"}],
+            errors=[{"loc": ["scene"], "msg": "empty file"}],
         )
     loc = ["body", "scene"]
     await _off_loop(len(scene_bytes), check_scene_file_depth, scene_bytes, loc, max_depth)

@@ -61,8 +61,9 @@ class RenderTask:
         document: a JSON scene (``{"gltf": ...}``, ``{"glb": ...}`` or native), or None.
         scene_bytes, filename: an uploaded scene file (used when ``document`` is None).
         assets: uploaded files a ``.gltf`` may refer to, by file name.
-        outputs: names of output files to encode (jobs), or empty for ``settings.format``.
-        output_dir: where to write ``outputs`` (jobs); None returns the bytes.
+        outputs: names of output files to encode (jobs, or ``POST /v1/render`` with
+            ``settings.outputs``), or empty for ``settings.format``.
+        output_dir: where to write ``outputs`` (jobs); None returns their bytes as ``parts``.
         slot: index into the shared cancel/progress arrays (None: not cancellable).
         time_limit_s: render time limit; the render stops at the next tile after it.
         drake: Drake protocol request, or None.
@@ -94,6 +95,8 @@ class TaskResult:
             cancelled or hung up) or ``"problem"`` (``problem`` is the problem document).
         body, media_type: the encoded image of a synchronous render.
         written: output names written under the task's ``output_dir`` (jobs).
+        parts: ``(name, media type, bytes)`` of each of the task's ``outputs`` when it has no
+            ``output_dir`` (``POST /v1/render`` with ``settings.outputs``).
         stats: ``triangles``, ``pixels``, ``warnings``.
         timings_ms: ``load``, ``render``, ``encode``.
         problem: an RFC 9457 document made by :class:`ProblemError` (``body()``).
@@ -103,6 +106,7 @@ class TaskResult:
     body: bytes | None = None
     media_type: str = ""
     written: list[str] = field(default_factory=list)
+    parts: list[tuple[str, str, bytes]] = field(default_factory=list)
     stats: dict[str, Any] = field(default_factory=dict)
     timings_ms: dict[str, float] = field(default_factory=dict)
     problem: dict[str, Any] | None = None
@@ -234,9 +238,9 @@ def run_task(task: RenderTask) -> TaskResult:
             return TaskResult.failed(timeout_problem(task.time_limit_s))
         return TaskResult.was_cancelled()
     except RenderInputError as exc:
-        return TaskResult.failed(
-            ProblemError(exc.status, exc.title, exc.detail, errors=list(exc.errors))
-        )
+        from service.core.problems import problem_from_input_error
+
+        return TaskResult.failed(problem_from_input_error(exc))
     except MemoryError:
         return TaskResult.failed(
             ProblemError(413, "Over a configured limit", "the render ran out of memory")
@@ -245,10 +249,10 @@ def run_task(task: RenderTask) -> TaskResult:
         if exc.errno in DISK_FULL_ERRNOS:
             return TaskResult.failed(disk_full_problem(exc))
         log.exception("render failed")
-        return TaskResult.failed(ProblemError(500, "Render failed", f"{type(exc).__name__}: {exc}"))
+        return TaskResult.failed(internal_problem(exc))
     except Exception as exc:  # a renderer bug: a 500 naming it, never a dead worker
         log.exception("render failed")
-        return TaskResult.failed(ProblemError(500, "Render failed", f"{type(exc).__name__}: {exc}"))
+        return TaskResult.failed(internal_problem(exc))
     finally:
         if slot is not None and _PIDS is not None:
             _PIDS[slot] = 0
@@ -265,6 +269,11 @@ def _release_textures() -> None:
 
 DISK_FULL_ERRNOS = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS)
 """Errors of a data disk that cannot take more bytes (full, over quota or size, read-only)."""
+
+
+def internal_problem(exc: BaseException) -> ProblemError:
+    """A renderer bug as a 500 naming it."""
+    return ProblemError(500, "Internal error", f"{type(exc).__name__}: {exc}")
 
 
 def disk_full_problem(exc: OSError) -> ProblemError:
@@ -297,13 +306,23 @@ def _run(task: RenderTask, cancel, progress, started: float) -> TaskResult:
         scene = label_scene(scene)
     # render() checks the scene's triangles against the limits (the settings were checked
     # by the API when the request came in)
-    result = render(scene, settings, limits, cancel=cancel, progress=progress, threads=task.threads)
+    result = render(
+        scene,
+        settings,
+        limits,
+        cancel=cancel,
+        progress=lambda f: progress(RENDER_SHARE * f),
+        threads=task.threads,
+    )
+    progress(RENDER_SHARE)
     rendered = time.monotonic()
     out = TaskResult("ok")
     if task.drake is not None:
         out.body, out.media_type = encode_drake(result, settings, task.drake)
     elif task.output_dir is not None:
-        out.written = write_outputs(result, settings, task.outputs, Path(task.output_dir))
+        out.written = write_outputs(result, settings, task.outputs, Path(task.output_dir), progress)
+    elif task.outputs:
+        out.parts = encode_outputs(result, settings, task.outputs, progress)
     else:
         from renderer.outputs import encode_format
 
@@ -324,13 +343,25 @@ def _run(task: RenderTask, cancel, progress, started: float) -> TaskResult:
     return out
 
 
-def write_outputs(result: Any, settings: Any, names: list[str], directory: Path) -> list[str]:
-    """Encodes each named output and writes it atomically under ``directory``."""
+RENDER_SHARE = 0.9
+"""The part of a task's progress that is rendering; encoding the outputs is the rest."""
+
+
+def _encoded(progress: Any, index: int, count: int) -> None:
+    if progress is not None:
+        progress(RENDER_SHARE + (1.0 - RENDER_SHARE) * (index + 1) / max(count, 1))
+
+
+def write_outputs(
+    result: Any, settings: Any, names: list[str], directory: Path, progress: Any = None
+) -> list[str]:
+    """Encodes each named output and writes it atomically under ``directory``; progress
+    moves from 0.9 to 1 as each is written."""
     from renderer.outputs import encode_output
 
     directory.mkdir(parents=True, exist_ok=True)
     written = []
-    for name in names:
+    for index, name in enumerate(names):
         data = encode_output(result, name, settings)
         tmp = directory / f".{name}.tmp"
         try:
@@ -340,7 +371,22 @@ def write_outputs(result: Any, settings: Any, names: list[str], directory: Path)
             tmp.unlink(missing_ok=True)
             raise
         written.append(name)
+        _encoded(progress, index, len(names))
     return written
+
+
+def encode_outputs(
+    result: Any, settings: Any, names: list[str], progress: Any = None
+) -> list[tuple[str, str, bytes]]:
+    """``(name, media type, bytes)`` of each named output (``POST /v1/render`` with
+    ``settings.outputs``)."""
+    from renderer.outputs import OUTPUT_MEDIA_TYPES, encode_output
+
+    parts = []
+    for index, name in enumerate(names):
+        parts.append((name, OUTPUT_MEDIA_TYPES[name], encode_output(result, name, settings)))
+        _encoded(progress, index, len(names))
+    return parts
 
 
 def label_scene(scene: Any) -> Any:
