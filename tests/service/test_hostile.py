@@ -134,7 +134,7 @@ def test_a_glb_with_the_wrong_magic_says_so(client):
         response = client.post("/v1/render", **kwargs)
         assert response.status_code == 422, response.text
         detail = response.json()["detail"]
-        assert "not the magic b'glTF'" in detail and "UTF-8" not in detail
+        assert "a GLB file" in detail and "b'glTF'" in detail and "UTF-8" not in detail
 
 
 def _png_header(width: int, height: int) -> bytes:

@@ -99,7 +99,7 @@ def test_the_boundary_is_typed_and_picklable():
     assert bad.status == "problem" and not bad.ok and not bad.cancelled
     problem = pickle.loads(pickle.dumps(bad)).error()
     assert isinstance(problem, ProblemError) and problem.status == 422
-    assert problem.body()["type"].endswith(":invalid-input")
+    assert problem.body()["type"].endswith(":invalid-scene")
 
 
 def test_free_workers_alternate_between_renders_and_jobs():
