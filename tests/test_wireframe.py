@@ -132,3 +132,25 @@ def test_hidden_lines_are_removed_or_shown():
     assert removed[66, 66] == 0 and shown[66, 66] == pytest.approx(through, abs=2e-3)
     # the back diagonal outside the front quad is visible either way
     assert removed[30, 30] == pytest.approx(through, abs=2e-3) == shown[30, 30]
+
+
+def test_a_batch_of_edges_with_no_visible_pixel_draws_nothing_and_does_not_fail(tmp_path):
+    """Regression: the benchmarks' 100k-triangle sphere in a 128 × 96 frame has a batch of
+    edges none of whose pixels is kept; the wireframe pass must skip that batch (it raised
+    IndexError)."""
+    import sys
+    from pathlib import Path
+
+    from renderer.loading import load_scene_file
+    from renderer.render import render
+    from renderer.settings import RenderSettings
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from bench.scenes import sphere_scene
+
+    sphere_scene(tmp_path / "sphere.glb", 250, 201)
+    scene = load_scene_file(tmp_path / "sphere.glb")
+    result = render(scene, RenderSettings(width=128, height=96, shading="wireframe"))
+    drawn = result.color[..., 3] > 0
+    assert drawn.sum() > 1000  # the sphere's visible edges are drawn
+    assert not drawn[0].any() and not drawn[:, 0].any()  # and nothing around it

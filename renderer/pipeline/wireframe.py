@@ -152,7 +152,8 @@ def wireframe_coverage(
         # Largest coverage per pixel, then the nearest line, then the lowest edge.
         order = np.lexsort((e, d, -coverage, pixel))
         pixel, coverage, d, e = pixel[order], coverage[order], d[order], e[order]
-        first = np.r_[True, pixel[1:] != pixel[:-1]]
+        first = np.ones(pixel.size, bool)  # (0,) when no line pixel is kept in this batch
+        first[1:] = pixel[1:] != pixel[:-1]
         pixel, coverage, d, e = pixel[first], coverage[first], d[first], e[first]
         better = (coverage > best[pixel]) | ((coverage == best[pixel]) & (d < best_d[pixel]))
         best[pixel[better]] = coverage[better]

@@ -223,10 +223,18 @@ def _material_terms_numba(
 
 
 def _column(a: np.ndarray) -> np.ndarray:
-    """A (3, N) term as the kernel takes it: one (3, 1) column when every point shares it."""
+    """A (3, N) term as the kernel takes it: one (3, 1) column when every point shares it;
+    always a read-only view, so that one compiled specialization serves every call (numba
+    compiles writable and read-only arrays separately)."""
     if a.ndim == 2 and a.shape[1] > 1 and a.strides[1] == 0:
-        return np.ascontiguousarray(a[:, :1], np.float32)
-    return np.ascontiguousarray(a, np.float32)
+        a = a[:, :1]
+    return _read_only(np.ascontiguousarray(a, np.float32))
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    view = a.view()
+    view.flags.writeable = False
+    return view
 
 
 def _combine_numba(terms: SurfaceTerms, sums: LightSums, ambient: np.ndarray) -> np.ndarray:
@@ -234,7 +242,7 @@ def _combine_numba(terms: SurfaceTerms, sums: LightSums, ambient: np.ndarray) ->
     out = np.empty((3, n), np.float32)
     columns = [_column(np.broadcast_to(getattr(terms, f), (3, n))) for f in COMBINED]
     if len({c.shape[1] for c in columns}) > 1:  # some shared, some not: all per point
-        columns = [np.ascontiguousarray(np.broadcast_to(c, (3, n))) for c in columns]
+        columns = [_read_only(np.ascontiguousarray(np.broadcast_to(c, (3, n)))) for c in columns]
     unlit = terms.unlit
     if unlit.shape[0] > 1 and unlit.strides[0] == 0:
         unlit = unlit[:1]
