@@ -216,7 +216,7 @@ def main() -> int:
         path = Path(args.write)
         text = path.read_text() if path.exists() else f"{START}\n{END}\n"
         pattern = re.compile(re.escape(START) + ".*?" + re.escape(END), re.S)
-        path.write_text(pattern.sub(f"{START}\n{table}\n{END}", text))
+        path.write_text(pattern.sub(lambda _: f"{START}\n{table}\n{END}", text))
     print(f"images in {out_dir}", file=sys.stderr)
     return 0
 
