@@ -800,20 +800,26 @@ def _resolve_numba(
     perspective_correct: bool,
     derivatives: bool,
 ) -> Visibility:
-    covered = np.flatnonzero(band != 0) if painter else np.flatnonzero(band != EMPTY)
-    key = band[covered]
-    r = (key & np.uint64(0xFFFFFFFF)).astype(np.int64)
-    k = covered.size
+    empty = np.uint64(0) if painter else EMPTY
+    counts = np.empty(-(-band.size // rk.COMPACT_CHUNK), np.int64)
+    rk.count_covered_kernel(band, empty, counts)
+    starts = np.cumsum(counts) - counts
+    k = int(counts.sum())
+    covered, key = np.empty(k, np.int64), np.empty(k, np.uint64)
+    r, triangle, front = np.empty(k, np.int64), np.empty(k, np.int64), np.empty(k, bool)
+    rk.list_covered_kernel(
+        band, empty, starts, setup.source, setup.front, covered, key, r, triangle, front
+    )
     vis = Visibility(
         y0=y0,
         width=setup.width,
         height=y1 - y0,
         pixel=covered,
         raster=r,
-        triangle=setup.source[r],
+        triangle=triangle,
         bary=np.empty((k, 3), np.float32),
         depth=np.empty(k, np.float32),
-        front=setup.front[r],
+        front=front,
         dbary_dx=np.empty((k, 3), np.float32) if derivatives else None,
         dbary_dy=np.empty((k, 3), np.float32) if derivatives else None,
         key=key,

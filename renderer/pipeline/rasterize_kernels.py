@@ -396,3 +396,40 @@ def _to_source(v0, v1, v2, swapped, piece, piece_bary, out, i):  # noqa: ANN001,
         out[i, 0], out[i, 1], out[i, 2] = v0, v2, v1
     else:
         out[i, 0], out[i, 1], out[i, 2] = v0, v1, v2
+
+
+COMPACT_CHUNK = 1 << 16
+"""Pixels of the key buffer one thread scans at a time when listing the covered ones."""
+
+
+@njit(cache=True, parallel=True)
+def count_covered_kernel(band, empty, counts):  # noqa: ANN001
+    """counts[c] = pixels of chunk c (COMPACT_CHUNK pixels) whose key is not ``empty``."""
+    n = band.shape[0]
+    for c in prange(counts.shape[0]):
+        total = 0
+        for p in range(c * COMPACT_CHUNK, min(n, (c + 1) * COMPACT_CHUNK)):
+            if band[p] != empty:
+                total += 1
+        counts[c] = total
+
+
+@njit(cache=True, parallel=True)
+def list_covered_kernel(band, empty, starts, source, front, pixel, key, raster, triangle, faces):  # noqa: ANN001
+    """The covered pixels in ascending order, with their key, raster triangle, source triangle
+    and facing (the visibility buffer's index columns); ``starts`` (chunks,) are the offsets
+    of each chunk's first covered pixel."""
+    n = band.shape[0]
+    low = np.uint64(0xFFFFFFFF)
+    for c in prange(starts.shape[0]):
+        out = starts[c]
+        for p in range(c * COMPACT_CHUNK, min(n, (c + 1) * COMPACT_CHUNK)):
+            k = band[p]
+            if k != empty:
+                r = np.int64(k & low)
+                pixel[out] = p
+                key[out] = k
+                raster[out] = r
+                triangle[out] = source[r]
+                faces[out] = front[r]
+                out += 1
