@@ -45,8 +45,9 @@ class Frame:
     @classmethod
     def allocate(cls, width: int, height: int, background: np.ndarray) -> Frame:
         n = width * height
-        color = np.empty((n, 4), np.float32)
-        color[:] = background  # contiguous rows: one broadcast copy
+        color = np.zeros((n, 4), np.float32)  # lazily zeroed pages: untouched where empty
+        if np.any(background):
+            color[:] = background  # contiguous rows: one broadcast copy
         color = color.T
         depth = np.full(n, np.inf, np.float32)
         normals = np.zeros((n, 3), np.float32).T

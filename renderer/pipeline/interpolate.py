@@ -16,10 +16,20 @@ from renderer.pipeline import interpolate_kernels
 from renderer.pipeline.rasterize import Visibility
 
 
-def normalize_soa(v: np.ndarray) -> np.ndarray:
-    """Unit vectors of (3, N) ``v``; zero vectors stay zero."""
+def normalize_soa(v: np.ndarray, keep_sign: np.ndarray | None = None) -> np.ndarray:
+    """Unit vectors of (3, N) ``v``; zero vectors stay zero; negated where ``keep_sign`` (N,)
+    bool is False, when given (normals turned to face the viewer)."""
+    if resolve_kernels() == "numba" and v.dtype == np.float32:
+        out = np.empty(v.shape, np.float32)
+        sign = _KEEP_EVERY_SIGN if keep_sign is None else np.ascontiguousarray(keep_sign, bool)
+        interpolate_kernels.normalize_kernel(np.ascontiguousarray(v), sign, out)
+        return out
     length = np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
-    return v * (1.0 / np.where(length > 0, length, 1.0))
+    unit = v * (1.0 / np.where(length > 0, length, 1.0))
+    return unit if keep_sign is None else np.where(keep_sign, unit, -unit)
+
+
+_KEEP_EVERY_SIGN = np.zeros(0, bool)
 
 
 class PixelInterpolator:

@@ -3,6 +3,7 @@ expressions of renderer.pipeline.interpolate, per pixel, in parallel over pixels
 
 from __future__ import annotations
 
+import numpy as np
 from numba import njit, prange
 
 
@@ -28,3 +29,18 @@ def interpolate_kernel(attribute, faces, triangle, weight, exact_constant, out):
                 out[c, k] = a0 + w1 * (a1 - a0) + w2 * (a2 - a0)
             else:
                 out[c, k] = a0 * w0 + a1 * w1 + a2 * w2
+
+
+@njit(cache=True, parallel=True)
+def normalize_kernel(v, keep_sign, out):  # noqa: ANN001
+    """out (3, N) = v / |v| (zero vectors stay zero), in float32 as the reference; negated
+    where ``keep_sign`` (N,) is False, when it is given (a (0,) array: never)."""
+    flip = keep_sign.shape[0] > 0
+    one = np.float32(1.0)
+    for k in prange(v.shape[1]):
+        x, y, z = v[0, k], v[1, k], v[2, k]
+        length = np.sqrt(x * x + y * y + z * z)
+        scale = one / (length if length > 0 else one)
+        if flip and not keep_sign[k]:
+            scale = -scale
+        out[0, k], out[1, k], out[2, k] = x * scale, y * scale, z * scale

@@ -192,8 +192,7 @@ class Shader:
         item = f.geometry.face_item[sub.triangle]
         k = sub.triangle.shape[0]
         vertex_color = lerp(f.colors) if f.has_colors else None
-        normals = normalize_soa(lerp(f.normals))
-        normals = np.where(sub.front, normals, -normals)
+        normals = normalize_soa(lerp(f.normals), sub.front)  # facing the viewer
         keep = np.ones(k, bool)
         if self.has_mask:
             # Masked materials without maps: coverage = base alpha × vertex alpha.
