@@ -59,35 +59,26 @@ def _median_ms(samples: list[float]) -> float:
 
 
 def latency(client: httpx.Client, scene: dict, size: int, n: int) -> dict:
+    """A JSON request: ``{"scene": scene, "settings": {width, height}}``."""
     body = {"scene": scene, "settings": {"width": size, "height": size}}
-    for _ in range(5):
-        client.post("/v1/render", json=body).raise_for_status()
-    walls, renders = [], []
-    for _ in range(n):
-        t0 = time.perf_counter()
-        r = client.post("/v1/render", json=body)
-        walls.append(time.perf_counter() - t0)
-        r.raise_for_status()
-        renders.append(float(r.headers["x-render-time-ms"]) / 1000)
-    return {
-        "median_ms": _median_ms(walls),
-        "render_median_ms": _median_ms(renders),
-        "min_ms": round(min(walls) * 1000, 2),
-        "requests": n,
-    }
+    return _timed_posts(client, "/v1/render", n, json=body)
 
 
 def glb_latency(client: httpx.Client, glb: bytes, size: int, n: int) -> dict:
     """A .glb as a raw ``model/gltf-binary`` body, settings in the query string: the request
     form with the least parsing."""
     url = f"/v1/render?width={size}&height={size}&cull_backfaces=true"
-    headers = {"content-type": "model/gltf-binary"}
+    return _timed_posts(client, url, n, content=glb, headers={"content-type": "model/gltf-binary"})
+
+
+def _timed_posts(client: httpx.Client, url: str, n: int, **request: object) -> dict:
+    """Wall time (and the worker's render time) of n sequential POSTs after 5 warm-ups."""
     for _ in range(5):
-        client.post(url, content=glb, headers=headers).raise_for_status()
+        client.post(url, **request).raise_for_status()
     walls, renders = [], []
     for _ in range(n):
         t0 = time.perf_counter()
-        r = client.post(url, content=glb, headers=headers)
+        r = client.post(url, **request)
         walls.append(time.perf_counter() - t0)
         r.raise_for_status()
         renders.append(float(r.headers["x-render-time-ms"]) / 1000)

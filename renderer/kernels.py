@@ -26,6 +26,7 @@ from threading import RLock
 from typing import Literal, get_args
 
 import numba
+import numpy as np
 
 if "NUMBA_THREADING_LAYER" not in os.environ:
     numba.config.THREADING_LAYER = "workqueue"
@@ -52,6 +53,24 @@ def resolve_kernels(kernels: str | None = None) -> Kernels:
     if name not in KERNELS:
         raise ValueError(f"kernels must be one of {', '.join(KERNELS)}, not {name!r}")
     return name  # type: ignore[return-value]
+
+
+def kernel_input(a: np.ndarray, dtype: type, *, shared: bool = False) -> np.ndarray:
+    """``a`` as a C-contiguous read-only array of ``dtype`` (a copy only where needed).
+
+    numba compiles a kernel once per argument type, and read-only (a broadcast, a view of
+    one) and writable arrays are different types: inputs of mixed provenance pass through
+    here so that every call shares one compiled specialization, the one
+    :func:`compile_kernels` loads.
+
+    ``shared``: a last axis that is a broadcast (one value for every point) is passed as
+    length 1 instead of copied out; the kernels read such an axis with a step of 0.
+    """
+    if shared and a.ndim and a.shape[-1] > 1 and a.strides[-1] == 0:
+        a = a[..., :1]
+    view = np.ascontiguousarray(a, dtype).view()
+    view.flags.writeable = False
+    return view
 
 
 def set_kernel_threads(threads: int) -> int:

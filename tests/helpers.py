@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import base64
+import io
+
 import numpy as np
+from PIL import Image
 
 from renderer.scene.model import Material, Mesh, Node, Primitive, Scene
 
@@ -64,3 +68,21 @@ def unit_sphere_hits(
     b = rays @ centre
     disc = b**2 - (centre @ centre - 1.0)
     return rays, b - np.sqrt(np.maximum(disc, 0.0)), disc
+
+
+def png_base64(pixels: np.ndarray) -> str:
+    """Base64 PNG of a (H, W) grey, (H, W, 3) RGB or (H, W, 4) RGBA uint8 array."""
+    buf = io.BytesIO()
+    Image.fromarray(pixels).save(buf, format="PNG")
+    return base64.b64encode(buf.getvalue()).decode()
+
+
+def quad_mesh(z: float, material: int, half: float = 1.0) -> dict:
+    """A native-format square of side 2·half at depth z facing +Z, uvs (0, 0) top left."""
+    return {
+        "type": "mesh",
+        "positions": [[-half, -half, z], [half, -half, z], [half, half, z], [-half, half, z]],
+        "indices": [[0, 1, 2], [0, 2, 3]],
+        "uvs": [[0, 1], [1, 1], [1, 0], [0, 0]],
+        "material": material,
+    }

@@ -3,26 +3,12 @@ depth order whatever the draw order."""
 
 from __future__ import annotations
 
-import base64
-import io
-
 import numpy as np
-from PIL import Image
 
 from renderer.render import render
 from renderer.scene.native import load_native
 from renderer.settings import RenderSettings
-
-
-def _quad(z: float, material: int, half: float = 1.0) -> dict:
-    return {
-        "type": "mesh",
-        "positions": [[-half, -half, z], [half, -half, z], [half, half, z], [-half, half, z]],
-        "indices": [[0, 1, 2], [0, 2, 3]],
-        "uvs": [[0, 1], [1, 1], [1, 0], [0, 0]],
-        "material": material,
-    }
-
+from tests.helpers import png_base64, quad_mesh
 
 CAM = {"eye": [0, 0, 0], "target": [0, 0, -1], "projection": "orthographic", "ymag": 1.0}
 S = RenderSettings(width=16, height=16, camera=CAM, shading="unlit")
@@ -31,7 +17,7 @@ S = RenderSettings(width=16, height=16, camera=CAM, shading="unlit")
 def test_mask_discards_below_the_cutoff_and_shows_what_is_behind():
     for alpha, expected in ((0.3, [1, 0, 0]), (0.7, [0, 0, 1])):
         doc = {
-            "meshes": [_quad(-2, 0), _quad(-3, 1)],
+            "meshes": [quad_mesh(-2, 0), quad_mesh(-3, 1)],
             "materials": [
                 {"unlit": True, "color": [0, 0, 1, alpha], "alpha_mode": "mask"},
                 {"unlit": True, "color": [1, 0, 0]},
@@ -46,11 +32,9 @@ def test_textured_mask_peels_per_pixel():
     alpha = np.zeros((4, 4), np.uint8)
     alpha[:, :2] = 255  # left half opaque, right half cut out
     rgba = np.dstack([np.zeros((4, 4, 2), np.uint8), np.full((4, 4), 255, np.uint8), alpha])
-    buf = io.BytesIO()
-    Image.fromarray(rgba, "RGBA").save(buf, format="PNG")
-    tex = {"image": base64.b64encode(buf.getvalue()).decode()}
+    tex = {"image": png_base64(rgba)}
     doc = {
-        "meshes": [_quad(-2, 0), _quad(-3, 1)],
+        "meshes": [quad_mesh(-2, 0), quad_mesh(-3, 1)],
         "materials": [
             {
                 "unlit": True,
@@ -72,7 +56,7 @@ def test_blended_layers_composite_in_depth_order_whatever_the_draw_order():
         {"unlit": True, "color": [0, 0, 1, 0.5], "alpha_mode": "blend"},
         {"unlit": True, "color": [0, 1, 0, 0.5], "alpha_mode": "blend"},
     ]
-    quads = [_quad(-4, 0), _quad(-3, 1), _quad(-2, 2)]
+    quads = [quad_mesh(-4, 0), quad_mesh(-3, 1), quad_mesh(-2, 2)]
     expected = [0.25, 0.5, 0.25, 1.0]  # green over blue over red
     for order in ([0, 1, 2], [2, 1, 0], [1, 2, 0]):
         doc = {"meshes": [quads[i] for i in order], "materials": materials}
@@ -83,7 +67,7 @@ def test_blended_layers_composite_in_depth_order_whatever_the_draw_order():
 
 def test_blended_surface_over_the_background_keeps_partial_alpha():
     doc = {
-        "meshes": [_quad(-2, 0, half=0.5)],
+        "meshes": [quad_mesh(-2, 0, half=0.5)],
         "materials": [{"unlit": True, "color": [0, 0, 1, 0.25], "alpha_mode": "blend"}],
     }
     result = render(load_native(doc), S)
@@ -93,7 +77,7 @@ def test_blended_surface_over_the_background_keeps_partial_alpha():
 
 def test_blended_surface_behind_an_opaque_one_is_hidden():
     doc = {
-        "meshes": [_quad(-2, 0), _quad(-3, 1)],
+        "meshes": [quad_mesh(-2, 0), quad_mesh(-3, 1)],
         "materials": [
             {"unlit": True, "color": [1, 0, 0]},
             {"unlit": True, "color": [0, 0, 1, 0.5], "alpha_mode": "blend"},

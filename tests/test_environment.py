@@ -2,13 +2,10 @@
 
 from __future__ import annotations
 
-import base64
-import io
 import math
 
 import numpy as np
 import pytest
-from PIL import Image
 
 from renderer.errors import SettingsError
 from renderer.shading.environment import (
@@ -20,6 +17,7 @@ from renderer.shading.environment import (
     roughness_lod,
     sample_environment,
 )
+from tests.helpers import png_base64
 
 W, H = 64, 32
 
@@ -126,12 +124,6 @@ def test_environment_from_cube_faces_looks_up_each_face():
     dirs = np.array([[1, 0.1, 0.1], [-1, 0.1, 0.1], [0.1, 1, 0.1], [0.1, -1, 0.1],
                      [0.1, 0.1, 1], [0.1, 0.1, -1]], float)  # fmt: skip
     np.testing.assert_allclose(sample_environment(env, dirs), colours, atol=1e-5)
-
-
-def png_base64(rgb: np.ndarray) -> str:
-    buf = io.BytesIO()
-    Image.fromarray(rgb).save(buf, "PNG")
-    return base64.b64encode(buf.getvalue()).decode()
 
 
 def test_decode_environment_from_base64_png_is_srgb_decoded():

@@ -20,6 +20,7 @@ from renderer.pipeline.rasterize import coverage_count, painter_order, rasterize
 from renderer.render import render
 from renderer.scene.native import load_native
 from renderer.settings import RenderSettings
+from tests.helpers import png_base64, quad_mesh
 
 LIGHTS = [
     {"type": "directional", "direction": [-1, -1, -1], "intensity": 1.5},
@@ -27,16 +28,6 @@ LIGHTS = [
 ]
 PERSPECTIVE = {"eye": [0.3, 0.4, 3.0], "target": [0, 0, 0], "yfov_deg": 50}
 ORTHO = {"eye": [2, 2, 4], "target": [0, 0, 0], "projection": "orthographic", "ymag": 1.6}
-
-
-def _quad(z: float, material: int, half: float = 1.0) -> dict:
-    return {
-        "type": "mesh",
-        "positions": [[-half, -half, z], [half, -half, z], [half, half, z], [-half, half, z]],
-        "indices": [[0, 1, 2], [0, 2, 3]],
-        "uvs": [[0, 1], [1, 1], [1, 0], [0, 0]],
-        "material": material,
-    }
 
 
 SHAPES = [
@@ -94,7 +85,7 @@ def test_render_is_the_same_with_both_kernels(case: str, monkeypatch: pytest.Mon
 
 def test_alpha_mask_and_blend_are_the_same_with_both_kernels(monkeypatch: pytest.MonkeyPatch):
     doc = {
-        "meshes": [_quad(-2, 0), _quad(-3, 1, 0.7), _quad(-4, 2, 1.5)],
+        "meshes": [quad_mesh(-2, 0), quad_mesh(-3, 1, 0.7), quad_mesh(-4, 2, 1.5)],
         "materials": [
             {"color": [0, 0, 1, 0.4], "alpha_mode": "blend"},
             {"color": [1, 0, 0, 0.3], "alpha_mode": "mask"},
@@ -106,32 +97,21 @@ def test_alpha_mask_and_blend_are_the_same_with_both_kernels(monkeypatch: pytest
     _assert_same(a, b)
 
 
-def _png_b64(rgb: np.ndarray) -> str:
-    import base64
-    import io
-
-    from PIL import Image
-
-    out = io.BytesIO()
-    Image.fromarray(rgb).save(out, format="PNG")
-    return base64.b64encode(out.getvalue()).decode("ascii")
-
-
 @pytest.mark.parametrize("texture_filter", ["trilinear", "anisotropic", "summed_area"])
 def test_textured_scene_is_the_same_with_both_kernels(texture_filter, monkeypatch):
     """Base colour, normal and metallic-roughness maps on a grazing plane and a sphere, a
     masked textured quad, vertex-colour-free materials with overrides beside them."""
     rng = np.random.default_rng(5)
-    colour = _png_b64(rng.integers(0, 256, (32, 32, 3), dtype=np.uint8))
-    normal = _png_b64(
+    colour = png_base64(rng.integers(0, 256, (32, 32, 3), dtype=np.uint8))
+    normal = png_base64(
         np.clip(rng.normal([128, 128, 230], 20, (16, 16, 3)), 0, 255).astype(np.uint8)
     )
-    mr = _png_b64(rng.integers(0, 256, (8, 8, 3), dtype=np.uint8))
+    mr = png_base64(rng.integers(0, 256, (8, 8, 3), dtype=np.uint8))
     doc = {
         "meshes": [
             {"type": "plane", "size": 6, "translation": [0, -1, 0], "material": 0},
             {"type": "sphere", "radius": 0.6, "material": 1},
-            _quad(-0.5, 2, 0.5),
+            quad_mesh(-0.5, 2, 0.5),
             {"type": "cube", "size": 0.5, "translation": [1.0, -0.5, 0.3], "material": 3},
         ],
         "materials": [

@@ -3,22 +3,14 @@
 from __future__ import annotations
 
 import base64
-import io
 
 import numpy as np
-from PIL import Image
 
 from renderer.outputs import linear_to_srgb
 from renderer.render import render
 from renderer.scene.native import load_native
 from renderer.settings import RenderSettings
-from tests.helpers import pixel_rays, unit_sphere_hits
-
-
-def _png_b64(array: np.ndarray) -> str:
-    buf = io.BytesIO()
-    Image.fromarray(array).save(buf, format="PNG")
-    return base64.b64encode(buf.getvalue()).decode()
+from tests.helpers import pixel_rays, png_base64, unit_sphere_hits
 
 
 def _checker(n: int, texels_per_check: int = 1) -> np.ndarray:
@@ -48,7 +40,7 @@ def test_nearest_checkerboard_at_a_grazing_angle_matches_the_analytic_texel():
     # Ground plane y = -1, x in [-20, 20], z in [-1, -41]; u along x, v along -z.
     pos = [[-20, -1, -1], [20, -1, -1], [20, -1, -41], [-20, -1, -41]]
     uvs = [[0, 0], [tiles, 0], [tiles, tiles], [0, tiles]]
-    doc = _plane({"image": _png_b64(_checker(n))}, uvs, pos)
+    doc = _plane({"image": png_base64(_checker(n))}, uvs, pos)
     w, h, fov = 160, 120, 60.0
     cam = {"eye": [0, 0, 0], "target": [0, -0.35, -1], "yfov_deg": fov, "zfar": 100}
     settings = RenderSettings(
@@ -84,7 +76,7 @@ def _facing_square(texture: dict, pixels: int, **settings) -> np.ndarray:
 
 
 def test_minified_one_texel_checkerboard_is_grey_under_trilinear_and_aliases_under_nearest():
-    texture = {"image": _png_b64(_checker(256))}
+    texture = {"image": png_base64(_checker(256))}
     tri = _facing_square(texture, 32, texture_filter="trilinear")[..., 0]
     near = _facing_square(texture, 32, texture_filter="nearest")[..., 0]
     assert abs(tri.mean() - 0.5) < 0.02 and tri.std() < 0.03
@@ -94,7 +86,7 @@ def test_minified_one_texel_checkerboard_is_grey_under_trilinear_and_aliases_und
 def test_summed_area_at_exact_4x_minification_equals_the_block_means():
     rng = np.random.default_rng(3)
     img = rng.integers(0, 256, (64, 64, 3), dtype=np.uint8)
-    got = _facing_square({"image": _png_b64(img)}, 16, texture_filter="summed_area")[..., :3]
+    got = _facing_square({"image": png_base64(img)}, 16, texture_filter="summed_area")[..., :3]
     c = img.astype(np.float64) / 255.0
     linear = np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
     means = linear.reshape(16, 4, 16, 4, 3).mean(axis=(1, 3))
@@ -125,7 +117,7 @@ def test_constant_normal_map_shades_like_the_tilted_normal():
         "camera": {"eye": [0, 0, 0], "target": [0, 0, -1], "yfov_deg": 40},
     }
     phong = {"kd": [0.8, 0.8, 0.8], "ks": [0.5, 0.5, 0.5], "shininess": 16}
-    mapped = {**base, "materials": [{**phong, "textures": {"normal": {"image": _png_b64(img)}}}]}
+    mapped = {**base, "materials": [{**phong, "textures": {"normal": {"image": png_base64(img)}}}]}
     # The tangent is +X (u grows with x) and the bitangent +Y (v grows downwards): the
     # world normal is (x, y, z) of the tangent-space normal.
     tilted_mesh = {**base["meshes"][0], "normals": [decoded.tolist()] * 4, "material": 0}
@@ -146,7 +138,7 @@ def test_mirror_sphere_reflects_the_environment_analytically():
     phi, theta = (u - 0.5) * 2 * np.pi, v * np.pi
     d = np.stack([np.sin(theta) * np.sin(phi), np.cos(theta), -np.sin(theta) * np.cos(phi)], -1)
     srgb = np.rint(linear_to_srgb(0.5 + 0.5 * d) * 255).astype(np.uint8)
-    env = {"image": _png_b64(srgb), "intensity": 1.0}
+    env = {"image": png_base64(srgb), "intensity": 1.0}
     doc = {
         "meshes": [
             {
@@ -178,7 +170,7 @@ def test_mirror_sphere_reflects_the_environment_analytically():
 def test_environment_background_fills_empty_pixels():
     img = np.zeros((8, 16, 3), np.uint8)
     img[:4] = (255, 0, 0)  # sky red (upper hemisphere), ground black
-    env = {"image": _png_b64(img)}
+    env = {"image": png_base64(img)}
     doc = {
         "meshes": [{"type": "cube", "size": 0.2, "translation": [0, 0, -5]}],
         "camera": {"eye": [0, 0, 0], "target": [0, 0.4, -1], "yfov_deg": 30},
@@ -241,7 +233,7 @@ def test_a_texture_reading_a_missing_uv_set_is_an_error_naming_it():
 
     from renderer.errors import SceneError
 
-    tex = {"image": _png_b64(_checker(4)), "texcoord": 1}
+    tex = {"image": png_base64(_checker(4)), "texcoord": 1}
     doc = _plane(
         tex, [[0, 0], [1, 0], [1, 1], [0, 1]], [[-1, -1, -2], [1, -1, -2], [1, 1, -2], [-1, 1, -2]]
     )

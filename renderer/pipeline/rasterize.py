@@ -201,9 +201,8 @@ def setup_triangles(
     keep &= (lo_x <= hi_x) & (lo_y <= hi_y)
     idx = np.flatnonzero(keep)
     front = front[idx]
-    # Make every triangle positively oriented: swap vertices 1 and 2 of front faces.
-    order = [np.zeros(idx.size, np.int8), np.where(front, 2, 1), np.where(front, 1, 2)]
 
+    # Make every triangle positively oriented: swap vertices 1 and 2 of front faces.
     def oriented(cols: list[np.ndarray]) -> list[np.ndarray]:
         c = [col[idx] for col in cols]
         return [c[0], np.where(front, c[2], c[1]), np.where(front, c[1], c[2])]
@@ -221,8 +220,6 @@ def setup_triangles(
         view_depth = -(np.stack(nz) - ortho_z[1]) / ortho_z[0]
 
     source = source[idx]
-    clipped = idx >= tris.unclipped
-    piece = np.where(clipped, idx - tris.unclipped, -1)
     box = np.stack([lo_x[idx], lo_y[idx], hi_x[idx], hi_y[idx]], axis=1).astype(np.int64)
     edge = _edge_setup(fx, fy, box)
     sx_a, sy_a = np.stack(sx, axis=1), np.stack(sy, axis=1)
@@ -242,13 +239,7 @@ def setup_triangles(
             (x0 * e1y - e1x * y0) * inv,
         ]
     )
-    # Piece barycentrics with rows in the oriented vertex order.
-    bary = tris.piece_bary[piece[clipped]]
-    if bary.size:
-        rows = np.stack([o[clipped] for o in order], axis=1).astype(np.int64)
-        bary = np.take_along_axis(bary, rows[:, :, None], axis=1)
-    piece_index = np.full(idx.size, -1, np.int64)
-    piece_index[np.flatnonzero(clipped)] = np.arange(int(clipped.sum()))
+    bary, piece_index = _oriented_pieces(tris, idx, front)
     return RasterSetup(
         width=width,
         height=height,
@@ -266,6 +257,30 @@ def setup_triangles(
         front=front,
         lam_plane=lam_plane,
     )
+
+
+def _oriented_pieces(
+    tris: ClippedTriangles, idx: np.ndarray, front: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The kept pieces' barycentrics and each raster triangle's row among them.
+
+    Args:
+        idx: (R,) kept candidates (unclipped faces first, then pieces).
+        front: (R,) their facing (front faces had vertices 1 and 2 swapped).
+
+    Returns:
+        (P, 3, 3) float32 barycentrics of the kept pieces, rows in the oriented vertex order;
+        (R,) int64 each raster triangle's piece row, -1 for unclipped ones.
+    """
+    clipped = idx >= tris.unclipped
+    bary = tris.piece_bary[idx[clipped] - tris.unclipped]
+    if bary.size:
+        f = front[clipped]
+        rows = np.stack([np.zeros(f.size, np.int64), np.where(f, 2, 1), np.where(f, 1, 2)], 1)
+        bary = np.take_along_axis(bary, rows[:, :, None], axis=1)
+    piece_index = np.full(idx.size, -1, np.int64)
+    piece_index[np.flatnonzero(clipped)] = np.arange(int(clipped.sum()))
+    return bary, piece_index
 
 
 def _edge_setup(fx: list[np.ndarray], fy: list[np.ndarray], box: np.ndarray) -> np.ndarray:
@@ -737,14 +752,7 @@ def _setup_triangles_numba(
         front,
         lam_plane,
     )
-    clipped = idx >= unclipped
-    bary = tris.piece_bary[idx[clipped] - unclipped]
-    if bary.size:  # rows in the oriented vertex order (1 and 2 swapped for front faces)
-        f = front[clipped]
-        rows = np.stack([np.zeros(f.size, np.int64), np.where(f, 2, 1), np.where(f, 1, 2)], 1)
-        bary = np.take_along_axis(bary, rows[:, :, None], axis=1)
-    piece_index = np.full(r, -1, np.int64)
-    piece_index[np.flatnonzero(clipped)] = np.arange(int(clipped.sum()))
+    bary, piece_index = _oriented_pieces(tris, idx, front)
     return RasterSetup(
         width=width,
         height=height,

@@ -180,39 +180,43 @@ def setup_kernel(
         lam_plane[5, r] = (sx0 * e1y - e1x * sy0) * inv_det
 
 
+@njit(cache=True, inline="always")
+def _bins_of(box, include, r, y0, y1):  # noqa: ANN001, ANN202
+    """The range [first, last + 1) of the BIN_ROWS-row bins of rows [y0, y1) that triangle r
+    overlaps (empty when ``include`` leaves it out or its box misses the rows)."""
+    if include.shape[0] > 0 and not include[r]:
+        return 0, 0
+    ty0, ty1 = max(box[r, 1], y0), min(box[r, 3], y1 - 1)
+    if ty0 > ty1:
+        return 0, 0
+    return (ty0 - y0) // BIN_ROWS, (ty1 - y0) // BIN_ROWS + 1
+
+
 @njit(cache=True)
 def _bin_triangles(box, include, y0, y1):  # noqa: ANN001, ANN202
-    """Triangles overlapping each BIN_ROWS-row bin of rows [y0, y1): (start, members) CSR."""
+    """Triangles overlapping each BIN_ROWS-row bin of rows [y0, y1), as CSR: (offsets
+    (bins + 1,), members)."""
     nbins = (y1 - y0 + BIN_ROWS - 1) // BIN_ROWS
     counts = np.zeros(nbins + 1, np.int64)
-    use_include = include.shape[0] > 0
     n = box.shape[0]
     for r in range(n):
-        if use_include and not include[r]:
-            continue
-        ty0, ty1 = max(box[r, 1], y0), min(box[r, 3], y1 - 1)
-        if ty0 > ty1:
-            continue
-        for b in range((ty0 - y0) // BIN_ROWS, (ty1 - y0) // BIN_ROWS + 1):
+        first, stop = _bins_of(box, include, r, y0, y1)
+        for b in range(first, stop):
             counts[b + 1] += 1
     for b in range(nbins):
         counts[b + 1] += counts[b]
     members = np.empty(counts[nbins], np.int64)
     fill = counts[:nbins].copy()
     for r in range(n):
-        if use_include and not include[r]:
-            continue
-        ty0, ty1 = max(box[r, 1], y0), min(box[r, 3], y1 - 1)
-        if ty0 > ty1:
-            continue
-        for b in range((ty0 - y0) // BIN_ROWS, (ty1 - y0) // BIN_ROWS + 1):
+        first, stop = _bins_of(box, include, r, y0, y1)
+        for b in range(first, stop):
             members[fill[b]] = r
             fill[b] += 1
     return counts, members
 
 
 @njit(cache=True, inline="always")
-def _row_span(edge, r, ox, oy, x_lo, x_hi):  # noqa: ANN001, ANN202
+def _row_span(edge, r, oy, x_lo, x_hi):  # noqa: ANN001, ANN202
     """The x range [lo, hi] of row oy (relative to the box origin) where all three edge
     functions of triangle r are non-negative, within [x_lo, x_hi] (relative)."""
     lo, hi = x_lo, x_hi
@@ -257,7 +261,7 @@ def rasterize_kernel(
             if mode == MODE_PAINTER:
                 painter_key = ((np.uint64(order[r]) + np.uint64(1)) << np.uint64(32)) | tri_bits
             for y in range(max(row0, gy0), min(row1 - 1, gy1) + 1):
-                lo, hi = _row_span(edge, r, 0, y - box[r, 1], 0, bx1 - bx0)
+                lo, hi = _row_span(edge, r, y - box[r, 1], 0, bx1 - bx0)
                 if lo > hi:
                     continue
                 base = (y - y0) * width + bx0

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from renderer.kernels import resolve_kernels
+from renderer.kernels import kernel_input, resolve_kernels
 from renderer.scene.model import Light, WorldLight
 from renderer.settings import Reflectance
 from renderer.shading import lighting_kernels
@@ -144,12 +144,6 @@ def _light_sums_numba(
     n = points.shape[1]
     diffuse = np.empty((3, n), np.float32)
     specular = np.empty((3, n), np.float32)
-    exponent = np.asarray(shininess, np.float32).reshape(-1)
-    if exponent.size > 1 and exponent.strides[0] == 0:
-        exponent = exponent[:1]  # a broadcast constant
-    views = view_dirs
-    if views.shape[1] > 1 and views.strides[1] == 0:
-        views = views[:, :1]  # one direction for every point (orthographic)
     shadows = np.zeros((0, 0), np.float32)
     if shadow is not None and any(s is not None for s in shadow):
         shadows = np.ones((len(lights), n), np.float32)
@@ -157,11 +151,11 @@ def _light_sums_numba(
             if s is not None:
                 shadows[i] = s
     lighting_kernels.light_sums_kernel(
-        np.ascontiguousarray(points, np.float32),
-        np.ascontiguousarray(normals, np.float32),
-        np.ascontiguousarray(views, np.float32),
+        kernel_input(points, np.float32),
+        kernel_input(normals, np.float32),
+        kernel_input(view_dirs, np.float32, shared=True),  # orthographic: one direction
         pack_lights(lights),
-        np.ascontiguousarray(exponent),
+        kernel_input(np.asarray(shininess).reshape(-1), np.float32, shared=True),
         reflectance == "blinn_phong",
         shadows,
         diffuse,

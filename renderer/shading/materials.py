@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from renderer.kernels import resolve_kernels
+from renderer.kernels import kernel_input, resolve_kernels
 from renderer.shading import materials_kernels, phong
 
 if TYPE_CHECKING:
@@ -199,12 +199,12 @@ def _material_terms_numba(
     colours = [np.empty((3, n), np.float32) for _ in range(4)]
     shininess, alpha = np.empty(n, np.float32), np.empty(n, np.float32)
     unlit = np.empty(n, bool)
-    rgba = np.ascontiguousarray(np.broadcast_to(base, (4, n)), np.float32)
+    rgba = kernel_input(np.broadcast_to(base, (4, n)), np.float32)
     materials_kernels.material_terms_kernel(
         rgba,
-        np.ascontiguousarray(np.broadcast_to(metallic, (n,)), np.float32),
-        np.ascontiguousarray(np.broadcast_to(roughness, (n,)), np.float32),
-        np.ascontiguousarray(item, np.int64),
+        kernel_input(np.broadcast_to(metallic, (n,)), np.float32),
+        kernel_input(np.broadcast_to(roughness, (n,)), np.float32),
+        kernel_input(item, np.int64),
         table.kd,
         table.ka,
         table.ks,
@@ -222,36 +222,21 @@ def _material_terms_numba(
     return SurfaceTerms(rgba[:3], alpha, ka, kd, ks, ke, shininess, unlit)
 
 
-def _column(a: np.ndarray) -> np.ndarray:
-    """A (3, N) term as the kernel takes it: one (3, 1) column when every point shares it;
-    always a read-only view, so that one compiled specialization serves every call (numba
-    compiles writable and read-only arrays separately)."""
-    if a.ndim == 2 and a.shape[1] > 1 and a.strides[1] == 0:
-        a = a[:, :1]
-    return _read_only(np.ascontiguousarray(a, np.float32))
-
-
-def _read_only(a: np.ndarray) -> np.ndarray:
-    view = a.view()
-    view.flags.writeable = False
-    return view
-
-
 def _combine_numba(terms: SurfaceTerms, sums: LightSums, ambient: np.ndarray) -> np.ndarray:
     n = sums.diffuse.shape[1]
     out = np.empty((3, n), np.float32)
-    columns = [_column(np.broadcast_to(getattr(terms, f), (3, n))) for f in COMBINED]
+    columns = [
+        kernel_input(np.broadcast_to(getattr(terms, f), (3, n)), np.float32, shared=True)
+        for f in COMBINED
+    ]
     if len({c.shape[1] for c in columns}) > 1:  # some shared, some not: all per point
-        columns = [_read_only(np.ascontiguousarray(np.broadcast_to(c, (3, n)))) for c in columns]
-    unlit = terms.unlit
-    if unlit.shape[0] > 1 and unlit.strides[0] == 0:
-        unlit = unlit[:1]
+        columns = [kernel_input(np.broadcast_to(c, (3, n)), np.float32) for c in columns]
     materials_kernels.combine_kernel(
         *columns,
-        np.ascontiguousarray(unlit, bool),
-        np.ascontiguousarray(sums.diffuse, np.float32),
-        np.ascontiguousarray(sums.specular, np.float32),
-        np.ascontiguousarray(ambient, np.float32),
+        kernel_input(terms.unlit, bool, shared=True),
+        kernel_input(sums.diffuse, np.float32),
+        kernel_input(sums.specular, np.float32),
+        kernel_input(ambient, np.float32),
         out,
     )
     return out
