@@ -19,17 +19,22 @@ process take turns instead of aborting). ``NUMBA_THREADING_LAYER`` still overrid
 from __future__ import annotations
 
 import os
+import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
 from contextvars import ContextVar
 from threading import RLock
 from typing import Literal, get_args
 
-import numba
 import numpy as np
 
 if "NUMBA_THREADING_LAYER" not in os.environ:
-    numba.config.THREADING_LAYER = "workqueue"
+    # Set before numba is imported (it reads the variable then), so that importing the
+    # renderer, as the service's API process does for its models, does not import numba.
+    if "numba" in sys.modules:
+        sys.modules["numba"].config.THREADING_LAYER = "workqueue"
+    else:
+        os.environ["NUMBA_THREADING_LAYER"] = "workqueue"
 KERNEL_LOCK = RLock()
 """Held by a render while its kernels run: one parallel region at a time per process."""
 
@@ -79,6 +84,8 @@ def set_kernel_threads(threads: int) -> int:
     Returns:
         The number of threads now in use.
     """
+    import numba
+
     n = max(1, min(int(threads), numba.config.NUMBA_NUM_THREADS))
     numba.set_num_threads(n)
     return n
@@ -91,6 +98,8 @@ def kernel_threads(threads: int | None) -> Iterator[None]:
     if threads is None:
         yield
         return
+    import numba
+
     previous = numba.get_num_threads()
     set_kernel_threads(threads)
     try:
