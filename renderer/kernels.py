@@ -140,7 +140,7 @@ def compile_kernels() -> float:
     from renderer.outputs import color_to_rgba8
     from renderer.pipeline.render import render
     from renderer.scene.native import load_native
-    from renderer.settings import RenderSettings, Shading, TextureFilter
+    from renderer.settings import RenderSettings, Shading, TextureFilter, Visibility
 
     start = time.perf_counter()
     checker = (np.indices((8, 8)).sum(axis=0) % 2 * 255).astype(np.uint8)
@@ -168,10 +168,10 @@ def compile_kernels() -> float:
     scene = load_native(doc)
     variants: list[dict] = [{"shading": mode} for mode in get_args(Shading)]
     variants += [{"texture_filter": f} for f in get_args(TextureFilter)]
-    variants += [{"visibility": "painter"}, {"samples": 4, "shadows": True}]
-    variants += [
-        {"camera": {"eye": [0, 0, 3], "target": [0, 0, 0], "projection": "orthographic", "ymag": 2}}
-    ]
+    variants += [{"visibility": v} for v in get_args(Visibility) if v != "zbuffer"]
+    variants += [{"rasterizer": "sweep_line"}, {"samples": 4, "shadows": True}]
+    ortho = {"eye": [0, 0, 3], "target": [0, 0, 0], "projection": "orthographic", "ymag": 2}
+    variants += [{"camera": ortho}, {"camera": ortho, "visibility": "bsp"}]
     for extra in variants:
         settings = RenderSettings(width=16, height=16, **extra)
         result = render(scene, settings, kernels="numba")

@@ -145,7 +145,10 @@ SHADINGS: tuple[str, ...] = get_args(Shading)
 TextureFilter = Literal["trilinear", "nearest", "bilinear", "summed_area", "anisotropic"]
 TEXTURE_FILTERS: tuple[str, ...] = get_args(TextureFilter)
 Reflectance = Literal["phong", "blinn_phong"]
-Visibility = Literal["zbuffer", "painter"]
+Visibility = Literal["zbuffer", "painter", "newell", "warnock", "watkins", "bsp"]
+VISIBILITIES: tuple[str, ...] = get_args(Visibility)
+Rasterizer = Literal["edge_function", "sweep_line"]
+RASTERIZERS: tuple[str, ...] = get_args(Rasterizer)
 Interpolation = Literal["perspective", "affine"]
 ColorSpace = Literal["srgb", "linear"]
 
@@ -161,7 +164,16 @@ class RenderSettings(BaseModel):
     scene: int | None = Field(None, ge=0, description="glTF scene index (default: the file's)")
     shading: Shading = "phong"
     reflectance: Reflectance = "phong"
-    visibility: Visibility = "zbuffer"
+    visibility: Visibility = Field(
+        "zbuffer",
+        description="hidden-surface algorithm: z-buffer, painter's depth sort, Newell-Newell-"
+        "Sancha (split on cycles), Warnock (area subdivision), Watkins (scan line), BSP tree",
+    )
+    rasterizer: Rasterizer = Field(
+        "edge_function",
+        description="scan conversion of the zbuffer and painter modes: edge functions over "
+        "tiles, or a sweep line with an active edge table (the same pixels)",
+    )
     interpolation: Interpolation = "perspective"
     texture_filter: TextureFilter = "trilinear"
     samples: int = Field(1, ge=1, description="supersamples per pixel: a square number")
@@ -214,6 +226,8 @@ class Limits:
     max_triangles: int = 2_000_000
     max_texture_pixels: int = 4096 * 4096
     max_supersampled_pixels: int = 64 * 1024 * 1024
+    max_visibility_fragments: int = 4_000_000
+    """Triangles and split pieces the newell and bsp visibility modes may make (else 413)."""
 
 
 def check_limits(settings: RenderSettings, limits: Limits, triangles: int | None = None) -> None:

@@ -42,9 +42,11 @@ class BandDrawer:
         shader: the frame's shader.
         frame: the buffers the bands are composited into.
         background: (4,) premultiplied background colour.
-        painter: painter's algorithm instead of the z-buffer (no peeling, no blend pass).
+        painter: a visibility mode other than the z-buffer: the painter's algorithm, or a
+            hidden-surface mode (``setup.visibility``); no peeling, no blend pass.
         perspective_correct: perspective-correct (else affine) barycentrics.
         kernels: ``numba`` or ``numpy`` (renderer.kernels).
+        rasterizer: ``edge_function`` or ``sweep_line`` (renderer.settings.Rasterizer).
         environment: (camera, map, intensity) to draw behind the surfaces, or None.
         cancel: polled per band and inside the rasterizer; progress: the fraction of rows done.
     """
@@ -56,6 +58,7 @@ class BandDrawer:
     painter: bool
     perspective_correct: bool
     kernels: str
+    rasterizer: str = "edge_function"
     environment: tuple[ViewCamera, EnvironmentMap, float] | None = None
     cancel: Callable[[], bool] | None = None
     progress: Callable[[float], None] | None = None
@@ -94,13 +97,14 @@ class BandDrawer:
                 self.setup,
                 y0,
                 y1,
-                painter=self.painter,
+                painter=self.painter and self.setup.visibility == "painter",
                 perspective_correct=self.perspective_correct,
                 derivatives=self.shader.needs_derivatives,
                 cancel=self.cancel,
                 include=self.opaque,
                 after=after,
                 kernels=self.kernels,
+                rasterizer=self.rasterizer,
             )
             t1 = time.perf_counter()
             shaded = self.shader.shade(vis)

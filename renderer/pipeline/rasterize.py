@@ -19,7 +19,8 @@ Pixel centres are at half-integers; row 0 is the top of the image.
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -27,6 +28,9 @@ from renderer.errors import RenderCancelled
 from renderer.kernels import resolve_kernels
 from renderer.pipeline import rasterize_kernels as rk
 from renderer.pipeline.clip import ClippedTriangles
+
+if TYPE_CHECKING:
+    from renderer.pipeline.hidden_surface import PaintList
 
 SUBPIXEL_BITS = 8
 SUBPIXEL = 1 << SUBPIXEL_BITS
@@ -60,6 +64,10 @@ class RasterSetup:
         lam_plane: (6, R) float64: screen-space barycentrics λ1 = a1·x + b1·y + c1 and
             λ2 = a2·x + b2·y + c2 at pixel coordinates (x, y), from the unsnapped vertices.
         order: (R,) int64 painter's draw order (0 is drawn first), or None.
+        visibility: the visibility mode (renderer.settings.Visibility) the frame uses.
+        paint: the paint list of the ``newell`` and ``bsp`` modes, or None.
+        derived: arrays derived from the setup on first use (the sweep-line rasterizer's
+            fixed-point vertex rows, the hidden-surface modes' nearness planes).
     """
 
     width: int
@@ -78,6 +86,9 @@ class RasterSetup:
     front: np.ndarray
     lam_plane: np.ndarray
     order: np.ndarray | None = None
+    visibility: str = "zbuffer"
+    paint: PaintList | None = None
+    derived: dict = field(default_factory=dict)
 
     def __len__(self) -> int:
         return int(self.source.shape[0])
@@ -480,8 +491,14 @@ def rasterize(
     after: np.ndarray | None = None,
     before: np.ndarray | None = None,
     kernels: str | None = None,
+    rasterizer: str = "edge_function",
 ) -> Visibility:
     """Rasterizes rows [y0, y1) of the frame into a visibility buffer.
+
+    The visibility mode is ``setup.visibility``: ``zbuffer`` and ``painter`` here (``painter``
+    must agree with it), the hidden-surface modes in :mod:`renderer.pipeline.hidden_surface`
+    (their own kernels whatever ``kernels`` says; ``after``, ``before`` and ``include`` do not
+    apply to them).
 
     Args:
         setup: the frame's triangle setup.
@@ -495,16 +512,30 @@ def rasterize(
             counts only if after < key < before — depth peeling of the layers behind a
             discarded or translucent one, and translucent layers in front of the opaque one.
         kernels: ``numba`` or ``numpy`` (see renderer.kernels); both give the same buffer.
+        rasterizer: ``edge_function`` or ``sweep_line`` (renderer.settings.Rasterizer): the
+            same pixels, the same keys (``sweep_line`` has only its compiled kernel).
     """
+    from renderer.pipeline.hidden_surface import HIDDEN_SURFACE_MODES, hidden_surface_band
+
     if painter and setup.order is None:
         raise ValueError("painter visibility needs setup.order")
+    implementation = resolve_kernels(kernels)
+    if setup.visibility in HIDDEN_SURFACE_MODES:
+        if cancel is not None and cancel():
+            raise RenderCancelled()
+        band = hidden_surface_band(setup, setup.visibility, setup.paint, y0, y1)
+        if implementation == "numba":
+            return _resolve_numba(setup, band, y0, y1, True, perspective_correct, derivatives)
+        return _resolve(setup, band, y0, y1, True, perspective_correct, derivatives)
     band = np.full((y1 - y0) * setup.width, 0 if painter else EMPTY, np.uint64)
-    if resolve_kernels(kernels) == "numba":
+    if implementation == "numba" or rasterizer == "sweep_line":
         if cancel is not None and cancel():
             raise RenderCancelled()
         mode = rk.MODE_PAINTER if painter else rk.MODE_DEPTH
-        _rasterize_numba(setup, band, y0, y1, mode, include, after, before)
-        return _resolve_numba(setup, band, y0, y1, painter, perspective_correct, derivatives)
+        _rasterize_numba(setup, band, y0, y1, mode, include, after, before, rasterizer)
+        if implementation == "numba":
+            return _resolve_numba(setup, band, y0, y1, painter, perspective_correct, derivatives)
+        return _resolve(setup, band, y0, y1, painter, perspective_correct, derivatives)
     mode = "painter" if painter else "depth"
     for group in _span_groups(_spans(setup, y0, y1, include)):
         counts = group.w * group.h
@@ -582,7 +613,11 @@ def _rasterize_chunk(
 
 
 def coverage_count(
-    setup: RasterSetup, y0: int = 0, y1: int | None = None, kernels: str | None = None
+    setup: RasterSetup,
+    y0: int = 0,
+    y1: int | None = None,
+    kernels: str | None = None,
+    rasterizer: str = "edge_function",
 ) -> np.ndarray:
     """How many triangles cover each pixel centre of rows [y0, y1): (rows, width) int64.
 
@@ -591,8 +626,8 @@ def coverage_count(
     """
     y1 = setup.height if y1 is None else y1
     band = np.zeros((y1 - y0) * setup.width, np.uint64)
-    if resolve_kernels(kernels) == "numba":
-        _rasterize_numba(setup, band, y0, y1, rk.MODE_COUNT, None, None, None)
+    if resolve_kernels(kernels) == "numba" or rasterizer == "sweep_line":
+        _rasterize_numba(setup, band, y0, y1, rk.MODE_COUNT, None, None, None, rasterizer)
         return band.astype(np.int64).reshape(y1 - y0, setup.width)
     for group in _span_groups(_spans(setup, y0, y1)):
         counts = group.w * group.h
@@ -781,10 +816,9 @@ def _rasterize_numba(
     include: np.ndarray | None,
     after: np.ndarray | None,
     before: np.ndarray | None,
+    rasterizer: str = "edge_function",
 ) -> None:
-    rk.rasterize_kernel(
-        setup.edge,
-        setup.box,
+    args = (
         setup.depth_plane,
         _NONE_INT if setup.order is None else np.ascontiguousarray(setup.order, np.int64),
         setup.perspective,
@@ -797,6 +831,13 @@ def _rasterize_numba(
         mode,
         band,
     )
+    if rasterizer == "sweep_line":
+        fixed_y = setup.derived.get("fixed_y")
+        if fixed_y is None:  # the snapped vertex rows: setup's own np.rint(sy · SUBPIXEL)
+            fixed_y = setup.derived["fixed_y"] = np.ascontiguousarray(np.rint(setup.sy * SUBPIXEL))
+        rk.sweep_kernel(setup.edge, setup.box, fixed_y, *args)
+    else:
+        rk.rasterize_kernel(setup.edge, setup.box, *args)
 
 
 def _resolve_numba(

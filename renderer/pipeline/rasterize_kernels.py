@@ -181,26 +181,26 @@ def setup_kernel(
 
 
 @njit(cache=True, inline="always")
-def _bins_of(box, include, r, y0, y1):  # noqa: ANN001, ANN202
-    """The range [first, last + 1) of the BIN_ROWS-row bins of rows [y0, y1) that triangle r
+def _bins_of(box, include, r, y0, y1, rows):  # noqa: ANN001, ANN202
+    """The range [first, last + 1) of the ``rows``-row bins of rows [y0, y1) that triangle r
     overlaps (empty when ``include`` leaves it out or its box misses the rows)."""
     if include.shape[0] > 0 and not include[r]:
         return 0, 0
     ty0, ty1 = max(box[r, 1], y0), min(box[r, 3], y1 - 1)
     if ty0 > ty1:
         return 0, 0
-    return (ty0 - y0) // BIN_ROWS, (ty1 - y0) // BIN_ROWS + 1
+    return (ty0 - y0) // rows, (ty1 - y0) // rows + 1
 
 
 @njit(cache=True)
-def _bin_triangles(box, include, y0, y1):  # noqa: ANN001, ANN202
-    """Triangles overlapping each BIN_ROWS-row bin of rows [y0, y1), as CSR: (offsets
-    (bins + 1,), members)."""
-    nbins = (y1 - y0 + BIN_ROWS - 1) // BIN_ROWS
+def _bin_triangles(box, include, y0, y1, rows):  # noqa: ANN001, ANN202
+    """Triangles overlapping each ``rows``-row bin of rows [y0, y1), as CSR: (offsets
+    (bins + 1,), members in ascending order)."""
+    nbins = (y1 - y0 + rows - 1) // rows
     counts = np.zeros(nbins + 1, np.int64)
     n = box.shape[0]
     for r in range(n):
-        first, stop = _bins_of(box, include, r, y0, y1)
+        first, stop = _bins_of(box, include, r, y0, y1, rows)
         for b in range(first, stop):
             counts[b + 1] += 1
     for b in range(nbins):
@@ -208,7 +208,7 @@ def _bin_triangles(box, include, y0, y1):  # noqa: ANN001, ANN202
     members = np.empty(counts[nbins], np.int64)
     fill = counts[:nbins].copy()
     for r in range(n):
-        first, stop = _bins_of(box, include, r, y0, y1)
+        first, stop = _bins_of(box, include, r, y0, y1, rows)
         for b in range(first, stop):
             members[fill[b]] = r
             fill[b] += 1
@@ -232,6 +232,83 @@ def _row_span(edge, r, oy, x_lo, x_hi):  # noqa: ANN001, ANN202
     return lo, hi
 
 
+@njit(cache=True, inline="always")
+def _write_row(
+    band,
+    mode,
+    r,
+    y,
+    lo,
+    hi,
+    box,
+    depth_plane,
+    order,
+    perspective,
+    width,
+    y0,
+    y1,
+    after,
+    before,
+    vals,
+    ubits,
+):  # noqa: ANN001, ANN202
+    """Merges the run [lo, hi] (relative to the box's first column) of row y of triangle r into
+    ``band`` by the mode's rule; ``vals``/``ubits``: a TILE-long float32 scratch and its bits."""
+    bx0, bx1 = box[r, 0], box[r, 2]
+    base = (y - y0) * width + bx0
+    tri_bits = np.uint64(r)
+    if mode == MODE_COUNT:
+        for x in range(lo, hi + 1):
+            band[base + x] += np.uint64(1)
+        return
+    if mode == MODE_PAINTER:
+        painter_key = ((np.uint64(order[r]) + np.uint64(1)) << np.uint64(32)) | tri_bits
+        for x in range(lo, hi + 1):
+            if painter_key > band[base + x]:
+                band[base + x] = painter_key
+        return
+    gy0, gy1 = max(box[r, 1], y0), min(box[r, 3], y1 - 1)  # band-clipped box rows
+    big = (bx1 - bx0) >= TILE or (gy1 - gy0) >= TILE
+    pa, pb, pc = depth_plane[r, 0], depth_plane[r, 1], depth_plane[r, 2]
+    fa, fb = np.float32(pa), np.float32(pb)
+    use_after = after.shape[0] > 0
+    use_before = before.shape[0] > 0
+    # Depth keys stepped in float32 from the span origin, as the reference does.
+    sy0 = max((y // TILE) * TILE, gy0) if big else gy0
+    dyf = np.float32(y - sy0)
+    x = lo
+    while x <= hi:
+        ax = bx0 + x
+        if big:
+            sx0 = max((ax // TILE) * TILE, bx0)
+            seg_end = min(hi, (ax // TILE) * TILE + TILE - 1 - bx0)
+        else:
+            sx0 = bx0
+            seg_end = hi
+        d0 = np.float32(pc + pa * (sx0 - bx0) + pb * (sy0 - box[r, 1]))
+        count = seg_end + 1 - x
+        for t in range(count):  # segments lie in one tile: at most TILE pixels
+            vals[t] = d0 + fa * np.float32(bx0 + x + t - sx0) + fb * dyf
+            if perspective:
+                vals[t] = max(vals[t], np.float32(0.0))
+            else:
+                vals[t] = vals[t] + np.float32(2.0)
+        for t in range(count):
+            if perspective:  # 1/w: larger is nearer; smaller keys must be nearer
+                bits = np.uint64(0xFFFFFFFF) - np.uint64(ubits[t])
+            else:
+                bits = np.uint64(ubits[t])
+            key = (bits << np.uint64(32)) | tri_bits
+            p = base + x + t
+            if use_after and not key > after[p]:
+                continue
+            if use_before and not key < before[p]:
+                continue
+            if key < band[p]:
+                band[p] = key
+        x = seg_end + 1
+
+
 @njit(cache=True, parallel=True)
 def rasterize_kernel(
     edge, box, depth_plane, order, perspective, width, y0, y1, include, after, before, mode, band
@@ -241,10 +318,8 @@ def rasterize_kernel(
     (draw order, triangle) key (MODE_PAINTER), or the number of covering triangles
     (MODE_COUNT). ``include`` (R,) bool, ``after``/``before`` (pixels,) uint64 key bounds and
     ``order`` (R,) may be (0,) arrays for "none"."""
-    counts, members = _bin_triangles(box, include, y0, y1)
+    counts, members = _bin_triangles(box, include, y0, y1, BIN_ROWS)
     nbins = counts.shape[0] - 1
-    use_after = after.shape[0] > 0
-    use_before = before.shape[0] > 0
     for b in prange(nbins):
         row0 = y0 + b * BIN_ROWS
         row1 = min(y1, row0 + BIN_ROWS)
@@ -253,61 +328,175 @@ def rasterize_kernel(
         for m in range(counts[b], counts[b + 1]):
             r = members[m]
             bx0, bx1 = box[r, 0], box[r, 2]
-            gy0, gy1 = max(box[r, 1], y0), min(box[r, 3], y1 - 1)  # band-clipped box rows
-            big = (bx1 - bx0) >= TILE or (gy1 - gy0) >= TILE
-            pa, pb, pc = depth_plane[r, 0], depth_plane[r, 1], depth_plane[r, 2]
-            fa, fb = np.float32(pa), np.float32(pb)
-            tri_bits = np.uint64(r)
-            if mode == MODE_PAINTER:
-                painter_key = ((np.uint64(order[r]) + np.uint64(1)) << np.uint64(32)) | tri_bits
+            gy0, gy1 = max(box[r, 1], y0), min(box[r, 3], y1 - 1)
             for y in range(max(row0, gy0), min(row1 - 1, gy1) + 1):
                 lo, hi = _row_span(edge, r, y - box[r, 1], 0, bx1 - bx0)
                 if lo > hi:
                     continue
-                base = (y - y0) * width + bx0
-                if mode == MODE_COUNT:
-                    for x in range(lo, hi + 1):
-                        band[base + x] += np.uint64(1)
-                    continue
-                if mode == MODE_PAINTER:
-                    for x in range(lo, hi + 1):
-                        if painter_key > band[base + x]:
-                            band[base + x] = painter_key
-                    continue
-                # Depth keys stepped in float32 from the span origin, as the reference does.
-                sy0 = max((y // TILE) * TILE, gy0) if big else gy0
-                dyf = np.float32(y - sy0)
-                x = lo
-                while x <= hi:
-                    ax = bx0 + x
-                    if big:
-                        sx0 = max((ax // TILE) * TILE, bx0)
-                        seg_end = min(hi, (ax // TILE) * TILE + TILE - 1 - bx0)
+                _write_row(
+                    band,
+                    mode,
+                    r,
+                    y,
+                    lo,
+                    hi,
+                    box,
+                    depth_plane,
+                    order,
+                    perspective,
+                    width,
+                    y0,
+                    y1,
+                    after,
+                    before,
+                    vals,
+                    ubits,
+                )
+
+
+@njit(cache=True, parallel=True)
+def sweep_kernel(
+    edge,
+    box,
+    fy,
+    depth_plane,
+    order,
+    perspective,
+    width,
+    y0,
+    y1,
+    include,
+    after,
+    before,
+    mode,
+    band,
+):  # noqa: ANN001
+    """Sweep-line scan conversion of rows [y0, y1) into ``band``, merged exactly as
+    :func:`rasterize_kernel` merges (same arguments, same result bit for bit).
+
+    Per bin of BIN_ROWS rows (in parallel), the rows are swept top to bottom: an edge table of
+    the bin's triangles sorted by the row they enter at (a counting sort), an active triangle
+    list, and per active triangle its three edges, each active over the pixel-centre rows of
+    its own y range (horizontal edges only on the row they lie on). Each active edge bounds
+    the span: its crossing x = ⌈−e/s⌉ (left edges) or ⌊e/−s⌋ (right edges), kept as an exact
+    integer quotient and remainder and stepped incrementally from row to row (no division per
+    row), with the top-left bias already folded into e; the span between the bounds is filled.
+    An inactive edge cannot exclude a pixel centre between the active ones (its line meets
+    the row outside them), so the spans are the edge functions' pixels exactly.
+
+    Args:
+        fy: (3, R) float64 the fixed-point y of the oriented vertices (the rows' edge table).
+    """
+    counts, members = _bin_triangles(box, include, y0, y1, BIN_ROWS)
+    nbins = counts.shape[0] - 1
+    for b in prange(nbins):
+        row0 = y0 + b * BIN_ROWS
+        row1 = min(y1, row0 + BIN_ROWS)
+        vals = np.empty(TILE, np.float32)
+        ubits = vals.view(np.uint32)
+        n = counts[b + 1] - counts[b]
+        # The edge table: the bin's triangles bucketed by their first row in the bin.
+        start = np.zeros(BIN_ROWS + 1, np.int64)
+        for m in range(counts[b], counts[b + 1]):
+            start[max(box[members[m], 1], row0) - row0 + 1] += 1
+        for i in range(BIN_ROWS):
+            start[i + 1] += start[i]
+        table = np.empty(n, np.int64)
+        fill = start.copy()
+        for m in range(counts[b], counts[b + 1]):
+            r = members[m]
+            e = max(box[r, 1], row0) - row0
+            table[fill[e]] = r
+            fill[e] += 1
+        # The active list: triangle, and per edge the quotient, remainder, their steps per
+        # row, divisor, kind (1 left bound, -1 right bound, 0 horizontal) and active rows.
+        active = np.empty(n, np.int64)
+        quot = np.empty((n, 3), np.int64)
+        rem = np.empty((n, 3), np.int64)
+        dquot = np.empty((n, 3), np.int64)
+        drem = np.empty((n, 3), np.int64)
+        div = np.empty((n, 3), np.int64)
+        kind = np.empty((n, 3), np.int64)
+        first = np.empty((n, 3), np.int64)
+        last = np.empty((n, 3), np.int64)
+        n_active = 0
+        for y in range(row0, row1):
+            for t in range(start[y - row0], start[y - row0 + 1]):  # edges entering at row y
+                r = table[t]
+                a = n_active
+                active[a] = r
+                oy = y - box[r, 1]
+                for k in range(3):
+                    ya, yb = fy[(k + 1) % 3, r], fy[(k + 2) % 3, r]
+                    first[a, k] = np.int64(np.ceil((min(ya, yb) - HALF) / SUBPIXEL))
+                    last[a, k] = np.int64(np.floor((max(ya, yb) - HALF) / SUBPIXEL))
+                    e = edge[r, k] + edge[r, 6 + k] * oy
+                    s = edge[r, 3 + k]
+                    step = edge[r, 6 + k]
+                    if s == 0:
+                        kind[a, k] = 0
+                        quot[a, k] = e
+                        dquot[a, k] = step
+                        continue
+                    d = s if s > 0 else -s
+                    kind[a, k] = 1 if s > 0 else -1
+                    div[a, k] = d
+                    quot[a, k] = e // d
+                    rem[a, k] = e - quot[a, k] * d
+                    dquot[a, k] = step // d
+                    drem[a, k] = step - dquot[a, k] * d
+                n_active += 1
+            a = 0
+            while a < n_active:
+                r = active[a]
+                lo, hi = 0, box[r, 2] - box[r, 0]
+                for k in range(3):
+                    if y < first[a, k] or y > last[a, k]:
+                        continue
+                    if kind[a, k] == 0:
+                        if quot[a, k] < 0:
+                            lo, hi = 1, 0
+                    elif kind[a, k] > 0:
+                        lo = max(lo, -quot[a, k])
                     else:
-                        sx0 = bx0
-                        seg_end = hi
-                    d0 = np.float32(pc + pa * (sx0 - bx0) + pb * (sy0 - box[r, 1]))
-                    count = seg_end + 1 - x
-                    for t in range(count):  # segments lie in one tile: at most TILE pixels
-                        vals[t] = d0 + fa * np.float32(bx0 + x + t - sx0) + fb * dyf
-                        if perspective:
-                            vals[t] = max(vals[t], np.float32(0.0))
-                        else:
-                            vals[t] = vals[t] + np.float32(2.0)
-                    for t in range(count):
-                        if perspective:  # 1/w: larger is nearer; smaller keys must be nearer
-                            bits = np.uint64(0xFFFFFFFF) - np.uint64(ubits[t])
-                        else:
-                            bits = np.uint64(ubits[t])
-                        key = (bits << np.uint64(32)) | tri_bits
-                        p = base + x + t
-                        if use_after and not key > after[p]:
-                            continue
-                        if use_before and not key < before[p]:
-                            continue
-                        if key < band[p]:
-                            band[p] = key
-                    x = seg_end + 1
+                        hi = min(hi, quot[a, k])
+                if lo <= hi:
+                    _write_row(
+                        band,
+                        mode,
+                        r,
+                        y,
+                        lo,
+                        hi,
+                        box,
+                        depth_plane,
+                        order,
+                        perspective,
+                        width,
+                        y0,
+                        y1,
+                        after,
+                        before,
+                        vals,
+                        ubits,
+                    )
+                if y >= min(box[r, 3], row1 - 1):  # leaves the active list
+                    n_active -= 1
+                    active[a] = active[n_active]
+                    for k in range(3):
+                        quot[a, k], rem[a, k] = quot[n_active, k], rem[n_active, k]
+                        dquot[a, k], drem[a, k] = dquot[n_active, k], drem[n_active, k]
+                        div[a, k], kind[a, k] = div[n_active, k], kind[n_active, k]
+                        first[a, k], last[a, k] = first[n_active, k], last[n_active, k]
+                    continue
+                for k in range(3):  # step every edge to the next row
+                    quot[a, k] += dquot[a, k]
+                    if kind[a, k] != 0:
+                        rem[a, k] += drem[a, k]
+                        if rem[a, k] >= div[a, k]:
+                            rem[a, k] -= div[a, k]
+                            quot[a, k] += 1
+                a += 1
 
 
 @njit(cache=True, parallel=True)

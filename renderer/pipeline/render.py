@@ -22,6 +22,7 @@ from renderer.pipeline.camera import ViewCamera, resolve_camera
 from renderer.pipeline.clip import ClippedTriangles, clip_triangles, guard_band
 from renderer.pipeline.composite import Frame, background_color
 from renderer.pipeline.geometry import WorldGeometry, gather_geometry, to_clip
+from renderer.pipeline.hidden_surface import bsp_paint_list, newell_paint_list
 from renderer.pipeline.rasterize import RasterSetup, painter_order, setup_triangles
 from renderer.pipeline.resolve import resolve_frame
 from renderer.scene.model import Scene, WorldLight
@@ -105,7 +106,7 @@ def _render(
     tris = transform_and_clip(geometry, camera, width, height, kernels)
     laps.lap("transform_clip")
 
-    setup = set_up_triangles(tris, geometry, camera, settings, width, height, kernels)
+    setup = set_up_triangles(tris, geometry, camera, settings, width, height, kernels, limits)
     environment = None
     if settings.environment is not None:
         environment = environment_from_settings(
@@ -137,6 +138,7 @@ def _render(
             "pixels": settings.width * settings.height,
             "timings_ms": laps.timings,
             "warnings": list(scene.warnings),
+            **({"visibility": setup.paint.stats} if setup.paint is not None else {}),
         },
     )
 
@@ -183,9 +185,16 @@ def set_up_triangles(
     width: int,
     height: int,
     kernels: str,
+    limits: Limits | None = None,
 ) -> RasterSetup:
     """The rasterizer's triangle setup: back faces culled where asked (not of double-sided
-    materials), drawing order for the painter's algorithm."""
+    materials), drawing order for the painter's algorithm, the paint list of the ``newell``
+    and ``bsp`` modes.
+
+    Raises:
+        LimitError: newell or bsp split the scene into more than
+            ``limits.max_visibility_fragments`` fragments.
+    """
     cull = None
     if settings.cull_backfaces:
         double_sided = np.array([it.material.double_sided for it in geometry.items], bool)
@@ -202,6 +211,16 @@ def set_up_triangles(
     if settings.visibility == "painter":
         view_z = -(geometry.positions @ camera.view[2, :3] + camera.view[2, 3])
         setup.order = painter_order(setup, view_z[geometry.faces].max(axis=1))
+    setup.visibility = settings.visibility
+    max_fragments = (limits or Limits()).max_visibility_fragments
+    if settings.visibility == "newell":
+        setup.paint = newell_paint_list(setup, max_fragments)
+    elif settings.visibility == "bsp":
+        if camera.kind == "perspective":
+            eye = np.append(camera.eye, 1.0)
+        else:  # the viewer is at infinity, against the viewing direction
+            eye = np.append(-np.asarray(camera.forward, np.float64), 0.0)
+        setup.paint = bsp_paint_list(setup, geometry.positions, geometry.faces, eye, max_fragments)
     return setup
 
 
@@ -228,7 +247,8 @@ def draw_bands(
         shader,
         frame,
         background,
-        painter=settings.visibility == "painter",
+        painter=settings.visibility != "zbuffer",
+        rasterizer=settings.rasterizer,
         perspective_correct=settings.interpolation == "perspective",
         kernels=kernels,
         environment=behind,

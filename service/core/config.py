@@ -65,6 +65,11 @@ class ServiceSettings(BaseSettings):
         _LIMITS.max_texture_pixels, ge=1, description="pixels of one texture"
     )
     max_supersampled_pixels: int = Field(_LIMITS.max_supersampled_pixels, ge=1)
+    max_visibility_fragments: int = Field(
+        _LIMITS.max_visibility_fragments,
+        ge=1,
+        description="triangles and split pieces of the newell and bsp visibility modes",
+    )
     max_json_depth: int = Field(
         64,
         ge=8,
