@@ -325,3 +325,33 @@ def test_the_fragment_limit_is_a_limit_error_naming_the_setting():
             )
         assert err.value.errors[0]["loc"] == ["settings", "visibility"], mode
         assert "max_visibility_fragments" in err.value.errors[0]["msg"]
+
+
+def test_the_command_line_takes_every_mode_and_rasterizer(tmp_path):
+    import json
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from tests.service.test_visibility_modes import PAIR
+
+    (tmp_path / "pair.json").write_text(json.dumps(PAIR))
+    root = Path(__file__).resolve().parents[1]
+
+    def run(name: str, extra: dict) -> bytes:
+        settings = json.dumps({"width": 64, "height": 48, **extra})
+        done = subprocess.run(
+            [sys.executable, "-m", "renderer", "pair.json", "-o", f"{name}.png", "--quiet",
+             "--settings", settings],
+            cwd=tmp_path, capture_output=True, text=True, timeout=120,
+            env={**os.environ, "PYTHONPATH": str(root)},
+        )  # fmt: skip
+        assert done.returncode == 0, done.stderr
+        return (tmp_path / f"{name}.png").read_bytes()
+
+    reference = run("zbuffer", {})
+    assert run("painter", {"visibility": "painter"}) != reference
+    assert run("sweep", {"rasterizer": "sweep_line"}) == reference
+    for mode in HIDDEN:
+        assert run(mode, {"visibility": mode}) == reference, mode

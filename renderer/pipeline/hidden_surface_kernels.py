@@ -199,7 +199,7 @@ def _plane_at(plane, r, x, y):  # noqa: ANN001, ANN202
     return plane[r, 0] * x + plane[r, 1] * y + plane[r, 2]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _newell_side(poly_v, ps, pn, plane, r, eps):  # noqa: ANN001, ANN202
     """(min, max) over a polygon's vertices of q − plane_r(x, y): its position against the
     plane of raster triangle r (> 0: nearer the viewer)."""
@@ -211,7 +211,7 @@ def _newell_side(poly_v, ps, pn, plane, r, eps):  # noqa: ANN001, ANN202
     return lo, hi
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _projections_disjoint(poly_v, ps, pn, qs, qn):  # noqa: ANN001, ANN202
     """Test 5: the screen projections of two convex polygons do not overlap (a separating
     edge of either; touching counts as overlapping)."""
@@ -235,6 +235,66 @@ def _projections_disjoint(poly_v, ps, pn, qs, qn):  # noqa: ANN001, ANN202
             if separated:
                 return True
     return False
+
+
+@njit(cache=True)
+def _newell_scan(
+    lst, head, tail, disorder_end, f_ext, f_raster, f_start, f_n, f_mark, verts, plane, eps
+):  # noqa: ANN001, ANN202
+    """One pass of Newell's tests of the list's head P against every Q that overlaps it in
+    depth. Returns (action, victim, by, victim position, cycles left unsplit): action 0 paints
+    P, 1 moves the Q at the victim position to the head, 2 splits the victim along the plane of
+    raster triangle ``by``."""
+    p = lst[head]
+    cycles = 0
+    action = 0  # 0 paint p, 1 moved q to the head, 2 split (victim, by)
+    victim = -1
+    by = -1
+    victim_pos = -1
+    j = head + 1
+    while j < tail:
+        q = lst[j]
+        j += 1
+        if f_ext[q, 4] >= f_ext[p, 5] - eps:  # Q's farthest point is nearer than P's nearest
+            if j - 1 > disorder_end:
+                break  # the rest is sorted: no later Q overlaps P in depth
+            continue
+        pe, qe = f_ext[p], f_ext[q]
+        if pe[1] < qe[0] or qe[1] < pe[0]:  # test 1: x extents disjoint
+            continue
+        if pe[3] < qe[2] or qe[3] < pe[2]:  # test 2: y extents disjoint
+            continue
+        rp, rq = f_raster[p], f_raster[q]
+        p_lo, p_hi = _newell_side(verts, f_start[p], f_n[p], plane, rq, eps)
+        if p_hi <= eps:  # test 3: P wholly behind Q's plane
+            continue
+        q_lo, q_hi = _newell_side(verts, f_start[q], f_n[q], plane, rp, eps)
+        if q_lo >= -eps:  # test 4: Q wholly in front of P's plane
+            continue
+        if _projections_disjoint(verts, f_start[p], f_n[p], f_start[q], f_n[q]):  # test 5
+            continue
+        # P may obscure Q. Can Q go first instead (tests 3' and 4')?
+        if q_hi <= eps or p_lo >= -eps:
+            if not f_mark[q]:
+                action = 1
+                victim_pos = j - 1
+                break
+            # Q was moved ahead once already: a cycle. Split one along the other's plane.
+            if q_lo < -eps and q_hi > eps:
+                action, victim, by, victim_pos = 2, q, rp, j - 1
+            elif p_lo < -eps and p_hi > eps:
+                action, victim, by, victim_pos = 2, p, rq, head
+            else:
+                cycles += 1
+                continue
+            break
+        # Neither order works: they penetrate; P straddles Q's plane (tests 3 and 4' failed).
+        if p_lo < -eps and p_hi > eps:
+            action, victim, by, victim_pos = 2, p, rq, head
+        else:
+            action, victim, by, victim_pos = 2, q, rp, j - 1
+        break
+    return action, victim, by, victim_pos, cycles
 
 
 @njit(cache=True)
@@ -305,53 +365,10 @@ def newell_kernel(poly_xyq, plane, max_fragments, eps):  # noqa: ANN001, ANN202
     disorder_end = head - 1  # lst[head : disorder_end + 1] may be out of order (moves)
     while head < tail:
         p = lst[head]
-        action = 0  # 0 paint p, 1 moved q to the head, 2 split (victim, by)
-        victim = -1
-        by = -1
-        victim_pos = -1
-        j = head + 1
-        while j < tail:
-            q = lst[j]
-            j += 1
-            if f_ext[q, 4] >= f_ext[p, 5] - eps:  # Q's farthest point is nearer than P's nearest
-                if j - 1 > disorder_end:
-                    break  # the rest is sorted: no later Q overlaps P in depth
-                continue
-            pe, qe = f_ext[p], f_ext[q]
-            if pe[1] < qe[0] or qe[1] < pe[0]:  # test 1: x extents disjoint
-                continue
-            if pe[3] < qe[2] or qe[3] < pe[2]:  # test 2: y extents disjoint
-                continue
-            rp, rq = f_raster[p], f_raster[q]
-            p_lo, p_hi = _newell_side(verts, f_start[p], f_n[p], plane, rq, eps)
-            if p_hi <= eps:  # test 3: P wholly behind Q's plane
-                continue
-            q_lo, q_hi = _newell_side(verts, f_start[q], f_n[q], plane, rp, eps)
-            if q_lo >= -eps:  # test 4: Q wholly in front of P's plane
-                continue
-            if _projections_disjoint(verts, f_start[p], f_n[p], f_start[q], f_n[q]):  # test 5
-                continue
-            # P may obscure Q. Can Q go first instead (tests 3' and 4')?
-            if q_hi <= eps or p_lo >= -eps:
-                if not f_mark[q]:
-                    action = 1
-                    victim_pos = j - 1
-                    break
-                # Q was moved ahead once already: a cycle. Split one along the other's plane.
-                if q_lo < -eps and q_hi > eps:
-                    action, victim, by, victim_pos = 2, q, rp, j - 1
-                elif p_lo < -eps and p_hi > eps:
-                    action, victim, by, victim_pos = 2, p, rq, head
-                else:
-                    unresolved += 1
-                    continue
-                break
-            # Neither order works: they penetrate; P straddles Q's plane (tests 3 and 4' failed).
-            if p_lo < -eps and p_hi > eps:
-                action, victim, by, victim_pos = 2, p, rq, head
-            else:
-                action, victim, by, victim_pos = 2, q, rp, j - 1
-            break
+        action, victim, by, victim_pos, cycles = _newell_scan(
+            lst, head, tail, disorder_end, f_ext, f_raster, f_start, f_n, f_mark, verts, plane, eps
+        )
+        unresolved += cycles
         if action == 0:
             out[n_out] = p
             n_out += 1
@@ -587,15 +604,14 @@ def bsp_build_kernel(tri_world, max_fragments, eps):  # noqa: ANN001, ANN202
         nx, ny, nz = nx / norm, ny / norm, nz / norm
         nd = -(nx * verts[s, 0] + ny * verts[s, 1] + nz * verts[s, 2])
         n_plane[node, 0], n_plane[node, 1], n_plane[node, 2], n_plane[node, 3] = nx, ny, nz, nd
-        coplanar, front_head, back_head = -1, -1, -1
+        coplanar, front_head, back_head, straddle = -1, -1, -1, -1
         f = head
-        while f >= 0:
+        while f >= 0:  # the hot loop: classification only (no calls, no reallocation)
             nxt = f_next[f]
             s, n = f_start[f], f_n[f]
             lo, hi = np.inf, -np.inf
             for i in range(n):
                 v = nx * verts[s + i, 0] + ny * verts[s + i, 1] + nz * verts[s + i, 2] + nd
-                fbuf[i] = v
                 lo = min(lo, v)
                 hi = max(hi, v)
             if f == head or (lo >= -eps and hi <= eps):
@@ -608,68 +624,66 @@ def bsp_build_kernel(tri_world, max_fragments, eps):  # noqa: ANN001, ANN202
                 f_next[f] = back_head
                 back_head = f
             else:
-                nf, nb = _split_polygon(verts[s : s + n], n, fbuf, front, back)
-                if nf > MAX_POLY or nb > MAX_POLY:  # too many splits: keep it whole, by centre
-                    if lo + hi > 0:
-                        f_next[f] = front_head
-                        front_head = f
-                    else:
-                        f_next[f] = back_head
-                        back_head = f
-                    f = nxt
-                    continue
-                if n_frag + 2 > max_fragments:
-                    return (
-                        STATUS_FRAGMENTS,
-                        f_src[:n_frag],
-                        n_plane[:n_nodes],
-                        n_list[:n_nodes],
-                        f_next[:n_frag],
-                        n_front[:n_nodes],
-                        n_back[:n_nodes],
-                        f_chain[:n_frag],
-                        c_plane[:n_cons],
-                        c_side[:n_cons],
-                        c_prev[:n_cons],
-                        splits,
-                    )
-                splits += 1
-                if n_frag + 2 > f_src.shape[0]:
-                    grown = 2 * f_src.shape[0]
-                    f_src = _grow1(f_src, grown)
-                    f_start = _grow1(f_start, grown)
-                    f_n = _grow1(f_n, grown)
-                    f_next = _grow1(f_next, grown)
-                    f_chain = _grow1(f_chain, grown)
-                if n_vert + nf + nb > verts.shape[0]:
-                    verts = _grow2(verts, 2 * (n_vert + nf + nb))
-                if n_cons + 2 > c_plane.shape[0]:
-                    c_plane = _grow2(c_plane, 2 * c_plane.shape[0])
-                    c_side = _grow1(c_side, 2 * c_side.shape[0])
-                    c_prev = _grow1(c_prev, 2 * c_prev.shape[0])
-                for t in range(2):
-                    g = n_frag + t
-                    m = nf if t == 0 else nb
-                    src = front if t == 0 else back
-                    f_src[g] = f_src[f]
-                    f_start[g] = n_vert
-                    f_n[g] = m
-                    for i in range(m):
-                        verts[n_vert + i] = src[i]
-                    n_vert += m
-                    c_plane[n_cons, 0], c_plane[n_cons, 1] = nx, ny
-                    c_plane[n_cons, 2], c_plane[n_cons, 3] = nz, nd
-                    c_side[n_cons] = 1 if t == 0 else -1
-                    c_prev[n_cons] = f_chain[f]
-                    f_chain[g] = n_cons
-                    n_cons += 1
-                    if t == 0:
-                        f_next[g] = front_head
-                        front_head = g
-                    else:
-                        f_next[g] = back_head
-                        back_head = g
-                n_frag += 2
+                f_next[f] = straddle
+                straddle = f
+            f = nxt
+        f = straddle
+        while f >= 0:  # split the straddling fragments into a front and a back piece
+            nxt = f_next[f]
+            s, n = f_start[f], f_n[f]
+            for i in range(n):
+                fbuf[i] = nx * verts[s + i, 0] + ny * verts[s + i, 1] + nz * verts[s + i, 2] + nd
+            nf, nb = _split_polygon(verts[s : s + n], n, fbuf, front, back)
+            if nf > MAX_POLY or nb > MAX_POLY:  # too many splits: keep it whole, by centre
+                if fbuf[:n].sum() > 0:
+                    f_next[f] = front_head
+                    front_head = f
+                else:
+                    f_next[f] = back_head
+                    back_head = f
+                f = nxt
+                continue
+            if n_frag + 2 > max_fragments:
+                return (STATUS_FRAGMENTS, f_src[:n_frag], n_plane[:n_nodes], n_list[:n_nodes],
+                        f_next[:n_frag], n_front[:n_nodes], n_back[:n_nodes], f_chain[:n_frag],
+                        c_plane[:n_cons], c_side[:n_cons], c_prev[:n_cons], splits)  # fmt: skip
+            splits += 1
+            if n_frag + 2 > f_src.shape[0]:
+                grown = 2 * f_src.shape[0]
+                f_src = _grow1(f_src, grown)
+                f_start = _grow1(f_start, grown)
+                f_n = _grow1(f_n, grown)
+                f_next = _grow1(f_next, grown)
+                f_chain = _grow1(f_chain, grown)
+            if n_vert + nf + nb > verts.shape[0]:
+                verts = _grow2(verts, 2 * (n_vert + nf + nb))
+            if n_cons + 2 > c_plane.shape[0]:
+                c_plane = _grow2(c_plane, 2 * c_plane.shape[0])
+                c_side = _grow1(c_side, 2 * c_side.shape[0])
+                c_prev = _grow1(c_prev, 2 * c_prev.shape[0])
+            for t in range(2):
+                g = n_frag + t
+                m = nf if t == 0 else nb
+                src = front if t == 0 else back
+                f_src[g] = f_src[f]
+                f_start[g] = n_vert
+                f_n[g] = m
+                for i in range(m):
+                    verts[n_vert + i] = src[i]
+                n_vert += m
+                c_plane[n_cons, 0], c_plane[n_cons, 1] = nx, ny
+                c_plane[n_cons, 2], c_plane[n_cons, 3] = nz, nd
+                c_side[n_cons] = 1 if t == 0 else -1
+                c_prev[n_cons] = f_chain[f]
+                f_chain[g] = n_cons
+                n_cons += 1
+                if t == 0:
+                    f_next[g] = front_head
+                    front_head = g
+                else:
+                    f_next[g] = back_head
+                    back_head = g
+            n_frag += 2
             f = nxt
         n_list[node] = coplanar
         if sp + 2 > stack.shape[0]:
