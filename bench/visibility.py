@@ -10,7 +10,8 @@ case is rendered ``--repeats`` times per mode, modes interleaved, and the minimu
 wall time of ``render()`` (unlit shading, so that visibility dominates) is kept, with the
 stages that are visibility (triangle setup, which builds the newell and bsp paint lists, and
 rasterize). A mode is not run on a larger case of a sweep when its last time, extrapolated
-quadratically, passes ``--cap`` seconds (the table says "capped").
+by the growth of its last two (a power law, exponent between 1 and 2), passes ``--cap``
+seconds (the table says "capped").
 
 Writes ``docs/visibility.png`` (matplotlib) and the table between the markers of
 ``docs/visibility.md``; prints the table.
@@ -131,22 +132,35 @@ SWEEPS = {  # name: (x label, cases: (x, scene factory, size))
 }
 
 
+def _predicted_s(runs: list[tuple[float, float]], x: float) -> float:
+    """Seconds a run at ``x`` would take: the last run's time grown by the power law of the
+    last two runs (exponent clipped to [1, 2]); 0 with no run yet."""
+    if not runs:
+        return 0.0
+    (x1, t1) = runs[-1]
+    exponent = 2.0
+    if len(runs) > 1:
+        (x0, t0) = runs[-2]
+        exponent = min(2.0, max(1.0, np.log(max(t1, 1e-3) / max(t0, 1e-3)) / np.log(x1 / x0)))
+    return t1 * (x / x1) ** exponent
+
+
 def run(repeats: int, cap_s: float, quick: bool) -> dict:
     results: dict = {}
     for sweep, (_, cases) in SWEEPS.items():
         results[sweep] = {label: [] for label, _ in MODES}
-        last: dict[str, tuple[float, float]] = {}  # label: (x, seconds) of its last run
+        runs: dict[str, list[tuple[float, float]]] = {}  # label: its (x, seconds)
         for x, factory, size in cases[:3] if quick else cases:
             scene = factory()
             for label, extra in MODES:
-                if label in last and last[label][1] * (x / last[label][0]) ** 2 > cap_s:
+                if _predicted_s(runs.get(label, []), x) > cap_s:
                     results[sweep][label].append((x, None, None))  # would pass the cap
                     continue
                 render(scene, RenderSettings(width=16, height=16, camera=CAMERA, **extra))
                 total, vis = time_case(scene, size, extra, repeats)
                 results[sweep][label].append((x, total, vis))
                 print(f"{sweep} {x} {label}: {total:.1f} ms (visibility {vis:.1f})", flush=True)
-                last[label] = (x, total / 1000.0)
+                runs.setdefault(label, []).append((x, total / 1000.0))
     return results
 
 
@@ -193,7 +207,7 @@ def plot(results: dict, path: Path) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--cap", type=float, default=60.0, help="seconds a run may be predicted to take")
+    ap.add_argument("--cap", type=float, default=60.0, help="seconds a run may be predicted")
     ap.add_argument("--quick", action="store_true", help="the three smallest cases of each sweep")
     ap.add_argument("--no-write", action="store_true")
     args = ap.parse_args()

@@ -36,6 +36,7 @@ QUERY_STR = (
     "shading",
     "reflectance",
     "visibility",
+    "rasterizer",
     "interpolation",
     "texture_filter",
     "format",
