@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from renderer.errors import LimitError
+from renderer.kernels import kernel_input
 from renderer.pipeline import hidden_surface_kernels as hk
 from renderer.pipeline.rasterize import SUBPIXEL, RasterSetup
 
@@ -101,7 +102,10 @@ def newell_paint_list(setup: RasterSetup, max_fragments: int) -> PaintList:
     q = nearness(setup)
     eps = 1e-7 * float(np.abs(q).max()) if r else 0.0
     status, order, f_raster, f_chain, line, side, prev, splits, unresolved = hk.newell_kernel(
-        poly, nearness_planes(setup), int(max_fragments), eps
+        kernel_input(poly, np.float64),
+        kernel_input(nearness_planes(setup), np.float64),
+        int(max_fragments),
+        eps,
     )
     if status == hk.STATUS_FRAGMENTS:
         raise _fragment_limit("newell", max_fragments)
@@ -162,7 +166,9 @@ def bsp_paint_list(
     sources, raster_src = np.unique(setup.source, return_inverse=True)
     tri_world = np.ascontiguousarray(positions[faces[sources]], np.float64)  # (S, 3, 3)
     extent = float(np.ptp(tri_world.reshape(-1, 3), axis=0).max()) if sources.size else 0.0
-    built = hk.bsp_build_kernel(tri_world, int(max_fragments), 1e-6 * max(extent, 1e-30))
+    built = hk.bsp_build_kernel(
+        kernel_input(tri_world, np.float64), int(max_fragments), 1e-6 * max(extent, 1e-30)
+    )
     (
         status,
         f_src,
@@ -202,10 +208,10 @@ def bsp_paint_list(
         c_side,
         c_prev,
         raster_start,
-        np.ascontiguousarray(by_source, np.int64),
-        raster_world_positions(setup, positions, faces),
-        np.ascontiguousarray(setup.lam_plane),
-        np.ascontiguousarray(setup.inv_w),
+        kernel_input(by_source, np.int64),
+        kernel_input(raster_world_positions(setup, positions, faces), np.float64),
+        kernel_input(setup.lam_plane, np.float64),
+        kernel_input(setup.inv_w, np.float64),
         item_start,
         item_raster,
         cons_start,
@@ -230,16 +236,18 @@ def hidden_surface_band(
     band = np.zeros((y1 - y0) * setup.width, np.uint64)
     if len(setup) == 0:
         return band
+    edge, box = kernel_input(setup.edge, np.int64), kernel_input(setup.box, np.int64)
+    depth_plane = kernel_input(setup.depth_plane, np.float64)
     if visibility in PAINT_LIST_MODES:
         assert paint is not None
         hk.paint_kernel(
-            setup.edge,
-            setup.box,
-            paint.item_raster,
-            paint.item_box,
-            paint.cons_start,
-            paint.cons,
-            paint.cons_side,
+            edge,
+            box,
+            kernel_input(paint.item_raster, np.int64),
+            kernel_input(paint.item_box, np.int64),
+            kernel_input(paint.cons_start, np.int64),
+            kernel_input(paint.cons, np.float64),
+            kernel_input(paint.cons_side, np.int64),
             setup.width,
             y0,
             y1,
@@ -251,10 +259,10 @@ def hidden_surface_band(
             planes = setup.derived["nearness_planes"] = nearness_planes(setup)
         eps = 1e-7 * float(np.abs(nearness(setup)).max())
         hk.warnock_kernel(
-            setup.edge,
-            setup.box,
-            setup.depth_plane,
-            planes,
+            edge,
+            box,
+            depth_plane,
+            kernel_input(planes, np.float64),
             setup.perspective,
             setup.width,
             y0,
@@ -263,9 +271,7 @@ def hidden_surface_band(
             band,
         )
     elif visibility == "watkins":
-        hk.watkins_kernel(
-            setup.edge, setup.box, setup.depth_plane, setup.perspective, setup.width, y0, y1, band
-        )
+        hk.watkins_kernel(edge, box, depth_plane, setup.perspective, setup.width, y0, y1, band)
     else:
         raise ValueError(f"not a hidden-surface mode: {visibility!r}")
     return band

@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from renderer.errors import RenderCancelled
-from renderer.kernels import resolve_kernels
+from renderer.kernels import kernel_input, resolve_kernels
 from renderer.pipeline import rasterize_kernels as rk
 from renderer.pipeline.clip import ClippedTriangles
 
@@ -834,7 +834,9 @@ def _rasterize_numba(
     if rasterizer == "sweep_line":
         fixed_y = setup.derived.get("fixed_y")
         if fixed_y is None:  # the snapped vertex rows: setup's own np.rint(sy · SUBPIXEL)
-            fixed_y = setup.derived["fixed_y"] = np.ascontiguousarray(np.rint(setup.sy * SUBPIXEL))
+            fixed_y = setup.derived["fixed_y"] = kernel_input(
+                np.rint(setup.sy * SUBPIXEL), np.float64
+            )
         rk.sweep_kernel(setup.edge, setup.box, fixed_y, *args)
     else:
         rk.rasterize_kernel(setup.edge, setup.box, *args)
