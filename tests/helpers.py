@@ -86,3 +86,23 @@ def quad_mesh(z: float, material: int, half: float = 1.0) -> dict:
         "uvs": [[0, 1], [1, 1], [1, 0], [0, 0]],
         "material": material,
     }
+
+
+def jittered_grid(seed: int, n: int = 23) -> Scene:
+    """A grid of n × n vertices over [−2.5, 2.5] × [−1.5, 1.5] at z = −1, inner vertices
+    jittered, each cell split along a random diagonal (so edges of every slope occur): a
+    watertight mesh of 2 (n − 1)² triangles."""
+    rng = np.random.default_rng(seed)
+    xs, ys = np.meshgrid(np.linspace(-2.5, 2.5, n), np.linspace(-1.5, 1.5, n))
+    jitter = rng.uniform(-0.4, 0.4, (n, n, 2)) * ([5.0, 3.0] / np.float64(n - 1))
+    inner = np.zeros((n, n, 1), bool)
+    inner[1:-1, 1:-1] = True
+    pts = np.stack([xs, ys], -1) + np.where(inner, jitter, 0)
+    positions = np.concatenate([pts.reshape(-1, 2), np.full((n * n, 1), -1.0)], axis=1)
+    idx = np.arange(n * n).reshape(n, n)
+    a, b, c, d = idx[:-1, :-1], idx[:-1, 1:], idx[1:, 1:], idx[1:, :-1]
+    flip = rng.random(a.shape) < 0.5
+    t1 = np.where(flip[..., None], np.stack([a, b, c], -1), np.stack([a, b, d], -1))
+    t2 = np.where(flip[..., None], np.stack([a, c, d], -1), np.stack([b, c, d], -1))
+    faces = np.concatenate([t1.reshape(-1, 3), t2.reshape(-1, 3)])
+    return mesh_scene(positions, faces, material=unlit())

@@ -13,7 +13,7 @@ from renderer.render import render
 from renderer.scene.model import Material, Mesh, Node, Scene
 from renderer.scene.primitives import icosphere
 from renderer.settings import RenderSettings
-from tests.helpers import camera_at_origin, mesh_scene, pixel_rays, unlit
+from tests.helpers import camera_at_origin, jittered_grid, mesh_scene, pixel_rays, unlit
 
 BIG_QUAD = np.array([[-50, -50, 0], [50, -50, 0], [50, 50, 0], [-50, 50, 0]], np.float32)
 QUAD_FACES = np.array([[0, 1, 2], [0, 2, 3]])
@@ -74,21 +74,7 @@ def _setup_for(scene: Scene, settings: RenderSettings):
 
 
 def test_jittered_grid_covers_every_pixel_exactly_once():
-    rng = np.random.default_rng(7)
-    n = 23
-    xs, ys = np.meshgrid(np.linspace(-2.5, 2.5, n), np.linspace(-1.5, 1.5, n))
-    jitter = rng.uniform(-0.4, 0.4, (n, n, 2)) * ([5.0, 3.0] / np.float64(n - 1))
-    inner = np.zeros((n, n, 1), bool)
-    inner[1:-1, 1:-1] = True
-    pts = np.stack([xs, ys], -1) + np.where(inner, jitter, 0)
-    positions = np.concatenate([pts.reshape(-1, 2), np.full((n * n, 1), -1.0)], axis=1)
-    idx = np.arange(n * n).reshape(n, n)
-    a, b, c, d = idx[:-1, :-1], idx[:-1, 1:], idx[1:, 1:], idx[1:, :-1]
-    flip = rng.random(a.shape) < 0.5  # both diagonals, so edges of every slope occur
-    t1 = np.where(flip[..., None], np.stack([a, b, c], -1), np.stack([a, b, d], -1))
-    t2 = np.where(flip[..., None], np.stack([a, c, d], -1), np.stack([b, c, d], -1))
-    faces = np.concatenate([t1.reshape(-1, 3), t2.reshape(-1, 3)])
-    scene = mesh_scene(positions, faces, material=unlit())
+    scene = jittered_grid(7)
     for size in ((128, 128), (211, 97)):
         settings = RenderSettings(width=size[0], height=size[1], camera=camera_at_origin(90))
         counts = coverage_count(_setup_for(scene, settings))

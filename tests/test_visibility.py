@@ -22,7 +22,7 @@ from renderer.render import render
 from renderer.scene.model import Mesh, Node, Primitive, Scene
 from renderer.scene.primitives import icosphere
 from renderer.settings import Limits, RenderSettings
-from tests.helpers import camera_at_origin, mesh_scene, unlit
+from tests.helpers import camera_at_origin, jittered_grid, mesh_scene, unlit
 
 HIDDEN = ("newell", "warnock", "watkins", "bsp")
 CAMERA = camera_at_origin(60)
@@ -37,22 +37,6 @@ def _setup(scene: Scene, width: int, height: int, camera: dict = CAMERA):
     return setup_triangles(tris, width, height, cam.kind == "perspective")
 
 
-def _jittered_grid(seed: int, n: int = 23) -> Scene:
-    rng = np.random.default_rng(seed)
-    xs, ys = np.meshgrid(np.linspace(-2.5, 2.5, n), np.linspace(-1.5, 1.5, n))
-    jitter = rng.uniform(-0.4, 0.4, (n, n, 2)) * ([5.0, 3.0] / np.float64(n - 1))
-    inner = np.zeros((n, n, 1), bool)
-    inner[1:-1, 1:-1] = True
-    pts = np.stack([xs, ys], -1) + np.where(inner, jitter, 0)
-    positions = np.concatenate([pts.reshape(-1, 2), np.full((n * n, 1), -1.0)], axis=1)
-    idx = np.arange(n * n).reshape(n, n)
-    a, b, c, d = idx[:-1, :-1], idx[:-1, 1:], idx[1:, 1:], idx[1:, :-1]
-    flip = rng.random(a.shape) < 0.5
-    t1 = np.where(flip[..., None], np.stack([a, b, c], -1), np.stack([a, b, d], -1))
-    t2 = np.where(flip[..., None], np.stack([a, c, d], -1), np.stack([b, c, d], -1))
-    return mesh_scene(positions, np.concatenate([t1.reshape(-1, 3), t2.reshape(-1, 3)]))
-
-
 def _pixels_by_triangle(setup, rasterizer: str) -> dict[int, set[int]]:
     vis = rasterize(setup, 0, setup.height, rasterizer=rasterizer)
     out: dict[int, set[int]] = {}
@@ -63,7 +47,7 @@ def _pixels_by_triangle(setup, rasterizer: str) -> dict[int, set[int]]:
 
 @pytest.mark.parametrize("seed, size", [(7, (128, 128)), (8, (211, 97)), (9, (64, 173))])
 def test_sweep_line_covers_the_edge_functions_pixels_triangle_by_triangle(seed, size):
-    setup = _setup(_jittered_grid(seed), *size, camera_at_origin(90))
+    setup = _setup(jittered_grid(seed), *size, camera_at_origin(90))
     sweep = _pixels_by_triangle(setup, "sweep_line")
     edges = _pixels_by_triangle(setup, "edge_function")
     assert sweep == edges
