@@ -1,5 +1,8 @@
 """Command line: ``python -m renderer SCENE -o OUT [--depth FILE] [--settings JSON|@FILE]``.
 
+``--compare PRESET|@VARIANTS.json`` renders the scene once per settings variant (a preset
+names a setting: one variant per allowed value) and writes one labelled contact sheet PNG.
+
 OUT's suffix picks the format (``.png`` colour, ``.exr`` RGBA + Z); ``--depth`` adds a depth
 file (``.exr`` float32 Z or ``.png`` 16-bit millimetres). ``--time N`` renders N times after a
 warm-up and prints one JSON line ``{"median_ms", "min_ms", "triangles", "pixels"}`` (rendering
@@ -20,9 +23,10 @@ from pathlib import Path
 
 from pydantic import BaseModel, ValidationError
 
+from renderer.compare import PRESETS, contact_sheet, resolve_variants, variant_settings
 from renderer.errors import RenderInputError, loc_path
 from renderer.loading import load_scene_document, load_scene_file
-from renderer.outputs import encode_output
+from renderer.outputs import color_to_rgba8, encode_output, encode_png
 from renderer.pipeline.render import render
 from renderer.settings import RenderSettings
 
@@ -147,6 +151,55 @@ def _input_error_lines(exc: RenderInputError) -> list[str]:
     return [f"error: {'.'.join(map(str, loc_path(e['loc'])))}: {e['msg']}" for e in exc.errors]
 
 
+def _parse_variants(text: str) -> tuple[list | None, str | None]:
+    """``--compare``: a preset name, JSON text of a list, or ``@path`` to such a file."""
+    if text in PRESETS:
+        return None, text
+    if text.startswith("@"):
+        try:
+            text = Path(text[1:]).read_text()
+        except OSError as exc:
+            raise _CliError(f"--compare: cannot read {text[1:]!r}: {exc.strerror}") from None
+    elif not text.lstrip().startswith("["):
+        raise _CliError(
+            f"--compare: {text!r} is neither a preset ({', '.join(PRESETS)}) nor a JSON list"
+        )
+    try:
+        raw = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise _CliError(
+            f"--compare: not valid JSON ({exc.msg} at line {exc.lineno} column {exc.colno})"
+        ) from None
+    return raw, None
+
+
+def _compare(args: argparse.Namespace, base: RenderSettings) -> int:
+    """``--compare``: every variant rendered in turn, one contact sheet written to ``-o``."""
+    scene_path = args.scene
+    output = args.output or args.demo
+    if not (scene_path or args.demo) or not output:
+        raise _CliError("--compare needs SCENE (or --demo OUT) and -o SHEET.png")
+    if Path(output).suffix.lower() != ".png":
+        raise _CliError("--compare writes a PNG: -o must end in .png")
+    _check_target("-o", output)
+    started = time.monotonic()
+    variants = variant_settings(base, resolve_variants(*_parse_variants(args.compare)))
+    scene = load_scene_document(DEMO_SCENE) if args.demo else load_scene_file(scene_path)
+    images = []
+    for variant in variants:
+        result = render(scene, variant.settings, threads=args.threads)
+        images.append(color_to_rgba8(result.color, variant.settings.color_space))
+    data = encode_png(contact_sheet(images, [v.caption for v in variants], args.columns))
+    Path(output).write_bytes(data)
+    if not args.quiet:
+        print(
+            f"wrote {output} ({_size(len(data))}) in {time.monotonic() - started:.2f} s,"
+            f" {len(variants)} variants",
+            file=sys.stderr,
+        )
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m renderer",
@@ -174,6 +227,16 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--demo", metavar="OUT", help="render the built-in demo scene to OUT")
     parser.add_argument(
+        "--compare",
+        metavar="PRESET|@FILE|JSON",
+        help="a contact sheet PNG of variants over --settings: a preset ("
+        + ", ".join(PRESETS)
+        + ": one cell per value), or a JSON list of partial settings (text or @file.json)",
+    )
+    parser.add_argument(
+        "--columns", type=int, default=None, metavar="N", help="--compare: cells per row"
+    )
+    parser.add_argument(
         "--threads",
         type=int,
         default=os.cpu_count() or 1,
@@ -196,6 +259,8 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         settings = _parse_settings(args.settings)
+        if args.compare:
+            return _compare(args, settings)
         if args.demo:
             output = args.demo
         else:

@@ -214,6 +214,8 @@ class Limits:
     max_triangles: int = 2_000_000
     max_texture_pixels: int = 4096 * 4096
     max_supersampled_pixels: int = 64 * 1024 * 1024
+    max_compare_variants: int = 12
+    max_compare_pixels: int = 4096 * 4096
 
 
 def check_limits(settings: RenderSettings, limits: Limits, triangles: int | None = None) -> None:

@@ -18,7 +18,7 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from service import __version__
 from service.api.deps import require_api_key
 from service.api.openapi import install_openapi
-from service.api.routes import docs, drake, health, jobs, render
+from service.api.routes import compare, docs, drake, health, jobs, render
 from service.core.config import ServiceSettings, get_settings
 from service.core.logging import configure_logging, request_id_var
 from service.core.problems import install_handlers
@@ -126,6 +126,7 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
     install_handlers(app)
     secured = [Depends(require_api_key)]
     app.include_router(render.router, dependencies=secured)
+    app.include_router(compare.router, dependencies=secured)
     app.include_router(jobs.router, dependencies=secured)
     app.include_router(drake.router, dependencies=secured)
     app.include_router(health.router)

@@ -164,6 +164,8 @@ class ParsedRender:
         scene_bytes, filename: the scene file when source is file.
         assets: uploaded files by name.
         digest: SHA-256 over everything above (for Idempotency-Key reuse checks).
+        extra: the route's own members named by ``extra`` (JSON values from a JSON body,
+            text from a multipart part or the query string).
     """
 
     settings: RenderSettings
@@ -174,6 +176,7 @@ class ParsedRender:
     filename: str = "scene.glb"
     assets: dict[str, bytes] = field(default_factory=dict)
     digest: str = ""
+    extra: dict[str, Any] = field(default_factory=dict)
 
 
 def check_depth(text: bytes | str, loc: list[Any], max_depth: int) -> None:
@@ -274,11 +277,18 @@ def check_scene_shape(scene: Any) -> None:
             )
 
 
-def _query_settings(request: Request) -> dict[str, Any]:
+def _query_extra(request: Request, extra: tuple[str, ...]) -> dict[str, Any]:
+    """The route's own query parameters (``extra``), as text (the last one given)."""
+    return {name: request.query_params[name] for name in extra if name in request.query_params}
+
+
+def _query_settings(request: Request, extra: tuple[str, ...] = ()) -> dict[str, Any]:
     """Scalar settings from the query string, converted strictly (``true``/``false``, digits)."""
     out: dict[str, Any] = {}
     errors = []
     for name in request.query_params:
+        if name in extra:
+            continue
         if name not in QUERY_SETTINGS:
             errors.append({"loc": ["query", name], "msg": "unknown setting"})
             continue
@@ -317,11 +327,16 @@ def _digest(*parts: bytes) -> str:
     return h.hexdigest()
 
 
-async def parse_render_request(request: Request, *, for_job: bool = False) -> ParsedRender:
+async def parse_render_request(
+    request: Request, *, for_job: bool = False, extra: tuple[str, ...] = ()
+) -> ParsedRender:
     """Reads and validates a render request in any of the three forms (400/413/415/422).
 
     ``for_job``: also serialize a JSON scene for storage and fingerprint the request (for
-    Idempotency-Key checks); a synchronous render needs neither.
+    Idempotency-Key checks); a synchronous render needs neither. ``extra``: the names of
+    more members the route reads itself (``POST /v1/compare``'s ``variants``): top-level
+    keys of a JSON body, text parts of a multipart body, query parameters with a raw body;
+    they come back unparsed in :attr:`ParsedRender.extra`.
     """
     runtime = request.app.state.runtime
     limits = runtime.settings.limits
@@ -334,7 +349,7 @@ async def parse_render_request(request: Request, *, for_job: bool = False) -> Pa
             errors=[{"loc": ["header", "content-type"], "msg": "unsupported"}],
         )
     raw_body = kind in (GLB, GLTF_JSON)
-    if not raw_body and any(name in QUERY_SETTINGS for name in request.query_params):
+    if not raw_body and any(name in (*QUERY_SETTINGS, *extra) for name in request.query_params):
         raise ProblemError(
             422,
             "Invalid settings",
@@ -344,17 +359,18 @@ async def parse_render_request(request: Request, *, for_job: bool = False) -> Pa
     body = await read_body(request, runtime.settings.max_body_bytes)
     depth = runtime.settings.max_json_depth
     if kind in JSON_TYPES:
-        return await _parse_json(body, limits, for_job, depth)
+        return await _parse_json(body, limits, for_job, depth, extra)
     if kind == MULTIPART:
-        return await _parse_multipart(request, body, limits, depth)
+        return await _parse_multipart(request, body, limits, depth, extra)
     if not body:
         raise ProblemError(
             422, "Invalid scene", "the body is empty", errors=[{"loc": ["scene"], "msg": "empty"}]
         )
     await _off_loop(len(body), check_scene_file_depth, body, ["body"], depth)
-    settings = validate_settings(_query_settings(request), limits, strict=False)
+    settings = validate_settings(_query_settings(request, extra), limits, strict=False)
     filename = "scene.glb" if kind == GLB else "scene.gltf"
     return ParsedRender(
+        extra=_query_extra(request, extra),
         settings=settings,
         source="file",
         scene_bytes=body,
@@ -370,7 +386,9 @@ async def _off_loop(size: int, fn: Any, /, *args: Any) -> Any:
     return fn(*args)
 
 
-async def _parse_json(body: bytes, limits: Any, for_job: bool, max_depth: int) -> ParsedRender:
+async def _parse_json(
+    body: bytes, limits: Any, for_job: bool, max_depth: int, extra: tuple[str, ...] = ()
+) -> ParsedRender:
     big = len(body) > 1 << 20
     doc = await _off_loop(len(body), _loads, body, ["body"], max_depth)
     if not isinstance(doc, dict):
@@ -380,7 +398,7 @@ async def _parse_json(body: bytes, limits: Any, for_job: bool, max_depth: int) -
             'the body must be a JSON object {"scene", "settings"}',
             errors=[{"loc": ["body"], "msg": "must be an object"}],
         )
-    unknown = sorted(set(doc) - {"scene", "settings"})
+    unknown = sorted(set(doc) - {"scene", "settings", *extra})
     if unknown:
         raise ProblemError(
             422,
@@ -402,8 +420,9 @@ async def _parse_json(body: bytes, limits: Any, for_job: bool, max_depth: int) -
         chunk = base64_glb_json_chunk(scene["glb"])
         if chunk is not None:
             check_depth(chunk, ["scene", "glb"], max_depth)
+    extras = {name: doc[name] for name in extra if name in doc}
     if not for_job:
-        return ParsedRender(settings=settings, source="document", document=scene)
+        return ParsedRender(settings=settings, source="document", document=scene, extra=extras)
     if big:
         scene_json = await asyncio.to_thread(_dumps, scene)
     else:
@@ -426,7 +445,7 @@ def _safe_name(name: str | None) -> str:
 
 
 async def _parse_multipart(
-    request: Request, body: bytes, limits: Any, max_depth: int
+    request: Request, body: bytes, limits: Any, max_depth: int, extra: tuple[str, ...] = ()
 ) -> ParsedRender:
     try:
         form = await request.form(max_files=1000, max_fields=100, max_part_size=16 << 20)
@@ -438,7 +457,7 @@ async def _parse_multipart(
             errors=[{"loc": ["body"], "msg": str(exc)}],
         ) from None
     try:
-        unknown = sorted({k for k in form if k not in ("scene", "assets", "settings")})
+        unknown = sorted({k for k in form if k not in ("scene", "assets", "settings", *extra)})
         if unknown:
             raise ProblemError(
                 422,
@@ -490,6 +509,23 @@ async def _parse_multipart(
             if text.strip() if isinstance(text, str) else text.strip():
                 raw_settings = _loads(text, ["settings"], max_depth)
         settings = validate_settings(raw_settings, limits)
+        extras: dict[str, Any] = {}
+        for name in extra:
+            values = form.getlist(name)
+            if len(values) > 1:
+                raise ProblemError(
+                    422,
+                    "Invalid request",
+                    f"give one {name!r} part",
+                    errors=[{"loc": [name], "msg": "given more than once"}],
+                )
+            if values:
+                value = values[0]
+                extras[name] = (
+                    (await value.read()).decode("utf-8", "replace")
+                    if isinstance(value, UploadFile)
+                    else value
+                )
     finally:
         await form.close()
     if not scene_bytes:
@@ -511,4 +547,5 @@ async def _parse_multipart(
         filename=filename,
         assets=assets,
         digest=_digest(*parts),
+        extra=extras,
     )

@@ -11,6 +11,7 @@ from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
 from pydantic import TypeAdapter
 
+from renderer.compare import PRESETS
 from renderer.settings import RenderSettings
 from service.api import deps
 from service.api.schemas import (
@@ -198,6 +199,17 @@ def component_schemas() -> dict[str, Any]:
             "settings": {"$ref": REF.format(model="RenderSettings")},
         },
     }
+    components["CompareRequest"] = {
+        "title": "CompareRequest",
+        "type": "object",
+        "additionalProperties": False,
+        "required": ["scene"],
+        "properties": {
+            "scene": {"$ref": REF.format(model="Scene")},
+            "settings": {"$ref": REF.format(model="RenderSettings")},
+            **COMPARE_PROPERTIES,
+        },
+    }
     components["RenderMultipart"] = {
         "title": "RenderMultipart",
         "type": "object",
@@ -221,6 +233,20 @@ def component_schemas() -> dict[str, Any]:
             },
         },
     }
+    multipart = copy.deepcopy(components["RenderMultipart"])
+    multipart["title"] = "CompareMultipart"
+    multipart["properties"].update(
+        {
+            "variants": {
+                "type": "string",
+                "description": "a JSON list of partial settings, as text",
+                "examples": ['[{"shading": "flat"}, {"shading": "phong"}]'],
+            },
+            "preset": COMPARE_PROPERTIES["preset"],
+            "columns": {"type": "string", "description": "cells per row (digits)"},
+        }
+    )
+    components["CompareMultipart"] = multipart
     return components
 
 
@@ -269,10 +295,86 @@ def render_request_body(jobs: bool) -> dict[str, Any]:
     }
 
 
-def query_parameters() -> list[dict[str, Any]]:
-    """The scalar settings as query parameters (only with a ``model/gltf-*`` body)."""
+def compare_request_body() -> dict[str, Any]:
+    """The requestBody of ``POST /v1/compare``: the render forms plus variants or preset."""
+    return {
+        "required": True,
+        "content": {
+            "application/json": {
+                "schema": {"$ref": REF.format(model="CompareRequest")},
+                "examples": {
+                    "preset": {
+                        "summary": "every shading mode of a red sphere",
+                        "value": {
+                            "scene": EXAMPLE_NATIVE,
+                            "settings": {"width": 128, "height": 128},
+                            "preset": "shading",
+                        },
+                    },
+                    "variants": {
+                        "summary": "two settings variants, side by side",
+                        "value": {
+                            "scene": EXAMPLE_NATIVE,
+                            "settings": {"width": 128, "height": 128},
+                            "variants": [{"shading": "flat"}, {"shading": "phong", "samples": 4}],
+                            "columns": 2,
+                        },
+                    },
+                },
+            },
+            "multipart/form-data": {
+                "schema": {"$ref": REF.format(model="CompareMultipart")},
+                "encoding": {
+                    "settings": {"contentType": "application/json"},
+                    "variants": {"contentType": "application/json"},
+                    "assets": {"contentType": "application/octet-stream"},
+                },
+            },
+            "model/gltf-binary": {"schema": {"type": "string", "format": "binary"}},
+            "model/gltf+json": {"schema": {"type": "string", "format": "binary"}},
+        },
+    }
+
+
+COMPARE_PROPERTIES: dict[str, Any] = {
+    "variants": {
+        "type": "array",
+        "items": {"type": "object"},
+        "minItems": 1,
+        "description": "partial RenderSettings, each merged over settings (objects field by"
+        " field); give this or preset",
+    },
+    "preset": {
+        "type": "string",
+        "enum": list(PRESETS),
+        "description": "one variant per allowed value of this setting; give this or variants",
+    },
+    "columns": {
+        "type": "integer",
+        "minimum": 1,
+        "description": "cells per row (default: the ceiling of the square root of the count)",
+    },
+}
+
+
+def query_parameters(compare: bool = False) -> list[dict[str, Any]]:
+    """The scalar settings as query parameters (only with a ``model/gltf-*`` body); for
+    ``compare`` also ``variants`` (JSON text), ``preset`` and ``columns``."""
     props = RenderSettings.model_json_schema()["properties"]
     params = []
+    if compare:
+        for name, schema in COMPARE_PROPERTIES.items():
+            params.append(
+                {
+                    "name": name,
+                    "in": "query",
+                    "required": False,
+                    "schema": {"type": "string"} if name == "variants" else schema,
+                    "description": schema["description"]
+                    + ("; JSON text" if name == "variants" else "")
+                    + "; only with a model/gltf-binary or model/gltf+json body",
+                }
+            )
     for name in deps.QUERY_SETTINGS:
         prop = copy.deepcopy(props[name])
         prop.pop("title", None)

@@ -65,6 +65,12 @@ class ServiceSettings(BaseSettings):
         _LIMITS.max_texture_pixels, ge=1, description="pixels of one texture"
     )
     max_supersampled_pixels: int = Field(_LIMITS.max_supersampled_pixels, ge=1)
+    max_compare_variants: int = Field(
+        _LIMITS.max_compare_variants, ge=1, description="cells of one POST /v1/compare sheet"
+    )
+    max_compare_pixels: int = Field(
+        _LIMITS.max_compare_pixels, ge=1, description="width × height of all a sheet's cells"
+    )
     max_json_depth: int = Field(
         64,
         ge=8,

@@ -81,6 +81,8 @@ _BY_STATUS = {
 _PART_KIND = {
     "settings": "invalid-settings",
     "query": "invalid-settings",
+    "variants": "invalid-settings",
+    "preset": "invalid-settings",
     "scene": "invalid-scene",
     "assets": "invalid-scene",
 }
