@@ -23,10 +23,10 @@ from pathlib import Path
 
 from pydantic import BaseModel, ValidationError
 
-from renderer.compare import PRESETS, contact_sheet, resolve_variants, variant_settings
+from renderer.compare import PRESETS, render_sheet, resolve_variants, variant_settings
 from renderer.errors import RenderInputError, loc_path
 from renderer.loading import load_scene_document, load_scene_file
-from renderer.outputs import color_to_rgba8, encode_output, encode_png
+from renderer.outputs import encode_output, encode_png
 from renderer.pipeline.render import render
 from renderer.settings import RenderSettings
 
@@ -182,14 +182,12 @@ def _compare(args: argparse.Namespace, base: RenderSettings) -> int:
     if Path(output).suffix.lower() != ".png":
         raise _CliError("--compare writes a PNG: -o must end in .png")
     _check_target("-o", output)
+    if args.columns is not None and args.columns < 1:
+        raise _CliError("--columns must be at least 1")
     started = time.monotonic()
     variants = variant_settings(base, resolve_variants(*_parse_variants(args.compare)))
     scene = load_scene_document(DEMO_SCENE) if args.demo else load_scene_file(scene_path)
-    images = []
-    for variant in variants:
-        result = render(scene, variant.settings, threads=args.threads)
-        images.append(color_to_rgba8(result.color, variant.settings.color_space))
-    data = encode_png(contact_sheet(images, [v.caption for v in variants], args.columns))
+    data = encode_png(render_sheet(scene, variants, args.columns, args.threads))
     Path(output).write_bytes(data)
     if not args.quiet:
         print(

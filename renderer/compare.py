@@ -12,7 +12,9 @@ Pure functions on settings and arrays, shared by the CLI (``--compare``) and the
 - :func:`caption` is the text under a cell: the settings the variant sets;
 - :func:`sheet_layout` and :func:`contact_sheet` place the images in a grid, each with its
   caption beneath in Pillow's built-in font (deterministic: the same images and captions give
-  the same bytes).
+  the same bytes);
+- :func:`render_sheet` is the library's one call (the CLI's and docs/make_lecture.py's):
+  every variant rendered in turn in this process, then the sheet.
 """
 
 from __future__ import annotations
@@ -40,6 +42,8 @@ CELL_GAP = 8
 """Pixels between cells and around the sheet."""
 CAPTION_PAD = 4
 """Pixels between an image and its caption's first line, and after the last."""
+CAPTION_INSET = 2
+"""Pixels kept free left and right of the text (antialiased glyphs overhang their advance)."""
 CAPTION_LINES = 3
 """Lines a caption may take; longer captions end in an ellipsis."""
 FONT_SIZE = 12
@@ -176,7 +180,7 @@ def variant_settings(
 
 
 def _flatten(prefix: str, value: Any) -> list[tuple[str, Any]]:
-    if isinstance(value, dict) and value:
+    if isinstance(value, dict) and (value or not prefix):
         items: list[tuple[str, Any]] = []
         for key, inner in value.items():
             items += _flatten(f"{prefix}.{key}" if prefix else str(key), inner)
@@ -297,10 +301,26 @@ def contact_sheet(
     step = line_height()
     for cell, text in zip(cells, captions, strict=True):
         x, y, w, _ = cell.caption
-        for i, line in enumerate(wrap_caption(text, w)):
-            draw.text((x, y + CAPTION_PAD + i * step), line, fill=CAPTION_COLOR, font=font)
+        for i, line in enumerate(wrap_caption(text, w - 2 * CAPTION_INSET)):
+            place = (x + CAPTION_INSET, y + CAPTION_PAD + i * step)
+            draw.text(place, line, fill=CAPTION_COLOR, font=font)
     sheet = np.array(canvas)
     for cell, image in zip(cells, images, strict=True):
         x, y, w, h = cell.image
         sheet[y : y + h, x : x + w] = image
     return sheet
+
+
+def render_sheet(
+    scene: Any, variants: list[Variant], columns: int | None = None, threads: int | None = None
+) -> np.ndarray:
+    """(H, W, 4) uint8 sheet of ``scene`` rendered with each variant's settings, in this
+    process one after the other; each cell the 8-bit colour image ``color.png`` holds."""
+    from renderer.outputs import color_to_rgba8
+    from renderer.render import render
+
+    images = []
+    for variant in variants:
+        result = render(scene, variant.settings, threads=threads)
+        images.append(color_to_rgba8(result.color, variant.settings.color_space))
+    return contact_sheet(images, [v.caption for v in variants], columns)
