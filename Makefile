@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 APT_PACKAGES := chromium openexr pngcheck libegl1 libegl-mesa0 postgresql
 
-.PHONY: install system-packages serve test lint bench conformance openapi clean
+.PHONY: install system-packages serve test lint bench conformance openapi lecture clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $$(command -v $(PYTHON) || command -v python3) -m venv $(VENV)
@@ -66,6 +66,10 @@ bench: install $(PEER_DIR)/.venv/.installed
 # Renders every glTF sample model and writes conformance/contact_sheet.png beside the references.
 conformance: $(STAMP)
 	$(PY) bench/conformance.py ../shared/gltf-samples --out conformance
+
+# docs/lecture.md and its pictures (docs/lecture/*.png), rendered from the topics' requests.
+lecture: $(STAMP)
+	$(PY) docs/make_lecture.py
 
 clean:
 	rm -rf $(VENV) out bench/out
