@@ -269,3 +269,48 @@ def test_swagger_multipart_settings_is_a_text_field(page, service):
             r.querySelector('input').type]))"""
     )
     assert inputs == {"scene": "file", "assets": "file", "settings": "text"}, inputs
+
+
+def _sheet_and_wait(page, state: str = "done") -> None:
+    page.evaluate("document.body.dataset.state = 'idle'")
+    page.click("#compare-sheet")
+    page.wait_for_selector(f"body[data-state={state}]", timeout=60000, state="attached")
+
+
+def test_playground_compare_sheet_of_a_preset_and_of_variants(page, service):
+    """The compare view: a preset (listed from the service's own schema) gives one sheet of
+    every value in one request, as big as the layout says; a bad variant is named."""
+    from renderer.compare import preset_values, sheet_layout
+
+    compares: list[str] = []
+    page.on("request", lambda r: compares.append(r.url) if "/v1/compare" in r.url else None)
+    open_playground(page, service)
+    page.fill("#width", "64")
+    page.fill("#height", "48")
+    presets = page.eval_on_selector_all("#sheet-preset option", "os => os.map(o => o.value)")
+    assert presets[1:] == [
+        "shading",
+        "texture_filter",
+        "interpolation",
+        "visibility",
+        "reflectance",
+    ]
+    page.select_option("#sheet-preset", "shading")
+    assert page.is_disabled("#sheet-variants")
+    _sheet_and_wait(page)
+    (height, width), _ = sheet_layout([(48, 64)] * len(preset_values("shading")))
+    size = page.evaluate("[$('sheet-image').naturalWidth, $('sheet-image').naturalHeight]")
+    assert size == [width, height] and len(compares) == 1
+    assert "6 variants of shading" in page.inner_text("#sheet-caption")
+    shot(page, "compare-sheet")
+    page.select_option("#sheet-preset", "")
+    page.fill("#sheet-variants", '[{"shading": "flat"}, {"shading": "glossy"}]')
+    page.fill("#sheet-columns", "2")
+    _sheet_and_wait(page, "error")
+    assert "variants.1.shading" in page.inner_text("#problem")
+    assert page.locator("#sheet").is_hidden()
+    page.fill("#sheet-variants", '[{"shading": "flat"}, {"samples": 4}]')
+    _sheet_and_wait(page)
+    (height, width), _ = sheet_layout([(48, 64)] * 2, 2)
+    assert page.evaluate("$('sheet-image').naturalWidth") == width
+    assert page.foreign == [] and page.errors == []
