@@ -148,6 +148,14 @@ class Quotas:
                 self.settings.retry_after_seconds,
             )
 
+    def running_room(self, who: Principal, running_jobs: int) -> int | None:
+        """Renders the key may start now (None: no running_jobs limit); 429 when none."""
+        self.check_running(who, running_jobs)
+        cap = self.limits(who.name)["running_jobs"]
+        if not cap:
+            return None
+        return int(cap - running_jobs - self.sync_running[who.owner])
+
     def check_queued(self, who: Principal, queued_jobs: int) -> None:
         """A new job while the key has its limit of queued jobs: 429."""
         cap = self.limits(who.name)["queued_jobs"]

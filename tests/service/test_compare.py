@@ -110,6 +110,8 @@ def test_raw_glb_with_query_preset(client):
         ({"variants": [{}] * 9}, 413, ["variants"]),  # RENDER_MAX_COMPARE_VARIANTS = 8
         ({"variants": [{"width": 1024, "height": 1024}] * 5}, 413, ["variants"]),  # 5M > 4M px
         ({"preset": "shading", "bogus": 1}, 422, ["bogus"]),
+        ({"variants": "[{}]"}, 422, ["variants"]),  # JSON text only in the text forms
+        ({"preset": "shading", "columns": "2"}, 422, ["columns"]),
     ],
 )
 def test_bad_compares_name_the_field(client, body, status, loc):

@@ -24,6 +24,8 @@ KEYS = {
     "pixeler": "pixeler-key-33",
     "chatty": "chatty-key-44",
     "other": "other-key-55",
+    "sheeter": "sheeter-key-77",
+    "sheetpix": "sheetpix-key-88",
 }
 METRICS_KEY = "metrics-key-66"
 LIMITS = {
@@ -31,6 +33,8 @@ LIMITS = {
     "queuer": {"running_jobs": 1, "queued_jobs": 1},
     "pixeler": {"pixels_per_hour": 2048},
     "chatty": {"requests_per_minute": 60, "request_burst": 3},
+    "sheeter": {"running_jobs": 1},
+    "sheetpix": {"pixels_per_hour": 1000},
 }
 QUICK = {"scene": CUBE, "settings": {"width": 8, "height": 8, "outputs": ["color.png"]}}
 
@@ -147,6 +151,18 @@ def test_pixels_per_window_limit(clients):
     time.sleep(retry + 0.05)
     assert pixeler.post("/v1/render", json=body).status_code == 200
     wait_job(pixeler, job.json()["id"])
+
+
+def test_a_compare_keeps_within_the_keys_running_and_pixel_limits(clients):
+    """A key allowed one render at a time still gets its sheet (the variants take turns);
+    a sheet over the key's pixel allowance is refused whole, before any render."""
+    body = {"scene": CUBE, "settings": {"width": 16, "height": 16}, "preset": "shading"}
+    sheet = clients["sheeter"].post("/v1/compare", json=body)
+    assert sheet.status_code == 200 and sheet.headers["x-variants"] == "6", sheet.text
+    refused = clients["sheetpix"].post("/v1/compare", json=body)  # 6 × 256 > 1000
+    assert refused.status_code == 429 and refused.json()["limit"] == "pixels_per_hour"
+    small = {**body, "preset": "interpolation"}  # 2 × 256: nothing was charged before
+    assert clients["sheetpix"].post("/v1/compare", json=small).status_code == 200
 
 
 def test_requests_per_minute_token_bucket(clients):

@@ -32,15 +32,17 @@ def _invalid(loc: str, msg: str) -> ProblemError:
     return ProblemError(422, "", f"{loc}: {msg}", errors=[{"loc": [loc], "msg": msg}])
 
 
-def _members(extra: dict[str, Any], max_depth: int) -> tuple[Any, Any, int | None]:
-    """``variants`` (a JSON value; text from a part or the query is parsed), ``preset`` and
-    ``columns`` (an integer ≥ 1; digits as text) of a request."""
+def _members(extra: dict[str, Any], max_depth: int, text_form: bool) -> tuple[Any, Any, int | None]:
+    """``variants``, ``preset`` and ``columns`` (an integer ≥ 1) of a request; in the
+    ``text_form``s (a multipart part, the query string) ``variants`` is JSON text and
+    ``columns`` digits."""
     variants = extra.get("variants")
-    if isinstance(variants, str):
-        variants = _loads(variants, ["variants"], max_depth)
     columns = extra.get("columns")
-    if isinstance(columns, str) and _DIGITS.match(columns):
-        columns = int(columns)
+    if text_form:
+        if variants is not None:
+            variants = _loads(variants, ["variants"], max_depth)
+        if isinstance(columns, str) and _DIGITS.match(columns):
+            columns = int(columns)
     if columns is not None and (
         isinstance(columns, bool) or not isinstance(columns, int) or columns < 1
     ):
@@ -103,7 +105,9 @@ async def compare(request: Request) -> Response:
         )
     parsed = await parse_render_request(request, extra=COMPARE_MEMBERS)
     limits = runtime.settings.limits
-    variants_raw, preset, columns = _members(parsed.extra, runtime.settings.max_json_depth)
+    variants_raw, preset, columns = _members(
+        parsed.extra, runtime.settings.max_json_depth, text_form=parsed.source == "file"
+    )
     try:
         chosen = resolve_variants(variants_raw, preset, limits)
         variants = variant_settings(parsed.settings, chosen, limits)
@@ -111,8 +115,17 @@ async def compare(request: Request) -> Response:
         raise problem_from_input_error(exc) from None
     who = principal(request)
     # at most one variant per worker at a time: a sheet spreads over every worker without
-    # filling the queue that other requests wait in
-    running = asyncio.Semaphore(max(1, runtime.pool.workers))
+    # filling the queue that other requests wait in; a key with a running_jobs limit runs
+    # only as many at once as it has room for (429 when it has none), and its pixels are
+    # charged for the whole sheet before any render starts
+    at_once = runtime.pool.workers
+    if who is not None:
+        busy = await runtime.db(runtime.store.count, "running", who.owner)
+        room = runtime.quotas.running_room(who, busy)
+        if room is not None:
+            at_once = min(at_once, room)
+        runtime.quotas.take_pixels(who, sum(v.settings.width * v.settings.height for v in variants))
+    running = asyncio.Semaphore(max(1, at_once))
 
     async def one(settings: Any) -> TaskResult:
         task = RenderTask(
@@ -132,7 +145,7 @@ async def compare(request: Request) -> Response:
                 "compare",
                 request.is_disconnected,
                 who=who,
-                pixels=settings.width * settings.height,
+                pixels=0,  # taken above, for the whole sheet
             )
         if not result.ok:
             raise result.error()
