@@ -7,10 +7,13 @@
    worker's render() time) and against ``render()`` called in this process;
 3. throughput: requests per second with 1 and with 2 workers under a closed-loop load of
    4 concurrent clients (a small load generator of threads over keep-alive connections),
-   the sphere-and-plane scene at 512².
+   the sphere-and-plane scene at 512²;
+4. compare: a ``POST /v1/compare`` sheet of the ``shading`` preset (6 variants of the
+   sphere-and-plane scene at 256²) against the same 6 renders as sequential
+   ``POST /v1/render`` requests, interleaved, on 2 workers.
 
-Prints one JSON object; ``--quick`` runs fewer requests.
-Usage: python bench/bench_service.py [--quick]
+Prints one JSON object; ``--quick`` runs fewer requests, ``--compare-only`` only part 4.
+Usage: python bench/bench_service.py [--quick] [--compare-only]
 """
 
 from __future__ import annotations
@@ -136,9 +139,41 @@ def throughput(url: str, scene: dict, size: int, seconds: float, clients: int = 
     }
 
 
+def compare_vs_sequential(client: httpx.Client, scene: dict, size: int, n: int) -> dict:
+    """Wall time of one sheet of the shading preset vs its variants rendered one request
+    after another (the sheet's renders spread over the workers), interleaved, after a
+    warm-up; minimum and median of each."""
+    from renderer.compare import preset_variants
+
+    base = {"width": size, "height": size}
+    variants = preset_variants("shading")
+    sheet_body = {"scene": scene, "settings": base, "preset": "shading"}
+    singles = [{"scene": scene, "settings": {**base, **v}} for v in variants]
+    client.post("/v1/compare", json=sheet_body).raise_for_status()
+    sheet_s, sequential_s = [], []
+    for _ in range(n):
+        t0 = time.perf_counter()
+        client.post("/v1/compare", json=sheet_body).raise_for_status()
+        sheet_s.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        for body in singles:
+            client.post("/v1/render", json=body).raise_for_status()
+        sequential_s.append(time.perf_counter() - t0)
+    return {
+        "variants": len(variants),
+        "sheet_min_ms": round(min(sheet_s) * 1000, 2),
+        "sheet_median_ms": _median_ms(sheet_s),
+        "sequential_renders_min_ms": round(min(sequential_s) * 1000, 2),
+        "sequential_renders_median_ms": _median_ms(sequential_s),
+        "sheet_vs_sequential": round(min(sheet_s) / min(sequential_s), 2),
+        "rounds": n,
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--compare-only", action="store_true")
     args = parser.parse_args()
     n = 15 if args.quick else 50
     seconds = 5.0 if args.quick else 15.0
@@ -152,6 +187,12 @@ def main() -> None:
         svc = ServiceProcess(Path(tmp) / "w2", env=env, workers=2).start()
         try:
             with svc.client() as c:
+                results["compare_shading_256"] = compare_vs_sequential(
+                    c, MEDIUM, 256, 5 if args.quick else 15
+                )
+                if args.compare_only:
+                    print(json.dumps(results, indent=1))
+                    return
                 results["small_256"] = latency(c, SMALL, 256, n)
                 glb = write_scenes(ROOT / "bench" / "scenes")["small_scene"].read_bytes()
                 results["small_scene_glb_256"] = glb_latency(c, glb, 256, n)

@@ -19,6 +19,7 @@ Pure functions on settings and arrays, shared by the CLI (``--compare``) and the
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import typing
@@ -200,6 +201,7 @@ def caption(variant: dict[str, Any]) -> str:
     return ", ".join(parts) or "base"
 
 
+@functools.cache
 def _font() -> Any:
     from PIL import ImageFont
 
