@@ -6,9 +6,6 @@ from __future__ import annotations
 
 import io
 import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 from typing import get_args
 
@@ -33,8 +30,7 @@ from renderer.compare import (
 )
 from renderer.errors import LimitError, SettingsError
 from renderer.settings import Limits, RenderSettings
-
-ROOT = Path(__file__).resolve().parents[1]
+from tests.test_cli import cli
 
 LITERALS = {
     "shading": settings_module.Shading,
@@ -124,17 +120,6 @@ def test_captions_wrap_to_the_cell():
     assert len(lines) == CAPTION_LINES and lines[-1].endswith("…")
     assert all(_font().getlength(line) <= 60 for line in lines)
     assert wrap_caption("shading: flat", 400) == ["shading: flat"]
-
-
-def cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "renderer", *args],
-        cwd=cwd,
-        capture_output=True,
-        text=True,
-        timeout=300,
-        env={**os.environ, "PYTHONPATH": str(ROOT)},
-    )
 
 
 def _png(path: Path) -> np.ndarray:

@@ -199,16 +199,11 @@ def component_schemas() -> dict[str, Any]:
             "settings": {"$ref": REF.format(model="RenderSettings")},
         },
     }
+    render_request = components["RenderRequest"]
     components["CompareRequest"] = {
+        **render_request,
         "title": "CompareRequest",
-        "type": "object",
-        "additionalProperties": False,
-        "required": ["scene"],
-        "properties": {
-            "scene": {"$ref": REF.format(model="Scene")},
-            "settings": {"$ref": REF.format(model="RenderSettings")},
-            **COMPARE_PROPERTIES,
-        },
+        "properties": {**render_request["properties"], **COMPARE_PROPERTIES},
     }
     components["RenderMultipart"] = {
         "title": "RenderMultipart",
