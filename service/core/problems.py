@@ -9,7 +9,8 @@ Every 4xx/5xx body of the ``/v1`` API is ``application/problem+json`` (docs/serv
 ``errors[].loc`` is always an array of path segments (strings, and integers for array
 indices) from the top of the request: ``["settings", ...]``, ``["scene", ...]`` (a glTF
 path ``/images/0/uri`` is ``["scene", "gltf", "images", 0, "uri"]``, GLB structure
-``["scene", "glb", "header", "magic"]``), ``["assets", i]``, ``["query", name]``,
+``["scene", "glb", "header", "magic"]``), ``["assets", i]``, ``["variants", i, field]``
+(``POST /v1/compare``), ``["query", name]``,
 ``["header", name]``, ``["path", name]``, ``["body"]``.
 """
 
