@@ -15,6 +15,7 @@ import base64
 import json
 import math
 import sys
+import textwrap
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -24,6 +25,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:  # run as a script from anywhere
     sys.path.insert(0, str(ROOT))
+
+from renderer.scene.model import SOLID_TEXTURES  # noqa: E402
 
 DOC = ROOT / "docs" / "lecture.md"
 PICTURES = ROOT / "docs" / "lecture"
@@ -286,42 +289,6 @@ TOPICS: list[Topic] = [
         },
     ),
     Topic(
-        "silhouettes",
-        SHADING,
-        "Polygonal silhouettes",
-        "Interpolated normals make the inside of a coarse mesh look round, but not its outline: "
-        "the silhouette is still the polygon's. The left sphere has 10 × 5 segments, the right "
-        "64 × 32; Gouraud and Phong shading smooth both interiors, only more triangles smooth "
-        "the outline.",
-        {
-            "scene": {
-                "meshes": [
-                    {
-                        "type": "sphere",
-                        "radius": 0.8,
-                        "segments": 10,
-                        "rings": 5,
-                        "translation": [-0.95, 0, 0],
-                        "material": 0,
-                    },
-                    {
-                        "type": "sphere",
-                        "radius": 0.8,
-                        "segments": 64,
-                        "rings": 32,
-                        "translation": [0.95, 0, 0],
-                        "material": 0,
-                    },
-                ],
-                "materials": [{"color": [0.2, 0.5, 0.2], "roughness": 0.4}],
-                "lights": [KEY_LIGHT],
-                "camera": {"eye": [0, 0, 5.6], "target": [0, 0, 0]},
-            },
-            "settings": _cells(samples=4),
-            "variants": [{"shading": "gouraud"}, {"shading": "phong"}],
-        },
-    ),
-    Topic(
         "highlights",
         SHADING,
         "Highlights lost by Gouraud shading",
@@ -356,6 +323,42 @@ TOPICS: list[Topic] = [
                 "camera": {"eye": [0, 2.4, 2.0], "target": [0, 0, 0]},
             },
             "settings": _cells(headlight=False),
+            "variants": [{"shading": "gouraud"}, {"shading": "phong"}],
+        },
+    ),
+    Topic(
+        "silhouettes",
+        SHADING,
+        "Polygonal silhouettes",
+        "Interpolated normals make the inside of a coarse mesh look round, but not its outline: "
+        "the silhouette is still the polygon's. The left sphere has 10 × 5 segments, the right "
+        "64 × 32; Gouraud and Phong shading smooth both interiors, only more triangles smooth "
+        "the outline.",
+        {
+            "scene": {
+                "meshes": [
+                    {
+                        "type": "sphere",
+                        "radius": 0.8,
+                        "segments": 10,
+                        "rings": 5,
+                        "translation": [-0.95, 0, 0],
+                        "material": 0,
+                    },
+                    {
+                        "type": "sphere",
+                        "radius": 0.8,
+                        "segments": 64,
+                        "rings": 32,
+                        "translation": [0.95, 0, 0],
+                        "material": 0,
+                    },
+                ],
+                "materials": [{"color": [0.2, 0.5, 0.2], "roughness": 0.4}],
+                "lights": [KEY_LIGHT],
+                "camera": {"eye": [0, 0, 5.6], "target": [0, 0, 0]},
+            },
+            "settings": _cells(samples=4),
             "variants": [{"shading": "gouraud"}, {"shading": "phong"}],
         },
     ),
@@ -438,6 +441,71 @@ TOPICS: list[Topic] = [
             },
             "settings": _cells(),
             "preset": "texture_filter",
+        },
+    ),
+    Topic(
+        "modulation-and-illumination-maps",
+        TEXTURE,
+        "Modulation and illumination maps",
+        "The simplest use of a texture scales the result of lighting: I = T(s, t) (I_E + K_A "
+        "I_A + Σ (K_D (N·L) + K_S (V·R)^n) S_L I_L + …). Here a checkerboard is the base "
+        "colour, which the material mapping makes K_D and K_A: the illumination-mapping form "
+        "K_D(s, t), lit per pixel (`phong`), while `unlit` shows the texture alone. Every "
+        "other term can come from a map in the same way (the `ks`, `shininess`, `emissive`, "
+        "`occlusion` and `alpha` texture slots).",
+        {
+            "scene": {
+                "meshes": [{"type": "sphere", "radius": 1, "material": 0}],
+                "materials": [
+                    {
+                        "color": [1, 1, 1],
+                        "roughness": 0.3,
+                        "textures": {"base_color": {"image": checker(64, 8)}},
+                    }
+                ],
+                "lights": [KEY_LIGHT],
+                "camera": {"eye": [0, 0, 3.2], "target": [0, 0, 0]},
+            },
+            "settings": _cells(),
+            "variants": [{"shading": "unlit"}, {"shading": "phong"}],
+        },
+    ),
+    Topic(
+        "solid-textures",
+        TEXTURE,
+        "Solid textures",
+        "A solid texture is indexed by the 3D position instead of (s, t): no parameterization, "
+        "no seams, and computed on the fly rather than stored. From left to right: "
+        + ", ".join(f"`{kind}`" for kind in SOLID_TEXTURES)
+        + " (Perlin's improved noise, its turbulence bent into marble veins and wood rings).",
+        {
+            "scene": {
+                "meshes": [
+                    {
+                        "type": "sphere",
+                        "radius": 0.45,
+                        "translation": [round(1.05 * (i - (len(SOLID_TEXTURES) - 1) / 2), 4), 0, 0],
+                        "material": i,
+                    }
+                    for i in range(len(SOLID_TEXTURES))
+                ],
+                "materials": [
+                    {
+                        "roughness": 0.5,
+                        "solid_texture": {
+                            "type": kind,
+                            "scale": 3,
+                            "colors": [[0.15, 0.1, 0.05], [0.9, 0.8, 0.6]],
+                        },
+                    }
+                    for kind in SOLID_TEXTURES
+                ],
+                "lights": [KEY_LIGHT],
+                "camera": {"eye": [0, 0, 2.3], "target": [0, 0, 0], "yfov_deg": 30},
+            },
+            "settings": {"width": 2 * CELL, "height": CELL // 2},
+            "variants": [{"shading": "unlit"}, {"shading": "phong"}],
+            "columns": 1,
         },
     ),
     Topic(
@@ -654,7 +722,7 @@ def markdown() -> str:
         out.append(f"## {part}\n")
         for topic in (t for t in TOPICS if t.part == part):
             out.append(f"### {topic.title}\n")
-            out.append(topic.text + "\n")
+            out.append(textwrap.fill(topic.text, 96, break_on_hyphens=False) + "\n")
             out.append("```json\n" + format_request(topic.request) + "\n```\n")
             out.append(f"![{topic.title}](lecture/{topic.slug}.png)\n")
     return "\n".join(out)
