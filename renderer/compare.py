@@ -158,9 +158,8 @@ def variant_settings(
             )
         except ValidationError as exc:
             for item in exc.errors(include_url=False, include_context=False, include_input=False):
-                errors.append(
-                    {"loc": ["variants", index, *item.get("loc", ())], "msg": item["msg"]}
-                )
+                msg = str(item["msg"]).removeprefix("Value error, ")  # pydantic's decoration
+                errors.append({"loc": ["variants", index, *item.get("loc", ())], "msg": msg})
             continue
         try:
             check_limits(settings, limits)
