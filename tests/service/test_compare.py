@@ -129,3 +129,15 @@ def test_multipart_variants_must_be_json(client):
         data={"variants": "[{"},
     )
     assert r.status_code == 400 and r.json()["errors"][0]["loc"] == ["variants"], r.text
+
+
+def test_a_scene_the_workers_refuse_is_one_problem(client):
+    """Every variant fails in its worker the same way: the answer is that 422, once."""
+    scene = {"meshes": [{"type": "sphere", "material": 3}]}  # no such material
+    r = client.post("/v1/compare", json={"scene": scene, "settings": BASE, "preset": "shading"})
+    assert r.status_code == 422, r.text
+    assert r.json()["errors"][0]["loc"][0] == "scene", r.json()
+    ok = client.post(
+        "/v1/compare", json={"scene": SCENE, "settings": BASE, "preset": "reflectance"}
+    )
+    assert ok.status_code == 200  # the pool is whole afterwards

@@ -127,7 +127,12 @@ async def compare(request: Request) -> Response:
         runtime.quotas.take_pixels(who, sum(v.settings.width * v.settings.height for v in variants))
     running = asyncio.Semaphore(max(1, at_once))
 
-    async def one(settings: Any) -> TaskResult:
+    # the first failure stops the variants not yet started; those running finish (a
+    # cancelled await would leave its worker busy after the slot is released), each still
+    # cancelled by its own poll when the client hangs up
+    failures: list[tuple[int, ProblemError]] = []
+
+    async def one(index: int, settings: Any) -> TaskResult | None:
         task = RenderTask(
             outputs=["color.png"],
             settings=settings,
@@ -140,23 +145,28 @@ async def compare(request: Request) -> Response:
             threads=runtime.settings.kernel_threads,
         )
         async with running:
-            result = await runtime.render_now(
-                task,
-                "compare",
-                request.is_disconnected,
-                who=who,
-                pixels=0,  # taken above, for the whole sheet
-            )
+            if failures:
+                return None
+            try:
+                result = await runtime.render_now(
+                    task,
+                    "compare",
+                    request.is_disconnected,
+                    who=who,
+                    pixels=0,  # taken above, for the whole sheet
+                )
+            except ProblemError as exc:
+                failures.append((index, exc))
+                return None
         if not result.ok:
-            raise result.error()
+            failures.append((index, result.error()))
+            return None
         return result
 
-    try:
-        async with asyncio.TaskGroup() as group:
-            tasks = [group.create_task(one(v.settings)) for v in variants]
-    except* ProblemError as failed:
-        raise failed.exceptions[0] from None
-    results = [t.result() for t in tasks]
+    done = await asyncio.gather(*(one(i, v.settings) for i, v in enumerate(variants)))
+    if failures:
+        raise min(failures, key=lambda failure: failure[0])[1]
+    results = [r for r in done if r is not None]
     body = await asyncio.to_thread(_sheet, results, [v.caption for v in variants], columns)
     render_ms = sum(r.timings_ms.get("render", 0.0) for r in results)
     headers = {
