@@ -642,7 +642,9 @@ TOPICS: list[Topic] = [
         "draws in any order. These three bars overlap cyclically, each above the next at one "
         "end and below it at the other, so no order of whole bars is right: the painter draws "
         "one of the crossings wrong (it would have to split a bar), the z-buffer gets all "
-        "three right.",
+        "three right, and so do the survey's other algorithms: Newell-Newell-Sancha and the "
+        "BSP tree split a bar and paint, Warnock subdivides the screen, Watkins resolves each "
+        "scan line's spans ([the algorithms](visibility.md)).",
         {
             "scene": {
                 "meshes": cyclic_bars(),
