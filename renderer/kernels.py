@@ -169,6 +169,7 @@ def compile_kernels() -> float:
     variants: list[dict] = [{"shading": mode} for mode in get_args(Shading)]
     variants += [{"texture_filter": f} for f in get_args(TextureFilter)]
     variants += [{"visibility": "painter"}, {"samples": 4, "shadows": True}]
+    variants += [{"outlines": {"width_px": 3}}, {"shading": "toon", "toon": {"specular": True}}]
     variants += [
         {"camera": {"eye": [0, 0, 3], "target": [0, 0, 0], "projection": "orthographic", "ymag": 2}}
     ]

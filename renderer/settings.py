@@ -140,7 +140,81 @@ class WireframeSettings(BaseModel):
     )
 
 
-Shading = Literal["phong", "gouraud", "flat", "wireframe", "unlit", "normals"]
+class ToonSettings(BaseModel):
+    """How ``shading: "toon"`` quantizes the light: N·L through a 1-D ramp."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    bands: int = Field(
+        3, ge=1, le=256, description="tones of the built-in ramp: band k = (k + 0.5) / bands"
+    )
+    ramp: str | None = Field(
+        None,
+        min_length=1,
+        description="base64 PNG/JPEG: a 1-D ramp (its middle row, dark to light, sRGB), in"
+        " place of the built-in one; its width is the number of bands",
+    )
+    specular: bool = Field(
+        False, description="add K_S where the specular sum reaches 0.5 (a hard highlight)"
+    )
+
+
+class HatchingSettings(BaseModel):
+    """How ``shading: "hatching"`` draws: tonal art maps chosen by the light's intensity."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    tones: list[Annotated[str, Field(min_length=1)]] | None = Field(
+        None,
+        min_length=2,
+        max_length=16,
+        description="base64 PNG/JPEG tonal art map, lightest first (null: the built-in six"
+        " procedural tones)",
+    )
+    scale: float = Field(4.0, gt=0.0, le=1e4, description="repeats of the map per uv unit")
+
+
+class OutlineSettings(BaseModel):
+    """Outlines drawn from the depth and normal buffers after shading, in output pixels."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    silhouette: bool = Field(True, description="where the surface ends or jumps in depth")
+    crease_deg: float | None = Field(
+        60.0,
+        gt=0.0,
+        le=180.0,
+        description="where neighbouring normals differ by more than this angle; null: none",
+    )
+    depth_ratio: float = Field(
+        0.05, gt=0.0, description="a depth jump over this fraction of the nearer depth"
+    )
+    width_px: float = Field(1.0, ge=1.0, le=64.0, description="in output pixels")
+    color: Vec4 = Field(default_factory=lambda: [0.0, 0.0, 0.0, 1.0], description="linear RGBA")
+
+
+class ProjectorSettings(BaseModel):
+    """A photograph projected onto the scene from a camera pose (projective texture mapping)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    image: str = Field(
+        ..., min_length=1, description="base64 PNG/JPEG: the photo (its size is the projector's)"
+    )
+    camera: CameraSettings = Field(
+        ...,
+        description="the pose and lens, as the main camera's look-at form: eye, target, up and"
+        " yfov_deg, ymag (orthographic) or fx, fy, cx, cy in the photo's pixels",
+    )
+
+    @model_validator(mode="after")
+    def _look_at(self) -> ProjectorSettings:
+        if self.camera.eye is None or self.camera.gltf_camera is not None or self.camera.auto:
+            raise ValueError("a projector's camera is a look-at camera: give 'eye' (and 'target')")
+        return self
+
+
+Shading = Literal["phong", "gouraud", "flat", "wireframe", "unlit", "normals", "toon", "hatching"]
 SHADINGS: tuple[str, ...] = get_args(Shading)
 TextureFilter = Literal["trilinear", "nearest", "bilinear", "summed_area", "anisotropic"]
 TEXTURE_FILTERS: tuple[str, ...] = get_args(TextureFilter)
@@ -171,6 +245,16 @@ class RenderSettings(BaseModel):
     headlight: bool = True
     environment: EnvironmentSettings | None = None
     wireframe: WireframeSettings = Field(default_factory=WireframeSettings)
+    toon: ToonSettings = Field(default_factory=ToonSettings)
+    hatching: HatchingSettings = Field(default_factory=HatchingSettings)
+    projectors: list[ProjectorSettings] = Field(
+        default_factory=list,
+        max_length=8,
+        description="photos projected onto the surfaces they see (the last one seeing a point wins)",
+    )
+    outlines: OutlineSettings | None = Field(
+        None, description="outlines over any shading mode; null: none"
+    )
     background: Vec4 | Literal["environment"] = Field(default_factory=lambda: [0.0, 0.0, 0.0, 0.0])
     format: OutputFormat = "png"
     outputs: list[OutputName] = Field(

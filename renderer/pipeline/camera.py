@@ -13,7 +13,7 @@ import numpy as np
 
 from renderer.errors import SceneError, SettingsError
 from renderer.scene.model import Camera, Scene
-from renderer.settings import CameraProjection, RenderSettings
+from renderer.settings import CameraProjection, CameraSettings, RenderSettings
 
 
 @dataclass(frozen=True)
@@ -165,20 +165,7 @@ def resolve_camera(scene: Scene, settings: RenderSettings) -> ViewCamera:
     if cam is not None and cam.is_auto:
         return _auto_camera(scene, settings, cam)
     if cam is not None and cam.gltf_camera is None:
-        pose = look_at(np.array(cam.eye), np.array(cam.target), np.array(cam.up), loc)
-        znear, zfar = cam.znear, cam.zfar
-        if cam.fx is not None:
-            proj = intrinsics_matrix(cam.fx, cam.fy, cam.cx, cam.cy, width, height, znear, zfar)
-            kind = "perspective"
-        elif cam.projection == "orthographic":
-            if cam.ymag is None:
-                raise SettingsError(loc + ["ymag"], "an orthographic camera needs ymag")
-            proj = orthographic_matrix(cam.ymag * aspect, cam.ymag, znear, zfar)
-            kind = "orthographic"
-        else:
-            proj = perspective_matrix(np.radians(cam.yfov_deg), aspect, znear, zfar)
-            kind = "perspective"
-        return _view_camera(pose, proj, kind, znear, zfar)
+        return look_at_camera(cam, width, height, loc)
 
     if cam is not None:
         found = scene.camera_by_index(cam.gltf_camera)
@@ -202,6 +189,31 @@ def resolve_camera(scene: Scene, settings: RenderSettings) -> ViewCamera:
     camera, pose = found
     pose = _orthonormal_pose(pose)
     return _scene_camera(camera, pose, settings)
+
+
+def look_at_camera(cam: CameraSettings, width: int, height: int, loc: list) -> ViewCamera:
+    """A look-at camera (``eye``, ``target``, ``up``) of an image ``width`` × ``height``:
+    perspective ``yfov_deg``, orthographic ``ymag`` or pinhole intrinsics (the main camera
+    and the projectors share it).
+
+    Raises:
+        SettingsError (loc = ``loc`` + field): a degenerate look-at, orthographic without ymag.
+    """
+    aspect = width / height
+    pose = look_at(np.array(cam.eye), np.array(cam.target), np.array(cam.up), loc)
+    znear, zfar = cam.znear, cam.zfar
+    if cam.fx is not None:
+        proj = intrinsics_matrix(cam.fx, cam.fy, cam.cx, cam.cy, width, height, znear, zfar)
+        kind = "perspective"
+    elif cam.projection == "orthographic":
+        if cam.ymag is None:
+            raise SettingsError(loc + ["ymag"], "an orthographic camera needs ymag")
+        proj = orthographic_matrix(cam.ymag * aspect, cam.ymag, znear, zfar)
+        kind = "orthographic"
+    else:
+        proj = perspective_matrix(np.radians(cam.yfov_deg), aspect, znear, zfar)
+        kind = "perspective"
+    return _view_camera(pose, proj, kind, znear, zfar)
 
 
 def _auto_camera(scene: Scene, settings: RenderSettings, cam) -> ViewCamera:  # noqa: ANN001

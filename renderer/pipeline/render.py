@@ -22,6 +22,7 @@ from renderer.pipeline.camera import ViewCamera, resolve_camera
 from renderer.pipeline.clip import ClippedTriangles, clip_triangles, guard_band
 from renderer.pipeline.composite import Frame, background_color
 from renderer.pipeline.geometry import WorldGeometry, gather_geometry, to_clip
+from renderer.pipeline.outlines import draw_outlines
 from renderer.pipeline.rasterize import RasterSetup, painter_order, setup_triangles
 from renderer.pipeline.resolve import resolve_frame
 from renderer.scene.model import Scene, WorldLight
@@ -126,6 +127,10 @@ def _render(
         frame, geometry, s, width, height, kernels
     )
     laps.lap("resolve")
+    if settings.outlines is not None:
+        with kernel_threads(threads):
+            color = draw_outlines(color, depth, normals, labels, settings.outlines)
+        laps.lap("outlines")
     return RenderResult(
         color=np.ascontiguousarray(color, np.float32),
         depth=depth,

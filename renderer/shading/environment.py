@@ -20,16 +20,19 @@ near the poles the blur is narrower in angle than at the equator (documented lim
 
 from __future__ import annotations
 
-import base64
-import binascii
 from dataclasses import dataclass
 
 import numpy as np
 
-from renderer.errors import SettingsError
 from renderer.scene.model import TextureImage
 from renderer.textures.sampling import _trilinear
-from renderer.textures.texture import TEXTURE_CACHE, Texture, TextureCache, decode_texture
+from renderer.textures.texture import (
+    TEXTURE_CACHE,
+    Texture,
+    TextureCache,
+    decode_settings_image,
+    decode_texture,
+)
 
 PHONG_LOBE = 0.83
 """θ_lobe / roughness²: half-width (radians) of the cos^n lobe at half maximum, n = 2/r⁴ − 2."""
@@ -85,14 +88,10 @@ def decode_environment(
         SceneError / LimitError (loc = ``name``): not an image, corrupt, too many pixels.
     """
     if isinstance(data, str):
-        text = data.strip()
-        if text.startswith("data:"):
-            text = text.split(",", 1)[-1]
-        try:
-            data = base64.b64decode(text, validate=True)
-        except (binascii.Error, ValueError):
-            raise SettingsError(["settings", "environment", "image"], "not valid base64") from None
-    tex = decode_texture(TextureImage(data, name), srgb=True, max_pixels=max_pixels, cache=cache)
+        tex = decode_settings_image(data, name, srgb=True, max_pixels=max_pixels, cache=cache)
+    else:
+        image = TextureImage(data, name)
+        tex = decode_texture(image, srgb=True, max_pixels=max_pixels, cache=cache)
     return EnvironmentMap(tex, float(rotation_deg))
 
 

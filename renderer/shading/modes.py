@@ -15,7 +15,7 @@ materials take their base colour in every lit mode.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, ClassVar, get_args
+from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 
@@ -64,6 +64,8 @@ class ShadingMode:
     """Alpha-masked materials discard pixels below their cutoff."""
     lit: ClassVar[bool] = False
     """Lights are evaluated: shadow maps are built when the settings ask for shadows."""
+    needs_derivatives: ClassVar[bool] = False
+    """The mode samples textures of its own with footprints (barycentric derivatives)."""
 
     def __init__(self, frame: FrameShading):
         self.frame = frame
@@ -209,5 +211,7 @@ SHADING_MODES: dict[Shading, type[ShadingMode]] = {
     mode.name: mode
     for mode in (PhongMode, GouraudMode, FlatMode, UnlitMode, NormalsMode, WireframeMode)
 }
-"""Every shading mode by its settings name."""
-assert set(SHADING_MODES) == set(get_args(Shading)), "a Shading value without a mode"
+"""Every shading mode by its settings name; the non-photorealistic ones (toon, hatching) add
+themselves from :mod:`renderer.shading.npr`, which also checks that every ``Shading`` value
+has a mode."""
+from renderer.shading import npr as _npr  # noqa: E402, F401 - registers its modes here

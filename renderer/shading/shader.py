@@ -134,7 +134,7 @@ class Shader:
         maps = MaterialMaps(
             geometry, table, positions, settings, max_texture_pixels, mode_type.applies_maps
         )
-        self.needs_derivatives = maps.derivatives
+        self.needs_derivatives = maps.derivatives or mode_type.needs_derivatives
         """Whether the rasterizer must give barycentric derivatives (texture footprints)."""
         self.frame = FrameShading(
             geometry=geometry,

@@ -31,7 +31,7 @@ class DepthMap:
     Attributes:
         view, projection: (4, 4) world → light camera → clip matrices.
         perspective: whether w carries the depth.
-        depth: (S, S) float32 view depth from the light, +inf where nothing is.
+        depth: (H, W) (S × S for lights) float32 view depth from the light, +inf where nothing is.
         texel: world size of one texel at unit distance (perspective) or anywhere (ortho).
     """
 
@@ -42,25 +42,29 @@ class DepthMap:
     texel: float
 
 
-def _depth_map(
+def depth_map(
     geometry: WorldGeometry,
     view: np.ndarray,
     projection: np.ndarray,
     perspective: bool,
     size: int,
     texel: float,
+    height: int | None = None,
 ) -> DepthMap:
+    """The scene's depth seen by a camera (view, projection): ``size`` × ``height`` (default
+    square) texels, drawn by the rasterizer (shadow maps, projectors' visibility)."""
+    width, height = size, size if height is None else height
     clip = to_clip(geometry.positions, view, projection)
-    tris = clip_triangles(clip, geometry.faces, guard_band(size, size))
+    tris = clip_triangles(clip, geometry.faces, guard_band(width, height))
     setup = setup_triangles(
-        tris, size, size, perspective, ortho_z=(projection[2, 2], projection[2, 3])
+        tris, width, height, perspective, ortho_z=(projection[2, 2], projection[2, 3])
     )
-    depth = np.full(size * size, np.inf, np.float32)
-    band = max(1, (1 << 20) // size)
-    for y0 in range(0, size, band):
-        vis = rasterize(setup, y0, min(size, y0 + band))
-        depth[vis.pixel + y0 * size] = vis.depth
-    return DepthMap(view, projection, perspective, depth.reshape(size, size), texel)
+    depth = np.full(width * height, np.inf, np.float32)
+    band = max(1, (1 << 20) // width)
+    for y0 in range(0, height, band):
+        vis = rasterize(setup, y0, min(height, y0 + band))
+        depth[vis.pixel + y0 * width] = vis.depth
+    return DepthMap(view, projection, perspective, depth.reshape(height, width), texel)
 
 
 def build_shadow_maps(
@@ -77,7 +81,7 @@ def build_shadow_maps(
             eye = centre - d * 2.0 * radius
             view = np.linalg.inv(look_at(eye, centre, _up_for(d), ["lights"]))
             proj = orthographic_matrix(radius, radius, radius * 0.5, radius * 3.5)
-            maps.append([_depth_map(geometry, view, proj, False, size, 2 * radius / size)])
+            maps.append([depth_map(geometry, view, proj, False, size, 2 * radius / size)])
             continue
         p = wl.position
         reach = float(np.linalg.norm(centre - p)) + radius
@@ -86,14 +90,14 @@ def build_shadow_maps(
             fov = min(2.0 * wl.light.outer_cone + 0.1, np.radians(170.0))
             view = np.linalg.inv(look_at(p, p + d, _up_for(d), ["lights"]))
             proj = perspective_matrix(fov, 1.0, znear, reach)
-            maps.append([_depth_map(geometry, view, proj, True, size, 2 * np.tan(fov / 2) / size)])
+            maps.append([depth_map(geometry, view, proj, True, size, 2 * np.tan(fov / 2) / size)])
             continue
         faces = []
         for axis in np.vstack([np.eye(3), -np.eye(3)]):
             view = np.linalg.inv(look_at(p, p + axis, _up_for(axis), ["lights"]))
             proj = perspective_matrix(np.pi / 2 + 0.02, 1.0, znear, reach)
             faces.append(
-                _depth_map(geometry, view, proj, True, size, 2 * np.tan(np.pi / 4 + 0.01) / size)
+                depth_map(geometry, view, proj, True, size, 2 * np.tan(np.pi / 4 + 0.01) / size)
             )
         maps.append(faces)
     return maps

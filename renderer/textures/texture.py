@@ -9,6 +9,8 @@ per-texture lock.
 
 from __future__ import annotations
 
+import base64
+import binascii
 import contextlib
 import hashlib
 import threading
@@ -17,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from renderer.errors import LimitError
+from renderer.errors import LimitError, SettingsError, loc_path
 from renderer.scene.model import TextureImage
 from renderer.textures.images import decode_image_rgba
 
@@ -332,3 +334,32 @@ def decode_texture(
     rgba = decode_image_rgba(image.data, name=image.name, srgb=srgb, max_pixels=max_pixels)
     tex = Texture(rgba, name=image.name)
     return cache.put(key, tex) if cache is not None else tex
+
+
+def decode_settings_image(
+    text: str,
+    name: str,
+    *,
+    srgb: bool,
+    max_pixels: int,
+    cache: TextureCache | None = TEXTURE_CACHE,
+) -> Texture:
+    """The decoded texture of an image given in the settings as base64 text (optionally a
+    ``data:`` URI), as the environment map, the toon ramp and the tonal art maps are.
+
+    Args:
+        text: base64 of a PNG, JPEG, WebP, EXR or HDR file.
+        name: the setting's dotted path (``settings.toon.ramp``): the errors' location.
+        srgb, max_pixels, cache: as :func:`decode_texture`.
+    Raises:
+        SettingsError (loc = ``name``): text that is not base64.
+        SceneError / LimitError (loc = ``name``): not an image, corrupt, too many pixels.
+    """
+    body = text.strip()
+    if body.startswith("data:"):
+        body = body.split(",", 1)[-1]
+    try:
+        data = base64.b64decode(body, validate=True)
+    except (binascii.Error, ValueError):
+        raise SettingsError(loc_path(name), "not valid base64") from None
+    return decode_texture(TextureImage(data, name), srgb=srgb, max_pixels=max_pixels, cache=cache)
