@@ -250,7 +250,7 @@ class RenderSettings(BaseModel):
     projectors: list[ProjectorSettings] = Field(
         default_factory=list,
         max_length=8,
-        description="photos projected onto the surfaces they see (the last one seeing a point wins)",
+        description="photos projected onto the surfaces they see (the last to see a point wins)",
     )
     outlines: OutlineSettings | None = Field(
         None, description="outlines over any shading mode; null: none"

@@ -26,6 +26,7 @@ from renderer.shading.environment import EnvironmentMap
 from renderer.shading.lighting import LightSums, light_sums
 from renderer.shading.materials import MaterialTable, SurfaceTerms, surface_terms
 from renderer.shading.modes import SHADING_MODES, ChunkPixels
+from renderer.shading.projectors import Projector, build_projectors, project
 from renderer.shading.shadows import DepthMap, build_shadow_maps, shadow_factor
 from renderer.shading.texturing import MaterialMaps
 
@@ -58,6 +59,7 @@ class FrameShading:
         environment: the environment map, or None.
         positions, normals, colors: (3, V), (3, V), (4, V) float32 vertex attributes;
         has_colors: whether any vertex colour differs from white.
+        projectors: photos projected onto the surfaces (renderer.shading.projectors).
     """
 
     geometry: WorldGeometry
@@ -73,6 +75,7 @@ class FrameShading:
     normals: np.ndarray
     colors: np.ndarray
     has_colors: bool
+    projectors: list[Projector]
 
     def view_dirs(self, points: np.ndarray) -> np.ndarray:
         """(3, N) unit vectors towards the eye (the reverse view direction if orthographic)."""
@@ -154,6 +157,7 @@ class Shader:
             normals=np.ascontiguousarray(geometry.normals.T, np.float32),
             colors=np.ascontiguousarray(geometry.colors.T, np.float32),
             has_colors=bool(np.any(geometry.colors != 1.0)),
+            projectors=build_projectors(geometry, settings.projectors, max_texture_pixels),
         )
         self.mode = mode_type(self.frame)
         self.has_mask = mode_type.masks and bool(np.isfinite(table.mask_cutoff).any())
@@ -209,6 +213,8 @@ class Shader:
             keep &= mapped_keep
         else:
             terms = f.terms(item, vertex_color)
+        if f.projectors:
+            terms = project(f.projectors, lerp(f.positions), normals, terms)
         rgb, alpha, normals = self.mode.shade(ChunkPixels(sub, lerp, item, terms, normals))
         rgba = np.empty((4, k), np.float32)
         rgba[:3] = rgb * alpha
