@@ -152,11 +152,13 @@ def compile_kernels() -> float:
             {"type": "plane", "size": 4, "translation": [0, -1, 0], "material": 0},
             {"type": "sphere", "segments": 8, "rings": 4, "material": 1},
             {"type": "cube", "size": 0.5, "translation": [0.8, 0, 0.5], "material": 2},
+            {"type": "cube", "size": 0.4, "translation": [-0.8, 0, 0.5], "material": 3},
         ],
         "materials": [
             {"textures": {"base_color": texture, "normal": texture}},
             {"color": [0.8, 0.2, 0.2, 1]},
             {"color": [0.2, 0.2, 0.8, 0.5], "alpha_mode": "blend"},
+            {"kt": 0.5, "ior": 1.3},
         ],
         "lights": [
             {"type": "directional", "direction": [-1, -1, -1]},
@@ -170,6 +172,8 @@ def compile_kernels() -> float:
     variants += [{"texture_filter": f} for f in get_args(TextureFilter)]
     variants += [{"visibility": "painter"}, {"samples": 4, "shadows": True}]
     variants += [{"outlines": {"width_px": 3}}, {"shading": "toon", "toon": {"specular": True}}]
+    projector = {"image": texture["image"], "camera": {"eye": [0, 2, 3], "target": [0, 0, 0]}}
+    variants += [{"projectors": [projector]}]
     variants += [
         {"camera": {"eye": [0, 0, 3], "target": [0, 0, 0], "projection": "orthographic", "ymag": 2}}
     ]

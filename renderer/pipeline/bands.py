@@ -47,6 +47,7 @@ class BandDrawer:
         kernels: ``numba`` or ``numpy`` (renderer.kernels).
         environment: (camera, map, intensity) to draw behind the surfaces, or None.
         cancel: polled per band and inside the rasterizer; progress: the fraction of rows done.
+        exclude: (R,) bool raster triangles a later pass draws (transmissive ones), or None.
     """
 
     setup: RasterSetup
@@ -59,14 +60,20 @@ class BandDrawer:
     environment: tuple[ViewCamera, EnvironmentMap, float] | None = None
     cancel: Callable[[], bool] | None = None
     progress: Callable[[float], None] | None = None
+    exclude: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         blend = None
         if not self.painter:
             items = self.shader.table.blend
             blend = items[self.shader.geometry.face_item[self.setup.source]]
+        if blend is not None and self.exclude is not None:
+            blend = blend & ~self.exclude
         self.blend = blend if blend is not None and bool(blend.any()) else None
         self.opaque = ~self.blend if self.blend is not None else None
+        if self.exclude is not None:
+            kept = ~self.exclude
+            self.opaque = kept if self.opaque is None else self.opaque & kept
 
     def __call__(self, bands: list[tuple[int, int]]) -> tuple[float, float]:
         raster_ms = shade_ms = 0.0

@@ -25,6 +25,7 @@ from renderer.pipeline.geometry import WorldGeometry, gather_geometry, to_clip
 from renderer.pipeline.outlines import draw_outlines
 from renderer.pipeline.rasterize import RasterSetup, painter_order, setup_triangles
 from renderer.pipeline.resolve import resolve_frame
+from renderer.pipeline.transmission import draw_transmission, transmissive_raster
 from renderer.scene.model import Scene, WorldLight
 from renderer.settings import Limits, RenderSettings, check_limits
 from renderer.shading.environment import EnvironmentMap, environment_from_settings
@@ -228,6 +229,7 @@ def draw_bands(
     behind = None
     if settings.background == "environment" and environment is not None:
         behind = (camera, environment, settings.environment.intensity)
+    transmissive = transmissive_raster(setup, shader.geometry)
     drawer = BandDrawer(
         setup,
         shader,
@@ -239,8 +241,25 @@ def draw_bands(
         environment=behind,
         cancel=cancel,
         progress=progress,
+        exclude=transmissive,
     )
     raster_ms, shade_ms = drawer(band_ranges(width, height))
+    if transmissive is not None:  # over the finished frame behind
+        t0 = time.perf_counter()
+        lookup = None if environment is None else (environment, settings.environment.intensity)
+        draw_transmission(
+            setup,
+            shader,
+            frame,
+            transmissive,
+            camera,
+            lookup,
+            background,
+            settings.interpolation == "perspective",
+            cancel,
+            kernels,
+        )
+        shade_ms += (time.perf_counter() - t0) * 1000.0
     shader.finish(setup, frame.depth, frame.color, background)  # the mode's pass over the frame
     return frame, raster_ms, shade_ms
 

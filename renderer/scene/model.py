@@ -140,6 +140,8 @@ class Material:
         unlit: KHR_materials_unlit: the colour is the base colour, no lighting.
         solid_texture: replaces the base colour with a procedural texture.
         uv_projection: for meshes without uvs: ``planar``, ``cylindrical``, ``spherical``, ``box``.
+        transmission: (3,) K_T, the Phong model's transmission (0: opaque; see
+            renderer.pipeline.transmission); ior: its index of refraction.
     """
 
     name: str = ""
@@ -155,6 +157,8 @@ class Material:
     unlit: bool = False
     solid_texture: SolidTexture | None = None
     uv_projection: UvProjection | None = None
+    transmission: np.ndarray = field(default_factory=lambda: np.zeros(3, np.float32))
+    ior: float = 1.5
 
     def phong_terms(self) -> dict[str, np.ndarray | float]:
         """Constant (untextured) Phong terms: ``ka, kd, ks`` (3,), ``ke`` (3,), ``shininess``

@@ -165,6 +165,15 @@ class NativeMaterial(_Strict):
     solid_texture: NativeSolidTexture | None = None
     uv_projection: UvProjection | None = None
     textures: dict[TextureSlot, NativeTexture] = Field(default_factory=dict)
+    kt: (
+        Annotated[float, Field(ge=0, le=1)]
+        | Annotated[list[Annotated[float, Field(ge=0, le=1)]], Field(min_length=3, max_length=3)]
+    ) = Field(
+        0.0,
+        description="K_T, the transmission: what lies behind shows through, refracted by ior"
+        " (a number or RGB; 0: opaque)",
+    )
+    ior: float = Field(1.5, ge=1.0, le=5.0, description="index of refraction of kt")
 
 
 class NativeLight(_Strict):
@@ -556,4 +565,6 @@ def _material(m: NativeMaterial, i: int) -> Material:
         unlit=m.unlit,
         solid_texture=solid,
         uv_projection=m.uv_projection,
+        transmission=np.broadcast_to(np.asarray(m.kt, np.float32), (3,)).copy(),
+        ior=float(m.ior),
     )

@@ -1,0 +1,129 @@
+"""Transmission, K_T I_T, the Phong model's transmission term (issue 11), in screen space.
+
+Materials with ``kt`` > 0 are left out of the opaque and blended passes. Once the frame behind
+them is complete (opaque surfaces, blended layers over them, the environment or background),
+their front-most fragments in front of the opaque depth are rasterized and shaded, and each
+pixel becomes I = α I_local + K_T I_T: I_T is the opaque image where the refracted ray
+(:func:`renderer.pipeline.transmission_kernels.refract_behind_kernel`, Snell's law with the
+material's ``ior``) reaches the depth of the opaque surface behind the pixel; the environment
+along the refracted ray where nothing is behind (or the ray leaves the frame); the background
+colour without an environment. At normal incidence the ray is not bent: the pixel shows the
+surface behind it, unshifted, times K_T. Alpha is α + (1 − α) × the alpha behind. Only the
+front-most transmissive layer refracts (one interface, a thin slab); blended surfaces in front
+of a transmissive one are composited before it, so they appear behind it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from renderer.kernels import kernel_input
+from renderer.pipeline import transmission_kernels
+from renderer.pipeline.bands import band_ranges
+from renderer.pipeline.camera import ViewCamera
+from renderer.pipeline.composite import Frame
+from renderer.pipeline.geometry import WorldGeometry
+from renderer.pipeline.interpolate import PixelInterpolator
+from renderer.pipeline.rasterize import RasterSetup, rasterize
+from renderer.shading.environment import EnvironmentMap, environment_background
+from renderer.shading.shader import Shader
+
+
+def transmissive_items(geometry: WorldGeometry) -> tuple[np.ndarray, np.ndarray]:
+    """(K_T (3, I) float32, ior (I,) float32) of the I draw items."""
+    kt = np.array([it.material.transmission for it in geometry.items], np.float32).reshape(-1, 3)
+    ior = np.array([it.material.ior for it in geometry.items], np.float32)
+    return np.ascontiguousarray(kt.T), ior
+
+
+def transmissive_raster(setup: RasterSetup, geometry: WorldGeometry) -> np.ndarray | None:
+    """(R,) bool: the raster triangles of transmissive materials; None when there are none."""
+    kt, _ = transmissive_items(geometry)
+    item = (kt > 0).any(axis=0)
+    if not item.any():
+        return None
+    return item[geometry.face_item[setup.source]]
+
+
+def draw_transmission(
+    setup: RasterSetup,
+    shader: Shader,
+    frame: Frame,
+    include: np.ndarray,
+    camera: ViewCamera,
+    environment: tuple[EnvironmentMap, float] | None,
+    background: np.ndarray,
+    perspective_correct: bool,
+    cancel: Callable[[], bool] | None,
+    kernels: str,
+) -> None:
+    """Draws the transmissive triangles ``include`` (R,) over the finished ``frame`` (in
+    place: colour, and depth, normals and ids of the transmissive surface)."""
+    width, height = setup.width, setup.height
+    behind_depth = frame.depth.copy()
+    behind = kernel_input(frame.color.T, np.float32)  # (H·W, 4) the image behind, frozen
+    kt_items, ior_items = transmissive_items(shader.geometry)
+    positions = shader.frame.positions
+    view_proj = camera.projection @ camera.view
+    for y0, y1 in band_ranges(width, height):
+        vis = rasterize(
+            setup,
+            y0,
+            y1,
+            perspective_correct=perspective_correct,
+            derivatives=shader.needs_derivatives,
+            cancel=cancel,
+            include=include,
+            kernels=kernels,
+        )
+        pixel = vis.pixel + y0 * width
+        front = vis.depth < behind_depth[pixel]
+        if not front.any():
+            continue
+        shaded = shader.shade(vis)
+        keep = front & shaded.keep
+        if not keep.any():
+            continue
+        sel = np.flatnonzero(keep)
+        pixel = pixel[sel]
+        item = shader.geometry.face_item[vis.triangle[sel]]
+        points = PixelInterpolator(shader.geometry.faces, vis)(positions)[:, sel]
+        normals = np.ascontiguousarray(shaded.normals[:, sel])
+        k = sel.size
+        radiance = np.empty((4, k), np.float32)
+        found = np.empty(k, bool)
+        directions = np.empty((3, k), np.float32)
+        transmission_kernels.refract_behind_kernel(
+            kernel_input(points, np.float32),
+            kernel_input(normals, np.float32),
+            kernel_input(vis.depth[sel], np.float32),
+            kernel_input(behind_depth[pixel], np.float32),
+            kernel_input(ior_items[item], np.float32),
+            kernel_input(camera.eye, np.float64),
+            kernel_input(camera.forward, np.float64),
+            camera.kind == "perspective",
+            kernel_input(view_proj, np.float64),
+            behind,
+            width,
+            height,
+            radiance,
+            found,
+            directions,
+        )
+        lost = np.flatnonzero(~found)
+        if lost.size:
+            if environment is not None:
+                env, intensity = environment
+                radiance[:3, lost] = environment_background(env, directions[:, lost].T, intensity).T
+                radiance[3, lost] = 1.0
+            else:
+                radiance[:, lost] = background[:, None]
+        local = shaded.rgba[:, sel]
+        alpha = local[3]
+        frame.color[:3, pixel] = local[:3] + kt_items[:, item] * radiance[:3]
+        frame.color[3, pixel] = alpha + (1.0 - alpha) * radiance[3]
+        frame.depth[pixel] = vis.depth[sel]
+        frame.normals[:, pixel] = normals
+        frame.ids[pixel] = vis.triangle[sel]
