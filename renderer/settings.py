@@ -7,9 +7,11 @@ by :func:`check_limits` (413), before any work starts.
 
 from __future__ import annotations
 
+import base64
+import copy
 import math
 from dataclasses import dataclass
-from typing import Annotated, Literal, get_args
+from typing import Annotated, Any, Literal, get_args
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
@@ -285,6 +287,37 @@ class RenderSettings(BaseModel):
     @property
     def samples_per_axis(self) -> int:
         return math.isqrt(self.samples)
+
+
+def inline_image_assets(raw: Any, assets: dict[str, bytes]) -> Any:
+    """Raw settings with every image field that names an uploaded file replaced by its base64.
+
+    The image fields (``environment.image``, ``toon.ramp``, ``hatching.tones[i]``,
+    ``projectors[i].image``) take base64; a multipart request may instead upload the image as
+    an ``assets`` part and give its file name. Anything else is left as it is (and validated
+    as usual).
+    """
+    if not isinstance(raw, dict) or not assets:
+        return raw
+    out = copy.deepcopy(raw)
+
+    def inline(holder: dict | list, key: str | int) -> None:
+        value = holder[key]
+        if isinstance(value, str) and value in assets:
+            holder[key] = base64.b64encode(assets[value]).decode("ascii")
+
+    for block, key in (("environment", "image"), ("toon", "ramp")):
+        if isinstance(out.get(block), dict) and key in out[block]:
+            inline(out[block], key)
+    tones = out.get("hatching", {}).get("tones") if isinstance(out.get("hatching"), dict) else None
+    if isinstance(tones, list):
+        for i in range(len(tones)):
+            inline(tones, i)
+    if isinstance(out.get("projectors"), list):
+        for projector in out["projectors"]:
+            if isinstance(projector, dict) and "image" in projector:
+                inline(projector, "image")
+    return out
 
 
 @dataclass(frozen=True)

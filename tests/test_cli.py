@@ -129,3 +129,39 @@ def test_progress_bar_on_a_terminal_only(tmp_path):
     assert text.rstrip().splitlines()[-1].split("\x1b[2K")[-1].startswith("wrote big.png")
     piped = cli("--demo", "big2.png", "--settings", SMALL, cwd=tmp_path)
     assert "rendering [" not in piped.stderr and "\r" not in piped.stderr
+
+
+def test_npr_settings_from_the_command_line(tmp_path):
+    """Toon shading with a one-band ramp and red outlines (issue 11): the unit cube's front
+    face, seen face-on under a light along the view, is the ramp's colour inside a red ring."""
+    import numpy as np
+    from PIL import Image
+
+    from tests.helpers import png_base64
+
+    scene = {
+        "meshes": [{"type": "cube", "material": 0}],
+        "materials": [{"color": [1, 1, 1, 1], "metallic": 0}],
+        "lights": [{"type": "directional", "direction": [0, 0, -1]}],
+        "camera": {"eye": [0, 0, 3], "target": [0, 0, 0]},
+    }
+    (tmp_path / "cube.json").write_text(json.dumps(scene))
+    ramp = png_base64(np.array([[[40, 90, 250]]], np.uint8))
+    settings = {
+        "width": 64,
+        "height": 64,
+        "shading": "toon",
+        "ambient": [0, 0, 0],
+        "toon": {"ramp": ramp},
+        "outlines": {"color": [1, 0, 0, 1]},
+    }
+    (tmp_path / "s.json").write_text(json.dumps(settings))
+    done = cli("cube.json", "-o", "toon.png", "--settings", "@s.json", "--quiet", cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    rgba = np.asarray(Image.open(tmp_path / "toon.png"))
+    half = 0.5 / 2.5 / np.tan(np.radians(22.5)) * 32  # the face's half side in pixels
+    c = np.abs(np.arange(64) + 0.5 - 32)
+    extent = np.maximum(*np.meshgrid(c, c))
+    assert (rgba[extent < half - 1.5] == [40, 90, 250, 255]).all()
+    red = (rgba == [255, 0, 0, 255]).all(axis=-1)
+    assert red.any() and (np.abs(extent[red] - half) < 1.5).all()

@@ -17,7 +17,7 @@ from starlette.datastructures import UploadFile
 from starlette.requests import ClientDisconnect
 
 from renderer.errors import RenderInputError
-from renderer.settings import RenderSettings, check_limits
+from renderer.settings import RenderSettings, check_limits, inline_image_assets
 from service.api.json_depth import base64_glb_json_chunk, glb_json_chunk, json_depth
 from service.core.keys import Principal
 from service.core.logging import key_name_var
@@ -489,7 +489,7 @@ async def _parse_multipart(
             text = await part.read() if isinstance(part, UploadFile) else part
             if text.strip() if isinstance(text, str) else text.strip():
                 raw_settings = _loads(text, ["settings"], max_depth)
-        settings = validate_settings(raw_settings, limits)
+        settings = validate_settings(inline_image_assets(raw_settings, assets), limits)
     finally:
         await form.close()
     if not scene_bytes:
