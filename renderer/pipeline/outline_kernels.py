@@ -63,35 +63,55 @@ def outline_edges_kernel(depth, normals, labels, silhouette, crease_cos, depth_r
 
 
 @njit(cache=True, parallel=True)
-def draw_outlines_kernel(edges, radius, rgba, color):
-    """Composites ``rgba`` (premultiplied) over ``color`` at every pixel whose centre is within
-    ``radius`` pixels of an edge pixel's centre (a disc: strokes 2·radius + 1 pixels wide).
+def edge_distance_kernel(edges, across):
+    """Each pixel's distance to the nearest edge pixel of its own row, in pixels (two sweeps;
+    W + H + 1 where the row has none).
 
     Args:
-        edges: (H, W) uint8 from :func:`outline_edges_kernel`.
+        edges: (H, W) uint8; across: (H, W) int64, written.
+    """
+    h, w = edges.shape
+    far = np.int64(w + h + 1)
+    for y in prange(h):
+        last = -far
+        for x in range(w):
+            if edges[y, x]:
+                last = x
+            across[y, x] = min(x - last, far)
+        last = 2 * far
+        for x in range(w - 1, -1, -1):
+            if edges[y, x]:
+                last = x
+            across[y, x] = min(across[y, x], last - x)
+
+
+@njit(cache=True, parallel=True)
+def draw_outlines_kernel(across, radius, rgba, color):
+    """Composites ``rgba`` (premultiplied) over ``color`` at every pixel whose centre is within
+    ``radius`` pixels of an edge pixel's centre (a disc: strokes 2·radius + 1 pixels wide),
+    from the rows' edge distances: O(H·W·(2·radius + 1)).
+
+    (A separate kernel from :func:`edge_distance_kernel`: numba would fuse the two row loops
+    of one function, and this one reads the rows around its own.)
+
+    Args:
+        across: (H, W) int64 from :func:`edge_distance_kernel`.
         radius: float64 ≥ 0, in pixels.
         rgba: (4,) float32 premultiplied outline colour.
         color: (H, W, 4) float32 premultiplied, updated in place.
     """
-    h, w = edges.shape
+    h, w = across.shape
     reach = np.int64(np.floor(radius))
     r2 = radius * radius
     alpha = rgba[3]
-    for y in prange(h):
+    for row in prange(h):
+        y = np.int64(row)  # signed: the loop below runs from −y
         for x in range(w):
             near = False
-            for dy in range(-reach, reach + 1):
-                yy = y + dy
-                if yy < 0 or yy >= h:
-                    continue
-                for dx in range(-reach, reach + 1):
-                    xx = x + dx
-                    if xx < 0 or xx >= w or dx * dx + dy * dy > r2:
-                        continue
-                    if edges[yy, xx]:
-                        near = True
-                        break
-                if near:
+            for dy in range(max(-reach, -y), min(reach, h - 1 - y) + 1):
+                dx = across[y + dy, x]
+                if dx <= reach and dx * dx + dy * dy <= r2:
+                    near = True
                     break
             if near:
                 for c in range(4):

@@ -54,15 +54,16 @@ def draw_outlines(
     outlines: OutlineSettings,
 ) -> np.ndarray:
     """``color`` (H, W, 4) premultiplied linear RGBA with the outlines composited over it
-    (a new array)."""
+    (in place when it is a contiguous float32 array, as the resolved frame is)."""
     edges = outline_edges(depth, normals, labels, outlines)
-    out = np.array(color, np.float32, order="C")
+    out = np.ascontiguousarray(color, np.float32)
+    if not out.flags.writeable:
+        out = out.copy()
     rgba = np.asarray(outlines.color, np.float32)
     premultiplied = np.concatenate([rgba[:3] * rgba[3], rgba[3:]]).astype(np.float32)
+    across = np.empty(edges.shape, np.int64)
+    outline_kernels.edge_distance_kernel(edges.view(np.uint8), across)
     outline_kernels.draw_outlines_kernel(
-        edges.view(np.uint8),
-        (outlines.width_px - 1.0) / 2.0,
-        kernel_input(premultiplied, np.float32),
-        out,
+        across, (outlines.width_px - 1.0) / 2.0, kernel_input(premultiplied, np.float32), out
     )
     return out
