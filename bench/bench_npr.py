@@ -1,7 +1,7 @@
 """Issue 11's modes beside Phong on one scene at 1024²: toon, hatching, outlines, a projector,
 transmission. Rendering only (``renderer.render``, compiled kernels), the modes interleaved
 round by round so that a noisy machine slows all of them alike; prints a Markdown table of the
-median and minimum milliseconds and each mode's ratio to Phong's median.
+median and minimum milliseconds and each mode's ratios to Phong's.
 
 The scene: a 128 × 256 uv sphere (65 k triangles) on a ground plane, one directional light,
 the camera 3/4 above. Transmission makes the sphere glass (kt 0.8, ior 1.5); the projector
@@ -81,17 +81,17 @@ def main() -> None:
             t0 = time.perf_counter()
             render(s, st, kernels="numba")
             times[name].append((time.perf_counter() - t0) * 1000.0)
-    base = statistics.median(times["phong"])
+    base, base_min = statistics.median(times["phong"]), min(times["phong"])
     print(
         f"{platform.processor() or platform.machine()}, {args.threads} kernel threads,"
         f" {args.size}×{args.size}, {args.repeat} rounds interleaved"
     )
     print()
-    print("| mode | median ms | min ms | × phong (medians) |")
-    print("| --- | ---: | ---: | ---: |")
+    print("| mode | median ms | min ms | × phong (medians) | × phong (minimums) |")
+    print("| --- | ---: | ---: | ---: | ---: |")
     for name, t in times.items():
-        med = statistics.median(t)
-        print(f"| {name} | {med:.1f} | {min(t):.1f} | {med / base:.2f} |")
+        med, low = statistics.median(t), min(t)
+        print(f"| {name} | {med:.1f} | {low:.1f} | {med / base:.2f} | {low / base_min:.2f} |")
 
 
 if __name__ == "__main__":
