@@ -128,7 +128,7 @@ def test_settings_outside_the_schema():
     bad = [
         {"samples": 3},
         {"samples": 0},
-        {"shading": "toon"},
+        {"shading": "raytraced"},
         {"visibility": "raytrace"},
         {"format": "gif"},
         {"ambient": [0.1, 0.1]},

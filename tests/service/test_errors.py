@@ -120,7 +120,7 @@ CASES = [
         "unknown-shading",
         "POST",
         "/v1/render",
-        _json({"scene": _scene(), "settings": {"shading": "toon"}}),
+        _json({"scene": _scene(), "settings": {"shading": "raytraced"}}),
         422,
         "shading",
     ),
