@@ -26,6 +26,7 @@ import numpy as np
 from renderer.kernels import kernel_input
 from renderer.settings import Shading
 from renderer.shading import npr_kernels
+from renderer.shading.materials import SurfaceTerms
 from renderer.shading.modes import SHADING_MODES, ChunkPixels, Shaded, ShadingMode
 from renderer.textures.sampling import sample_texture
 from renderer.textures.texture import Texture, decode_settings_image
@@ -115,7 +116,7 @@ class ToonMode(ShadingMode):
         return rgb, terms.alpha, normals
 
 
-def terms_rgb(terms) -> tuple[np.ndarray, ...]:
+def terms_rgb(terms: SurfaceTerms) -> tuple[np.ndarray, ...]:
     """K_E, K_A, K_D, K_S and the base colour's RGB, each (3, K)."""
     return terms.ke, terms.ka, terms.kd, terms.ks, terms.base[:3]
 
