@@ -101,3 +101,29 @@ def test_kt_and_ior_are_validated() -> None:
         with pytest.raises((ValidationError, Exception)) as err:
             load_native(doc)
         assert "materials" in str(err.value)
+
+
+def test_each_issue_11_kernel_has_one_compiled_specialization() -> None:
+    """Toon, hatching, outlines, projectors and transmission, on two scenes and at two sample
+    counts: every kernel keeps the one signature the warm-up compiles."""
+    from renderer.pipeline import outline_kernels, transmission_kernels
+    from renderer.shading import npr_kernels, projector_kernels
+
+    photo = png_base64(np.full((8, 8, 3), 90, np.uint8))
+    projector = {"image": photo, "camera": {"eye": [0, 0, 4], "target": [0, 0, 0]}}
+    for samples in (1, 4):
+        for shading in ("toon", "hatching"):
+            draw([WALL, slab(20.0)], shading=shading, samples=samples, projectors=[projector])
+        draw([slab(0.0)], outlines={"width_px": 2}, samples=samples)
+    kernels = [
+        npr_kernels.toon_kernel,
+        npr_kernels.hatching_tones_kernel,
+        npr_kernels.accumulate_tone_kernel,
+        outline_kernels.outline_edges_kernel,
+        outline_kernels.edge_distance_kernel,
+        outline_kernels.draw_outlines_kernel,
+        projector_kernels.projector_lookup_kernel,
+        transmission_kernels.refract_behind_kernel,
+    ]
+    for kernel in kernels:
+        assert len(kernel.signatures) == 1, kernel
