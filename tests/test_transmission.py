@@ -127,3 +127,23 @@ def test_each_issue_11_kernel_has_one_compiled_specialization() -> None:
     ]
     for kernel in kernels:
         assert len(kernel.signatures) == 1, kernel
+
+
+def test_bands_do_not_change_transmission(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Refracted rays read the frame as it was before the transmissive pass, whichever band
+    they start in: the frame drawn in 16 bands equals the frame drawn in one."""
+    import renderer.pipeline.bands as bands
+
+    doc = {
+        "meshes": [
+            {"type": "plane", "size": 6, "translation": [0, -1, 0], "material": 0},
+            {"type": "sphere", "material": 1},
+            {"type": "cube", "size": 0.8, "translation": [0.9, 0, 0.8], "material": 1},
+        ],
+        "materials": [{"color": [0.5, 0.6, 0.7, 1]}, {"kt": 0.7, "ior": 1.4}],
+        "camera": {"eye": [0, 1, 4], "target": [0, 0, 0]},
+    }
+    settings = RenderSettings(width=128, height=128)
+    one = render(load_native(doc), settings).color
+    monkeypatch.setattr(bands, "BAND_PIXELS", 128 * 8)
+    np.testing.assert_array_equal(render(load_native(doc), settings).color, one)

@@ -63,7 +63,10 @@ def draw_transmission(
     place: colour, and depth, normals and ids of the transmissive surface)."""
     width, height = setup.width, setup.height
     behind_depth = frame.depth.copy()
-    behind = kernel_input(frame.color.T, np.float32)  # (H·W, 4) the image behind, frozen
+    # (H·W, 4) the image behind: the frame's own colour, read-only; what this pass draws is
+    # written after every band is done, so that no refracted ray reads another's result
+    behind = kernel_input(frame.color.T, np.float32)
+    drawn: list[tuple[np.ndarray, ...]] = []
     kt_items, ior_items = transmissive_items(shader.geometry)
     positions = shader.frame.positions
     view_proj = camera.projection @ camera.view
@@ -121,9 +124,12 @@ def draw_transmission(
             else:
                 radiance[:, lost] = background[:, None]
         local = shaded.rgba[:, sel]
-        alpha = local[3]
-        frame.color[:3, pixel] = local[:3] + kt_items[:, item] * radiance[:3]
-        frame.color[3, pixel] = alpha + (1.0 - alpha) * radiance[3]
-        frame.depth[pixel] = vis.depth[sel]
+        rgba = np.empty((4, k), np.float32)
+        rgba[:3] = local[:3] + kt_items[:, item] * radiance[:3]
+        rgba[3] = local[3] + (1.0 - local[3]) * radiance[3]
+        drawn.append((pixel, rgba, vis.depth[sel], normals, vis.triangle[sel]))
+    for pixel, rgba, depth, normals, triangle in drawn:
+        frame.color[:, pixel] = rgba
+        frame.depth[pixel] = depth
         frame.normals[:, pixel] = normals
-        frame.ids[pixel] = vis.triangle[sel]
+        frame.ids[pixel] = triangle
