@@ -253,7 +253,9 @@ TOPICS: list[Topic] = [
         "across the triangle (`gouraud`: smooth, but highlights smear and can vanish), or once "
         "per pixel with the interpolated, renormalized normal (`phong` shading, not to be "
         "confused with the Phong reflectance model it evaluates). `wireframe`, `unlit` and "
-        "`normals` (N/2 + 1/2 as a colour) show the mesh, the material and the normals. The "
+        "`normals` (N/2 + 1/2 as a colour) show the mesh, the material and the normals; `toon` "
+        "and `hatching` are the non-photorealistic modes (N·L through a ramp of bands, and tonal "
+        "art maps chosen by intensity). The "
         "sphere has 14 × 7 segments.",
         {
             "scene": {
