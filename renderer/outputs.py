@@ -7,18 +7,19 @@ from __future__ import annotations
 
 import struct
 import tempfile
-import zlib
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
+from isal import isal_zlib
 
 from renderer import output_kernels
 from renderer.kernels import KERNEL_LOCK, resolve_kernels
 from renderer.settings import RenderSettings
 
 PNG_COMPRESS_LEVEL = 1
-"""zlib level 1: several times faster than 6 for ~15 % larger files (shared/NOTES.md)."""
+"""Deflate level 1 of ISA-L (``isal``, Intel's deflate): on a 256² RGBA frame 0.17 ms
+against zlib level 1's 1.07 ms, for a 6 % smaller file (BENCHMARKS.md, "PNG encoding")."""
 
 MEDIA_TYPES = {
     "png": "image/png",
@@ -47,19 +48,27 @@ def _srgb_codes(c: np.ndarray) -> np.ndarray:
     return np.rint(linear_to_srgb(c.astype(np.float64)) * 255.0).astype(np.int16)
 
 
+SRGB_BIN_SHIFT = 16
+"""The sRGB table's bins are float32 bit patterns ``>> SRGB_BIN_SHIFT``: 16 257 bins (32 KB
+of codes, 64 KB of thresholds: they stay in cache), the coarsest bins in which no bin
+straddles two code steps (the closest steps are about 90 000 float32 values apart)."""
+
+
 def _srgb_table() -> tuple[np.ndarray, np.ndarray]:
-    """A table indexed by the top 20 bits of a float32 in [0, 1] (its bit pattern orders like
-    its value): each bin's sRGB code, with bit 8 set where the bin straddles a code step, and
-    for those bins the smallest float32 of the upper code."""
-    bins = np.arange((0x3F800000 >> 12) + 1, dtype=np.uint32)
-    lo = (bins << 12).view(np.float32)
-    hi = ((bins << 12) | 0xFFF).view(np.float32)
+    """A table indexed by a float32's bit pattern ``>> SRGB_BIN_SHIFT`` (for values in [0, 1]
+    the pattern orders like the value): each bin's sRGB code, with bit 8 set where the bin
+    straddles a code step, and for those bins the smallest float32 of the upper code."""
+    low_bits = (1 << SRGB_BIN_SHIFT) - 1
+    bins = np.arange((0x3F800000 >> SRGB_BIN_SHIFT) + 1, dtype=np.uint32)
+    lo = (bins << SRGB_BIN_SHIFT).view(np.float32)
+    hi = ((bins << SRGB_BIN_SHIFT) | low_bits).view(np.float32)
     hi = np.minimum(hi, np.float32(1.0))
     code_lo, code_hi = _srgb_codes(lo), _srgb_codes(hi)
+    assert int((code_hi - code_lo).max()) <= 1, "a bin straddles two code steps"
     step = np.flatnonzero(code_hi != code_lo)
     threshold = np.full(bins.size, np.inf, np.float32)
     for b in step:  # ~255 bins: find the first float32 of the upper code by bisection
-        a, z = int(b) << 12, (int(b) << 12) | 0xFFF
+        a, z = int(b) << SRGB_BIN_SHIFT, (int(b) << SRGB_BIN_SHIFT) | low_bits
         target = code_lo[b] + 1
         while a < z:
             m = (a + z) // 2
@@ -80,13 +89,13 @@ def encode_srgb8(linear: np.ndarray) -> np.ndarray:
     """Linear values → uint8 sRGB codes, exactly round(255 · srgb(clip(c, 0, 1))): one table
     lookup on the float's top bits, and a comparison in the few bins that straddle a step."""
     c = np.ascontiguousarray(np.clip(linear.astype(np.float32, copy=False), 0.0, 1.0))
-    bits = (c.view(np.uint32) & np.uint32(0x7FFFFFFF)) >> 12  # -0.0 is 0.0
+    bits = (c.view(np.uint32) & np.uint32(0x7FFFFFFF)) >> SRGB_BIN_SHIFT  # -0.0 is 0.0
     entry = _SRGB_TABLE[np.minimum(bits, _SRGB_TABLE.size - 1)]  # NaN: 255
     code = (entry & 0xFF).astype(np.uint8)
     straddle = np.flatnonzero(entry.reshape(-1) >= 0x100)
     if straddle.size:
         flat_c, flat_code = c.reshape(-1), code.reshape(-1)
-        bins = flat_c[straddle].view(np.uint32) >> 12
+        bins = flat_c[straddle].view(np.uint32) >> SRGB_BIN_SHIFT
         flat_code[straddle] += (flat_c[straddle] >= _SRGB_STEP[bins]).astype(np.uint8)
     return code
 
@@ -98,12 +107,15 @@ def color_to_rgba8(
     in two threads, one half of the rows each; the numba kernel runs rows in parallel)."""
     if resolve_kernels(kernels) == "numba":
         out = np.empty(color.shape, np.uint8)
+        color = np.ascontiguousarray(color, np.float32)
         with KERNEL_LOCK:  # one parallel region at a time per process (renderer.kernels)
             output_kernels.rgba8_kernel(
-                np.ascontiguousarray(color, np.float32),
+                color,
+                color.view(np.uint32),
                 color_space == "srgb",
                 _SRGB_TABLE,
                 _SRGB_STEP,
+                SRGB_BIN_SHIFT,
                 out,
             )
         return out
@@ -144,12 +156,12 @@ def _png_chunk(kind: bytes, data: bytes) -> bytes:
         struct.pack(">I", len(data))
         + kind
         + data
-        + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
+        + struct.pack(">I", isal_zlib.crc32(kind + data) & 0xFFFFFFFF)
     )
 
 
 PARALLEL_ENCODE_PIXELS = 1 << 18
-"""Images at least this large are converted and compressed in two threads (numpy and zlib
+"""Images at least this large are converted and compressed in two threads (numpy and ISA-L
 release the GIL): one half of the rows each."""
 _ENCODER_POOL: ThreadPoolExecutor | None = None
 
@@ -189,17 +201,17 @@ def _filter_sub(rows: np.ndarray, bpp: int) -> np.ndarray:
 def _deflate_part(raw: np.ndarray, last: bool) -> bytes:
     """A raw deflate segment; non-final segments end on a full flush (byte-aligned, no shared
     history), so segments compressed independently concatenate into one valid stream."""
-    c = zlib.compressobj(PNG_COMPRESS_LEVEL, zlib.DEFLATED, -15)
-    return c.compress(raw) + c.flush(zlib.Z_FINISH if last else zlib.Z_FULL_FLUSH)
+    c = isal_zlib.compressobj(PNG_COMPRESS_LEVEL, isal_zlib.DEFLATED, -15)
+    return c.compress(raw) + c.flush(isal_zlib.Z_FINISH if last else isal_zlib.Z_FULL_FLUSH)
 
 
 def encode_png(array: np.ndarray) -> bytes:
     """PNG bytes of an (H, W, C) uint8 (C = 1 to 4) or (H, W) uint8/uint16 array.
 
-    Every row uses PNG's "Sub" filter (a numpy subtraction) and zlib level 1: about 2.5×
-    faster than Pillow's per-row adaptive filtering at its level 1, for files no larger; big
-    images are filtered and compressed as two halves in two threads, concatenated into one
-    zlib stream as pigz does. Deterministic: the same array gives the same bytes.
+    Every row uses PNG's "Sub" filter (a numpy subtraction) and ISA-L's deflate at level 1
+    (the zlib format at several times zlib's speed); big images are filtered and compressed
+    as two halves in two threads, concatenated into one zlib stream as pigz does.
+    Deterministic: the same array gives the same bytes.
     """
     rows, depth, channels, bpp = _png_rows(array)
     h = rows.shape[0]
@@ -212,10 +224,10 @@ def encode_png(array: np.ndarray) -> bytes:
         head = pool.submit(_deflate_part, high, False)
         tail = _deflate_part(low, True)
         body = head.result() + tail
-        checksum = zlib.adler32(low, zlib.adler32(high))
+        checksum = isal_zlib.adler32(low, isal_zlib.adler32(high))
         stream = b"\x78\x01" + body + struct.pack(">I", checksum & 0xFFFFFFFF)
     else:
-        stream = zlib.compress(_filter_sub(rows, bpp), PNG_COMPRESS_LEVEL)
+        stream = isal_zlib.compress(_filter_sub(rows, bpp), PNG_COMPRESS_LEVEL)
     header = struct.pack(
         ">IIBBBBB", rows.shape[1] // bpp, h, depth, PNG_COLOR_TYPES[channels], 0, 0, 0
     )

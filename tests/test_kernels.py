@@ -215,6 +215,11 @@ def test_8_bit_encode_gives_the_same_codes_with_both_kernels():
     color = rng.uniform(-0.2, 1.3, (64, 80, 4)).astype(np.float32)
     color[..., 3] = rng.choice([0.0, 1.0, 0.5, 0.25, 1.2, -0.1], (64, 80))
     color[0, 0, 0] = np.nan
+    color[1, :8] = 0.0  # empty pixels (the kernel's shortcut), and negative zeros
+    color[2, :8] = -0.0
+    color[2, 8:16, :3] = -0.0
+    color[3, :4, 3] = 1.0  # opaque pixels out of range (clipped) and NaN
+    color[3, :4, :3] = [[1.5, -0.5, np.nan], [0.0, 1.0, 0.5], [-np.inf, np.inf, 1e-30], [2, 0, 0]]
     ramp = np.zeros((256, 1024, 4), np.float32)
     ramp[..., :3] = np.linspace(0, 1, 256 * 1024 * 3, dtype=np.float32).reshape(256, 1024, 3)
     ramp[..., 3] = 1.0
