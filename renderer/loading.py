@@ -8,10 +8,15 @@ from __future__ import annotations
 
 import base64
 import binascii
+import hashlib
 import json
+import threading
+from collections import OrderedDict
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from renderer.errors import SceneError
 from renderer.scene.model import Scene
@@ -107,3 +112,94 @@ def load_scene_file(path: str | Path, limits: Limits | None = None) -> Scene:
                 if candidate.is_file() and path.parent.resolve() in candidate.parents:
                     assets[uri] = candidate.read_bytes()
     return load_scene_bytes(data, path.name, assets, limits)
+
+
+def scene_nbytes(scene: Scene) -> int:
+    """Bytes a loaded scene holds: its primitives' arrays and its encoded images."""
+    total = 0
+    for mesh in scene.meshes:
+        for p in mesh.primitives:
+            arrays = [p.positions, p.indices, p.normals, p.colors, p.tangents, *p.uvs]
+            total += sum(a.nbytes for a in arrays if isinstance(a, np.ndarray))
+    images = {id(r.image): len(r.image.data) for m in scene.materials for r in m.textures.values()}
+    return total + sum(images.values())
+
+
+class SceneCache:
+    """A thread-safe LRU of scenes loaded from file bytes, bounded by entries and by the
+    bytes the scenes hold (:func:`scene_nbytes`); a scene over ``max_bytes`` is not kept.
+
+    Loading is a pure function of the file, its name's suffix, its assets and the limits, so a
+    scene sent again (a client rendering one scene from many cameras) is loaded once. The
+    scenes it returns are shared: the renderer never modifies a scene, and neither may callers
+    (``dataclasses.replace`` makes a modified copy).
+    """
+
+    def __init__(self, max_bytes: int = 64 << 20, max_entries: int = 32):
+        self.max_bytes = max_bytes
+        self.max_entries = max_entries
+        self._entries: OrderedDict[bytes, tuple[Scene, int]] = OrderedDict()
+        self._lock = threading.Lock()
+        self.hits = 0
+        self.misses = 0
+
+    @staticmethod
+    def key(
+        data: bytes, filename: str, assets: Mapping[str, bytes] | None, limits: Limits | None
+    ) -> bytes:
+        """SHA-256 over everything the loaded scene depends on."""
+        h = hashlib.sha256()
+        for part in (Path(filename).suffix.lower().encode(), data, repr(limits).encode()):
+            h.update(hashlib.sha256(part).digest())
+        for name, blob in sorted((assets or {}).items()):
+            h.update(hashlib.sha256(name.encode()).digest() + hashlib.sha256(blob).digest())
+        return h.digest()
+
+    def load(
+        self,
+        data: bytes,
+        filename: str = "",
+        assets: Mapping[str, bytes] | None = None,
+        limits: Limits | None = None,
+        *,
+        cancel: Callable[[], bool] | None = None,
+    ) -> tuple[Scene, bool]:
+        """(:func:`load_scene_bytes` of the arguments, whether it came from the cache)."""
+        if self.max_bytes <= 0 or self.max_entries <= 0:
+            return load_scene_bytes(data, filename, assets, limits, cancel=cancel), False
+        key = self.key(data, filename, assets, limits)
+        with self._lock:
+            entry = self._entries.get(key)
+            if entry is not None:
+                self._entries.move_to_end(key)
+                self.hits += 1
+                return entry[0], True
+            self.misses += 1
+        scene = load_scene_bytes(data, filename, assets, limits, cancel=cancel)
+        size = scene_nbytes(scene)
+        if size <= self.max_bytes:
+            with self._lock:
+                self._entries[key] = (scene, size)
+                held = sum(n for _, n in self._entries.values())
+                while len(self._entries) > self.max_entries or held > self.max_bytes:
+                    _, (_, dropped) = self._entries.popitem(last=False)
+                    held -= dropped
+        return scene, False
+
+    def clear(self) -> None:
+        with self._lock:
+            self._entries.clear()
+            self.hits = self.misses = 0
+
+    def info(self) -> dict[str, int]:
+        with self._lock:
+            return {
+                "hits": self.hits,
+                "misses": self.misses,
+                "entries": len(self._entries),
+                "bytes": sum(n for _, n in self._entries.values()),
+            }
+
+
+SCENE_CACHE = SceneCache()
+"""The process-wide scene cache the service's workers load uploaded scene files through."""

@@ -48,7 +48,10 @@ def rgba8_kernel(color, color_bits, srgb, table, step, shift, out):  # noqa: ANN
         value_bits = value.view(np.uint32)
         for x in range(w):
             if (
-                color_bits[y, x, 0] | color_bits[y, x, 1] | color_bits[y, x, 2] | color_bits[y, x, 3]
+                color_bits[y, x, 0]
+                | color_bits[y, x, 1]
+                | color_bits[y, x, 2]
+                | color_bits[y, x, 3]
             ) == 0:  # empty (every value +0.0): code 0 in every channel, as below
                 for c in range(4):
                     out[y, x, c] = 0

@@ -76,6 +76,12 @@ class ServiceSettings(BaseSettings):
         ge=0,
         description="decoded textures each worker keeps for later renders; 0 = none kept",
     )
+    scene_cache_bytes: int = Field(
+        64 * 1024 * 1024,
+        ge=0,
+        description="scene files (their loaded arrays) each worker keeps for later renders of"
+        " the same file; 0 = none kept",
+    )
     render_seconds: float = Field(120.0, gt=0, description="time limit of one render (504)")
     queue_length: int = Field(
         16, ge=0, description="renders waiting for a worker; also queued jobs (429 beyond)"

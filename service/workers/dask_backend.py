@@ -44,8 +44,9 @@ def _setup_this_worker() -> None:
     from service.workers.tasks import setup_worker
 
     threads = int(os.environ.get("RENDER_RENDER_THREADS") or 1)
-    cache = os.environ.get("RENDER_TEXTURE_CACHE_BYTES")
-    setup_worker(threads, int(cache) if cache else None)
+    textures = os.environ.get("RENDER_TEXTURE_CACHE_BYTES")
+    scenes = os.environ.get("RENDER_SCENE_CACHE_BYTES")
+    setup_worker(threads, int(textures) if textures else None, int(scenes) if scenes else None)
 
 
 try:

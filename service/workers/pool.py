@@ -180,6 +180,7 @@ class RenderPool:
             its worker is killed.
         kernel_threads: numba threads of each worker process.
         texture_cache_bytes: decoded textures each worker keeps (None: the renderer's default).
+        scene_cache_bytes: loaded scene files each worker keeps (None: the renderer's default).
         on_wait: called with (kind, seconds) when a task gets its turn (the queue wait).
     """
 
@@ -194,6 +195,7 @@ class RenderPool:
         on_restart: Callable[[], None] | None = None,
         kernel_threads: int = 1,
         texture_cache_bytes: int | None = None,
+        scene_cache_bytes: int | None = None,
         on_wait: Callable[[str, float], None] | None = None,
     ):
         self.workers = workers
@@ -220,6 +222,7 @@ class RenderPool:
                 os.getpid(),
                 kernel_threads,
                 texture_cache_bytes,
+                scene_cache_bytes,
             ),
             on_restart=self._restarted,
         )

@@ -97,7 +97,8 @@ class TaskResult:
         written: output names written under the task's ``output_dir`` (jobs).
         parts: ``(name, media type, bytes)`` of each of the task's ``outputs`` when it has no
             ``output_dir`` (``POST /v1/render`` with ``settings.outputs``).
-        stats: ``triangles``, ``pixels``, ``warnings``.
+        stats: ``triangles``, ``pixels``, ``warnings``, ``scene_cached`` (the scene file was
+            loaded by an earlier task of this worker).
         timings_ms: ``load``, ``render``, ``encode``.
         problem: an RFC 9457 document made by :class:`ProblemError` (``body()``).
     """
@@ -146,25 +147,34 @@ def init_worker(
     parent_pid: int = 0,
     kernel_threads: int = 1,
     texture_cache_bytes: int | None = None,
+    scene_cache_bytes: int | None = None,
 ) -> None:
     """Pool initializer: dies with the service, keeps the shared arrays, sets this worker's
-    kernel threads and texture cache size, and loads every compiled kernel (so that no
-    request pays a compile)."""
+    kernel threads and cache sizes, and loads every compiled kernel (so that no request pays
+    a compile)."""
     global _CANCEL_FLAGS, _PROGRESS, _PIDS
     if parent_pid != os.getpid():  # a process of its own (not a thread of the service)
         _die_with_parent(parent_pid)
     _CANCEL_FLAGS, _PROGRESS, _PIDS = cancel_flags, progress, pids
-    setup_worker(kernel_threads, texture_cache_bytes)
+    setup_worker(kernel_threads, texture_cache_bytes, scene_cache_bytes)
 
 
-def setup_worker(kernel_threads: int, texture_cache_bytes: int | None = None) -> None:
+def setup_worker(
+    kernel_threads: int,
+    texture_cache_bytes: int | None = None,
+    scene_cache_bytes: int | None = None,
+) -> None:
     """What every render worker does once (pool process or Dask worker): its kernel threads,
-    its texture cache bound (``RENDER_TEXTURE_CACHE_BYTES``) and the compiled kernels loaded."""
+    its texture and scene cache bounds (``RENDER_TEXTURE_CACHE_BYTES``,
+    ``RENDER_SCENE_CACHE_BYTES``) and the compiled kernels loaded."""
     from renderer.kernels import compile_kernels, set_kernel_threads
+    from renderer.loading import SCENE_CACHE
     from renderer.textures import TEXTURE_CACHE
 
     if texture_cache_bytes is not None:
         TEXTURE_CACHE.max_bytes = texture_cache_bytes
+    if scene_cache_bytes is not None:
+        SCENE_CACHE.max_bytes = scene_cache_bytes
     set_kernel_threads(kernel_threads)
     seconds = compile_kernels()
     log.info("worker %d: kernels ready in %.2f s, %d threads", os.getpid(), seconds, kernel_threads)
@@ -289,14 +299,15 @@ def disk_full_problem(exc: OSError) -> ProblemError:
 
 
 def _run(task: RenderTask, cancel, progress, started: float) -> TaskResult:
-    from renderer.loading import load_scene_bytes, load_scene_document
+    from renderer.loading import SCENE_CACHE, load_scene_document
     from renderer.render import render
 
     settings, limits = task.settings, task.limits
+    cached = False
     if task.document is not None:
         scene = load_scene_document(task.document, task.assets or None, limits, cancel=cancel)
-    else:
-        scene = load_scene_bytes(
+    else:  # a file sent again (one scene from many cameras) is loaded once per worker
+        scene, cached = SCENE_CACHE.load(
             task.scene_bytes or b"", task.filename, task.assets or None, limits, cancel=cancel
         )
     if cancel():  # a client gone while the scene loaded: no render for nobody
@@ -334,6 +345,7 @@ def _run(task: RenderTask, cancel, progress, started: float) -> TaskResult:
         "triangles": int(stats.get("triangles", 0)),
         "pixels": int(stats.get("pixels", settings.width * settings.height)),
         "warnings": list(getattr(scene, "warnings", []) or []),
+        "scene_cached": cached,
     }
     out.timings_ms = {
         "load": round((loaded - started) * 1000, 3),

@@ -263,3 +263,40 @@ def test_render_outputs_are_exactly_those_asked(client):
     assert one.status_code == 200 and one.headers["content-type"] == "image/x-exr"
     assert 'filename="depth.exr"' in one.headers["content-disposition"]
     check_depth_exr(exr(one.content))
+
+
+def test_a_scene_file_sent_again_is_loaded_once_and_renders_the_same(client, needs_gltf):
+    """The worker's scene cache: the same GLB bytes come back ``load;desc="cached"`` with the
+    same image; the same .gltf with another asset is another scene (loaded, drawn anew)."""
+    doc, blob = gltf_document([(*quad(-2.0, 0.5, x0=0.01), [0.0, 1.0, 0.0, 1.0])], uri_mode="glb")
+    url = f"/v1/render?width={W}&height={H}"
+    headers = {"content-type": "model/gltf-binary"}
+    replies = [client.post(url, content=glb_bytes(doc, blob), headers=headers) for _ in range(4)]
+    assert all(r.status_code == 200 for r in replies)
+    timings = [r.headers["server-timing"] for r in replies]
+    assert "load;dur=" in timings[0] and 'desc="cached"' not in timings[0]
+    assert any("load;dur=" in t and 'desc="cached"' in t for t in timings[1:])
+    assert len({r.content for r in replies}) == 1
+    check_gltf_color(replies[0].content)
+
+    doc, near = gltf_document([(*quad(-2.0, 0.5), [0.0, 1.0, 0.0, 1.0])], uri_mode="file")
+    _, far = gltf_document([(*quad(-4.0, 0.5), [0.0, 1.0, 0.0, 1.0])], uri_mode="file")
+    text = json.dumps(doc).encode()
+    for _ in range(2):
+        r = client.post(
+            "/v1/render",
+            files=[("scene", ("q.gltf", text)), ("assets", ("scene.bin", near))],
+            data={"settings": json.dumps(_settings())},
+        )
+        check_gltf_color(r.content)
+    r = client.post(
+        "/v1/render",
+        files=[("scene", ("q.gltf", text)), ("assets", ("scene.bin", far))],
+        data={"settings": json.dumps(_settings())},
+    )
+    assert 'desc="cached"' not in r.headers["server-timing"]
+    rgba = png(r.content)  # the quad twice as far: half the size on screen
+    c = np.abs((np.arange(W) + 0.5) - W / 2)
+    extent = np.maximum(*np.meshgrid(c, c))
+    assert (rgba[extent < GLTF_HALF / 2 - 1] == [0, 255, 0, 255]).all()
+    assert (rgba[extent > GLTF_HALF / 2 + 1] == 0).all()

@@ -28,7 +28,8 @@ RENDER_HEADERS = {
     "X-Triangles": {"description": "triangles in the scene", "schema": {"type": "integer"}},
     "X-Pixels": {"description": "width × height", "schema": {"type": "integer"}},
     "Server-Timing": {
-        "description": "load, render, encode durations",
+        "description": 'load, render, encode durations (load has desc="cached" when the'
+        " worker had loaded the same scene file before)",
         "schema": {"type": "string"},
     },
 }
@@ -42,7 +43,10 @@ def render_headers(result: TaskResult) -> dict[str, str]:
         "X-Render-Time-Ms": f"{timings.get('render', 0.0):.3f}",
         "X-Triangles": str(stats.get("triangles", 0)),
         "X-Pixels": str(stats.get("pixels", 0)),
-        "Server-Timing": ", ".join(f"{k};dur={v}" for k, v in timings.items()),
+        "Server-Timing": ", ".join(
+            f"{k};dur={v}" + (';desc="cached"' if k == "load" and stats.get("scene_cached") else "")
+            for k, v in timings.items()
+        ),
     }
     if stats.get("warnings"):
         headers["X-Render-Warnings"] = (
