@@ -14,13 +14,21 @@ core from the numpy code between kernels (sphere_100k at 1024²: 173 ms against 
 2-core machine); it is fork-safe; it runs one parallel region at a time per process, so
 ``render()`` holds :data:`KERNEL_LOCK` while it runs (renders from several threads of one
 process take turns instead of aborting). ``NUMBA_THREADING_LAYER`` still overrides it.
+
+Small frames: every parallel kernel has a serial twin (:class:`KernelTwins`, the same code
+compiled without ``parallel=True``), which a render uses when it has one thread or a frame of
+at most :data:`SERIAL_FRAME_PIXELS` (:func:`prefers_serial`). A parallel region costs 13-25 µs
+to launch even on one thread (the calling thread hands the loop to a pool thread and sleeps
+until it is done), and on a loaded machine each hand-over waits for the scheduler; a small
+frame's two dozen kernel calls paid that many times over for little work each.
 """
 
 from __future__ import annotations
 
 import os
 import sys
-from collections.abc import Iterator
+import types
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from contextvars import ContextVar
 from threading import RLock
@@ -43,6 +51,11 @@ KERNELS: tuple[str, ...] = get_args(Kernels)
 """The implementations, the default first."""
 KERNELS_ENV = "RENDER_KERNELS"
 _ACTIVE: ContextVar[str | None] = ContextVar("renderer_kernels", default=None)
+_SERIAL: ContextVar[bool | None] = ContextVar("renderer_serial_kernels", default=None)
+
+SERIAL_FRAME_PIXELS = 1 << 16
+"""Frames of at most this many (supersampled) pixels run their kernels serially (256², the
+small benchmark frame: there the parallel launches cost about what the second thread saves)."""
 
 
 def resolve_kernels(kernels: str | None = None) -> Kernels:
@@ -119,9 +132,81 @@ def using_kernels(kernels: str | None) -> Iterator[Kernels]:
         _ACTIVE.reset(token)
 
 
+class KernelTwins:
+    """A parallel numba kernel and its serial twin: the same function compiled without
+    ``parallel=True`` (``prange`` is ``range`` there), cached on disk under its own name.
+
+    Calling it runs the serial twin inside a :func:`serial_kernels` (True) block, else the
+    parallel kernel; both compute the same values (the loops are over independent items).
+    Other attributes (``signatures``, ``py_func``) are the parallel kernel's.
+    """
+
+    def __init__(self, kernel: Callable):
+        import numba
+
+        py = kernel.py_func
+        twin = types.FunctionType(
+            py.__code__, py.__globals__, py.__name__ + "_serial", py.__defaults__, py.__closure__
+        )
+        twin.__qualname__ = py.__qualname__ + "_serial"  # numba's cache file name
+        twin.__module__, twin.__doc__ = py.__module__, py.__doc__
+        options = {
+            k: v for k, v in kernel.targetoptions.items() if k not in ("parallel", "nopython")
+        }
+        self.parallel = kernel
+        self.serial = numba.njit(cache=True, **options)(twin)
+        self.__doc__ = py.__doc__
+
+    def __call__(self, *args: object) -> object:
+        return (self.serial if _SERIAL.get() else self.parallel)(*args)
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self.parallel, name)
+
+
+def with_serial_twins(namespace: dict) -> None:
+    """Replaces every parallel numba kernel in a kernel module's namespace (``globals()``,
+    called at the module's end) by its :class:`KernelTwins`."""
+    from numba.core.registry import CPUDispatcher
+
+    for name, value in list(namespace.items()):
+        if isinstance(value, CPUDispatcher) and value.targetoptions.get("parallel"):
+            namespace[name] = KernelTwins(value)
+
+
+def prefers_serial(pixels: int, threads: int | None = None, *, shadows: bool = False) -> bool:
+    """Whether a frame of ``pixels`` (supersampled) pixels drawn with ``threads`` kernel
+    threads (None: the process's setting) should run the serial twins: with one thread
+    always, and at most :data:`SERIAL_FRAME_PIXELS` pixels unless it draws shadow maps (1024²
+    depth maps each). An enclosing :func:`serial_kernels` block's choice wins."""
+    chosen = _SERIAL.get()
+    if chosen is not None:
+        return chosen
+    if pixels <= SERIAL_FRAME_PIXELS and not shadows:
+        return True
+    import numba
+
+    return (numba.get_num_threads() if threads is None else threads) <= 1
+
+
+@contextmanager
+def serial_kernels(serial: bool | None) -> Iterator[None]:
+    """Runs the block's kernels serially (True), in parallel (False) or as chosen outside
+    (None)."""
+    if serial is None:
+        yield
+        return
+    token = _SERIAL.set(serial)
+    try:
+        yield
+    finally:
+        _SERIAL.reset(token)
+
+
 def compile_kernels() -> float:
     """Compiles (or loads from numba's on-disk cache) every kernel a render can use, by
-    rendering a tiny scene through each shading mode, texture filter and visibility mode.
+    rendering a tiny scene through each shading mode, texture filter and visibility mode,
+    once with the parallel kernels and once with their serial twins.
 
     The service's workers call it on start and ``make install`` calls it once, so that no
     request pays a compile.
@@ -172,9 +257,11 @@ def compile_kernels() -> float:
     variants += [
         {"camera": {"eye": [0, 0, 3], "target": [0, 0, 0], "projection": "orthographic", "ymag": 2}}
     ]
-    for extra in variants:
-        settings = RenderSettings(width=16, height=16, **extra)
-        result = render(scene, settings, kernels="numba")
-    for space in ("srgb", "linear"):
-        color_to_rgba8(result.color, space, kernels="numba")
+    for serial in (False, True):
+        with serial_kernels(serial):
+            for extra in variants:
+                settings = RenderSettings(width=16, height=16, **extra)
+                result = render(scene, settings, kernels="numba")
+            for space in ("srgb", "linear"):
+                color_to_rgba8(result.color, space, kernels="numba")
     return time.perf_counter() - start

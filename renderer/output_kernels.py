@@ -8,6 +8,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from renderer.kernels import with_serial_twins
+
 
 @njit(cache=True, inline="always")
 def _clip01(v):  # noqa: ANN001, ANN202 - np.clip's semantics: NaN stays NaN
@@ -73,3 +75,6 @@ def rgba8_kernel(color, color_bits, srgb, table, step, shift, out):  # noqa: ANN
                 else:
                     out[y, x, c] = np.uint8(np.rint(clipped * np.float32(255.0)))
             out[y, x, 3] = np.uint8(np.rint(_clip01(a) * np.float32(255.0)))
+
+
+with_serial_twins(globals())  # serial twins for small frames (renderer.kernels)

@@ -12,7 +12,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from renderer.kernels import KERNELS, resolve_kernels
+from renderer.kernels import (
+    KERNELS,
+    SERIAL_FRAME_PIXELS,
+    KernelTwins,
+    prefers_serial,
+    resolve_kernels,
+    serial_kernels,
+)
 from renderer.outputs import color_to_rgba8
 from renderer.pipeline.clip import clip_triangles, guard_band
 from renderer.pipeline.geometry import to_clip
@@ -127,6 +134,46 @@ def test_textured_scene_is_the_same_with_both_kernels(texture_filter, monkeypatc
     a, b = _both(doc, s, monkeypatch)
     assert (a.triangle_ids >= 0).sum() > 5000
     _assert_same(a, b)
+
+
+def _serial_and_parallel(doc: dict, settings: RenderSettings) -> list:
+    out = []
+    for serial in (True, False):
+        with serial_kernels(serial):
+            out.append(render(load_native(doc), settings, kernels="numba"))
+    return out
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_the_serial_twins_give_exactly_the_parallel_kernels_frame(case: str):
+    """The small-frame path (every kernel's serial twin on the calling thread) and the
+    general one (the parallel kernels): every output array bit for bit the same."""
+    extra, camera = CASES[case]
+    doc = {"meshes": SHAPES, "materials": MATERIALS, "lights": LIGHTS, "camera": camera}
+    a, b = _serial_and_parallel(doc, RenderSettings(width=96, height=72, **extra))
+    assert (a.triangle_ids >= 0).sum() > 500
+    for name in ("color", "depth", "normals", "labels", "triangle_ids"):
+        assert np.array_equal(getattr(a, name), getattr(b, name)), name
+    with serial_kernels(True):
+        serial_codes = color_to_rgba8(a.color, kernels="numba")
+    with serial_kernels(False):
+        assert np.array_equal(color_to_rgba8(a.color, kernels="numba"), serial_codes)
+
+
+def test_small_or_single_thread_frames_pick_the_serial_twins():
+    from renderer.pipeline import rasterize_kernels, vertex_kernels
+
+    assert isinstance(rasterize_kernels.rasterize_kernel, KernelTwins)
+    assert isinstance(vertex_kernels.to_clip_kernel, KernelTwins)
+    big = SERIAL_FRAME_PIXELS + 1
+    assert prefers_serial(256 * 256, threads=2)  # the small benchmark frame
+    assert prefers_serial(big, threads=1)  # one thread: nothing to fan out to
+    assert not prefers_serial(big, threads=2)
+    assert not prefers_serial(64 * 64, threads=2, shadows=True)  # 1024² shadow maps
+    with serial_kernels(False):
+        assert not prefers_serial(16, threads=1)  # an explicit choice wins
+    with serial_kernels(True):
+        assert prefers_serial(big, threads=2)
 
 
 def test_unknown_kernels_name_is_refused():

@@ -7,6 +7,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from renderer.kernels import with_serial_twins
+
 
 @njit(cache=True, parallel=True)
 def frame_write_kernel(
@@ -110,3 +112,6 @@ def labels_kernel(ids, face_label, out):  # noqa: ANN001
     for p in prange(ids.shape[0]):
         t = ids[p]
         out[p] = face_label[t] if t >= 0 else 0
+
+
+with_serial_twins(globals())  # serial twins for small frames (renderer.kernels)

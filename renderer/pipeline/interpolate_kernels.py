@@ -6,6 +6,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from renderer.kernels import with_serial_twins
+
 
 @njit(cache=True, parallel=True)
 def interpolate_kernel(attribute, faces, triangle, weight, exact_constant, out):  # noqa: ANN001
@@ -44,3 +46,6 @@ def normalize_kernel(v, keep_sign, out):  # noqa: ANN001
         if flip and not keep_sign[k]:
             scale = -scale
         out[0, k], out[1, k], out[2, k] = x * scale, y * scale, z * scale
+
+
+with_serial_twins(globals())  # serial twins for small frames (renderer.kernels)

@@ -18,6 +18,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from renderer.kernels import with_serial_twins
+
 SUBPIXEL = 256
 HALF = 128
 TILE = 32
@@ -437,3 +439,6 @@ def list_covered_kernel(band, empty, starts, source, front, pixel, key, raster, 
                 triangle[out] = source[r]
                 faces[out] = front[r]
                 out += 1
+
+
+with_serial_twins(globals())  # serial twins for small frames (renderer.kernels)

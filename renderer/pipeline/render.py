@@ -16,7 +16,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from renderer.errors import LimitError, SceneError
-from renderer.kernels import KERNEL_LOCK, kernel_threads, using_kernels
+from renderer.kernels import (
+    KERNEL_LOCK,
+    kernel_threads,
+    prefers_serial,
+    serial_kernels,
+    using_kernels,
+)
 from renderer.pipeline.bands import BandDrawer, band_ranges
 from renderer.pipeline.camera import ViewCamera, resolve_camera
 from renderer.pipeline.clip import ClippedTriangles, clip_triangles, guard_band
@@ -73,6 +79,9 @@ def render(
         progress: called with the fraction of rows done, in [0, 1].
         threads: numba threads the kernels use for this render (None: the process's
             setting, every core unless renderer.kernels.set_kernel_threads said otherwise).
+            With one thread, or a frame of at most renderer.kernels.SERIAL_FRAME_PIXELS
+            (supersampled) pixels and no shadows, the kernels' serial twins run on the calling
+            thread (the same values, none of the parallel launches).
         kernels: ``numba`` (compiled kernels) or ``numpy`` (the reference); None reads
             ``$RENDER_KERNELS`` (see renderer.kernels).
 
@@ -83,7 +92,12 @@ def render(
     """
     limits = limits or Limits()
     with KERNEL_LOCK, using_kernels(kernels) as chosen:
-        return _render(scene, settings, limits, cancel, progress, threads, chosen)
+        serial = None
+        if chosen == "numba":
+            pixels = settings.width * settings.height * settings.samples
+            serial = prefers_serial(pixels, threads, shadows=settings.shadows)
+        with serial_kernels(serial):
+            return _render(scene, settings, limits, cancel, progress, threads, chosen)
 
 
 def _render(

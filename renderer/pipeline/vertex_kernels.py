@@ -10,6 +10,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from renderer.kernels import with_serial_twins
+
 
 @njit(cache=True, parallel=True)
 def to_clip_kernel(positions, m, out):  # noqa: ANN001
@@ -61,3 +63,6 @@ def transform_kernel(points, m, t, normalize, out):  # noqa: ANN001
             scale = 1.0 / length if length > 0 else 0.0
             a, b, c = a * scale, b * scale, c * scale
         out[v, 0], out[v, 1], out[v, 2] = a, b, c
+
+
+with_serial_twins(globals())  # serial twins for small frames (renderer.kernels)

@@ -7,6 +7,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from renderer.kernels import with_serial_twins
+
 DIRECTIONAL, POINT, SPOT = 0, 1, 2
 LIGHT_FIELDS = 13
 """Columns of a packed light: kind, radiance (3), position (3), direction (3), range (0 for
@@ -92,3 +94,6 @@ def light_sums_kernel(
             s2 += spec * r2
         diffuse[0, k], diffuse[1, k], diffuse[2, k] = d0, d1, d2
         specular[0, k], specular[1, k], specular[2, k] = s0, s1, s2
+
+
+with_serial_twins(globals())  # serial twins for small frames (renderer.kernels)

@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from renderer.kernels import with_serial_twins
 from renderer.shading import phong
 
 _diffuse = njit(cache=True, inline="always")(phong.diffuse)
@@ -74,3 +75,6 @@ def combine_kernel(base, ka, kd, ks, ke, unlit, diffuse, specular, ambient, out)
             else:
                 lit = ke[c, t] + ka[c, t] * ambient[c] + kd[c, t] * diffuse[c, k]
                 out[c, k] = lit + ks[c, t] * specular[c, k]
+
+
+with_serial_twins(globals())  # serial twins for small frames (renderer.kernels)

@@ -35,6 +35,7 @@ import time
 import numpy as np
 from numba import njit, prange
 
+from renderer.kernels import with_serial_twins
 from renderer.textures.sampling import FILTERS, MAX_COORD, MAX_DERIVATIVE, WRAP_MODES
 
 BLOCK = 1024
@@ -645,3 +646,6 @@ def sample_numba(
         out,
     )
     return out
+
+
+with_serial_twins(globals())  # serial twins for small frames (renderer.kernels)
