@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import statistics
 import sys
@@ -71,21 +72,42 @@ def glb_latency(client: httpx.Client, glb: bytes, size: int, n: int) -> dict:
     return _timed_posts(client, url, n, content=glb, headers={"content-type": "model/gltf-binary"})
 
 
+def server_timing(header: str) -> dict[str, float]:
+    """``load;dur=0.1;desc="cached", render;dur=5.2`` → {"load": 0.1, "render": 5.2} (ms)."""
+    out = {}
+    for entry in header.split(","):
+        name, *params = (p.strip() for p in entry.split(";"))
+        for param in params:
+            if param.startswith("dur="):
+                out[name] = float(param[4:])
+    return out
+
+
 def _timed_posts(client: httpx.Client, url: str, n: int, **request: object) -> dict:
-    """Wall time (and the worker's render time) of n sequential POSTs after 5 warm-ups."""
+    """Wall time of n sequential POSTs after 5 warm-ups (median, p99, min), and the medians
+    of the worker's stages (``Server-Timing``: load, render, encode) and of the rest (HTTP,
+    parsing, the hand-over to the worker process and back)."""
     for _ in range(5):
         client.post(url, **request).raise_for_status()
-    walls, renders = [], []
+    walls, renders, stages = [], [], []
     for _ in range(n):
         t0 = time.perf_counter()
         r = client.post(url, **request)
         walls.append(time.perf_counter() - t0)
         r.raise_for_status()
         renders.append(float(r.headers["x-render-time-ms"]) / 1000)
+        stages.append(server_timing(r.headers["server-timing"]))
+    ordered = sorted(walls)
+    worker = [sum(s.values()) / 1000 for s in stages]
     return {
         "median_ms": _median_ms(walls),
+        "p99_ms": round(ordered[min(n - 1, math.ceil(0.99 * n) - 1)] * 1000, 2),
+        "min_ms": round(ordered[0] * 1000, 2),
         "render_median_ms": _median_ms(renders),
-        "min_ms": round(min(walls) * 1000, 2),
+        "stage_median_ms": {
+            **{k: round(statistics.median(s[k] for s in stages), 3) for k in stages[0]},
+            "outside_worker": _median_ms([w - k for w, k in zip(walls, worker, strict=True)]),
+        },
         "requests": n,
     }
 

@@ -321,7 +321,7 @@ async def parse_render_request(request: Request, *, for_job: bool = False) -> Pa
     """Reads and validates a render request in any of the three forms (400/413/415/422).
 
     ``for_job``: also serialize a JSON scene for storage and fingerprint the request (for
-    Idempotency-Key checks); a synchronous render needs neither.
+    Idempotency-Key checks); a synchronous render needs neither (its digest is "").
     """
     runtime = request.app.state.runtime
     limits = runtime.settings.limits
@@ -346,7 +346,7 @@ async def parse_render_request(request: Request, *, for_job: bool = False) -> Pa
     if kind in JSON_TYPES:
         return await _parse_json(body, limits, for_job, depth)
     if kind == MULTIPART:
-        return await _parse_multipart(request, body, limits, depth)
+        return await _parse_multipart(request, body, limits, depth, for_job)
     if not body:
         raise ProblemError(
             422, "Invalid scene", "the body is empty", errors=[{"loc": ["scene"], "msg": "empty"}]
@@ -359,7 +359,7 @@ async def parse_render_request(request: Request, *, for_job: bool = False) -> Pa
         source="file",
         scene_bytes=body,
         filename=filename,
-        digest=_digest(kind.encode(), body, settings.model_dump_json().encode()),
+        digest=_digest(kind.encode(), body, settings.model_dump_json().encode()) if for_job else "",
     )
 
 
@@ -426,7 +426,7 @@ def _safe_name(name: str | None) -> str:
 
 
 async def _parse_multipart(
-    request: Request, body: bytes, limits: Any, max_depth: int
+    request: Request, body: bytes, limits: Any, max_depth: int, for_job: bool = True
 ) -> ParsedRender:
     try:
         form = await request.form(max_files=1000, max_fields=100, max_part_size=16 << 20)
@@ -501,14 +501,17 @@ async def _parse_multipart(
         )
     loc = ["body", "scene"]
     await _off_loop(len(scene_bytes), check_scene_file_depth, scene_bytes, loc, max_depth)
-    parts = [b"multipart", filename.encode(), scene_bytes, settings.model_dump_json().encode()]
-    for name, data in sorted(assets.items()):
-        parts += [name.encode(), data]
+    digest = ""
+    if for_job:
+        parts = [b"multipart", filename.encode(), scene_bytes, settings.model_dump_json().encode()]
+        for name, data in sorted(assets.items()):
+            parts += [name.encode(), data]
+        digest = _digest(*parts)
     return ParsedRender(
         settings=settings,
         source="file",
         scene_bytes=scene_bytes,
         filename=filename,
         assets=assets,
-        digest=_digest(*parts),
+        digest=digest,
     )
