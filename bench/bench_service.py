@@ -9,8 +9,9 @@
    4 concurrent clients (a small load generator of threads over keep-alive connections),
    the sphere-and-plane scene at 512².
 
-Prints one JSON object; ``--quick`` runs fewer requests.
-Usage: python bench/bench_service.py [--quick]
+Prints one JSON object; ``--quick`` runs fewer requests; ``--small-only N`` only the
+small_scene.glb latency (N requests, with 1 and with 2 workers).
+Usage: python bench/bench_service.py [--quick | --small-only N]
 """
 
 from __future__ import annotations
@@ -158,10 +159,36 @@ def throughput(url: str, scene: dict, size: int, seconds: float, clients: int = 
     }
 
 
+def small_scene_latency(n: int) -> dict:
+    """small_scene.glb at 256² as a raw body, n requests, on a service with one worker (both
+    cores to its kernels) and on one with two (one thread each)."""
+    glb = write_scenes(ROOT / "bench" / "scenes")["small_scene"].read_bytes()
+    out: dict = {"cpus": os.cpu_count()}
+    with tempfile.TemporaryDirectory() as tmp:
+        for workers in (1, 2):
+            env = {"RENDER_LOG_LEVEL": "WARNING"}
+            svc = ServiceProcess(Path(tmp) / f"s{workers}", env=env, workers=workers).start()
+            try:
+                with svc.client() as c:
+                    out[f"workers_{workers}"] = glb_latency(c, glb, 256, n)
+            finally:
+                svc.stop()
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--quick", action="store_true")
+    parser.add_argument(
+        "--small-only",
+        type=int,
+        metavar="N",
+        help="only small_scene.glb at 256², N requests, with 1 and with 2 workers",
+    )
     args = parser.parse_args()
+    if args.small_only:
+        print(json.dumps(small_scene_latency(args.small_only), indent=1))
+        return
     n = 15 if args.quick else 50
     seconds = 5.0 if args.quick else 15.0
     results: dict = {"cpus": os.cpu_count()}
