@@ -15,12 +15,13 @@ core from the numpy code between kernels (sphere_100k at 1024²: 173 ms against 
 ``render()`` holds :data:`KERNEL_LOCK` while it runs (renders from several threads of one
 process take turns instead of aborting). ``NUMBA_THREADING_LAYER`` still overrides it.
 
-Small frames: every parallel kernel has a serial twin (:class:`KernelTwins`, the same code
-compiled without ``parallel=True``), which a render uses when it has one thread or a frame of
-at most :data:`SERIAL_FRAME_PIXELS` (:func:`prefers_serial`). A parallel region costs 13-25 µs
-to launch even on one thread (the calling thread hands the loop to a pool thread and sleeps
-until it is done), and on a loaded machine each hand-over waits for the scheduler; a small
-frame's two dozen kernel calls paid that many times over for little work each.
+Serial twins: every parallel kernel has one (:class:`KernelTwins`, the same code compiled
+without ``parallel=True``). A parallel region costs 13-25 µs to launch even on one thread (the
+calling thread hands the loop to a pool thread and sleeps until it is done), and on a loaded
+machine each hand-over waits for the scheduler. A render with one kernel thread (the
+service's default: cores ÷ workers) or a tiny frame runs every twin (:func:`prefers_serial`);
+otherwise the vertex and triangle-setup kernels run theirs when they get at most
+:data:`SERIAL_ITEMS` vertices or triangles, and the per-pixel kernels run in parallel.
 """
 
 from __future__ import annotations
@@ -53,9 +54,11 @@ KERNELS_ENV = "RENDER_KERNELS"
 _ACTIVE: ContextVar[str | None] = ContextVar("renderer_kernels", default=None)
 _SERIAL: ContextVar[bool | None] = ContextVar("renderer_serial_kernels", default=None)
 
-SERIAL_FRAME_PIXELS = 1 << 16
-"""Frames of at most this many (supersampled) pixels run their kernels serially (256², the
-small benchmark frame: there the parallel launches cost about what the second thread saves)."""
+SERIAL_FRAME_PIXELS = 64 * 64
+"""Frames of at most this many (supersampled) pixels run every kernel serially."""
+SERIAL_ITEMS = 1 << 13
+"""Vertex and triangle-setup kernels given at most this many items run serially (a few µs
+of work, against the 13-25 µs of a parallel launch)."""
 
 
 def resolve_kernels(kernels: str | None = None) -> Kernels:
@@ -136,12 +139,14 @@ class KernelTwins:
     """A parallel numba kernel and its serial twin: the same function compiled without
     ``parallel=True`` (``prange`` is ``range`` there), cached on disk under its own name.
 
-    Calling it runs the serial twin inside a :func:`serial_kernels` (True) block, else the
-    parallel kernel; both compute the same values (the loops are over independent items).
-    Other attributes (``signatures``, ``py_func``) are the parallel kernel's.
+    Calling it runs the serial twin inside a :func:`serial_kernels` (True) block, the parallel
+    kernel inside a (False) one, and outside both the serial twin when argument ``items_arg``
+    (if given) has at most :data:`SERIAL_ITEMS` rows; both compute the same values (the loops
+    are over independent items). Other attributes (``signatures``, ``py_func``) are the
+    parallel kernel's.
     """
 
-    def __init__(self, kernel: Callable):
+    def __init__(self, kernel: Callable, items_arg: int | None = None):
         import numba
 
         py = kernel.py_func
@@ -155,30 +160,39 @@ class KernelTwins:
         }
         self.parallel = kernel
         self.serial = numba.njit(cache=True, **options)(twin)
+        self.items_arg = items_arg
         self.__doc__ = py.__doc__
 
+    def pick(self, args: tuple) -> Callable:
+        """The dispatcher a call with ``args`` runs."""
+        serial = _SERIAL.get()
+        if serial is None and self.items_arg is not None:
+            serial = len(args[self.items_arg]) <= SERIAL_ITEMS  # type: ignore[arg-type]
+        return self.serial if serial else self.parallel
+
     def __call__(self, *args: object) -> object:
-        return (self.serial if _SERIAL.get() else self.parallel)(*args)
+        return self.pick(args)(*args)
 
     def __getattr__(self, name: str) -> object:
         return getattr(self.parallel, name)
 
 
-def with_serial_twins(namespace: dict) -> None:
+def with_serial_twins(namespace: dict, items_arg: dict[str, int] | None = None) -> None:
     """Replaces every parallel numba kernel in a kernel module's namespace (``globals()``,
-    called at the module's end) by its :class:`KernelTwins`."""
+    called at the module's end) by its :class:`KernelTwins`; ``items_arg`` names the kernels
+    whose work is counted by one argument (its index): vertices or triangles."""
     from numba.core.registry import CPUDispatcher
 
     for name, value in list(namespace.items()):
         if isinstance(value, CPUDispatcher) and value.targetoptions.get("parallel"):
-            namespace[name] = KernelTwins(value)
+            namespace[name] = KernelTwins(value, (items_arg or {}).get(name))
 
 
 def prefers_serial(pixels: int, threads: int | None = None, *, shadows: bool = False) -> bool:
     """Whether a frame of ``pixels`` (supersampled) pixels drawn with ``threads`` kernel
-    threads (None: the process's setting) should run the serial twins: with one thread
-    always, and at most :data:`SERIAL_FRAME_PIXELS` pixels unless it draws shadow maps (1024²
-    depth maps each). An enclosing :func:`serial_kernels` block's choice wins."""
+    threads (None: the process's setting) should run every kernel's serial twin: with one
+    thread always, and with at most :data:`SERIAL_FRAME_PIXELS` pixels unless it draws shadow
+    maps (1024² depth maps each). An enclosing :func:`serial_kernels` block's choice wins."""
     chosen = _SERIAL.get()
     if chosen is not None:
         return chosen

@@ -77,4 +77,4 @@ def rgba8_kernel(color, color_bits, srgb, table, step, shift, out):  # noqa: ANN
             out[y, x, 3] = np.uint8(np.rint(_clip01(a) * np.float32(255.0)))
 
 
-with_serial_twins(globals())  # serial twins for small frames (renderer.kernels)
+with_serial_twins(globals())  # serial twins for one-thread renders (renderer.kernels)

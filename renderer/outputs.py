@@ -108,7 +108,7 @@ def color_to_rgba8(
     if resolve_kernels(kernels) == "numba":
         out = np.empty(color.shape, np.uint8)
         color = np.ascontiguousarray(color, np.float32)
-        serial = prefers_serial(color.shape[0] * color.shape[1])
+        serial = prefers_serial(color.shape[0] * color.shape[1]) or None
         # one parallel region at a time per process (renderer.kernels)
         with KERNEL_LOCK, serial_kernels(serial):
             output_kernels.rgba8_kernel(

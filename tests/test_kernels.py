@@ -15,6 +15,7 @@ from hypothesis import strategies as st
 from renderer.kernels import (
     KERNELS,
     SERIAL_FRAME_PIXELS,
+    SERIAL_ITEMS,
     KernelTwins,
     prefers_serial,
     resolve_kernels,
@@ -160,20 +161,31 @@ def test_the_serial_twins_give_exactly_the_parallel_kernels_frame(case: str):
         assert np.array_equal(color_to_rgba8(a.color, kernels="numba"), serial_codes)
 
 
-def test_small_or_single_thread_frames_pick_the_serial_twins():
-    from renderer.pipeline import rasterize_kernels, vertex_kernels
+def test_single_thread_or_tiny_frames_and_small_setups_pick_the_serial_twins():
+    from renderer.pipeline import rasterize_kernels as rk
+    from renderer.pipeline import vertex_kernels as vk
 
-    assert isinstance(rasterize_kernels.rasterize_kernel, KernelTwins)
-    assert isinstance(vertex_kernels.to_clip_kernel, KernelTwins)
+    assert isinstance(rk.rasterize_kernel, KernelTwins)
+    assert isinstance(vk.to_clip_kernel, KernelTwins)
     big = SERIAL_FRAME_PIXELS + 1
-    assert prefers_serial(256 * 256, threads=2)  # the small benchmark frame
+    assert prefers_serial(64 * 64, threads=2)
     assert prefers_serial(big, threads=1)  # one thread: nothing to fan out to
     assert not prefers_serial(big, threads=2)
-    assert not prefers_serial(64 * 64, threads=2, shadows=True)  # 1024² shadow maps
+    assert not prefers_serial(16 * 16, threads=2, shadows=True)  # 1024² shadow maps
     with serial_kernels(False):
         assert not prefers_serial(16, threads=1)  # an explicit choice wins
     with serial_kernels(True):
         assert prefers_serial(big, threads=2)
+    # outside a choice, the vertex and setup kernels go by their vertex or triangle count
+    few, many = np.zeros((SERIAL_ITEMS, 3)), np.zeros((SERIAL_ITEMS + 1, 3))
+    assert vk.to_clip_kernel.pick((few,)) is vk.to_clip_kernel.serial
+    assert vk.to_clip_kernel.pick((many,)) is vk.to_clip_kernel.parallel
+    assert rk.setup_kernel.pick((None,) * 4 + (np.arange(10),)) is rk.setup_kernel.serial
+    assert rk.rasterize_kernel.pick((few,)) is rk.rasterize_kernel.parallel  # per pixel
+    with serial_kernels(False):
+        assert vk.to_clip_kernel.pick((few,)) is vk.to_clip_kernel.parallel
+    with serial_kernels(True):
+        assert rk.rasterize_kernel.pick((few,)) is rk.rasterize_kernel.serial
 
 
 def test_unknown_kernels_name_is_refused():

@@ -114,4 +114,4 @@ def labels_kernel(ids, face_label, out):  # noqa: ANN001
         out[p] = face_label[t] if t >= 0 else 0
 
 
-with_serial_twins(globals())  # serial twins for small frames (renderer.kernels)
+with_serial_twins(globals())  # serial twins for one-thread renders (renderer.kernels)

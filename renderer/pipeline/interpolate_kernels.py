@@ -48,4 +48,4 @@ def normalize_kernel(v, keep_sign, out):  # noqa: ANN001
         out[0, k], out[1, k], out[2, k] = x * scale, y * scale, z * scale
 
 
-with_serial_twins(globals())  # serial twins for small frames (renderer.kernels)
+with_serial_twins(globals())  # serial twins for one-thread renders (renderer.kernels)

@@ -441,4 +441,6 @@ def list_covered_kernel(band, empty, starts, source, front, pixel, key, raster, 
                 out += 1
 
 
-with_serial_twins(globals())  # serial twins for small frames (renderer.kernels)
+# serial twins (renderer.kernels); the setup kernels' own for few triangles (their ``source``,
+# ``idx``: the candidates)
+with_serial_twins(globals(), {"setup_keep_kernel": 4, "setup_kernel": 4})

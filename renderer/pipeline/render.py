@@ -81,7 +81,8 @@ def render(
             setting, every core unless renderer.kernels.set_kernel_threads said otherwise).
             With one thread, or a frame of at most renderer.kernels.SERIAL_FRAME_PIXELS
             (supersampled) pixels and no shadows, the kernels' serial twins run on the calling
-            thread (the same values, none of the parallel launches).
+            thread (the same values, none of the parallel launches); otherwise the vertex and
+            setup kernels run theirs when given few vertices or triangles.
         kernels: ``numba`` (compiled kernels) or ``numpy`` (the reference); None reads
             ``$RENDER_KERNELS`` (see renderer.kernels).
 
@@ -95,7 +96,7 @@ def render(
         serial = None
         if chosen == "numba":
             pixels = settings.width * settings.height * settings.samples
-            serial = prefers_serial(pixels, threads, shadows=settings.shadows)
+            serial = prefers_serial(pixels, threads, shadows=settings.shadows) or None
         with serial_kernels(serial):
             return _render(scene, settings, limits, cancel, progress, threads, chosen)
 

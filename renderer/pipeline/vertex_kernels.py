@@ -12,6 +12,8 @@ from numba import njit, prange
 
 from renderer.kernels import with_serial_twins
 
+__all__ = ["to_clip_kernel", "outcode_kernel", "classify_kernel", "transform_kernel"]
+
 
 @njit(cache=True, parallel=True)
 def to_clip_kernel(positions, m, out):  # noqa: ANN001
@@ -65,4 +67,5 @@ def transform_kernel(points, m, t, normalize, out):  # noqa: ANN001
         out[v, 0], out[v, 1], out[v, 2] = a, b, c
 
 
-with_serial_twins(globals())  # serial twins for small frames (renderer.kernels)
+# serial twins (renderer.kernels), used by any call on few vertices or triangles
+with_serial_twins(globals(), {name: 0 for name in __all__})

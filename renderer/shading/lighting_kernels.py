@@ -96,4 +96,4 @@ def light_sums_kernel(
         specular[0, k], specular[1, k], specular[2, k] = s0, s1, s2
 
 
-with_serial_twins(globals())  # serial twins for small frames (renderer.kernels)
+with_serial_twins(globals())  # serial twins for one-thread renders (renderer.kernels)

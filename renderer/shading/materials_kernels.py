@@ -77,4 +77,4 @@ def combine_kernel(base, ka, kd, ks, ke, unlit, diffuse, specular, ambient, out)
                 out[c, k] = lit + ks[c, t] * specular[c, k]
 
 
-with_serial_twins(globals())  # serial twins for small frames (renderer.kernels)
+with_serial_twins(globals())  # serial twins for one-thread renders (renderer.kernels)
