@@ -1,14 +1,13 @@
 """Compiled kernel of the 8-bit encode (numba): premultiplied linear RGBA → straight-alpha
 sRGB (or linear) codes, exactly the codes of renderer.outputs' numpy reference (the same
 table on the float's top bits, the same comparison in the bins that straddle a code step),
-rows in parallel, no temporaries."""
+rows in parallel, no temporaries. It has no serial twin (renderer.kernels): compiled without
+``parallel=True`` it took 2.5× as long on one thread (1054 against 426 µs at 256²)."""
 
 from __future__ import annotations
 
 import numpy as np
 from numba import njit, prange
-
-from renderer.kernels import with_serial_twins
 
 
 @njit(cache=True, inline="always")
@@ -75,6 +74,3 @@ def rgba8_kernel(color, color_bits, srgb, table, step, shift, out):  # noqa: ANN
                 else:
                     out[y, x, c] = np.uint8(np.rint(clipped * np.float32(255.0)))
             out[y, x, 3] = np.uint8(np.rint(_clip01(a) * np.float32(255.0)))
-
-
-with_serial_twins(globals())  # serial twins for one-thread renders (renderer.kernels)

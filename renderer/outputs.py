@@ -14,7 +14,7 @@ import numpy as np
 from isal import isal_zlib
 
 from renderer import output_kernels
-from renderer.kernels import KERNEL_LOCK, prefers_serial, resolve_kernels, serial_kernels
+from renderer.kernels import KERNEL_LOCK, resolve_kernels
 from renderer.settings import RenderSettings
 
 PNG_COMPRESS_LEVEL = 1
@@ -108,9 +108,7 @@ def color_to_rgba8(
     if resolve_kernels(kernels) == "numba":
         out = np.empty(color.shape, np.uint8)
         color = np.ascontiguousarray(color, np.float32)
-        serial = prefers_serial(color.shape[0] * color.shape[1]) or None
-        # one parallel region at a time per process (renderer.kernels)
-        with KERNEL_LOCK, serial_kernels(serial):
+        with KERNEL_LOCK:  # one parallel region at a time per process (renderer.kernels)
             output_kernels.rgba8_kernel(
                 color,
                 color.view(np.uint32),

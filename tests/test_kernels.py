@@ -155,10 +155,6 @@ def test_the_serial_twins_give_exactly_the_parallel_kernels_frame(case: str):
     assert (a.triangle_ids >= 0).sum() > 500
     for name in ("color", "depth", "normals", "labels", "triangle_ids"):
         assert np.array_equal(getattr(a, name), getattr(b, name)), name
-    with serial_kernels(True):
-        serial_codes = color_to_rgba8(a.color, kernels="numba")
-    with serial_kernels(False):
-        assert np.array_equal(color_to_rgba8(a.color, kernels="numba"), serial_codes)
 
 
 def test_single_thread_or_tiny_frames_and_small_setups_pick_the_serial_twins():
