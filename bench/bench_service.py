@@ -12,14 +12,16 @@
    sphere-and-plane scene at 256²) against the same 6 renders as sequential
    ``POST /v1/render`` requests, interleaved, on 2 workers.
 
-Prints one JSON object; ``--quick`` runs fewer requests, ``--compare-only`` only part 4.
-Usage: python bench/bench_service.py [--quick] [--compare-only]
+Prints one JSON object; ``--quick`` runs fewer requests, ``--compare-only`` only part 4,
+``--small-only N`` only the small_scene.glb latency (N requests, with 1 and with 2 workers).
+Usage: python bench/bench_service.py [--quick] [--compare-only] [--small-only N]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import statistics
 import sys
@@ -74,21 +76,42 @@ def glb_latency(client: httpx.Client, glb: bytes, size: int, n: int) -> dict:
     return _timed_posts(client, url, n, content=glb, headers={"content-type": "model/gltf-binary"})
 
 
+def server_timing(header: str) -> dict[str, float]:
+    """``load;dur=0.1;desc="cached", render;dur=5.2`` → {"load": 0.1, "render": 5.2} (ms)."""
+    out = {}
+    for entry in header.split(","):
+        name, *params = (p.strip() for p in entry.split(";"))
+        for param in params:
+            if param.startswith("dur="):
+                out[name] = float(param[4:])
+    return out
+
+
 def _timed_posts(client: httpx.Client, url: str, n: int, **request: object) -> dict:
-    """Wall time (and the worker's render time) of n sequential POSTs after 5 warm-ups."""
+    """Wall time of n sequential POSTs after 5 warm-ups (median, p99, min), and the medians
+    of the worker's stages (``Server-Timing``: load, render, encode) and of the rest (HTTP,
+    parsing, the hand-over to the worker process and back)."""
     for _ in range(5):
         client.post(url, **request).raise_for_status()
-    walls, renders = [], []
+    walls, renders, stages = [], [], []
     for _ in range(n):
         t0 = time.perf_counter()
         r = client.post(url, **request)
         walls.append(time.perf_counter() - t0)
         r.raise_for_status()
         renders.append(float(r.headers["x-render-time-ms"]) / 1000)
+        stages.append(server_timing(r.headers["server-timing"]))
+    ordered = sorted(walls)
+    worker = [sum(s.values()) / 1000 for s in stages]
     return {
         "median_ms": _median_ms(walls),
+        "p99_ms": round(ordered[min(n - 1, math.ceil(0.99 * n) - 1)] * 1000, 2),
+        "min_ms": round(ordered[0] * 1000, 2),
         "render_median_ms": _median_ms(renders),
-        "min_ms": round(min(walls) * 1000, 2),
+        "stage_median_ms": {
+            **{k: round(statistics.median(s[k] for s in stages), 3) for k in stages[0]},
+            "outside_worker": _median_ms([w - k for w, k in zip(walls, worker, strict=True)]),
+        },
         "requests": n,
     }
 
@@ -139,6 +162,23 @@ def throughput(url: str, scene: dict, size: int, seconds: float, clients: int = 
     }
 
 
+def small_scene_latency(n: int) -> dict:
+    """small_scene.glb at 256² as a raw body, n requests, on a service with one worker (both
+    cores to its kernels) and on one with two (one thread each)."""
+    glb = write_scenes(ROOT / "bench" / "scenes")["small_scene"].read_bytes()
+    out: dict = {"cpus": os.cpu_count()}
+    with tempfile.TemporaryDirectory() as tmp:
+        for workers in (1, 2):
+            env = {"RENDER_LOG_LEVEL": "WARNING"}
+            svc = ServiceProcess(Path(tmp) / f"s{workers}", env=env, workers=workers).start()
+            try:
+                with svc.client() as c:
+                    out[f"workers_{workers}"] = glb_latency(c, glb, 256, n)
+            finally:
+                svc.stop()
+    return out
+
+
 def compare_vs_sequential(client: httpx.Client, scene: dict, size: int, n: int) -> dict:
     """Wall time of one sheet of the shading preset vs its variants rendered one request
     after another (the sheet's renders spread over the workers), interleaved, after a
@@ -173,8 +213,17 @@ def compare_vs_sequential(client: httpx.Client, scene: dict, size: int, n: int) 
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--quick", action="store_true")
+    parser.add_argument(
+        "--small-only",
+        type=int,
+        metavar="N",
+        help="only small_scene.glb at 256², N requests, with 1 and with 2 workers",
+    )
     parser.add_argument("--compare-only", action="store_true")
     args = parser.parse_args()
+    if args.small_only:
+        print(json.dumps(small_scene_latency(args.small_only), indent=1))
+        return
     n = 15 if args.quick else 50
     seconds = 5.0 if args.quick else 15.0
     results: dict = {"cpus": os.cpu_count()}

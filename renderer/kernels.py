@@ -14,13 +14,22 @@ core from the numpy code between kernels (sphere_100k at 1024²: 173 ms against 
 2-core machine); it is fork-safe; it runs one parallel region at a time per process, so
 ``render()`` holds :data:`KERNEL_LOCK` while it runs (renders from several threads of one
 process take turns instead of aborting). ``NUMBA_THREADING_LAYER`` still overrides it.
+
+Serial twins: every parallel kernel has one (:class:`KernelTwins`, the same code compiled
+without ``parallel=True``). A parallel region costs 13-25 µs to launch even on one thread (the
+calling thread hands the loop to a pool thread and sleeps until it is done), and on a loaded
+machine each hand-over waits for the scheduler. A render with one kernel thread (the
+service's default: cores ÷ workers) or a tiny frame runs every twin (:func:`prefers_serial`);
+otherwise the vertex and triangle-setup kernels run theirs when they get at most
+:data:`SERIAL_ITEMS` vertices or triangles, and the per-pixel kernels run in parallel.
 """
 
 from __future__ import annotations
 
 import os
 import sys
-from collections.abc import Iterator
+import types
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from contextvars import ContextVar
 from threading import RLock
@@ -43,6 +52,13 @@ KERNELS: tuple[str, ...] = get_args(Kernels)
 """The implementations, the default first."""
 KERNELS_ENV = "RENDER_KERNELS"
 _ACTIVE: ContextVar[str | None] = ContextVar("renderer_kernels", default=None)
+_SERIAL: ContextVar[bool | None] = ContextVar("renderer_serial_kernels", default=None)
+
+SERIAL_FRAME_PIXELS = 64 * 64
+"""Frames of at most this many (supersampled) pixels run every kernel serially."""
+SERIAL_ITEMS = 1 << 13
+"""Vertex and triangle-setup kernels given at most this many items run serially (a few µs
+of work, against the 13-25 µs of a parallel launch)."""
 
 
 def resolve_kernels(kernels: str | None = None) -> Kernels:
@@ -119,9 +135,92 @@ def using_kernels(kernels: str | None) -> Iterator[Kernels]:
         _ACTIVE.reset(token)
 
 
+class KernelTwins:
+    """A parallel numba kernel and its serial twin: the same function compiled without
+    ``parallel=True`` (``prange`` is ``range`` there), cached on disk under its own name.
+
+    Calling it runs the serial twin inside a :func:`serial_kernels` (True) block, the parallel
+    kernel inside a (False) one, and outside both the serial twin when argument ``items_arg``
+    (if given) has at most :data:`SERIAL_ITEMS` rows; both compute the same values (the loops
+    are over independent items). Other attributes (``signatures``, ``py_func``) are the
+    parallel kernel's.
+    """
+
+    def __init__(self, kernel: Callable, items_arg: int | None = None):
+        import numba
+
+        py = kernel.py_func
+        twin = types.FunctionType(
+            py.__code__, py.__globals__, py.__name__ + "_serial", py.__defaults__, py.__closure__
+        )
+        twin.__qualname__ = py.__qualname__ + "_serial"  # numba's cache file name
+        twin.__module__, twin.__doc__ = py.__module__, py.__doc__
+        options = {
+            k: v for k, v in kernel.targetoptions.items() if k not in ("parallel", "nopython")
+        }
+        self.parallel = kernel
+        self.serial = numba.njit(cache=True, **options)(twin)
+        self.items_arg = items_arg
+        self.__doc__ = py.__doc__
+
+    def pick(self, args: tuple) -> Callable:
+        """The dispatcher a call with ``args`` runs."""
+        serial = _SERIAL.get()
+        if serial is None and self.items_arg is not None:
+            serial = len(args[self.items_arg]) <= SERIAL_ITEMS  # type: ignore[arg-type]
+        return self.serial if serial else self.parallel
+
+    def __call__(self, *args: object) -> object:
+        return self.pick(args)(*args)
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self.parallel, name)
+
+
+def with_serial_twins(namespace: dict, items_arg: dict[str, int] | None = None) -> None:
+    """Replaces every parallel numba kernel in a kernel module's namespace (``globals()``,
+    called at the module's end) by its :class:`KernelTwins`; ``items_arg`` names the kernels
+    whose work is counted by one argument (its index): vertices or triangles."""
+    from numba.core.registry import CPUDispatcher
+
+    for name, value in list(namespace.items()):
+        if isinstance(value, CPUDispatcher) and value.targetoptions.get("parallel"):
+            namespace[name] = KernelTwins(value, (items_arg or {}).get(name))
+
+
+def prefers_serial(pixels: int, threads: int | None = None, *, shadows: bool = False) -> bool:
+    """Whether a frame of ``pixels`` (supersampled) pixels drawn with ``threads`` kernel
+    threads (None: the process's setting) should run every kernel's serial twin: with one
+    thread always, and with at most :data:`SERIAL_FRAME_PIXELS` pixels unless it draws shadow
+    maps (1024² depth maps each). An enclosing :func:`serial_kernels` block's choice wins."""
+    chosen = _SERIAL.get()
+    if chosen is not None:
+        return chosen
+    if pixels <= SERIAL_FRAME_PIXELS and not shadows:
+        return True
+    import numba
+
+    return (numba.get_num_threads() if threads is None else threads) <= 1
+
+
+@contextmanager
+def serial_kernels(serial: bool | None) -> Iterator[None]:
+    """Runs the block's kernels serially (True), in parallel (False) or as chosen outside
+    (None)."""
+    if serial is None:
+        yield
+        return
+    token = _SERIAL.set(serial)
+    try:
+        yield
+    finally:
+        _SERIAL.reset(token)
+
+
 def compile_kernels() -> float:
     """Compiles (or loads from numba's on-disk cache) every kernel a render can use, by
-    rendering a tiny scene through each shading mode, texture filter and visibility mode.
+    rendering a tiny scene through each shading mode, texture filter and visibility mode,
+    once with the parallel kernels and once with their serial twins.
 
     The service's workers call it on start and ``make install`` calls it once, so that no
     request pays a compile.
@@ -177,9 +276,11 @@ def compile_kernels() -> float:
     variants += [{"outlines": {"width_px": 3}}, {"shading": "toon", "toon": {"specular": True}}]
     projector = {"image": texture["image"], "camera": {"eye": [0, 2, 3], "target": [0, 0, 0]}}
     variants += [{"projectors": [projector]}]
-    for extra in variants:
-        settings = RenderSettings(width=16, height=16, **extra)
-        result = render(scene, settings, kernels="numba")
-    for space in ("srgb", "linear"):
-        color_to_rgba8(result.color, space, kernels="numba")
+    for serial in (False, True):
+        with serial_kernels(serial):
+            for extra in variants:
+                settings = RenderSettings(width=16, height=16, **extra)
+                result = render(scene, settings, kernels="numba")
+            for space in ("srgb", "linear"):
+                color_to_rgba8(result.color, space, kernels="numba")
     return time.perf_counter() - start

@@ -12,7 +12,15 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from renderer.kernels import KERNELS, resolve_kernels
+from renderer.kernels import (
+    KERNELS,
+    SERIAL_FRAME_PIXELS,
+    SERIAL_ITEMS,
+    KernelTwins,
+    prefers_serial,
+    resolve_kernels,
+    serial_kernels,
+)
 from renderer.outputs import color_to_rgba8
 from renderer.pipeline.clip import clip_triangles, guard_band
 from renderer.pipeline.geometry import to_clip
@@ -129,6 +137,53 @@ def test_textured_scene_is_the_same_with_both_kernels(texture_filter, monkeypatc
     _assert_same(a, b)
 
 
+def _serial_and_parallel(doc: dict, settings: RenderSettings) -> list:
+    out = []
+    for serial in (True, False):
+        with serial_kernels(serial):
+            out.append(render(load_native(doc), settings, kernels="numba"))
+    return out
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_the_serial_twins_give_exactly_the_parallel_kernels_frame(case: str):
+    """The small-frame path (every kernel's serial twin on the calling thread) and the
+    general one (the parallel kernels): every output array bit for bit the same."""
+    extra, camera = CASES[case]
+    doc = {"meshes": SHAPES, "materials": MATERIALS, "lights": LIGHTS, "camera": camera}
+    a, b = _serial_and_parallel(doc, RenderSettings(width=96, height=72, **extra))
+    assert (a.triangle_ids >= 0).sum() > 500
+    for name in ("color", "depth", "normals", "labels", "triangle_ids"):
+        assert np.array_equal(getattr(a, name), getattr(b, name)), name
+
+
+def test_single_thread_or_tiny_frames_and_small_setups_pick_the_serial_twins():
+    from renderer.pipeline import rasterize_kernels as rk
+    from renderer.pipeline import vertex_kernels as vk
+
+    assert isinstance(rk.rasterize_kernel, KernelTwins)
+    assert isinstance(vk.to_clip_kernel, KernelTwins)
+    big = SERIAL_FRAME_PIXELS + 1
+    assert prefers_serial(64 * 64, threads=2)
+    assert prefers_serial(big, threads=1)  # one thread: nothing to fan out to
+    assert not prefers_serial(big, threads=2)
+    assert not prefers_serial(16 * 16, threads=2, shadows=True)  # 1024² shadow maps
+    with serial_kernels(False):
+        assert not prefers_serial(16, threads=1)  # an explicit choice wins
+    with serial_kernels(True):
+        assert prefers_serial(big, threads=2)
+    # outside a choice, the vertex and setup kernels go by their vertex or triangle count
+    few, many = np.zeros((SERIAL_ITEMS, 3)), np.zeros((SERIAL_ITEMS + 1, 3))
+    assert vk.to_clip_kernel.pick((few,)) is vk.to_clip_kernel.serial
+    assert vk.to_clip_kernel.pick((many,)) is vk.to_clip_kernel.parallel
+    assert rk.setup_kernel.pick((None,) * 4 + (np.arange(10),)) is rk.setup_kernel.serial
+    assert rk.rasterize_kernel.pick((few,)) is rk.rasterize_kernel.parallel  # per pixel
+    with serial_kernels(False):
+        assert vk.to_clip_kernel.pick((few,)) is vk.to_clip_kernel.parallel
+    with serial_kernels(True):
+        assert rk.rasterize_kernel.pick((few,)) is rk.rasterize_kernel.serial
+
+
 def test_unknown_kernels_name_is_refused():
     assert resolve_kernels(None) in KERNELS
     with pytest.raises(ValueError, match="numba, numpy"):
@@ -215,6 +270,11 @@ def test_8_bit_encode_gives_the_same_codes_with_both_kernels():
     color = rng.uniform(-0.2, 1.3, (64, 80, 4)).astype(np.float32)
     color[..., 3] = rng.choice([0.0, 1.0, 0.5, 0.25, 1.2, -0.1], (64, 80))
     color[0, 0, 0] = np.nan
+    color[1, :8] = 0.0  # empty pixels (the kernel's shortcut), and negative zeros
+    color[2, :8] = -0.0
+    color[2, 8:16, :3] = -0.0
+    color[3, :4, 3] = 1.0  # opaque pixels out of range (clipped) and NaN
+    color[3, :4, :3] = [[1.5, -0.5, np.nan], [0.0, 1.0, 0.5], [-np.inf, np.inf, 1e-30], [2, 0, 0]]
     ramp = np.zeros((256, 1024, 4), np.float32)
     ramp[..., :3] = np.linspace(0, 1, 256 * 1024 * 3, dtype=np.float32).reshape(256, 1024, 3)
     ramp[..., 3] = 1.0

@@ -18,6 +18,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from renderer.kernels import with_serial_twins
+
 SUBPIXEL = 256
 HALF = 128
 TILE = 32
@@ -626,3 +628,8 @@ def list_covered_kernel(band, empty, starts, source, front, pixel, key, raster, 
                 triangle[out] = source[r]
                 faces[out] = front[r]
                 out += 1
+
+
+# serial twins (renderer.kernels); the setup kernels' own for few triangles (their ``source``,
+# ``idx``: the candidates)
+with_serial_twins(globals(), {"setup_keep_kernel": 4, "setup_kernel": 4})

@@ -10,6 +10,10 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from renderer.kernels import with_serial_twins
+
+__all__ = ["to_clip_kernel", "outcode_kernel", "classify_kernel", "transform_kernel"]
+
 
 @njit(cache=True, parallel=True)
 def to_clip_kernel(positions, m, out):  # noqa: ANN001
@@ -61,3 +65,7 @@ def transform_kernel(points, m, t, normalize, out):  # noqa: ANN001
             scale = 1.0 / length if length > 0 else 0.0
             a, b, c = a * scale, b * scale, c * scale
         out[v, 0], out[v, 1], out[v, 2] = a, b, c
+
+
+# serial twins (renderer.kernels), used by any call on few vertices or triangles
+with_serial_twins(globals(), {name: 0 for name in __all__})

@@ -334,10 +334,10 @@ async def parse_render_request(
     """Reads and validates a render request in any of the three forms (400/413/415/422).
 
     ``for_job``: also serialize a JSON scene for storage and fingerprint the request (for
-    Idempotency-Key checks); a synchronous render needs neither. ``extra``: the names of
-    more members the route reads itself (``POST /v1/compare``'s ``variants``): top-level
-    keys of a JSON body, text parts of a multipart body, query parameters with a raw body;
-    they come back unparsed in :attr:`ParsedRender.extra`.
+    Idempotency-Key checks); a synchronous render needs neither (its digest is ""). ``extra``:
+    the names of more members the route reads itself (``POST /v1/compare``'s ``variants``):
+    top-level keys of a JSON body, text parts of a multipart body, query parameters with a
+    raw body; they come back unparsed in :attr:`ParsedRender.extra`.
     """
     runtime = request.app.state.runtime
     limits = runtime.settings.limits
@@ -362,7 +362,7 @@ async def parse_render_request(
     if kind in JSON_TYPES:
         return await _parse_json(body, limits, for_job, depth, extra)
     if kind == MULTIPART:
-        return await _parse_multipart(request, body, limits, depth, extra)
+        return await _parse_multipart(request, body, limits, depth, extra, for_job)
     if not body:
         raise ProblemError(
             422, "Invalid scene", "the body is empty", errors=[{"loc": ["scene"], "msg": "empty"}]
@@ -376,7 +376,7 @@ async def parse_render_request(
         source="file",
         scene_bytes=body,
         filename=filename,
-        digest=_digest(kind.encode(), body, settings.model_dump_json().encode()),
+        digest=_digest(kind.encode(), body, settings.model_dump_json().encode()) if for_job else "",
     )
 
 
@@ -446,7 +446,12 @@ def _safe_name(name: str | None) -> str:
 
 
 async def _parse_multipart(
-    request: Request, body: bytes, limits: Any, max_depth: int, extra: tuple[str, ...] = ()
+    request: Request,
+    body: bytes,
+    limits: Any,
+    max_depth: int,
+    extra: tuple[str, ...] = (),
+    for_job: bool = True,
 ) -> ParsedRender:
     try:
         form = await request.form(max_files=1000, max_fields=100, max_part_size=16 << 20)
@@ -538,15 +543,18 @@ async def _parse_multipart(
         )
     loc = ["body", "scene"]
     await _off_loop(len(scene_bytes), check_scene_file_depth, scene_bytes, loc, max_depth)
-    parts = [b"multipart", filename.encode(), scene_bytes, settings.model_dump_json().encode()]
-    for name, data in sorted(assets.items()):
-        parts += [name.encode(), data]
+    digest = ""
+    if for_job:
+        parts = [b"multipart", filename.encode(), scene_bytes, settings.model_dump_json().encode()]
+        for name, data in sorted(assets.items()):
+            parts += [name.encode(), data]
+        digest = _digest(*parts)
     return ParsedRender(
         settings=settings,
         source="file",
         scene_bytes=scene_bytes,
         filename=filename,
         assets=assets,
-        digest=_digest(*parts),
+        digest=digest,
         extra=extras,
     )
