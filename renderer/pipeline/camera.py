@@ -101,14 +101,15 @@ def orthographic_matrix(xmag: float, ymag: float, znear: float, zfar: float) -> 
 def scene_bounds(scene: Scene) -> tuple[np.ndarray, np.ndarray] | None:
     """World-space axis-aligned bounds (min (3,), max (3,)) of everything drawn, or None."""
     lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
-    for item in scene.draw_items():
-        p = item.primitive.positions
+    for draw in scene.instanced_draws():
+        p = draw.primitive.positions
         if p.shape[0] == 0:
             continue
         plo, phi = p.min(axis=0).astype(np.float64), p.max(axis=0).astype(np.float64)
         corners = np.array(np.meshgrid(*zip(plo, phi, strict=True), indexing="ij")).reshape(3, -1)
-        world = item.world[:3, :3] @ corners + item.world[:3, 3:4]
-        lo, hi = np.minimum(lo, world.min(axis=1)), np.maximum(hi, world.max(axis=1))
+        world = draw.worlds[:, :3, :3] @ corners + draw.worlds[:, :3, 3:4]  # (N, 3, 8)
+        lo = np.minimum(lo, world.min(axis=(0, 2)))
+        hi = np.maximum(hi, world.max(axis=(0, 2)))
     return (lo, hi) if np.all(np.isfinite(lo)) else None
 
 

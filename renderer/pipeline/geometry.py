@@ -6,21 +6,22 @@ instead of a loop over objects. Attributes a primitive lacks are filled with neu
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
 from renderer.errors import SceneError
-from renderer.kernels import resolve_kernels
+from renderer.kernels import kernel_input, resolve_kernels
 from renderer.pipeline import vertex_kernels
 from renderer.scene.meshops import generate_tangents, smooth_normals
-from renderer.scene.model import DrawItem, Scene
+from renderer.scene.model import DEFAULT_MATERIAL, InstancedDraw, Material, Primitive, Scene
 from renderer.shading.surface import project_uvs
 
 
 @dataclass
 class WorldGeometry:
-    """All triangles of a scene in world space.
+    """All triangles of a scene in world space, and what each drawn instance is.
 
     Attributes:
         positions: (V, 3) float64 world positions.
@@ -30,8 +31,11 @@ class WorldGeometry:
         colors: (V, 4) float32 linear RGBA vertex colours (ones where a primitive has none).
         tangents: (V, 4) float32 world tangents with handedness, zeros where none were given.
         faces: (T, 3) int64 vertex indices, counter-clockwise seen from the front in world space.
-        face_item: (T,) int32 index of the draw item each triangle came from.
-        items: the draw items (material, label, node) indexed by ``face_item``.
+        face_item: (T,) int32 index of the draw item (one instance of a primitive) each
+            triangle came from; items are numbered in node walk order.
+        materials: the materials the items use (the scene's, then the default material).
+        item_material: (I,) int32 index into ``materials`` of each item.
+        item_label: (I,) int32 label of each item (its node index + 1).
         item_uv_sets: (I,) int8 number of uv sets each item's primitive has.
     """
 
@@ -43,235 +47,299 @@ class WorldGeometry:
     tangents: np.ndarray
     faces: np.ndarray
     face_item: np.ndarray
-    items: list[DrawItem]
+    materials: list[Material]
+    item_material: np.ndarray
+    item_label: np.ndarray
     item_uv_sets: np.ndarray
 
     @property
     def triangle_count(self) -> int:
         return int(self.faces.shape[0])
 
+    def item_property(self, read: Callable[[Material], object], dtype: type) -> np.ndarray:
+        """(I,) ``read(material)`` of each item's material, as ``dtype``."""
+        per_material = np.array([read(m) for m in self.materials], dtype)
+        return per_material[self.item_material]
+
+
+RUN_VERTICES = 1 << 20
+"""Vertices the vertex stage transforms in one pass over a draw's instances (bounds the
+pass's temporaries)."""
+
 
 def gather_geometry(scene: Scene) -> WorldGeometry:
-    """Transforms every draw item to world space and concatenates them.
+    """Transforms every instance of every draw (:meth:`Scene.instanced_draws`) to world space
+    and lays them out in node walk order, each draw's instances in whole-array passes.
 
     Raises:
         SceneError: non-finite positions or indices out of range, naming the node.
     """
-    items = scene.draw_items()
-    pos, obj, nrm, uv0, uv1, col, tan, faces, face_item, uv_sets = ([] for _ in range(10))
-    offset = 0
-    i = 0
-    while i < len(items):
-        run = _shared_run(items, i)
-        if run > 1:  # consecutive items sharing one primitive's arrays: one batch
-            parts = _gather_run(items[i : i + run], i, offset)
-            for out, part in zip(
-                (pos, obj, nrm, uv0, uv1, col, tan, faces, face_item), parts, strict=True
-            ):
-                out.append(part)
-            uv_sets.extend([len(items[i].primitive.uvs[:2])] * run)
-            offset += run * items[i].primitive.positions.reshape(-1, 3).shape[0]
-            i += run
-            continue
-        item = items[i]
-        i += 1
-        prim = item.primitive
-        loc = ["scene", "nodes", item.node, "mesh"]
-        p = np.asarray(prim.positions, np.float64).reshape(-1, 3)
-        f = np.asarray(prim.indices, np.int64).reshape(-1, 3)
-        if not np.all(np.isfinite(p)):
-            raise SceneError(loc, "positions contain NaN or infinity")
-        if f.size and (f.min() < 0 or f.max() >= p.shape[0]):
-            raise SceneError(loc, f"an index is out of range (vertex count {p.shape[0]})")
-        world = np.asarray(item.world, np.float64)
-        if not np.all(np.isfinite(world)):
-            raise SceneError(["scene", "nodes", item.node, "matrix"], "matrix is not finite")
-        linear = world[:3, :3]
-        flip = np.linalg.det(linear) < 0
-        if flip:
-            f = f[:, [0, 2, 1]]
-        n = prim.normals if prim.normals is not None else smooth_normals(p, f)
-        try:
-            normal_matrix = np.linalg.inv(linear).T
-        except np.linalg.LinAlgError:
-            normal_matrix = linear
-        v = p.shape[0]
-        origin = np.zeros(3)
-        pos.append(transform(p, linear, world[:3, 3], np.float64))
-        obj.append(np.asarray(prim.positions, np.float32).reshape(-1, 3))
-        nrm.append(transform(np.asarray(n).reshape(-1, 3), normal_matrix, origin, normalize=True))
-        uvs = [np.asarray(u, np.float32).reshape(-1, 2) for u in prim.uvs[:2]]
-        material = item.material
-        if not uvs and material.uv_projection is not None:
-            uvs = [
-                project_uvs(p, np.asarray(n, np.float64), material.uv_projection).astype(np.float32)
-            ]
-        uv0.append(uvs[0] if len(uvs) > 0 else np.zeros((v, 2), np.float32))
-        uv1.append(uvs[1] if len(uvs) > 1 else (uvs[0] if uvs else np.zeros((v, 2), np.float32)))
-        uv_sets.append(len(uvs))
-        if prim.colors is not None:
-            c = np.asarray(prim.colors, np.float32).reshape(v, -1)
-            if c.shape[1] == 3:
-                c = np.concatenate([c, np.ones((v, 1), np.float32)], axis=1)
-            col.append(c)
-        else:
-            col.append(np.ones((v, 4), np.float32))
-        if prim.tangents is not None:
-            tan.append(_world_tangents(np.asarray(prim.tangents).reshape(v, 4), linear, flip))
-        elif uvs and ("normal" in material.textures or "bump" in material.textures):
-            t = generate_tangents(p, np.asarray(n, np.float64), uvs[0], f)
-            tan.append(_world_tangents(t, linear, flip))
-        else:
-            tan.append(np.zeros((v, 4), np.float32))
-        faces.append(f + offset)
-        face_item.append(np.full(f.shape[0], i - 1, np.int32))
-        offset += v
-
-    def cat(parts: list[np.ndarray], shape: tuple[int, ...], dtype: type) -> np.ndarray:
-        if len(parts) == 1:  # one draw item: no copy
-            return np.ascontiguousarray(parts[0], dtype)
-        return np.concatenate(parts).astype(dtype, copy=False) if parts else np.zeros(shape, dtype)
-
+    draws = sorted(scene.instanced_draws(), key=lambda d: int(d.order[0]))
+    items = sum(d.count for d in draws)
+    item_vertices = np.zeros(items, np.int64)
+    item_triangles = np.zeros(items, np.int64)
+    for d in draws:
+        item_vertices[d.order] = d.primitive.positions.reshape(-1, 3).shape[0]
+        item_triangles[d.order] = d.primitive.indices.reshape(-1, 3).shape[0]
+    first_vertex = np.cumsum(item_vertices) - item_vertices
+    first_face = np.cumsum(item_triangles) - item_triangles
+    out = _Gathered(int(item_vertices.sum()), int(item_triangles.sum()), items)
+    materials = [*scene.materials, DEFAULT_MATERIAL]
+    for d in draws:
+        out.item_material[d.order] = np.where(d.materials < 0, len(scene.materials), d.materials)
+        out.item_label[d.order] = d.nodes + 1
+        _gather_draw(d, materials, first_vertex, first_face, out)
     return WorldGeometry(
-        positions=cat(pos, (0, 3), np.float64),
-        object_positions=cat(obj, (0, 3), np.float32),
-        normals=cat(nrm, (0, 3), np.float32),
-        uvs=[cat(uv0, (0, 2), np.float32), cat(uv1, (0, 2), np.float32)],
-        colors=cat(col, (0, 4), np.float32),
-        tangents=cat(tan, (0, 4), np.float32),
-        faces=cat(faces, (0, 3), np.int64),
-        face_item=cat(face_item, (0,), np.int32),
-        items=items,
-        item_uv_sets=np.asarray(uv_sets, np.int8),
+        positions=out.positions,
+        object_positions=out.object_positions,
+        normals=out.normals,
+        uvs=out.uvs,
+        colors=out.colors,
+        tangents=out.tangents,
+        faces=out.faces,
+        face_item=out.face_item,
+        materials=materials,
+        item_material=out.item_material,
+        item_label=out.item_label,
+        item_uv_sets=out.item_uv_sets,
     )
 
 
-def _run_key(item: DrawItem) -> tuple | None:
-    """What items must share to be gathered as one batch (None: never batched)."""
-    prim, material = item.primitive, item.material
-    if prim.tangents is not None or prim.normals is None or prim.colors is not None:
-        return None
-    if len(prim.uvs) == 0 and material.uv_projection is not None:
-        return None
-    if "normal" in material.textures or "bump" in material.textures:
-        return None
-    return (id(prim.positions), id(prim.indices), id(prim.normals), *map(id, prim.uvs[:2]))
+class _Gathered:
+    """The output arrays of :func:`gather_geometry`, written instance by instance."""
+
+    def __init__(self, vertices: int, triangles: int, items: int):
+        self.positions = np.empty((vertices, 3), np.float64)
+        self.object_positions = np.empty((vertices, 3), np.float32)
+        self.normals = np.empty((vertices, 3), np.float32)
+        self.uvs = [np.zeros((vertices, 2), np.float32), np.zeros((vertices, 2), np.float32)]
+        self.colors = np.empty((vertices, 4), np.float32)
+        self.tangents = np.zeros((vertices, 4), np.float32)
+        self.faces = np.empty((triangles, 3), np.int64)
+        self.face_item = np.empty(triangles, np.int32)
+        self.item_material = np.zeros(items, np.int32)
+        self.item_label = np.zeros(items, np.int32)
+        self.item_uv_sets = np.zeros(items, np.int8)
+        self.vertices = vertices
 
 
-def _shared_run(items: list[DrawItem], start: int) -> int:
-    """How many items from ``start`` on share one primitive's arrays (1: none)."""
-    key = _run_key(items[start])
-    if key is None:
-        return 1
-    end = start + 1
-    while end < len(items) and _run_key(items[end]) == key:
-        end += 1
-    return end - start
+def _rows(first: np.ndarray, count: int) -> slice | np.ndarray:
+    """The output rows of instances starting at rows ``first`` (k,), ``count`` each: a slice
+    when they follow one another, else (k·count,) indices."""
+    k = first.shape[0]
+    if k == 1 or int(first[-1]) - int(first[0]) == (k - 1) * count and bool(
+        np.all(np.diff(first) == count)
+    ):
+        return slice(int(first[0]), int(first[0]) + k * count)
+    return (first[:, None] + np.arange(count)).reshape(-1)
 
 
-def _gather_run(run: list[DrawItem], first: int, offset: int) -> list[np.ndarray]:
-    """The vertex stage of ``run`` (items sharing a primitive's arrays) as whole-array
-    operations over (items, vertices): the same arithmetic, in the same order, as
-    :func:`transform` item by item, so the result is identical to the loop's."""
-    prim = run[0].primitive
-    k = len(run)
+def _tile(target: np.ndarray, rows: slice | np.ndarray, values: np.ndarray, k: int) -> None:
+    """Writes (count, C) ``values`` into the rows of k instances."""
+    count = values.shape[0]
+    if isinstance(rows, slice):
+        target[rows].reshape(k, count, -1)[:] = values
+    else:
+        target[rows] = np.broadcast_to(values, (k, *values.shape)).reshape(-1, values.shape[1])
+
+
+def _gather_draw(
+    draw: InstancedDraw,
+    materials: list[Material],
+    first_vertex: np.ndarray,
+    first_face: np.ndarray,
+    out: _Gathered,
+) -> None:
+    """One draw's instances into ``out``: checked once, object-space attributes derived once
+    per kind of instance (mirrored or not, per the material's needs), transformed in runs."""
+    prim = draw.primitive
+    node = int(draw.nodes[0])
     p = np.asarray(prim.positions, np.float64).reshape(-1, 3)
     f = np.asarray(prim.indices, np.int64).reshape(-1, 3)
     v = p.shape[0]
-    loc = ["scene", "nodes", run[0].node, "mesh"]
+    loc = ["scene", "nodes", node, "mesh"]
     if not np.all(np.isfinite(p)):
         raise SceneError(loc, "positions contain NaN or infinity")
     if f.size and (f.min() < 0 or f.max() >= v):
         raise SceneError(loc, f"an index is out of range (vertex count {v})")
-    worlds = np.stack([np.asarray(item.world, np.float64) for item in run])
-    finite = np.isfinite(worlds).all(axis=(1, 2))
+    finite = np.isfinite(draw.worlds).all(axis=(1, 2))
     if not finite.all():
-        node = run[int(np.argmin(finite))].node
-        raise SceneError(["scene", "nodes", node, "matrix"], "matrix is not finite")
-    linear = worlds[:, :3, :3]
-    flip = np.linalg.det(linear) < 0
+        bad = int(draw.nodes[int(np.argmin(finite))])
+        raise SceneError(["scene", "nodes", bad, "matrix"], "matrix is not finite")
+    flip = np.linalg.det(draw.worlds[:, :3, :3]) < 0
+    material_of = np.where(draw.materials < 0, len(materials) - 1, draw.materials)
+    used, which = np.unique(material_of, return_inverse=True)
+    recipes: dict[tuple, int] = {}
+    recipe_of = np.array(
+        [recipes.setdefault(_recipe(prim, materials[int(m)]), len(recipes)) for m in used]
+    )[which]
+    # instances differ in their object-space attributes only by their recipe, and by their
+    # mirroring where normals or tangents are computed from the (flipped) faces
+    matters = np.array([_mirror_matters(prim, r) for r in recipes])
+    kind = recipe_of * 2 + (flip & matters[recipe_of])
+    colors = None
+    if prim.colors is not None:
+        colors = np.asarray(prim.colors, np.float32).reshape(v, -1)
+        if colors.shape[1] == 3:
+            colors = np.concatenate([colors, np.ones((v, 1), np.float32)], axis=1)
+    by_kind = np.argsort(kind, kind="stable")
+    bounds = np.flatnonzero(np.diff(kind[by_kind], prepend=-1))
+    recipe_list = list(recipes)
+    for chosen in np.split(by_kind, bounds[1:]):
+        recipe = recipe_list[int(recipe_of[chosen[0]])]
+        mirrored = bool(kind[chosen[0]] % 2)
+        attrs = _object_attributes(prim, p, f[:, [0, 2, 1]] if mirrored else f, recipe)
+        group = _Kind(chosen, v)
+        start = 0
+        while start < chosen.size:
+            run = chosen[start : start + _shared_run(group, start)]
+            start += run.size
+            _transform_run(draw, run, p, f, flip, attrs, colors, first_vertex, first_face, out)
+
+
+@dataclass
+class _Kind:
+    """Instances of a draw sharing their object-space attributes: (k,) positions in the
+    draw, ``vertices`` each."""
+
+    instances: np.ndarray
+    vertices: int
+
+
+def _recipe(prim: Primitive, material: Material) -> tuple[str | None, bool]:
+    """What an instance's material adds to its primitive: a uv projection (when the primitive
+    has no uvs) and whether tangents are generated (normal or bump maps on a primitive with uvs
+    but no tangents)."""
+    projection = material.uv_projection if not prim.uvs else None
+    has_uvs = bool(prim.uvs) or projection is not None
+    maps = "normal" in material.textures or "bump" in material.textures
+    return projection, prim.tangents is None and has_uvs and maps
+
+
+def _mirror_matters(prim: Primitive, recipe: tuple[str | None, bool]) -> bool:
+    """Whether mirrored instances get other object-space attributes: normals or tangents
+    computed from the faces, which a mirroring world matrix flips."""
+    return prim.normals is None or recipe[1]
+
+
+@dataclass
+class _ObjectAttributes:
+    """A primitive's object-space attributes for one kind of instance."""
+
+    normals: np.ndarray  # (V, 3)
+    uvs: list[np.ndarray]  # 0, 1 or 2 sets of (V, 2) float32
+    tangents: np.ndarray | None  # (V, 4) object tangents, or None (zeros)
+
+
+def _object_attributes(
+    prim: Primitive, p: np.ndarray, faces: np.ndarray, recipe: tuple[str | None, bool]
+) -> _ObjectAttributes:
+    projection, generate = recipe
+    n = prim.normals if prim.normals is not None else smooth_normals(p, faces)
+    uvs = [np.asarray(u, np.float32).reshape(-1, 2) for u in prim.uvs[:2]]
+    if projection is not None:
+        uvs = [project_uvs(p, np.asarray(n, np.float64), projection).astype(np.float32)]
+    tangents = None
+    if prim.tangents is not None:
+        tangents = np.asarray(prim.tangents).reshape(-1, 4)
+    elif generate:
+        tangents = generate_tangents(p, np.asarray(n, np.float64), uvs[0], faces)
+    return _ObjectAttributes(np.asarray(n).reshape(-1, 3), uvs, tangents)
+
+
+def _shared_run(group: _Kind, start: int) -> int:
+    """How many of the group's instances from ``start`` on one pass transforms: as many as
+    keep its temporaries to :data:`RUN_VERTICES` vertices (at least one)."""
+    left = group.instances.size - start
+    return max(1, min(left, RUN_VERTICES // max(group.vertices, 1)))
+
+
+def _transform_run(
+    draw: InstancedDraw,
+    run: np.ndarray,
+    p: np.ndarray,
+    f: np.ndarray,
+    flip: np.ndarray,
+    attrs: _ObjectAttributes,
+    colors: np.ndarray | None,
+    first_vertex: np.ndarray,
+    first_face: np.ndarray,
+    out: _Gathered,
+) -> None:
+    """The vertex stage of the draw's instances ``run`` (k,): world positions, normals and
+    tangents in one pass each (:func:`transform_instances`), the rest copied."""
+    k, v, t = run.size, p.shape[0], f.shape[0]
+    items = draw.order[run]
+    worlds = draw.worlds[run]
+    linear = np.ascontiguousarray(worlds[:, :3, :3])
     try:
         normal_matrices = np.linalg.inv(linear).transpose(0, 2, 1)
-    except np.linalg.LinAlgError:  # a singular one among them: each alone, as the loop does
+    except np.linalg.LinAlgError:  # a singular one among them: each alone
         normal_matrices = np.empty_like(linear)
         for j in range(k):
             try:
                 normal_matrices[j] = np.linalg.inv(linear[j]).T
             except np.linalg.LinAlgError:
                 normal_matrices[j] = linear[j]
-
-    def apply(points: np.ndarray, m: np.ndarray, t: np.ndarray | None) -> np.ndarray:
-        x, y, z = (points[None, :, c : c + 1] for c in range(3))
-        out = x * m[:, None, :, 0] + y * m[:, None, :, 1] + z * m[:, None, :, 2]
-        if t is not None:
-            out = out + t[:, None, :]
-        return out
-
-    world_positions = apply(p, linear, worlds[:, :3, 3]).reshape(-1, 3)
-    n = apply(np.asarray(prim.normals, np.float64).reshape(-1, 3), normal_matrices, None)
-    n = n + np.zeros(3)  # the loop adds a zero offset: keep its rounding of -0.0
-    length = np.sqrt(n[..., 0:1] * n[..., 0:1] + n[..., 1:2] * n[..., 1:2] + n[..., 2:3] ** 2)
-    n = n * np.where(length > 0, 1.0 / np.where(length > 0, length, 1.0), 0.0)
-    item_faces = np.broadcast_to(f, (k, *f.shape)).copy()
-    item_faces[flip] = item_faces[flip][:, :, [0, 2, 1]]
-    item_faces += offset + (np.arange(k, dtype=np.int64) * v)[:, None, None]
-    uvs = [np.asarray(u, np.float32).reshape(-1, 2) for u in prim.uvs[:2]]
-    uv_a = uvs[0] if uvs else np.zeros((v, 2), np.float32)
-    uv_b = uvs[1] if len(uvs) > 1 else uv_a
-
-    def tile(a: np.ndarray) -> np.ndarray:
-        return np.broadcast_to(a, (k, *a.shape)).reshape(-1, a.shape[-1])
-
-    return [
-        world_positions,
-        tile(np.asarray(prim.positions, np.float32).reshape(-1, 3)),
-        n.reshape(-1, 3).astype(np.float32),
-        tile(uv_a),
-        tile(uv_b),
-        np.ones((k * v, 4), np.float32),
-        np.zeros((k * v, 4), np.float32),
-        item_faces.reshape(-1, 3),
-        np.repeat(np.arange(first, first + k, dtype=np.int32), f.shape[0]),
-    ]
+    first = first_vertex[items]
+    rows = _rows(first, v)
+    zero = np.zeros((k, 3))
+    transform_instances(p, linear, worlds[:, :3, 3], first, out.positions)
+    transform_instances(attrs.normals, normal_matrices, zero, first, out.normals, normalize=True)
+    _tile(out.object_positions, rows, np.asarray(draw.primitive.positions, np.float32), k)
+    uvs = attrs.uvs
+    if uvs:
+        _tile(out.uvs[0], rows, uvs[0], k)
+        _tile(out.uvs[1], rows, uvs[1] if len(uvs) > 1 else uvs[0], k)
+    if colors is not None:
+        _tile(out.colors, rows, colors, k)
+    else:
+        out.colors[rows] = 1.0
+    if attrs.tangents is not None:
+        tangents = attrs.tangents
+        transform_instances(tangents[:, :3], linear, zero, first, out.tangents, normalize=True)
+        handedness = np.where(flip[run], -1.0, 1.0)[:, None] * tangents[None, :, 3]
+        out.tangents[rows, 3] = handedness.reshape(-1)
+    out.item_uv_sets[items] = len(uvs)
+    faces = np.broadcast_to(f, (k, t, 3)).copy()
+    mirrored = flip[run]
+    if mirrored.any():
+        faces[mirrored] = faces[mirrored][:, :, [0, 2, 1]]
+    faces += first[:, None, None]
+    face_rows = _rows(first_face[items], t)
+    out.faces[face_rows] = faces.reshape(-1, 3)
+    out.face_item[face_rows] = np.repeat(items.astype(np.int32), t)
 
 
-def transform(
+def transform_instances(
     points: np.ndarray,
-    matrix: np.ndarray,
+    linear: np.ndarray,
     offset: np.ndarray,
-    dtype: type = np.float32,
+    first_row: np.ndarray,
+    out: np.ndarray,
     *,
     normalize: bool = False,
-) -> np.ndarray:
-    """``matrix · p + offset`` for each of the (V, 3) points, in float64 summed left to right
-    (no BLAS: its fused multiply-adds round differently from the compiled kernel), then
-    scaled to unit length if ``normalize`` (zero vectors stay zero).
-
-    Returns:
-        (V, 3) ``dtype``.
-    """
-    m = np.ascontiguousarray(matrix, np.float64)
-    t = np.ascontiguousarray(offset, np.float64)
+) -> None:
+    """Writes ``linear[n] · p + offset[n]`` for each of the (V, 3) points and each of the N
+    instances ((N, 3, 3) ``linear``, (N, 3) ``offset``) into rows ``first_row[n]`` + 0..V-1
+    of ``out`` (its dtype), in float64 summed left to right (no BLAS: its fused multiply-adds
+    round differently from the compiled kernel), then scaled to unit length if ``normalize``
+    (zero vectors stay zero)."""
+    m = kernel_input(linear, np.float64)
+    t = kernel_input(offset, np.float64)
     if resolve_kernels() == "numba":
-        out = np.empty((points.shape[0], 3), dtype)
-        vertex_kernels.transform_kernel(np.ascontiguousarray(points), m, t, normalize, out)
-        return out
+        rows = kernel_input(first_row, np.int64)
+        points = kernel_input(points, np.float64)
+        vertex_kernels.instances_kernel(points, m, t, rows, normalize, out)
+        return
     p = np.asarray(points, np.float64)
-    x, y, z = (p[:, k : k + 1] for k in range(3))
-    out = x * m[:, 0] + y * m[:, 1] + z * m[:, 2] + t
+    x, y, z = (p[None, :, c : c + 1] for c in range(3))
+    values = x * m[:, None, :, 0] + y * m[:, None, :, 1] + z * m[:, None, :, 2] + t[:, None, :]
     if normalize:
-        length = np.sqrt(out[:, 0:1] * out[:, 0:1] + out[:, 1:2] * out[:, 1:2] + out[:, 2:3] ** 2)
-        out = out * np.where(length > 0, 1.0 / np.where(length > 0, length, 1.0), 0.0)
-    return out.astype(dtype, copy=False)
-
-
-def _world_tangents(tangents: np.ndarray, linear: np.ndarray, flip: bool) -> np.ndarray:
-    """(V, 4) object tangents (xyz, handedness) → world unit tangents, handedness flipped with
-    a mirroring transform."""
-    out = np.empty((tangents.shape[0], 4), np.float32)
-    out[:, :3] = transform(tangents[:, :3], linear, np.zeros(3), normalize=True)
-    out[:, 3] = tangents[:, 3] * (-1.0 if flip else 1.0)
-    return out
+        a, b, c = values[..., 0:1], values[..., 1:2], values[..., 2:3]
+        length = np.sqrt(a * a + b * b + c**2)
+        values = values * np.where(length > 0, 1.0 / np.where(length > 0, length, 1.0), 0.0)
+    out[_rows(np.asarray(first_row, np.int64), p.shape[0]), :3] = values.reshape(-1, 3)
 
 
 def to_clip(

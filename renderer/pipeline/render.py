@@ -188,7 +188,7 @@ def set_up_triangles(
     materials), drawing order for the painter's algorithm."""
     cull = None
     if settings.cull_backfaces:
-        double_sided = np.array([it.material.double_sided for it in geometry.items], bool)
+        double_sided = geometry.item_property(lambda m: m.double_sided, bool)
         cull = ~double_sided[geometry.face_item]
     setup = setup_triangles(
         tris,

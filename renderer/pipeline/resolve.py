@@ -16,7 +16,7 @@ def resolve_frame(
     """(color (h, w, 4), depth (h, w), normals (h, w, 3), labels (h, w), triangle ids (h, w))
     of a frame drawn at the supersampled ``width`` × ``height`` (``s`` samples per axis)."""
     color, depth, normals, triangle_ids = frame.color, frame.depth, frame.normals, frame.ids
-    item_label = np.array([it.label for it in geometry.items], np.int32)
+    item_label = geometry.item_label
     if kernels != "numba":
         return _resolve_frame_numpy(
             s, width, height, color, depth, normals, triangle_ids, item_label, geometry.face_item

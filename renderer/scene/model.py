@@ -272,7 +272,7 @@ class Node:
 
 @dataclass
 class DrawItem:
-    """One primitive placed in the world by a node: what the pipeline draws.
+    """One primitive placed in the world by a node: one instance of an :class:`InstancedDraw`.
 
     Attributes:
         primitive: the geometry.
@@ -287,6 +287,49 @@ class DrawItem:
     world: np.ndarray
     label: int
     node: int
+
+
+@dataclass
+class InstancedDraw:
+    """One primitive's arrays drawn at N places: what the pipeline's vertex stage transforms,
+    all N instances in one pass.
+
+    The primitives of every node using the same mesh (and of meshes sharing the same arrays,
+    as the native format's objects of one shape do) are one draw, whatever nodes lie between
+    them; ``order`` keeps each instance's place among all of the scene's drawn instances, so
+    triangle ids follow the node walk (a node's primitives in mesh order) as if each instance
+    were drawn alone.
+
+    Attributes:
+        primitive: the geometry (its ``material`` is that of the first instance; each
+            instance has its own in ``materials``).
+        worlds: (N, 4, 4) float64 object-to-world matrices.
+        nodes: (N,) int64 node of each instance (its label is the node index + 1).
+        materials: (N,) int64 index into ``Scene.materials``, -1 for the default material.
+        order: (N,) int64 increasing position of each instance among the drawn instances.
+    """
+
+    primitive: Primitive
+    worlds: np.ndarray
+    nodes: np.ndarray
+    materials: np.ndarray
+    order: np.ndarray
+
+    @property
+    def count(self) -> int:
+        return int(self.order.shape[0])
+
+
+def _array_key(prim: Primitive) -> tuple:
+    """What primitives must share to be instances of one draw: the same arrays."""
+    return (
+        id(prim.positions),
+        id(prim.indices),
+        id(prim.normals),
+        id(prim.colors),
+        id(prim.tangents),
+        *map(id, prim.uvs),
+    )
 
 
 @dataclass
@@ -336,50 +379,148 @@ class Scene:
             yield index, world
             stack.extend((c, world) for c in reversed(node.children))
 
-    def draw_items(self) -> list[DrawItem]:
-        """Every primitive instance in the world, in node order."""
-        items = []
-        for index, world in self.walk():
-            node = self.nodes[index]
-            if node.mesh is None:
+    def walk_order(self) -> tuple[np.ndarray, np.ndarray]:
+        """The nodes :meth:`walk` visits, in its order: (K,) int64 node indices and (K,) int64
+        position of each one's parent in that order (-1 for a root)."""
+        nodes = self.nodes
+        if not any(n.children for n in nodes):  # a flat scene: its roots, each once
+            order = np.fromiter(dict.fromkeys(self.roots), np.int64)
+            return order, np.full(order.shape[0], -1, np.int64)
+        visited, parents = [], []
+        stack: list[tuple[int, int]] = [(r, -1) for r in reversed(self.roots)]
+        seen: set[int] = set()
+        while stack:
+            index, parent = stack.pop()
+            if index in seen:
                 continue
-            for prim in self.meshes[node.mesh].primitives:
-                material = (
-                    self.materials[prim.material] if prim.material is not None else DEFAULT_MATERIAL
+            seen.add(index)
+            position = len(visited)
+            visited.append(index)
+            parents.append(parent)
+            stack.extend((c, position) for c in reversed(nodes[index].children))
+        return np.array(visited, np.int64), np.array(parents, np.int64)
+
+    def world_matrices(self, order: np.ndarray, parent: np.ndarray) -> np.ndarray:
+        """(K, 4, 4) float64 world matrices of the nodes of :meth:`walk_order`: a root's is
+        its matrix, a child's its parent's times its own (the products of :meth:`walk`, one
+        level of the hierarchy at a time)."""
+        local = np.array([self.nodes[i].matrix for i in order.tolist()], np.float64).reshape(
+            -1, 4, 4
+        )
+        world = local.copy()
+        pending = parent >= 0
+        done = ~pending
+        while pending.any():
+            ready = np.flatnonzero(pending & done[np.maximum(parent, 0)])
+            world[ready] = world[parent[ready]] @ local[ready]
+            done[ready] = True
+            pending[ready] = False
+        return world
+
+    def _placed(self, attribute: str) -> list[tuple[int, np.ndarray]]:
+        """(node index, world matrix) of the nodes whose ``attribute`` is set, in walk order."""
+        marked = [i for i, n in enumerate(self.nodes) if getattr(n, attribute) is not None]
+        if not marked:
+            return []
+        order, parent = self.walk_order()
+        position = np.full(len(self.nodes), -1, np.int64)
+        position[order] = np.arange(order.shape[0])
+        found = sorted(int(position[i]) for i in marked if position[i] >= 0)
+        worlds: dict[int, np.ndarray] = {}
+
+        def world(k: int) -> np.ndarray:  # root to node, the products of walk()
+            if k not in worlds:
+                matrix = self.nodes[int(order[k])].matrix
+                up = int(parent[k])
+                worlds[k] = (
+                    np.asarray(matrix, np.float64) if up < 0 else world(up) @ matrix
                 )
-                items.append(DrawItem(prim, material, world, index + 1, index))
-        return items
+            return worlds[k]
+
+        return [(int(order[k]), world(k)) for k in found]
+
+    def instanced_draws(self) -> list[InstancedDraw]:
+        """Every primitive of every drawn node, the instances of one primitive's arrays
+        gathered into one draw (see :class:`InstancedDraw`)."""
+        order, parent = self.walk_order()
+        node_mesh = np.array(
+            [-1 if (m := self.nodes[i].mesh) is None else m for i in order.tolist()], np.int64
+        )
+        drawn = np.flatnonzero(node_mesh >= 0)
+        if drawn.size == 0:
+            return []
+        worlds = self.world_matrices(order[drawn], np.full(drawn.size, -1, np.int64))
+        if (parent[drawn] >= 0).any():
+            worlds = self.world_matrices(order, parent)[drawn]
+        mesh_of = node_mesh[drawn]
+        per_mesh = np.array([len(m.primitives) for m in self.meshes], np.int64)
+        first = np.cumsum(per_mesh[mesh_of]) - per_mesh[mesh_of]  # first instance per node
+        by_mesh = np.argsort(mesh_of, kind="stable")
+        starts = np.flatnonzero(np.diff(mesh_of[by_mesh], prepend=-1))
+        parts: dict[tuple, list[tuple]] = {}
+        for sel in np.split(by_mesh, starts[1:]):
+            mesh = self.meshes[int(mesh_of[sel[0]])]
+            for p, prim in enumerate(mesh.primitives):
+                material = -1 if prim.material is None else prim.material
+                parts.setdefault(_array_key(prim), []).append((prim, sel, material, p))
+        draws = []
+        for group in parts.values():
+            sel = np.concatenate([g[1] for g in group])
+            materials = np.concatenate([np.full(g[1].size, g[2], np.int64) for g in group])
+            instance = np.concatenate([first[g[1]] + g[3] for g in group])
+            ranked = np.argsort(instance, kind="stable")
+            sel, instance = sel[ranked], instance[ranked]
+            draws.append(
+                InstancedDraw(
+                    primitive=group[0][0],
+                    worlds=worlds[sel],
+                    nodes=order[drawn[sel]],
+                    materials=materials[ranked],
+                    order=instance,
+                )
+            )
+        return draws
+
+    def draw_items(self) -> list[DrawItem]:
+        """Every primitive instance in the world, in node order (the instances of
+        :meth:`instanced_draws` one by one)."""
+        items: list[tuple[int, DrawItem]] = []
+        for draw in self.instanced_draws():
+            for k in range(draw.count):
+                m = int(draw.materials[k])
+                material = self.materials[m] if m >= 0 else DEFAULT_MATERIAL
+                node = int(draw.nodes[k])
+                item = DrawItem(draw.primitive, material, draw.worlds[k], node + 1, node)
+                items.append((int(draw.order[k]), item))
+        return [item for _, item in sorted(items, key=lambda pair: pair[0])]
 
     def world_lights(self) -> list[WorldLight]:
         """The lights placed by their nodes, position and direction in world space."""
         out = []
-        for index, world in self.walk():
-            node = self.nodes[index]
-            if node.light is None:
-                continue
+        for index, world in self._placed("light"):
             position = world[:3, 3].copy()
             direction = world[:3, :3] @ np.array([0.0, 0.0, -1.0])
             norm = np.linalg.norm(direction)
             direction = direction / norm if norm > 0 else np.array([0.0, 0.0, -1.0])
-            out.append(WorldLight(self.lights[node.light], position, direction))
+            out.append(WorldLight(self.lights[self.nodes[index].light], position, direction))
         return out
 
     def world_cameras(self) -> list[tuple[Camera, np.ndarray]]:
         """(camera, (4, 4) camera-to-world matrix) for each camera node, in camera index order."""
         found: dict[int, tuple[Camera, np.ndarray]] = {}
-        for index, world in self.walk():
-            node = self.nodes[index]
-            if node.camera is not None and node.camera not in found:
-                found[node.camera] = (self.cameras[node.camera], world)
+        for index, world in self._placed("camera"):
+            camera = self.nodes[index].camera
+            if camera not in found:
+                found[camera] = (self.cameras[camera], world)
         return [found[k] for k in sorted(found)]
 
     def camera_by_index(self, camera: int) -> tuple[Camera, np.ndarray] | None:
         """The camera definition ``camera`` with the world pose of the first node using it."""
-        for index, world in self.walk():
+        for index, world in self._placed("camera"):
             if self.nodes[index].camera == camera:
                 return self.cameras[camera], world
         return None
 
     @property
     def triangle_count(self) -> int:
-        return sum(item.primitive.triangle_count for item in self.draw_items())
+        return sum(d.primitive.triangle_count * d.count for d in self.instanced_draws())

@@ -196,7 +196,29 @@ def native_schema() -> dict[str, Any]:
     return NativeScene.model_json_schema()
 
 
-def _expected_triangles(mesh: BaseModel) -> int:
+def _shape_key(mesh: BaseModel, i: int) -> tuple:
+    """(type, what shapes its arrays): equal for objects whose primitives are the same
+    arrays; an inline mesh's is its own (type, index, triangle count)."""
+    if isinstance(mesh, InlineMesh):
+        return (InlineMesh, i, _expected_triangles(mesh))
+    return (type(mesh), _SHAPE_FIELDS[type(mesh)](mesh))
+
+
+def _material_index(ref: int | str, names: dict[str, int], scene: Scene, i: int) -> int:
+    index = names.get(ref) if isinstance(ref, str) else ref
+    if index is None or not 0 <= index < len(scene.materials):
+        raise SceneError(["scene", "meshes", i, "material"], f"no material {ref!r}")
+    return index
+
+
+def _expected_triangles(mesh: BaseModel | tuple) -> int:
+    """The triangle count of a mesh, or of a :func:`_shape_key`."""
+    if isinstance(mesh, tuple):
+        kind, shape = mesh[0], mesh[1:]
+        if kind is InlineMesh:
+            return shape[1]
+        values = _as_tuple(shape[0])
+        mesh = kind.model_construct(**dict(zip(_SHAPE_NAMES[kind], values, strict=True)))
     if isinstance(mesh, SphereMesh):
         return 2 * mesh.segments * mesh.rings if mesh.kind == "uv" else 20 * 4**mesh.subdivisions
     if isinstance(mesh, PlaneMesh):
@@ -257,7 +279,13 @@ def load_native(
         ]  # the input is not formatted: a body of junk is answered fast
         first = errs[0]
         raise SceneError(first["loc"], first["msg"], more=errs[1:]) from None
-    total = sum(_expected_triangles(m) for m in model.meshes)
+    # objects of one shape share one set of arrays, and one mesh per material: the
+    # per-object work is a key, a lookup and a node
+    keys = [_shape_key(mesh, i) for i, mesh in enumerate(model.meshes)]
+    counts: dict[tuple, int] = {}
+    for key in keys:
+        counts[key] = counts.get(key, 0) + 1
+    total = sum(_expected_triangles(key) * n for key, n in counts.items())
     if total > limits.max_triangles:
         raise LimitError(["scene", "meshes"], f"{total} triangles > {limits.max_triangles}")
 
@@ -265,20 +293,24 @@ def load_native(
     names = {m.name: i for i, m in enumerate(model.materials) if m.name}
     scene.materials = [_material(m, i) for i, m in enumerate(model.materials)]
     generated: dict[tuple, Primitive] = {}  # one set of arrays per distinct primitive shape
+    shared: dict[tuple, int] = {}  # (shape, material reference) -> mesh index
     placements = _placements(model.meshes)
+    nodes = scene.nodes
     for i, mesh in enumerate(model.meshes):
         if cancel is not None and i % 1024 == 1023 and cancel():
             raise RenderCancelled()
-        prim = _shared_primitive(mesh, i, generated)
-        if mesh.material is not None:
-            ref = mesh.material
-            index = names.get(ref) if isinstance(ref, str) else ref
-            if index is None or not 0 <= index < len(scene.materials):
-                raise SceneError(["scene", "meshes", i, "material"], f"no material {ref!r}")
-            prim.material = index
-            _check_texcoords(scene.materials[index], prim, ["scene", "meshes", i])
-        scene.meshes.append(Mesh(name=mesh.name, primitives=[prim]))
-        scene.nodes.append(Node(name=mesh.name or f"mesh {i}", matrix=placements[i], mesh=i))
+        key = (keys[i], mesh.material)
+        index = shared.get(key)
+        if index is None:
+            index = len(scene.meshes)
+            if key[0][0] is not InlineMesh:
+                shared[key] = index
+            prim = _shared_primitive(mesh, i, generated)
+            if mesh.material is not None:
+                prim.material = _material_index(mesh.material, names, scene, i)
+                _check_texcoords(scene.materials[prim.material], prim, ["scene", "meshes", i])
+            scene.meshes.append(Mesh(name=mesh.name, primitives=[prim]))
+        nodes.append(Node(name=mesh.name or f"mesh {i}", matrix=placements[i], mesh=index))
     for i, light in enumerate(model.lights):
         scene.lights.append(
             Light(
@@ -415,10 +447,16 @@ def _placement(mesh: Placement, i: int) -> np.ndarray:
     return trs_matrix(t, q, s)
 
 
-_SHAPE_FIELDS = {  # the fields of each generated primitive that shape its arrays
-    cls: attrgetter(*[name for name in cls.model_fields if name not in Placement.model_fields])
+_SHAPE_NAMES = {  # the fields of each generated primitive that shape its arrays
+    cls: [name for name in cls.model_fields if name not in Placement.model_fields]
     for cls in (CubeMesh, SphereMesh, PlaneMesh, CylinderMesh, ConeMesh, TorusMesh)
 }
+_SHAPE_FIELDS = {cls: attrgetter(*names) for cls, names in _SHAPE_NAMES.items()}
+
+
+def _as_tuple(values: object) -> tuple:
+    """attrgetter's result as a tuple (one field gives the value itself)."""
+    return values if isinstance(values, tuple) else (values,)
 
 
 def _shared_primitive(mesh: BaseModel, i: int, generated: dict[tuple, Primitive]) -> Primitive:
@@ -427,7 +465,7 @@ def _shared_primitive(mesh: BaseModel, i: int, generated: dict[tuple, Primitive]
     vertex stage transforms them as one batch (renderer.pipeline.geometry)."""
     if isinstance(mesh, InlineMesh):
         return _mesh_primitive(mesh, i)
-    key = (type(mesh), _SHAPE_FIELDS[type(mesh)](mesh))
+    key = _shape_key(mesh, i)
     first = generated.get(key)
     if first is None:
         first = generated[key] = _mesh_primitive(mesh, i)

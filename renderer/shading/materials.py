@@ -51,7 +51,14 @@ class MaterialTable:
 
     @classmethod
     def from_geometry(cls, geometry: WorldGeometry) -> MaterialTable:
-        mats = [item.material for item in geometry.items]
+        """The table of the geometry's items: each material's terms once, gathered per item."""
+        table = cls.of_materials(geometry.materials)
+        item = geometry.item_material
+        return cls(*(getattr(table, f.name)[..., item] for f in fields(cls)))
+
+    @classmethod
+    def of_materials(cls, mats: list) -> MaterialTable:
+        """The table with one column per material of ``mats``."""
         n = len(mats)
 
         def override(key: str, size: int) -> np.ndarray:

@@ -185,11 +185,17 @@ class MaterialMaps:
         max_texture_pixels: int,
         derivatives: bool,
     ):
-        groups: dict[int, tuple[Material, list[int]]] = {}
-        for i, it in enumerate(geometry.items):
-            if needs_maps(it.material):
-                groups.setdefault(id(it.material), (it.material, []))[1].append(i)
-        self.mapped = [(m, np.asarray(items)) for m, items in groups.values()]
+        mapped = [i for i, m in enumerate(geometry.materials) if needs_maps(m)]
+        self.mapped = []
+        if mapped:
+            order = np.argsort(geometry.item_material, kind="stable")
+            first = np.searchsorted(geometry.item_material[order], mapped, "left")
+            last = np.searchsorted(geometry.item_material[order], mapped, "right")
+            self.mapped = [
+                (geometry.materials[m], order[a:b])
+                for m, a, b in zip(mapped, first, last, strict=True)
+                if b > a
+            ]
         for m, _ in self.mapped:
             preload(m, max_texture_pixels)
         self.geometry = geometry
