@@ -8,17 +8,44 @@ from __future__ import annotations
 
 import base64
 import binascii
+import functools
+import gc
 import json
 from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from renderer.errors import SceneError
 from renderer.scene.model import Scene
 from renderer.scene.native import load_native
 from renderer.settings import Limits
 
+_Loader = TypeVar("_Loader", bound=Callable[..., Scene])
 
+
+def without_gc(load: _Loader) -> _Loader:
+    """``load`` with Python's cyclic garbage collector paused while it runs.
+
+    A scene of many objects allocates hundreds of thousands of objects (validated models,
+    nodes) and no reference cycles; each full collection they trigger walks the whole heap
+    (numba's compiled kernels included), which took half of the loading time of 20k cubes.
+    Reference counting still frees everything; the collector runs again afterwards.
+    """
+
+    @functools.wraps(load)
+    def paused(*args: Any, **kwargs: Any) -> Scene:
+        if not gc.isenabled():  # nested, or paused by the caller
+            return load(*args, **kwargs)
+        gc.disable()
+        try:
+            return load(*args, **kwargs)
+        finally:
+            gc.enable()
+
+    return paused  # type: ignore[return-value]
+
+
+@without_gc
 def load_scene_document(
     doc: Any,
     assets: Mapping[str, bytes] | None = None,
@@ -56,6 +83,7 @@ def load_scene_document(
     return load_native(doc, limits, cancel=cancel)
 
 
+@without_gc
 def load_scene_bytes(
     data: bytes,
     filename: str = "",
@@ -86,6 +114,7 @@ def load_scene_bytes(
     return load_scene_document(doc, assets, limits, cancel=cancel)
 
 
+@without_gc
 def load_scene_file(path: str | Path, limits: Limits | None = None) -> Scene:
     """A scene file on the local disk (CLI use): the files beside a ``.gltf`` are its assets."""
     path = Path(path)

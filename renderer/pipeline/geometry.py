@@ -127,8 +127,10 @@ def _rows(first: np.ndarray, count: int) -> slice | np.ndarray:
     """The output rows of instances starting at rows ``first`` (k,), ``count`` each: a slice
     when they follow one another, else (k·count,) indices."""
     k = first.shape[0]
-    if k == 1 or int(first[-1]) - int(first[0]) == (k - 1) * count and bool(
-        np.all(np.diff(first) == count)
+    if (
+        k == 1
+        or int(first[-1]) - int(first[0]) == (k - 1) * count
+        and bool(np.all(np.diff(first) == count))
     ):
         return slice(int(first[0]), int(first[0]) + k * count)
     return (first[:, None] + np.arange(count)).reshape(-1)
@@ -166,7 +168,9 @@ def _gather_draw(
     if not finite.all():
         bad = int(draw.nodes[int(np.argmin(finite))])
         raise SceneError(["scene", "nodes", bad, "matrix"], "matrix is not finite")
-    flip = np.linalg.det(draw.worlds[:, :3, :3]) < 0
+    linear = np.ascontiguousarray(draw.worlds[:, :3, :3])
+    normal_matrices, det = normal_matrix(linear)
+    flip = det < 0
     material_of = np.where(draw.materials < 0, len(materials) - 1, draw.materials)
     used, which = np.unique(material_of, return_inverse=True)
     recipes: dict[tuple, int] = {}
@@ -194,7 +198,18 @@ def _gather_draw(
         while start < chosen.size:
             run = chosen[start : start + _shared_run(group, start)]
             start += run.size
-            _transform_run(draw, run, p, f, flip, attrs, colors, first_vertex, first_face, out)
+            _transform_run(
+                draw,
+                run,
+                p,
+                f,
+                (linear, normal_matrices, flip),
+                attrs,
+                colors,
+                first_vertex,
+                first_face,
+                out,
+            )
 
 
 @dataclass
@@ -204,6 +219,21 @@ class _Kind:
 
     instances: np.ndarray
     vertices: int
+
+
+def normal_matrix(linear: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The (N, 3, 3) inverse transposes of the (N, 3, 3) linear parts of world matrices, what
+    normals are transformed by (the cofactor matrix over the determinant; a singular one is
+    left as it is), and the (N,) determinants."""
+    a, b, c = linear[:, 0], linear[:, 1], linear[:, 2]  # rows
+    cofactors = np.stack([np.cross(b, c), np.cross(c, a), np.cross(a, b)], axis=1)
+    det = np.einsum("ij,ij->i", a, cofactors[:, 0])
+    regular = det != 0
+    if regular.all():
+        return cofactors / det[:, None, None], det
+    out = linear.copy()
+    out[regular] = cofactors[regular] / det[regular, None, None]
+    return out, det
 
 
 def _recipe(prim: Primitive, material: Material) -> tuple[str | None, bool]:
@@ -259,7 +289,7 @@ def _transform_run(
     run: np.ndarray,
     p: np.ndarray,
     f: np.ndarray,
-    flip: np.ndarray,
+    matrices: tuple[np.ndarray, np.ndarray, np.ndarray],
     attrs: _ObjectAttributes,
     colors: np.ndarray | None,
     first_vertex: np.ndarray,
@@ -270,21 +300,11 @@ def _transform_run(
     tangents in one pass each (:func:`transform_instances`), the rest copied."""
     k, v, t = run.size, p.shape[0], f.shape[0]
     items = draw.order[run]
-    worlds = draw.worlds[run]
-    linear = np.ascontiguousarray(worlds[:, :3, :3])
-    try:
-        normal_matrices = np.linalg.inv(linear).transpose(0, 2, 1)
-    except np.linalg.LinAlgError:  # a singular one among them: each alone
-        normal_matrices = np.empty_like(linear)
-        for j in range(k):
-            try:
-                normal_matrices[j] = np.linalg.inv(linear[j]).T
-            except np.linalg.LinAlgError:
-                normal_matrices[j] = linear[j]
+    linear, normal_matrices, flip = (m[run] for m in matrices)
     first = first_vertex[items]
     rows = _rows(first, v)
     zero = np.zeros((k, 3))
-    transform_instances(p, linear, worlds[:, :3, 3], first, out.positions)
+    transform_instances(p, linear, draw.worlds[run, :3, 3], first, out.positions)
     transform_instances(attrs.normals, normal_matrices, zero, first, out.normals, normalize=True)
     _tile(out.object_positions, rows, np.asarray(draw.primitive.positions, np.float32), k)
     uvs = attrs.uvs
@@ -298,11 +318,11 @@ def _transform_run(
     if attrs.tangents is not None:
         tangents = attrs.tangents
         transform_instances(tangents[:, :3], linear, zero, first, out.tangents, normalize=True)
-        handedness = np.where(flip[run], -1.0, 1.0)[:, None] * tangents[None, :, 3]
+        handedness = np.where(flip, -1.0, 1.0)[:, None] * tangents[None, :, 3]
         out.tangents[rows, 3] = handedness.reshape(-1)
     out.item_uv_sets[items] = len(uvs)
     faces = np.broadcast_to(f, (k, t, 3)).copy()
-    mirrored = flip[run]
+    mirrored = flip
     if mirrored.any():
         faces[mirrored] = faces[mirrored][:, :, [0, 2, 1]]
     faces += first[:, None, None]

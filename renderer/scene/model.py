@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
+from operator import attrgetter
 from typing import Literal, get_args
 
 import numpy as np
@@ -258,7 +259,7 @@ class Camera:
     name: str = ""
 
 
-@dataclass
+@dataclass(slots=True)
 class Node:
     """A node of the hierarchy. ``matrix`` (4, 4) float64 maps this node's frame to its parent's."""
 
@@ -318,6 +319,13 @@ class InstancedDraw:
     @property
     def count(self) -> int:
         return int(self.order.shape[0])
+
+
+def _set_at(values: list) -> np.ndarray:
+    """(n,) int64 positions of the values that are not None (one pass in C)."""
+    if values.count(None) == len(values):
+        return np.zeros(0, np.int64)
+    return np.flatnonzero(np.not_equal(np.array(values, object), None))
 
 
 def _array_key(prim: Primitive) -> tuple:
@@ -383,7 +391,7 @@ class Scene:
         """The nodes :meth:`walk` visits, in its order: (K,) int64 node indices and (K,) int64
         position of each one's parent in that order (-1 for a root)."""
         nodes = self.nodes
-        if not any(n.children for n in nodes):  # a flat scene: its roots, each once
+        if not any(map(attrgetter("children"), nodes)):  # a flat scene: its roots, each once
             order = np.fromiter(dict.fromkeys(self.roots), np.int64)
             return order, np.full(order.shape[0], -1, np.int64)
         visited, parents = [], []
@@ -419,22 +427,20 @@ class Scene:
 
     def _placed(self, attribute: str) -> list[tuple[int, np.ndarray]]:
         """(node index, world matrix) of the nodes whose ``attribute`` is set, in walk order."""
-        marked = [i for i, n in enumerate(self.nodes) if getattr(n, attribute) is not None]
-        if not marked:
+        marked = _set_at(list(map(attrgetter(attribute), self.nodes)))
+        if not marked.size:
             return []
         order, parent = self.walk_order()
         position = np.full(len(self.nodes), -1, np.int64)
         position[order] = np.arange(order.shape[0])
-        found = sorted(int(position[i]) for i in marked if position[i] >= 0)
+        found = sorted(int(k) for k in position[marked] if k >= 0)
         worlds: dict[int, np.ndarray] = {}
 
         def world(k: int) -> np.ndarray:  # root to node, the products of walk()
             if k not in worlds:
                 matrix = self.nodes[int(order[k])].matrix
                 up = int(parent[k])
-                worlds[k] = (
-                    np.asarray(matrix, np.float64) if up < 0 else world(up) @ matrix
-                )
+                worlds[k] = np.asarray(matrix, np.float64) if up < 0 else world(up) @ matrix
             return worlds[k]
 
         return [(int(order[k]), world(k)) for k in found]
@@ -443,9 +449,8 @@ class Scene:
         """Every primitive of every drawn node, the instances of one primitive's arrays
         gathered into one draw (see :class:`InstancedDraw`)."""
         order, parent = self.walk_order()
-        node_mesh = np.array(
-            [-1 if (m := self.nodes[i].mesh) is None else m for i in order.tolist()], np.int64
-        )
+        meshes = np.array(list(map(attrgetter("mesh"), self.nodes)), object)
+        node_mesh = np.where(np.equal(meshes, None), -1, meshes).astype(np.int64)[order]
         drawn = np.flatnonzero(node_mesh >= 0)
         if drawn.size == 0:
             return []

@@ -10,7 +10,8 @@ from __future__ import annotations
 
 import base64
 import binascii
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
+from itertools import chain
 from operator import attrgetter
 from typing import Annotated, Any, Literal
 
@@ -397,11 +398,17 @@ def _placements(meshes: list) -> np.ndarray:
             out[i] = _placement(mesh, i)
     if not composed:
         return out
-    t = np.array([meshes[i].translation for i in composed], np.float64)
-    q = np.array([meshes[i].rotation for i in composed], np.float64)
-    s = np.array(
-        [[s] * 3 if isinstance(s := meshes[i].scale, int | float) else s for i in composed],
-        np.float64,
+    chosen = [meshes[i] for i in composed]
+
+    def rows(values: Iterable[list[float]], width: int) -> np.ndarray:
+        flat = np.fromiter(chain.from_iterable(values), np.float64, width * len(chosen))
+        return flat.reshape(-1, width)
+
+    t = rows(map(attrgetter("translation"), chosen), 3)
+    q = rows(map(attrgetter("rotation"), chosen), 4)
+    s = rows(
+        ([s] * 3 if isinstance(s, int | float) else s for s in map(attrgetter("scale"), chosen)),
+        3,
     )
     length = np.sqrt(np.sum(q * q, axis=1))
     good = np.isfinite(t).all(1) & np.isfinite(q).all(1) & np.isfinite(s).all(1)
