@@ -63,8 +63,8 @@ class BandDrawer:
     def __post_init__(self) -> None:
         blend = None
         if not self.painter:
-            items = self.shader.table.blend
-            blend = items[self.shader.geometry.face_item[self.setup.source]]
+            slots = self.shader.table.blend
+            blend = slots[self.shader.geometry.face_material[self.setup.source]]
         self.blend = blend if blend is not None and bool(blend.any()) else None
         self.opaque = ~self.blend if self.blend is not None else None
 

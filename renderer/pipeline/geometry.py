@@ -6,7 +6,6 @@ instead of a loop over objects. Attributes a primitive lacks are filled with neu
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,6 +32,7 @@ class WorldGeometry:
         faces: (T, 3) int64 vertex indices, counter-clockwise seen from the front in world space.
         face_item: (T,) int32 index of the draw item (one instance of a primitive) each
             triangle came from; items are numbered in node walk order.
+        face_material: (T,) int32 material slot of each triangle: its index in ``materials``.
         materials: the materials the items use (the scene's, then the default material).
         item_material: (I,) int32 index into ``materials`` of each item.
         item_label: (I,) int32 label of each item (its node index + 1).
@@ -47,6 +47,7 @@ class WorldGeometry:
     tangents: np.ndarray
     faces: np.ndarray
     face_item: np.ndarray
+    face_material: np.ndarray
     materials: list[Material]
     item_material: np.ndarray
     item_label: np.ndarray
@@ -55,11 +56,6 @@ class WorldGeometry:
     @property
     def triangle_count(self) -> int:
         return int(self.faces.shape[0])
-
-    def item_property(self, read: Callable[[Material], object], dtype: type) -> np.ndarray:
-        """(I,) ``read(material)`` of each item's material, as ``dtype``."""
-        per_material = np.array([read(m) for m in self.materials], dtype)
-        return per_material[self.item_material]
 
 
 RUN_VERTICES = 1 << 20
@@ -98,6 +94,7 @@ def gather_geometry(scene: Scene) -> WorldGeometry:
         tangents=out.tangents,
         faces=out.faces,
         face_item=out.face_item,
+        face_material=out.item_material[out.face_item],
         materials=materials,
         item_material=out.item_material,
         item_label=out.item_label,

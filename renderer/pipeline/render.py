@@ -188,8 +188,8 @@ def set_up_triangles(
     materials), drawing order for the painter's algorithm."""
     cull = None
     if settings.cull_backfaces:
-        double_sided = geometry.item_property(lambda m: m.double_sided, bool)
-        cull = ~double_sided[geometry.face_item]
+        double_sided = np.array([m.double_sided for m in geometry.materials], bool)
+        cull = ~double_sided[geometry.face_material]
     setup = setup_triangles(
         tris,
         width,

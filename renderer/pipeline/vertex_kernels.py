@@ -63,24 +63,32 @@ def transform_kernel(points, m, t, normalize, out):  # noqa: ANN001
         out[v, 0], out[v, 1], out[v, 2] = a, b, c
 
 
+@njit(cache=True, inline="always")
+def _place(points, linear, offset, n, v, normalize, out, row):  # noqa: ANN001
+    x, y, z = points[v, 0], points[v, 1], points[v, 2]
+    a = x * linear[n, 0, 0] + y * linear[n, 0, 1] + z * linear[n, 0, 2] + offset[n, 0]
+    b = x * linear[n, 1, 0] + y * linear[n, 1, 1] + z * linear[n, 1, 2] + offset[n, 1]
+    c = x * linear[n, 2, 0] + y * linear[n, 2, 1] + z * linear[n, 2, 2] + offset[n, 2]
+    if normalize:
+        length = np.sqrt(a * a + b * b + c * c)
+        scale = 1.0 / length if length > 0 else 0.0
+        a, b, c = a * scale, b * scale, c * scale
+    out[row, 0], out[row, 1], out[row, 2] = a, b, c
+
+
 @njit(cache=True, parallel=True)
 def instances_kernel(points, linear, offset, first_row, normalize, out):  # noqa: ANN001
     """out[first_row[n] + v] (3,) = linear[n] (3, 3) · points[v] (3,) + offset[n] (3,) for
     every instance n of the (N, 3, 3) ``linear`` and every vertex v of the (V, 3) ``points``,
     then scaled to unit length when ``normalize`` (zero vectors stay zero); float64
     arithmetic, stored as out's dtype. The arithmetic of :func:`transform_kernel`, instance by
-    instance."""
+    instance; threads share the instances, or one instance's vertices."""
     count = points.shape[0]
-    for j in prange(linear.shape[0] * count):
-        n = j // count
-        v = j - n * count
-        x, y, z = points[v, 0], points[v, 1], points[v, 2]
-        a = x * linear[n, 0, 0] + y * linear[n, 0, 1] + z * linear[n, 0, 2] + offset[n, 0]
-        b = x * linear[n, 1, 0] + y * linear[n, 1, 1] + z * linear[n, 1, 2] + offset[n, 1]
-        c = x * linear[n, 2, 0] + y * linear[n, 2, 1] + z * linear[n, 2, 2] + offset[n, 2]
-        if normalize:
-            length = np.sqrt(a * a + b * b + c * c)
-            scale = 1.0 / length if length > 0 else 0.0
-            a, b, c = a * scale, b * scale, c * scale
-        row = first_row[n] + v
-        out[row, 0], out[row, 1], out[row, 2] = a, b, c
+    if linear.shape[0] == 1:
+        for v in prange(count):
+            _place(points, linear, offset, 0, v, normalize, out, first_row[0] + v)
+        return
+    for n in prange(linear.shape[0]):
+        base = first_row[n]
+        for v in range(count):
+            _place(points, linear, offset, n, v, normalize, out, base + v)

@@ -3,7 +3,7 @@
 - :mod:`renderer.shading.shader`: the per-frame collaborators and the chunk loop;
 - :mod:`renderer.shading.modes`: one class per shading mode, ``SHADING_MODES`` by name;
 - :mod:`renderer.shading.phong`: the glTF metallic-roughness → Phong mapping;
-- :mod:`renderer.shading.materials`: per-draw-item material tables, terms at pixels;
+- :mod:`renderer.shading.materials`: per-material tables, terms at pixels;
 - :mod:`renderer.shading.lighting`: the Phong/Blinn light sums;
 - :mod:`renderer.shading.shadows`: shadow maps;
 - :mod:`renderer.shading.environment`: environment maps (reflections, background);

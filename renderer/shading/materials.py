@@ -1,6 +1,6 @@
-"""Materials in the shading stage: per-draw-item constant tables and the Phong terms at pixels.
+"""Materials in the shading stage: per-material constant tables and the Phong terms at pixels.
 
-:class:`MaterialTable` holds every draw item's material constants (I items, colours (3, I));
+:class:`MaterialTable` holds every material slot's constants (M slots, colours (3, M));
 :func:`surface_terms` / :func:`material_terms` evaluate the README's Phong mapping
 (:mod:`renderer.shading.phong`) at N points by gathering from it, so no loop runs over
 materials; :func:`combine` weighs the light sums with the terms.
@@ -24,8 +24,8 @@ if TYPE_CHECKING:
 
 @dataclass
 class MaterialTable:
-    """Constant material terms per draw item (I items), colours as (3, I); NaN in an override
-    means "not overridden"."""
+    """Constant material terms per material slot (M slots: the geometry's materials),
+    colours as (3, M); NaN in an override means "not overridden"."""
 
     base: np.ndarray  # (4, I) base colour factor
     metallic: np.ndarray  # (I,)
@@ -43,7 +43,7 @@ class MaterialTable:
 
     @functools.cached_property
     def item_terms(self) -> SurfaceTerms:
-        """The Phong terms of each item without vertex colours or maps, (C, I): computed once
+        """The Phong terms of each slot without vertex colours or maps, (C, M): computed once
         per frame, gathered per pixel."""
         return material_terms(
             self, np.arange(self.base.shape[1]), self.base, self.metallic, self.roughness
@@ -51,14 +51,9 @@ class MaterialTable:
 
     @classmethod
     def from_geometry(cls, geometry: WorldGeometry) -> MaterialTable:
-        """The table of the geometry's items: each material's terms once, gathered per item."""
-        table = cls.of_materials(geometry.materials)
-        item = geometry.item_material
-        return cls(*(getattr(table, f.name)[..., item] for f in fields(cls)))
-
-    @classmethod
-    def of_materials(cls, mats: list) -> MaterialTable:
-        """The table with one column per material of ``mats``."""
+        """The table of the geometry's materials: slot i is ``geometry.materials[i]``, what
+        ``geometry.face_material`` indexes."""
+        mats = geometry.materials
         n = len(mats)
 
         def override(key: str, size: int) -> np.ndarray:
@@ -121,66 +116,66 @@ class SurfaceTerms:
 
 
 def surface_terms(
-    table: MaterialTable, item: np.ndarray, vertex_color: np.ndarray | None
+    table: MaterialTable, slot: np.ndarray, vertex_color: np.ndarray | None
 ) -> SurfaceTerms:
     """The README's material mapping evaluated per point (texture maps come on top, in
     :class:`renderer.shading.texturing.MaterialMaps`).
 
     Args:
-        table: per-item constants.
-        item: (N,) draw item of each point.
+        table: per-slot constants.
+        slot: (N,) material slot of each point.
         vertex_color: (4, N) interpolated vertex colour, or None (white).
     """
     if vertex_color is None:
-        return table.item_terms.take(item)  # constant per item: gathered
-    base = table.base[:, item] * vertex_color
-    return material_terms(table, item, base, table.metallic[item], table.roughness[item])
+        return table.item_terms.take(slot)  # constant per slot: gathered
+    base = table.base[:, slot] * vertex_color
+    return material_terms(table, slot, base, table.metallic[slot], table.roughness[slot])
 
 
 def material_terms(
     table: MaterialTable,
-    item: np.ndarray,
+    slot: np.ndarray,
     base: np.ndarray,
     metallic: np.ndarray,
     roughness: np.ndarray,
 ) -> SurfaceTerms:
-    """The Phong terms (:mod:`renderer.shading.phong`) at N points of draw items ``item`` from
-    their base colour (4, N), metallic and roughness (N,), the items' overrides taking
+    """The Phong terms (:mod:`renderer.shading.phong`) at N points of material slots ``slot`` from
+    their base colour (4, N), metallic and roughness (N,), the slots' overrides taking
     precedence; only the terms no override replaces are computed."""
     if resolve_kernels() == "numba":
-        return _material_terms_numba(table, item, base, metallic, roughness)
-    n = item.shape[0]
-    uniform = n > 0 and item.min() == item.max()
+        return _material_terms_numba(table, slot, base, metallic, roughness)
+    n = slot.shape[0]
+    uniform = n > 0 and slot.min() == slot.max()
 
     def pick(ovr: np.ndarray, default) -> np.ndarray:  # noqa: ANN001 - array or a thunk
         if uniform:
-            o = ovr[..., int(item[0])]
+            o = ovr[..., int(slot[0])]
             if not np.isnan(o).any():
                 return np.broadcast_to(np.asarray(o, np.float32)[..., None], o.shape + (n,))
             value = default() if callable(default) else default
             return np.asarray(value, np.float32)
         value = default() if callable(default) else default
-        o = ovr[..., item]
+        o = ovr[..., slot]
         return np.where(np.isnan(o), value, o).astype(np.float32)
 
     rgb = base[:3]
     kd = phong.diffuse(rgb, metallic)
     kd_final = pick(table.kd, kd)
     ka = (
-        pick(table.ka, kd_final if not np.isnan(table.kd[:, item[:1]]).any() else kd)
+        pick(table.ka, kd_final if not np.isnan(table.kd[:, slot[:1]]).any() else kd)
         if uniform
-        else pick(table.ka, np.where(np.isnan(table.kd[:, item]), kd, kd_final))
+        else pick(table.ka, np.where(np.isnan(table.kd[:, slot]), kd, kd_final))
     )
-    alpha = np.where(table.blend[item], base[3], 1.0)
+    alpha = np.where(table.blend[slot], base[3], 1.0)
     return SurfaceTerms(
         base=rgb.astype(np.float32, copy=False),
         alpha=alpha.astype(np.float32),
         ka=ka,
         kd=kd_final,
         ks=pick(table.ks, lambda: phong.specular(rgb, metallic)),
-        ke=pick(table.ke, lambda: table.emissive[:, item]),
+        ke=pick(table.ke, lambda: table.emissive[:, slot]),
         shininess=pick(table.shininess, lambda: phong.shininess(roughness)),
-        unlit=table.unlit[item],
+        unlit=table.unlit[slot],
     )
 
 
@@ -197,12 +192,12 @@ def combine(terms: SurfaceTerms, sums: LightSums, ambient: np.ndarray) -> np.nda
 
 def _material_terms_numba(
     table: MaterialTable,
-    item: np.ndarray,
+    slot: np.ndarray,
     base: np.ndarray,
     metallic: np.ndarray,
     roughness: np.ndarray,
 ) -> SurfaceTerms:
-    n = item.shape[0]
+    n = slot.shape[0]
     colours = [np.empty((3, n), np.float32) for _ in range(4)]
     shininess, alpha = np.empty(n, np.float32), np.empty(n, np.float32)
     unlit = np.empty(n, bool)
@@ -211,7 +206,7 @@ def _material_terms_numba(
         rgba,
         kernel_input(np.broadcast_to(metallic, (n,)), np.float32),
         kernel_input(np.broadcast_to(roughness, (n,)), np.float32),
-        kernel_input(item, np.int64),
+        kernel_input(slot, np.int64),
         table.kd,
         table.ka,
         table.ks,

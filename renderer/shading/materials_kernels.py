@@ -20,7 +20,7 @@ def material_terms_kernel(
     base,
     metallic,
     roughness,
-    item,
+    slot,
     kd_o,
     ka_o,
     ks_o,
@@ -38,12 +38,12 @@ def material_terms_kernel(
     out_unlit,
 ):  # noqa: ANN001
     """The Phong terms at N points from their base colour (4, N), metallic and roughness (N,)
-    and their items' overrides (NaN: not overridden; (3, I) colours, (I,) shininess).
+    and their slots' overrides (NaN: not overridden; (3, I) colours, (I,) shininess).
 
     Outputs: ka, kd, ks, ke (3, N) float32; shininess, alpha (N,) float32; unlit (N,) bool.
     """
-    for k in prange(item.shape[0]):
-        i = item[k]
+    for k in prange(slot.shape[0]):
+        i = slot[k]
         m = metallic[k]
         for c in range(3):
             rgb = base[c, k]

@@ -38,14 +38,14 @@ class ChunkPixels:
     Attributes:
         vis: the chunk's visibility buffer.
         lerp: interpolates vertex attributes (and their derivatives) at its pixels.
-        item: (K,) draw item of each pixel.
+        slot: (K,) material slot of each pixel (index into the frame's MaterialTable).
         terms: material terms at each pixel (maps applied where the mode applies them).
         normals: (3, K) unit normals facing the viewer (normal/bump-mapped likewise).
     """
 
     vis: Visibility
     lerp: PixelInterpolator
-    item: np.ndarray
+    slot: np.ndarray
     terms: SurfaceTerms
     normals: np.ndarray
 
@@ -113,7 +113,7 @@ class GouraudMode(ShadingMode):
         super().__init__(frame)
         g = frame.geometry
         vertex_item = np.zeros(g.positions.shape[0], np.int32)
-        vertex_item[g.faces.ravel()] = np.repeat(g.face_item, 3)
+        vertex_item[g.faces.ravel()] = np.repeat(g.face_material, 3)
         terms = frame.terms(vertex_item, frame.colors if frame.has_colors else None)
         self.vertex_sums = frame.light(frame.positions, frame.normals, terms.shininess)
 
@@ -139,10 +139,10 @@ class FlatMode(ShadingMode):
         face_n = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
         face_n = normalize_soa(np.ascontiguousarray(face_n.T, np.float32))
         face_n = np.where(vis.front[first], face_n, -face_n)
-        item = g.face_item[tris]
+        slot = g.face_material[tris]
         # Material terms at the centroid: vertex colours averaged over the triangle.
         centroid_color = f.colors[:, g.faces[tris]].mean(axis=2) if f.has_colors else None
-        tri_terms = f.terms(item, centroid_color)
+        tri_terms = f.terms(slot, centroid_color)
         sums = f.light(centroid, face_n, tri_terms.shininess)
         per_tri = combine(tri_terms, sums, f.ambient)
         return per_tri[:, inverse], px.terms.alpha, face_n[:, inverse]
@@ -164,7 +164,7 @@ class NormalsMode(ShadingMode):
     applies_maps = False
 
     def shade(self, px: ChunkPixels) -> Shaded:
-        return px.normals * 0.5 + 0.5, np.ones(px.item.shape[0], np.float32), px.normals
+        return px.normals * 0.5 + 0.5, np.ones(px.slot.shape[0], np.float32), px.normals
 
 
 class WireframeMode(ShadingMode):
@@ -197,8 +197,8 @@ class WireframeMode(ShadingMode):
             rgba = np.asarray(lines.line_color, np.float32)
             rgb, alpha = rgba[:3, None], coverage * rgba[3]
         else:
-            item = self.frame.geometry.face_item[setup.source[raster]]
-            rgb, alpha = self.frame.table.base[:3, item], coverage
+            slot = self.frame.geometry.face_material[setup.source[raster]]
+            rgb, alpha = self.frame.table.base[:3, slot], coverage
         color[:] = background[:, None]
         under = 1.0 - alpha
         color[:3, pixel] = rgb * alpha + background[:3, None] * under

@@ -51,7 +51,7 @@ class FrameShading:
 
     Attributes:
         geometry: the frame's world geometry.
-        table: per-draw-item material constants.
+        table: per-material-slot constants.
         maps: the materials' texture maps (falsy when no material has any).
         lights: the lights in world space; shadow_maps: per light, or None without shadows.
         camera: the view; settings: the render settings; ambient: (3,) I_AL.
@@ -108,9 +108,9 @@ class FrameShading:
             self.shadows(points, normals),
         )
 
-    def terms(self, item: np.ndarray, vertex_color: np.ndarray | None) -> SurfaceTerms:
-        """The constant material terms of draw items ``item`` times vertex colours."""
-        return surface_terms(self.table, item, vertex_color)
+    def terms(self, slot: np.ndarray, vertex_color: np.ndarray | None) -> SurfaceTerms:
+        """The constant material terms of material slots ``slot`` times vertex colours."""
+        return surface_terms(self.table, slot, vertex_color)
 
 
 class Shader:
@@ -189,27 +189,27 @@ class Shader:
         f = self.frame
         sub = take_visibility(vis, part)
         lerp = PixelInterpolator(f.geometry.faces, sub)
-        item = f.geometry.face_item[sub.triangle]
+        slot = f.geometry.face_material[sub.triangle]
         k = sub.triangle.shape[0]
         vertex_color = lerp(f.colors) if f.has_colors else None
         normals = normalize_soa(lerp(f.normals), sub.front)  # facing the viewer
         keep = np.ones(k, bool)
         if self.has_mask:
             # Masked materials without maps: coverage = base alpha × vertex alpha.
-            cutoff = f.table.mask_cutoff[item]
-            alpha = f.table.base[3, item]
+            cutoff = f.table.mask_cutoff[slot]
+            alpha = f.table.base[3, slot]
             if vertex_color is not None:
                 alpha = alpha * vertex_color[3]
             keep = ~(alpha < cutoff)
         if f.maps and self.mode.applies_maps:
             # The plain terms only where no map replaces them (often nowhere in the chunk).
             terms, normals, mapped_keep = f.maps.apply(
-                sub, lerp, item, vertex_color, lambda: f.terms(item, vertex_color), normals
+                sub, lerp, slot, vertex_color, lambda: f.terms(slot, vertex_color), normals
             )
             keep &= mapped_keep
         else:
-            terms = f.terms(item, vertex_color)
-        rgb, alpha, normals = self.mode.shade(ChunkPixels(sub, lerp, item, terms, normals))
+            terms = f.terms(slot, vertex_color)
+        rgb, alpha, normals = self.mode.shade(ChunkPixels(sub, lerp, slot, terms, normals))
         rgba = np.empty((4, k), np.float32)
         rgba[:3] = rgb * alpha
         rgba[3] = alpha

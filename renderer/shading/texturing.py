@@ -169,7 +169,7 @@ def add_environment(
 
 
 class MaterialMaps:
-    """The texture maps of a frame's materials: which draw items have maps, and their
+    """The texture maps of a frame's materials: which material slots have maps, and their
     evaluation at a chunk's pixels (a collaborator the shading modes are handed).
 
     Per material with maps, only the attributes its maps read are interpolated, only at its
@@ -185,17 +185,13 @@ class MaterialMaps:
         max_texture_pixels: int,
         derivatives: bool,
     ):
-        mapped = [i for i, m in enumerate(geometry.materials) if needs_maps(m)]
-        self.mapped = []
-        if mapped:
-            order = np.argsort(geometry.item_material, kind="stable")
-            first = np.searchsorted(geometry.item_material[order], mapped, "left")
-            last = np.searchsorted(geometry.item_material[order], mapped, "right")
-            self.mapped = [
-                (geometry.materials[m], order[a:b])
-                for m, a, b in zip(mapped, first, last, strict=True)
-                if b > a
-            ]
+        used = np.zeros(len(geometry.materials), bool)
+        used[geometry.face_material] = True
+        self.mapped = [
+            (m, np.array([i]))
+            for i, m in enumerate(geometry.materials)
+            if used[i] and needs_maps(m)
+        ]
         for m, _ in self.mapped:
             preload(m, max_texture_pixels)
         self.geometry = geometry
@@ -217,7 +213,7 @@ class MaterialMaps:
         self,
         vis: Visibility,
         lerp: PixelInterpolator,
-        item: np.ndarray,
+        slot: np.ndarray,
         vertex_color: np.ndarray | None,
         plain_terms: Callable[[], SurfaceTerms],
         normals: np.ndarray,
@@ -225,14 +221,14 @@ class MaterialMaps:
         """The terms, normals and mask coverage of a chunk's K pixels with every mapped
         material's maps applied at its pixels (``plain_terms()`` gives the terms of the
         others; it is called only when the chunk has some)."""
-        k = item.shape[0]
+        k = slot.shape[0]
         keep = np.ones(k, bool)
         materialized = False
-        for material, items in self.mapped:
-            if items.size == 1:
-                mask = item == items[0]
+        for material, slots in self.mapped:
+            if slots.size == 1:
+                mask = slot == slots[0]
             else:
-                mask = np.isin(item, items)
+                mask = np.isin(slot, slots)
             full = bool(mask.all())
             idx = slice(None) if full else np.flatnonzero(mask)
             if not full and idx.size == 0:
@@ -240,7 +236,7 @@ class MaterialMaps:
             sub_vis = vis if full else take_visibility(vis, idx)
             sl = lerp if full else PixelInterpolator(self.geometry.faces, sub_vis)
             surface = self._pixel_surface(material, sub_vis, sl, normals[:, idx])
-            it = item[idx]
+            it = slot[idx]
             base = self.table.base[:, it]
             if vertex_color is not None:
                 base = base * vertex_color[:, idx]
