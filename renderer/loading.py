@@ -59,8 +59,9 @@ def load_scene_document(
         doc: ``{"gltf": {...}}``, ``{"glb": "<base64>"}`` or a native scene object.
         assets: uploaded files by name, for a glTF's relative URIs.
         limits: configured limits.
-        cancel: polled while a native scene's objects are converted (every 1024); a True
-            answer raises RenderCancelled.
+        cancel: polled while the scene loads (a native scene's objects every 1024, a
+            glTF's materials, primitives and nodes, see :func:`load_gltf`); a True answer
+            raises RenderCancelled.
     """
     if not isinstance(doc, dict):
         raise SceneError(["scene"], "the scene must be a JSON object")
@@ -72,14 +73,14 @@ def load_scene_document(
         if "gltf" in doc:
             if not isinstance(doc["gltf"], dict):
                 raise SceneError(["scene", "gltf"], "must be a glTF JSON object")
-            return load_gltf(doc["gltf"], assets, limits=limits)
+            return load_gltf(doc["gltf"], assets, limits=limits, cancel=cancel)
         if not isinstance(doc["glb"], str):
             raise SceneError(["scene", "glb"], "must be a base64 string")
         try:
             data = base64.b64decode(doc["glb"], validate=True)
         except (binascii.Error, ValueError):
             raise SceneError(["scene", "glb"], "not valid base64") from None
-        return load_gltf(data, assets, limits=limits)
+        return load_gltf(data, assets, limits=limits, cancel=cancel)
     return load_native(doc, limits, cancel=cancel)
 
 
@@ -99,7 +100,7 @@ def load_scene_bytes(
 
     suffix = Path(filename).suffix.lower()
     if data[: len(GLB_MAGIC)] == GLB_MAGIC:
-        return load_gltf(data, assets, limits=limits)
+        return load_gltf(data, assets, limits=limits, cancel=cancel)
     if suffix == ".glb" and data.lstrip()[:1] != b"{":
         raise SceneError(
             "/glb/header/magic",
@@ -110,7 +111,7 @@ def load_scene_bytes(
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise SceneError(["scene"], f"not a GLB and not valid JSON: {exc}") from None
     if suffix == ".gltf" or (isinstance(doc, dict) and "asset" in doc):
-        return load_gltf(doc, assets, limits=limits)
+        return load_gltf(doc, assets, limits=limits, cancel=cancel)
     return load_scene_document(doc, assets, limits, cancel=cancel)
 
 

@@ -16,7 +16,7 @@ from operator import attrgetter
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
 
 from renderer.errors import LimitError, RenderCancelled, SceneError, SettingsError
 from renderer.pipeline.camera import look_at
@@ -263,8 +263,9 @@ def load_native(
     *,
     cancel: Callable[[], bool] | None = None,
 ) -> Scene:
-    """Converts a native scene document into a Scene (``cancel`` polled every 1024 objects:
-    a True answer raises RenderCancelled).
+    """Converts a native scene document into a Scene (``cancel`` polled every
+    :data:`OBJECTS_PER_POLL` objects validated and every 1024 converted: a True answer raises
+    RenderCancelled).
 
     Raises:
         SceneError: schema errors (loc ``["scene", ...]``), bad arrays, unknown materials.
@@ -272,7 +273,7 @@ def load_native(
     """
     limits = limits or Limits()
     try:
-        model = NativeScene.model_validate(doc)
+        model = _validate(doc, cancel)
     except ValidationError as exc:
         errs = [
             {"loc": ["scene", *_document_path(doc, e["loc"])], "msg": e["msg"]}
@@ -331,6 +332,32 @@ def load_native(
     scene.roots = list(range(len(scene.nodes)))
     scene.scenes = [list(scene.roots)]
     return scene
+
+
+OBJECTS_PER_POLL = 4096
+"""Objects of a native scene validated between two polls of the cancel flag."""
+
+_MESH_LIST = TypeAdapter(list[NativeMesh])
+
+
+def _validate(doc: Any, cancel: Callable[[], bool] | None) -> NativeScene:
+    """``NativeScene.model_validate(doc)``, the meshes :data:`OBJECTS_PER_POLL` at a time with
+    ``cancel`` polled between; any error is that of validating the whole document (the same
+    errors, in the same order)."""
+    meshes = doc.get("meshes") if isinstance(doc, dict) else None
+    if cancel is None or not isinstance(meshes, list) or len(meshes) <= OBJECTS_PER_POLL:
+        return NativeScene.model_validate(doc)
+    validated: list = []
+    try:
+        for start in range(0, len(meshes), OBJECTS_PER_POLL):
+            if cancel():
+                raise RenderCancelled()
+            validated += _MESH_LIST.validate_python(meshes[start : start + OBJECTS_PER_POLL])
+        model = NativeScene.model_validate({**doc, "meshes": []})
+    except ValidationError:
+        return NativeScene.model_validate(doc)  # raises, naming every field as a whole would
+    model.meshes = validated
+    return model
 
 
 def _check_texcoords(material: Material, prim: Primitive, loc: list) -> None:

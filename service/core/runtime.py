@@ -200,6 +200,7 @@ class Runtime:
         self.metrics.render_seconds.labels(kind).observe(time.monotonic() - started)
         if result.cancelled:  # only a client that hung up cancels a synchronous render
             self.metrics.client_disconnects.labels("render").inc()
+            log.info("render cancelled: the client went away", extra={"stage": result.stage})
             raise ProblemError(
                 499,
                 "Client closed request",
@@ -394,7 +395,7 @@ class Runtime:
                 log.info("job finished", extra={"status": "succeeded" if finished else "dropped"})
             elif result.cancelled:
                 await self._finish(job.id, "cancelled")
-                log.info("job cancelled")
+                log.info("job cancelled", extra={"stage": result.stage})
             else:
                 if (result.problem or {}).get("type", "").endswith(":disk-full"):
                     self.metrics.disk_full.labels("output").inc()

@@ -100,6 +100,8 @@ class TaskResult:
         stats: ``triangles``, ``pixels``, ``warnings``.
         timings_ms: ``load``, ``render``, ``encode``.
         problem: an RFC 9457 document made by :class:`ProblemError` (``body()``).
+        stage: of a cancelled task, the stage it stopped in: ``load`` (the scene loader
+            noticed), ``render``, ``encode``, or ``""`` (its worker was killed).
     """
 
     status: Literal["ok", "cancelled", "problem"]
@@ -110,6 +112,7 @@ class TaskResult:
     stats: dict[str, Any] = field(default_factory=dict)
     timings_ms: dict[str, float] = field(default_factory=dict)
     problem: dict[str, Any] | None = None
+    stage: str = ""
 
     @property
     def ok(self) -> bool:
@@ -124,8 +127,8 @@ class TaskResult:
         return cls("problem", problem=problem.body())
 
     @classmethod
-    def was_cancelled(cls) -> TaskResult:
-        return cls("cancelled")
+    def was_cancelled(cls, stage: str = "") -> TaskResult:
+        return cls("cancelled", stage=stage)
 
     def error(self) -> ProblemError:
         """The problem as the exception the routes raise."""
@@ -231,12 +234,13 @@ def run_task(task: RenderTask) -> TaskResult:
         if slot is not None and _PROGRESS is not None:
             _PROGRESS[slot] = float(min(max(fraction, 0.0), 1.0))
 
+    stage = _Stage()
     try:
-        return _run(task, cancel, progress, started)
+        return _run(task, cancel, progress, started, stage)
     except RenderCancelled:
         if timed_out:
             return TaskResult.failed(timeout_problem(task.time_limit_s))
-        return TaskResult.was_cancelled()
+        return TaskResult.was_cancelled(stage.now)
     except RenderInputError as exc:
         from service.core.problems import problem_from_input_error
 
@@ -288,7 +292,14 @@ def disk_full_problem(exc: OSError) -> ProblemError:
     )
 
 
-def _run(task: RenderTask, cancel, progress, started: float) -> TaskResult:
+class _Stage:
+    """The stage a task is in: ``load``, ``render`` (from the moment the scene is loaded),
+    ``encode``."""
+
+    now = "load"
+
+
+def _run(task: RenderTask, cancel, progress, started: float, stage: _Stage) -> TaskResult:
     from renderer.loading import load_scene_bytes, load_scene_document
     from renderer.render import render
 
@@ -299,7 +310,8 @@ def _run(task: RenderTask, cancel, progress, started: float) -> TaskResult:
         scene = load_scene_bytes(
             task.scene_bytes or b"", task.filename, task.assets or None, limits, cancel=cancel
         )
-    if cancel():  # a client gone while the scene loaded: no render for nobody
+    stage.now = "render"
+    if cancel():  # a client gone as the scene loaded: no render for nobody
         raise RenderCancelled()
     loaded = time.monotonic()
     if task.drake is not None and task.drake.image_type == "label":
@@ -315,6 +327,7 @@ def _run(task: RenderTask, cancel, progress, started: float) -> TaskResult:
         threads=task.threads,
     )
     progress(RENDER_SHARE)
+    stage.now = "encode"
     rendered = time.monotonic()
     out = TaskResult("ok")
     if task.drake is not None:

@@ -4,11 +4,11 @@ lights."""
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 
-from renderer.errors import LimitError, SceneError
+from renderer.errors import LimitError, RenderCancelled, SceneError
 from renderer.scene.gltf._json import (
     as_numbers,
     child,
@@ -60,6 +60,7 @@ def load_gltf(
     assets: Mapping[str, bytes] | None = None,
     *,
     limits: Limits | None = None,
+    cancel: Callable[[], bool] | None = None,
 ) -> Scene:
     """Loads a glTF 2.0 asset into the renderer's scene model.
 
@@ -69,6 +70,8 @@ def load_gltf(
         assets: files supplied with the request, by name; relative URIs resolve against these
             names exactly (percent-decoded), nothing else is ever read.
         limits: counts over these raise :class:`LimitError` (triangles, texture pixels).
+        cancel: polled before each material and each mesh primitive and every
+            :data:`NODES_PER_POLL` nodes; a True answer raises RenderCancelled.
 
     Returns:
         The scene: every mesh, material, node, camera and light of the file; ``roots`` are the
@@ -77,17 +80,29 @@ def load_gltf(
     Raises:
         SceneError: malformed input, ``loc`` the glTF path at fault (``/accessors/3/count``).
         LimitError: a count over ``limits``.
+        RenderCancelled: ``cancel()`` said so.
     """
     limits = limits or Limits()
     assets = assets or {}
     container = parse_container(document)
     check_assets(container.document, assets)
-    return _Loader(container, assets, limits).load()
+    return _Loader(container, assets, limits, cancel).load()
+
+
+NODES_PER_POLL = 256
+"""Nodes read between two polls of the loader's cancel flag."""
 
 
 class _Loader:
-    def __init__(self, container: Container, assets: Mapping[str, bytes], limits: Limits):
+    def __init__(
+        self,
+        container: Container,
+        assets: Mapping[str, bytes],
+        limits: Limits,
+        cancel: Callable[[], bool] | None = None,
+    ):
         self.doc = container.document
+        self.cancel = cancel
         self.limits = limits
         self.warnings: list[str] = []
         self.buffers = BufferSource(get_objects(self.doc, "buffers", ""), container, assets)
@@ -99,6 +114,11 @@ class _Loader:
         )
         self.triangles_loaded = 0
 
+    def poll(self) -> None:
+        """Raises RenderCancelled when the cancel flag says so."""
+        if self.cancel is not None and self.cancel():
+            raise RenderCancelled()
+
     def load(self) -> Scene:
         check_asset(self.doc)
         check_required_extensions(self.doc)
@@ -107,7 +127,8 @@ class _Loader:
             for name in used:
                 if isinstance(name, str) and name not in SUPPORTED_EXTENSIONS:
                     self.warnings.append(f"extension {name} is not supported; ignored")
-        materials = self.material_builder.build_all()
+        self.poll()
+        materials = self.material_builder.build_all(self.poll)
         cameras = [
             parse_camera(c, f"/cameras/{i}")
             for i, c in enumerate(get_objects(self.doc, "cameras", ""))
@@ -117,6 +138,7 @@ class _Loader:
             self.mesh(i, m, materials) for i, m in enumerate(get_objects(self.doc, "meshes", ""))
         ]
         nodes = self.nodes(len(meshes), len(cameras), len(lights))
+        self.poll()
         scenes, default = self.scenes(nodes)
         scene = Scene(
             meshes=meshes,
@@ -150,6 +172,7 @@ class _Loader:
             raise SceneError(child(loc, "weights"), "must be an array of numbers")
         weights = as_numbers(weights, child(loc, "weights"), len(weights))
         for p, prim in enumerate(primitives):
+            self.poll()
             built = self.primitive(prim, f"{loc}/primitives/{p}", materials, weights)
             if built is not None:
                 mesh.primitives.append(built)
@@ -312,6 +335,8 @@ class _Loader:
         nodes = []
         parent = [-1] * len(objs)
         for i, obj in enumerate(objs):
+            if i % NODES_PER_POLL == NODES_PER_POLL - 1:
+                self.poll()
             loc = f"/nodes/{i}"
             node = Node(
                 name=get_str(obj, "name", loc, ""),

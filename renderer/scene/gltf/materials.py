@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import io
 import warnings
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 
 import numpy as np
 from PIL import Image, UnidentifiedImageError
@@ -75,10 +75,14 @@ class MaterialBuilder:
         self._images: dict[int, TextureImage] = {}
         self._samplers: dict[int, Sampler] = {}
 
-    def build_all(self) -> list[Material]:
-        return [
-            self.material(i, m) for i, m in enumerate(get_objects(self.document, "materials", ""))
-        ]
+    def build_all(self, poll: Callable[[], None] | None = None) -> list[Material]:
+        """Every material of the file (``poll`` called before each: it may raise)."""
+        out = []
+        for i, m in enumerate(get_objects(self.document, "materials", "")):
+            if poll is not None:
+                poll()
+            out.append(self.material(i, m))
+        return out
 
     def material(self, index: int, obj: dict) -> Material:
         """Material ``index`` of the file."""
