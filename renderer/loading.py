@@ -59,7 +59,7 @@ def load_scene_document(
         doc: ``{"gltf": {...}}``, ``{"glb": "<base64>"}`` or a native scene object.
         assets: uploaded files by name, for a glTF's relative URIs.
         limits: configured limits.
-        cancel: polled while the scene loads (a native scene's objects every 1024, a
+        cancel: polled while the scene loads (a native scene's objects every 4096, a
             glTF's materials, primitives and nodes, see :func:`load_gltf`); a True answer
             raises RenderCancelled.
     """

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import base64
 import binascii
+from collections import Counter
 from collections.abc import Callable, Iterable
 from itertools import chain
 from operator import attrgetter
@@ -200,9 +201,10 @@ def native_schema() -> dict[str, Any]:
 def _shape_key(mesh: BaseModel, i: int) -> tuple:
     """(type, what shapes its arrays): equal for objects whose primitives are the same
     arrays; an inline mesh's is its own (type, index, triangle count)."""
-    if isinstance(mesh, InlineMesh):
+    kind = type(mesh)
+    if kind is InlineMesh:
         return (InlineMesh, i, _expected_triangles(mesh))
-    return (type(mesh), _SHAPE_FIELDS[type(mesh)](mesh))
+    return (kind, _SHAPE_FIELDS[kind](mesh))
 
 
 def _material_index(ref: int | str, names: dict[str, int], scene: Scene, i: int) -> int:
@@ -264,7 +266,7 @@ def load_native(
     cancel: Callable[[], bool] | None = None,
 ) -> Scene:
     """Converts a native scene document into a Scene (``cancel`` polled every
-    :data:`OBJECTS_PER_POLL` objects validated and every 1024 converted: a True answer raises
+    :data:`OBJECTS_PER_POLL` objects validated and converted: a True answer raises
     RenderCancelled).
 
     Raises:
@@ -282,11 +284,10 @@ def load_native(
         first = errs[0]
         raise SceneError(first["loc"], first["msg"], more=errs[1:]) from None
     # objects of one shape share one set of arrays, and one mesh per material: the
-    # per-object work is a key, a lookup and a node
-    keys = [_shape_key(mesh, i) for i, mesh in enumerate(model.meshes)]
-    counts: dict[tuple, int] = {}
-    for key in keys:
-        counts[key] = counts.get(key, 0) + 1
+    # per-object work is a key, a lookup and a node, each pass a map in C where it can be
+    meshes = model.meshes
+    keys = list(map(_shape_key, meshes, range(len(meshes))))
+    counts = Counter(keys)
     total = sum(_expected_triangles(key) * n for key, n in counts.items())
     if total > limits.max_triangles:
         raise LimitError(["scene", "meshes"], f"{total} triangles > {limits.max_triangles}")
@@ -295,24 +296,27 @@ def load_native(
     names = {m.name: i for i, m in enumerate(model.materials) if m.name}
     scene.materials = [_material(m, i) for i, m in enumerate(model.materials)]
     generated: dict[tuple, Primitive] = {}  # one set of arrays per distinct primitive shape
-    shared: dict[tuple, int] = {}  # (shape, material reference) -> mesh index
-    placements = _placements(model.meshes)
-    nodes = scene.nodes
-    for i, mesh in enumerate(model.meshes):
-        if cancel is not None and i % 1024 == 1023 and cancel():
+    placements = list(_placements(meshes))  # (4, 4) views
+    combined = list(zip(keys, map(attrgetter("material"), meshes), strict=True))
+    first = dict(zip(reversed(combined), range(len(combined) - 1, -1, -1), strict=True))
+    mesh_of: dict[tuple, int] = {}  # (shape, material reference) -> mesh index
+    for key in dict.fromkeys(combined):  # in the order of the objects that first use them
+        i = first[key]
+        if len(mesh_of) % 1024 == 1023 and cancel is not None and cancel():
             raise RenderCancelled()
-        key = (keys[i], mesh.material)
-        index = shared.get(key)
-        if index is None:
-            index = len(scene.meshes)
-            if key[0][0] is not InlineMesh:
-                shared[key] = index
-            prim = _shared_primitive(mesh, i, generated)
-            if mesh.material is not None:
-                prim.material = _material_index(mesh.material, names, scene, i)
-                _check_texcoords(scene.materials[prim.material], prim, ["scene", "meshes", i])
-            scene.meshes.append(Mesh(name=mesh.name, primitives=[prim]))
-        nodes.append(Node(name=mesh.name or f"mesh {i}", matrix=placements[i], mesh=index))
+        prim = _shared_primitive(meshes[i], i, generated)
+        if key[1] is not None:
+            prim.material = _material_index(key[1], names, scene, i)
+            _check_texcoords(scene.materials[prim.material], prim, ["scene", "meshes", i])
+        mesh_of[key] = len(scene.meshes)
+        scene.meshes.append(Mesh(name=meshes[i].name, primitives=[prim]))
+    index = list(map(mesh_of.__getitem__, combined))
+    names_of = list(map(attrgetter("name"), meshes))
+    for start in range(0, len(meshes), OBJECTS_PER_POLL):
+        if start and cancel is not None and cancel():
+            raise RenderCancelled()
+        end = start + OBJECTS_PER_POLL
+        scene.nodes.extend(map(Node, names_of[start:end], placements[start:end], index[start:end]))
     for i, light in enumerate(model.lights):
         scene.lights.append(
             Light(
