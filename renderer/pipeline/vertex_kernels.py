@@ -1,5 +1,5 @@
-"""Compiled kernels of the vertex stage: object → world and world → clip transforms, clip-plane
-outcodes and the clip classification.
+"""Compiled kernels of the vertex stage: object → world (instance by instance) and world →
+clip transforms, clip-plane outcodes and the clip classification.
 
 They evaluate the same float64 expressions, in the same order, as the numpy reference in
 ``renderer.geometry.to_clip`` and ``renderer.clip``, so both give bit-identical results.
@@ -47,22 +47,6 @@ def classify_kernel(view_code, guard_code, faces, out):  # noqa: ANN001
             out[t] = 1
 
 
-@njit(cache=True, parallel=True)
-def transform_kernel(points, m, t, normalize, out):  # noqa: ANN001
-    """out (V, 3) = m (3, 3) · points (V, 3) + t (3,), then scaled to unit length when
-    ``normalize`` (zero vectors stay zero); float64 arithmetic, stored as out's dtype."""
-    for v in prange(points.shape[0]):
-        x, y, z = np.float64(points[v, 0]), np.float64(points[v, 1]), np.float64(points[v, 2])
-        a = x * m[0, 0] + y * m[0, 1] + z * m[0, 2] + t[0]
-        b = x * m[1, 0] + y * m[1, 1] + z * m[1, 2] + t[1]
-        c = x * m[2, 0] + y * m[2, 1] + z * m[2, 2] + t[2]
-        if normalize:
-            length = np.sqrt(a * a + b * b + c * c)
-            scale = 1.0 / length if length > 0 else 0.0
-            a, b, c = a * scale, b * scale, c * scale
-        out[v, 0], out[v, 1], out[v, 2] = a, b, c
-
-
 @njit(cache=True, inline="always")
 def _place(points, linear, offset, n, v, normalize, out, row):  # noqa: ANN001
     x, y, z = points[v, 0], points[v, 1], points[v, 2]
@@ -81,8 +65,9 @@ def instances_kernel(points, linear, offset, first_row, normalize, out):  # noqa
     """out[first_row[n] + v] (3,) = linear[n] (3, 3) · points[v] (3,) + offset[n] (3,) for
     every instance n of the (N, 3, 3) ``linear`` and every vertex v of the (V, 3) ``points``,
     then scaled to unit length when ``normalize`` (zero vectors stay zero); float64
-    arithmetic, stored as out's dtype. The arithmetic of :func:`transform_kernel`, instance by
-    instance; threads share the instances, or one instance's vertices."""
+    arithmetic summed left to right (as the numpy reference in
+    ``renderer.pipeline.geometry.transform_instances``), stored as out's dtype; threads share
+    the instances, or one instance's vertices."""
     count = points.shape[0]
     if linear.shape[0] == 1:
         for v in prange(count):
