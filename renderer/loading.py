@@ -8,13 +8,15 @@ from __future__ import annotations
 
 import base64
 import binascii
+import functools
+import gc
 import hashlib
 import json
 import threading
 from collections import OrderedDict
 from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -23,7 +25,32 @@ from renderer.scene.model import Scene
 from renderer.scene.native import load_native
 from renderer.settings import Limits
 
+_Loader = TypeVar("_Loader", bound=Callable[..., Scene])
 
+
+def without_gc(load: _Loader) -> _Loader:
+    """``load`` with Python's cyclic garbage collector paused while it runs.
+
+    A scene of many objects allocates hundreds of thousands of objects (validated models,
+    nodes) and no reference cycles; each full collection they trigger walks the whole heap
+    (numba's compiled kernels included), which took half of the loading time of 20k cubes.
+    Reference counting still frees everything; the collector runs again afterwards.
+    """
+
+    @functools.wraps(load)
+    def paused(*args: Any, **kwargs: Any) -> Scene:
+        if not gc.isenabled():  # nested, or paused by the caller
+            return load(*args, **kwargs)
+        gc.disable()
+        try:
+            return load(*args, **kwargs)
+        finally:
+            gc.enable()
+
+    return paused  # type: ignore[return-value]
+
+
+@without_gc
 def load_scene_document(
     doc: Any,
     assets: Mapping[str, bytes] | None = None,
@@ -37,8 +64,9 @@ def load_scene_document(
         doc: ``{"gltf": {...}}``, ``{"glb": "<base64>"}`` or a native scene object.
         assets: uploaded files by name, for a glTF's relative URIs.
         limits: configured limits.
-        cancel: polled while a native scene's objects are converted (every 1024); a True
-            answer raises RenderCancelled.
+        cancel: polled while the scene loads (a native scene's objects every 4096, a
+            glTF's materials, primitives and nodes, see :func:`load_gltf`); a True answer
+            raises RenderCancelled.
     """
     if not isinstance(doc, dict):
         raise SceneError(["scene"], "the scene must be a JSON object")
@@ -50,17 +78,18 @@ def load_scene_document(
         if "gltf" in doc:
             if not isinstance(doc["gltf"], dict):
                 raise SceneError(["scene", "gltf"], "must be a glTF JSON object")
-            return load_gltf(doc["gltf"], assets, limits=limits)
+            return load_gltf(doc["gltf"], assets, limits=limits, cancel=cancel)
         if not isinstance(doc["glb"], str):
             raise SceneError(["scene", "glb"], "must be a base64 string")
         try:
             data = base64.b64decode(doc["glb"], validate=True)
         except (binascii.Error, ValueError):
             raise SceneError(["scene", "glb"], "not valid base64") from None
-        return load_gltf(data, assets, limits=limits)
+        return load_gltf(data, assets, limits=limits, cancel=cancel)
     return load_native(doc, limits, cancel=cancel)
 
 
+@without_gc
 def load_scene_bytes(
     data: bytes,
     filename: str = "",
@@ -76,7 +105,7 @@ def load_scene_bytes(
 
     suffix = Path(filename).suffix.lower()
     if data[: len(GLB_MAGIC)] == GLB_MAGIC:
-        return load_gltf(data, assets, limits=limits)
+        return load_gltf(data, assets, limits=limits, cancel=cancel)
     if suffix == ".glb" and data.lstrip()[:1] != b"{":
         raise SceneError(
             "/glb/header/magic",
@@ -87,10 +116,11 @@ def load_scene_bytes(
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise SceneError(["scene"], f"not a GLB and not valid JSON: {exc}") from None
     if suffix == ".gltf" or (isinstance(doc, dict) and "asset" in doc):
-        return load_gltf(doc, assets, limits=limits)
+        return load_gltf(doc, assets, limits=limits, cancel=cancel)
     return load_scene_document(doc, assets, limits, cancel=cancel)
 
 
+@without_gc
 def load_scene_file(path: str | Path, limits: Limits | None = None) -> Scene:
     """A scene file on the local disk (CLI use): the files beside a ``.gltf`` are its assets."""
     path = Path(path)

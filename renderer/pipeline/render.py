@@ -218,8 +218,8 @@ def set_up_triangles(
     """
     cull = None
     if settings.cull_backfaces:
-        double_sided = np.array([it.material.double_sided for it in geometry.items], bool)
-        cull = ~double_sided[geometry.face_item]
+        double_sided = np.array([m.double_sided for m in geometry.materials], bool)
+        cull = ~double_sided[geometry.face_material]
     setup = setup_triangles(
         tris,
         width,

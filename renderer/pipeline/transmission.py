@@ -31,20 +31,20 @@ from renderer.shading.environment import EnvironmentMap, environment_background
 from renderer.shading.shader import Shader
 
 
-def transmissive_items(geometry: WorldGeometry) -> tuple[np.ndarray, np.ndarray]:
-    """(K_T (3, I) float32, ior (I,) float32) of the I draw items."""
-    kt = np.array([it.material.transmission for it in geometry.items], np.float32).reshape(-1, 3)
-    ior = np.array([it.material.ior for it in geometry.items], np.float32)
+def transmissive_materials(geometry: WorldGeometry) -> tuple[np.ndarray, np.ndarray]:
+    """(K_T (3, M) float32, ior (M,) float32) of the geometry's M material slots."""
+    kt = np.array([m.transmission for m in geometry.materials], np.float32).reshape(-1, 3)
+    ior = np.array([m.ior for m in geometry.materials], np.float32)
     return np.ascontiguousarray(kt.T), ior
 
 
 def transmissive_raster(setup: RasterSetup, geometry: WorldGeometry) -> np.ndarray | None:
     """(R,) bool: the raster triangles of transmissive materials; None when there are none."""
-    kt, _ = transmissive_items(geometry)
-    item = (kt > 0).any(axis=0)
-    if not item.any():
+    kt, _ = transmissive_materials(geometry)
+    slot = (kt > 0).any(axis=0)
+    if not slot.any():
         return None
-    return item[geometry.face_item[setup.source]]
+    return slot[geometry.face_material[setup.source]]
 
 
 def draw_transmission(
@@ -67,7 +67,7 @@ def draw_transmission(
     # written after every band is done, so that no refracted ray reads another's result
     behind = kernel_input(frame.color.T, np.float32)
     drawn: list[tuple[np.ndarray, ...]] = []
-    kt_items, ior_items = transmissive_items(shader.geometry)
+    kt_slots, ior_slots = transmissive_materials(shader.geometry)
     positions = shader.frame.positions
     view_proj = camera.projection @ camera.view
     for y0, y1 in band_ranges(width, height):
@@ -91,7 +91,7 @@ def draw_transmission(
             continue
         sel = np.flatnonzero(keep)
         pixel = pixel[sel]
-        item = shader.geometry.face_item[vis.triangle[sel]]
+        slot = shader.geometry.face_material[vis.triangle[sel]]
         points = PixelInterpolator(shader.geometry.faces, vis)(positions)[:, sel]
         normals = np.ascontiguousarray(shaded.normals[:, sel])
         k = sel.size
@@ -103,7 +103,7 @@ def draw_transmission(
             kernel_input(normals, np.float32),
             kernel_input(vis.depth[sel], np.float32),
             kernel_input(behind_depth[pixel], np.float32),
-            kernel_input(ior_items[item], np.float32),
+            kernel_input(ior_slots[slot], np.float32),
             kernel_input(camera.eye, np.float64),
             kernel_input(camera.forward, np.float64),
             camera.kind == "perspective",
@@ -125,7 +125,7 @@ def draw_transmission(
                 radiance[:, lost] = background[:, None]
         local = shaded.rgba[:, sel]
         rgba = np.empty((4, k), np.float32)
-        rgba[:3] = local[:3] + kt_items[:, item] * radiance[:3]
+        rgba[:3] = local[:3] + kt_slots[:, slot] * radiance[:3]
         rgba[3] = local[3] + (1.0 - local[3]) * radiance[3]
         drawn.append((pixel, rgba, vis.depth[sel], normals, vis.triangle[sel]))
     for pixel, rgba, depth, normals, triangle in drawn:

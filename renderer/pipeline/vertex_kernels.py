@@ -1,5 +1,5 @@
-"""Compiled kernels of the vertex stage: object → world and world → clip transforms, clip-plane
-outcodes and the clip classification.
+"""Compiled kernels of the vertex stage: object → world (instance by instance) and world →
+clip transforms, clip-plane outcodes and the clip classification.
 
 They evaluate the same float64 expressions, in the same order, as the numpy reference in
 ``renderer.geometry.to_clip`` and ``renderer.clip``, so both give bit-identical results.
@@ -12,7 +12,7 @@ from numba import njit, prange
 
 from renderer.kernels import with_serial_twins
 
-__all__ = ["to_clip_kernel", "outcode_kernel", "classify_kernel", "transform_kernel"]
+__all__ = ["to_clip_kernel", "outcode_kernel", "classify_kernel", "instances_kernel"]
 
 
 @njit(cache=True, parallel=True)
@@ -51,21 +51,38 @@ def classify_kernel(view_code, guard_code, faces, out):  # noqa: ANN001
             out[t] = 1
 
 
+@njit(cache=True, inline="always")
+def _place(points, linear, offset, n, v, normalize, out, row):  # noqa: ANN001
+    x, y, z = points[v, 0], points[v, 1], points[v, 2]
+    a = x * linear[n, 0, 0] + y * linear[n, 0, 1] + z * linear[n, 0, 2] + offset[n, 0]
+    b = x * linear[n, 1, 0] + y * linear[n, 1, 1] + z * linear[n, 1, 2] + offset[n, 1]
+    c = x * linear[n, 2, 0] + y * linear[n, 2, 1] + z * linear[n, 2, 2] + offset[n, 2]
+    if normalize:
+        length = np.sqrt(a * a + b * b + c * c)
+        scale = 1.0 / length if length > 0 else 0.0
+        a, b, c = a * scale, b * scale, c * scale
+    out[row, 0], out[row, 1], out[row, 2] = a, b, c
+
+
 @njit(cache=True, parallel=True)
-def transform_kernel(points, m, t, normalize, out):  # noqa: ANN001
-    """out (V, 3) = m (3, 3) · points (V, 3) + t (3,), then scaled to unit length when
-    ``normalize`` (zero vectors stay zero); float64 arithmetic, stored as out's dtype."""
-    for v in prange(points.shape[0]):
-        x, y, z = np.float64(points[v, 0]), np.float64(points[v, 1]), np.float64(points[v, 2])
-        a = x * m[0, 0] + y * m[0, 1] + z * m[0, 2] + t[0]
-        b = x * m[1, 0] + y * m[1, 1] + z * m[1, 2] + t[1]
-        c = x * m[2, 0] + y * m[2, 1] + z * m[2, 2] + t[2]
-        if normalize:
-            length = np.sqrt(a * a + b * b + c * c)
-            scale = 1.0 / length if length > 0 else 0.0
-            a, b, c = a * scale, b * scale, c * scale
-        out[v, 0], out[v, 1], out[v, 2] = a, b, c
+def instances_kernel(points, linear, offset, first_row, normalize, out):  # noqa: ANN001
+    """out[first_row[n] + v] (3,) = linear[n] (3, 3) · points[v] (3,) + offset[n] (3,) for
+    every instance n of the (N, 3, 3) ``linear`` and every vertex v of the (V, 3) ``points``,
+    then scaled to unit length when ``normalize`` (zero vectors stay zero); float64
+    arithmetic summed left to right (as the numpy reference in
+    ``renderer.pipeline.geometry.transform_instances``), stored as out's dtype; threads share
+    the instances, or one instance's vertices."""
+    count = points.shape[0]
+    if linear.shape[0] == 1:
+        for v in prange(count):
+            _place(points, linear, offset, 0, v, normalize, out, first_row[0] + v)
+        return
+    for n in prange(linear.shape[0]):
+        base = first_row[n]
+        for v in range(count):
+            _place(points, linear, offset, n, v, normalize, out, base + v)
 
 
-# serial twins (renderer.kernels), used by any call on few vertices or triangles
-with_serial_twins(globals(), {name: 0 for name in __all__})
+# serial twins (renderer.kernels), used by any call on few vertices or triangles (the
+# instances kernel's work is instances × vertices: it is not counted by one argument)
+with_serial_twins(globals(), {name: 0 for name in __all__ if name != "instances_kernel"})

@@ -10,12 +10,14 @@ from __future__ import annotations
 
 import base64
 import binascii
-from collections.abc import Callable
+from collections import Counter
+from collections.abc import Callable, Iterable
+from itertools import chain
 from operator import attrgetter
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
 
 from renderer.errors import LimitError, RenderCancelled, SceneError, SettingsError
 from renderer.pipeline.camera import look_at
@@ -205,7 +207,30 @@ def native_schema() -> dict[str, Any]:
     return NativeScene.model_json_schema()
 
 
-def _expected_triangles(mesh: BaseModel) -> int:
+def _shape_key(mesh: BaseModel, i: int) -> tuple:
+    """(type, what shapes its arrays): equal for objects whose primitives are the same
+    arrays; an inline mesh's is its own (type, index, triangle count)."""
+    kind = type(mesh)
+    if kind is InlineMesh:
+        return (InlineMesh, i, _expected_triangles(mesh))
+    return (kind, _SHAPE_FIELDS[kind](mesh))
+
+
+def _material_index(ref: int | str, names: dict[str, int], scene: Scene, i: int) -> int:
+    index = names.get(ref) if isinstance(ref, str) else ref
+    if index is None or not 0 <= index < len(scene.materials):
+        raise SceneError(["scene", "meshes", i, "material"], f"no material {ref!r}")
+    return index
+
+
+def _expected_triangles(mesh: BaseModel | tuple) -> int:
+    """The triangle count of a mesh, or of a :func:`_shape_key`."""
+    if isinstance(mesh, tuple):
+        kind, shape = mesh[0], mesh[1:]
+        if kind is InlineMesh:
+            return shape[1]
+        values = _as_tuple(shape[0])
+        mesh = kind.model_construct(**dict(zip(_SHAPE_NAMES[kind], values, strict=True)))
     if isinstance(mesh, SphereMesh):
         return 2 * mesh.segments * mesh.rings if mesh.kind == "uv" else 20 * 4**mesh.subdivisions
     if isinstance(mesh, PlaneMesh):
@@ -249,8 +274,9 @@ def load_native(
     *,
     cancel: Callable[[], bool] | None = None,
 ) -> Scene:
-    """Converts a native scene document into a Scene (``cancel`` polled every 1024 objects:
-    a True answer raises RenderCancelled).
+    """Converts a native scene document into a Scene (``cancel`` polled every
+    :data:`OBJECTS_PER_POLL` objects validated and converted: a True answer raises
+    RenderCancelled).
 
     Raises:
         SceneError: schema errors (loc ``["scene", ...]``), bad arrays, unknown materials.
@@ -258,7 +284,7 @@ def load_native(
     """
     limits = limits or Limits()
     try:
-        model = NativeScene.model_validate(doc)
+        model = _validate(doc, cancel)
     except ValidationError as exc:
         errs = [
             {"loc": ["scene", *_document_path(doc, e["loc"])], "msg": e["msg"]}
@@ -266,7 +292,12 @@ def load_native(
         ]  # the input is not formatted: a body of junk is answered fast
         first = errs[0]
         raise SceneError(first["loc"], first["msg"], more=errs[1:]) from None
-    total = sum(_expected_triangles(m) for m in model.meshes)
+    # objects of one shape share one set of arrays, and one mesh per material: the
+    # per-object work is a key, a lookup and a node, each pass a map in C where it can be
+    meshes = model.meshes
+    keys = list(map(_shape_key, meshes, range(len(meshes))))
+    counts = Counter(keys)
+    total = sum(_expected_triangles(key) * n for key, n in counts.items())
     if total > limits.max_triangles:
         raise LimitError(["scene", "meshes"], f"{total} triangles > {limits.max_triangles}")
 
@@ -274,20 +305,27 @@ def load_native(
     names = {m.name: i for i, m in enumerate(model.materials) if m.name}
     scene.materials = [_material(m, i) for i, m in enumerate(model.materials)]
     generated: dict[tuple, Primitive] = {}  # one set of arrays per distinct primitive shape
-    placements = _placements(model.meshes)
-    for i, mesh in enumerate(model.meshes):
-        if cancel is not None and i % 1024 == 1023 and cancel():
+    placements = list(_placements(meshes))  # (4, 4) views
+    combined = list(zip(keys, map(attrgetter("material"), meshes), strict=True))
+    first = dict(zip(reversed(combined), range(len(combined) - 1, -1, -1), strict=True))
+    mesh_of: dict[tuple, int] = {}  # (shape, material reference) -> mesh index
+    for key in dict.fromkeys(combined):  # in the order of the objects that first use them
+        i = first[key]
+        if len(mesh_of) % 1024 == 1023 and cancel is not None and cancel():
             raise RenderCancelled()
-        prim = _shared_primitive(mesh, i, generated)
-        if mesh.material is not None:
-            ref = mesh.material
-            index = names.get(ref) if isinstance(ref, str) else ref
-            if index is None or not 0 <= index < len(scene.materials):
-                raise SceneError(["scene", "meshes", i, "material"], f"no material {ref!r}")
-            prim.material = index
-            _check_texcoords(scene.materials[index], prim, ["scene", "meshes", i])
-        scene.meshes.append(Mesh(name=mesh.name, primitives=[prim]))
-        scene.nodes.append(Node(name=mesh.name or f"mesh {i}", matrix=placements[i], mesh=i))
+        prim = _shared_primitive(meshes[i], i, generated)
+        if key[1] is not None:
+            prim.material = _material_index(key[1], names, scene, i)
+            _check_texcoords(scene.materials[prim.material], prim, ["scene", "meshes", i])
+        mesh_of[key] = len(scene.meshes)
+        scene.meshes.append(Mesh(name=meshes[i].name, primitives=[prim]))
+    index = list(map(mesh_of.__getitem__, combined))
+    names_of = list(map(attrgetter("name"), meshes))
+    for start in range(0, len(meshes), OBJECTS_PER_POLL):
+        if start and cancel is not None and cancel():
+            raise RenderCancelled()
+        end = start + OBJECTS_PER_POLL
+        scene.nodes.extend(map(Node, names_of[start:end], placements[start:end], index[start:end]))
     for i, light in enumerate(model.lights):
         scene.lights.append(
             Light(
@@ -307,6 +345,32 @@ def load_native(
     scene.roots = list(range(len(scene.nodes)))
     scene.scenes = [list(scene.roots)]
     return scene
+
+
+OBJECTS_PER_POLL = 4096
+"""Objects of a native scene validated between two polls of the cancel flag."""
+
+_MESH_LIST = TypeAdapter(list[NativeMesh])
+
+
+def _validate(doc: Any, cancel: Callable[[], bool] | None) -> NativeScene:
+    """``NativeScene.model_validate(doc)``, the meshes :data:`OBJECTS_PER_POLL` at a time with
+    ``cancel`` polled between; any error is that of validating the whole document (the same
+    errors, in the same order)."""
+    meshes = doc.get("meshes") if isinstance(doc, dict) else None
+    if cancel is None or not isinstance(meshes, list) or len(meshes) <= OBJECTS_PER_POLL:
+        return NativeScene.model_validate(doc)
+    validated: list = []
+    try:
+        for start in range(0, len(meshes), OBJECTS_PER_POLL):
+            if cancel():
+                raise RenderCancelled()
+            validated += _MESH_LIST.validate_python(meshes[start : start + OBJECTS_PER_POLL])
+        model = NativeScene.model_validate({**doc, "meshes": []})
+    except ValidationError:
+        return NativeScene.model_validate(doc)  # raises, naming every field as a whole would
+    model.meshes = validated
+    return model
 
 
 def _check_texcoords(material: Material, prim: Primitive, loc: list) -> None:
@@ -374,11 +438,17 @@ def _placements(meshes: list) -> np.ndarray:
             out[i] = _placement(mesh, i)
     if not composed:
         return out
-    t = np.array([meshes[i].translation for i in composed], np.float64)
-    q = np.array([meshes[i].rotation for i in composed], np.float64)
-    s = np.array(
-        [[s] * 3 if isinstance(s := meshes[i].scale, int | float) else s for i in composed],
-        np.float64,
+    chosen = [meshes[i] for i in composed]
+
+    def rows(values: Iterable[list[float]], width: int) -> np.ndarray:
+        flat = np.fromiter(chain.from_iterable(values), np.float64, width * len(chosen))
+        return flat.reshape(-1, width)
+
+    t = rows(map(attrgetter("translation"), chosen), 3)
+    q = rows(map(attrgetter("rotation"), chosen), 4)
+    s = rows(
+        ([s] * 3 if isinstance(s, int | float) else s for s in map(attrgetter("scale"), chosen)),
+        3,
     )
     length = np.sqrt(np.sum(q * q, axis=1))
     good = np.isfinite(t).all(1) & np.isfinite(q).all(1) & np.isfinite(s).all(1)
@@ -424,10 +494,16 @@ def _placement(mesh: Placement, i: int) -> np.ndarray:
     return trs_matrix(t, q, s)
 
 
-_SHAPE_FIELDS = {  # the fields of each generated primitive that shape its arrays
-    cls: attrgetter(*[name for name in cls.model_fields if name not in Placement.model_fields])
+_SHAPE_NAMES = {  # the fields of each generated primitive that shape its arrays
+    cls: [name for name in cls.model_fields if name not in Placement.model_fields]
     for cls in (CubeMesh, SphereMesh, PlaneMesh, CylinderMesh, ConeMesh, TorusMesh)
 }
+_SHAPE_FIELDS = {cls: attrgetter(*names) for cls, names in _SHAPE_NAMES.items()}
+
+
+def _as_tuple(values: object) -> tuple:
+    """attrgetter's result as a tuple (one field gives the value itself)."""
+    return values if isinstance(values, tuple) else (values,)
 
 
 def _shared_primitive(mesh: BaseModel, i: int, generated: dict[tuple, Primitive]) -> Primitive:
@@ -436,7 +512,7 @@ def _shared_primitive(mesh: BaseModel, i: int, generated: dict[tuple, Primitive]
     vertex stage transforms them as one batch (renderer.pipeline.geometry)."""
     if isinstance(mesh, InlineMesh):
         return _mesh_primitive(mesh, i)
-    key = (type(mesh), _SHAPE_FIELDS[type(mesh)](mesh))
+    key = _shape_key(mesh, i)
     first = generated.get(key)
     if first is None:
         first = generated[key] = _mesh_primitive(mesh, i)

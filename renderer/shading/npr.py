@@ -100,7 +100,7 @@ class ToonMode(ShadingMode):
         f, terms, normals = self.frame, px.terms, px.normals
         points = px.lerp(f.positions)
         sums = f.light(points, normals, terms.shininess)
-        k = px.item.shape[0]
+        k = px.slot.shape[0]
         rgb = np.empty((3, k), np.float32)
         colour = [kernel_input(np.broadcast_to(a, (3, k)), np.float32) for a in terms_rgb(terms)]
         npr_kernels.toon_kernel(
@@ -150,7 +150,7 @@ class HatchingMode(ShadingMode):
         f, terms, normals = self.frame, px.terms, px.normals
         points = px.lerp(f.positions)
         sums = f.light(points, normals, terms.shininess)
-        k = px.item.shape[0]
+        k = px.slot.shape[0]
         scale = np.float32(f.settings.hatching.scale)
         uv = px.lerp(self.uv, pixel_major=True).T * scale  # (K, 2)
         dx = dy = None
