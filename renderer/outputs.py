@@ -13,7 +13,6 @@ from pathlib import Path
 
 import numpy as np
 
-from renderer import output_kernels
 from renderer.kernels import KERNEL_LOCK, resolve_kernels
 from renderer.settings import RenderSettings
 
@@ -97,6 +96,8 @@ def color_to_rgba8(
     """(H, W, 4) premultiplied linear float → (H, W, 4) uint8 straight-alpha RGBA (big images
     in two threads, one half of the rows each; the numba kernel runs rows in parallel)."""
     if resolve_kernels(kernels) == "numba":
+        from renderer import output_kernels  # numba: only where colour is converted
+
         out = np.empty(color.shape, np.uint8)
         with KERNEL_LOCK:  # one parallel region at a time per process (renderer.kernels)
             output_kernels.rgba8_kernel(
@@ -249,23 +250,47 @@ def encode_exr(channels: dict[str, np.ndarray]) -> bytes:
 
 def encode_output(result, name: str, settings: RenderSettings) -> bytes:  # noqa: ANN001
     """Bytes of one named output (docs/service.md) of a RenderResult."""
+    return pack_output(name, output_planes(result, name, settings))
+
+
+Planes = dict[str, np.ndarray]
+"""An output before compression: ``{"png": (H, W[, C]) uint8/uint16}`` for a PNG, float32
+(H, W) channels by name for an EXR. Row r of every plane is row r of the image, so the planes
+of tiles of rows stitch into the frame's (stitch_planes)."""
+
+
+def output_planes(result, name: str, settings: RenderSettings) -> Planes:  # noqa: ANN001
+    """The pixels of one named output of a RenderResult, converted (8-bit sRGB, millimetres,
+    16-bit labels) but not yet compressed (pack_output)."""
     if name == "color.png":
-        return encode_png(color_to_rgba8(result.color, settings.color_space))
+        return {"png": color_to_rgba8(result.color, settings.color_space)}
     if name == "depth.png":
-        return encode_png(depth_to_mm16(result.depth))
+        return {"png": depth_to_mm16(result.depth)}
     if name == "label.png":
-        return encode_png(np.clip(result.labels, 0, 65535).astype(np.uint16))
+        return {"png": np.clip(result.labels, 0, 65535).astype(np.uint16)}
     if name == "depth.exr":
-        return encode_exr({"Z": result.depth})
+        return {"Z": result.depth}
     if name == "image.exr":
         c = result.color
-        return encode_exr(
-            {"R": c[..., 0], "G": c[..., 1], "B": c[..., 2], "A": c[..., 3], "Z": result.depth}
-        )
+        return {"R": c[..., 0], "G": c[..., 1], "B": c[..., 2], "A": c[..., 3], "Z": result.depth}
     if name == "normal.exr":
         n = result.normals
-        return encode_exr({"N.X": n[..., 0], "N.Y": n[..., 1], "N.Z": n[..., 2]})
+        return {"N.X": n[..., 0], "N.Y": n[..., 1], "N.Z": n[..., 2]}
     raise ValueError(f"unknown output {name!r}")
+
+
+def pack_output(name: str, planes: Planes) -> bytes:
+    """The file bytes of an output's planes (output_planes): PNG or EXR by its name."""
+    if name not in OUTPUT_MEDIA_TYPES:
+        raise ValueError(f"unknown output {name!r}")
+    if name.endswith(".png"):
+        return encode_png(planes["png"])
+    return encode_exr(planes)
+
+
+def stitch_planes(tiles: list[Planes]) -> Planes:
+    """The planes of a frame from those of its tiles of rows (top first)."""
+    return {key: np.concatenate([t[key] for t in tiles]) for key in tiles[0]}
 
 
 FORMAT_OUTPUTS = {

@@ -27,10 +27,15 @@ MAX_PEEL_LAYERS = 8
 """Layers peeled behind masked-out (alphaMode "mask") fragments, at most."""
 
 
-def band_ranges(width: int, height: int) -> list[tuple[int, int]]:
-    """The bands of rows [y0, y1): at most BAND_PIXELS pixels each."""
+def band_ranges(
+    width: int, height: int, first: int = 0, stop: int | None = None
+) -> list[tuple[int, int]]:
+    """The bands of rows [y0, y1) of rows [first, stop) (default: all ``height``): at most
+    BAND_PIXELS pixels each. (Where bands begin changes no pixel: the rasterizer's depth
+    keys step from each triangle's box, never from the band.)"""
+    stop = height if stop is None else stop
     band_rows = max(1, BAND_PIXELS // width)
-    return [(y0, min(height, y0 + band_rows)) for y0 in range(0, height, band_rows)]
+    return [(y0, min(stop, y0 + band_rows)) for y0 in range(first, stop, band_rows)]
 
 
 @dataclass
@@ -70,7 +75,8 @@ class BandDrawer:
 
     def __call__(self, bands: list[tuple[int, int]]) -> tuple[float, float]:
         raster_ms = shade_ms = 0.0
-        height = self.frame.depth.size // self.frame.width
+        first = self.frame.row0
+        rows = max(1, self.frame.depth.size // self.frame.width)
         for y0, y1 in bands:
             if self.cancel is not None and self.cancel():
                 raise RenderCancelled()
@@ -78,7 +84,7 @@ class BandDrawer:
             raster_ms += r
             shade_ms += s
             if self.progress is not None:
-                self.progress(y1 / height)
+                self.progress((y1 - first) / rows)
         return raster_ms, shade_ms
 
     def draw_band(self, y0: int, y1: int) -> tuple[float, float]:

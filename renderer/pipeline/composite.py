@@ -23,7 +23,8 @@ MAX_BLEND_LAYERS = 4
 
 @dataclass
 class Frame:
-    """The frame buffers over the H·W pixels (row-major).
+    """The frame buffers over H·W pixels (row-major): the whole frame, or rows [row0,
+    row0 + H) of a frame ``frame_height`` rows high (a tile).
 
     ``color`` and ``normals`` are indexed channel first (structure of arrays, as the shading
     stage produces them) but stored pixel first: they are transposed views of (H·W, C) arrays,
@@ -34,6 +35,8 @@ class Frame:
         depth: (H·W,) float32 view depth, +inf where empty.
         normals: (3, H·W) float32 world normals, 0 where empty.
         ids: (H·W,) int32 visible source triangle, -1 where empty.
+        width: W; row0: the frame row of the buffers' first row; frame_height: the frame's
+            rows (the environment's rays depend on it), H when the buffers are the frame.
     """
 
     color: np.ndarray
@@ -41,9 +44,20 @@ class Frame:
     normals: np.ndarray
     ids: np.ndarray
     width: int
+    row0: int = 0
+    frame_height: int = 0
 
     @classmethod
-    def allocate(cls, width: int, height: int, background: np.ndarray) -> Frame:
+    def allocate(
+        cls,
+        width: int,
+        height: int,
+        background: np.ndarray,
+        row0: int = 0,
+        frame_height: int | None = None,
+    ) -> Frame:
+        """Buffers of ``height`` rows from ``row0`` of a frame ``frame_height`` rows high
+        (default: the frame is ``height`` rows)."""
         n = width * height
         color = np.zeros((n, 4), np.float32)  # lazily zeroed pages: untouched where empty
         if np.any(background):
@@ -52,14 +66,28 @@ class Frame:
         depth = np.full(n, np.inf, np.float32)
         normals = np.zeros((n, 3), np.float32).T
         ids = np.full(n, -1, np.int32)
-        return cls(color, depth, normals, ids, width)
+        full = height if frame_height is None else frame_height
+        return cls(color, depth, normals, ids, width, row0, full)
+
+    def rows(self, y0: int, y1: int) -> Frame:
+        """Views of frame rows [y0, y1) (within these buffers)."""
+        a, b = (y0 - self.row0) * self.width, (y1 - self.row0) * self.width
+        return Frame(
+            self.color[:, a:b],
+            self.depth[a:b],
+            self.normals[:, a:b],
+            self.ids[a:b],
+            self.width,
+            y0,
+            self.frame_height,
+        )
 
     def write(self, vis: Visibility, shaded: ShadedPixels, background: np.ndarray) -> None:
         """Composites one band's shaded pixels over the background."""
         if resolve_kernels() == "numba":
             frame_kernels.frame_write_kernel(
                 vis.pixel,
-                vis.y0 * self.width,
+                (vis.y0 - self.row0) * self.width,
                 shaded.keep,
                 np.ascontiguousarray(shaded.rgba, np.float32),
                 np.ascontiguousarray(shaded.normals, np.float32),
@@ -73,7 +101,7 @@ class Frame:
             )
             return
         keep = shaded.keep
-        pixel = vis.pixel[keep] + vis.y0 * self.width
+        pixel = vis.pixel[keep] + (vis.y0 - self.row0) * self.width
         rgba = shaded.rgba[:, keep]
         if not np.all(rgba[3] == 1.0):
             rgba = rgba + (1.0 - rgba[3]) * background[:, None]
@@ -89,21 +117,22 @@ class Frame:
     ) -> None:
         """Fills the empty pixels of rows [y0, y1) with the environment seen along their rays
         (composited under any partly covered pixel)."""
-        start, stop = y0 * self.width, y1 * self.width
+        start, stop = (y0 - self.row0) * self.width, (y1 - self.row0) * self.width
         alpha = self.color[3, start:stop]
         empty = np.flatnonzero(alpha < 1.0)
         if empty.size == 0:
             return
         pixel = empty + start
-        height = self.depth.size // self.width
         px = (pixel % self.width + 0.5) / self.width * 2.0 - 1.0
-        py = 1.0 - (pixel // self.width + 0.5) / height * 2.0
+        py = 1.0 - (pixel // self.width + self.row0 + 0.5) / self.frame_height * 2.0
         inv = np.linalg.inv(camera.projection @ camera.view)
         if camera.kind == "orthographic":
             dirs = np.broadcast_to(camera.forward, (empty.size, 3))
         else:
-            ndc = np.stack([px, py, np.ones_like(px), np.ones_like(px)], axis=1)
-            far = ndc @ inv.T
+            # The far plane's point of each pixel, inv · (px, py, 1, 1), term by term: a
+            # matrix product's rounding may depend on where a row lies in its block, and a
+            # pixel's colour must not depend on the tile it is drawn in.
+            far = px[:, None] * inv[:, 0] + py[:, None] * inv[:, 1] + (inv[:, 2] + inv[:, 3])
             far = far[:, :3] / far[:, 3:4]
             dirs = far - camera.eye
         radiance = environment_background(env, dirs, intensity).T
@@ -156,7 +185,7 @@ def draw_translucent(
         after[vis.pixel] = vis.key
     p = np.flatnonzero(touched)
     if p.size:
-        q = p + y0 * width
+        q = p + (y0 - frame.row0) * width
         under = frame.color[:, q]
         frame.color[:, q] = acc[:, p] + (1.0 - acc[3, p]) * under
 

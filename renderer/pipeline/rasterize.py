@@ -129,6 +129,7 @@ def setup_triangles(
     cull_back: np.ndarray | None = None,
     ortho_z: tuple[float, float] = (1.0, 0.0),
     kernels: str | None = None,
+    rows: tuple[int, int] | None = None,
 ) -> RasterSetup:
     """Viewport transform, snapping, culling and edge setup.
 
@@ -143,13 +144,19 @@ def setup_triangles(
         ortho_z: (p22, p23) of an orthographic projection (z_ndc = p22·z + p23), to recover
             the view depth; unused for perspective.
         kernels: ``numba`` or ``numpy`` (see renderer.kernels); both give identical arrays.
+        rows: [y0, y1) of the frame to set up for (sort-first tiles): only the triangles whose
+            box overlaps these rows are kept, in the frame's order, and every kept triangle's
+            arrays are those of the whole frame's setup (the frame's coordinates and box).
 
     Returns:
-        The setup of the triangles that can cover a pixel centre; zero-area (degenerate)
-        triangles and back faces to cull are gone.
+        The setup of the triangles that can cover a pixel centre (of ``rows``); zero-area
+        (degenerate) triangles and back faces to cull are gone.
     """
+    row0, row1 = (0, height) if rows is None else rows
     if resolve_kernels(kernels) == "numba":
-        return _setup_triangles_numba(tris, width, height, perspective, cull_back, ortho_z)
+        return _setup_triangles_numba(
+            tris, width, height, perspective, cull_back, ortho_z, row0, row1
+        )
 
     def viewport(clip: np.ndarray) -> tuple[np.ndarray, ...]:
         w = clip[..., 3]
@@ -198,7 +205,7 @@ def setup_triangles(
     hi_y = np.minimum(
         np.floor((np.maximum(np.maximum(fy[0], fy[1]), fy[2]) - half) * inv), height - 1
     )
-    keep &= (lo_x <= hi_x) & (lo_y <= hi_y)
+    keep &= (lo_x <= hi_x) & (np.maximum(lo_y, row0) <= np.minimum(hi_y, row1 - 1))
     idx = np.flatnonzero(keep)
     front = front[idx]
 
@@ -341,7 +348,10 @@ class Spans:
         tri: (S,) raster triangle.
         x0, y0, w, h: (S,) first pixel and size.
         edge0, step_x, step_y: (3, S) int64 edge values and per-pixel steps.
-        depth: (3, S) float64 depth value at the first pixel and its steps in x and y.
+        depth: (3, S) float64 depth value at the span's depth origin (its first column, and
+            the first row of its triangle's box or of the box's tile, whatever the band) and
+            its steps in x and y.
+        depth_row: (S,) int64 the span's first row minus its depth origin's row.
         full: (S,) bool: every edge is non-negative over the span (no test needed).
         small: (S,) bool: int32 arithmetic is exact over the span.
         alive: (S,) bool: no edge misses the span entirely (the others are skipped).
@@ -356,6 +366,7 @@ class Spans:
     step_x: np.ndarray
     step_y: np.ndarray
     depth: np.ndarray
+    depth_row: np.ndarray
     full: np.ndarray
     small: np.ndarray
     alive: np.ndarray
@@ -374,6 +385,7 @@ class Spans:
                     "step_x",
                     "step_y",
                     "depth",
+                    "depth_row",
                     "full",
                     "small",
                     "alive",
@@ -396,10 +408,12 @@ def _spans(setup: RasterSetup, y0: int, y1: int, include: np.ndarray | None = No
     r = np.flatnonzero(in_band)
     bx0, bx1 = box[r, 0], box[r, 2]
     by0, by1 = np.maximum(box[r, 1], y0), np.minimum(box[r, 3], y1 - 1)
-    big = ((bx1 - bx0) >= TILE) | ((by1 - by0) >= TILE)
+    # Tiled or not by the whole box, never the band: depth keys do not depend on the bands.
+    big = ((bx1 - bx0) >= TILE) | ((box[r, 3] - box[r, 1]) >= TILE)
     small = ~big
     tri, sx0, sy0 = r[small], bx0[small], by0[small]
     sx1, sy1 = bx1[small], by1[small]
+    depth_y0 = box[tri, 1]  # the row the depth keys step from: the box's, or its tile's
     if big.any():
         rb = r[big]
         gx0, gx1, gy0, gy1 = bx0[big], bx1[big], by0[big], by1[big]
@@ -415,6 +429,7 @@ def _spans(setup: RasterSetup, y0: int, y1: int, include: np.ndarray | None = No
         sy0 = np.concatenate([sy0, np.maximum(ty, gy0[owner])])
         sx1 = np.concatenate([sx1, np.minimum(tx + TILE - 1, gx1[owner])])
         sy1 = np.concatenate([sy1, np.minimum(ty + TILE - 1, gy1[owner])])
+        depth_y0 = np.concatenate([depth_y0, np.maximum(ty, box[rb[owner], 1])])
 
     e = setup.edge[tri].T  # (9, S)
     ox, oy = sx0 - box[tri, 0], sy0 - box[tri, 1]
@@ -431,7 +446,8 @@ def _spans(setup: RasterSetup, y0: int, y1: int, include: np.ndarray | None = No
     step_y = np.where(inside, 0, step_y)
     exact32 = (inside | ((e_max - e_min) < INT32_SAFE)).all(axis=0)
     plane = setup.depth_plane[tri].T  # (3, S): a, b, c at the box origin
-    depth = np.stack([plane[2] + plane[0] * ox + plane[1] * oy, plane[0], plane[1]])
+    depth_oy = depth_y0 - box[tri, 1]
+    depth = np.stack([plane[2] + plane[0] * ox + plane[1] * depth_oy, plane[0], plane[1]])
     return Spans(
         tri,
         sx0,
@@ -442,6 +458,7 @@ def _spans(setup: RasterSetup, y0: int, y1: int, include: np.ndarray | None = No
         step_x,
         step_y,
         depth,
+        sy0 - depth_y0,
         inside.all(axis=0),
         exact32,
         alive,
@@ -564,7 +581,8 @@ def _rasterize_chunk(
         np.maximum.at(band, pixel, key | tri.astype(np.uint64))
         return
     d = spans.depth[:, part].astype(np.float32)
-    value = d[0][span] + d[1][span] * dx.astype(np.float32) + d[2][span] * dy.astype(np.float32)
+    depth_dy = (dy.astype(np.int64) + spans.depth_row[part][span]).astype(np.float32)
+    value = d[0][span] + d[1][span] * dx.astype(np.float32) + d[2][span] * depth_dy
     if setup.perspective:
         # 1/w: larger is nearer; invert the bit pattern so that smaller keys are nearer.
         bits = np.uint32(0xFFFFFFFF) - np.maximum(value, np.float32(0)).view(np.uint32)
@@ -714,6 +732,8 @@ def _setup_triangles_numba(
     perspective: bool,
     cull_back: np.ndarray | None,
     ortho_z: tuple[float, float],
+    row0: int,
+    row1: int,
 ) -> RasterSetup:
     vertices = np.ascontiguousarray(tris.vertices, np.float64)
     faces = np.ascontiguousarray(tris.faces, np.int64).reshape(-1, 3)
@@ -722,7 +742,9 @@ def _setup_triangles_numba(
     cull = _NONE_BOOL if cull_back is None else np.ascontiguousarray(cull_back, bool)
     unclipped = tris.unclipped
     keep = np.empty(source.shape[0], bool)
-    rk.setup_keep_kernel(vertices, faces, pieces, unclipped, source, cull, width, height, keep)
+    rk.setup_keep_kernel(
+        vertices, faces, pieces, unclipped, source, cull, width, height, row0, row1, keep
+    )
     idx = np.flatnonzero(keep)
     r = idx.size
     edge = np.empty((r, 9), np.int64)

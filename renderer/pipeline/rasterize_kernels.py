@@ -66,9 +66,10 @@ def _box(fx0, fx1, fx2, fy0, fy1, fy2, width, height):  # noqa: ANN001, ANN202
 
 @njit(cache=True, parallel=True)
 def setup_keep_kernel(
-    vertices, faces, pieces, unclipped, source, cull_back, width, height, out_keep
+    vertices, faces, pieces, unclipped, source, cull_back, width, height, row0, row1, out_keep
 ):  # noqa: ANN001
-    """Pass 1 of setup: which of the U + C candidates can cover a pixel centre.
+    """Pass 1 of setup: which of the U + C candidates can cover a pixel centre of rows
+    [row0, row1) (the whole frame, or one tile of it: sort-first).
 
     Args:
         vertices: (V, 4) float64 clip vertices; faces: (U, 3) int64; pieces: (C, 3, 4) float64.
@@ -86,7 +87,7 @@ def setup_keep_kernel(
         if cull and not area < 0 and cull_back[source[j]]:
             keep = False
         lo_x, lo_y, hi_x, hi_y = _box(fx0, fx1, fx2, fy0, fy1, fy2, width, height)
-        out_keep[j] = keep and lo_x <= hi_x and lo_y <= hi_y
+        out_keep[j] = keep and lo_x <= hi_x and max(lo_y, row0) <= min(hi_y, row1 - 1)
 
 
 @njit(cache=True, inline="always")
@@ -252,9 +253,11 @@ def rasterize_kernel(
         ubits = vals.view(np.uint32)  # the bit patterns order like the non-negative values
         for m in range(counts[b], counts[b + 1]):
             r = members[m]
-            bx0, bx1 = box[r, 0], box[r, 2]
-            gy0, gy1 = max(box[r, 1], y0), min(box[r, 3], y1 - 1)  # band-clipped box rows
-            big = (bx1 - bx0) >= TILE or (gy1 - gy0) >= TILE
+            bx0, bx1, by0 = box[r, 0], box[r, 2], box[r, 1]
+            gy0, gy1 = max(by0, y0), min(box[r, 3], y1 - 1)  # band-clipped box rows
+            # Tiled or not by the whole box (never the band), so that a pixel's depth key does
+            # not depend on where bands or tiles of the frame begin.
+            big = (bx1 - bx0) >= TILE or (box[r, 3] - by0) >= TILE
             pa, pb, pc = depth_plane[r, 0], depth_plane[r, 1], depth_plane[r, 2]
             fa, fb = np.float32(pa), np.float32(pb)
             tri_bits = np.uint64(r)
@@ -274,8 +277,9 @@ def rasterize_kernel(
                         if painter_key > band[base + x]:
                             band[base + x] = painter_key
                     continue
-                # Depth keys stepped in float32 from the span origin, as the reference does.
-                sy0 = max((y // TILE) * TILE, gy0) if big else gy0
+                # Depth keys stepped in float32 from the depth origin, as the reference does:
+                # the box's corner, or the corner of the TILE × TILE tile of it (big boxes).
+                sy0 = max((y // TILE) * TILE, by0) if big else by0
                 dyf = np.float32(y - sy0)
                 x = lo
                 while x <= hi:
@@ -286,7 +290,7 @@ def rasterize_kernel(
                     else:
                         sx0 = bx0
                         seg_end = hi
-                    d0 = np.float32(pc + pa * (sx0 - bx0) + pb * (sy0 - box[r, 1]))
+                    d0 = np.float32(pc + pa * (sx0 - bx0) + pb * (sy0 - by0))
                     count = seg_end + 1 - x
                     for t in range(count):  # segments lie in one tile: at most TILE pixels
                         vals[t] = d0 + fa * np.float32(bx0 + x + t - sx0) + fb * dyf

@@ -24,6 +24,7 @@ from renderer.pipeline.composite import Frame, background_color
 from renderer.pipeline.geometry import WorldGeometry, gather_geometry, to_clip
 from renderer.pipeline.rasterize import RasterSetup, painter_order, setup_triangles
 from renderer.pipeline.resolve import resolve_frame
+from renderer.pipeline.wireframe import wireframe_margin
 from renderer.scene.model import Scene, WorldLight
 from renderer.settings import Limits, RenderSettings, check_limits
 from renderer.shading.environment import EnvironmentMap, environment_from_settings
@@ -62,8 +63,9 @@ def render(
     progress: Callable[[float], None] | None = None,
     threads: int | None = None,
     kernels: str | None = None,
+    rows: tuple[int, int] | None = None,
 ) -> RenderResult:
-    """Renders ``scene`` with ``settings``.
+    """Renders ``scene`` with ``settings`` (the whole frame, or the output rows ``rows``).
 
     Args:
         scene: the scene.
@@ -75,15 +77,24 @@ def render(
             setting, every core unless renderer.kernels.set_kernel_threads said otherwise).
         kernels: ``numba`` (compiled kernels) or ``numpy`` (the reference); None reads
             ``$RENDER_KERNELS`` (see renderer.kernels).
+        rows: output rows [y0, y1) to render: a tile of the frame (sort-first). The result
+            holds those rows only ((y1 − y0, W) images) and is bit for bit those rows of the
+            whole frame's render: camera, shadow maps, environment, supersampling grid, guard
+            band and wireframe lines are the whole frame's, and only the triangles whose screen
+            box overlaps the rows are set up and rasterized. renderer.tiles splits a frame
+            into such tiles and stitches them.
 
     Raises:
         SettingsError, SceneError: bad camera settings, an empty scene, non-finite positions.
         LimitError: a setting or the triangle count over ``limits``.
         RenderCancelled: ``cancel()`` returned True.
+        ValueError: ``rows`` not within the frame's height, or empty.
     """
     limits = limits or Limits()
+    if rows is not None and not 0 <= rows[0] < rows[1] <= settings.height:
+        raise ValueError(f"rows {rows} are not rows of a frame {settings.height} rows high")
     with KERNEL_LOCK, using_kernels(kernels) as chosen:
-        return _render(scene, settings, limits, cancel, progress, threads, chosen)
+        return _render(scene, settings, limits, cancel, progress, threads, chosen, rows)
 
 
 def _render(
@@ -94,6 +105,7 @@ def _render(
     progress: Callable[[float], None] | None,
     threads: int | None,
     kernels: str,
+    rows: tuple[int, int] | None = None,
 ) -> RenderResult:
     """:func:`render` with the kernels chosen: the stages in order."""
     laps = _Laps()
@@ -105,7 +117,13 @@ def _render(
     tris = transform_and_clip(geometry, camera, width, height, kernels)
     laps.lap("transform_clip")
 
-    setup = set_up_triangles(tris, geometry, camera, settings, width, height, kernels)
+    # The tile's rows at the supersampled resolution, and the rows drawn for it: a margin
+    # more where the shading mode's frame pass reads around a pixel (the wireframe's lines).
+    out_y0, out_y1 = rows if rows is not None else (0, settings.height)
+    tile = (out_y0 * s, out_y1 * s)
+    margin = wireframe_margin(settings) if settings.shading == "wireframe" else 0
+    drawn = (max(0, tile[0] - margin), min(height, tile[1] + margin))
+    setup = set_up_triangles(tris, geometry, camera, settings, width, height, kernels, drawn)
     environment = None
     if settings.environment is not None:
         environment = environment_from_settings(
@@ -116,14 +134,15 @@ def _render(
 
     with kernel_threads(threads):
         frame, raster_ms, shade_ms = draw_bands(
-            setup, shader, settings, camera, environment, kernels, cancel, progress
+            setup, shader, settings, camera, environment, kernels, cancel, progress, drawn
         )
     laps.record("rasterize", raster_ms)
     laps.record("shade", shade_ms)
     laps.restart()
 
+    frame = frame.rows(*tile)
     color, depth, normals, labels, triangle_ids = resolve_frame(
-        frame, geometry, s, width, height, kernels
+        frame, geometry, s, width, tile[1] - tile[0], kernels
     )
     laps.lap("resolve")
     return RenderResult(
@@ -134,7 +153,7 @@ def _render(
         triangle_ids=triangle_ids,
         stats={
             "triangles": geometry.triangle_count,
-            "pixels": settings.width * settings.height,
+            "pixels": settings.width * (out_y1 - out_y0),
             "timings_ms": laps.timings,
             "warnings": list(scene.warnings),
         },
@@ -183,9 +202,11 @@ def set_up_triangles(
     width: int,
     height: int,
     kernels: str,
+    rows: tuple[int, int] | None = None,
 ) -> RasterSetup:
     """The rasterizer's triangle setup: back faces culled where asked (not of double-sided
-    materials), drawing order for the painter's algorithm."""
+    materials), drawing order for the painter's algorithm; only the triangles overlapping
+    ``rows`` (supersampled rows [y0, y1)) when given."""
     cull = None
     if settings.cull_backfaces:
         double_sided = np.array([it.material.double_sided for it in geometry.items], bool)
@@ -198,6 +219,7 @@ def set_up_triangles(
         cull,
         ortho_z=(camera.projection[2, 2], camera.projection[2, 3]),
         kernels=kernels,
+        rows=rows,
     )
     if settings.visibility == "painter":
         view_z = -(geometry.positions @ camera.view[2, :3] + camera.view[2, 3])
@@ -214,12 +236,15 @@ def draw_bands(
     kernels: str,
     cancel: Callable[[], bool] | None,
     progress: Callable[[float], None] | None,
+    rows: tuple[int, int] | None = None,
 ) -> tuple[Frame, float, float]:
-    """The frame, band by band (rasterize → shade → composite), then the shading mode's pass
-    over the whole frame; with the milliseconds spent rasterizing and shading."""
+    """The frame's rows [y0, y1) (supersampled; default all), band by band (rasterize → shade
+    → composite), then the shading mode's pass over them; with the milliseconds spent
+    rasterizing and shading."""
     width, height = setup.width, setup.height
+    y0, y1 = rows if rows is not None else (0, height)
     background = background_color(settings)
-    frame = Frame.allocate(width, height, background)
+    frame = Frame.allocate(width, y1 - y0, background, row0=y0, frame_height=height)
     behind = None
     if settings.background == "environment" and environment is not None:
         behind = (camera, environment, settings.environment.intensity)
@@ -235,8 +260,9 @@ def draw_bands(
         cancel=cancel,
         progress=progress,
     )
-    raster_ms, shade_ms = drawer(band_ranges(width, height))
-    shader.finish(setup, frame.depth, frame.color, background)  # the mode's pass over the frame
+    raster_ms, shade_ms = drawer(band_ranges(width, height, y0, y1))
+    # the mode's pass over the frame's rows
+    shader.finish(setup, frame.depth, frame.color, background, frame.row0)
     return frame, raster_ms, shade_ms
 
 

@@ -24,6 +24,7 @@ import math
 import numpy as np
 
 from renderer.pipeline.rasterize import RasterSetup
+from renderer.settings import RenderSettings
 
 EDGE_SAMPLES_PER_CHUNK = 1 << 18
 DEPTH_TOLERANCE = 1e-3
@@ -53,22 +54,38 @@ def line_coverage(
     return _square_cdf(d + width / 2, a, b) - _square_cdf(d - width / 2, a, b)
 
 
+def wireframe_margin(settings: RenderSettings) -> int:
+    """Rows (supersampled) beyond a tile whose triangles and depth its lines depend on: a line
+    reaches ``width / 2 + √½`` from its edge, an edge lies up to a pixel outside its
+    triangle's box of pixel centres, and hidden-line removal reads the depth a pixel beyond."""
+    width = settings.wireframe.line_width * settings.samples_per_axis
+    return math.ceil(width / 2.0 + math.sqrt(0.5)) + 3
+
+
 def wireframe_coverage(
-    setup: RasterSetup, depth: np.ndarray, width: float = 1.0, hidden_removed: bool = True
+    setup: RasterSetup,
+    depth: np.ndarray,
+    width: float = 1.0,
+    hidden_removed: bool = True,
+    row0: int = 0,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The pixels the frame's edges cover.
+    """The pixels the frame's edges cover, in rows [row0, row0 + H) of the frame.
 
     Args:
-        setup: the frame's triangle setup.
-        depth: (H × W,) float32 z-buffer of the frame (view depth, +inf where empty).
+        setup: the frame's triangle setup (or a tile's: the triangles overlapping its rows).
+        depth: (H × W,) float32 z-buffer of those rows (view depth, +inf where empty); the
+            lines of rows within wireframe_margin of a tile's edge need the rows beyond it.
         width: line width in this frame's pixels.
         hidden_removed: drop lines behind the visible surfaces.
+        row0: the frame row of the buffer's first row.
 
     Returns:
-        (pixel (M,) int64 flat indices, coverage (M,) float32 in (0, 1], raster triangle (M,)
-        int64), one entry per pixel: its largest coverage (the nearest line on ties).
+        (pixel (M,) int64 flat indices into the H × W rows, coverage (M,) float32 in (0, 1],
+        raster triangle (M,) int64), one entry per pixel: its largest coverage (the nearest
+        line on ties).
     """
     frame_w, frame_h = setup.width, setup.height
+    row1 = row0 + depth.size // frame_w
     a_idx, b_idx = np.array([0, 1, 2]), np.array([1, 2, 0])
     # An edge u-v lies on a source edge when both ends have a zero barycentric in common
     # (always so for unclipped triangles).
@@ -96,9 +113,9 @@ def wireframe_coverage(
     first_px = np.ceil(lo - 0.5).astype(np.int64)
     steps = np.maximum(np.floor(hi - 0.5).astype(np.int64) - first_px + 1, 0)
     across = 2 * math.ceil(reach * math.sqrt(2.0)) + 1  # minor pixels per step, slope ≤ 1
-    best = np.zeros(frame_w * frame_h, np.float32)
-    best_d = np.full(frame_w * frame_h, np.inf, np.float32)
-    owner = np.full(frame_w * frame_h, -1, np.int64)
+    best = np.zeros(depth.size, np.float32)
+    best_d = np.full(depth.size, np.inf, np.float32)
+    owner = np.full(depth.size, -1, np.int64)
     total = np.cumsum(steps) * across
     start = 0
     while start < steps.size:
@@ -120,7 +137,7 @@ def wireframe_coverage(
         ax_e = axis[e]
         px = np.where(ax_e == 0, major_px, minor_px)
         py = np.where(ax_e == 0, minor_px, major_px)
-        ok = (px >= 0) & (px < frame_w) & (py >= 0) & (py < frame_h)
+        ok = (px >= 0) & (px < frame_w) & (py >= row0) & (py < row1)
         px, py, e = px[ok], py[ok], e[ok]
         # Distance from the pixel centre to the segment, and the segment's nearest point.
         ab = b[e] - a[e]
@@ -144,10 +161,11 @@ def wireframe_coverage(
             surface = np.full(x0.shape, -np.inf, np.float32)
             for dx, dy in ((0, 0), (1, 0), (0, 1), (1, 1)):
                 cx = np.clip(x0 + dx, 0, frame_w - 1)
-                cy = np.clip(y0 + dy, 0, frame_h - 1)
+                # (clipped to the buffer's rows: only in a tile's margin, never inside it)
+                cy = np.clip(y0 + dy, max(0, row0), min(frame_h, row1) - 1) - row0
                 surface = np.maximum(surface, depth[cy * frame_w + cx])
             keep &= ~(d > surface * (1 + DEPTH_TOLERANCE) + 1e-6)
-        pixel = (py * frame_w + px)[keep]
+        pixel = ((py - row0) * frame_w + px)[keep]
         coverage, d, e = coverage[keep].astype(np.float32), d[keep].astype(np.float32), e[keep]
         # Largest coverage per pixel, then the nearest line, then the lowest edge.
         order = np.lexsort((e, d, -coverage, pixel))

@@ -72,9 +72,15 @@ class ShadingMode:
         raise NotImplementedError
 
     def finish(
-        self, setup: RasterSetup, depth: np.ndarray, color: np.ndarray, background: np.ndarray
+        self,
+        setup: RasterSetup,
+        depth: np.ndarray,
+        color: np.ndarray,
+        background: np.ndarray,
+        row0: int = 0,
     ) -> None:
-        """A pass over the whole (4, H·W) colour after every band; nothing by default."""
+        """A pass over the (4, H·W) colour of the frame's rows [row0, row0 + H) after every
+        band; nothing by default."""
 
 
 class PhongMode(ShadingMode):
@@ -183,7 +189,12 @@ class WireframeMode(ShadingMode):
         return px.terms.base, px.terms.alpha, px.normals
 
     def finish(
-        self, setup: RasterSetup, depth: np.ndarray, color: np.ndarray, background: np.ndarray
+        self,
+        setup: RasterSetup,
+        depth: np.ndarray,
+        color: np.ndarray,
+        background: np.ndarray,
+        row0: int = 0,
     ) -> None:
         settings = self.frame.settings
         lines = settings.wireframe
@@ -192,6 +203,7 @@ class WireframeMode(ShadingMode):
             depth,
             width=lines.line_width * settings.samples_per_axis,
             hidden_removed=lines.hidden_line_removal,
+            row0=row0,
         )
         if lines.line_color is not None:
             rgba = np.asarray(lines.line_color, np.float32)

@@ -178,10 +178,16 @@ class Shader:
         return ShadedPixels(rgba, normals, keep)
 
     def finish(
-        self, setup: RasterSetup, depth: np.ndarray, color: np.ndarray, background: np.ndarray
+        self,
+        setup: RasterSetup,
+        depth: np.ndarray,
+        color: np.ndarray,
+        background: np.ndarray,
+        row0: int = 0,
     ) -> None:
-        """The mode's pass over the whole frame after every band is shaded (if it has one)."""
-        self.mode.finish(setup, depth, color, background)
+        """The mode's pass over the frame's buffers (rows from ``row0``) after every band is
+        shaded (if it has one)."""
+        self.mode.finish(setup, depth, color, background, row0)
 
     def _shade_part(
         self, vis: Visibility, part: slice
