@@ -138,6 +138,17 @@ class ServiceSettings(BaseSettings):
         le=64,
         description="kernel threads of each worker; 0 = the cores divided among the workers",
     )
+    tile_split_pixels: int = Field(
+        4 * 1024 * 1024,
+        ge=0,
+        description=(
+            "frames of more pixels (width × height) are split into tiles of rows rendered "
+            "side by side by the workers, then stitched; 0 = never split"
+        ),
+    )
+    tiles: int = Field(
+        0, ge=0, le=16, description="tiles a split frame is cut into; 0 = one per worker"
+    )
 
     @model_validator(mode="after")
     def _dask_needs_a_scheduler(self) -> ServiceSettings:

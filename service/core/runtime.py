@@ -63,6 +63,8 @@ class Runtime:
             texture_cache_bytes=settings.texture_cache_bytes,
             on_wait=lambda kind, s: self.metrics.queue_wait.labels(kind).observe(s),
             executor_factory=self._dask_executor if settings.executor == "dask" else None,
+            tile_split_pixels=settings.tile_split_pixels,
+            tiles=settings.tiles or None,
         )
         self._unstarted: set[str] = set()  # jobs given to the pool and waiting for a turn
         self._wake = asyncio.Event()

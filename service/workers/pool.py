@@ -15,6 +15,16 @@ worker frees and both lines wait, the line that did not get the previous worker 
 the two kinds alternate, so a job waits behind at most one synchronous render per free worker
 (and at most one claimed job waits here; the other queued jobs wait in the store), and a burst
 of jobs cannot starve the synchronous renders either.
+
+Big frames: a render of more than ``tile_split_pixels`` pixels (``RENDER_TILE_SPLIT_PIXELS``)
+is split into ``tiles`` tiles of rows (renderer.tiles.split_rows), each a task of its own on the
+executor, so the workers draw one frame side by side (sort-first: each tile sets up only the
+triangles that overlap it). The render keeps its one slot and one turn; its tiles share its
+cancel flag (a cancel, a client gone or a failed tile stops them all at their next band),
+each has its own progress and pid entry (the render's progress is their mean), a tile whose
+worker died is run again alone, and the watchdog kills the workers of every tile still running
+past the time limit. Once every tile is in, the service stitches their planes and encodes the
+outputs (tasks.finish_tiles, in a thread): the bytes are those of a one-task render.
 """
 
 from __future__ import annotations
@@ -22,6 +32,7 @@ from __future__ import annotations
 import asyncio
 import collections
 import contextlib
+import dataclasses
 import logging
 import multiprocessing
 import os
@@ -37,14 +48,19 @@ from typing import Any
 from service.workers.dask_backend import ExecutorLost
 from service.workers.tasks import (
     CANCELLED,
+    RENDER_SHARE,
     TIMED_OUT,
     RenderTask,
     TaskResult,
+    finish_tiles,
     init_worker,
     run_task,
     timeout_problem,
     warm_up,
 )
+
+MAX_TILES = 16
+"""Tiles one frame is split into, at most (each has a progress and pid entry of its own)."""
 
 log = logging.getLogger("service.pool")
 
@@ -181,6 +197,9 @@ class RenderPool:
         kernel_threads: numba threads of each worker process.
         texture_cache_bytes: decoded textures each worker keeps (None: the renderer's default).
         on_wait: called with (kind, seconds) when a task gets its turn (the queue wait).
+        tile_split_pixels: frames of more pixels (width × height) are split into tiles; 0
+            never splits.
+        tiles: tiles of a split frame (at most MAX_TILES; default: ``workers``).
     """
 
     def __init__(
@@ -195,17 +214,24 @@ class RenderPool:
         kernel_threads: int = 1,
         texture_cache_bytes: int | None = None,
         on_wait: Callable[[str, float], None] | None = None,
+        tile_split_pixels: int = 0,
+        tiles: int | None = None,
     ):
         self.workers = workers
+        self.tile_split_pixels = tile_split_pixels
+        self.tiles = max(1, min(MAX_TILES, tiles or workers))
         self.queue_length = queue_length
         self.capacity = workers + queue_length
         self.retries = retries
         self.grace_s = grace_s
         ctx = multiprocessing.get_context("spawn")
         slots = self.capacity + 1
+        self.slots = slots
         self.cancel_flags = ctx.RawArray("b", slots)
-        self.progress = ctx.RawArray("d", slots)
-        self.pids = ctx.RawArray("q", slots)
+        # progress and pids: one entry per slot, then MAX_TILES per slot for split frames
+        self.progress = ctx.RawArray("d", slots * (1 + MAX_TILES))
+        self.pids = ctx.RawArray("q", slots * (1 + MAX_TILES))
+        self._tiled: dict[int, int] = {}  # slot -> tiles of the split frame it runs
         self._free_slots = list(range(slots))
         self._in_flight = 0
         self._on_restart = on_restart
@@ -348,7 +374,29 @@ class RenderPool:
             ).start()
 
     def slot_progress(self, slot: int) -> float:
+        tiles = self._tiled.get(slot)
+        if tiles:
+            entries = [self.progress[self.tile_entry(slot, i)] for i in range(tiles)]
+            return float(sum(entries) / tiles)
         return float(self.progress[slot])
+
+    def tile_entry(self, slot: int, tile: int) -> int:
+        """The progress and pid entry of tile ``tile`` of the split frame in ``slot``."""
+        return self.slots + slot * MAX_TILES + tile
+
+    def tile_rows(self, task: RenderTask) -> list[tuple[int, int]] | None:
+        """The tiles of rows a task's frame is split into, or None to render it whole
+        (small frames, one tile, Drake's renders)."""
+        settings = task.settings
+        pixels = settings.width * settings.height
+        if not self.tile_split_pixels or pixels <= self.tile_split_pixels or self.tiles < 2:
+            return None
+        if task.drake is not None:
+            return None
+        from renderer.tiles import split_rows
+
+        rows = split_rows(settings.height, self.tiles)
+        return rows if len(rows) > 1 else None
 
     async def run(
         self,
@@ -380,9 +428,126 @@ class RenderPool:
                 on_start()
             if self._on_wait is not None:
                 self._on_wait(kind, max(0.0, time.monotonic() - queued))
+            tiles = self.tile_rows(task)
+            if tiles is not None:
+                return await self._split(task, slot, tiles, abandoned, patient)
             return await self._tries(task, slot, abandoned, patient)
         finally:
             self._end_turn()
+
+    async def _split(
+        self,
+        task: RenderTask,
+        slot: int,
+        tiles: list[tuple[int, int]],
+        abandoned: Callable[[], Awaitable[bool]] | None,
+        patient: bool,
+    ) -> TaskResult:
+        """A frame as one task per tile of rows, then stitched (module docstring)."""
+        if self.remote_cancel:
+            task.cancel_event = f"render-cancel-{uuid.uuid4().hex}"
+            self._events[slot] = task.cancel_event
+        parts = [
+            dataclasses.replace(task, rows=rows, progress_slot=self.tile_entry(slot, i))
+            for i, rows in enumerate(tiles)
+        ]
+        for part in parts:
+            self.progress[part.progress_slot] = 0.0
+            self.pids[part.progress_slot] = 0
+        self._tiled[slot] = len(parts)
+        try:
+            results = await self._run_tiles(parts, slot, abandoned, patient)
+            failed = next((r for r in results if not r.ok), None)
+            if failed is not None:
+                return failed
+            return await asyncio.to_thread(finish_tiles, task, results)
+        finally:
+            self._tiled.pop(slot, None)
+            event = self._events.pop(slot, None)
+            if event is not None:
+                await asyncio.to_thread(self.executor.clear_cancel, event)
+
+    async def _run_tiles(
+        self,
+        parts: list[RenderTask],
+        slot: int,
+        abandoned: Callable[[], Awaitable[bool]] | None,
+        patient: bool,
+    ) -> list[TaskResult]:
+        """Every tile's result (in order). The first tile that fails (a problem, a cancel)
+        stops the others and its result stands for the frame's; a tile whose worker died is
+        submitted again alone (``retries`` times), one lost with a cluster's scheduler once it
+        is back."""
+        results: list[TaskResult | None] = [None] * len(parts)
+        tries = [0] * len(parts)
+        running: dict[asyncio.Future, tuple[int, Future]] = {}
+        limit = parts[0].time_limit_s + self.grace_s
+        started: float | None = None
+        lost_since: float | None = None
+        stopping: TaskResult | None = None
+
+        def submit(i: int) -> None:
+            tries[i] += 1
+            self.pids[parts[i].progress_slot] = 0
+            future = self.executor.submit(run_task, parts[i])
+            running[asyncio.wrap_future(future)] = (i, future)
+
+        for i in range(len(parts)):
+            submit(i)
+        while running:
+            done, _ = await asyncio.wait(
+                set(running), timeout=0.25, return_when=asyncio.FIRST_COMPLETED
+            )
+            for wrapped in done:
+                i, _future = running.pop(wrapped)
+                try:
+                    result = wrapped.result()
+                except ExecutorLost as exc:
+                    tries[i] -= 1
+                    lost_since = lost_since or time.monotonic()
+                    if not patient and time.monotonic() - lost_since > parts[i].time_limit_s:
+                        self._flag(slot, CANCELLED)
+                        raise WorkerDied(f"the render cluster is unreachable: {exc}") from exc
+                    log.warning("render cluster lost; resubmitting a tile")
+                    await self._reconnected()
+                    submit(i)
+                    continue
+                except BrokenProcessPool as exc:
+                    try:
+                        result = self._after_death(parts[i], slot, tries[i], exc)
+                    except WorkerDied:
+                        self._flag(slot, CANCELLED)  # the other tiles stop
+                        raise
+                    if result is None:
+                        submit(i)  # only the lost tile runs again
+                        continue
+                results[i] = result
+                self.progress[parts[i].progress_slot] = RENDER_SHARE  # encoding is the rest
+                if not result.ok and stopping is None:
+                    stopping = result
+                    self._flag(slot, CANCELLED)  # the other tiles stop at their next band
+            if stopping is not None or not running:
+                continue
+            if abandoned is not None and not self.cancel_flags[slot] and await abandoned():
+                log.info("client went away; cancelling its tiles", extra={"slot": slot})
+                self._flag(slot, CANCELLED)
+            entries = [parts[i].progress_slot for i, _ in running.values()]
+            if started is None and (self.remote_cancel or any(self.pids[e] for e in entries)):
+                started = time.monotonic()  # queued time does not count against the limit
+            if started is not None and time.monotonic() - started > limit:
+                self._flag(slot, TIMED_OUT)
+                for e in entries:
+                    self._kill_entry(e)
+                abandon = getattr(self.executor, "abandon", None)
+                for _i, future in running.values():
+                    if abandon is not None:
+                        abandon(future)
+                with contextlib.suppress(BaseException):
+                    await asyncio.wait_for(asyncio.gather(*running), timeout=10)
+                return [TaskResult.failed(timeout_problem(parts[0].time_limit_s))]
+        if stopping is not None:
+            return [stopping]
+        return [r for r in results if r is not None]
 
     async def _tries(
         self,
@@ -476,7 +641,12 @@ class RenderPool:
                 return TaskResult.failed(timeout_problem(task.time_limit_s))
 
     def _kill(self, slot: int) -> None:
-        pid = int(self.pids[slot])
+        self._kill_entry(slot)
+        for tile in range(self._tiled.get(slot, 0)):
+            self._kill_entry(self.tile_entry(slot, tile))
+
+    def _kill_entry(self, entry: int) -> None:
+        pid = int(self.pids[entry])
         if pid > 0 and pid != os.getpid():
             log.warning("killing a worker stuck past its time limit", extra={"pid": pid})
             with contextlib.suppress(ProcessLookupError, PermissionError):

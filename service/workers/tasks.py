@@ -10,6 +10,11 @@ can run :func:`run_task`.
 Cancellation and progress use two shared arrays indexed by a *slot* the parent assigns to each
 task: ``cancel_flags[slot]`` (int8, set by the parent) is polled by the renderer between tiles,
 ``progress[slot]`` (float64 in [0, 1]) is written by the renderer's progress callback.
+
+A frame split into tiles (RenderPool, ``RENDER_TILE_SPLIT_PIXELS``) is one task per tile of rows
+(``RenderTask.rows``), all polling their render's cancel flag; each writes its own progress and
+pid entry (``RenderTask.progress_slot``) and gives back its outputs' planes, not files:
+:func:`finish_tiles` stitches and encodes them once every tile is in.
 """
 
 from __future__ import annotations
@@ -19,6 +24,7 @@ import io
 import logging
 import os
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
@@ -69,6 +75,10 @@ class RenderTask:
         drake: Drake protocol request, or None.
         threads: kernel threads of this render (the worker's share of the cores).
         cancel_event: on a Dask worker, the ``distributed.Event`` that cancels it.
+        rows: output rows [y0, y1) when this task is one tile of a split frame: the result
+            holds the planes of its outputs' rows (``TaskResult.planes``), nothing encoded.
+        progress_slot: index of this task's entries in the shared progress and pid arrays
+            (None: ``slot``); each tile of a split frame has one of its own.
     """
 
     settings: RenderSettings
@@ -84,6 +94,15 @@ class RenderTask:
     drake: DrakeRequest | None = None
     threads: int = 1
     cancel_event: str | None = None
+    rows: tuple[int, int] | None = None
+    progress_slot: int | None = None
+
+    @property
+    def output_names(self) -> list[str]:
+        """The outputs this task makes: ``outputs``, or the one ``settings.format`` names."""
+        from renderer.outputs import FORMAT_OUTPUTS
+
+        return list(self.outputs) or [FORMAT_OUTPUTS[self.settings.format]]
 
 
 @dataclass
@@ -100,6 +119,8 @@ class TaskResult:
         stats: ``triangles``, ``pixels``, ``warnings``.
         timings_ms: ``load``, ``render``, ``encode``.
         problem: an RFC 9457 document made by :class:`ProblemError` (``body()``).
+        planes: of a tile's task, each output's planes (renderer.outputs.output_planes) of
+            the tile's rows, by output name.
     """
 
     status: Literal["ok", "cancelled", "problem"]
@@ -110,6 +131,7 @@ class TaskResult:
     stats: dict[str, Any] = field(default_factory=dict)
     timings_ms: dict[str, float] = field(default_factory=dict)
     problem: dict[str, Any] | None = None
+    planes: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
 
     @property
     def ok(self) -> bool:
@@ -203,11 +225,12 @@ def warm_up(delay_s: float = 0.0) -> int:
 def run_task(task: RenderTask) -> TaskResult:
     """Runs one render task in this process; never raises (every failure is a result)."""
     slot = task.slot
+    entry = slot if task.progress_slot is None else task.progress_slot
     started = time.monotonic()
     deadline = started + task.time_limit_s
-    if slot is not None and _PIDS is not None:
-        _PIDS[slot] = os.getpid()
-        _PROGRESS[slot] = 0.0
+    if entry is not None and _PIDS is not None:
+        _PIDS[entry] = os.getpid()
+        _PROGRESS[entry] = 0.0
     timed_out = False
     remote = None
     if task.cancel_event is not None and _CANCEL_FLAGS is None:  # on a Dask worker
@@ -228,8 +251,8 @@ def run_task(task: RenderTask) -> TaskResult:
         return False
 
     def progress(fraction: float) -> None:
-        if slot is not None and _PROGRESS is not None:
-            _PROGRESS[slot] = float(min(max(fraction, 0.0), 1.0))
+        if entry is not None and _PROGRESS is not None:
+            _PROGRESS[entry] = float(min(max(fraction, 0.0), 1.0))
 
     try:
         return _run(task, cancel, progress, started)
@@ -254,8 +277,8 @@ def run_task(task: RenderTask) -> TaskResult:
         log.exception("render failed")
         return TaskResult.failed(internal_problem(exc))
     finally:
-        if slot is not None and _PIDS is not None:
-            _PIDS[slot] = 0
+        if entry is not None and _PIDS is not None:
+            _PIDS[entry] = 0
         _release_textures()
 
 
@@ -313,21 +336,31 @@ def _run(task: RenderTask, cancel, progress, started: float) -> TaskResult:
         cancel=cancel,
         progress=lambda f: progress(RENDER_SHARE * f),
         threads=task.threads,
+        rows=task.rows,
     )
     progress(RENDER_SHARE)
     rendered = time.monotonic()
     out = TaskResult("ok")
-    if task.drake is not None:
-        out.body, out.media_type = encode_drake(result, settings, task.drake)
-    elif task.output_dir is not None:
-        out.written = write_outputs(result, settings, task.outputs, Path(task.output_dir), progress)
-    elif task.outputs:
-        out.parts = encode_outputs(result, settings, task.outputs, progress)
-    else:
-        from renderer.outputs import encode_format
+    if task.rows is not None:  # a tile: its rows of each output, stitched by finish_tiles
+        from renderer.outputs import output_planes
 
-        out.body, out.media_type = encode_format(result, settings)
-    progress(1.0)
+        out.planes = {
+            name: {
+                key: np.ascontiguousarray(plane)
+                for key, plane in output_planes(result, name, settings).items()
+            }
+            for name in task.output_names
+        }
+    elif task.drake is not None:
+        out.body, out.media_type = encode_drake(result, settings, task.drake)
+    else:
+        from renderer.outputs import encode_output
+
+        def encode(name: str) -> bytes:
+            return encode_output(result, name, settings)
+
+        deliver(out, task, encode, progress)
+        progress(1.0)  # (a tile's share ends at rendering: the service encodes the frame)
     finished = time.monotonic()
     stats = dict(result.stats)
     out.stats = {
@@ -352,17 +385,64 @@ def _encoded(progress: Any, index: int, count: int) -> None:
         progress(RENDER_SHARE + (1.0 - RENDER_SHARE) * (index + 1) / max(count, 1))
 
 
-def write_outputs(
-    result: Any, settings: Any, names: list[str], directory: Path, progress: Any = None
-) -> list[str]:
-    """Encodes each named output and writes it atomically under ``directory``; progress
-    moves from 0.9 to 1 as each is written."""
-    from renderer.outputs import encode_output
+def deliver(
+    out: TaskResult, task: RenderTask, encode: Callable[[str], bytes], progress: Any = None
+) -> None:
+    """Puts a render's encoded outputs where the task wants them: files under its
+    ``output_dir`` (``out.written``), ``out.parts`` for its ``outputs``, or ``out.body`` in
+    ``settings.format``. ``encode(name)`` gives an output's bytes."""
+    if task.output_dir is not None:
+        out.written = write_outputs(encode, task.outputs, Path(task.output_dir), progress)
+    elif task.outputs:
+        out.parts = encode_outputs(encode, task.outputs, progress)
+    else:
+        from renderer.outputs import MEDIA_TYPES
 
+        (name,) = task.output_names
+        out.body, out.media_type = encode(name), MEDIA_TYPES[task.settings.format]
+
+
+def finish_tiles(task: RenderTask, tiles: list[TaskResult]) -> TaskResult:
+    """The result of a split frame from its tiles' results (top first, every one ok): each
+    output's planes stitched, encoded and delivered as the whole frame's task would.
+
+    Runs in the service's process (in a thread): stitching and compressing need numpy, zlib
+    and OpenEXR, no kernel. The timings are the slowest tile's load and render, and the
+    stitching and encoding here.
+    """
+    from renderer.outputs import pack_output, stitch_planes
+
+    started = time.monotonic()
+
+    def encode(name: str) -> bytes:
+        return pack_output(name, stitch_planes([tile.planes[name] for tile in tiles]))
+
+    out = TaskResult("ok")
+    deliver(out, task, encode)
+    first = tiles[0]
+    out.stats = {
+        "triangles": first.stats.get("triangles", 0),
+        "pixels": sum(int(tile.stats.get("pixels", 0)) for tile in tiles),
+        "warnings": list(first.stats.get("warnings", [])),
+        "tiles": len(tiles),
+    }
+    out.timings_ms = {
+        "load": max(tile.timings_ms.get("load", 0.0) for tile in tiles),
+        "render": max(tile.timings_ms.get("render", 0.0) for tile in tiles),
+        "encode": round((time.monotonic() - started) * 1000, 3),
+    }
+    return out
+
+
+def write_outputs(
+    encode: Callable[[str], bytes], names: list[str], directory: Path, progress: Any = None
+) -> list[str]:
+    """Encodes each named output (``encode(name)``: its bytes) and writes it atomically under
+    ``directory``; progress moves from 0.9 to 1 as each is written."""
     directory.mkdir(parents=True, exist_ok=True)
     written = []
     for index, name in enumerate(names):
-        data = encode_output(result, name, settings)
+        data = encode(name)
         tmp = directory / f".{name}.tmp"
         try:
             tmp.write_bytes(data)
@@ -376,15 +456,15 @@ def write_outputs(
 
 
 def encode_outputs(
-    result: Any, settings: Any, names: list[str], progress: Any = None
+    encode: Callable[[str], bytes], names: list[str], progress: Any = None
 ) -> list[tuple[str, str, bytes]]:
     """``(name, media type, bytes)`` of each named output (``POST /v1/render`` with
     ``settings.outputs``)."""
-    from renderer.outputs import OUTPUT_MEDIA_TYPES, encode_output
+    from renderer.outputs import OUTPUT_MEDIA_TYPES
 
     parts = []
     for index, name in enumerate(names):
-        parts.append((name, OUTPUT_MEDIA_TYPES[name], encode_output(result, name, settings)))
+        parts.append((name, OUTPUT_MEDIA_TYPES[name], encode(name)))
         _encoded(progress, index, len(names))
     return parts
 

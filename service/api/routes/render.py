@@ -27,6 +27,11 @@ RENDER_HEADERS = {
     },
     "X-Triangles": {"description": "triangles in the scene", "schema": {"type": "integer"}},
     "X-Pixels": {"description": "width × height", "schema": {"type": "integer"}},
+    "X-Render-Tiles": {
+        "description": "tiles of rows the frame was split into across the workers "
+        "(RENDER_TILE_SPLIT_PIXELS); 1 = rendered whole",
+        "schema": {"type": "integer"},
+    },
     "Server-Timing": {
         "description": "load, render, encode durations",
         "schema": {"type": "string"},
@@ -42,6 +47,7 @@ def render_headers(result: TaskResult) -> dict[str, str]:
         "X-Render-Time-Ms": f"{timings.get('render', 0.0):.3f}",
         "X-Triangles": str(stats.get("triangles", 0)),
         "X-Pixels": str(stats.get("pixels", 0)),
+        "X-Render-Tiles": str(stats.get("tiles", 1)),
         "Server-Timing": ", ".join(f"{k};dur={v}" for k, v in timings.items()),
     }
     if stats.get("warnings"):
