@@ -175,6 +175,7 @@ def compile_kernels() -> float:
     for extra in variants:
         settings = RenderSettings(width=16, height=16, **extra)
         result = render(scene, settings, kernels="numba")
+    render(scene, RenderSettings(width=16, height=16), kernels="numba", rows=(3, 11))  # a tile
     for space in ("srgb", "linear"):
         color_to_rgba8(result.color, space, kernels="numba")
     return time.perf_counter() - start

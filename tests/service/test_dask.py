@@ -77,6 +77,37 @@ def test_the_renders_ran_on_the_dask_workers(cluster, dask_client):
         assert sum(c.run(tasks_done).values()) > before
 
 
+def test_a_split_frame_renders_across_the_dask_workers(cluster, client, tmp_path):
+    """A service on the same cluster splitting frames over 1000 pixels into 2 tiles: each tile
+    is a task of its own on the workers, and every output's bytes are the one-task render's
+    (the local pool's, unsplit)."""
+    from tests.service.test_tiles import VARIANTS, outputs_of
+
+    svc = ServiceProcess(
+        tmp_path / "data",
+        workers=2,
+        env={
+            "RENDER_EXECUTOR": "dask",
+            "RENDER_DASK_SCHEDULER": cluster.address,
+            "RENDER_TILE_SPLIT_PIXELS": "1000",
+        },
+    ).start()
+    try:
+        with svc.client() as c:
+            for variant in ("textured", "supersampled", "wireframe"):
+                settings = {"width": 64, "height": 50, **VARIANTS[variant]}
+                with cluster.client() as dc:
+                    before = sum(dc.run(tasks_done).values())
+                split, tiles = outputs_of(c, settings)
+                with cluster.client() as dc:
+                    assert sum(dc.run(tasks_done).values()) >= before + 2  # one task a tile
+                whole, _ = outputs_of(client, settings)
+                assert tiles == "2"
+                assert split == whole, variant
+    finally:
+        svc.stop()
+
+
 def test_a_cancelled_job_stops_on_its_dask_worker(dask_client):
     job = dask_client.post("/v1/jobs", json=slow_body(1024)).json()
     wait_status(dask_client, job["id"], "running")
