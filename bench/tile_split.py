@@ -154,7 +154,7 @@ def service(paths: dict[str, str], size: int, repeats: int) -> dict:
                         out[name][config] = {"min_ms": round(min(walls) * 1000, 1), "tiles": tiles}
             finally:
                 svc.stop()
-    for name, rows in out.items():
+    for rows in out.values():
         base = rows["1_worker_1_thread"]["min_ms"]
         rows["speedup_split_vs_1t"] = round(base / rows["2_workers_1_thread_split"]["min_ms"], 2)
         rows["speedup_2t_vs_1t"] = round(base / rows["1_worker_2_threads"]["min_ms"], 2)
