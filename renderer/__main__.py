@@ -147,6 +147,33 @@ def _input_error_lines(exc: RenderInputError) -> list[str]:
     return [f"error: {'.'.join(map(str, loc_path(e['loc'])))}: {e['msg']}" for e in exc.errors]
 
 
+class _Renderer:
+    """render() in this process, or as ``tiles`` tiles in as many worker processes
+    (renderer.tiles.render_tiled; the processes are started once and kept)."""
+
+    def __init__(self, tiles: int, threads: int | None):
+        cores = os.cpu_count() or 1
+        self.tiles = tiles
+        self.threads = threads or max(1, cores // tiles)
+        self.pool = None
+        if tiles > 1:
+            import multiprocessing
+            from concurrent.futures import ProcessPoolExecutor
+
+            self.pool = ProcessPoolExecutor(tiles, multiprocessing.get_context("spawn"))
+
+    def __call__(self, scene, settings: RenderSettings, progress=None):  # noqa: ANN001, ANN204
+        if self.pool is None:
+            return render(scene, settings, threads=self.threads, progress=progress)
+        from renderer.tiles import render_tiled
+
+        return render_tiled(scene, settings, self.tiles, executor=self.pool, threads=self.threads)
+
+    def close(self) -> None:
+        if self.pool is not None:
+            self.pool.shutdown()
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m renderer",
@@ -176,8 +203,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--threads",
         type=int,
-        default=os.cpu_count() or 1,
-        help="kernel threads drawing one frame (default: all cores)",
+        default=None,
+        help="kernel threads drawing one frame, or one tile (default: all cores, or the cores"
+        " divided among the tiles)",
+    )
+    parser.add_argument(
+        "--tiles",
+        type=int,
+        default=1,
+        metavar="N",
+        help="split the frame into N tiles of rows rendered side by side by N worker"
+        " processes, then stitched (the same pixels; renderer.tiles)",
     )
     parser.add_argument(
         "-q", "--quiet", action="store_true", help="no progress bar and no summary line"
@@ -215,15 +251,18 @@ def main(argv: list[str] | None = None) -> int:
                 parser.error(f"unknown depth format {Path(args.depth).suffix!r}: use .png or .exr")
             _check_target("--depth", args.depth)
             targets.append((args.depth, name))
+        if args.tiles < 1:
+            parser.error("--tiles must be at least 1")
         started = time.monotonic()
         scene = load_scene_document(DEMO_SCENE) if args.demo else load_scene_file(args.scene)
         bar = _Progress(sys.stderr.isatty() and not args.quiet and not args.time)
+        renderer = _Renderer(args.tiles, args.threads)
         if args.time:
-            render(scene, settings, threads=args.threads)
+            renderer(scene, settings)
             times = []
             for _ in range(args.time):
                 t0 = time.perf_counter()
-                result = render(scene, settings, threads=args.threads)
+                result = renderer(scene, settings)
                 times.append((time.perf_counter() - t0) * 1000.0)
             print(
                 json.dumps(
@@ -236,7 +275,8 @@ def main(argv: list[str] | None = None) -> int:
                 )
             )
         else:
-            result = render(scene, settings, threads=args.threads, progress=bar.rows)
+            result = renderer(scene, settings, progress=bar.rows)
+        renderer.close()
         written = []
         for path, name in targets:
             bar.encoding(name)

@@ -50,6 +50,21 @@ def test_settings_as_text_and_as_file_and_a_summary_line(tmp_path):
     assert Image.open(tmp_path / "b.png").size == (40, 20)
 
 
+def test_tiles_render_the_same_files_side_by_side(tmp_path):
+    settings = '{"width": 64, "height": 50, "samples": 4, "shadows": true}'
+    whole = cli("--demo", "a.png", "--depth", "a.exr", "--settings", settings, cwd=tmp_path)
+    assert whole.returncode == 0, whole.stderr
+    split = cli(
+        "--demo", "b.png", "--depth", "b.exr", "--settings", settings, "--tiles", "3",
+        cwd=tmp_path,
+    )  # fmt: skip
+    assert split.returncode == 0, split.stderr
+    assert (tmp_path / "a.png").read_bytes() == (tmp_path / "b.png").read_bytes()
+    assert (tmp_path / "a.exr").read_bytes() == (tmp_path / "b.exr").read_bytes()
+    bad = cli("--demo", "c.png", "--tiles", "0", cwd=tmp_path)
+    assert bad.returncode == 2 and "--tiles must be at least 1" in bad.stderr
+
+
 @pytest.mark.parametrize(
     ("args", "expected"),
     [
