@@ -81,7 +81,7 @@ def test_a_split_frame_renders_across_the_dask_workers(cluster, client, tmp_path
     """A service on the same cluster splitting frames over 1000 pixels into 2 tiles: each tile
     is a task of its own on the workers, and every output's bytes are the one-task render's
     (the local pool's, unsplit)."""
-    from tests.service.test_tiles import VARIANTS, outputs_of
+    from tests.service.test_tile_split import VARIANTS, outputs_of
 
     svc = ServiceProcess(
         tmp_path / "data",
