@@ -474,13 +474,16 @@ class RenderPool:
         abandoned: Callable[[], Awaitable[bool]] | None,
         patient: bool,
     ) -> list[TaskResult]:
-        """Every tile's result (in order). The first tile that fails (a problem, a cancel)
-        stops the others and its result stands for the frame's; a tile whose worker died is
-        submitted again alone (``retries`` times), one lost with a cluster's scheduler once it
-        is back."""
+        """Every tile's result (in order). At most ``workers`` tiles are on the executor at
+        once, the next one submitted as one finishes (to the worker that freed: tiles of
+        uneven cost balance out when there are more tiles than workers). The first tile that
+        fails (a problem, a cancel) stops the others and its result stands for the frame's; a
+        tile whose worker died is submitted again alone (``retries`` times), one lost with a
+        cluster's scheduler once it is back."""
         results: list[TaskResult | None] = [None] * len(parts)
         tries = [0] * len(parts)
         running: dict[asyncio.Future, tuple[int, Future]] = {}
+        waiting = collections.deque(range(len(parts)))
         limit = parts[0].time_limit_s + self.grace_s
         started: float | None = None
         lost_since: float | None = None
@@ -492,8 +495,11 @@ class RenderPool:
             future = self.executor.submit(run_task, parts[i])
             running[asyncio.wrap_future(future)] = (i, future)
 
-        for i in range(len(parts)):
-            submit(i)
+        def submit_waiting() -> None:
+            while waiting and len(running) < self.workers and stopping is None:
+                submit(waiting.popleft())
+
+        submit_waiting()
         while running:
             done, _ = await asyncio.wait(
                 set(running), timeout=0.25, return_when=asyncio.FIRST_COMPLETED
@@ -526,6 +532,7 @@ class RenderPool:
                 if not result.ok and stopping is None:
                     stopping = result
                     self._flag(slot, CANCELLED)  # the other tiles stop at their next band
+            submit_waiting()
             if stopping is not None or not running:
                 continue
             if abandoned is not None and not self.cancel_flags[slot] and await abandoned():

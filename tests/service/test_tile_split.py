@@ -19,7 +19,8 @@ from tests.test_tiles import ORTHO, SCENE_DOC, TEXTURE
 
 ALL_OUTPUTS = ["color.png", "image.exr", "depth.exr", "depth.png", "label.png", "normal.exr"]
 SPLIT = {"RENDER_TILE_SPLIT_PIXELS": "1000", "RENDER_TILES": "3"}
-"""Frames over 1000 pixels split in 3 tiles (on 2 workers: one waits for a free worker)."""
+"""Frames over 1000 pixels split in 3 tiles (on 2 workers: the third goes to the first worker
+that is free)."""
 
 VARIANTS = {
     "textured": {},
@@ -126,9 +127,9 @@ def test_a_killed_worker_reruns_only_its_tile(client, tiled):
         survivors = worker_pids(tiled.proc.pid)
         assert pids[1] in survivors and pids[0] not in survivors  # the other worker lived on
     retried = [r for r in tiled.log_records() if "retrying the render" in r.get("msg", "")]
-    # the killed worker's tiles ran again (its running one, and the third tile if it was
-    # queued there), never the tile of the worker that lived
-    assert 1 <= len(retried) <= 2, retried
+    # the killed worker's tile ran again, never the tile of the worker that lived (the third
+    # tile waits in the service for a free worker, never in a worker's line)
+    assert len(retried) == 1, retried
 
 
 @pytest.fixture(scope="module")
