@@ -281,6 +281,8 @@ def compile_kernels() -> float:
             for extra in variants:
                 settings = RenderSettings(width=16, height=16, **extra)
                 result = render(scene, settings, kernels="numba")
+            tile = RenderSettings(width=16, height=16)
+            render(scene, tile, kernels="numba", rows=(3, 11))
             for space in ("srgb", "linear"):
                 color_to_rgba8(result.color, space, kernels="numba")
     return time.perf_counter() - start
