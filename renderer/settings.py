@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Annotated, Literal, get_args
+from typing import Annotated, Any, Literal, get_args
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
@@ -140,6 +140,24 @@ class WireframeSettings(BaseModel):
     )
 
 
+TurntableAxis = Literal["x", "y", "z"]
+TURNTABLE_AXES: tuple[str, ...] = get_args(TurntableAxis)
+
+
+class TurntableSettings(BaseModel):
+    """A batch of ``frames`` renders whose camera orbits the scene (renderer/batch.py,
+    README "Batches"): frame k looks from azimuth 360·k/frames degrees about ``axis`` and
+    ``elevation_deg`` above the plane perpendicular to it."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    frames: int = Field(..., ge=1, description="renders in the orbit")
+    axis: TurntableAxis = Field("y", description="the world axis the camera orbits about")
+    elevation_deg: float = Field(
+        AUTO_ELEVATION_DEG, gt=-90.0, lt=90.0, description="degrees above the orbit's plane"
+    )
+
+
 Shading = Literal["phong", "gouraud", "flat", "wireframe", "unlit", "normals"]
 SHADINGS: tuple[str, ...] = get_args(Shading)
 TextureFilter = Literal["trilinear", "nearest", "bilinear", "summed_area", "anisotropic"]
@@ -177,6 +195,15 @@ class RenderSettings(BaseModel):
         default_factory=lambda: ["color.png", "depth.exr"], min_length=1
     )
     color_space: ColorSpace = "srgb"
+    frames: list[dict[str, Any]] | None = Field(
+        None,
+        min_length=1,
+        description="a batch (jobs and the CLI): one render per entry, each a partial"
+        " RenderSettings deep-merged over these settings (not frames, turntable or outputs)",
+    )
+    turntable: TurntableSettings | None = Field(
+        None, description="a batch (jobs and the CLI): the camera orbits the scene"
+    )
 
     @field_validator("samples")
     @classmethod
@@ -196,7 +223,14 @@ class RenderSettings(BaseModel):
             raise ValueError("background must be finite")
         if not all(math.isfinite(v) for v in self.ambient):
             raise ValueError("ambient must be finite")
+        if self.frames is not None and self.turntable is not None:
+            raise ValueError("give either 'frames' or 'turntable', not both")
         return self
+
+    @property
+    def is_batch(self) -> bool:
+        """Several frames (``frames`` or ``turntable``): a job or the CLI, never one render."""
+        return self.frames is not None or self.turntable is not None
 
     @property
     def samples_per_axis(self) -> int:
@@ -214,6 +248,8 @@ class Limits:
     max_triangles: int = 2_000_000
     max_texture_pixels: int = 4096 * 4096
     max_supersampled_pixels: int = 64 * 1024 * 1024
+    max_frames: int = 1000
+    max_batch_pixels: int = 1024 * 1024 * 1024
 
 
 def check_limits(settings: RenderSettings, limits: Limits, triangles: int | None = None) -> None:

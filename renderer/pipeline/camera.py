@@ -135,10 +135,7 @@ def frame_bounds(
     Returns:
         (camera → world (4, 4), yfov, znear, zfar).
     """
-    centre = (lo + hi) / 2.0
-    radius = max(float(np.linalg.norm(hi - lo)) / 2.0, 1e-6)
-    half_fov = min(yfov, 2.0 * np.arctan(np.tan(yfov / 2.0) * aspect)) / 2.0
-    distance = radius / np.sin(half_fov) * (1.0 + margin)
+    centre, radius, distance = framing_distance(lo, hi, yfov, aspect, margin)
     direction = auto_direction(azimuth_deg, elevation_deg)
     up = np.array([0.0, 1.0, 0.0])
     if abs(direction[1]) > 1.0 - 1e-9:  # straight above or below: up is the azimuth's -Z
@@ -146,8 +143,29 @@ def frame_bounds(
         up = -np.sign(direction[1]) * np.array([np.sin(az), 0.0, np.cos(az)])
     eye = centre + direction * distance
     pose = look_at(eye, centre, up, ["settings", "camera"])
-    znear = max(distance - radius * 1.5, radius * 1e-3)
-    return pose, yfov, znear, (distance + radius) * 2.0
+    return pose, yfov, *framing_clip(radius, distance)
+
+
+def framing_distance(
+    lo: np.ndarray, hi: np.ndarray, yfov: float, aspect: float, margin: float = 0.05
+) -> tuple[np.ndarray, float, float]:
+    """Automatic framing's (centre (3,), bounding-sphere radius, eye distance) for bounds
+    ``lo``, ``hi`` (3,) and a vertical field of view ``yfov`` (radians): the sphere grown by
+    ``margin`` fills the smaller field of view."""
+    centre = (np.asarray(lo, np.float64) + np.asarray(hi, np.float64)) / 2.0
+    radius = max(float(np.linalg.norm(np.asarray(hi) - np.asarray(lo))) / 2.0, 1e-6)
+    half_fov = min(yfov, 2.0 * np.arctan(np.tan(yfov / 2.0) * aspect)) / 2.0
+    return centre, radius, float(radius / np.sin(half_fov) * (1.0 + margin))
+
+
+def framing_clip(radius: float, distance: float) -> tuple[float, float]:
+    """Automatic framing's (znear, zfar) around a bounding sphere seen from ``distance``."""
+    return max(distance - radius * 1.5, radius * 1e-3), (distance + radius) * 2.0
+
+
+def framing_ymag(radius: float, margin: float, aspect: float) -> float:
+    """Automatic framing's orthographic half height for a bounding sphere of ``radius``."""
+    return radius * (1.0 + margin) * max(1.0, 1.0 / aspect)
 
 
 def resolve_camera(scene: Scene, settings: RenderSettings) -> ViewCamera:
@@ -221,7 +239,7 @@ def _auto_camera(scene: Scene, settings: RenderSettings, cam) -> ViewCamera:  # 
         zfar = cam.zfar
     if cam.projection == "orthographic":
         radius = max(float(np.linalg.norm(bounds[1] - bounds[0])) / 2.0, 1e-6)
-        ymag = cam.ymag or radius * (1.0 + cam.margin) * max(1.0, 1.0 / aspect)
+        ymag = cam.ymag or framing_ymag(radius, cam.margin, aspect)
         proj = orthographic_matrix(ymag * aspect, ymag, znear, zfar)
         return _view_camera(pose, proj, "orthographic", znear, zfar)
     return _view_camera(

@@ -16,6 +16,7 @@ from pydantic import ValidationError
 from starlette.datastructures import UploadFile
 from starlette.requests import ClientDisconnect
 
+from renderer.batch import check_batch
 from renderer.errors import RenderInputError
 from renderer.settings import RenderSettings, check_limits
 from service.api.json_depth import base64_glb_json_chunk, glb_json_chunk, json_depth
@@ -43,6 +44,12 @@ QUERY_STR = (
 )
 QUERY_LIST = ("outputs",)
 QUERY_SETTINGS = QUERY_INT + QUERY_BOOL + QUERY_STR + QUERY_LIST
+# A turntable batch with a raw body (jobs only): query name -> settings.turntable field.
+QUERY_TURNTABLE = {
+    "turntable": "frames",
+    "turntable_axis": "axis",
+    "turntable_elevation_deg": "elevation_deg",
+}
 _INT_RE = re.compile(r"^[+-]?\d{1,12}$")
 
 
@@ -218,8 +225,13 @@ def _loads(text: bytes | str, loc: list[Any], max_depth: int | None = None) -> A
         ) from None
 
 
-def validate_settings(raw: Any, limits: Any, *, strict: bool = True) -> RenderSettings:
-    """Settings from JSON (strict types) or query strings (converted), limits checked (413)."""
+def validate_settings(
+    raw: Any, limits: Any, *, strict: bool = True, for_job: bool = False
+) -> RenderSettings:
+    """Settings from JSON (strict types) or query strings (converted), limits checked (413).
+
+    A batch (``frames``, ``turntable``) is a job's only (``for_job``; else 422): each frame
+    is validated and the batch limits checked (``renderer.batch.check_batch``)."""
     if raw is None:
         raw = {}
     if not isinstance(raw, dict):
@@ -233,8 +245,17 @@ def validate_settings(raw: Any, limits: Any, *, strict: bool = True) -> RenderSe
         settings = RenderSettings.model_validate(raw, strict=strict)
     except ValidationError as exc:
         raise problem_from_validation(exc, ("settings",)) from None
+    if settings.is_batch and not for_job:
+        field_name = "frames" if settings.frames is not None else "turntable"
+        raise ProblemError(
+            422,
+            "Invalid settings",
+            f"settings.{field_name}: a batch renders as a job (POST /v1/jobs), not at once",
+            errors=[{"loc": ["settings", field_name], "msg": "batches are jobs"}],
+        )
     try:
         check_limits(settings, limits)
+        check_batch(settings, limits, strict=strict)
     except RenderInputError as exc:
         raise problem_from_input_error(exc) from None
     return settings
@@ -274,11 +295,28 @@ def check_scene_shape(scene: Any) -> None:
             )
 
 
-def _query_settings(request: Request) -> dict[str, Any]:
-    """Scalar settings from the query string, converted strictly (``true``/``false``, digits)."""
+def _query_settings(request: Request, for_job: bool) -> dict[str, Any]:
+    """Scalar settings from the query string, converted strictly (``true``/``false``, digits);
+    with ``for_job``, a turntable's too."""
     out: dict[str, Any] = {}
     errors = []
     for name in request.query_params:
+        if for_job and name in QUERY_TURNTABLE:
+            values = request.query_params.getlist(name)
+            if len(values) > 1:
+                errors.append({"loc": ["query", name], "msg": "given more than once"})
+                continue
+            value: Any = values[0]
+            if name == "turntable" and _INT_RE.match(value):
+                value = int(value)
+            elif name == "turntable_elevation_deg":
+                try:
+                    value = float(value)
+                except ValueError:
+                    errors.append({"loc": ["query", name], "msg": "must be a number"})
+                    continue
+            out.setdefault("turntable", {})[QUERY_TURNTABLE[name]] = value
+            continue
         if name not in QUERY_SETTINGS:
             errors.append({"loc": ["query", name], "msg": "unknown setting"})
             continue
@@ -334,7 +372,8 @@ async def parse_render_request(request: Request, *, for_job: bool = False) -> Pa
             errors=[{"loc": ["header", "content-type"], "msg": "unsupported"}],
         )
     raw_body = kind in (GLB, GLTF_JSON)
-    if not raw_body and any(name in QUERY_SETTINGS for name in request.query_params):
+    query_names = (*QUERY_SETTINGS, *QUERY_TURNTABLE)
+    if not raw_body and any(name in query_names for name in request.query_params):
         raise ProblemError(
             422,
             "Invalid settings",
@@ -346,13 +385,14 @@ async def parse_render_request(request: Request, *, for_job: bool = False) -> Pa
     if kind in JSON_TYPES:
         return await _parse_json(body, limits, for_job, depth)
     if kind == MULTIPART:
-        return await _parse_multipart(request, body, limits, depth)
+        return await _parse_multipart(request, body, limits, depth, for_job)
     if not body:
         raise ProblemError(
             422, "Invalid scene", "the body is empty", errors=[{"loc": ["scene"], "msg": "empty"}]
         )
     await _off_loop(len(body), check_scene_file_depth, body, ["body"], depth)
-    settings = validate_settings(_query_settings(request), limits, strict=False)
+    raw = _query_settings(request, for_job)
+    settings = validate_settings(raw, limits, strict=False, for_job=for_job)
     filename = "scene.glb" if kind == GLB else "scene.gltf"
     return ParsedRender(
         settings=settings,
@@ -395,7 +435,7 @@ async def _parse_json(body: bytes, limits: Any, for_job: bool, max_depth: int) -
             "scene is required",
             errors=[{"loc": ["scene"], "msg": "required"}],
         )
-    settings = validate_settings(doc.get("settings"), limits)
+    settings = validate_settings(doc.get("settings"), limits, for_job=for_job)
     scene = doc["scene"]
     check_scene_shape(scene)
     if isinstance(scene, dict) and isinstance(scene.get("glb"), str):
@@ -426,7 +466,7 @@ def _safe_name(name: str | None) -> str:
 
 
 async def _parse_multipart(
-    request: Request, body: bytes, limits: Any, max_depth: int
+    request: Request, body: bytes, limits: Any, max_depth: int, for_job: bool
 ) -> ParsedRender:
     try:
         form = await request.form(max_files=1000, max_fields=100, max_part_size=16 << 20)
@@ -489,7 +529,7 @@ async def _parse_multipart(
             text = await part.read() if isinstance(part, UploadFile) else part
             if text.strip() if isinstance(text, str) else text.strip():
                 raw_settings = _loads(text, ["settings"], max_depth)
-        settings = validate_settings(raw_settings, limits)
+        settings = validate_settings(raw_settings, limits, for_job=for_job)
     finally:
         await form.close()
     if not scene_bytes:

@@ -11,7 +11,7 @@ from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
 from pydantic import TypeAdapter
 
-from renderer.settings import RenderSettings
+from renderer.settings import RenderSettings, TurntableSettings
 from service.api import deps
 from service.api.schemas import (
     EXAMPLE_GLTF,
@@ -269,8 +269,9 @@ def render_request_body(jobs: bool) -> dict[str, Any]:
     }
 
 
-def query_parameters() -> list[dict[str, Any]]:
-    """The scalar settings as query parameters (only with a ``model/gltf-*`` body)."""
+def query_parameters(jobs: bool = False) -> list[dict[str, Any]]:
+    """The scalar settings as query parameters (only with a ``model/gltf-*`` body); ``jobs``:
+    a turntable's too."""
     props = RenderSettings.model_json_schema()["properties"]
     params = []
     for name in deps.QUERY_SETTINGS:
@@ -298,6 +299,21 @@ def query_parameters() -> list[dict[str, Any]]:
                 "model/gltf+json body (a JSON or multipart body carries its own)",
             }
         )
+    if jobs:
+        turntable = TurntableSettings.model_json_schema()["properties"]
+        for name, field_name in deps.QUERY_TURNTABLE.items():
+            prop = turntable[field_name]
+            schema = {k: v for k, v in prop.items() if k not in ("title", "description")}
+            params.append(
+                {
+                    "name": name,
+                    "in": "query",
+                    "required": False,
+                    "schema": schema,
+                    "description": f"settings.turntable.{field_name}: {prop['description']};"
+                    " a turntable batch with a model/gltf-* body",
+                }
+            )
     return params
 
 

@@ -1,6 +1,8 @@
 """Schemas of the API's bodies. ``settings`` is the renderer's own :class:`RenderSettings`
 (one model for the library, the CLI and the API); the native scene's schema is the
-renderer's ``native_schema()``; the rest is what the service adds (jobs, problems)."""
+renderer's ``native_schema()``; a job is the store's own :class:`~service.core.store.Job`
+(one model for the row and the API), a problem the problem builder's
+:class:`~service.core.problems.Problem`; the rest is what the service adds."""
 
 from __future__ import annotations
 
@@ -8,37 +10,10 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-JobStatus = Literal["queued", "running", "succeeded", "failed", "cancelled"]
+from service.core.problems import Problem, ProblemItem
+from service.core.store import Job, JobStatus
 
-
-class ProblemItem(BaseModel):
-    """One fault: where (path segments from the top of the request) and what."""
-
-    loc: list[str | int] = Field(
-        ...,
-        description=(
-            "path segments from the top of the request: strings, integers for array indices;"
-            ' a glTF path /images/0/uri is ["scene", "gltf", "images", 0, "uri"]'
-        ),
-        examples=[["settings", "width"], ["scene", "gltf", "images", 0, "uri"]],
-    )
-    msg: str = Field(..., examples=["Input should be greater than 0"])
-
-
-class Problem(BaseModel):
-    """An RFC 9457 problem document (``application/problem+json``): one ``title`` per
-    ``type``, each ``type`` one kind of mistake (docs/service.md "Errors")."""
-
-    type: str = Field(..., examples=["urn:render-service:problem:invalid-settings"])
-    title: str = Field(..., examples=["Invalid settings"])
-    status: int = Field(..., ge=400, le=599, examples=[422])
-    detail: str = Field(..., examples=["settings.width: Input should be greater than 0"])
-    errors: list[ProblemItem] = Field(default_factory=list)
-    limit: str | None = Field(
-        None,
-        description="429 over a per-key limit: which one",
-        examples=["requests_per_minute"],
-    )
+__all__ = ["Job", "JobStatus", "Problem", "ProblemItem"]
 
 
 class GltfScene(BaseModel):
@@ -57,27 +32,6 @@ class GlbScene(BaseModel):
         description="base64 of the .glb file",
         json_schema_extra={"contentEncoding": "base64", "contentMediaType": "model/gltf-binary"},
     )
-
-
-class Job(BaseModel):
-    """A render job (docs/service.md, "Request forms")."""
-
-    id: str = Field(..., examples=["5f0c7d0b0a2e4d43a7e1c52c0d3f9e11"])
-    status: JobStatus
-    progress: float = Field(..., ge=0.0, le=1.0)
-    created_at: str | None = Field(..., description="RFC 3339 UTC")
-    started_at: str | None
-    finished_at: str | None
-    error: Problem | None
-    outputs: dict[str, str] = Field(
-        ...,
-        description="output name → URL of the file (once succeeded)",
-        examples=[{"color.png": "/v1/jobs/5f0c…/outputs/color.png"}],
-    )
-    requested_outputs: list[str]
-    settings: dict[str, Any]
-    stats: dict[str, Any] | None = None
-    timings_ms: dict[str, float] | None = None
 
 
 class JobList(BaseModel):

@@ -65,6 +65,10 @@ class ServiceSettings(BaseSettings):
         _LIMITS.max_texture_pixels, ge=1, description="pixels of one texture"
     )
     max_supersampled_pixels: int = Field(_LIMITS.max_supersampled_pixels, ge=1)
+    max_frames: int = Field(_LIMITS.max_frames, ge=1, description="frames of one batch job")
+    max_batch_pixels: int = Field(
+        _LIMITS.max_batch_pixels, ge=1, description="width × height summed over a batch's frames"
+    )
     max_json_depth: int = Field(
         64,
         ge=8,

@@ -21,7 +21,7 @@ from typing import Any
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, PlainTextResponse
-from pydantic import ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from renderer.errors import RenderInputError, loc_path
@@ -30,6 +30,40 @@ PROBLEM_MEDIA_TYPE = "application/problem+json"
 PROBLEM_BASE = "urn:render-service:problem:"
 
 log = logging.getLogger("service.problems")
+
+
+class ProblemItem(BaseModel):
+    """One fault: where (path segments from the top of the request) and what."""
+
+    loc: list[str | int] = Field(
+        ...,
+        description=(
+            "path segments from the top of the request: strings, integers for array indices;"
+            ' a glTF path /images/0/uri is ["scene", "gltf", "images", 0, "uri"]'
+        ),
+        examples=[["settings", "width"], ["scene", "gltf", "images", 0, "uri"]],
+    )
+    msg: str = Field(..., examples=["Input should be greater than 0"])
+
+
+class Problem(BaseModel):
+    """An RFC 9457 problem document (``application/problem+json``): one ``title`` per
+    ``type``, each ``type`` one kind of mistake (docs/service.md "Errors"); extension members
+    (``limit``, ``max_json_depth``) are kept."""
+
+    model_config = ConfigDict(extra="allow")
+
+    type: str = Field(..., examples=["urn:render-service:problem:invalid-settings"])
+    title: str = Field(..., examples=["Invalid settings"])
+    status: int = Field(..., ge=400, le=599, examples=[422])
+    detail: str = Field(..., examples=["settings.width: Input should be greater than 0"])
+    errors: list[ProblemItem] = Field(default_factory=list)
+    limit: str | None = Field(
+        None,
+        description="429 over a per-key limit: which one",
+        examples=["requests_per_minute"],
+    )
+
 
 # One kind of mistake, one problem type, one title (docs/service.md "Errors"): the type's
 # slug -> (status, title). The title never varies within a type; ``detail`` says what happened.

@@ -8,6 +8,7 @@ job costs no memory and a cancel before it starts is immediate.
 from __future__ import annotations
 
 import asyncio
+import collections
 import contextlib
 import json
 import logging
@@ -15,6 +16,7 @@ import signal
 import time
 import uuid
 from collections.abc import Awaitable, Callable
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 from renderer.settings import RenderSettings
@@ -67,7 +69,7 @@ class Runtime:
         self._unstarted: set[str] = set()  # jobs given to the pool and waiting for a turn
         self._wake = asyncio.Event()
         self._tasks: set[asyncio.Task] = set()
-        self._running: dict[str, int] = {}  # job id -> pool slot
+        self._running: dict[str, RunningJob] = {}  # job id -> its slots and frames
         self._background: list[asyncio.Task] = []
         self.started_at = time.time()
 
@@ -118,14 +120,15 @@ class Runtime:
             asyncio.get_running_loop().remove_signal_handler(signal.SIGHUP)
         for task in self._background:
             task.cancel()
-        interrupted = dict(self._running)
+        interrupted = {job_id: list(job.slots) for job_id, job in self._running.items()}
         for task in list(self._tasks):
             task.cancel()
         with contextlib.suppress(Exception):
             await asyncio.gather(*self._background, *self._tasks, return_exceptions=True)
-        for job_id, slot in interrupted.items():  # a clean stop re-queues, costing no attempt
-            self.store.requeue(job_id)
-            self.pool.cancel(slot)
+        for job_id, slots in interrupted.items():  # a clean stop re-queues, costing no attempt
+            self.store.requeue(job_id)  # (a batch keeps its finished frames)
+            for slot in slots:
+                self.pool.cancel(slot)
         await asyncio.to_thread(self.pool.close)
         self.store.close()
 
@@ -266,13 +269,21 @@ class Runtime:
 
     # jobs
     def live_progress(self, job_id: str) -> float | None:
-        slot = self._running.get(job_id)
-        return None if slot is None else self.pool.slot_progress(slot)
+        """A running job's progress: its finished frames and the part of each frame that its
+        workers report done, over its frames (None when this replica does not run it)."""
+        job = self._running.get(job_id)
+        if job is None:
+            return None
+        rendering = sum(self.pool.slot_progress(slot) for slot in job.active)
+        return min(1.0, (job.frames_done + rendering) / max(job.frames_total, 1))
 
     def cancel_running(self, job_id: str) -> None:
-        slot = self._running.get(job_id)
-        if slot is not None:
-            self.pool.cancel(slot)
+        """Stops a running job: no further frame starts, the rendering ones stop at a tile."""
+        job = self._running.get(job_id)
+        if job is not None:
+            job.cancelled = True
+            for slot in job.slots:
+                self.pool.cancel(slot)
 
     async def _dispatch_loop(self) -> None:
         while True:
@@ -290,7 +301,7 @@ class Runtime:
                     except QueueFull:  # synchronous renders filled the pool during the claim
                         await self.db(self.store.requeue, job.id)
                         break
-                    self._running[job.id] = slot
+                    self._running[job.id] = RunningJob([slot], job.frames_total)
                     self._unstarted.add(job.id)
                     task = asyncio.create_task(self._run_job(job, slot))
                     self._tasks.add(task)
@@ -319,12 +330,12 @@ class Runtime:
             await asyncio.sleep(interval)
             try:
                 alive = await asyncio.to_thread(self.store.heartbeat, list(self._running))
-                for job_id, slot in list(self._running.items()):
+                for job_id in list(self._running):
                     if job_id in alive:
                         continue
                     job = await asyncio.to_thread(self.store.get, job_id)
                     if job_id in self._running and (job is None or job.status == "cancelled"):
-                        self.pool.cancel(slot)
+                        self.cancel_running(job_id)
                 if self.store.dialect.shared:
                     requeued, failed = await asyncio.to_thread(
                         self.store.recover, 1 + self.settings.worker_retries, every=False
@@ -357,7 +368,8 @@ class Runtime:
         try:
             document, scene_bytes, assets = await asyncio.to_thread(self.store.load_request, job)
             task = RenderTask(
-                settings=RenderSettings.model_validate(job.settings),
+                # the settings as given (unset fields unset): "given" survives the boundary
+                settings=RenderSettings.model_validate(job.given_settings),
                 document=json.loads(document) if document is not None else None,
                 scene_bytes=scene_bytes,
                 filename=job.filename,
@@ -370,15 +382,7 @@ class Runtime:
             )
             log.info("job started", extra={"attempt": job.attempts})
             try:
-                waited = max(0.0, time.time() - job.created_at)  # queued in the store too
-                result = await self.pool.run(
-                    task,
-                    slot,
-                    kind="job",
-                    patient=True,
-                    waiting_since=time.monotonic() - waited,
-                    on_start=lambda: self._started(job.id),
-                )
+                result = await self._run_frames(job, task)
             except WorkerDied as exc:
                 await self._finish(job.id, "failed", error=worker_died_problem(exc).body())
                 log.warning("job failed: its worker died", extra={"error": str(exc)})
@@ -413,9 +417,119 @@ class Runtime:
         finally:
             if await self.db(self.store.get, job.id) is None:  # deleted while it ran:
                 await self.db(self.store.delete, job.id)  # drop what it wrote
-            self._running.pop(job.id, None)
+            running = self._running.pop(job.id, None)
             self._unstarted.discard(job.id)
-            self.pool.release(slot)
+            for held in running.slots if running is not None else [slot]:
+                self.pool.release(held)
             key_name_var.reset(key_token)
             job_id_var.reset(token)
             self.wake()
+
+    async def _run_frames(self, job: Job, task: RenderTask) -> TaskResult:
+        """Runs a job's renders: one task, or a batch's frames side by side, each frame a task
+        of its own on as many workers as are free (the job's slot and any the pool can spare),
+        skipping the frames a previous run of the job finished. Returns the job's result (a
+        batch's outputs and stats gathered over its frames); raises :class:`WorkerDied`.
+        """
+        running = self._running[job.id]
+        waited = max(0.0, time.time() - job.created_at)  # queued in the store too
+        waiting_since = time.monotonic() - waited
+
+        def on_start() -> None:
+            self._started(job.id)
+
+        if not task.settings.is_batch:
+            running.active.add(running.slots[0])
+            return await self.pool.run(
+                task,
+                running.slots[0],
+                kind="job",
+                patient=True,
+                waiting_since=waiting_since,
+                on_start=on_start,
+            )
+        results: dict[str, Any] = dict(job.frame_results)
+        pending = collections.deque(k for k in range(job.frames_total) if str(k) not in results)
+        running.frames_done = len(results)
+        while len(running.slots) < min(self.pool.workers, len(pending)):
+            try:  # more workers for the batch while the pool has room, never waiting for one
+                running.slots.append(self.pool.acquire())
+            except QueueFull:
+                break
+        ended: list[TaskResult] = []
+
+        async def lane(slot: int) -> None:
+            while pending and not ended and not running.cancelled:
+                frame = pending.popleft()
+                self.pool.progress[slot] = 0.0
+                running.active.add(slot)
+                try:
+                    result = await self.pool.run(
+                        replace(task, frame=frame),
+                        slot,
+                        kind="job",
+                        patient=True,
+                        waiting_since=waiting_since,
+                        on_start=on_start,
+                    )
+                except WorkerDied as exc:
+                    result = TaskResult.failed(worker_died_problem(exc))
+                finally:
+                    running.active.discard(slot)
+                if not result.ok:
+                    ended.append(result)
+                    for other in running.slots:  # the other frames stop too
+                        if other != slot:
+                            self.pool.cancel(other)
+                    return
+                results[str(frame)] = {
+                    "outputs": result.written,
+                    "stats": result.stats,
+                    "timings_ms": result.timings_ms,
+                }
+                running.frames_done = len(results)
+                await self.db(
+                    self.store.set_frame_results,
+                    job.id,
+                    results,
+                    running.frames_done / job.frames_total,
+                )
+
+        await asyncio.gather(*(lane(slot) for slot in list(running.slots)))
+        if ended:
+            return ended[0]
+        if running.cancelled:
+            return TaskResult.was_cancelled()
+        return batch_result([results[str(k)] for k in range(job.frames_total)])
+
+
+@dataclass
+class RunningJob:
+    """A job this replica runs: the pool slots it holds (the first is the one it was
+    dispatched with), those rendering now, and its frames."""
+
+    slots: list[int]
+    frames_total: int = 1
+    frames_done: int = 0
+    active: set[int] = field(default_factory=set)
+    cancelled: bool = False
+
+
+def batch_result(frames: list[dict[str, Any]]) -> TaskResult:
+    """A batch's result from its frames' (in frame order): every output, the triangles of
+    the largest frame, the pixels of all, each warning once, the timings summed."""
+    out = TaskResult("ok")
+    warnings: list[str] = []
+    timings: dict[str, float] = {}
+    for frame in frames:
+        out.written += frame["outputs"]
+        stats = frame["stats"]
+        out.stats["triangles"] = max(out.stats.get("triangles", 0), stats.get("triangles", 0))
+        out.stats["pixels"] = out.stats.get("pixels", 0) + stats.get("pixels", 0)
+        warnings += [w for w in stats.get("warnings", []) if w not in warnings]
+        for name, ms in frame["timings_ms"].items():
+            timings[name] = round(timings.get(name, 0.0) + ms, 3)
+    out.stats["warnings"] = warnings
+    out.stats["frames"] = len(frames)
+    out.timings_ms = timings
+    return out

@@ -34,13 +34,15 @@ import time
 import uuid
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal, get_args
 
-STATUSES = ("queued", "running", "succeeded", "failed", "cancelled")
-FINISHED = ("succeeded", "failed", "cancelled")
+from pydantic import BaseModel, ConfigDict, Field, PlainSerializer, computed_field
+
+from renderer.settings import RenderSettings
+from service.core.problems import Problem
 
 _COLUMNS = """
     id TEXT PRIMARY KEY,
@@ -64,8 +66,16 @@ _COLUMNS = """
     owner TEXT NOT NULL DEFAULT '',
     owner_name TEXT NOT NULL DEFAULT '',
     replica TEXT,
-    lease_until DOUBLE PRECISION
+    lease_until DOUBLE PRECISION,
+    frames_total INTEGER NOT NULL DEFAULT 1,
+    frame_results TEXT NOT NULL DEFAULT '{}'
 """
+
+# Columns added since the second schema: (name, type and default), added when missing.
+_ADDED_COLUMNS = (
+    ("frames_total", "INTEGER NOT NULL DEFAULT 1"),
+    ("frame_results", "TEXT NOT NULL DEFAULT '{}'"),
+)
 
 # One schema for both databases (DOUBLE PRECISION is REAL to SQLite).
 _TABLES = f"""
@@ -112,55 +122,76 @@ def iso(t: float | None) -> str | None:
     return datetime.fromtimestamp(t, UTC).isoformat().replace("+00:00", "Z")
 
 
-@dataclass
-class Job:
-    """One job row."""
+def _iso_or_none(t: float | None) -> str | None:
+    return iso(t)
 
-    id: str
-    status: str
-    progress: float
-    created_at: float
-    started_at: float | None
-    finished_at: float | None
-    error: dict[str, Any] | None
-    outputs: list[str]
+
+Timestamp = Annotated[
+    float | None,
+    PlainSerializer(_iso_or_none, return_type=str | None),
+    Field(description="RFC 3339 UTC"),
+]
+"""A Unix time in the row, RFC 3339 UTC text in the API."""
+
+JobStatus = Literal["queued", "running", "succeeded", "failed", "cancelled"]
+STATUSES: tuple[str, ...] = get_args(JobStatus)
+FINISHED = ("succeeded", "failed", "cancelled")
+
+
+# One definition of a job: the store's row is a Job, the API answers its dump (the OpenAPI
+# document's Job schema is this model's); fields excluded from the dump are the service's own.
+class Job(BaseModel):
+    """A render job (docs/service.md, "Jobs"): one render, or a batch of frames."""
+
+    model_config = ConfigDict(json_schema_serialization_defaults_required=True)
+
+    id: str = Field(..., examples=["5f0c7d0b0a2e4d43a7e1c52c0d3f9e11"])
+    status: JobStatus
+    progress: float = Field(..., ge=0.0, le=1.0)
+    frames_done: int = Field(0, ge=0, description="frames finished so far")
+    frames_total: int = Field(1, ge=1, description="frames of the job: 1, or a batch's")
+    created_at: Timestamp
+    started_at: Timestamp = None
+    finished_at: Timestamp = None
+    error: Problem | None = None
+    output_names: list[str] = Field(default_factory=list, exclude=True)
     requested_outputs: list[str]
-    settings: dict[str, Any]
-    source: str
-    filename: str
-    asset_names: list[str]
-    idempotency_key: str | None
-    request_hash: str
-    attempts: int
+    settings: dict[str, Any] = Field(..., description="the job's settings, defaults filled in")
     stats: dict[str, Any] | None = None
-    timings: dict[str, Any] | None = None
-    owner: str = ""
-    owner_name: str = ""
-    replica: str | None = None
-    lease_until: float | None = None
-    extra: dict[str, Any] = field(default_factory=dict)
+    timings_ms: dict[str, float] | None = None
+    # the service's own
+    given_settings: dict[str, Any] = Field(default_factory=dict, exclude=True)
+    frame_results: dict[str, Any] = Field(default_factory=dict, exclude=True)
+    source: str = Field("document", exclude=True)
+    filename: str = Field("", exclude=True)
+    asset_names: list[str] = Field(default_factory=list, exclude=True)
+    idempotency_key: str | None = Field(None, exclude=True)
+    request_hash: str = Field("", exclude=True)
+    attempts: int = Field(0, exclude=True)
+    owner: str = Field("", exclude=True)
+    owner_name: str = Field("", exclude=True)
+    replica: str | None = Field(None, exclude=True)
+    lease_until: float | None = Field(None, exclude=True)
+
+    @computed_field(  # type: ignore[prop-decorator]
+        description="output name → URL of the file (once succeeded)",
+        examples=[{"color.png": "/v1/jobs/5f0c…/outputs/color.png"}],
+    )
+    @property
+    def outputs(self) -> dict[str, str]:
+        return {n: f"/v1/jobs/{self.id}/outputs/{n}" for n in self.output_names}
 
     def public(self, live_progress: float | None = None) -> dict[str, Any]:
-        """The job as the API shows it (the OpenAPI document's Job schema)."""
+        """The job as the API shows it: ``live_progress`` (of a running job, from its
+        workers) replaces the stored progress; a succeeded job is at 1."""
         progress = self.progress
         if self.status == "running" and live_progress is not None:
             progress = live_progress
         if self.status == "succeeded":
             progress = 1.0
-        return {
-            "id": self.id,
-            "status": self.status,
-            "progress": round(float(progress), 4),
-            "created_at": iso(self.created_at),
-            "started_at": iso(self.started_at),
-            "finished_at": iso(self.finished_at),
-            "error": self.error,
-            "outputs": {n: f"/v1/jobs/{self.id}/outputs/{n}" for n in self.outputs},
-            "requested_outputs": list(self.requested_outputs),
-            "settings": self.settings,
-            "stats": self.stats,
-            "timings_ms": self.timings,
-        }
+        return self.model_copy(update={"progress": round(float(progress), 4)}).model_dump(
+            mode="json"
+        )
 
 
 @dataclass(frozen=True)
@@ -229,6 +260,10 @@ class _Sqlite(_Database):
                     f"INSERT INTO jobs ({_V1_COLUMNS}) SELECT {_V1_COLUMNS} FROM jobs_v1"
                 )
                 self.conn.execute("DROP TABLE jobs_v1")
+            present = {r["name"] for r in self.conn.execute("PRAGMA table_info(jobs)")}
+            for name, kind in _ADDED_COLUMNS:
+                if name not in present:
+                    self.conn.execute(f"ALTER TABLE jobs ADD COLUMN {name} {kind}")
 
     def _execute(self, sql: str, params: tuple) -> tuple[list[Any], int]:
         cursor = self.conn.execute(sql, params)
@@ -266,6 +301,8 @@ class _Postgres(_Database):
             self.conn.execute("SELECT pg_advisory_xact_lock(%s)", (self._SCHEMA_LOCK,))
             for statement in filter(str.strip, (_TABLES + _INDEXES).split(";")):
                 self.conn.execute(statement)
+            for name, kind in _ADDED_COLUMNS:
+                self.conn.execute(f"ALTER TABLE jobs ADD COLUMN IF NOT EXISTS {name} {kind}")
 
     def _connect(self) -> Any:
         from psycopg.rows import dict_row
@@ -378,8 +415,9 @@ class JobStore:
         request_hash: str,
         owner: str = "",
         owner_name: str = "",
+        frames_total: int = 1,
     ) -> tuple[Job, bool]:
-        """Stores a new queued job with its request files.
+        """Stores a new queued job with its request files (``frames_total``: a batch's).
 
         Returns ``(job, created)``; with an ``idempotency_key`` this ``owner`` used before,
         the existing job and False (idempotency keys are scoped per owner).
@@ -403,6 +441,7 @@ class JobStore:
                 request_hash=request_hash,
                 owner=owner,
                 owner_name=owner_name,
+                frames_total=frames_total,
             )
         except BaseException:  # a full disk (or anything else) leaves no half-written job
             shutil.rmtree(self.job_dir(job_id), ignore_errors=True)
@@ -423,6 +462,7 @@ class JobStore:
         request_hash: str,
         owner: str,
         owner_name: str,
+        frames_total: int,
     ) -> tuple[Job, bool]:
         request_dir = self.request_dir(job_id)
         (request_dir / "assets").mkdir(parents=True)
@@ -435,8 +475,8 @@ class JobStore:
             (request_dir / "assets" / str(index)).write_bytes(assets[name])
         _, inserted = self._db.execute(
             "INSERT INTO jobs (id, status, created_at, requested_outputs, settings, source,"
-            " filename, asset_names, idempotency_key, request_hash, owner, owner_name)"
-            " VALUES (?, 'queued', ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)"
+            " filename, asset_names, idempotency_key, request_hash, owner, owner_name,"
+            " frames_total) VALUES (?, 'queued', ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)"
             " ON CONFLICT (owner, idempotency_key) DO NOTHING",
             (
                 job_id,
@@ -450,6 +490,7 @@ class JobStore:
                 request_hash,
                 owner,
                 owner_name,
+                frames_total,
             ),
         )
         if inserted != 1:  # the same idempotency key raced in
@@ -480,17 +521,23 @@ class JobStore:
     def _row(row: Any) -> Job | None:
         if row is None:
             return None
+        given = json.loads(row["settings"])
+        frame_results = json.loads(row["frame_results"])
         return Job(
             id=row["id"],
             status=row["status"],
             progress=row["progress"],
+            frames_done=len(frame_results) if row["status"] != "succeeded" else row["frames_total"],
+            frames_total=row["frames_total"],
             created_at=row["created_at"],
             started_at=row["started_at"],
             finished_at=row["finished_at"],
             error=json.loads(row["error"]) if row["error"] else None,
-            outputs=json.loads(row["outputs"]),
+            output_names=json.loads(row["outputs"]),
             requested_outputs=json.loads(row["requested_outputs"]),
-            settings=json.loads(row["settings"]),
+            settings=RenderSettings.model_validate(given).model_dump(mode="json"),
+            given_settings=given,
+            frame_results=frame_results,
             source=row["source"],
             filename=row["filename"],
             asset_names=json.loads(row["asset_names"]),
@@ -498,7 +545,7 @@ class JobStore:
             request_hash=row["request_hash"],
             attempts=row["attempts"],
             stats=json.loads(row["stats"]) if row["stats"] else None,
-            timings=json.loads(row["timings"]) if row["timings"] else None,
+            timings_ms=json.loads(row["timings"]) if row["timings"] else None,
             owner=row["owner"],
             owner_name=row["owner_name"],
             replica=row["replica"],
@@ -644,6 +691,17 @@ class JobStore:
         self._db.execute(
             "UPDATE jobs SET progress = ? WHERE id = ? AND status = 'running' AND replica = ?",
             (progress, job_id, self.replica),
+        )
+
+    def set_frame_results(
+        self, job_id: str, frame_results: dict[str, Any], progress: float
+    ) -> None:
+        """Records the finished frames of a running batch of this replica (frame index →
+        ``{"outputs", "stats", "timings_ms"}``): a restarted job renders only the others."""
+        self._db.execute(
+            "UPDATE jobs SET frame_results = ?, progress = ? WHERE id = ? AND status = 'running'"
+            " AND replica = ?",
+            (json.dumps(frame_results), progress, job_id, self.replica),
         )
 
     def requeue(self, job_id: str) -> None:

@@ -35,6 +35,11 @@ from typing import Any
 
 log = logging.getLogger("service.dask")
 
+PROGRESS_TOPIC = "render-progress"
+"""The event topic of renders' progress on Dask workers: ``[cancel event name, fraction]``."""
+PROGRESS_INTERVAL_S = 0.2
+"""A render logs its progress at most this often (and always once done)."""
+
 
 class ExecutorLost(Exception):
     """The task was lost with the scheduler (not a worker's death): submit it again."""
@@ -80,6 +85,8 @@ class DaskExecutor(concurrent.futures.Executor):
         self.address = address
         self.client = Client(address, timeout=connect_timeout_s, set_as_default=False)
         self.client.register_plugin(RenderWorkerPlugin())
+        self.on_progress: Callable[[str, float], None] | None = None  # set by RenderPool
+        self.client.subscribe_topic(PROGRESS_TOPIC, self._progress_event)
         self._ours: set[str] = set()  # keys we cancelled ourselves
         self._lock = threading.Lock()
         self.restarts = 0
@@ -150,6 +157,15 @@ class DaskExecutor(concurrent.futures.Executor):
 
         threading.Thread(target=cancel, daemon=True, name="dask-abandon").start()
 
+    def _progress_event(self, event: tuple[float, Any]) -> None:
+        """A render's progress event (on the client's event loop thread)."""
+        _, message = event
+        handler = self.on_progress
+        with contextlib.suppress(Exception):  # a malformed event is dropped
+            name, fraction = message
+            if handler is not None:
+                handler(str(name), float(fraction))
+
     def set_cancel(self, name: str) -> None:
         """Sets the cancel event a render polls (RenderTask.cancel_event)."""
         from distributed import Event
@@ -201,3 +217,27 @@ def remote_cancel_poll(name: str) -> Callable[[], bool]:
         return state["set"]
 
     return poll
+
+
+def remote_progress(name: str) -> Callable[[float], None]:
+    """A progress callback for a render on a Dask worker: ``[name, fraction]`` logged as an
+    event under :data:`PROGRESS_TOPIC` (``Worker.log_event``: batched, no round trip), at
+    most every :data:`PROGRESS_INTERVAL_S` and always at 1.0; the API's client receives it
+    (``Client.subscribe_topic``) and the pool shows it as the slot's progress."""
+    from distributed import get_worker
+
+    try:
+        worker = get_worker()
+    except ValueError:  # not on a worker (a test calling run_task directly)
+        return lambda fraction: None
+    state = {"at": 0.0}
+
+    def publish(fraction: float) -> None:
+        now = time.monotonic()
+        if fraction < 1.0 and now - state["at"] < PROGRESS_INTERVAL_S:
+            return
+        state["at"] = now
+        with contextlib.suppress(Exception):  # best effort, as the cancel poll
+            worker.log_event(PROGRESS_TOPIC, [name, round(fraction, 4)])
+
+    return publish

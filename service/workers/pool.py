@@ -234,6 +234,15 @@ class RenderPool:
         self._on_wait = on_wait
         self.remote_cancel = bool(getattr(self.executor, "remote_cancel", False))
         self._events: dict[int, str] = {}  # slot -> cancel event of a render on a cluster
+        if self.remote_cancel:  # progress comes back as the cluster's events
+            self.executor.on_progress = self._remote_progress  # type: ignore[attr-defined]
+
+    def _remote_progress(self, name: str, fraction: float) -> None:
+        """A render's progress event from a Dask worker: its slot's progress (never back)."""
+        for slot, event in list(self._events.items()):
+            if event == name:
+                self.progress[slot] = max(self.progress[slot], min(max(fraction, 0.0), 1.0))
+                return
 
     def _restarted(self) -> None:
         self.restarts += 1

@@ -68,7 +68,10 @@ class RenderTask:
         time_limit_s: render time limit; the render stops at the next tile after it.
         drake: Drake protocol request, or None.
         threads: kernel threads of this render (the worker's share of the cores).
-        cancel_event: on a Dask worker, the ``distributed.Event`` that cancels it.
+        cancel_event: on a Dask worker, the ``distributed.Event`` that cancels it; also the
+            task's name in the progress events it logs (``dask_backend.PROGRESS_TOPIC``).
+        frame: the frame of a batch (``settings.frames`` or ``settings.turntable``) to render;
+            its outputs are written as ``frames/NNNN/<name>`` under ``output_dir``.
     """
 
     settings: RenderSettings
@@ -84,6 +87,7 @@ class RenderTask:
     drake: DrakeRequest | None = None
     threads: int = 1
     cancel_event: str | None = None
+    frame: int | None = None
 
 
 @dataclass
@@ -227,9 +231,18 @@ def run_task(task: RenderTask) -> TaskResult:
             return True
         return False
 
+    publish = None
+    if task.cancel_event is not None and _PROGRESS is None:  # on a Dask worker
+        from service.workers.dask_backend import remote_progress
+
+        publish = remote_progress(task.cancel_event)
+
     def progress(fraction: float) -> None:
+        fraction = float(min(max(fraction, 0.0), 1.0))
         if slot is not None and _PROGRESS is not None:
-            _PROGRESS[slot] = float(min(max(fraction, 0.0), 1.0))
+            _PROGRESS[slot] = fraction
+        if publish is not None:
+            publish(fraction)
 
     try:
         return _run(task, cancel, progress, started)
@@ -301,6 +314,15 @@ def _run(task: RenderTask, cancel, progress, started: float) -> TaskResult:
         )
     if cancel():  # a client gone while the scene loaded: no render for nobody
         raise RenderCancelled()
+    output_dir = None if task.output_dir is None else Path(task.output_dir)
+    prefix = ""
+    if task.frame is not None:
+        from renderer.batch import frame_output, scene_frame_settings
+
+        settings = scene_frame_settings(settings, task.frame, scene)
+        prefix = frame_output(task.frame, "")
+        if output_dir is not None:
+            output_dir = output_dir / prefix
     loaded = time.monotonic()
     if task.drake is not None and task.drake.image_type == "label":
         scene = label_scene(scene)
@@ -319,8 +341,9 @@ def _run(task: RenderTask, cancel, progress, started: float) -> TaskResult:
     out = TaskResult("ok")
     if task.drake is not None:
         out.body, out.media_type = encode_drake(result, settings, task.drake)
-    elif task.output_dir is not None:
-        out.written = write_outputs(result, settings, task.outputs, Path(task.output_dir), progress)
+    elif output_dir is not None:
+        names = write_outputs(result, settings, task.outputs, output_dir, progress)
+        out.written = [prefix + name for name in names]
     elif task.outputs:
         out.parts = encode_outputs(result, settings, task.outputs, progress)
     else:

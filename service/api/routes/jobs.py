@@ -17,16 +17,17 @@ from datetime import UTC, datetime
 from typing import Annotated
 
 from fastapi import APIRouter, Header, Query, Request
-from fastapi.responses import FileResponse, JSONResponse, Response
+from fastapi.responses import FileResponse, JSONResponse, Response, StreamingResponse
 
+from renderer.batch import batch_pixels, frame_count
 from renderer.settings import OUTPUT_NAMES
 from service.api.deps import parse_render_request, principal, state
 from service.api.openapi import problem_responses, query_parameters, render_request_body
-from service.api.schemas import Job as JobSchema
-from service.api.schemas import JobList, JobStatus
+from service.api.schemas import JobList
 from service.core.keys import Principal
 from service.core.problems import ProblemError
-from service.core.store import FINISHED, Job, is_disk_full
+from service.core.store import FINISHED, Job, JobStatus, is_disk_full
+from service.core.zipstream import zip_stream
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
 
@@ -70,15 +71,18 @@ def _public(request: Request, job: Job) -> dict:
         " An `Idempotency-Key` header makes retries safe: the same key and body return the"
         " first job (`200`); the same key with another body is a `422`."
     ),
-    openapi_extra={"requestBody": render_request_body(jobs=True), "parameters": query_parameters()},
+    openapi_extra={
+        "requestBody": render_request_body(jobs=True),
+        "parameters": query_parameters(jobs=True),
+    },
     responses={
         200: {
             "description": "the job created earlier with this Idempotency-Key",
-            "model": JobSchema,
+            "model": Job,
         },
         202: {
             "description": "queued",
-            "model": JobSchema,
+            "model": Job,
             "headers": {"Location": {"schema": {"type": "string"}}},
         },
         **problem_responses(400, 401, 408, 413, 415, 422, 429, 503),
@@ -111,7 +115,7 @@ async def create_job(
         raise runtime.queue_full()
     if who is not None:
         runtime.quotas.check_queued(who, await runtime.db(runtime.store.count, "queued", owner))
-        runtime.quotas.take_pixels(who, parsed.settings.width * parsed.settings.height)
+        runtime.quotas.take_pixels(who, batch_pixels(parsed.settings))  # every frame's
     try:
         job, created = await _create(runtime, parsed, idempotency_key, owner, who)
     except Exception as exc:
@@ -128,7 +132,9 @@ async def create_job(
 async def _create(runtime, parsed, idempotency_key: str | None, owner: str, who) -> tuple:
     return await runtime.db(
         runtime.store.create,
-        settings=parsed.settings.model_dump(mode="json"),
+        # as given: a field left unset stays unset for the worker (a glTF camera's znear)
+        settings=parsed.settings.model_dump(mode="json", exclude_unset=True),
+        frames_total=frame_count(parsed.settings),
         requested_outputs=list(dict.fromkeys(parsed.settings.outputs)),
         source=parsed.source,
         filename=parsed.filename,
@@ -254,16 +260,34 @@ async def list_jobs(
 @router.get(
     "/{job_id}",
     summary="A job: status, progress, timings, error, output links",
-    response_model=JobSchema,
+    response_model=Job,
     responses=problem_responses(401, 404),
 )
 async def get_job(request: Request, job_id: str) -> JSONResponse:
     return JSONResponse(_public(request, await _job_or_404(request, job_id)))
 
 
+_OUTPUT_NAME = re.compile(r"^(frames/\d{4,}/)?(?P<output>[a-z]+\.[a-z]+)$")
+ZIP_NAME = "outputs.zip"
+
+
+def _require_succeeded(job: Job) -> None:
+    if job.status != "succeeded":
+        raise ProblemError(
+            409,
+            "Conflict",
+            f"the job is {job.status}; outputs exist once it succeeded",
+            errors=[{"loc": ["path", "job_id"], "msg": f"status {job.status}"}],
+        )
+
+
 @router.get(
-    "/{job_id}/outputs/{name}",
+    "/{job_id}/outputs/{name:path}",
     summary="One output file of a finished job",
+    description=(
+        "`name` is one of the job's `outputs`: an output name (`color.png`), or a batch"
+        " frame's (`frames/0003/color.png`)."
+    ),
     response_class=Response,
     responses={
         200: {
@@ -278,36 +302,65 @@ async def get_job(request: Request, job_id: str) -> JSONResponse:
 )
 async def get_output(request: Request, job_id: str, name: str) -> Response:
     job = await _job_or_404(request, job_id)
-    if name not in OUTPUT_NAMES:
+    match = _OUTPUT_NAME.match(name)
+    if match is None or match["output"] not in OUTPUT_NAMES:
         raise ProblemError(
             404,
             "Not found",
-            f"{name!r} is not an output name ({', '.join(OUTPUT_NAMES)})",
+            f"{name!r} is not an output name ({', '.join(OUTPUT_NAMES)}, or a batch frame's"
+            " frames/NNNN/<name>)",
             errors=[{"loc": ["path", "name"], "msg": "unknown output"}],
         )
-    if job.status != "succeeded":
-        raise ProblemError(
-            409,
-            "Conflict",
-            f"the job is {job.status}; outputs exist once it succeeded",
-            errors=[{"loc": ["path", "job_id"], "msg": f"status {job.status}"}],
-        )
-    if name not in job.outputs:
+    _require_succeeded(job)
+    if name not in job.output_names:
+        made = job.output_names if len(job.output_names) <= 8 else job.output_names[:8] + ["…"]
         raise ProblemError(
             404,
             "Not found",
-            f"the job did not make {name!r} (made: {job.outputs})",
+            f"the job did not make {name!r} (made: {made})",
             errors=[{"loc": ["path", "name"], "msg": "not requested"}],
         )
     path = state(request).store.output_path(job.id, name)
     media = "image/png" if name.endswith(".png") else "image/x-exr"
-    return FileResponse(path, media_type=media, filename=name, content_disposition_type="inline")
+    filename = name.replace("/", "-")
+    return FileResponse(
+        path, media_type=media, filename=filename, content_disposition_type="inline"
+    )
+
+
+@router.get(
+    f"/{{job_id}}/{ZIP_NAME}",
+    summary="Every output of a finished job in one zip",
+    description=(
+        "A zip (stored, not compressed: PNG and EXR are compressed already) of the job's"
+        " `outputs`, each under its output name (`color.png`, `frames/0000/color.png`, …),"
+        " streamed as it is written."
+    ),
+    response_class=Response,
+    responses={
+        200: {
+            "description": "the zip",
+            "content": {"application/zip": {"schema": {"type": "string", "format": "binary"}}},
+        },
+        **problem_responses(401, 404, 409),
+    },
+)
+async def get_outputs_zip(request: Request, job_id: str) -> StreamingResponse:
+    job = await _job_or_404(request, job_id)
+    _require_succeeded(job)
+    store = state(request).store
+    files = [(name, store.output_path(job.id, name)) for name in job.output_names]
+    return StreamingResponse(
+        zip_stream(files),
+        media_type="application/zip",
+        headers={"Content-Disposition": f'attachment; filename="{job.id}-{ZIP_NAME}"'},
+    )
 
 
 @router.post(
     "/{job_id}/cancel",
     summary="Cancel a queued or running job (best effort)",
-    response_model=JobSchema,
+    response_model=Job,
     responses=problem_responses(401, 404, 409),
 )
 async def cancel_job(request: Request, job_id: str) -> JSONResponse:
