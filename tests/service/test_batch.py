@@ -19,7 +19,7 @@ import pytest
 from tests.service.conftest import ServiceProcess, wait_job
 from tests.service.images import exr, png
 from tests.service.scenes import glb_bytes, gltf_document, quad
-from tests.service.test_jobs import slow_body, wait_status
+from tests.service.test_jobs import slow_body
 
 SIZE = 32
 # the face seen from +Z, +X, -Z, -X (a turntable's frames 0..3 about +Y), then +Y, -Y
@@ -173,7 +173,7 @@ def test_frames_list_and_the_zip_of_every_output(client):
     assert archive.namelist() == list(job["outputs"])
     for info in archive.infolist():
         download = client.get(job["outputs"][info.filename]).content
-        assert info.CRC == zlib.crc32(download) and info.file_size == len(download)
+        assert zlib.crc32(download) == info.CRC and info.file_size == len(download)
         assert archive.read(info.filename) == download
     unfinished = client.post("/v1/jobs", json=slow_body(64)).json()
     assert client.get(f"/v1/jobs/{unfinished['id']}/outputs.zip").status_code == 409
