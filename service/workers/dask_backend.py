@@ -20,6 +20,11 @@ local processes. What differs, and how:
 - **Cancellation.** A ``distributed.Event`` per task (``RenderTask.cancel_event``), polled by
   the render at most every 0.25 s; the time limit is enforced in the worker as everywhere.
   There are no worker pids to kill: a render past its limit is abandoned, not killed.
+- **Progress.** No shared memory either: a render logs ``[its cancel event's name, fraction]``
+  under the topic :data:`PROGRESS_TOPIC` (``Worker.log_event``, batched with the worker's
+  other messages, at most every 0.2 s); the client subscribes (``Client.subscribe_topic``,
+  again after a scheduler restart) and the pool writes it into the task's progress slot, so a
+  job's progress moves while it renders, as with local workers.
 """
 
 from __future__ import annotations
@@ -184,7 +189,9 @@ class DaskExecutor(concurrent.futures.Executor):
     def wait_connected(self, timeout_s: float) -> bool:
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
-            if self.connected:
+            if self.connected:  # a new scheduler knows nothing of our subscription
+                with contextlib.suppress(Exception):
+                    self.client.subscribe_topic(PROGRESS_TOPIC, self._progress_event)
                 return True
             time.sleep(0.2)
         return False

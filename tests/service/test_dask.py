@@ -11,7 +11,7 @@ import pytest
 
 pytest.importorskip("distributed")
 
-from tests.service import test_drake, test_jobs, test_render  # noqa: E402
+from tests.service import test_batch, test_drake, test_jobs, test_render  # noqa: E402
 from tests.service.conftest import ServiceProcess, wait_job  # noqa: E402
 from tests.service.dask_cluster import DaskCluster, tasks_done, worker_pid  # noqa: E402
 from tests.service.test_jobs import slow_body, wait_status  # noqa: E402
@@ -53,6 +53,8 @@ FORMS = [
     test_jobs.test_job_lifecycle_all_outputs,
     test_jobs.test_job_multipart_form,
     test_jobs.test_job_with_a_bad_scene_fails_with_a_problem,
+    test_batch.test_turntable_frames_see_the_faces_one_by_one,
+    test_batch.test_frames_list_and_the_zip_of_every_output,
     test_drake.test_depth_is_float32_tiff_metres_with_sentinels,
     test_drake.test_label_is_exact_colours_on_white,
     test_drake.test_color_is_rgba_png,
@@ -75,6 +77,38 @@ def test_the_renders_ran_on_the_dask_workers(cluster, dask_client):
     assert r.status_code == 200
     with cluster.client() as c:
         assert sum(c.run(tasks_done).values()) > before
+
+
+def test_a_batch_spreads_its_frames_over_the_dask_workers(cluster, dask_client):
+    """Each frame is a task: a 4-frame batch keeps both workers busy (two frames at once)."""
+    with cluster.client() as c:
+        before = c.run(tasks_done)
+    body = test_batch.slow_turntable(4)
+    job = wait_job(dask_client, dask_client.post("/v1/jobs", json=body).json()["id"], 120)
+    assert job["status"] == "succeeded" and job["frames_done"] == 4, job
+    with cluster.client() as c:
+        after = c.run(tasks_done)
+    ran = {w: after[w] - before.get(w, 0) for w in after}
+    assert len(ran) == 2 and all(n >= 1 for n in ran.values()), ran
+    assert sum(ran.values()) >= 4
+
+
+def test_progress_moves_while_a_frame_renders_on_dask(dask_client):
+    """The worker's progress events reach the job while it renders: values strictly between
+    0 and 1 (not a jump from 0 to 1), never going back."""
+    job = dask_client.post("/v1/jobs", json=slow_body(512)).json()
+    seen = []
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        now = dask_client.get(f"/v1/jobs/{job['id']}").json()
+        seen.append(now["progress"])
+        if now["status"] not in ("queued", "running"):
+            break
+        time.sleep(0.05)
+    assert now["status"] == "succeeded", now
+    partial = sorted({p for p in seen if 0.0 < p < 1.0})
+    assert len(partial) >= 2, seen
+    assert seen == sorted(seen)
 
 
 def test_a_cancelled_job_stops_on_its_dask_worker(dask_client):

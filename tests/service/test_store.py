@@ -64,7 +64,7 @@ def test_running_jobs_are_requeued_then_failed_never_left_running(open_store):
     store = open_store()
     assert store.recover(max_attempts=2) == (0, 1)
     failed = store.get(job.id)
-    assert failed.status == "failed" and failed.error["title"] == "Interrupted"
+    assert failed.status == "failed" and failed.error.title == "Interrupted"
     assert failed.finished_at is not None
 
 
