@@ -17,14 +17,16 @@ import statistics
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 from pydantic import BaseModel, ValidationError
 
+from renderer.batch import check_batch, frame_count, frame_output, scene_frame_settings
 from renderer.errors import RenderInputError, loc_path
 from renderer.loading import load_scene_document, load_scene_file
 from renderer.outputs import encode_output
 from renderer.pipeline.render import render
-from renderer.settings import RenderSettings
+from renderer.settings import TURNTABLE_AXES, Limits, RenderSettings
 
 DEMO_SCENE = {
     "meshes": [
@@ -70,24 +72,75 @@ def _settings_help() -> str:
     return "\n".join(lines)
 
 
-def _parse_settings(text: str) -> RenderSettings:
-    """``--settings``: JSON text, or ``@path`` to a JSON file."""
-    source = "--settings"
+def _read_json(text: str, source: str) -> Any:
+    """JSON text, or ``@path`` to a JSON file, of the option ``source``."""
     if text.startswith("@"):
         try:
             text = Path(text[1:]).read_text()
         except OSError as exc:
-            raise _CliError(f"--settings: cannot read {text[1:]!r}: {exc.strerror}") from None
+            raise _CliError(f"{source}: cannot read {text[1:]!r}: {exc.strerror}") from None
     try:
-        raw = json.loads(text or "{}")
+        return json.loads(text or "{}")
     except json.JSONDecodeError as exc:
         raise _CliError(
             f"{source}: not valid JSON ({exc.msg} at line {exc.lineno} column {exc.colno});"
             " give JSON text or @file.json"
         ) from None
+
+
+def _parse_settings(text: str, batch: dict[str, Any] | None = None) -> RenderSettings:
+    """``--settings`` (JSON text, or ``@path`` to a JSON file) with a batch's fields from
+    ``--frames`` / ``--turntable`` (``batch``) over it."""
+    raw = _read_json(text, "--settings")
     if not isinstance(raw, dict):
-        raise _CliError(f"{source}: must be a JSON object")
-    return RenderSettings.model_validate(raw)
+        raise _CliError("--settings: must be a JSON object")
+    return RenderSettings.model_validate({**raw, **(batch or {})})
+
+
+def _batch_options(args: argparse.Namespace) -> dict[str, Any]:
+    """``settings.frames`` / ``settings.turntable`` from the command line's options."""
+    if args.frames is not None and args.turntable is not None:
+        raise _CliError("--frames and --turntable: give one of them")
+    if args.frames is not None:
+        frames = _read_json(args.frames, "--frames")
+        if not isinstance(frames, list):
+            raise _CliError("--frames: must be a JSON array of settings objects")
+        return {"frames": frames}
+    if args.turntable is not None:
+        turntable: dict[str, Any] = {"frames": args.turntable}
+        if args.axis is not None:
+            turntable["axis"] = args.axis
+        if args.elevation is not None:
+            turntable["elevation_deg"] = args.elevation
+        return {"turntable": turntable}
+    if args.axis is not None or args.elevation is not None:
+        raise _CliError("--axis and --elevation go with --turntable N")
+    return {}
+
+
+def _render_batch(
+    scene: Any, settings: RenderSettings, directory: Path, threads: int, bar: _Progress
+) -> tuple[list[str], int, int]:
+    """Every frame of a batch, its outputs written as ``DIRECTORY/frames/NNNN/<name>``
+    (the service's layout); returns (files written, bytes, triangles of the last frame)."""
+    count = frame_count(settings)
+    written, total, triangles = [], 0, 0
+    for index in range(count):
+        frame = scene_frame_settings(settings, index, scene)
+
+        def rows(fraction: float, index: int = index) -> None:
+            bar.rows((index + fraction) / count)
+
+        result = render(scene, frame, threads=threads, progress=rows)
+        triangles = result.stats["triangles"]
+        for name in frame.outputs:
+            path = directory / frame_output(index, name)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            data = encode_output(result, name, frame)
+            path.write_bytes(data)
+            written.append(str(path))
+            total += len(data)
+    return written, total, triangles
 
 
 class _CliError(Exception):
@@ -172,6 +225,27 @@ def main(argv: list[str] | None = None) -> int:
         metavar="N",
         help="render N times after a warm-up and print timings as JSON",
     )
+    parser.add_argument(
+        "--turntable",
+        type=int,
+        metavar="N",
+        help="a batch of N frames orbiting the scene (settings.turntable); -o names a directory",
+    )
+    parser.add_argument(
+        "--axis", choices=TURNTABLE_AXES, help="--turntable: the orbit's axis (default y)"
+    )
+    parser.add_argument(
+        "--elevation",
+        type=float,
+        metavar="DEG",
+        help="--turntable: degrees above the orbit's plane (default 30)",
+    )
+    parser.add_argument(
+        "--frames",
+        metavar="JSON|@FILE",
+        help="a batch: a JSON array of settings overrides, one frame each (settings.frames);"
+        " -o names a directory",
+    )
     parser.add_argument("--demo", metavar="OUT", help="render the built-in demo scene to OUT")
     parser.add_argument(
         "--threads",
@@ -195,7 +269,9 @@ def main(argv: list[str] | None = None) -> int:
         return 0
 
     try:
-        settings = _parse_settings(args.settings)
+        settings = _parse_settings(args.settings, _batch_options(args))
+        if settings.is_batch:
+            return _batch_main(parser, args, settings)
         if args.demo:
             output = args.demo
         else:
@@ -253,12 +329,7 @@ def main(argv: list[str] | None = None) -> int:
                 file=sys.stderr,
             )
     except ValidationError as exc:
-        for err in exc.errors():
-            msg = str(err["msg"]).replace("Value error, ", "")
-            print(
-                f"error: --settings: settings.{'.'.join(map(str, err['loc']))}: {msg}",
-                file=sys.stderr,
-            )
+        _print_validation(exc)
         return 2
     except RenderInputError as exc:
         print("\n".join(_input_error_lines(exc)), file=sys.stderr)
@@ -270,6 +341,44 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     return 0
+
+
+def _batch_main(
+    parser: argparse.ArgumentParser, args: argparse.Namespace, settings: RenderSettings
+) -> int:
+    """A batch: every frame rendered, its files under ``-o DIR`` as ``frames/NNNN/<name>``."""
+    if not args.scene or not args.output:
+        parser.error("a batch needs SCENE and -o DIR")
+    if args.depth or args.time or args.demo:
+        parser.error("--depth, --time and --demo render one frame, not a batch")
+    directory = Path(args.output)
+    if directory.exists() and not directory.is_dir():
+        raise _CliError(f"-o: {args.output!r} is a file; a batch writes into a directory")
+    _check_target("-o", args.output)
+    check_batch(settings, Limits())  # every frame valid before any renders
+    started = time.monotonic()
+    scene = load_scene_file(args.scene)
+    bar = _Progress(sys.stderr.isatty() and not args.quiet)
+    written, size, triangles = _render_batch(scene, settings, directory, args.threads, bar)
+    bar.done()
+    for warning in getattr(scene, "warnings", []) or []:
+        print(f"warning: {warning}", file=sys.stderr)
+    if not args.quiet:
+        print(
+            f"wrote {frame_count(settings)} frames ({len(written)} files, {_size(size)}) under"
+            f" {directory}/frames in {time.monotonic() - started:.2f} s, {triangles} triangles",
+            file=sys.stderr,
+        )
+    return 0
+
+
+def _print_validation(exc: ValidationError) -> None:
+    for err in exc.errors():
+        msg = str(err["msg"]).replace("Value error, ", "")
+        print(
+            f"error: --settings: settings.{'.'.join(map(str, err['loc']))}: {msg}",
+            file=sys.stderr,
+        )
 
 
 if __name__ == "__main__":

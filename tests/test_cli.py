@@ -129,3 +129,51 @@ def test_progress_bar_on_a_terminal_only(tmp_path):
     assert text.rstrip().splitlines()[-1].split("\x1b[2K")[-1].startswith("wrote big.png")
     piped = cli("--demo", "big2.png", "--settings", SMALL, cwd=tmp_path)
     assert "rendering [" not in piped.stderr and "\r" not in piped.stderr
+
+
+def test_a_turntable_batch_writes_the_frames_layout(tmp_path):
+    """``--turntable 4 --elevation 0`` around a look-at camera at (0, 0, 4): frame k sees the
+    cube's k-th side face (tests/helpers.py CUBE_FACES) and is byte for byte the single render
+    from 4·(sin 90k°, 0, cos 90k°)."""
+    from tests.helpers import CUBE_FACES, FACE_COLOURS
+    from tests.service.images import png
+
+    (tmp_path / "cube.json").write_text(json.dumps(CUBE_FACES))
+    base = {"width": 24, "height": 24, "shading": "unlit", "camera": {"eye": [0, 0, 4]}}
+    done = cli(
+        "cube.json", "--turntable", "4", "--elevation", "0", "-o", "out",
+        "--settings", json.dumps(base), cwd=tmp_path,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert "wrote 4 frames (8 files" in done.stderr.splitlines()[-1]
+    files = sorted(str(p.relative_to(tmp_path / "out")) for p in (tmp_path / "out").rglob("*.*"))
+    assert files == [f"frames/{k:04d}/{n}" for k in range(4) for n in ("color.png", "depth.exr")]
+    for k, eye in enumerate(([0, 0, 4], [4, 0, 0], [0, 0, -4], [-4, 0, 0])):
+        frame = (tmp_path / "out" / f"frames/{k:04d}/color.png").read_bytes()
+        expected = (*(round(255 * c) for c in FACE_COLOURS[k]), 255)
+        assert tuple(int(v) for v in png(frame)[12, 12]) == expected
+        single = {**base, "camera": {"eye": eye}}
+        alone = cli("cube.json", "-o", f"{k}.png", "--settings", json.dumps(single), cwd=tmp_path)
+        assert alone.returncode == 0, alone.stderr
+        assert (tmp_path / f"{k}.png").read_bytes() == frame
+
+
+def test_a_frames_file_and_its_errors(tmp_path):
+    (tmp_path / "cube.json").write_text(json.dumps(CUBE_FACES_TEXT))
+    (tmp_path / "frames.json").write_text('[{"width": 8}, {"width": 16, "outputs_": 1}]')
+    bad = cli("cube.json", "--frames", "@frames.json", "-o", "out", cwd=tmp_path)
+    assert bad.returncode == 2
+    assert "error: settings.frames.1.outputs_: Extra inputs are not permitted" in bad.stderr
+    assert not (tmp_path / "out").exists()  # nothing rendered before every frame is valid
+    (tmp_path / "frames.json").write_text('[{"width": 8, "height": 8}, {"width": 16}]')
+    done = cli("cube.json", "--frames", "@frames.json", "-o", "out", "--quiet", cwd=tmp_path)
+    assert done.returncode == 0 and done.stderr == "", done.stderr
+    from PIL import Image
+
+    assert Image.open(tmp_path / "out/frames/0000/color.png").size == (8, 8)
+    assert Image.open(tmp_path / "out/frames/0001/color.png").size == (16, 512)
+    both = cli("cube.json", "--frames", "[{}]", "--turntable", "2", "-o", "x", cwd=tmp_path)
+    assert both.returncode == 2 and "give one of them" in both.stderr
+
+
+CUBE_FACES_TEXT = {"meshes": [{"type": "cube"}]}

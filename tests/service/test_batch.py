@@ -13,50 +13,15 @@ import time
 import zipfile
 import zlib
 
-import numpy as np
 import pytest
 
+from tests.helpers import CUBE_FACES, FACE_COLOURS
 from tests.service.conftest import ServiceProcess, wait_job
 from tests.service.images import exr, png
 from tests.service.scenes import glb_bytes, gltf_document, quad
 from tests.service.test_jobs import slow_body
 
 SIZE = 32
-# the face seen from +Z, +X, -Z, -X (a turntable's frames 0..3 about +Y), then +Y, -Y
-FACE_COLOURS = [
-    (1.0, 0.0, 0.0),
-    (0.0, 1.0, 0.0),
-    (0.0, 0.0, 1.0),
-    (1.0, 1.0, 0.0),
-    (0.0, 1.0, 1.0),
-    (1.0, 0.0, 1.0),
-]
-
-
-def face(centre: list[float], u: list[float], v: list[float], material: int) -> dict:
-    """A native square of side 1 centred on ``centre``, spanned by the unit vectors u, v."""
-    c, u, v = (np.array(x, float) for x in (centre, u, v))
-    corners = [c - 0.5 * u - 0.5 * v, c + 0.5 * u - 0.5 * v, c + 0.5 * u + 0.5 * v]
-    corners.append(c - 0.5 * u + 0.5 * v)
-    return {
-        "type": "mesh",
-        "positions": [p.tolist() for p in corners],
-        "indices": [[0, 1, 2], [0, 2, 3]],
-        "material": material,
-    }
-
-
-CUBE_FACES = {
-    "meshes": [
-        face([0, 0, 0.5], [1, 0, 0], [0, 1, 0], 0),
-        face([0.5, 0, 0], [0, 0, 1], [0, 1, 0], 1),
-        face([0, 0, -0.5], [1, 0, 0], [0, 1, 0], 2),
-        face([-0.5, 0, 0], [0, 0, 1], [0, 1, 0], 3),
-        face([0, 0.5, 0], [1, 0, 0], [0, 0, 1], 4),
-        face([0, -0.5, 0], [1, 0, 0], [0, 0, 1], 5),
-    ],
-    "materials": [{"color": [*rgb, 1.0], "unlit": True} for rgb in FACE_COLOURS],
-}
 BASE = {"width": SIZE, "height": SIZE, "shading": "unlit", "outputs": ["color.png", "depth.exr"]}
 
 
