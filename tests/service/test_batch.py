@@ -8,6 +8,7 @@ from __future__ import annotations
 import io
 import json
 import math
+import os
 import signal
 import time
 import zipfile
@@ -19,7 +20,7 @@ from tests.helpers import CUBE_FACES, FACE_COLOURS
 from tests.service.conftest import ServiceProcess, wait_job
 from tests.service.images import exr, png
 from tests.service.scenes import glb_bytes, gltf_document, quad
-from tests.service.test_jobs import slow_body
+from tests.service.test_jobs import slow_body, worker_pids
 
 SIZE = 32
 BASE = {"width": SIZE, "height": SIZE, "shading": "unlit", "outputs": ["color.png", "depth.exr"]}
@@ -304,25 +305,41 @@ def test_cancel_mid_batch_stops_the_remaining_frames(client):
     assert quick["status"] == "succeeded"
 
 
-def test_a_restart_resumes_a_half_done_batch(tmp_path):
-    """The service is SIGKILLed with frames done: after the restart the batch finishes
-    without rendering those frames again (their files are the same files, untouched)."""
+def test_a_worker_crash_and_a_restart_redo_no_finished_frame(tmp_path):
+    """A batch on one worker: its worker is SIGKILLed mid-frame (that frame alone runs again),
+    then the service itself with frames done; after the restart the batch finishes without
+    rendering the finished frames again (their files are the same files, untouched)."""
     svc = ServiceProcess(tmp_path / "data", workers=1).start()
+    outputs = svc.data_dir / "jobs"
+
+    def finished_frames(job_id: str) -> dict:
+        files = (outputs / job_id / "outputs" / "frames").glob("*/color.png")
+        return {p: p.stat().st_mtime_ns for p in files}
+
+    def wait_frames(c, job_id: str, count: int) -> None:
+        deadline = time.monotonic() + 90
+        while c.get(f"/v1/jobs/{job_id}").json()["frames_done"] < count:
+            assert time.monotonic() < deadline
+            time.sleep(0.05)
+
     try:
         with svc.client() as c:
             job = c.post("/v1/jobs", json=slow_turntable(6)).json()
-            deadline = time.monotonic() + 90
-            while c.get(f"/v1/jobs/{job['id']}").json()["frames_done"] < 2:
-                assert time.monotonic() < deadline
-                time.sleep(0.05)
-        outputs = svc.data_dir / "jobs" / job["id"] / "outputs" / "frames"
-        finished = {p: p.stat().st_mtime_ns for p in outputs.glob("*/color.png")}
-        assert len(finished) >= 2
+            wait_frames(c, job["id"], 1)
+            before_crash = finished_frames(job["id"])
+            time.sleep(0.2)  # into the next frame
+            for pid in worker_pids(svc.proc.pid):
+                os.kill(pid, signal.SIGKILL)
+            wait_frames(c, job["id"], 3)
+            assert c.get(f"/v1/jobs/{job['id']}").json()["status"] == "running"
+        finished = finished_frames(job["id"])
+        for path, mtime in before_crash.items():
+            assert finished[path] == mtime
         svc.stop(signal.SIGKILL)
         svc.start()
         with svc.client() as c:
             resumed = c.get(f"/v1/jobs/{job['id']}").json()
-            assert resumed["frames_done"] >= 2 and resumed["status"] in ("queued", "running")
+            assert resumed["frames_done"] >= 3 and resumed["status"] in ("queued", "running")
             done = wait_job(c, job["id"], timeout=120)
             assert done["status"] == "succeeded" and done["frames_done"] == 6
             assert len(done["outputs"]) == 6

@@ -212,3 +212,50 @@ def test_the_postgresql_store_reconnects_after_a_server_restart(
     postgres_server.restart()
     assert store.get(job.id).status == "queued"  # the cut connection is replaced once
     store.close()
+
+
+def test_a_second_schema_database_gains_the_batch_columns(tmp_path):
+    """A database made before batches (no frames_total, frame_results) is upgraded in place:
+    its jobs read as one-frame jobs; a batch's finished frames are kept across a requeue."""
+    from service.core import store as store_module
+
+    columns = store_module._COLUMNS
+    for name, kind in store_module._ADDED_COLUMNS:
+        columns = columns.replace(f",\n    {name} {kind}", "")
+    assert "frames_total" not in columns
+    db = sqlite3.connect(tmp_path / "jobs.sqlite3")
+    db.execute(f"CREATE TABLE jobs ({columns})")
+    db.execute(
+        "INSERT INTO jobs (id, status, created_at, requested_outputs, settings, source)"
+        " VALUES ('0123', 'queued', 1.0, '[]', '{}', 'file')"
+    )
+    db.commit()
+    db.close()
+    store = JobStore(tmp_path)
+    old = store.get("0123")
+    assert (old.frames_total, old.frames_done, old.frame_results) == (1, 0, {})
+    job, _ = _create(store)
+    claimed = store.next_queued()
+    assert claimed.id == "0123"
+    batch, _ = store.create(
+        settings={"turntable": {"frames": 3}},
+        requested_outputs=["color.png"],
+        source="document",
+        filename="",
+        document=b"{}",
+        scene_bytes=None,
+        assets={},
+        idempotency_key=None,
+        request_hash="",
+        frames_total=3,
+    )
+    store.finish("0123", "succeeded")
+    store.next_queued()  # the job made by _create
+    store.finish(job.id, "succeeded")
+    assert store.next_queued().id == batch.id
+    store.set_frame_results(batch.id, {"1": {"outputs": ["frames/0001/color.png"]}}, 1 / 3)
+    store.requeue(batch.id)  # a clean stop: the finished frame stays finished
+    again = store.get(batch.id)
+    assert again.status == "queued" and again.frames_done == 1 and again.frames_total == 3
+    assert again.frame_results == {"1": {"outputs": ["frames/0001/color.png"]}}
+    store.close()
