@@ -7,7 +7,8 @@ one JSON line of figures; every check that fails is listed and makes the exit st
     .venv/bin/python bench/reliability.py load [--backend local|dask] [--ops 500] [--concurrency 16]
     .venv/bin/python bench/reliability.py faults [--backend local|dask]
     .venv/bin/python bench/reliability.py hostile
-    .venv/bin/python bench/reliability.py throughput    # 16 512² jobs on 1, 2, 4 Dask workers
+    .venv/bin/python bench/reliability.py throughput    # 16 512² frames on 1, 2, 4 Dask
+                                                        # workers: 16 jobs, then one batch
     .venv/bin/python bench/reliability.py all
 
 The suite runs bounded versions of each (tests/service/test_reliability.py).
@@ -667,23 +668,33 @@ FRAME = {
 
 
 def throughput(workers: int, frames: int = 16) -> dict:
-    """Frames/s of ``frames`` 512² jobs (one frame each; there is no batch-job API yet) on
-    ``workers`` Dask workers of one kernel thread each."""
+    """Frames/s of ``frames`` 512² frames on ``workers`` Dask workers of one kernel thread
+    each, two ways on the same service: ``frames`` one-frame jobs, and one batch job of
+    ``frames`` turntable frames (each frame a task, as many at once as there are workers)."""
     env = {"RENDER_QUEUE_LENGTH": str(frames)}
+    batch = {**FRAME, "settings": {**FRAME["settings"], "turntable": {"frames": frames}}}
     with service("dask", workers=workers, env=env) as svc, svc.client(timeout=120) as c:
         c.post("/v1/render", json={"scene": CUBE, "settings": SMALL})  # warm
         started = time.monotonic()
         ids = [c.post("/v1/jobs", json=FRAME).json()["id"] for _ in range(frames)]
         ends = [_wait(c, job_id, timeout=600)["status"] for job_id in ids]
-        wall = time.monotonic() - started
+        jobs_wall = time.monotonic() - started
+        started = time.monotonic()
+        batch_job = _wait(c, c.post("/v1/jobs", json=batch).json()["id"], timeout=600)
+        batch_wall = time.monotonic() - started
+    failures = [] if ends == ["succeeded"] * frames else [f"jobs: {ends}"]
+    if batch_job["status"] != "succeeded" or batch_job["frames_done"] != frames:
+        failures.append(f"batch: {batch_job['status']}, {batch_job['frames_done']} frames")
     return {
         "section": "throughput",
         "backend": "dask",
         "workers": workers,
         "frames": frames,
-        "frames_per_s": round(frames / wall, 2),
-        "wall_s": round(wall, 1),
-        "failures": [] if ends == ["succeeded"] * frames else [f"jobs: {ends}"],
+        "frames_per_s": round(frames / jobs_wall, 2),
+        "wall_s": round(jobs_wall, 1),
+        "batch_frames_per_s": round(frames / batch_wall, 2),
+        "batch_wall_s": round(batch_wall, 1),
+        "failures": failures,
     }
 
 

@@ -95,8 +95,8 @@ class CameraSettings(BaseModel):
             )
         if self.auto and (self.eye is not None or self.gltf_camera is not None):
             raise ValueError("auto framing picks the eye itself: give no 'eye' or 'gltf_camera'")
-        # compared with the defaults, not by the fields set: settings cross the worker
-        # boundary as a full dump, which sets every field
+        # compared with the defaults, not by the fields set: a framing field given at its
+        # default value changes nothing, so it is no contradiction
         framing = [name for name in AUTO_FIELDS if getattr(self, name) != AUTO_FIELDS[name]]
         if framing and not self.is_auto:
             raise ValueError(f"{framing[0]!r} applies only to auto framing")

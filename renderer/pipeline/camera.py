@@ -232,10 +232,10 @@ def _auto_camera(scene: Scene, settings: RenderSettings, cam) -> ViewCamera:  # 
     pose, yfov, znear, zfar = frame_bounds(
         *bounds, yfov, aspect, cam.azimuth_deg, cam.elevation_deg, cam.margin
     )
-    defaults = type(cam).model_fields  # values, not fields set: a dump sets every field
-    if cam.znear != defaults["znear"].default:
+    given = cam.model_fields_set  # settings reach the workers unset-aware (exclude_unset)
+    if "znear" in given:
         znear = cam.znear
-    if cam.zfar != defaults["zfar"].default:
+    if "zfar" in given:
         zfar = cam.zfar
     if cam.projection == "orthographic":
         radius = max(float(np.linalg.norm(bounds[1] - bounds[0])) / 2.0, 1e-6)

@@ -39,7 +39,14 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Annotated, Any, Literal, get_args
 
-from pydantic import BaseModel, ConfigDict, Field, PlainSerializer, computed_field
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    PlainSerializer,
+    ValidationError,
+    computed_field,
+)
 
 from renderer.settings import RenderSettings
 from service.core.problems import Problem
@@ -138,6 +145,15 @@ STATUSES: tuple[str, ...] = get_args(JobStatus)
 FINISHED = ("succeeded", "failed", "cancelled")
 
 
+def _with_defaults(given: dict[str, Any]) -> dict[str, Any]:
+    """A job's settings as given, with the defaults filled in (as given if they no longer
+    validate: a row from an older settings model is still shown)."""
+    try:
+        return RenderSettings.model_validate(given).model_dump(mode="json")
+    except ValidationError:
+        return given
+
+
 # One definition of a job: the store's row is a Job, the API answers its dump (the OpenAPI
 # document's Job schema is this model's); fields excluded from the dump are the service's own.
 class Job(BaseModel):
@@ -184,7 +200,7 @@ class Job(BaseModel):
     def public(self, live_progress: float | None = None) -> dict[str, Any]:
         """The job as the API shows it: ``live_progress`` (of a running job, from its
         workers) replaces the stored progress; a succeeded job is at 1."""
-        progress = self.progress
+        progress = max(self.progress, self.frames_done / self.frames_total)
         if self.status == "running" and live_progress is not None:
             progress = live_progress
         if self.status == "succeeded":
@@ -535,7 +551,7 @@ class JobStore:
             error=json.loads(row["error"]) if row["error"] else None,
             output_names=json.loads(row["outputs"]),
             requested_outputs=json.loads(row["requested_outputs"]),
-            settings=RenderSettings.model_validate(given).model_dump(mode="json"),
+            settings=_with_defaults(given),
             given_settings=given,
             frame_results=frame_results,
             source=row["source"],

@@ -22,7 +22,12 @@ from tests.service.conftest import ServiceProcess
 ROOT = Path(__file__).resolve().parents[2]
 DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 FENCE = re.compile(r"^```([^\n]*)\n(.*?)^```\s*$", re.M | re.S)
-MAGIC = {".png": b"\x89PNG\r\n\x1a\n", ".exr": b"\x76\x2f\x31\x01", ".multipart": b"--"}
+MAGIC = {
+    ".png": b"\x89PNG\r\n\x1a\n",
+    ".exr": b"\x76\x2f\x31\x01",
+    ".multipart": b"--",
+    ".zip": b"PK\x03\x04",
+}
 
 
 def blocks() -> list[tuple[str, str]]:
@@ -114,10 +119,13 @@ def test_example_runs_as_written(clone, served, where, text):
     assert done.returncode == 0, f"{where}\n{done.stdout[-3000:]}\n{done.stderr[-3000:]}"
     for name in re.findall(r"-o (\S+)", script) + re.findall(r"--depth (\S+)", script):
         path = clone / name
-        assert path.is_file(), (where, name)
-        magic = MAGIC.get(path.suffix)
-        if magic:
-            assert path.read_bytes().startswith(magic), (where, name, path.read_bytes()[:200])
+        # a file, or the directory of a CLI batch (-o DIR: DIR/frames/NNNN/<output>)
+        files = sorted((path / "frames").glob("*/*")) if path.is_dir() else [path]
+        assert files and all(f.is_file() for f in files), (where, name)
+        for file in files:
+            magic = MAGIC.get(file.suffix)
+            if magic:
+                assert file.read_bytes().startswith(magic), (where, name, file.read_bytes()[:200])
 
 
 def test_bench_scenes_runs_from_any_directory(clone, tmp_path):
