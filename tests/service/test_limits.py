@@ -149,6 +149,29 @@ def test_pixels_per_window_limit(clients):
     wait_job(pixeler, job.json()["id"])
 
 
+def test_a_batch_counts_every_frames_pixels(clients):
+    """A batch asks for width × height of each frame at once: three 32² frames (3072 pixels)
+    pass the 2048 window, two (2048) fill it."""
+    pixeler = clients["pixeler"]
+    time.sleep(3.1)  # the window of the test before is empty again
+    frames = {"width": 32, "height": 32, "outputs": ["color.png"]}
+    three = {"scene": CUBE, "settings": {**frames, "turntable": {"frames": 3}}}
+    refused = pixeler.post("/v1/jobs", json=three)
+    assert refused.status_code == 429
+    assert refused.json() == limit_problem(
+        "pixels_per_hour",
+        "RENDER_KEY_PIXELS_PER_HOUR",
+        "the key 'pixeler' asked for 0 pixels in the last 3 s; 3072 more would pass its"
+        " pixels_per_hour limit of 2048",
+    )
+    two = {"scene": CUBE, "settings": {**frames, "frames": [{}, {"width": 32}]}}
+    job = pixeler.post("/v1/jobs", json=two)
+    assert job.status_code == 202
+    small = {"scene": CUBE, "settings": {"width": 1, "height": 1}}
+    assert pixeler.post("/v1/render", json=small).status_code == 429  # the window is full
+    assert wait_job(pixeler, job.json()["id"])["status"] == "succeeded"
+
+
 def test_requests_per_minute_token_bucket(clients):
     chatty = clients["chatty"]
     time.sleep(0.1)
