@@ -34,7 +34,13 @@ import numpy as np
 from pydantic import ValidationError
 
 from renderer.errors import LimitError, SettingsError
-from renderer.settings import CameraSettings, Limits, RenderSettings, check_limits
+from renderer.settings import (
+    CameraSettings,
+    Limits,
+    RenderSettings,
+    check_limits,
+    merge_settings,
+)
 
 BATCH_FIELDS = ("frames", "turntable")
 """The settings that make a batch (they apply to the whole batch, never to one frame)."""
@@ -63,17 +69,6 @@ def frame_output(index: int, name: str) -> str:
     return f"frames/{index:04d}/{name}"
 
 
-def deep_merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
-    """``override`` over ``base``: objects merge key by key, anything else is replaced."""
-    out = dict(base)
-    for key, value in override.items():
-        if isinstance(value, dict) and isinstance(out.get(key), dict):
-            out[key] = deep_merge(out[key], value)
-        else:
-            out[key] = value
-    return out
-
-
 def _base(settings: RenderSettings) -> dict[str, Any]:
     """The batch's own settings as given (unset fields left out, so "given" survives)."""
     return settings.model_dump(mode="json", exclude_unset=True, exclude=set(BATCH_FIELDS))
@@ -96,10 +91,10 @@ def merged_frame(settings: RenderSettings, index: int, *, strict: bool = False) 
     if refused:
         raise SettingsError(loc + [refused[0]], "is the batch's, not one frame's")
     try:
-        return RenderSettings.model_validate(deep_merge(_base(settings), entry), strict=strict)
+        return RenderSettings.model_validate(merge_settings(_base(settings), entry), strict=strict)
     except ValidationError as exc:
         errors = [
-            {"loc": loc + list(e["loc"]), "msg": e["msg"]}
+            {"loc": loc + list(e["loc"]), "msg": str(e["msg"]).removeprefix("Value error, ")}
             for e in exc.errors(include_url=False, include_context=False, include_input=False)
         ]
         first = errors[0]

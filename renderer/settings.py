@@ -237,6 +237,20 @@ class RenderSettings(BaseModel):
         return math.isqrt(self.samples)
 
 
+def merge_settings(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
+    """Partial settings ``override`` over ``base`` (both JSON objects): objects merge field by
+    field (``{"wireframe": {"line_width": 3}}`` keeps the base's line colour, ``{"camera":
+    {"eye": [4, 0, 0]}}`` its target), anything else replaces. A compare's variants and a
+    batch's frames are merged by it."""
+    out = dict(base)
+    for key, value in override.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = merge_settings(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
 @dataclass(frozen=True)
 class Limits:
     """Configured limits, checked before work starts (a value over one is a 413)."""
@@ -250,6 +264,8 @@ class Limits:
     max_supersampled_pixels: int = 64 * 1024 * 1024
     max_frames: int = 1000
     max_batch_pixels: int = 1024 * 1024 * 1024
+    max_compare_variants: int = 12
+    max_compare_pixels: int = 4096 * 4096
 
 
 def check_limits(settings: RenderSettings, limits: Limits, triangles: int | None = None) -> None:

@@ -9,9 +9,9 @@ import math
 import numpy as np
 import pytest
 
-from renderer.batch import check_batch, deep_merge, frame_count, frame_output, frame_settings
+from renderer.batch import check_batch, frame_count, frame_output, frame_settings
 from renderer.errors import LimitError, SettingsError
-from renderer.settings import Limits, RenderSettings
+from renderer.settings import Limits, RenderSettings, merge_settings
 
 
 def turntable(camera: dict | None = None, **turntable) -> RenderSettings:
@@ -81,7 +81,7 @@ def test_frames_are_deep_merged_and_checked():
     assert first.camera.model_fields_set == {"eye", "target", "znear"}  # "given" survives
     second = frame_settings(settings, 1)
     assert (second.shading, second.width, second.camera.eye) == ("flat", 32, [0, 0, 3])
-    assert deep_merge({"a": {"b": 1, "c": [1]}}, {"a": {"c": [2]}, "d": 3}) == {
+    assert merge_settings({"a": {"b": 1, "c": [1]}}, {"a": {"c": [2]}, "d": 3}) == {
         "a": {"b": 1, "c": [2]},
         "d": 3,
     }

@@ -171,6 +171,8 @@ class ParsedRender:
         scene_bytes, filename: the scene file when source is file.
         assets: uploaded files by name.
         digest: SHA-256 over everything above (for Idempotency-Key reuse checks).
+        extra: the route's own members named by ``extra`` (JSON values from a JSON body,
+            text from a multipart part or the query string).
     """
 
     settings: RenderSettings
@@ -181,6 +183,7 @@ class ParsedRender:
     filename: str = "scene.glb"
     assets: dict[str, bytes] = field(default_factory=dict)
     digest: str = ""
+    extra: dict[str, Any] = field(default_factory=dict)
 
 
 def check_depth(text: bytes | str, loc: list[Any], max_depth: int) -> None:
@@ -295,12 +298,21 @@ def check_scene_shape(scene: Any) -> None:
             )
 
 
-def _query_settings(request: Request, for_job: bool) -> dict[str, Any]:
+def _query_extra(request: Request, extra: tuple[str, ...]) -> dict[str, Any]:
+    """The route's own query parameters (``extra``), as text (the last one given)."""
+    return {name: request.query_params[name] for name in extra if name in request.query_params}
+
+
+def _query_settings(
+    request: Request, extra: tuple[str, ...] = (), for_job: bool = False
+) -> dict[str, Any]:
     """Scalar settings from the query string, converted strictly (``true``/``false``, digits);
     with ``for_job``, a turntable's too."""
     out: dict[str, Any] = {}
     errors = []
     for name in request.query_params:
+        if name in extra:
+            continue
         if for_job and name in QUERY_TURNTABLE:
             values = request.query_params.getlist(name)
             if len(values) > 1:
@@ -355,11 +367,16 @@ def _digest(*parts: bytes) -> str:
     return h.hexdigest()
 
 
-async def parse_render_request(request: Request, *, for_job: bool = False) -> ParsedRender:
+async def parse_render_request(
+    request: Request, *, for_job: bool = False, extra: tuple[str, ...] = ()
+) -> ParsedRender:
     """Reads and validates a render request in any of the three forms (400/413/415/422).
 
     ``for_job``: also serialize a JSON scene for storage and fingerprint the request (for
-    Idempotency-Key checks); a synchronous render needs neither.
+    Idempotency-Key checks); a synchronous render needs neither. ``extra``: the names of
+    more members the route reads itself (``POST /v1/compare``'s ``variants``): top-level
+    keys of a JSON body, text parts of a multipart body, query parameters with a raw body;
+    they come back unparsed in :attr:`ParsedRender.extra`.
     """
     runtime = request.app.state.runtime
     limits = runtime.settings.limits
@@ -372,7 +389,7 @@ async def parse_render_request(request: Request, *, for_job: bool = False) -> Pa
             errors=[{"loc": ["header", "content-type"], "msg": "unsupported"}],
         )
     raw_body = kind in (GLB, GLTF_JSON)
-    query_names = (*QUERY_SETTINGS, *QUERY_TURNTABLE)
+    query_names = (*QUERY_SETTINGS, *QUERY_TURNTABLE, *extra)
     if not raw_body and any(name in query_names for name in request.query_params):
         raise ProblemError(
             422,
@@ -383,18 +400,19 @@ async def parse_render_request(request: Request, *, for_job: bool = False) -> Pa
     body = await read_body(request, runtime.settings.max_body_bytes)
     depth = runtime.settings.max_json_depth
     if kind in JSON_TYPES:
-        return await _parse_json(body, limits, for_job, depth)
+        return await _parse_json(body, limits, for_job, depth, extra)
     if kind == MULTIPART:
-        return await _parse_multipart(request, body, limits, depth, for_job)
+        return await _parse_multipart(request, body, limits, depth, extra, for_job)
     if not body:
         raise ProblemError(
             422, "Invalid scene", "the body is empty", errors=[{"loc": ["scene"], "msg": "empty"}]
         )
     await _off_loop(len(body), check_scene_file_depth, body, ["body"], depth)
-    raw = _query_settings(request, for_job)
+    raw = _query_settings(request, extra, for_job)
     settings = validate_settings(raw, limits, strict=False, for_job=for_job)
     filename = "scene.glb" if kind == GLB else "scene.gltf"
     return ParsedRender(
+        extra=_query_extra(request, extra),
         settings=settings,
         source="file",
         scene_bytes=body,
@@ -410,7 +428,9 @@ async def _off_loop(size: int, fn: Any, /, *args: Any) -> Any:
     return fn(*args)
 
 
-async def _parse_json(body: bytes, limits: Any, for_job: bool, max_depth: int) -> ParsedRender:
+async def _parse_json(
+    body: bytes, limits: Any, for_job: bool, max_depth: int, extra: tuple[str, ...] = ()
+) -> ParsedRender:
     big = len(body) > 1 << 20
     doc = await _off_loop(len(body), _loads, body, ["body"], max_depth)
     if not isinstance(doc, dict):
@@ -420,7 +440,7 @@ async def _parse_json(body: bytes, limits: Any, for_job: bool, max_depth: int) -
             'the body must be a JSON object {"scene", "settings"}',
             errors=[{"loc": ["body"], "msg": "must be an object"}],
         )
-    unknown = sorted(set(doc) - {"scene", "settings"})
+    unknown = sorted(set(doc) - {"scene", "settings", *extra})
     if unknown:
         raise ProblemError(
             422,
@@ -442,8 +462,9 @@ async def _parse_json(body: bytes, limits: Any, for_job: bool, max_depth: int) -
         chunk = base64_glb_json_chunk(scene["glb"])
         if chunk is not None:
             check_depth(chunk, ["scene", "glb"], max_depth)
+    extras = {name: doc[name] for name in extra if name in doc}
     if not for_job:
-        return ParsedRender(settings=settings, source="document", document=scene)
+        return ParsedRender(settings=settings, source="document", document=scene, extra=extras)
     if big:
         scene_json = await asyncio.to_thread(_dumps, scene)
     else:
@@ -466,7 +487,12 @@ def _safe_name(name: str | None) -> str:
 
 
 async def _parse_multipart(
-    request: Request, body: bytes, limits: Any, max_depth: int, for_job: bool
+    request: Request,
+    body: bytes,
+    limits: Any,
+    max_depth: int,
+    extra: tuple[str, ...] = (),
+    for_job: bool = False,
 ) -> ParsedRender:
     try:
         form = await request.form(max_files=1000, max_fields=100, max_part_size=16 << 20)
@@ -478,7 +504,7 @@ async def _parse_multipart(
             errors=[{"loc": ["body"], "msg": str(exc)}],
         ) from None
     try:
-        unknown = sorted({k for k in form if k not in ("scene", "assets", "settings")})
+        unknown = sorted({k for k in form if k not in ("scene", "assets", "settings", *extra)})
         if unknown:
             raise ProblemError(
                 422,
@@ -530,6 +556,23 @@ async def _parse_multipart(
             if text.strip() if isinstance(text, str) else text.strip():
                 raw_settings = _loads(text, ["settings"], max_depth)
         settings = validate_settings(raw_settings, limits, for_job=for_job)
+        extras: dict[str, Any] = {}
+        for name in extra:
+            values = form.getlist(name)
+            if len(values) > 1:
+                raise ProblemError(
+                    422,
+                    "Invalid request",
+                    f"give one {name!r} part",
+                    errors=[{"loc": [name], "msg": "given more than once"}],
+                )
+            if values:
+                value = values[0]
+                extras[name] = (
+                    (await value.read()).decode("utf-8", "replace")
+                    if isinstance(value, UploadFile)
+                    else value
+                )
     finally:
         await form.close()
     if not scene_bytes:
@@ -551,4 +594,5 @@ async def _parse_multipart(
         filename=filename,
         assets=assets,
         digest=_digest(*parts),
+        extra=extras,
     )

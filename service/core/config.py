@@ -69,6 +69,12 @@ class ServiceSettings(BaseSettings):
     max_batch_pixels: int = Field(
         _LIMITS.max_batch_pixels, ge=1, description="width × height summed over a batch's frames"
     )
+    max_compare_variants: int = Field(
+        _LIMITS.max_compare_variants, ge=1, description="cells of one POST /v1/compare sheet"
+    )
+    max_compare_pixels: int = Field(
+        _LIMITS.max_compare_pixels, ge=1, description="width × height of all a sheet's cells"
+    )
     max_json_depth: int = Field(
         64,
         ge=8,
