@@ -96,3 +96,16 @@ def test_frames_are_deep_merged_and_checked():
         ["settings", "frames", 1, "width"],
         ["settings", "frames", 1, "samples"],
     ]
+
+
+def test_a_compare_cell_is_one_render_not_a_batch():
+    from renderer.compare import variant_settings
+
+    base = RenderSettings(width=16, height=16)
+    with pytest.raises(SettingsError) as info:
+        variant_settings(base, [{"shading": "flat"}, {"turntable": {"frames": 2}}])
+    assert info.value.errors[0]["loc"] == ["variants", 1, "turntable"]
+    batch = RenderSettings.model_validate({"frames": [{}, {}]})
+    with pytest.raises(SettingsError) as info:
+        variant_settings(batch, [{"shading": "flat"}])
+    assert info.value.errors[0]["loc"] == ["settings", "frames"]
