@@ -29,8 +29,11 @@ from typing import Any, Literal, get_args
 import numpy as np
 from pydantic import ValidationError
 
+from renderer.batch import BATCH_FIELDS
 from renderer.errors import LimitError, SettingsError
-from renderer.settings import Limits, RenderSettings, check_limits
+from renderer.settings import Limits, RenderSettings, check_limits, merge_settings
+
+__all__ = ["merge_settings"]  # the one merge of partial settings (renderer.settings), used here
 
 PresetName = Literal["shading", "texture_filter", "interpolation", "visibility", "reflectance"]
 PRESETS: tuple[str, ...] = get_args(PresetName)
@@ -67,18 +70,6 @@ def preset_variants(preset: str) -> list[dict[str, Any]]:
     """One partial settings object per value of the preset's setting: ``[{"shading": "phong"},
     {"shading": "gouraud"}, ...]``."""
     return [{preset: value} for value in preset_values(preset)]
-
-
-def merge_settings(base: dict[str, Any], variant: dict[str, Any]) -> dict[str, Any]:
-    """``variant`` over ``base``: objects merge field by field (``{"wireframe":
-    {"line_width": 3}}`` keeps the base's line colour), anything else replaces."""
-    out = dict(base)
-    for key, value in variant.items():
-        if isinstance(value, dict) and isinstance(out.get(key), dict):
-            out[key] = merge_settings(out[key], value)
-        else:
-            out[key] = value
-    return out
 
 
 @dataclass(frozen=True)
@@ -140,10 +131,18 @@ def variant_settings(
             raise SettingsError(
                 ["settings", name], "a compare sheet is always a PNG of the colour images"
             )
+    for name in BATCH_FIELDS:
+        if name in base.model_fields_set and getattr(base, name) is not None:
+            raise SettingsError(["settings", name], "a compare cell is one render, not a batch")
     base_raw = base.model_dump(mode="json", exclude_unset=True)
     out: list[Variant] = []
     errors: list[dict[str, Any]] = []
     for index, variant in enumerate(variants):
+        for name in BATCH_FIELDS:
+            if name in variant:
+                errors.append(
+                    {"loc": ["variants", index, name], "msg": "a compare cell is one render"}
+                )
         for name in SHEET_ONLY_FIELDS:
             if name in variant:
                 errors.append(

@@ -97,8 +97,8 @@ class CameraSettings(BaseModel):
             )
         if self.auto and (self.eye is not None or self.gltf_camera is not None):
             raise ValueError("auto framing picks the eye itself: give no 'eye' or 'gltf_camera'")
-        # compared with the defaults, not by the fields set: settings cross the worker
-        # boundary as a full dump, which sets every field
+        # compared with the defaults, not by the fields set: a framing field given at its
+        # default value changes nothing, so it is no contradiction
         framing = [name for name in AUTO_FIELDS if getattr(self, name) != AUTO_FIELDS[name]]
         if framing and not self.is_auto:
             raise ValueError(f"{framing[0]!r} applies only to auto framing")
@@ -216,6 +216,24 @@ class ProjectorSettings(BaseModel):
         return self
 
 
+TurntableAxis = Literal["x", "y", "z"]
+TURNTABLE_AXES: tuple[str, ...] = get_args(TurntableAxis)
+
+
+class TurntableSettings(BaseModel):
+    """A batch of ``frames`` renders whose camera orbits the scene (renderer/batch.py,
+    README "Batches"): frame k looks from azimuth 360·k/frames degrees about ``axis`` and
+    ``elevation_deg`` above the plane perpendicular to it."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    frames: int = Field(..., ge=1, description="renders in the orbit")
+    axis: TurntableAxis = Field("y", description="the world axis the camera orbits about")
+    elevation_deg: float = Field(
+        AUTO_ELEVATION_DEG, gt=-90.0, lt=90.0, description="degrees above the orbit's plane"
+    )
+
+
 Shading = Literal["phong", "gouraud", "flat", "wireframe", "unlit", "normals", "toon", "hatching"]
 SHADINGS: tuple[str, ...] = get_args(Shading)
 TextureFilter = Literal["trilinear", "nearest", "bilinear", "summed_area", "anisotropic"]
@@ -275,6 +293,15 @@ class RenderSettings(BaseModel):
         default_factory=lambda: ["color.png", "depth.exr"], min_length=1
     )
     color_space: ColorSpace = "srgb"
+    frames: list[dict[str, Any]] | None = Field(
+        None,
+        min_length=1,
+        description="a batch (jobs and the CLI): one render per entry, each a partial"
+        " RenderSettings deep-merged over these settings (not frames, turntable or outputs)",
+    )
+    turntable: TurntableSettings | None = Field(
+        None, description="a batch (jobs and the CLI): the camera orbits the scene"
+    )
 
     @field_validator("samples")
     @classmethod
@@ -294,7 +321,14 @@ class RenderSettings(BaseModel):
             raise ValueError("background must be finite")
         if not all(math.isfinite(v) for v in self.ambient):
             raise ValueError("ambient must be finite")
+        if self.frames is not None and self.turntable is not None:
+            raise ValueError("give either 'frames' or 'turntable', not both")
         return self
+
+    @property
+    def is_batch(self) -> bool:
+        """Several frames (``frames`` or ``turntable``): a job or the CLI, never one render."""
+        return self.frames is not None or self.turntable is not None
 
     @property
     def samples_per_axis(self) -> int:
@@ -332,6 +366,20 @@ def inline_image_assets(raw: Any, assets: dict[str, bytes]) -> Any:
     return out
 
 
+def merge_settings(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
+    """Partial settings ``override`` over ``base`` (both JSON objects): objects merge field by
+    field (``{"wireframe": {"line_width": 3}}`` keeps the base's line colour, ``{"camera":
+    {"eye": [4, 0, 0]}}`` its target), anything else replaces. A compare's variants and a
+    batch's frames are merged by it."""
+    out = dict(base)
+    for key, value in override.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = merge_settings(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
 @dataclass(frozen=True)
 class Limits:
     """Configured limits, checked before work starts (a value over one is a 413)."""
@@ -343,6 +391,8 @@ class Limits:
     max_triangles: int = 2_000_000
     max_texture_pixels: int = 4096 * 4096
     max_supersampled_pixels: int = 64 * 1024 * 1024
+    max_frames: int = 1000
+    max_batch_pixels: int = 1024 * 1024 * 1024
     max_compare_variants: int = 12
     max_compare_pixels: int = 4096 * 4096
     max_visibility_fragments: int = 4_000_000

@@ -16,6 +16,7 @@ from pydantic import ValidationError
 from starlette.datastructures import UploadFile
 from starlette.requests import ClientDisconnect
 
+from renderer.batch import check_batch
 from renderer.errors import RenderInputError
 from renderer.settings import RenderSettings, check_limits, inline_image_assets
 from service.api.json_depth import base64_glb_json_chunk, glb_json_chunk, json_depth
@@ -44,6 +45,12 @@ QUERY_STR = (
 )
 QUERY_LIST = ("outputs",)
 QUERY_SETTINGS = QUERY_INT + QUERY_BOOL + QUERY_STR + QUERY_LIST
+# A turntable batch with a raw body (jobs only): query name -> settings.turntable field.
+QUERY_TURNTABLE = {
+    "turntable": "frames",
+    "turntable_axis": "axis",
+    "turntable_elevation_deg": "elevation_deg",
+}
 _INT_RE = re.compile(r"^[+-]?\d{1,12}$")
 
 
@@ -222,8 +229,13 @@ def _loads(text: bytes | str, loc: list[Any], max_depth: int | None = None) -> A
         ) from None
 
 
-def validate_settings(raw: Any, limits: Any, *, strict: bool = True) -> RenderSettings:
-    """Settings from JSON (strict types) or query strings (converted), limits checked (413)."""
+def validate_settings(
+    raw: Any, limits: Any, *, strict: bool = True, for_job: bool = False
+) -> RenderSettings:
+    """Settings from JSON (strict types) or query strings (converted), limits checked (413).
+
+    A batch (``frames``, ``turntable``) is a job's only (``for_job``; else 422): each frame
+    is validated and the batch limits checked (``renderer.batch.check_batch``)."""
     if raw is None:
         raw = {}
     if not isinstance(raw, dict):
@@ -237,8 +249,17 @@ def validate_settings(raw: Any, limits: Any, *, strict: bool = True) -> RenderSe
         settings = RenderSettings.model_validate(raw, strict=strict)
     except ValidationError as exc:
         raise problem_from_validation(exc, ("settings",)) from None
+    if settings.is_batch and not for_job:
+        field_name = "frames" if settings.frames is not None else "turntable"
+        raise ProblemError(
+            422,
+            "Invalid settings",
+            f"settings.{field_name}: a batch renders as a job (POST /v1/jobs), not at once",
+            errors=[{"loc": ["settings", field_name], "msg": "batches are jobs"}],
+        )
     try:
         check_limits(settings, limits)
+        check_batch(settings, limits, strict=strict)
     except RenderInputError as exc:
         raise problem_from_input_error(exc) from None
     return settings
@@ -283,12 +304,31 @@ def _query_extra(request: Request, extra: tuple[str, ...]) -> dict[str, Any]:
     return {name: request.query_params[name] for name in extra if name in request.query_params}
 
 
-def _query_settings(request: Request, extra: tuple[str, ...] = ()) -> dict[str, Any]:
-    """Scalar settings from the query string, converted strictly (``true``/``false``, digits)."""
+def _query_settings(
+    request: Request, extra: tuple[str, ...] = (), for_job: bool = False
+) -> dict[str, Any]:
+    """Scalar settings from the query string, converted strictly (``true``/``false``, digits);
+    with ``for_job``, a turntable's too."""
     out: dict[str, Any] = {}
     errors = []
     for name in request.query_params:
         if name in extra:
+            continue
+        if for_job and name in QUERY_TURNTABLE:
+            values = request.query_params.getlist(name)
+            if len(values) > 1:
+                errors.append({"loc": ["query", name], "msg": "given more than once"})
+                continue
+            value: Any = values[0]
+            if name == "turntable" and _INT_RE.match(value):
+                value = int(value)
+            elif name == "turntable_elevation_deg":
+                try:
+                    value = float(value)
+                except ValueError:
+                    errors.append({"loc": ["query", name], "msg": "must be a number"})
+                    continue
+            out.setdefault("turntable", {})[QUERY_TURNTABLE[name]] = value
             continue
         if name not in QUERY_SETTINGS:
             errors.append({"loc": ["query", name], "msg": "unknown setting"})
@@ -350,7 +390,8 @@ async def parse_render_request(
             errors=[{"loc": ["header", "content-type"], "msg": "unsupported"}],
         )
     raw_body = kind in (GLB, GLTF_JSON)
-    if not raw_body and any(name in (*QUERY_SETTINGS, *extra) for name in request.query_params):
+    query_names = (*QUERY_SETTINGS, *QUERY_TURNTABLE, *extra)
+    if not raw_body and any(name in query_names for name in request.query_params):
         raise ProblemError(
             422,
             "Invalid settings",
@@ -368,7 +409,8 @@ async def parse_render_request(
             422, "Invalid scene", "the body is empty", errors=[{"loc": ["scene"], "msg": "empty"}]
         )
     await _off_loop(len(body), check_scene_file_depth, body, ["body"], depth)
-    settings = validate_settings(_query_settings(request, extra), limits, strict=False)
+    raw = _query_settings(request, extra, for_job)
+    settings = validate_settings(raw, limits, strict=False, for_job=for_job)
     filename = "scene.glb" if kind == GLB else "scene.gltf"
     return ParsedRender(
         extra=_query_extra(request, extra),
@@ -414,7 +456,7 @@ async def _parse_json(
             "scene is required",
             errors=[{"loc": ["scene"], "msg": "required"}],
         )
-    settings = validate_settings(doc.get("settings"), limits)
+    settings = validate_settings(doc.get("settings"), limits, for_job=for_job)
     scene = doc["scene"]
     check_scene_shape(scene)
     if isinstance(scene, dict) and isinstance(scene.get("glb"), str):
@@ -451,7 +493,7 @@ async def _parse_multipart(
     limits: Any,
     max_depth: int,
     extra: tuple[str, ...] = (),
-    for_job: bool = True,
+    for_job: bool = False,
 ) -> ParsedRender:
     try:
         form = await request.form(max_files=1000, max_fields=100, max_part_size=16 << 20)
@@ -514,7 +556,9 @@ async def _parse_multipart(
             text = await part.read() if isinstance(part, UploadFile) else part
             if text.strip() if isinstance(text, str) else text.strip():
                 raw_settings = _loads(text, ["settings"], max_depth)
-        settings = validate_settings(inline_image_assets(raw_settings, assets), limits)
+        settings = validate_settings(
+            inline_image_assets(raw_settings, assets), limits, for_job=for_job
+        )
         extras: dict[str, Any] = {}
         for name in extra:
             values = form.getlist(name)

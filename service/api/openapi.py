@@ -12,7 +12,7 @@ from fastapi.openapi.utils import get_openapi
 from pydantic import TypeAdapter
 
 from renderer.compare import PRESETS
-from renderer.settings import RenderSettings
+from renderer.settings import RenderSettings, TurntableSettings
 from service.api import deps
 from service.api.schemas import (
     EXAMPLE_GLTF,
@@ -352,9 +352,10 @@ COMPARE_PROPERTIES: dict[str, Any] = {
 }
 
 
-def query_parameters(compare: bool = False) -> list[dict[str, Any]]:
+def query_parameters(compare: bool = False, jobs: bool = False) -> list[dict[str, Any]]:
     """The scalar settings as query parameters (only with a ``model/gltf-*`` body); for
-    ``compare`` also ``variants`` (JSON text), ``preset`` and ``columns``."""
+    ``compare`` also ``variants`` (JSON text), ``preset`` and ``columns``; for ``jobs`` a
+    turntable's."""
     props = RenderSettings.model_json_schema()["properties"]
     params = []
     if compare:
@@ -395,6 +396,21 @@ def query_parameters(compare: bool = False) -> list[dict[str, Any]]:
                 "model/gltf+json body (a JSON or multipart body carries its own)",
             }
         )
+    if jobs:
+        turntable = TurntableSettings.model_json_schema()["properties"]
+        for name, field_name in deps.QUERY_TURNTABLE.items():
+            prop = turntable[field_name]
+            schema = {k: v for k, v in prop.items() if k not in ("title", "description")}
+            params.append(
+                {
+                    "name": name,
+                    "in": "query",
+                    "required": False,
+                    "schema": schema,
+                    "description": f"settings.turntable.{field_name}: {prop['description']};"
+                    " a turntable batch with a model/gltf-* body",
+                }
+            )
     return params
 
 

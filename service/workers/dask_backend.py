@@ -20,6 +20,11 @@ local processes. What differs, and how:
 - **Cancellation.** A ``distributed.Event`` per task (``RenderTask.cancel_event``), polled by
   the render at most every 0.25 s; the time limit is enforced in the worker as everywhere.
   There are no worker pids to kill: a render past its limit is abandoned, not killed.
+- **Progress.** No shared memory either: a render logs ``[its cancel event's name, fraction]``
+  under the topic :data:`PROGRESS_TOPIC` (``Worker.log_event``, batched with the worker's
+  other messages, at most every 0.2 s); the client subscribes (``Client.subscribe_topic``,
+  again after a scheduler restart) and the pool writes it into the task's progress slot, so a
+  job's progress moves while it renders, as with local workers.
 """
 
 from __future__ import annotations
@@ -34,6 +39,11 @@ from collections.abc import Callable
 from typing import Any
 
 log = logging.getLogger("service.dask")
+
+PROGRESS_TOPIC = "render-progress"
+"""The event topic of renders' progress on Dask workers: ``[cancel event name, fraction]``."""
+PROGRESS_INTERVAL_S = 0.2
+"""A render logs its progress at most this often (and always once done)."""
 
 
 class ExecutorLost(Exception):
@@ -81,6 +91,8 @@ class DaskExecutor(concurrent.futures.Executor):
         self.address = address
         self.client = Client(address, timeout=connect_timeout_s, set_as_default=False)
         self.client.register_plugin(RenderWorkerPlugin())
+        self.on_progress: Callable[[str, float], None] | None = None  # set by RenderPool
+        self.client.subscribe_topic(PROGRESS_TOPIC, self._progress_event)
         self._ours: set[str] = set()  # keys we cancelled ourselves
         self._lock = threading.Lock()
         self.restarts = 0
@@ -151,6 +163,15 @@ class DaskExecutor(concurrent.futures.Executor):
 
         threading.Thread(target=cancel, daemon=True, name="dask-abandon").start()
 
+    def _progress_event(self, event: tuple[float, Any]) -> None:
+        """A render's progress event (on the client's event loop thread)."""
+        _, message = event
+        handler = self.on_progress
+        with contextlib.suppress(Exception):  # a malformed event is dropped
+            name, fraction = message
+            if handler is not None:
+                handler(str(name), float(fraction))
+
     def set_cancel(self, name: str) -> None:
         """Sets the cancel event a render polls (RenderTask.cancel_event)."""
         from distributed import Event
@@ -169,7 +190,9 @@ class DaskExecutor(concurrent.futures.Executor):
     def wait_connected(self, timeout_s: float) -> bool:
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
-            if self.connected:
+            if self.connected:  # a new scheduler knows nothing of our subscription
+                with contextlib.suppress(Exception):
+                    self.client.subscribe_topic(PROGRESS_TOPIC, self._progress_event)
                 return True
             time.sleep(0.2)
         return False
@@ -202,3 +225,27 @@ def remote_cancel_poll(name: str) -> Callable[[], bool]:
         return state["set"]
 
     return poll
+
+
+def remote_progress(name: str) -> Callable[[float], None]:
+    """A progress callback for a render on a Dask worker: ``[name, fraction]`` logged as an
+    event under :data:`PROGRESS_TOPIC` (``Worker.log_event``: batched, no round trip), at
+    most every :data:`PROGRESS_INTERVAL_S` and always at 1.0; the API's client receives it
+    (``Client.subscribe_topic``) and the pool shows it as the slot's progress."""
+    from distributed import get_worker
+
+    try:
+        worker = get_worker()
+    except ValueError:  # not on a worker (a test calling run_task directly)
+        return lambda fraction: None
+    state = {"at": 0.0}
+
+    def publish(fraction: float) -> None:
+        now = time.monotonic()
+        if fraction < 1.0 and now - state["at"] < PROGRESS_INTERVAL_S:
+            return
+        state["at"] = now
+        with contextlib.suppress(Exception):  # best effort, as the cancel poll
+            worker.log_event(PROGRESS_TOPIC, [name, round(fraction, 4)])
+
+    return publish

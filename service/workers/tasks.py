@@ -74,11 +74,14 @@ class RenderTask:
         time_limit_s: render time limit; the render stops at the next tile after it.
         drake: Drake protocol request, or None.
         threads: kernel threads of this render (the worker's share of the cores).
-        cancel_event: on a Dask worker, the ``distributed.Event`` that cancels it.
         rows: output rows [y0, y1) when this task is one tile of a split frame: the result
             holds the planes of its outputs' rows (``TaskResult.planes``), nothing encoded.
         progress_slot: index of this task's entries in the shared progress and pid arrays
             (None: ``slot``); each tile of a split frame has one of its own.
+        cancel_event: on a Dask worker, the ``distributed.Event`` that cancels it; also the
+            task's name in the progress events it logs (``dask_backend.PROGRESS_TOPIC``).
+        frame: the frame of a batch (``settings.frames`` or ``settings.turntable``) to render;
+            its outputs are written as ``frames/NNNN/<name>`` under ``output_dir``.
     """
 
     settings: RenderSettings
@@ -96,6 +99,7 @@ class RenderTask:
     cancel_event: str | None = None
     rows: tuple[int, int] | None = None
     progress_slot: int | None = None
+    frame: int | None = None
 
     @property
     def output_names(self) -> list[str]:
@@ -263,9 +267,18 @@ def run_task(task: RenderTask) -> TaskResult:
             return True
         return False
 
+    publish = None
+    if task.cancel_event is not None and _PROGRESS is None:  # on a Dask worker
+        from service.workers.dask_backend import remote_progress
+
+        publish = remote_progress(task.cancel_event)
+
     def progress(fraction: float) -> None:
+        fraction = float(min(max(fraction, 0.0), 1.0))
         if entry is not None and _PROGRESS is not None:
-            _PROGRESS[entry] = float(min(max(fraction, 0.0), 1.0))
+            _PROGRESS[entry] = fraction
+        if publish is not None:
+            publish(fraction)
 
     stage = _Stage()
     try:
@@ -347,6 +360,15 @@ def _run(task: RenderTask, cancel, progress, started: float, stage: _Stage) -> T
     stage.now = "render"
     if cancel():  # a client gone as the scene loaded: no render for nobody
         raise RenderCancelled()
+    output_dir = None if task.output_dir is None else Path(task.output_dir)
+    prefix = ""
+    if task.frame is not None:
+        from renderer.batch import frame_output, scene_frame_settings
+
+        settings = scene_frame_settings(settings, task.frame, scene)
+        prefix = frame_output(task.frame, "")
+        if output_dir is not None:
+            output_dir = output_dir / prefix
     loaded = time.monotonic()
     if task.drake is not None and task.drake.image_type == "label":
         scene = label_scene(scene)
@@ -383,7 +405,7 @@ def _run(task: RenderTask, cancel, progress, started: float, stage: _Stage) -> T
         def encode(name: str) -> bytes:
             return encode_output(result, name, settings)
 
-        deliver(out, task, encode, progress)
+        deliver(out, task, encode, progress, output_dir=output_dir, prefix=prefix)
         progress(1.0)  # (a tile's share ends at rendering: the service encodes the frame)
     finished = time.monotonic()
     stats = dict(result.stats)
@@ -411,13 +433,23 @@ def _encoded(progress: Any, index: int, count: int) -> None:
 
 
 def deliver(
-    out: TaskResult, task: RenderTask, encode: Callable[[str], bytes], progress: Any = None
+    out: TaskResult,
+    task: RenderTask,
+    encode: Callable[[str], bytes],
+    progress: Any = None,
+    *,
+    output_dir: Path | None = None,
+    prefix: str = "",
 ) -> None:
     """Puts a render's encoded outputs where the task wants them: files under its
-    ``output_dir`` (``out.written``), ``out.parts`` for its ``outputs``, or ``out.body`` in
+    ``output_dir`` (``out.written``; ``output_dir``/``prefix``: a batch frame's folder
+    ``frames/NNNN/`` under it), ``out.parts`` for its ``outputs``, or ``out.body`` in
     ``settings.format``. ``encode(name)`` gives an output's bytes."""
-    if task.output_dir is not None:
-        out.written = write_outputs(encode, task.outputs, Path(task.output_dir), progress)
+    if output_dir is None and task.output_dir is not None:
+        output_dir = Path(task.output_dir)
+    if output_dir is not None:
+        names = write_outputs(encode, task.outputs, output_dir, progress)
+        out.written = [prefix + name for name in names]
     elif task.outputs:
         out.parts = encode_outputs(encode, task.outputs, progress)
     else:
