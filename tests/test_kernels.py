@@ -129,6 +129,129 @@ def test_textured_scene_is_the_same_with_both_kernels(texture_filter, monkeypatc
     _assert_same(a, b)
 
 
+def _map_scene() -> dict:
+    """Every texture slot the fused kernel samples, on four materials with different wrap
+    modes: a grazing plane (base colour, emissive, occlusion, normal map), a blended sphere
+    (metallic-roughness, kd, ks, shininess and alpha maps), a masked quad with vertex colours
+    and a textured alpha, an unlit textured cube; directional, point (with a range) and spot
+    lights."""
+    rng = np.random.default_rng(11)
+
+    def image(size: int, channels: int = 3, mean=None) -> str:  # noqa: ANN001
+        if mean is not None:
+            px = np.clip(rng.normal(mean, 20, (size, size, channels)), 0, 255).astype(np.uint8)
+        else:
+            px = rng.integers(0, 256, (size, size, channels), dtype=np.uint8)
+        return png_base64(px[..., 0] if channels == 1 else px)
+
+    def tex(img: str, wrap: str, **extra) -> dict:  # noqa: ANN003
+        return {"image": img, "wrap_s": wrap, "wrap_t": wrap, **extra}
+
+    colour, rgba, grey = image(32), image(16, 4), image(8, 1)
+    quad = quad_mesh(-0.4, 2, 0.6)
+    quad["colors"] = [[1, 0.2, 0.2, 1], [0.2, 1, 0.2, 0.5], [0.2, 0.2, 1, 1], [1, 1, 1, 0.9]]
+    quad["positions"] = [[x + 0.4, y + 0.5, z] for x, y, z in quad["positions"]]
+    return {
+        "meshes": [
+            {"type": "plane", "size": 6, "translation": [0, -1, 0], "material": 0},
+            {"type": "sphere", "radius": 0.6, "material": 1},
+            quad,
+            {"type": "cube", "size": 0.5, "translation": [1.0, -0.5, 0.3], "material": 3},
+        ],
+        "materials": [
+            {
+                "color": [0.9, 0.8, 0.7, 1],
+                "emissive": [0.2, 0.1, 0.0],
+                "textures": {
+                    "base_color": tex(colour, "repeat"),
+                    "emissive": tex(image(8), "repeat"),
+                    "occlusion": tex(grey, "repeat", scale=0.6),
+                    "normal": tex(image(16, mean=[128, 128, 230]), "repeat", scale=0.8),
+                },
+            },
+            {
+                "color": [0.8, 0.8, 0.9, 0.7],
+                "alpha_mode": "blend",
+                "metallic": 0.7,
+                "textures": {
+                    "metallic_roughness": tex(image(8), "mirrored_repeat"),
+                    "kd": tex(colour, "mirrored_repeat"),
+                    "ks": tex(image(8), "clamp_to_edge"),
+                    "shininess": tex(grey, "mirrored_repeat"),
+                    "alpha": tex(grey, "clamp_to_edge"),
+                },
+            },
+            {
+                "alpha_mode": "mask",
+                "alpha_cutoff": 0.4,
+                "textures": {"base_color": tex(rgba, "clamp_to_edge")},
+            },
+            {"unlit": True, "textures": {"base_color": tex(colour, "mirrored_repeat")}},
+        ],
+        "lights": [
+            *LIGHTS,
+            {"type": "point", "position": [-1, 1, 1.5], "intensity": 4.0, "range": 4.0},
+            {
+                "type": "spot",
+                "position": [0.5, 2.5, 1.0],
+                "direction": [-0.2, -1, -0.3],
+                "intensity": 9.0,
+                "inner_cone_deg": 10,
+                "outer_cone_deg": 30,
+            },
+        ],
+        "camera": {"eye": [0.4, 0.3, 2.6], "target": [0, -0.4, 0]},
+    }
+
+
+def _environment_png() -> str:
+    rng = np.random.default_rng(3)
+    return png_base64(rng.integers(0, 256, (16, 32, 3), dtype=np.uint8))
+
+
+FUSED_CASES = {
+    **{f: {"texture_filter": f} for f in ("nearest", "bilinear", "trilinear")},
+    **{f: {"texture_filter": f} for f in ("anisotropic", "summed_area")},
+    "environment_blinn": {
+        "environment": {"image": _environment_png(), "intensity": 1.5, "rotation_deg": 30},
+        "reflectance": "blinn_phong",
+    },
+    "shadows_supersampled": {"shadows": True, "samples": 4},
+    "unlit": {"shading": "unlit"},
+    "normals": {"shading": "normals"},
+}
+
+
+@pytest.mark.parametrize("case", sorted(FUSED_CASES))
+def test_fused_shading_is_the_same_as_the_reference(case: str, monkeypatch: pytest.MonkeyPatch):
+    """The fused kernel (renderer.shading.fused) runs these frames; the numpy reference shades
+    them stage by stage. A texture transform and a pixel-art sampler (NEAREST: stays nearest
+    whatever the setting) are set on the loaded scene, which the native format cannot say."""
+    from renderer.pipeline.render import set_up
+    from renderer.scene.model import TextureTransform
+    from renderer.settings import Limits
+    from renderer.shading.shader import Shader
+
+    s = RenderSettings(width=120, height=80, **FUSED_CASES[case])
+    out = []
+    for kernels in ("numpy", "numba"):
+        monkeypatch.setenv("RENDER_KERNELS", kernels)
+        scene = load_native(_map_scene())
+        plane, sphere = scene.materials[0], scene.materials[1]
+        plane.textures["base_color"].transform = TextureTransform(
+            offset=(0.1, -0.2), rotation=0.4, scale=(1.5, 0.8)
+        )
+        sphere.textures["ks"].sampler.mag_filter = "NEAREST"
+        if kernels == "numba":
+            _, geometry, camera, lights = set_up(scene, s, Limits())
+            assert Shader(geometry, lights, camera, s).fused is not None
+        out.append(render(scene, s, kernels=kernels))
+    a, b = out
+    assert (a.triangle_ids >= 0).sum() > 5000
+    assert (a.color[..., 3] > 0).sum() > (a.triangle_ids >= 0).sum() * 0.9
+    _assert_same(a, b)
+
+
 def test_unknown_kernels_name_is_refused():
     assert resolve_kernels(None) in KERNELS
     with pytest.raises(ValueError, match="numba, numpy"):

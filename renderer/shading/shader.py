@@ -23,6 +23,7 @@ from renderer.pipeline.rasterize import RasterSetup, Visibility
 from renderer.scene.model import WorldLight
 from renderer.settings import RenderSettings
 from renderer.shading.environment import EnvironmentMap
+from renderer.shading.fused import FusedShading
 from renderer.shading.lighting import LightSums, light_sums
 from renderer.shading.materials import MaterialTable, SurfaceTerms, surface_terms
 from renderer.shading.modes import SHADING_MODES, ChunkPixels
@@ -157,6 +158,11 @@ class Shader:
         )
         self.mode = mode_type(self.frame)
         self.has_mask = mode_type.masks and bool(np.isfinite(table.mask_cutoff).any())
+        self.fused = FusedShading.for_frame(
+            self.frame, settings.shading, self.has_mask, self.needs_derivatives
+        )
+        """The one-kernel shading of the frame where the compiled kernels serve it, else None
+        (the stage-by-stage chunk loop below)."""
 
     @property
     def geometry(self) -> WorldGeometry:
@@ -168,6 +174,8 @@ class Shader:
 
     def shade(self, vis: Visibility) -> ShadedPixels:
         """Colours and normals of the K covered pixels of ``vis``."""
+        if self.fused is not None:
+            return self.fused.shade(vis)
         k = vis.triangle.shape[0]
         rgba = np.empty((4, k), np.float32)
         normals = np.empty((3, k), np.float32)
