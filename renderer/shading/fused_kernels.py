@@ -26,7 +26,7 @@ import numpy as np
 from numba import njit, prange
 
 from renderer.shading import phong
-from renderer.shading.lighting_kernels import DIRECTIONAL, SPOT
+from renderer.shading.lighting_kernels import light_weights
 from renderer.textures.sampling_kernels import (
     ANISOTROPIC,
     BILINEAR,
@@ -157,71 +157,6 @@ def _unit(x, y, z):
 def _pick(override, default):
     """An item's override where it has one (not NaN), else the computed term; float32."""
     return np.float32(override if not np.isnan(override) else default)
-
-
-@njit(cache=True, inline="always")
-def _power(x, e):
-    """x ** e (float32, x ≥ 0): an integer exponent up to 1024 — the usual Phong n — by
-    squaring in float64 (a few multiplies where powf costs ~10 ns; within an ulp of it);
-    powf otherwise."""
-    if x > 0 and e > 0 and e <= 1024 and np.floor(e) == e:
-        n = np.int64(e)
-        result = 1.0
-        b = np.float64(x)
-        while n > 0:
-            if n & 1:
-                result *= b
-            b *= b
-            n >>= 1
-        return np.float32(result)
-    return x**e
-
-
-@njit(cache=True, inline="always")
-def _light(lights, i, px, py, pz, nx, ny, nz, vx, vy, vz, exponent, blinn, shade):
-    """Light i's (diffuse, specular) weights at one point: lighting_kernels.light_sums_kernel's
-    loop body, ``shade`` the shadow factor S_i."""
-    one = _F1
-    zero = _F0
-    kind = int(lights[i, 0])
-    weight = one
-    if kind == DIRECTIONAL:
-        lx = np.float32(-lights[i, 7])
-        ly = np.float32(-lights[i, 8])
-        lz = np.float32(-lights[i, 9])
-    else:
-        lx = np.float32(lights[i, 4]) - px
-        ly = np.float32(lights[i, 5]) - py
-        lz = np.float32(lights[i, 6]) - pz
-        dist2 = max(lx * lx + ly * ly + lz * lz, np.float32(1e-12))
-        inv_dist = one / np.sqrt(dist2)
-        lx, ly, lz = lx * inv_dist, ly * inv_dist, lz * inv_dist
-        weight = inv_dist * inv_dist
-        if lights[i, 10] > 0:
-            ratio = dist2 * inv_dist / np.float32(lights[i, 10])
-            window = min(max(one - ratio**4, zero), one)
-            weight = weight * window * window
-        if kind == SPOT:
-            cd = -(
-                lx * np.float32(lights[i, 7])
-                + ly * np.float32(lights[i, 8])
-                + lz * np.float32(lights[i, 9])
-            )
-            cone = (cd - np.float32(lights[i, 11])) * np.float32(lights[i, 12])
-            cone = min(max(cone, zero), one)
-            weight = weight * cone * cone
-    n_dot_l = nx * lx + ny * ly + nz * lz
-    if blinn:
-        hx, hy, hz = vx + lx, vy + ly, vz + lz
-        inv_h = one / np.sqrt(max(hx * hx + hy * hy + hz * hz, np.float32(1e-20)))
-        spec_dot = (nx * hx + ny * hy + nz * hz) * inv_h
-    else:
-        two = np.float32(2.0) * n_dot_l
-        spec_dot = vx * (two * nx - lx) + vy * (two * ny - ly) + vz * (two * nz - lz)
-    lit = max(n_dot_l, zero)
-    spec = _power(max(spec_dot, zero), exponent) if n_dot_l > 0 else zero
-    weight = weight * shade
-    return lit * weight, spec * weight
 
 
 @njit(cache=True, inline="always")
@@ -645,7 +580,7 @@ def shade_kernel(
                         np.float64(px), np.float64(py), np.float64(pz),
                         np.float64(nx), np.float64(ny), np.float64(nz),
                     )  # fmt: skip
-                lit, spec = _light(
+                lit, spec = light_weights(
                     lights, i, px, py, pz, nx, ny, nz, vx, vy, vz, shin, blinn, shade
                 )
                 r0 = np.float32(lights[i, 1])

@@ -1,6 +1,7 @@
 """Compiled kernel of the Phong / Blinn–Phong light sums (numba): the float32 expressions of
 renderer.shading.lighting per point, in parallel over points; the sums agree with the
-reference within float32 rounding."""
+reference within float32 rounding. :func:`light_weights` (one light at one point) is shared
+with the fused shading kernel (renderer.shading.fused_kernels)."""
 
 from __future__ import annotations
 
@@ -11,6 +12,72 @@ DIRECTIONAL, POINT, SPOT = 0, 1, 2
 LIGHT_FIELDS = 13
 """Columns of a packed light: kind, radiance (3), position (3), direction (3), range (0 for
 none), cos_outer, cone scale."""
+
+
+@njit(cache=True, inline="always")
+def _power(x, e):
+    """x ** e (float32, x ≥ 0): an integer exponent up to 1024 — the usual Phong n — by
+    squaring in float64 (a few multiplies where powf costs ~10 ns; within an ulp of it);
+    powf otherwise."""
+    if x > 0 and e > 0 and e <= 1024 and np.floor(e) == e:
+        n = np.int64(e)
+        result = 1.0
+        b = np.float64(x)
+        while n > 0:
+            if n & 1:
+                result *= b
+            b *= b
+            n >>= 1
+        return np.float32(result)
+    return x**e
+
+
+@njit(cache=True, inline="always")
+def light_weights(lights, i, px, py, pz, nx, ny, nz, vx, vy, vz, exponent, blinn, shade):
+    """Light i's (diffuse, specular) weights at one point: max(N·L, 0) S_i w and
+    max(V·R, 0)^n S_i w (0 where N·L ≤ 0; Blinn–Phong: N·H), w the distance and cone falloff,
+    ``shade`` the shadow factor S_i. Float32 as renderer.shading.lighting."""
+    one = np.float32(1.0)
+    zero = np.float32(0.0)
+    kind = int(lights[i, 0])
+    weight = one
+    if kind == DIRECTIONAL:
+        lx = np.float32(-lights[i, 7])
+        ly = np.float32(-lights[i, 8])
+        lz = np.float32(-lights[i, 9])
+    else:
+        lx = np.float32(lights[i, 4]) - px
+        ly = np.float32(lights[i, 5]) - py
+        lz = np.float32(lights[i, 6]) - pz
+        dist2 = max(lx * lx + ly * ly + lz * lz, np.float32(1e-12))
+        inv_dist = one / np.sqrt(dist2)
+        lx, ly, lz = lx * inv_dist, ly * inv_dist, lz * inv_dist
+        weight = inv_dist * inv_dist
+        if lights[i, 10] > 0:
+            ratio = dist2 * inv_dist / np.float32(lights[i, 10])
+            window = min(max(one - ratio**4, zero), one)
+            weight = weight * window * window
+        if kind == SPOT:
+            cd = -(
+                lx * np.float32(lights[i, 7])
+                + ly * np.float32(lights[i, 8])
+                + lz * np.float32(lights[i, 9])
+            )
+            cone = (cd - np.float32(lights[i, 11])) * np.float32(lights[i, 12])
+            cone = min(max(cone, zero), one)
+            weight = weight * cone * cone
+    n_dot_l = nx * lx + ny * ly + nz * lz
+    if blinn:
+        hx, hy, hz = vx + lx, vy + ly, vz + lz
+        inv_h = one / np.sqrt(max(hx * hx + hy * hy + hz * hz, np.float32(1e-20)))
+        spec_dot = (nx * hx + ny * hy + nz * hz) * inv_h
+    else:
+        two = np.float32(2.0) * n_dot_l
+        spec_dot = vx * (two * nx - lx) + vy * (two * ny - ly) + vz * (two * nz - lz)
+    lit = max(n_dot_l, zero)
+    spec = _power(max(spec_dot, zero), exponent) if n_dot_l > 0 else zero
+    weight = weight * shade
+    return lit * weight, spec * weight
 
 
 @njit(cache=True, parallel=True)
@@ -33,54 +100,18 @@ def light_sums_kernel(
     exponent_step = 0 if shininess.shape[0] == 1 else 1
     has_shadow = shadow.shape[0] > 0
     zero = np.float32(0.0)
-    one = np.float32(1.0)
     for k in prange(n):
         nx, ny, nz = normals[0, k], normals[1, k], normals[2, k]
+        px, py, pz = points[0, k], points[1, k], points[2, k]
         v = k * view_step
         vx, vy, vz = view_dirs[0, v], view_dirs[1, v], view_dirs[2, v]
         exponent = shininess[k * exponent_step]
         d0 = d1 = d2 = s0 = s1 = s2 = zero
         for i in range(lights.shape[0]):
-            kind = int(lights[i, 0])
-            weight = one
-            if kind == DIRECTIONAL:
-                lx = np.float32(-lights[i, 7])
-                ly = np.float32(-lights[i, 8])
-                lz = np.float32(-lights[i, 9])
-            else:
-                lx = np.float32(lights[i, 4]) - points[0, k]
-                ly = np.float32(lights[i, 5]) - points[1, k]
-                lz = np.float32(lights[i, 6]) - points[2, k]
-                dist2 = max(lx * lx + ly * ly + lz * lz, np.float32(1e-12))
-                inv_dist = one / np.sqrt(dist2)
-                lx, ly, lz = lx * inv_dist, ly * inv_dist, lz * inv_dist
-                weight = inv_dist * inv_dist
-                if lights[i, 10] > 0:
-                    ratio = dist2 * inv_dist / np.float32(lights[i, 10])
-                    window = min(max(one - ratio**4, zero), one)
-                    weight = weight * window * window
-                if kind == SPOT:
-                    cd = -(
-                        lx * np.float32(lights[i, 7])
-                        + ly * np.float32(lights[i, 8])
-                        + lz * np.float32(lights[i, 9])
-                    )
-                    cone = (cd - np.float32(lights[i, 11])) * np.float32(lights[i, 12])
-                    cone = min(max(cone, zero), one)
-                    weight = weight * cone * cone
-            n_dot_l = nx * lx + ny * ly + nz * lz
-            if blinn:
-                hx, hy, hz = vx + lx, vy + ly, vz + lz
-                inv_h = one / np.sqrt(max(hx * hx + hy * hy + hz * hz, np.float32(1e-20)))
-                spec_dot = (nx * hx + ny * hy + nz * hz) * inv_h
-            else:
-                two = np.float32(2.0) * n_dot_l
-                spec_dot = vx * (two * nx - lx) + vy * (two * ny - ly) + vz * (two * nz - lz)
-            lit = max(n_dot_l, zero)
-            spec = max(spec_dot, zero) ** exponent if n_dot_l > 0 else zero
-            if has_shadow:
-                weight = weight * shadow[i, k]
-            lit, spec = lit * weight, spec * weight
+            shade = shadow[i, k] if has_shadow else np.float32(1.0)
+            lit, spec = light_weights(
+                lights, i, px, py, pz, nx, ny, nz, vx, vy, vz, exponent, blinn, shade
+            )
             r0 = np.float32(lights[i, 1])
             r1 = np.float32(lights[i, 2])
             r2 = np.float32(lights[i, 3])
