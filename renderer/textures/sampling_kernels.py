@@ -420,10 +420,10 @@ def _block_anisotropic(
     The taps: the mean of ``taps`` trilinear samples along (au, av).
 
     Tap positions are float64 as in the reference (float32 ÷ int32 promotes there); the levels
-    are chosen once for all taps (they share λ). On each level, consecutive taps inside the
-    same 2 × 2 texels (80 % of them on a magnified plane) only add up their bilinear weights,
-    and the texels are read once per run; with two levels the sums blend once per pixel
-    (Σ lerp(lo, hi, f) = Σ lo + f (Σ hi − Σ lo)). The weights are float32 and the result
+    are chosen once for all taps (they share λ). On one level (λ ≤ 0 or an integer: most
+    taps), consecutive taps inside the same 2 × 2 texels (80 % of them on a magnified plane)
+    only add up their bilinear weights, and the texels are read once per run; with two levels
+    every tap is a full trilinear sample. Either way the weights are float32 and the result
     differs from the reference's per-tap lerps by rounding (< 1e-6).
     """
     wf = np.float32(widths[0])
@@ -458,64 +458,47 @@ def _block_anisotropic(
         t1 = _F0
         t2 = _F0
         t3 = _F0
-        # Level k0's taps, and level k1's where λ is between levels, each as runs of taps
-        # inside the same 2 × 2 texels; the levels blend once per pixel:
-        # Σ lerp(lo, hi, f) = Σ lo + f (Σ hi − Σ lo).
-        two_levels = frac > 0
-        w1, base1, wf1, hf1 = _level(offsets, widths, heights, k1 if two_levels else k0)
-        b00 = b01 = b10 = b11 = np.uint64(0)
-        w00 = w01 = w10 = w11 = _F0
-        c00 = c01 = c10 = c11 = np.uint64(0)
-        v00 = v01 = v10 = v11 = _F0
-        h0 = h1 = h2 = h3 = _F0
-        for k in range(taps):
-            t = (np.float32(k) + _HALF) * step - _HALF
-            us = _normalize_coord(u + au * t, ws)
-            vs = _normalize_coord(v + av * t, wt)
-            a00, a01, a10, a11, fx, fy = _quad(w0, base0, wf0, hf0, us, vs, ws, wt)
-            if k == 0 or a00 != b00:  # a new 2 × 2: add the previous run's texels
-                if k > 0:
-                    t0 += _weighted(texels, b00, b01, b10, b11, w00, w01, w10, w11, 0)
-                    t1 += _weighted(texels, b00, b01, b10, b11, w00, w01, w10, w11, 1)
-                    t2 += _weighted(texels, b00, b01, b10, b11, w00, w01, w10, w11, 2)
-                    t3 += _weighted(texels, b00, b01, b10, b11, w00, w01, w10, w11, 3)
-                b00, b01, b10, b11 = a00, a01, a10, a11
-                w00 = w01 = w10 = w11 = _F0
-            gx = _F1 - fx
-            gy = _F1 - fy
-            w00 += gx * gy
-            w01 += fx * gy
-            w10 += gx * fy
-            w11 += fx * fy
-            if two_levels:
-                a00, a01, a10, a11, fx, fy = _quad(w1, base1, wf1, hf1, us, vs, ws, wt)
-                if k == 0 or a00 != c00:
+        if frac > 0:
+            w1, base1, wf1, hf1 = _level(offsets, widths, heights, k1)
+            for k in range(taps):
+                t = (np.float32(k) + _HALF) * step - _HALF
+                us = _normalize_coord(u + au * t, ws)
+                vs = _normalize_coord(v + av * t, wt)
+                s = _blend(
+                    _bilinear_at(texels, w0, base0, wf0, hf0, us, vs, ws, wt, True),
+                    _bilinear_at(texels, w1, base1, wf1, hf1, us, vs, ws, wt, True),
+                    frac,
+                )
+                t0 += s[0]
+                t1 += s[1]
+                t2 += s[2]
+                t3 += s[3]
+        else:
+            b00 = b01 = b10 = b11 = np.uint64(0)
+            w00 = w01 = w10 = w11 = _F0
+            for k in range(taps):
+                t = (np.float32(k) + _HALF) * step - _HALF
+                us = _normalize_coord(u + au * t, ws)
+                vs = _normalize_coord(v + av * t, wt)
+                a00, a01, a10, a11, fx, fy = _quad(w0, base0, wf0, hf0, us, vs, ws, wt)
+                if k == 0 or a00 != b00:  # a new 2 × 2: add the previous run's texels
                     if k > 0:
-                        h0 += _weighted(texels, c00, c01, c10, c11, v00, v01, v10, v11, 0)
-                        h1 += _weighted(texels, c00, c01, c10, c11, v00, v01, v10, v11, 1)
-                        h2 += _weighted(texels, c00, c01, c10, c11, v00, v01, v10, v11, 2)
-                        h3 += _weighted(texels, c00, c01, c10, c11, v00, v01, v10, v11, 3)
-                    c00, c01, c10, c11 = a00, a01, a10, a11
-                    v00 = v01 = v10 = v11 = _F0
+                        t0 += _weighted(texels, b00, b01, b10, b11, w00, w01, w10, w11, 0)
+                        t1 += _weighted(texels, b00, b01, b10, b11, w00, w01, w10, w11, 1)
+                        t2 += _weighted(texels, b00, b01, b10, b11, w00, w01, w10, w11, 2)
+                        t3 += _weighted(texels, b00, b01, b10, b11, w00, w01, w10, w11, 3)
+                    b00, b01, b10, b11 = a00, a01, a10, a11
+                    w00 = w01 = w10 = w11 = _F0
                 gx = _F1 - fx
                 gy = _F1 - fy
-                v00 += gx * gy
-                v01 += fx * gy
-                v10 += gx * fy
-                v11 += fx * fy
-        t0 += _weighted(texels, b00, b01, b10, b11, w00, w01, w10, w11, 0)
-        t1 += _weighted(texels, b00, b01, b10, b11, w00, w01, w10, w11, 1)
-        t2 += _weighted(texels, b00, b01, b10, b11, w00, w01, w10, w11, 2)
-        t3 += _weighted(texels, b00, b01, b10, b11, w00, w01, w10, w11, 3)
-        if two_levels:
-            h0 += _weighted(texels, c00, c01, c10, c11, v00, v01, v10, v11, 0)
-            h1 += _weighted(texels, c00, c01, c10, c11, v00, v01, v10, v11, 1)
-            h2 += _weighted(texels, c00, c01, c10, c11, v00, v01, v10, v11, 2)
-            h3 += _weighted(texels, c00, c01, c10, c11, v00, v01, v10, v11, 3)
-            t0 += (h0 - t0) * frac
-            t1 += (h1 - t1) * frac
-            t2 += (h2 - t2) * frac
-            t3 += (h3 - t3) * frac
+                w00 += gx * gy
+                w01 += fx * gy
+                w10 += gx * fy
+                w11 += fx * fy
+            t0 += _weighted(texels, b00, b01, b10, b11, w00, w01, w10, w11, 0)
+            t1 += _weighted(texels, b00, b01, b10, b11, w00, w01, w10, w11, 1)
+            t2 += _weighted(texels, b00, b01, b10, b11, w00, w01, w10, w11, 2)
+            t3 += _weighted(texels, b00, b01, b10, b11, w00, w01, w10, w11, 3)
         if taps == 1:
             _store(out, p, (t0, t1, t2, t3))
         else:
