@@ -15,24 +15,6 @@ none), cos_outer, cone scale."""
 
 
 @njit(cache=True, inline="always")
-def _power(x, e):
-    """x ** e (float32, x ≥ 0): an integer exponent up to 1024 — the usual Phong n — by
-    squaring in float64 (a few multiplies where powf costs ~10 ns; within an ulp of it);
-    powf otherwise."""
-    if x > 0 and e > 0 and e <= 1024 and np.floor(e) == e:
-        n = np.int64(e)
-        result = 1.0
-        b = np.float64(x)
-        while n > 0:
-            if n & 1:
-                result *= b
-            b *= b
-            n >>= 1
-        return np.float32(result)
-    return x**e
-
-
-@njit(cache=True, inline="always")
 def light_weights(lights, i, px, py, pz, nx, ny, nz, vx, vy, vz, exponent, blinn, shade):
     """Light i's (diffuse, specular) weights at one point: max(N·L, 0) S_i w and
     max(V·R, 0)^n S_i w (0 where N·L ≤ 0; Blinn–Phong: N·H), w the distance and cone falloff,
@@ -75,7 +57,7 @@ def light_weights(lights, i, px, py, pz, nx, ny, nz, vx, vy, vz, exponent, blinn
         two = np.float32(2.0) * n_dot_l
         spec_dot = vx * (two * nx - lx) + vy * (two * ny - ly) + vz * (two * nz - lz)
     lit = max(n_dot_l, zero)
-    spec = _power(max(spec_dot, zero), exponent) if n_dot_l > 0 else zero
+    spec = max(spec_dot, zero) ** exponent if n_dot_l > 0 else zero
     weight = weight * shade
     return lit * weight, spec * weight
 
