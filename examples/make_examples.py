@@ -4,7 +4,9 @@
   ``lamp.bin`` (geometry), ``base_color.png`` and ``normal.png`` (textures) by relative
   URI — a textured floor, a pedestal and a lamp shade lit by KHR_lights_punctual (a spot
   and a point light): the multipart example uploads all four files;
-- ``examples/small_scene.glb``: the benchmark's small scene (``bench/scenes.py``).
+- ``examples/small_scene.glb``: the benchmark's small scene (``bench/scenes.py``);
+- ``examples/arm.gltf``: a square bar skinned to two joints (the upper half bends about
+  the joint at y = 1) with an animation ``bend``: 0° → 90° about +z over 2 s, LINEAR.
 
 The files are committed (a few KB each); this script is how they were made, and it makes
 them again byte for byte. usage: python examples/make_examples.py
@@ -219,14 +221,115 @@ def lamp(directory: Path) -> None:
     (directory / "normal.png").write_bytes(normal_png)
 
 
+def arm(path: Path) -> None:
+    """A 0.4 × 2 × 0.4 bar in 8 segments along +y, skinned to joints at y = 0 and y = 1."""
+    import base64
+
+    rings = np.linspace(0.0, 2.0, 9)
+    corners = np.array([[-0.2, -0.2], [0.2, -0.2], [0.2, 0.2], [-0.2, 0.2]])  # (x, z)
+    positions = np.array([[x, y, z] for y in rings for x, z in corners], np.float32)
+    faces = []
+    for r in range(len(rings) - 1):
+        for c in range(4):
+            a, b = 4 * r + c, 4 * r + (c + 1) % 4
+            faces += [a, b + 4, b, a, a + 4, b + 4]  # outward, counter-clockwise
+    faces += [0, 1, 2, 0, 2, 3]  # bottom cap (−y)
+    top = 4 * (len(rings) - 1)
+    faces += [top, top + 2, top + 1, top, top + 3, top + 2]
+    indices = np.array(faces, np.uint16)
+    upper = np.clip((positions[:, 1] - 0.75) / 0.5, 0.0, 1.0)  # blend over y 0.75..1.25
+    joints = np.tile(np.array([0, 1, 0, 0], np.uint8), (len(positions), 1))
+    weights = np.zeros((len(positions), 4), np.float32)
+    weights[:, 0], weights[:, 1] = 1.0 - upper, upper
+    inverse_bind = np.stack([np.eye(4), np.eye(4)]).astype(np.float32)
+    inverse_bind[1, 3, 1] = -1.0  # column-major T(0, −1, 0): the translation in row 3
+    s45 = math.sin(math.pi / 4)
+    times = np.array([0.0, 2.0], np.float32)
+    rotations = np.array([[0, 0, 0, 1], [0, 0, s45, s45]], np.float32)
+    blob = bytearray()
+    views, accessors = [], []
+    for array, kind, extra in [
+        (positions, "VEC3", {"min": positions.min(0).tolist(), "max": positions.max(0).tolist()}),
+        (indices, "SCALAR", {}),
+        (joints, "VEC4", {}),
+        (weights, "VEC4", {}),
+        (inverse_bind, "MAT4", {}),
+        (times, "SCALAR", {"min": [0.0], "max": [2.0]}),
+        (rotations, "VEC4", {}),
+    ]:
+        blob.extend(b"\0" * (-len(blob) % 4))
+        data = array.tobytes()
+        views.append({"buffer": 0, "byteOffset": len(blob), "byteLength": len(data)})
+        blob.extend(data)
+        component = {np.float32: 5126, np.uint16: 5123, np.uint8: 5121}[array.dtype.type]
+        count = array.shape[0]
+        accessors.append(
+            {
+                "bufferView": len(views) - 1,
+                "componentType": component,
+                "count": count,
+                "type": kind,
+                **extra,
+            }
+        )
+    doc = {
+        "asset": {"version": "2.0", "generator": "examples/make_examples.py"},
+        "scene": 0,
+        "scenes": [{"nodes": [0, 1]}],
+        "nodes": [
+            {"name": "arm", "mesh": 0, "skin": 0},
+            {"name": "shoulder", "children": [2]},
+            {"name": "elbow", "translation": [0, 1, 0]},
+        ],
+        "meshes": [
+            {
+                "primitives": [
+                    {
+                        "attributes": {"POSITION": 0, "JOINTS_0": 2, "WEIGHTS_0": 3},
+                        "indices": 1,
+                        "material": 0,
+                    }
+                ]
+            }
+        ],
+        "materials": [
+            {
+                "pbrMetallicRoughness": {
+                    "baseColorFactor": [0.2, 0.5, 0.9, 1],
+                    "metallicFactor": 0,
+                    "roughnessFactor": 0.5,
+                }
+            }
+        ],
+        "skins": [{"joints": [1, 2], "inverseBindMatrices": 4}],
+        "animations": [
+            {
+                "name": "bend",
+                "channels": [{"sampler": 0, "target": {"node": 2, "path": "rotation"}}],
+                "samplers": [{"input": 5, "output": 6, "interpolation": "LINEAR"}],
+            }
+        ],
+        "buffers": [
+            {
+                "byteLength": len(blob),
+                "uri": "data:application/octet-stream;base64," + base64.b64encode(blob).decode(),
+            }
+        ],
+        "bufferViews": views,
+        "accessors": accessors,
+    }
+    path.write_text(json.dumps(doc, indent=1) + "\n")
+
+
 def main() -> int:
     lamp(HERE / "lamp")
+    arm(HERE / "arm.gltf")
     sys.path.insert(0, str(HERE.parent / "bench"))
     from scenes import SCENES
 
     target = HERE / "small_scene.glb"
     SCENES["small_scene"](target)
-    for path in sorted([*(HERE / "lamp").iterdir(), target]):
+    for path in sorted([*(HERE / "lamp").iterdir(), target, HERE / "arm.gltf"]):
         print(path.relative_to(HERE.parent), path.stat().st_size)
     return 0
 

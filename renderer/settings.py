@@ -140,6 +140,26 @@ class WireframeSettings(BaseModel):
     )
 
 
+class AnimationSettings(BaseModel):
+    """Which glTF animation to sample, and when, before drawing (skins and morph targets follow)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    index: int | None = Field(None, ge=0, description="animation index (default 0 unless name)")
+    name: str | None = Field(None, min_length=1, description="animation name, instead of index")
+    time_s: float = Field(
+        0.0, description="seconds; clamped to the animation's first and last keys"
+    )
+
+    @model_validator(mode="after")
+    def _one_choice(self) -> AnimationSettings:
+        if self.index is not None and self.name is not None:
+            raise ValueError("give 'index' or 'name', not both")
+        if not math.isfinite(self.time_s):
+            raise ValueError("time_s must be finite")
+        return self
+
+
 Shading = Literal["phong", "gouraud", "flat", "wireframe", "unlit", "normals"]
 SHADINGS: tuple[str, ...] = get_args(Shading)
 TextureFilter = Literal["trilinear", "nearest", "bilinear", "summed_area", "anisotropic"]
@@ -159,6 +179,9 @@ class RenderSettings(BaseModel):
     height: int = Field(512, gt=0, description="image height in pixels")
     camera: CameraSettings | None = None
     scene: int | None = Field(None, ge=0, description="glTF scene index (default: the file's)")
+    animation: AnimationSettings | None = Field(
+        None, description="sample a glTF animation before drawing (default: the rest pose)"
+    )
     shading: Shading = "phong"
     reflectance: Reflectance = "phong"
     visibility: Visibility = "zbuffer"

@@ -25,6 +25,7 @@ from renderer.pipeline.geometry import WorldGeometry, gather_geometry, to_clip
 from renderer.pipeline.rasterize import RasterSetup, painter_order, setup_triangles
 from renderer.pipeline.resolve import resolve_frame
 from renderer.scene.model import Scene, WorldLight
+from renderer.scene.posing import pose_scene
 from renderer.settings import Limits, RenderSettings, check_limits
 from renderer.shading.environment import EnvironmentMap, environment_from_settings
 from renderer.shading.lighting import headlight
@@ -148,7 +149,7 @@ def set_up(
     where the scene has none), the settings and the triangle count checked against ``limits``.
     """
     check_limits(settings, limits)
-    scene = scene.select_scene(settings.scene)
+    scene = pose_scene(scene.select_scene(settings.scene), settings.animation)
     geometry = gather_geometry(scene)
     if geometry.triangle_count > limits.max_triangles:
         raise LimitError(["scene"], f"{geometry.triangle_count} triangles > {limits.max_triangles}")

@@ -181,6 +181,11 @@ class Primitive:
         colors: (V, 4) float32 linear RGBA vertex colours, or None.
         tangents: (V, 4) float32 (xyz, handedness w), or None.
         material: index into ``Scene.materials``, or None for the default material.
+        joints: skin joint sets (JOINTS_n), each (V, 4) int64 indices into the skin's joints.
+        weights: their weights (WEIGHTS_n), each (V, 4) float32.
+        targets: morph targets, each {"POSITION" | "NORMAL" | "TANGENT": (V, 3) float32 delta};
+            ``positions``/``normals``/``tangents`` already hold the mesh's default weights.
+        computed_normals: the normals were computed from the faces (recomputed when posed).
     """
 
     positions: np.ndarray
@@ -190,6 +195,10 @@ class Primitive:
     colors: np.ndarray | None = None
     tangents: np.ndarray | None = None
     material: int | None = None
+    joints: list[np.ndarray] = field(default_factory=list)
+    weights: list[np.ndarray] = field(default_factory=list)
+    targets: list[dict[str, np.ndarray]] = field(default_factory=list)
+    computed_normals: bool = False
 
     @property
     def triangle_count(self) -> int:
@@ -198,8 +207,11 @@ class Primitive:
 
 @dataclass
 class Mesh:
+    """Primitives drawn together; ``weights`` are the default morph target weights."""
+
     name: str = ""
     primitives: list[Primitive] = field(default_factory=list)
+    weights: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float64))
 
 
 @dataclass
@@ -260,7 +272,12 @@ class Camera:
 
 @dataclass
 class Node:
-    """A node of the hierarchy. ``matrix`` (4, 4) float64 maps this node's frame to its parent's."""
+    """A node of the hierarchy. ``matrix`` (4, 4) float64 maps this node's frame to its parent's.
+
+    ``skin`` indexes ``Scene.skins``; ``weights`` (W,) overrides its mesh's morph weights;
+    ``trs`` is (translation (3,), rotation quaternion xyzw (4,), scale (3,)) when the node was
+    given as TRS rather than a matrix (what animations replace).
+    """
 
     name: str = ""
     matrix: np.ndarray = field(default_factory=lambda: np.eye(4))
@@ -268,6 +285,43 @@ class Node:
     camera: int | None = None
     light: int | None = None
     children: list[int] = field(default_factory=list)
+    skin: int | None = None
+    weights: np.ndarray | None = None
+    trs: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+
+
+@dataclass
+class Skin:
+    """A glTF skin: joint nodes and their (J, 4, 4) float64 inverse bind matrices."""
+
+    joints: list[int]
+    inverse_bind: np.ndarray
+    name: str = ""
+
+
+@dataclass
+class AnimationSampler:
+    """Keyframes: ``times`` (K,) float64 seconds, increasing; ``values`` (K, C) float64, or
+    (K, 3, C) in-tangent, value, out-tangent for ``CUBICSPLINE``."""
+
+    times: np.ndarray
+    values: np.ndarray
+    interpolation: Literal["STEP", "LINEAR", "CUBICSPLINE"] = "LINEAR"
+
+
+@dataclass
+class AnimationChannel:
+    """One animated property: node ``node``'s translation, rotation, scale or weights."""
+
+    node: int
+    path: Literal["translation", "rotation", "scale", "weights"]
+    sampler: AnimationSampler
+
+
+@dataclass
+class Animation:
+    name: str = ""
+    channels: list[AnimationChannel] = field(default_factory=list)
 
 
 @dataclass
@@ -306,6 +360,8 @@ class Scene:
     cameras: list[Camera] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
     scenes: list[list[int]] = field(default_factory=list)
+    skins: list[Skin] = field(default_factory=list)
+    animations: list[Animation] = field(default_factory=list)
 
     def select_scene(self, index: int | None) -> Scene:
         """This scene drawing glTF scene ``index``'s roots (None: keep the default roots).

@@ -25,6 +25,7 @@ from renderer.scene.gltf.accessors import AccessorReader
 from renderer.scene.gltf.container import BufferSource, Container, check_assets, parse_container
 from renderer.scene.gltf.geometry import MODE_NAMES, triangulate
 from renderer.scene.gltf.materials import MaterialBuilder
+from renderer.scene.gltf.skins import parse_animations, parse_skins
 from renderer.scene.meshops import (
     flat_normals,
     generate_tangents,
@@ -127,10 +128,11 @@ class _Loader:
             cameras=cameras,
             warnings=self.warnings,
             scenes=scenes,
+            skins=parse_skins(self.doc, self.accessors, nodes),
+            animations=parse_animations(self.doc, self.accessors, nodes, meshes),
         )
         self.check_drawn_triangles(scene)
-        if get_array_if(self.doc, "skins") or get_array_if(self.doc, "animations"):
-            self.warnings.append("skins and animations are ignored: drawn in the bind/rest pose")
+        self.check_skinned_meshes(scene)
         if len(self.warnings) > MAX_WARNINGS:
             extra = len(self.warnings) - MAX_WARNINGS
             del self.warnings[MAX_WARNINGS:]
@@ -144,11 +146,11 @@ class _Loader:
         primitives = get_objects(obj, "primitives", loc)
         if not primitives:
             raise SceneError(child(loc, "primitives"), "a mesh needs at least one primitive")
-        mesh = Mesh(name=get_str(obj, "name", loc, ""))
         weights = obj.get("weights", [])
         if not isinstance(weights, list):
             raise SceneError(child(loc, "weights"), "must be an array of numbers")
         weights = as_numbers(weights, child(loc, "weights"), len(weights))
+        mesh = Mesh(name=get_str(obj, "name", loc, ""), weights=np.array(weights, np.float64))
         for p, prim in enumerate(primitives):
             built = self.primitive(prim, f"{loc}/primitives/{p}", materials, weights)
             if built is not None:
@@ -210,10 +212,11 @@ class _Loader:
                     child(aloc, name),
                     f"{values.shape[0]} values for {vertex_count} vertices (POSITION count)",
                 )
-        if any(weights):
-            positions, normals, tangents = self.apply_morph_targets(
-                obj, loc, weights, positions, normals, tangents
-            )
+        joints, skin_weights = self.skin_attributes(attributes, aloc, vertex_count)
+        targets = self.morph_targets(obj, loc, weights, vertex_count)
+        positions, normals, tangents = apply_morph_targets(
+            targets, weights, positions, normals, tangents
+        )
         index_accessor = get_index(obj, "indices", loc, len(self.accessors.accessors), "accessors")
         if index_accessor is None:
             order = np.arange(vertex_count, dtype=np.int64)
@@ -246,6 +249,7 @@ class _Loader:
             )
         if colors is not None and colors.shape[1] == 3:
             colors = np.concatenate([colors, np.ones((vertex_count, 1), np.float32)], axis=1)
+        computed_normals = normals is None
         if normals is None:
             tangents = None  # glTF §3.7.2.1: supplied tangents are ignored without normals
             if index_accessor is None:
@@ -254,6 +258,9 @@ class _Loader:
                 positions = positions[corner]
                 uvs = [uv[corner] for uv in uvs]
                 colors = colors[corner] if colors is not None else None
+                joints = [j[corner] for j in joints]
+                skin_weights = [w[corner] for w in skin_weights]
+                targets = [{k: d[corner] for k, d in t.items()} for t in targets]
                 triangles = np.arange(corner.size, dtype=np.int64).reshape(-1, 3)
                 normals = np.repeat(flat_normals(positions, triangles), 3, axis=0)
             else:
@@ -282,28 +289,60 @@ class _Loader:
             colors=colors,
             tangents=tangents,
             material=material_index,
+            joints=joints,
+            weights=skin_weights,
+            targets=targets,
+            computed_normals=computed_normals,
         )
 
-    def apply_morph_targets(self, obj, loc, weights, positions, normals, tangents):
-        """(positions, normals, tangents) + Σ weight_i × target_i (glTF §3.7.2.2), float32."""
-        targets = get_objects(obj, "targets", loc)
-        if len(targets) != len(weights):
+    def skin_attributes(
+        self, attributes: dict, loc: str, vertex_count: int
+    ) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        """JOINTS_n as (V, 4) int64 and WEIGHTS_n as (V, 4) float32, every set present."""
+        joints: list[np.ndarray] = []
+        weights: list[np.ndarray] = []
+        while f"JOINTS_{len(joints)}" in attributes:
+            n = len(joints)
+            jname, wname = f"JOINTS_{n}", f"WEIGHTS_{n}"
+            index = get_index(attributes, jname, loc, len(self.accessors.accessors), "accessors")
+            kind, component, count, _ = self.accessors.info(index)
+            if kind != "VEC4" or component not in (5121, 5123):
+                raise SceneError(
+                    child(loc, jname), f"accessor {index} must be VEC4 unsigned byte or short"
+                )
+            values = self.attribute(attributes, wname, loc, ("VEC4",))
+            if values is None:
+                raise SceneError(child(loc, wname), f"{jname} needs {wname}")
+            for name, got in ((jname, count), (wname, values.shape[0])):
+                if got != vertex_count:
+                    raise SceneError(child(loc, name), f"{got} values for {vertex_count} vertices")
+            joints.append(self.accessors.read(index, as_float=False).astype(np.int64))
+            weights.append(np.asarray(values, np.float32))
+        return joints, weights
+
+    def morph_targets(
+        self, obj: dict, loc: str, weights: Sequence[float], vertex_count: int
+    ) -> list[dict[str, np.ndarray]]:
+        """The primitive's morph targets: {"POSITION" | "NORMAL" | "TANGENT": (V, 3) float32}."""
+        target_objs = get_objects(obj, "targets", loc)
+        if weights and len(target_objs) != len(weights):
             raise SceneError(
-                child(loc, "targets"), f"{len(targets)} targets for {len(weights)} mesh weights"
+                child(loc, "targets"),
+                f"{len(target_objs)} targets for {len(weights)} mesh weights",
             )
-        out = {"POSITION": positions, "NORMAL": normals, "TANGENT": tangents}
-        for t, (target, weight) in enumerate(zip(targets, weights, strict=True)):
+        targets = []
+        for t, target in enumerate(target_objs):
             tloc = f"{loc}/targets/{t}"
+            deltas = {}
             for name in ("POSITION", "NORMAL", "TANGENT"):
                 delta = self.attribute(target, name, tloc, ("VEC3",))
-                if delta is None or weight == 0 or out[name] is None:
+                if delta is None:
                     continue
-                if delta.shape[0] != positions.shape[0]:
+                if delta.shape[0] != vertex_count:
                     raise SceneError(child(tloc, name), "count differs from POSITION's")
-                base = np.array(out[name], np.float32)
-                base[:, :3] += np.float32(weight) * delta
-                out[name] = base
-        return out["POSITION"], out["NORMAL"], out["TANGENT"]
+                deltas[name] = delta
+            targets.append(deltas)
+        return targets
 
     # -- nodes and scenes ---------------------------------------------------------------------
 
@@ -330,8 +369,18 @@ class _Loader:
                     "lights",
                     required=True,
                 )
-            if "weights" in obj and node.mesh is not None:
-                self.warnings.append(f"{loc}/weights: per-node morph weights ignored")
+            if "matrix" not in obj:
+                node.trs = node_trs(obj, loc)
+            node.skin = get_index(
+                obj, "skin", loc, len(get_objects(self.doc, "skins", "")), "skins"
+            )
+            if "weights" in obj:
+                weights = obj["weights"]
+                if not isinstance(weights, list):
+                    raise SceneError(child(loc, "weights"), "must be an array of numbers")
+                node.weights = np.array(
+                    as_numbers(weights, child(loc, "weights"), len(weights)), np.float64
+                )
             children = obj.get("children", [])
             if not isinstance(children, list):
                 raise SceneError(child(loc, "children"), "must be an array of node indices")
@@ -388,6 +437,23 @@ class _Loader:
         self.default_scene = default_index if default_index is not None else 0
         return scenes, default
 
+    def check_skinned_meshes(self, scene: Scene) -> None:
+        """Every JOINTS_n index of a skinned node's mesh names a joint of its skin."""
+        for n, node in enumerate(scene.nodes):
+            if node.skin is None:
+                continue
+            if node.mesh is None:
+                raise SceneError(f"/nodes/{n}/skin", "a skinned node needs a mesh")
+            joint_count = len(scene.skins[node.skin].joints)
+            for p, prim in enumerate(scene.meshes[node.mesh].primitives):
+                for s, joints in enumerate(prim.joints):
+                    if joints.size and int(joints.max()) >= joint_count:
+                        raise SceneError(
+                            f"/meshes/{node.mesh}/primitives/{p}/attributes/JOINTS_{s}",
+                            f"joint {int(joints.max())} is out of range: skin {node.skin} "
+                            f"(of node {n}) has {joint_count} joints",
+                        )
+
     def check_drawn_triangles(self, scene: Scene) -> None:
         """Instancing may draw far more triangles than are stored: check the default scene."""
         per_mesh = [sum(p.triangle_count for p in m.primitives) for m in scene.meshes]
@@ -405,9 +471,23 @@ class _Loader:
             )
 
 
-def get_array_if(doc: dict, key: str) -> bool:
-    value = doc.get(key)
-    return isinstance(value, list) and len(value) > 0
+def apply_morph_targets(
+    targets: list[dict[str, np.ndarray]],
+    weights: Sequence[float],
+    positions: np.ndarray,
+    normals: np.ndarray | None,
+    tangents: np.ndarray | None,
+) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """(positions, normals, tangents) + Σ weight_i × target_i (glTF §3.7.2.2), float32."""
+    out = {"POSITION": positions, "NORMAL": normals, "TANGENT": tangents}
+    for target, weight in zip(targets, weights, strict=False):
+        for name, delta in target.items():
+            if weight == 0 or out[name] is None:
+                continue
+            base = np.array(out[name], np.float32)
+            base[:, :3] += np.float32(weight) * delta
+            out[name] = base
+    return out["POSITION"], out["NORMAL"], out["TANGENT"]
 
 
 def check_asset(doc: dict) -> None:
@@ -435,6 +515,16 @@ def check_required_extensions(doc: dict) -> None:
                 f"/extensionsRequired/{i}",
                 f"required extension {name} is not supported (supported: {supported})",
             )
+
+
+def node_trs(obj: dict, loc: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(translation (3,), unit quaternion xyzw (4,), scale (3,)) float64 of a TRS node."""
+    q = np.array(get_numbers(obj, "rotation", loc, 4, [0.0, 0.0, 0.0, 1.0]), np.float64)
+    return (
+        np.array(get_numbers(obj, "translation", loc, 3, [0.0, 0.0, 0.0]), np.float64),
+        q / max(float(np.linalg.norm(q)), 1e-12),
+        np.array(get_numbers(obj, "scale", loc, 3, [1.0, 1.0, 1.0]), np.float64),
+    )
 
 
 def node_matrix(obj: dict, loc: str) -> np.ndarray:
