@@ -11,6 +11,7 @@ import numpy as np
 
 from renderer.errors import LimitError, SceneError
 from renderer.scene.gltf._json import child, get_enum, get_index, get_int, get_object, get_objects
+from renderer.scene.gltf.compression import decode_meshopt, meshopt_view
 from renderer.scene.gltf.container import BufferSource
 
 COMPONENT_DTYPES: dict[int, np.dtype] = {
@@ -63,6 +64,7 @@ class AccessorReader:
         self.max_total_elements = max_total_elements or 8 * max_elements
         self.elements_decoded = 0
         self._cache: dict[tuple[int, bool], np.ndarray] = {}
+        self._decoded_views: dict[int, bytes] = {}
 
     def info(self, index: int) -> tuple[str, int, int, bool]:
         """(type, componentType, count, normalized) of accessor ``index``, validated."""
@@ -115,7 +117,27 @@ class AccessorReader:
         sparse = get_object(accessor, "sparse", loc)
         if sparse is not None:
             raw = self._apply_sparse(raw, sparse, child(loc, "sparse"), kind, dtype)
-        if as_float:
+        return self._finish(key, raw, component, normalized)
+
+    def provide(self, index: int, raw: np.ndarray) -> None:
+        """Accessor ``index``'s elements decoded elsewhere (a Draco primitive), (count, C) in any
+        dtype: cast to the accessor's componentType and cached as if read."""
+        kind, component, count, normalized = self.info(index)
+        loc = f"/accessors/{index}"
+        if raw.shape != (count, TYPE_SIZES[kind]):
+            raise SceneError(
+                loc,
+                f"the compressed data holds {raw.shape[0]}×{raw.shape[1]} values; the "
+                f"accessor says {count} {kind}",
+            )
+        raw = raw.astype(COMPONENT_DTYPES[component])
+        for as_float in (False, True):
+            self._finish((index, as_float), raw, component, normalized)
+
+    def _finish(
+        self, key: tuple[int, bool], raw: np.ndarray, component: int, normalized: bool
+    ) -> np.ndarray:
+        if key[1]:
             if normalized:
                 values = np.maximum(raw.astype(np.float32) / _NORMALIZE_DIVISORS[component], -1.0)
             else:
@@ -134,6 +156,22 @@ class AccessorReader:
         offset = get_int(view, "byteOffset", loc, 0, minimum=0)
         length = get_int(view, "byteLength", loc, minimum=1)
         stride = get_int(view, "byteStride", loc, None, minimum=4, maximum=252)
+        meshopt = meshopt_view(view, loc)
+        if meshopt is not None:
+            if view_index not in self._decoded_views:
+                self._decoded_views[view_index] = decode_meshopt(
+                    meshopt,
+                    f"{loc}/extensions/EXT_meshopt_compression",
+                    self.buffers,
+                    self.max_elements,
+                )
+            decoded = self._decoded_views[view_index]
+            if len(decoded) < length:
+                raise SceneError(
+                    child(loc, "byteLength"),
+                    f"byteLength {length} but the compressed data decodes to {len(decoded)}",
+                )
+            return decoded, 0, length, stride
         data = self.buffers.get(buffer_index)
         if offset + length > len(data):
             raise SceneError(

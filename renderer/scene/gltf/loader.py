@@ -22,6 +22,7 @@ from renderer.scene.gltf._json import (
     get_str,
 )
 from renderer.scene.gltf.accessors import AccessorReader
+from renderer.scene.gltf.compression import DRACO, decode_draco
 from renderer.scene.gltf.container import BufferSource, Container, check_assets, parse_container
 from renderer.scene.gltf.geometry import MODE_NAMES, triangulate
 from renderer.scene.gltf.materials import MaterialBuilder
@@ -45,6 +46,8 @@ SUPPORTED_EXTENSIONS = frozenset(
         "KHR_materials_emissive_strength",
         "KHR_mesh_quantization",
         "EXT_texture_webp",
+        "EXT_meshopt_compression",
+        "KHR_draco_mesh_compression",
     }
 )
 """Extensions a file may list in ``extensionsRequired``."""
@@ -185,6 +188,7 @@ class _Loader:
             return None
         aloc = child(loc, "attributes")
         attributes = get_object(obj, "attributes", loc, required=True)
+        self.decode_draco(obj, loc, attributes)
         material_index = get_index(obj, "material", loc, len(materials), "materials")
         positions = self.attribute(attributes, "POSITION", aloc, ("VEC3",))
         if positions is None:
@@ -294,6 +298,41 @@ class _Loader:
             targets=targets,
             computed_normals=computed_normals,
         )
+
+    def decode_draco(self, obj: dict, loc: str, attributes: dict) -> None:
+        """A KHR_draco_mesh_compression primitive: its attributes and indices decoded into the
+        accessor cache (the accessors keep their count, type and componentType)."""
+        extensions = get_object(obj, "extensions", loc) or {}
+        eloc = f"{loc}/extensions/{DRACO}"
+        ext = get_object(extensions, DRACO, child(loc, "extensions"))
+        if ext is None:
+            return
+        view = get_index(
+            ext, "bufferView", eloc, len(self.accessors.buffer_views), "bufferViews", required=True
+        )
+        ids = get_object(ext, "attributes", eloc, required=True)
+        attribute_ids = {
+            name: get_int(ids, name, child(eloc, "attributes"), minimum=0) for name in ids
+        }
+        accessor_count = len(self.accessors.accessors)
+        targets = {}
+        for name in attribute_ids:
+            index = get_index(
+                attributes,
+                name,
+                child(loc, "attributes"),
+                accessor_count,
+                "accessors",
+                required=True,
+            )
+            self.accessors.info(index)  # its count checked against the limit before decoding
+            targets[name] = index
+        decoded, faces = decode_draco(self.accessors.view_data(view), attribute_ids, eloc)
+        for name, index in targets.items():
+            self.accessors.provide(index, decoded[name])
+        index_accessor = get_index(obj, "indices", loc, accessor_count, "accessors")
+        if index_accessor is not None:
+            self.accessors.provide(index_accessor, faces.reshape(-1, 1))
 
     def skin_attributes(
         self, attributes: dict, loc: str, vertex_count: int
