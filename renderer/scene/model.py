@@ -276,7 +276,7 @@ class Node:
 
     ``skin`` indexes ``Scene.skins``; ``weights`` (W,) overrides its mesh's morph weights;
     ``trs`` is (translation (3,), rotation quaternion xyzw (4,), scale (3,)) when the node was
-    given as TRS rather than a matrix (what animations replace).
+    given as TRS rather than a matrix in a file with animations (what the channels replace).
     """
 
     name: str = ""

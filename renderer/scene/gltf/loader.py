@@ -387,6 +387,7 @@ class _Loader:
 
     def nodes(self, mesh_count: int, camera_count: int, light_count: int) -> list[Node]:
         objs = get_objects(self.doc, "nodes", "")
+        animated = bool(get_objects(self.doc, "animations", ""))
         nodes = []
         parent = [-1] * len(objs)
         for i, obj in enumerate(objs):
@@ -408,8 +409,8 @@ class _Loader:
                     "lights",
                     required=True,
                 )
-            if "matrix" not in obj:
-                node.trs = node_trs(obj, loc)
+            if animated and "matrix" not in obj:
+                node.trs = node_trs(obj, loc)  # what the animation channels replace
             node.skin = get_index(
                 obj, "skin", loc, len(get_objects(self.doc, "skins", "")), "skins"
             )
@@ -561,7 +562,7 @@ def node_trs(obj: dict, loc: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     q = np.array(get_numbers(obj, "rotation", loc, 4, [0.0, 0.0, 0.0, 1.0]), np.float64)
     return (
         np.array(get_numbers(obj, "translation", loc, 3, [0.0, 0.0, 0.0]), np.float64),
-        q / max(float(np.linalg.norm(q)), 1e-12),
+        q / max(math.sqrt(float(q @ q)), 1e-12),
         np.array(get_numbers(obj, "scale", loc, 3, [1.0, 1.0, 1.0]), np.float64),
     )
 
