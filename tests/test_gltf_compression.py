@@ -14,7 +14,9 @@ the tilt of the quantized triangle).
 
 from __future__ import annotations
 
+import json
 import math
+import random
 from pathlib import Path
 
 import numpy as np
@@ -145,6 +147,38 @@ def test_meshopt_count_is_checked_before_decoding() -> None:
         load_gltf(b.gltf(), limits=Limits(max_triangles=1000))
     loc = error.value.errors[0]["loc"]
     assert loc == "/bufferViews/0/extensions/EXT_meshopt_compression/count"
+
+
+@pytest.mark.parametrize("name", ["small_scene_draco", "small_scene_meshopt"])
+def test_random_byte_damage_is_a_scene_error_or_a_valid_scene(name: str) -> None:
+    # 40 seeded trials of 1..8 bytes overwritten inside one compressed stream: every outcome is
+    # a SceneError naming a glTF path, or a scene that loads (damage the codec cannot see)
+    blob = (FIXTURES / f"{name}.glb").read_bytes()
+    length = int.from_bytes(blob[12:16], "little")
+    doc = json.loads(blob[20 : 20 + length])
+    streams = [
+        v["extensions"]["EXT_meshopt_compression"]
+        for v in doc["bufferViews"]
+        if "EXT_meshopt_compression" in v.get("extensions", {})
+    ] + [
+        doc["bufferViews"][p["extensions"]["KHR_draco_mesh_compression"]["bufferView"]]
+        for m in doc["meshes"]
+        for p in m["primitives"]
+        if "KHR_draco_mesh_compression" in p.get("extensions", {})
+    ]
+    rng = random.Random(9)
+    for _ in range(40):
+        damaged = bytearray(blob)
+        stream = rng.choice(streams)
+        start = 20 + length + 8 + stream.get("byteOffset", 0)
+        for _ in range(rng.randint(1, 8)):
+            damaged[start + rng.randrange(stream["byteLength"])] = rng.randrange(256)
+        try:
+            load_gltf(bytes(damaged))
+        except SceneError as error:
+            assert str(error.errors[0]["loc"]).startswith(
+                ("/meshes/", "/bufferViews/", "/accessors/")
+            )
 
 
 def test_corrupt_draco_data_names_the_primitive() -> None:

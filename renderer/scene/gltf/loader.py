@@ -388,6 +388,7 @@ class _Loader:
     def nodes(self, mesh_count: int, camera_count: int, light_count: int) -> list[Node]:
         objs = get_objects(self.doc, "nodes", "")
         animated = bool(get_objects(self.doc, "animations", ""))
+        skin_count = len(get_objects(self.doc, "skins", ""))
         nodes = []
         parent = [-1] * len(objs)
         for i, obj in enumerate(objs):
@@ -411,9 +412,7 @@ class _Loader:
                 )
             if animated and "matrix" not in obj:
                 node.trs = node_trs(obj, loc)  # what the animation channels replace
-            node.skin = get_index(
-                obj, "skin", loc, len(get_objects(self.doc, "skins", "")), "skins"
-            )
+            node.skin = get_index(obj, "skin", loc, skin_count, "skins")
             if "weights" in obj:
                 weights = obj["weights"]
                 if not isinstance(weights, list):
