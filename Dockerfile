@@ -11,6 +11,11 @@ ENV PATH=/opt/venv/bin:$PATH
 COPY pyproject.toml README.md ./
 COPY renderer ./renderer
 COPY service ./service
+# meshoptimizer (EXT_meshopt_compression) ships only a source distribution: a C++ compiler
+# builds it here; the runtime stage copies the venv and needs none.
+# hadolint ignore=DL3008
+RUN apt-get update && apt-get install -y --no-install-recommends g++ \
+    && rm -rf /var/lib/apt/lists/*
 # The project's runtime dependencies, as `make install` installs them minus the dev extra.
 RUN pip install --no-cache-dir .
 # The numba kernels compiled into a cache the image carries (a worker on a CPU of another kind
