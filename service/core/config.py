@@ -71,6 +71,11 @@ class ServiceSettings(BaseSettings):
     max_compare_pixels: int = Field(
         _LIMITS.max_compare_pixels, ge=1, description="width × height of all a sheet's cells"
     )
+    max_visibility_fragments: int = Field(
+        _LIMITS.max_visibility_fragments,
+        ge=1,
+        description="triangles and split pieces of the newell and bsp visibility modes",
+    )
     max_json_depth: int = Field(
         64,
         ge=8,
