@@ -301,7 +301,8 @@ def test_playground_compare_sheet_of_a_preset_and_of_variants(page, service):
     (height, width), _ = sheet_layout([(48, 64)] * len(preset_values("shading")))
     size = page.evaluate("[$('sheet-image').naturalWidth, $('sheet-image').naturalHeight]")
     assert size == [width, height] and len(compares) == 1
-    assert "6 variants of shading" in page.inner_text("#sheet-caption")
+    count = len(preset_values("shading"))
+    assert f"{count} variants of shading" in page.inner_text("#sheet-caption")
     shot(page, "compare-sheet")
     page.select_option("#sheet-preset", "")
     page.fill("#sheet-variants", '[{"shading": "flat"}, {"shading": "glossy"}]')

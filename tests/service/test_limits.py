@@ -14,6 +14,7 @@ import time
 import httpx
 import pytest
 
+from renderer.settings import SHADINGS
 from tests.service.conftest import ServiceProcess, wait_job
 from tests.service.test_jobs import slow_body, wait_status
 from tests.service.test_render import CUBE
@@ -181,8 +182,9 @@ def test_a_compare_keeps_within_the_keys_running_and_pixel_limits(clients):
     a sheet over the key's pixel allowance is refused whole, before any render."""
     body = {"scene": CUBE, "settings": {"width": 16, "height": 16}, "preset": "shading"}
     sheet = clients["sheeter"].post("/v1/compare", json=body)
-    assert sheet.status_code == 200 and sheet.headers["x-variants"] == "6", sheet.text
-    refused = clients["sheetpix"].post("/v1/compare", json=body)  # 6 × 256 > 1000
+    count = len(SHADINGS)
+    assert sheet.status_code == 200 and sheet.headers["x-variants"] == str(count), sheet.text
+    refused = clients["sheetpix"].post("/v1/compare", json=body)  # count × 256 > 1000
     assert refused.status_code == 429 and refused.json()["limit"] == "pixels_per_hour"
     small = {**body, "preset": "interpolation"}  # 2 × 256: nothing was charged before
     assert clients["sheetpix"].post("/v1/compare", json=small).status_code == 200
