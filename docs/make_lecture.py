@@ -244,6 +244,28 @@ TOPICS: list[Topic] = [
         },
     ),
     Topic(
+        "sweep-line",
+        SCAN,
+        "The other way to scan-convert: a sweep line over an active edge table",
+        "The classic scan-line converter walks the rows top to bottom with an *active edge "
+        "table*: the edges a row crosses, sorted by the row they enter at, each stepped from row "
+        "to row by an exact integer quotient and remainder (no division per row), the span "
+        'between a triangle\'s left and right edge filled. `rasterizer: "sweep_line"` does '
+        "that; under the same top-left rule it covers exactly the pixels of the edge functions "
+        "(the two cells are the same bytes; the tests compare them triangle by triangle).",
+        {
+            "scene": {
+                "meshes": [fan()],
+                "materials": [
+                    {"color": [0.1, 0.3, 0.9, 0.5], "unlit": True, "alpha_mode": "blend"}
+                ],
+                "camera": {"eye": [0, 0, 2.7], "target": [0, 0, 0]},
+            },
+            "settings": _cells(background=[1, 1, 1, 1], shading="unlit"),
+            "variants": [{"rasterizer": "edge_function"}, {"rasterizer": "sweep_line"}],
+        },
+    ),
+    Topic(
         "shading-modes",
         SHADING,
         "Flat, Gouraud and Phong shading",
@@ -633,6 +655,123 @@ TOPICS: list[Topic] = [
             },
             "settings": _cells(),
             "variants": [{"texture_filter": "nearest"}, {"texture_filter": "bilinear"}],
+        },
+    ),
+    Topic(
+        "non-photorealistic",
+        TEXTURE,
+        "Non-photorealistic rendering: toon shading, outlines, hatching",
+        "Texture stages need not imitate light. `toon` passes N·L through a 1-D ramp of a few "
+        "flat bands (3 by default, or an uploaded ramp); `outlines` draws the silhouette and "
+        "the creases (normals more than `crease_deg` apart) found in the depth and normal "
+        "buffers, `width_px` wide in output pixels; `hatching` picks, by the light's "
+        "intensity, between the tones of a tonal art map (strokes, darker tones keeping the "
+        "lighter ones' strokes) laid on in the surface's uv.",
+        {
+            "scene": {
+                "meshes": [
+                    {
+                        "type": "torus",
+                        "major_radius": 0.75,
+                        "minor_radius": 0.3,
+                        "rotation": [0.5, 0, 0, 0.866],
+                        "material": 0,
+                    }
+                ],
+                "materials": [{"color": [0.9, 0.55, 0.2], "roughness": 0.4}],
+                "lights": [KEY_LIGHT],
+                "camera": {"eye": [0, 0.4, 3], "target": [0, 0, 0]},
+            },
+            "settings": _cells(background=[1, 1, 1, 1]),
+            "variants": [
+                {"shading": "phong"},
+                {"shading": "toon"},
+                {"shading": "toon", "outlines": {"width_px": 2, "crease_deg": 50}},
+                {"shading": "hatching"},
+            ],
+            "columns": 2,
+        },
+    ),
+    Topic(
+        "projective-texturing",
+        TEXTURE,
+        "Image-based rendering: a photograph projected onto coarse geometry",
+        "Projective texture mapping puts a texture where a slide projector would: from a camera "
+        "pose, through its lens. `projectors: [{image, camera}]` projects the image onto "
+        "whatever the projector sees; surfaces it cannot see (found with a depth map from the "
+        "projector, as a shadow map is) keep their own material. Seen from the projector's own "
+        "pose the photo comes back exactly; from elsewhere it lies on the box and the floor, "
+        "and the box's shadow in the projection shows the floor's own grey.",
+        {
+            "scene": {
+                "meshes": [
+                    {"type": "cube", "size": 0.8, "translation": [0, 0.4, 0], "material": 0},
+                    {"type": "plane", "size": 4, "material": 0},
+                ],
+                "materials": [{"color": [0.6, 0.6, 0.6]}],
+                "lights": [KEY_LIGHT],
+                "camera": {"eye": [2.2, 1.8, 2.6], "target": [0, 0.3, 0]},
+            },
+            "settings": _cells(),
+            "variants": [
+                {},
+                {
+                    "projectors": [
+                        {
+                            "image": checker(64, 8),
+                            "camera": {"eye": [-0.6, 2.2, 1.6], "target": [0, 0.2, 0]},
+                        }
+                    ]
+                },
+            ],
+        },
+    ),
+    Topic(
+        "transmission",
+        TEXTURE,
+        "Transmission: the K_T I_T term",
+        "The Phong model's transmission term adds what lies behind a surface, K_T I_T, seen "
+        "along the refracted ray. A material's `kt` makes it transmissive and its `ior` bends "
+        "the ray (Snell's law): the renderer looks up the opaque image behind the surface where "
+        "the refracted ray reaches it (the environment where nothing is behind). The left slab "
+        "has ior 1 (the checker behind seen straight through), the right one 1.5 (shifted).",
+        {
+            "scene": {
+                "meshes": [
+                    quad(
+                        [[-2, -1.5, -1], [2, -1.5, -1], [2, 1.5, -1], [-2, 1.5, -1]],
+                        1,
+                        uvs=[[0, 1.5], [2, 1.5], [2, 0], [0, 0]],
+                    ),
+                    {
+                        "type": "cube",
+                        "size": 0.9,
+                        "translation": [-0.55, 0, 0],
+                        "rotation": [0, 0.259, 0, 0.966],
+                        "material": 0,
+                    },
+                    {
+                        "type": "cube",
+                        "size": 0.9,
+                        "translation": [0.55, 0, 0],
+                        "rotation": [0, 0.259, 0, 0.966],
+                        "material": 2,
+                    },
+                ],
+                "materials": [
+                    {"color": [0.1, 0.12, 0.15], "kt": 0.8, "ior": 1.0},
+                    {
+                        "color": [1, 1, 1],
+                        "unlit": True,
+                        "textures": {"base_color": {"image": checker(16, 8)}},
+                    },
+                    {"color": [0.1, 0.12, 0.15], "kt": 0.8, "ior": 1.5},
+                ],
+                "lights": [KEY_LIGHT],
+                "camera": {"eye": [0, 0, 3], "target": [0, 0, 0]},
+            },
+            "settings": _cells(),
+            "variants": [{}],
         },
     ),
     Topic(
