@@ -37,7 +37,7 @@ openapi: $(STAMP)
 
 test: install
 	$(PY) -m ruff check renderer service tests bench
-	$(PY) -m pytest
+	$(PY) -m pytest -n 2  # two processes: the suite mostly waits on real services
 
 lint: $(STAMP)
 	$(PY) -m ruff check renderer service tests bench
