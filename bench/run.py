@@ -1,14 +1,18 @@
 """Renderer benchmarks beside the llvmpipe peer, measured in the same run.
 
-Writes the scenes (bench/scenes.py), renders each with ``python -m renderer SCENE --time N``
-(rendering only, after a warm-up) and with the peer (``peer_render.py --timing N``: draw +
+Writes the scenes (bench/scenes.py), renders each with ``python -m renderer SCENE --time N
+--warmup 3`` (rendering only) and with the peer (``peer_render.py --timing N``: draw +
 readback, 2 llvmpipe threads), compares the two images (PSNR of the sRGB PNGs), and prints a
 Markdown table; ``--write BENCHMARKS.md`` replaces the table between the markers there.
+
+Both sides follow one rule: a fresh process per case, its first ``WARMUP`` frames (3, the
+peer's fixed count: shader JIT for the peer; first-touch page faults, the thread pool's start
+and numba's dispatch for us) rendered and discarded, then N timed frames (default 20).
 
 The peer is a measuring tool beside the project (``../shared/peer``), never a dependency: its
 Python must have moderngl (see its README); without it only our times are reported.
 
-usage: python bench/run.py [--peer-python PY] [--peer-dir DIR] [-n N] [--write FILE]
+usage: python bench/run.py [--peer-python PY] [--peer-dir DIR] [-n N] [--only SCENE] [--write FILE]
 """
 
 from __future__ import annotations
@@ -39,6 +43,7 @@ CASES = [  # scene, width, height, shading, our extra settings
     ("small_scene", 256, 256, "phong", {}),
 ]
 START, END = "<!-- bench:start -->", "<!-- bench:end -->"
+WARMUP = 3  # untimed frames per process; peer_render.py --timing always discards 3
 
 
 def ours(
@@ -71,6 +76,8 @@ def ours(
             json.dumps(settings),
             "--time",
             str(n),
+            "--warmup",
+            str(WARMUP),
             "--threads",
             str(threads),
         ],
@@ -141,13 +148,21 @@ def machine() -> str:
     )
 
 
+def load_average() -> str:
+    try:
+        return f"{os.getloadavg()[0]:.1f}"
+    except OSError:
+        return "unknown"
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--peer-python", default=os.environ.get("PEER_PYTHON", ""))
     ap.add_argument(
         "--peer-dir", default=os.environ.get("PEER_DIR", str(ROOT.parent / "shared" / "peer"))
     )
-    ap.add_argument("-n", type=int, default=10, help="timed frames per case")
+    ap.add_argument("-n", type=int, default=20, help="timed frames per case and process")
+    ap.add_argument("--only", action="append", help="run only this scene (repeatable)")
     ap.add_argument("--write", help="update the table in this Markdown file")
     args = ap.parse_args()
 
@@ -155,6 +170,8 @@ def main() -> int:
     out_dir = Path(tempfile.mkdtemp(prefix="bench-"))
     rows = []
     for name, w, h, shading, extra in CASES:
+        if args.only and name not in args.only:
+            continue
         mine_png, peer_png = (
             out_dir / f"{name}-{shading}-ours.png",
             out_dir / f"{name}-{shading}-peer.png",
@@ -170,10 +187,11 @@ def main() -> int:
                 w,
                 h,
                 shading,
-                max(args.n, 20),
+                args.n,
                 peer_png,
             )
         peer_ms = theirs["draw_readback_median_ms"] if theirs else None
+        peer_min_ms = theirs["draw_readback_min_ms"] if theirs else None
         rows.append(
             {
                 "scene": name,
@@ -183,8 +201,11 @@ def main() -> int:
                 "ours_ms": mine["median_ms"],
                 "ours_min_ms": mine["min_ms"],
                 "ours_1_thread_ms": one["median_ms"],
+                "ours_1_thread_min_ms": one["min_ms"],
                 "peer_ms": peer_ms,
+                "peer_min_ms": peer_min_ms,
                 "ratio": round(mine["median_ms"] / peer_ms, 1) if peer_ms else None,
+                "min_ratio": round(mine["min_ms"] / peer_min_ms, 1) if peer_min_ms else None,
                 "psnr": psnr(mine_png, peer_png),
             }
         )
@@ -192,21 +213,24 @@ def main() -> int:
 
     today = datetime.date.today().isoformat()
     lines = [
-        f"Measured {today} on {machine()}; medians of {args.n} frames after a warm-up "
-        "(rendering only, compiled kernels), the peer's of 20 (draw + readback, "
-        "LP_NUM_THREADS=2). The ratio compares two threads with the peer's two.",
+        f"Measured {today} on {machine()}, load average {load_average()} before the run; "
+        f"each case a fresh process per column, its first {WARMUP} frames discarded, then "
+        f"the median (min) of {args.n} frames: ours rendering only (compiled kernels), the "
+        "peer's draw + readback (LP_NUM_THREADS=2). The ratios compare our two threads with "
+        "the peer's two: medians, and minimums in brackets.",
         "",
         "| scene | triangles | size | shading | ours, 2 threads: median ms (min) "
-        "| ours, 1 thread | llvmpipe peer ms | ratio | PSNR vs peer dB |",
+        "| ours, 1 thread | llvmpipe peer ms | ratio (of minimums) | PSNR vs peer dB |",
         "| --- | ---: | --- | --- | ---: | ---: | ---: | ---: | ---: |",
     ]
     for r in rows:
-        peer_txt = f"{r['peer_ms']:.1f}" if r["peer_ms"] else "n/a"
-        ratio = f"{r['ratio']}×" if r["ratio"] else "n/a"
+        peer_txt = f"{r['peer_ms']:.1f} ({r['peer_min_ms']:.1f})" if r["peer_ms"] else "n/a"
+        ratio = f"{r['ratio']}× ({r['min_ratio']}×)" if r["ratio"] else "n/a"
         ps = f"{r['psnr']:.1f}" if r["psnr"] not in (None, float("inf")) else "n/a"
         lines.append(
             f"| {r['scene']} | {r['triangles']:,} | {r['size']} | {r['shading']} | "
-            f"{r['ours_ms']:.1f} ({r['ours_min_ms']:.1f}) | {r['ours_1_thread_ms']:.1f} | "
+            f"{r['ours_ms']:.1f} ({r['ours_min_ms']:.1f}) | "
+            f"{r['ours_1_thread_ms']:.1f} ({r['ours_1_thread_min_ms']:.1f}) | "
             f"{peer_txt} | {ratio} | "
             f"{ps} |"
         )

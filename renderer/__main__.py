@@ -6,8 +6,8 @@ names a setting: one variant per allowed value) and writes one labelled contact 
 ``DIR/frames/NNNN/<output>`` (renderer/batch.py).
 
 OUT's suffix picks the format (``.png`` colour, ``.exr`` RGBA + Z); ``--depth`` adds a depth
-file (``.exr`` float32 Z or ``.png`` 16-bit millimetres). ``--time N`` renders N times after a
-warm-up and prints one JSON line ``{"median_ms", "min_ms", "triangles", "pixels"}`` (rendering
+file (``.exr`` float32 Z or ``.png`` 16-bit millimetres). ``--time N`` renders N times after
+``--warmup K`` untimed frames (default 1) and prints one JSON line ``{"median_ms", "min_ms", "triangles", "pixels"}`` (rendering
 only: no loading, no encoding). On a terminal a render over a second shows a progress bar on
 stderr (rows, then encoding); a summary line (files, sizes, time, triangles) ends every run
 unless ``--quiet``. Bad input exits with 2 and one ``error:`` line per fault.
@@ -303,7 +303,14 @@ def main(argv: list[str] | None = None) -> int:
         type=int,
         default=0,
         metavar="N",
-        help="render N times after a warm-up and print timings as JSON",
+        help="render N times after the warm-up frames and print timings as JSON",
+    )
+    parser.add_argument(
+        "--warmup",
+        type=int,
+        default=1,
+        metavar="K",
+        help="--time: untimed frames rendered first (default 1)",
     )
     parser.add_argument(
         "--turntable",
@@ -396,12 +403,15 @@ def main(argv: list[str] | None = None) -> int:
             targets.append((args.depth, name))
         if args.tiles < 1:
             parser.error("--tiles must be at least 1")
+        if args.warmup < 0:
+            parser.error("--warmup must be at least 0")
         started = time.monotonic()
         scene = load_scene_document(DEMO_SCENE) if args.demo else load_scene_file(args.scene)
         bar = _Progress(sys.stderr.isatty() and not args.quiet and not args.time)
         renderer = _Renderer(args.tiles, args.threads)
         if args.time:
-            renderer(scene, settings)
+            for _ in range(args.warmup):
+                renderer(scene, settings)
             times = []
             for _ in range(args.time):
                 t0 = time.perf_counter()
