@@ -7,10 +7,11 @@ names a setting: one variant per allowed value) and writes one labelled contact 
 
 OUT's suffix picks the format (``.png`` colour, ``.exr`` RGBA + Z); ``--depth`` adds a depth
 file (``.exr`` float32 Z or ``.png`` 16-bit millimetres). ``--time N`` renders N times after
-``--warmup K`` untimed frames (default 1) and prints one JSON line ``{"median_ms", "min_ms", "triangles", "pixels"}`` (rendering
-only: no loading, no encoding). On a terminal a render over a second shows a progress bar on
-stderr (rows, then encoding); a summary line (files, sizes, time, triangles) ends every run
-unless ``--quiet``. Bad input exits with 2 and one ``error:`` line per fault.
+``--warmup K`` untimed frames (default 1) and prints one JSON line ``{"median_ms", "min_ms",
+"triangles", "pixels"}`` (rendering only: no loading, no encoding). On a terminal a render
+over a second shows a progress bar on stderr (rows, then encoding); a summary line (files,
+sizes, time, triangles) ends every run unless ``--quiet``. Bad input exits with 2 and one
+``error:`` line per fault.
 """
 
 from __future__ import annotations
@@ -373,6 +374,9 @@ def main(argv: list[str] | None = None) -> int:
 
         print(f"kernels ready in {compile_kernels():.1f} s", file=sys.stderr)
         return 0
+    from renderer.kernels import retain_freed_memory
+
+    retain_freed_memory()
 
     try:
         settings = _parse_settings(args.settings, _batch_options(args))

@@ -94,6 +94,34 @@ def kernel_input(a: np.ndarray, dtype: type, *, shared: bool = False) -> np.ndar
     return view
 
 
+RETAINED_FREE_BYTES = 512 << 20
+"""Freed memory a render process keeps for its next frame (see :func:`retain_freed_memory`)."""
+
+
+def retain_freed_memory(max_retained_bytes: int = RETAINED_FREE_BYTES) -> bool:
+    """Keeps the memory a frame frees for the next frame instead of returning it to the OS.
+
+    glibc's malloc maps every block over 128 KiB-32 MiB (the frame buffers, the visibility
+    buffer, the shading outputs) with its own ``mmap`` and unmaps it on free, so each frame
+    page-faults all of them afresh and the kernel zeroes every page: on this 2-core machine
+    a quarter of a 1920×1080 textured frame's CPU time (``perf``: ``clear_page_erms``). Here
+    every block comes from malloc's heap (``M_MMAP_MAX`` 0) and up to ``max_retained_bytes``
+    freed at its top stay mapped (``M_TRIM_THRESHOLD``): a process's resident memory stays
+    near its largest frame's peak, bounded by the same limits. A no-op (False) where the C
+    library is not glibc. Called once by the processes that render many frames: the CLI and
+    every service worker.
+    """
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL(None)
+        mallopt = libc.mallopt
+    except (OSError, AttributeError):
+        return False
+    m_trim_threshold, m_mmap_max = -1, -4
+    return bool(mallopt(m_mmap_max, 0)) and bool(mallopt(m_trim_threshold, max_retained_bytes))
+
+
 def set_kernel_threads(threads: int) -> int:
     """Sets the numba threads of this process (clamped to [1, the cores numba saw]).
 

@@ -195,8 +195,9 @@ def setup_worker(
 ) -> None:
     """What every render worker does once (pool process or Dask worker): its kernel threads,
     its texture and scene cache bounds (``RENDER_TEXTURE_CACHE_BYTES``,
-    ``RENDER_SCENE_CACHE_BYTES``) and the compiled kernels loaded."""
-    from renderer.kernels import compile_kernels, set_kernel_threads
+    ``RENDER_SCENE_CACHE_BYTES``), freed frame memory kept for the next frame
+    (renderer.kernels.retain_freed_memory) and the compiled kernels loaded."""
+    from renderer.kernels import compile_kernels, retain_freed_memory, set_kernel_threads
     from renderer.loading import SCENE_CACHE
     from renderer.textures import TEXTURE_CACHE
 
@@ -205,6 +206,7 @@ def setup_worker(
     if scene_cache_bytes is not None:
         SCENE_CACHE.max_bytes = scene_cache_bytes
     set_kernel_threads(kernel_threads)
+    retain_freed_memory()
     seconds = compile_kernels()
     log.info("worker %d: kernels ready in %.2f s, %d threads", os.getpid(), seconds, kernel_threads)
 
