@@ -8,7 +8,10 @@ having the frame's planes:
 - ``whole_1t``: one worker, 1 numba thread, the whole frame;
 - ``whole_2t``: one worker, 2 numba threads, the whole frame;
 - ``split_2w``: two workers, 1 thread each, one tile of rows each (renderer.tiles.split_rows),
-  the planes stitched in the parent (renderer.outputs.stitch_planes).
+  the planes stitched in the parent (renderer.outputs.stitch_planes);
+- ``split_2w_Nt``: the same two workers given ``--tiles`` N tiles (default: the service's
+  default, renderer.tiles.TILES_PER_WORKER per worker), each worker taking the next tile when
+  it is free, so that rows of unequal cost (a ground plane under an empty sky) balance.
 
 The three are interleaved, repeated, and the minimum kept (the machine may be shared).
 PNG compression, the same for all three, is timed once beside them (``png_ms``).
@@ -19,7 +22,7 @@ RENDER_RENDER_THREADS=1 and the split (``RENDER_TILE_SPLIT_PIXELS`` under SIZE²
 
 Prints one JSON object. Usage:
     python bench/tile_split.py [--size 4096] [--repeats 3] [--scenes sphere_1m textured_plane]
-                               [--service]
+                               [--tiles N] [--service]
 """
 
 from __future__ import annotations
@@ -37,18 +40,21 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from bench.scenes import write_scenes  # noqa: E402
+from renderer.tiles import TILES_PER_WORKER  # noqa: E402
 
 _SCENES: dict = {}
 
 
 def _init(paths: dict[str, str], threads: int) -> None:
-    """Worker initializer: the scenes loaded, the kernel threads set, the kernels compiled."""
-    from renderer.kernels import compile_kernels, set_kernel_threads
+    """Worker initializer, as a service worker's (service.workers.tasks.setup_worker): the
+    scenes loaded, the kernel threads set, freed memory kept, the kernels compiled."""
+    from renderer.kernels import compile_kernels, retain_freed_memory, set_kernel_threads
     from renderer.loading import load_scene_bytes
 
     for name, path in paths.items():
         _SCENES[name] = load_scene_bytes(Path(path).read_bytes(), Path(path).name)
     set_kernel_threads(threads)
+    retain_freed_memory()
     compile_kernels()
 
 
@@ -63,7 +69,7 @@ def _colour_planes(name: str, size: int, rows: tuple[int, int] | None) -> dict:
     return output_planes(result, "color.png", settings)
 
 
-def library(paths: dict[str, str], size: int, repeats: int) -> dict:
+def library(paths: dict[str, str], size: int, repeats: int, tiles_many: int) -> dict:
     from renderer.outputs import pack_output, stitch_planes
     from renderer.tiles import split_rows
 
@@ -71,6 +77,8 @@ def library(paths: dict[str, str], size: int, repeats: int) -> dict:
     one_thread = ProcessPoolExecutor(2, spawn, initializer=_init, initargs=(paths, 1))
     two_threads = ProcessPoolExecutor(1, spawn, initializer=_init, initargs=(paths, 2))
     tiles = split_rows(size, 2)
+    many = split_rows(size, tiles_many)
+    many_key = f"split_2w_{len(many)}t"
     out: dict[str, dict] = {}
     with one_thread, two_threads:
         # start every process (and warm each scene once in each) before timing
@@ -79,7 +87,12 @@ def library(paths: dict[str, str], size: int, repeats: int) -> dict:
         for f in warm:
             f.result()
         for name in paths:
-            times: dict[str, list[float]] = {"whole_1t": [], "whole_2t": [], "split_2w": []}
+            times: dict[str, list[float]] = {
+                "whole_1t": [],
+                "whole_2t": [],
+                "split_2w": [],
+                many_key: [],
+            }
             for _ in range(repeats):
                 t0 = time.perf_counter()
                 whole = one_thread.submit(_colour_planes, name, size, None).result()
@@ -92,6 +105,11 @@ def library(paths: dict[str, str], size: int, repeats: int) -> dict:
                 split = stitch_planes([f.result() for f in futures])
                 times["split_2w"].append(time.perf_counter() - t0)
                 assert split["png"].tobytes() == whole["png"].tobytes(), "tiles differ"
+                t0 = time.perf_counter()
+                futures = [one_thread.submit(_colour_planes, name, size, r) for r in many]
+                split = stitch_planes([f.result() for f in futures])
+                times[many_key].append(time.perf_counter() - t0)
+                assert split["png"].tobytes() == whole["png"].tobytes(), "tiles differ"
             t0 = time.perf_counter()
             pack_output("color.png", whole)
             best = {k: round(min(v) * 1000, 1) for k, v in times.items()}
@@ -100,6 +118,7 @@ def library(paths: dict[str, str], size: int, repeats: int) -> dict:
                 "png_ms": round((time.perf_counter() - t0) * 1000, 1),
                 "speedup_split_vs_1t": round(best["whole_1t"] / best["split_2w"], 2),
                 "speedup_split_vs_2t": round(best["whole_2t"] / best["split_2w"], 2),
+                f"speedup_{many_key}_vs_1t": round(best["whole_1t"] / best[many_key], 2),
                 "speedup_2t_vs_1t": round(best["whole_1t"] / best["whole_2t"], 2),
                 "repeats": repeats,
             }
@@ -166,6 +185,9 @@ def main() -> None:
     parser.add_argument("--size", type=int, default=4096)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--scenes", nargs="+", default=["sphere_1m", "textured_plane"])
+    parser.add_argument(
+        "--tiles", type=int, default=None, help="tiles of the many-tile split (default: 2 × 4)"
+    )
     parser.add_argument("--service", action="store_true", help="also end to end over HTTP")
     args = parser.parse_args()
     scenes = write_scenes(ROOT / "bench" / "scenes")
@@ -174,7 +196,7 @@ def main() -> None:
         "size": args.size,
         "cores": os.cpu_count(),
         "load_before": os.getloadavg(),
-        "library": library(paths, args.size, args.repeats),
+        "library": library(paths, args.size, args.repeats, args.tiles or 2 * TILES_PER_WORKER),
     }
     if args.service:
         report["service"] = service(paths, args.size, args.repeats)

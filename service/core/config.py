@@ -168,7 +168,10 @@ class ServiceSettings(BaseSettings):
         ),
     )
     tiles: int = Field(
-        0, ge=0, le=16, description="tiles a split frame is cut into; 0 = one per worker"
+        0,
+        ge=0,
+        le=16,
+        description="tiles a split frame is cut into; 0 = 4 per worker (1 worker: none)",
     )
 
     @model_validator(mode="after")

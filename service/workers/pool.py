@@ -60,6 +60,9 @@ from service.workers.tasks import (
 )
 
 MAX_TILES = 16
+TILES_PER_WORKER = 4
+"""renderer.tiles.TILES_PER_WORKER (not imported here: the API process does not import the
+renderer's pipeline until a frame is split); tests/service/test_tiles.py checks they agree."""
 """Tiles one frame is split into, at most (each has a progress and pid entry of its own)."""
 
 log = logging.getLogger("service.pool")
@@ -200,7 +203,8 @@ class RenderPool:
         on_wait: called with (kind, seconds) when a task gets its turn (the queue wait).
         tile_split_pixels: frames of more pixels (width × height) are split into tiles; 0
             never splits.
-        tiles: tiles of a split frame (at most MAX_TILES; default: ``workers``).
+        tiles: tiles of a split frame (at most MAX_TILES; default: renderer.tiles'
+            ``TILES_PER_WORKER`` per worker, so that rows of unequal cost even out).
     """
 
     def __init__(
@@ -221,7 +225,8 @@ class RenderPool:
     ):
         self.workers = workers
         self.tile_split_pixels = tile_split_pixels
-        self.tiles = max(1, min(MAX_TILES, tiles or workers))
+        default_tiles = workers * TILES_PER_WORKER if workers > 1 else 1  # one worker: whole
+        self.tiles = max(1, min(MAX_TILES, tiles or default_tiles))
         self.queue_length = queue_length
         self.capacity = workers + queue_length
         self.retries = retries

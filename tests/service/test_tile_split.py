@@ -149,3 +149,10 @@ def test_the_time_limit_holds_for_split_renders(tiled_limited):
         assert time.monotonic() - t0 < 10
         job = wait_job(c, c.post("/v1/jobs", json=slow_body(1024)).json()["id"])
         assert job["status"] == "failed" and job["error"]["status"] == 504
+
+
+def test_the_pool_default_tiles_per_worker_is_the_renderers():
+    from renderer.tiles import TILES_PER_WORKER
+    from service.workers import pool
+
+    assert pool.TILES_PER_WORKER == TILES_PER_WORKER
