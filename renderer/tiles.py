@@ -24,12 +24,14 @@ from renderer.pipeline.render import RenderResult, render
 from renderer.scene.model import Scene
 from renderer.settings import Limits, RenderSettings, check_limits
 
-TILES_PER_WORKER = 4
+TILES_PER_WORKER = 2
 """Tiles a split frame is cut into per worker by default (the service's ``RENDER_TILES`` 0):
 rows differ in cost (a ground plane under an empty sky: the top tiles are nearly free), so with
-one tile per worker the frame waits on the worker with the costly rows; with several per
-worker each takes the next tile when it is free and the costs even out. Each tile repeats the
-frame-wide work (the vertex transform of every triangle, shadow maps): a few per worker only."""
+one tile per worker the frame waits on the worker with the costly rows; with more, each worker
+takes the next tile when it is free and the costs even out. Each tile repeats the frame-wide
+work, though: the vertex transform and screen-box test of every triangle (sphere_1m at 4096²:
+~315 ms of one core per tile, against ~3 ms for the 2k-triangle plane), shadow maps. Two per
+worker balance the plane's frame without doubling the sphere's fixed work twice over."""
 
 TILE_ROW_ALIGN = 16
 """Tiles start on multiples of these output rows where the frame is tall enough (the

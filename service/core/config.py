@@ -171,7 +171,7 @@ class ServiceSettings(BaseSettings):
         0,
         ge=0,
         le=16,
-        description="tiles a split frame is cut into; 0 = 4 per worker (1 worker: none)",
+        description="tiles a split frame is cut into; 0 = 2 per worker (1 worker: none)",
     )
 
     @model_validator(mode="after")

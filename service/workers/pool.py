@@ -60,7 +60,7 @@ from service.workers.tasks import (
 )
 
 MAX_TILES = 16
-TILES_PER_WORKER = 4
+TILES_PER_WORKER = 2
 """renderer.tiles.TILES_PER_WORKER (not imported here: the API process does not import the
 renderer's pipeline until a frame is split); tests/service/test_tiles.py checks they agree."""
 """Tiles one frame is split into, at most (each has a progress and pid entry of its own)."""
