@@ -186,7 +186,10 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--scenes", nargs="+", default=["sphere_1m", "textured_plane"])
     parser.add_argument(
-        "--tiles", type=int, default=None, help="tiles of the many-tile split (default: 2 × TILES_PER_WORKER)"
+        "--tiles",
+        type=int,
+        default=None,
+        help="tiles of the many-tile split (default: 2 × TILES_PER_WORKER)",
     )
     parser.add_argument("--service", action="store_true", help="also end to end over HTTP")
     args = parser.parse_args()
