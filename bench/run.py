@@ -42,6 +42,8 @@ CASES = [  # scene, width, height, shading, our extra settings
     ("textured_plane", 1920, 1080, "phong", {"texture_filter": "trilinear"}),
     ("small_scene", 256, 256, "phong", {}),
 ]
+FILTER_CASES = ["summed_area", "anisotropic"]
+"""Filters timed on textured_plane beside its trilinear row (ours only: the peer has one)."""
 START, END = "<!-- bench:start -->", "<!-- bench:end -->"
 WARMUP = 3  # untimed frames per process; peer_render.py --timing always discards 3
 
@@ -234,6 +236,31 @@ def main() -> int:
             f"{peer_txt} | {ratio} | "
             f"{ps} |"
         )
+    plane = next((r for r in rows if r["scene"] == "textured_plane"), None)
+    if plane is not None:
+        lines += [
+            "",
+            "textured_plane, the other filters (issue 8: ≤ 2× trilinear), same rule:",
+            "",
+            "| texture_filter | 2 threads: median ms (min) | × trilinear | 1 thread | × trilinear "
+            "|",
+            "| --- | ---: | ---: | ---: | ---: |",
+        ]
+        w, h, shading = 1920, 1080, "phong"
+        for name in FILTER_CASES:
+            extra = {"texture_filter": name}
+            png = out_dir / f"textured_plane-{name}.png"
+            two = ours(scenes["textured_plane"], w, h, shading, extra, args.n, png, 2)
+            one = ours(scenes["textured_plane"], w, h, shading, extra, args.n, png, 1)
+            print(json.dumps({"filter": name, "two": two, "one": one}), flush=True)
+            lines.append(
+                f"| {name} | {two['median_ms']:.1f} ({two['min_ms']:.1f}) | "
+                f"{two['median_ms'] / plane['ours_ms']:.2f}× "
+                f"({two['min_ms'] / plane['ours_min_ms']:.2f}×) | "
+                f"{one['median_ms']:.1f} ({one['min_ms']:.1f}) | "
+                f"{one['median_ms'] / plane['ours_1_thread_ms']:.2f}× "
+                f"({one['min_ms'] / plane['ours_1_thread_min_ms']:.2f}×) |"
+            )
     table = "\n".join(lines)
     print(table)
     if args.write:
