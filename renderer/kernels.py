@@ -170,11 +170,15 @@ class KernelTwins:
     Calling it runs the serial twin inside a :func:`serial_kernels` (True) block, the parallel
     kernel inside a (False) one, and outside both the serial twin when argument ``items_arg``
     (if given) has at most :data:`SERIAL_ITEMS` rows; both compute the same values (the loops
-    are over independent items). Other attributes (``signatures``, ``py_func``) are the
-    parallel kernel's.
+    are over independent items). ``large_arg``: a kernel whose serial twin is slow on much
+    work runs the parallel kernel whenever that argument has more than :data:`SERIAL_ITEMS`
+    rows, in a serial block too (on one thread: the same work, without the twin's cost).
+    Other attributes (``signatures``, ``py_func``) are the parallel kernel's.
     """
 
-    def __init__(self, kernel: Callable, items_arg: int | None = None):
+    def __init__(
+        self, kernel: Callable, items_arg: int | None = None, large_arg: int | None = None
+    ):
         import numba
 
         py = kernel.py_func
@@ -189,10 +193,13 @@ class KernelTwins:
         self.parallel = kernel
         self.serial = numba.njit(cache=True, **options)(twin)
         self.items_arg = items_arg
+        self.large_arg = large_arg
         self.__doc__ = py.__doc__
 
     def pick(self, args: tuple) -> Callable:
         """The dispatcher a call with ``args`` runs."""
+        if self.large_arg is not None and len(args[self.large_arg]) > SERIAL_ITEMS:  # type: ignore[arg-type]
+            return self.parallel
         serial = _SERIAL.get()
         if serial is None and self.items_arg is not None:
             serial = len(args[self.items_arg]) <= SERIAL_ITEMS  # type: ignore[arg-type]
@@ -205,15 +212,23 @@ class KernelTwins:
         return getattr(self.parallel, name)
 
 
-def with_serial_twins(namespace: dict, items_arg: dict[str, int] | None = None) -> None:
+def with_serial_twins(
+    namespace: dict,
+    items_arg: dict[str, int] | None = None,
+    large_arg: dict[str, int] | None = None,
+) -> None:
     """Replaces every parallel numba kernel in a kernel module's namespace (``globals()``,
     called at the module's end) by its :class:`KernelTwins`; ``items_arg`` names the kernels
-    whose work is counted by one argument (its index): vertices or triangles."""
+    whose work is counted by one argument (its index): vertices or triangles; ``large_arg``
+    the kernels whose serial twin is not used on more than SERIAL_ITEMS rows of that
+    argument (see KernelTwins)."""
     from numba.core.registry import CPUDispatcher
 
     for name, value in list(namespace.items()):
         if isinstance(value, CPUDispatcher) and value.targetoptions.get("parallel"):
-            namespace[name] = KernelTwins(value, (items_arg or {}).get(name))
+            namespace[name] = KernelTwins(
+                value, (items_arg or {}).get(name), (large_arg or {}).get(name)
+            )
 
 
 def prefers_serial(pixels: int, threads: int | None = None, *, shadows: bool = False) -> bool:

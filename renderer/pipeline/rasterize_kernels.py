@@ -635,5 +635,11 @@ def list_covered_kernel(band, empty, starts, source, front, pixel, key, raster, 
 
 
 # serial twins (renderer.kernels); the setup kernels' own for few triangles (their ``source``,
-# ``idx``: the candidates)
-with_serial_twins(globals(), {"setup_keep_kernel": 4, "setup_kernel": 4})
+# ``idx``: the candidates). On many triangles these three kernels' serial twins measured 3-11×
+# slower than the parallel kernels on one thread (sphere_1m at 1024², CPU ms: setup_keep 174
+# against 16, rasterize 86 against 28, setup 63 against 18), so they run parallel there.
+with_serial_twins(
+    globals(),
+    {"setup_keep_kernel": 4, "setup_kernel": 4},
+    large_arg={"setup_keep_kernel": 4, "setup_kernel": 4, "rasterize_kernel": 0},
+)
