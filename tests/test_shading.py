@@ -10,7 +10,7 @@ from renderer.scene.model import Light, Material, Mesh, Node, Scene
 from renderer.scene.native import load_native
 from renderer.scene.primitives import uv_sphere
 from renderer.settings import RenderSettings
-from tests.helpers import camera_at_origin, mesh_scene, unit_sphere_hits
+from tests.helpers import camera_at_origin, mesh_scene, png_base64, unit_sphere_hits
 
 
 def _sphere_scene(
@@ -255,3 +255,47 @@ def test_generated_primitives_wind_counter_clockwise_along_their_normals(name):
     agree = np.einsum("ij,ij->i", face_n[ok], prim.normals[f[ok]].mean(axis=1))
     assert ok.sum() > 0 and np.all(agree > 0)
     assert np.allclose(np.linalg.norm(prim.normals, axis=1), 1.0, atol=1e-6)
+
+
+def _srgb_to_linear(c: np.ndarray) -> np.ndarray:
+    c = c / 255.0
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
+def test_flat_shading_applies_the_base_colour_texture_with_per_face_lighting():
+    # A 2 x 2 texture on a quad facing the camera; the headlight along the view gives N·L = 1
+    # on the face, ks = 0, so every pixel is K_A I_AL + K_D = texel_linear × (0.1 + 1).
+    texels = np.array(
+        [[[200, 30, 30], [30, 200, 30]], [[30, 30, 200], [128, 128, 128]]], np.uint8
+    )
+    doc = {
+        "meshes": [
+            {
+                "type": "mesh",
+                "positions": [[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]],
+                "indices": [[0, 1, 2], [0, 2, 3]],
+                "uvs": [[0, 1], [1, 1], [1, 0], [0, 0]],
+                "material": 0,
+            }
+        ],
+        "materials": [
+            {
+                "color": [1, 1, 1],
+                "ks": [0, 0, 0],
+                "textures": {"base_color": {"image": png_base64(texels)}},
+            }
+        ],
+    }
+    cam = {"eye": [0, 0, 3], "target": [0, 0, 0], "projection": "orthographic", "ymag": 1.0}
+    settings = RenderSettings(
+        width=40, height=40, camera=cam, shading="flat", texture_filter="nearest"
+    )
+    color = render(load_native(doc), settings).color
+    expected = _srgb_to_linear(texels.astype(np.float64)) * 1.1
+    # image rows run down, v runs down the texture: pixel quadrant (row, col) shows texel (row, col)
+    for row in range(2):
+        for col in range(2):
+            block = color[row * 20 + 2 : row * 20 + 18, col * 20 + 2 : col * 20 + 18, :3]
+            np.testing.assert_allclose(
+                block.reshape(-1, 3), np.broadcast_to(expected[row, col], (256, 3)), atol=2e-3
+            )

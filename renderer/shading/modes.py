@@ -132,7 +132,8 @@ class GouraudMode(ShadingMode):
 
 class FlatMode(ShadingMode):
     """One lighting computation per visible triangle, at its centroid with its face normal
-    (which is also the output normal)."""
+    (which is also the output normal); the surface terms (texture maps, vertex colours) are
+    evaluated per pixel as Phong evaluates them, so a textured face keeps its texels."""
 
     name = "flat"
     lit = True
@@ -147,13 +148,12 @@ class FlatMode(ShadingMode):
         face_n = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
         face_n = normalize_soa(np.ascontiguousarray(face_n.T, np.float32))
         face_n = np.where(vis.front[first], face_n, -face_n)
-        slot = g.face_material[tris]
-        # Material terms at the centroid: vertex colours averaged over the triangle.
-        centroid_color = f.colors[:, g.faces[tris]].mean(axis=2) if f.has_colors else None
-        tri_terms = f.terms(slot, centroid_color)
-        sums = f.light(centroid, face_n, tri_terms.shininess)
-        per_tri = combine(tri_terms, sums, f.ambient)
-        return per_tri[:, inverse], px.terms.alpha, face_n[:, inverse]
+        # The specular exponent of the face's material (a roughness map varies it per pixel;
+        # the lighting is once per face).
+        shininess = f.terms(g.face_material[tris], None).shininess
+        sums = f.light(centroid, face_n, shininess)
+        per_pixel = LightSums(sums.diffuse[:, inverse], sums.specular[:, inverse])
+        return combine(px.terms, per_pixel, f.ambient), px.terms.alpha, face_n[:, inverse]
 
 
 class UnlitMode(ShadingMode):
