@@ -296,6 +296,19 @@ class RenderSettings(BaseModel):
     samples: int = Field(1, ge=1, description="supersamples per pixel: a square number")
     cull_backfaces: bool = False
     shadows: bool = False
+    shadow_map_size: int = Field(
+        1024,
+        ge=16,
+        description="texels along a shadow map's side (with shadows; at most the configured"
+        " max_shadow_map_size)",
+    )
+    shadow_bias: float = Field(
+        1.5,
+        ge=0.0,
+        le=64.0,
+        description="shadow-map texels a point moves along its normal before the lookup"
+        " (against acne; larger detaches shadows from their casters)",
+    )
     ambient: Vec3 = Field(default_factory=lambda: [0.1, 0.1, 0.1])
     headlight: bool = True
     environment: EnvironmentSettings | None = None
@@ -420,6 +433,8 @@ class Limits:
     max_compare_pixels: int = 4096 * 4096
     max_visibility_fragments: int = 4_000_000
     """Triangles and split pieces the newell and bsp visibility modes may make (else 413)."""
+    max_shadow_map_size: int = 4096
+    """Texels along a shadow map's side (``shadow_map_size``)."""
 
 
 def check_limits(settings: RenderSettings, limits: Limits, triangles: int | None = None) -> None:
@@ -439,6 +454,11 @@ def check_limits(settings: RenderSettings, limits: Limits, triangles: int | None
         raise LimitError(
             ["settings", "samples"],
             f"{pixels * settings.samples} samples in all > {limits.max_supersampled_pixels}",
+        )
+    if settings.shadows and settings.shadow_map_size > limits.max_shadow_map_size:
+        raise LimitError(
+            ["settings", "shadow_map_size"],
+            f"shadow_map_size {settings.shadow_map_size} > {limits.max_shadow_map_size}",
         )
     if triangles is not None and triangles > limits.max_triangles:
         raise LimitError(["scene"], f"{triangles} triangles > {limits.max_triangles}")

@@ -265,9 +265,7 @@ def _srgb_to_linear(c: np.ndarray) -> np.ndarray:
 def test_flat_shading_applies_the_base_colour_texture_with_per_face_lighting():
     # A 2 x 2 texture on a quad facing the camera; the headlight along the view gives N·L = 1
     # on the face, ks = 0, so every pixel is K_A I_AL + K_D = texel_linear × (0.1 + 1).
-    texels = np.array(
-        [[[200, 30, 30], [30, 200, 30]], [[30, 30, 200], [128, 128, 128]]], np.uint8
-    )
+    texels = np.array([[[200, 30, 30], [30, 200, 30]], [[30, 30, 200], [128, 128, 128]]], np.uint8)
     doc = {
         "meshes": [
             {

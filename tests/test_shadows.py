@@ -8,6 +8,7 @@ import pytest
 from renderer.render import render
 from renderer.scene.native import load_native
 from renderer.settings import RenderSettings
+from tests.helpers import png_base64
 
 GROUND = {
     "type": "mesh",
@@ -97,3 +98,119 @@ def test_no_shadow_acne_on_a_lit_curved_surface():
     b = render(load_native(doc), s.model_copy(update={"shadows": False})).color[..., 0]
     facing = b > 0.2  # lit well away from the terminator
     assert np.allclose(a[facing], b[facing], rtol=1e-5, atol=1e-6)
+
+
+# The occluder of the tests below, 1 × 1 at height 1 over x, z in [0, 1]; u runs along x, v
+# along z (v is the texture's row). The light comes down at 2:1, so the shadow falls beside it,
+# on visible ground: x in [2, 3], z in [0, 1].
+SLANTED = [{"type": "directional", "direction": [2, -1, 0]}]
+CHECKS = 4  # 4 × 4 checks of 8 × 8 texels
+
+
+def _occluder(material: dict, winding=((0, 1, 2), (0, 2, 3))) -> dict:
+    return {
+        "meshes": [
+            GROUND,
+            {
+                **BLOCK,
+                "indices": [list(t) for t in winding],
+                "uvs": [[0, 1], [1, 1], [1, 0], [0, 0]],
+            },
+        ],
+        "materials": [MATERIALS[0], {**MATERIALS[1], **material}],
+        "lights": SLANTED,
+        "camera": CAM,
+    }
+
+
+def _shadow_cells(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per pixel: inside the slanted shadow's footprint, the occluder point it comes from."""
+    x, z = _ground_xz(n)
+    bx, bz = x - 2.0, z  # up along the light to height 1
+    inside = (bx > 0) & (bx < 1) & (bz > 0) & (bz < 1)
+    return inside, bx, bz
+
+
+def test_a_masked_checker_occluder_shadows_only_where_its_texture_is_opaque():
+    i, j = np.mgrid[0:32, 0:32] // 8
+    rgba = np.full((32, 32, 4), 255, np.uint8)
+    rgba[..., 3] = np.where((i + j) % 2 == 0, 255, 0)
+    texture = {"image": png_base64(rgba), "wrap_s": "clamp_to_edge", "wrap_t": "clamp_to_edge"}
+    doc = _occluder(
+        {"alpha_mode": "mask", "alpha_cutoff": 0.5, "textures": {"base_color": texture}}
+    )
+    n = 256  # 32 pixels per unit: 8 per check
+    s = RenderSettings(width=n, height=n, shadows=True)
+    shaded = render(load_native(doc), s).color[..., 0]
+    inside, bx, bz = _shadow_cells(n)
+    ci, cj = np.floor(bz * CHECKS), np.floor(bx * CHECKS)
+    opaque = inside & ((ci + cj) % 2 == 0)
+    # Away from the check edges by 1/16 unit (2 pixels): the shadow's edge moves by the normal
+    # offset (1.5 texels of 0.011 units up, 0.033 units along x under the 2:1 light) and PCF.
+    fx, fz = bx * CHECKS % 1, bz * CHECKS % 1
+    core = (fx > 0.25) & (fx < 0.75) & (fz > 0.25) & (fz < 0.75)
+    lit_value = 1 / np.sqrt(5)  # N·L of the ground under the 2:1 light
+    assert np.all(shaded[opaque & core] < 1e-6)
+    assert np.allclose(shaded[inside & ~opaque & core], lit_value, atol=1e-5)
+    # By hand: 8 opaque and 8 cut-out checks of 8 × 8 pixels each; the core of each is 4 × 4
+    # (pixel centres at fractions (k + 0.5) / 8 of a check: 0.3125 … 0.6875).
+    assert (opaque & core).sum() == 8 * 16
+    assert (inside & ~opaque & core).sum() == 8 * 16
+    dark = (shaded < 0.5 * lit_value) & inside
+    assert dark.sum() == pytest.approx(8 * 64, abs=8 * 4 * 4)  # a pixel's row along each edge
+
+
+@pytest.mark.parametrize(("alpha", "casts"), [(0.3, False), (0.7, True)])
+def test_a_blended_occluder_casts_where_its_alpha_reaches_one_half(alpha, casts):
+    doc = _occluder({"alpha_mode": "blend", "color": [0, 0, 0, alpha]})
+    n = 128
+    shaded = render(load_native(doc), RenderSettings(width=n, height=n, shadows=True)).color
+    inside, bx, bz = _shadow_cells(n)
+    core = inside & (bx > 0.1) & (bx < 0.9) & (bz > 0.1) & (bz < 0.9)
+    expected = 0.0 if casts else 1 / np.sqrt(5)
+    assert core.sum() > 100
+    assert np.allclose(shaded[..., 0][core], expected, atol=1e-5)
+
+
+@pytest.mark.parametrize(
+    ("cull", "double_sided", "casts"),
+    [(True, False, False), (False, False, True), (True, True, True)],
+)
+def test_a_culled_plane_casts_no_shadow(cull, double_sided, casts):
+    # The occluder faces down: its back faces the camera and the light, so with
+    # cull_backfaces the camera sees through it, and so does the light.
+    doc = _occluder({"double_sided": double_sided}, winding=((0, 2, 1), (0, 3, 2)))
+    n = 128
+    settings = RenderSettings(width=n, height=n, shadows=True, cull_backfaces=cull)
+    shaded = render(load_native(doc), settings).color[..., 0]
+    inside, bx, bz = _shadow_cells(n)
+    core = inside & (bx > 0.1) & (bx < 0.9) & (bz > 0.1) & (bz < 0.9)
+    expected = 0.0 if casts else 1 / np.sqrt(5)
+    assert np.allclose(shaded[core], expected, atol=1e-5)
+
+
+def test_the_shadow_map_size_sets_the_width_of_the_shadows_soft_edge():
+    doc = _occluder({})
+    n, lit_value = 256, 1 / np.sqrt(5)
+    soft = {}
+    for size in (64, 1024):
+        settings = RenderSettings(width=n, height=n, shadows=True, shadow_map_size=size)
+        shaded = render(load_native(doc), settings).color[..., 0]
+        soft[size] = int(((shaded > 1e-4) & (shaded < lit_value - 1e-4)).sum())
+    # 2 × 2 PCF blurs over about one texel: 11.3 / 64 = 0.18 units (5.6 pixels) at 64 texels,
+    # 0.011 units (a third of a pixel) at 1024, along the footprint's 4 units (128 pixels) of
+    # edge.
+    assert soft[64] > 128 * 3
+    assert soft[1024] < 128 * 1.5
+    assert soft[64] > 4 * soft[1024]
+
+
+def test_shadow_map_size_over_its_limit_names_the_field():
+    from renderer.errors import LimitError
+    from renderer.settings import Limits, check_limits
+
+    settings = RenderSettings(shadows=True, shadow_map_size=8192)
+    with pytest.raises(LimitError) as err:
+        check_limits(settings, Limits())
+    assert err.value.errors[0]["loc"] == ["settings", "shadow_map_size"]
+    check_limits(settings.model_copy(update={"shadows": False}), Limits())  # unused: no limit

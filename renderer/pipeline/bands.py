@@ -17,14 +17,12 @@ import numpy as np
 from renderer.errors import RenderCancelled
 from renderer.pipeline.camera import ViewCamera
 from renderer.pipeline.composite import Frame, draw_translucent
-from renderer.pipeline.rasterize import EMPTY, RasterSetup, rasterize
+from renderer.pipeline.rasterize import EMPTY, MAX_PEEL_LAYERS, RasterSetup, rasterize
 from renderer.shading.environment import EnvironmentMap
 from renderer.shading.shader import Shader
 
 BAND_PIXELS = 1 << 20
 """Pixels rasterized and shaded at once (at the supersampled resolution)."""
-MAX_PEEL_LAYERS = 8
-"""Layers peeled behind masked-out (alphaMode "mask") fragments, at most."""
 
 
 def band_ranges(

@@ -39,6 +39,9 @@ TILE = 32
 CHUNK_CANDIDATES = 1 << 15
 """Candidate pixels expanded at once: small enough that the temporaries stay in cache."""
 EMPTY = np.uint64(0xFFFFFFFFFFFFFFFF)
+MAX_PEEL_LAYERS = 8
+"""Layers peeled behind masked-out (alphaMode "mask") fragments, at most (the camera's bands
+and the shadow maps)."""
 
 
 @dataclass

@@ -221,7 +221,11 @@ class FusedShading:
                 for m in maps:
                     rows.append(
                         np.concatenate(
-                            [m.view.ravel(), m.projection.ravel(), [float(m.perspective), m.texel]]
+                            [
+                                m.view.ravel(),
+                                m.projection.ravel(),
+                                [float(m.perspective), m.normal_offset],
+                            ]
                         )
                     )
                     depths.append(m.depth)

@@ -68,7 +68,8 @@ has transform, the transform (its 2 × 2 linear part as applied to (u, v) rows, 
 the shift), scale (occlusion strength, normal scale)."""
 SCALE = REF_FIELDS - 1
 SHADOW_FIELDS = 34
-"""Columns of a packed shadow map: view (4 × 4), projection (4 × 4), perspective, texel."""
+"""Columns of a packed shadow map: view (4 × 4), projection (4 × 4), perspective, normal offset
+(shadows.DepthMap.normal_offset: the bias in world units per unit distance)."""
 
 _diffuse = njit(cache=True, inline="always")(phong.diffuse)
 _specular = njit(cache=True, inline="always")(phong.specular)
@@ -238,7 +239,7 @@ def _shadow(maps, depths, first, count, px, py, pz, nx, ny, nz):
             dist = max(-cz, 1e-12)
         else:
             dist = 1.0
-        offset = 1.5 * m[33] * dist
+        offset = m[33] * dist
         qx = px + nx * offset
         qy = py + ny * offset
         qz = pz + nz * offset

@@ -28,7 +28,7 @@ from renderer.shading.lighting import LightSums, light_sums
 from renderer.shading.materials import MaterialTable, SurfaceTerms, surface_terms
 from renderer.shading.modes import SHADING_MODES, ChunkPixels
 from renderer.shading.projectors import Projector, build_projectors, project
-from renderer.shading.shadows import DepthMap, build_shadow_maps, shadow_factor
+from renderer.shading.shadows import DepthMap, ShadowCasters, build_shadow_maps, shadow_factor
 from renderer.shading.texturing import MaterialMaps
 
 
@@ -146,7 +146,13 @@ class Shader:
             maps=maps,
             lights=lights,
             shadow_maps=(
-                build_shadow_maps(geometry, lights)
+                build_shadow_maps(
+                    geometry,
+                    lights,
+                    settings.shadow_map_size,
+                    settings.shadow_bias,
+                    ShadowCasters.for_frame(geometry, table, settings, max_texture_pixels),
+                )
                 if settings.shadows and lights and mode_type.lit
                 else None
             ),

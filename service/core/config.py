@@ -80,6 +80,9 @@ class ServiceSettings(BaseSettings):
         ge=1,
         description="triangles and split pieces of the newell and bsp visibility modes",
     )
+    max_shadow_map_size: int = Field(
+        _LIMITS.max_shadow_map_size, ge=16, description="texels along a shadow map's side"
+    )
     max_json_depth: int = Field(
         64,
         ge=8,
