@@ -30,7 +30,7 @@ from renderer.batch import check_batch, frame_count, frame_output, scene_frame_s
 from renderer.compare import PRESETS, render_sheet, resolve_variants, variant_settings
 from renderer.errors import RenderInputError, loc_path
 from renderer.loading import load_scene_document, load_scene_file
-from renderer.outputs import encode_output, encode_png
+from renderer.outputs import encode_output, encode_png, output_warnings
 from renderer.pipeline.render import render
 from renderer.settings import TURNTABLE_AXES, Limits, RenderSettings
 
@@ -131,6 +131,7 @@ def _render_batch(
     (the service's layout); returns (files written, bytes, triangles of the last frame)."""
     count = frame_count(settings)
     written, total, triangles = [], 0, 0
+    warned: list[str] = []
     for index in range(count):
         frame = scene_frame_settings(settings, index, scene)
 
@@ -146,6 +147,10 @@ def _render_batch(
             path.write_bytes(data)
             written.append(str(path))
             total += len(data)
+        for warning in output_warnings(result, frame.outputs, frame):
+            if warning not in warned:
+                warned.append(warning)
+                print(f"warning: {warning}", file=sys.stderr)
     return written, total, triangles
 
 
@@ -427,7 +432,8 @@ def main(argv: list[str] | None = None) -> int:
             Path(path).write_bytes(data)
             written.append(f"{path} ({_size(len(data))})")
         bar.done()
-        for warning in result.stats.get("warnings", []):
+        lost = output_warnings(result, [name for _, name in targets], settings)
+        for warning in result.stats.get("warnings", []) + lost:
             print(f"warning: {warning}", file=sys.stderr)
         if written and not args.quiet:
             print(

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import struct
 import tempfile
+from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -242,10 +243,36 @@ def encode_png(array: np.ndarray) -> bytes:
     )
 
 
-def depth_to_mm16(depth: np.ndarray) -> np.ndarray:
-    """(H, W) depth in scene units (metres) → uint16 millimetres; 0 where empty or > 65.535 m."""
-    mm = np.rint(np.where(np.isfinite(depth), depth, 0.0) * 1000.0)
-    return np.where((mm > 65535) | (mm < 0), 0, mm).astype(np.uint16)
+DEPTH_PNG_MAX = 65535
+"""The largest count of depth.png; 0 means "no surface"."""
+
+
+def depth_to_counts16(depth: np.ndarray, depth_scale: float = 0.001) -> np.ndarray:
+    """(H, W) depth in scene units (metres) → uint16 counts of ``depth_scale`` metres (default
+    millimetres): 0 where nothing is, DEPTH_PNG_MAX (saturated) for depths beyond its range."""
+    finite = np.isfinite(depth)
+    counts = np.rint(np.where(finite, depth, 0.0) / depth_scale)
+    counts = np.clip(counts, 0, DEPTH_PNG_MAX)
+    return np.where(finite, counts, 0).astype(np.uint16)
+
+
+def output_warnings(result, names: Sequence[str], settings: RenderSettings) -> list[str]:  # noqa: ANN001
+    """What the outputs ``names`` of a RenderResult lose, as warnings (the response's
+    ``X-Render-Warnings``, a job's ``stats.warnings``): depth.png pixels beyond its range."""
+    warnings = []
+    if "depth.png" in names:
+        far = DEPTH_PNG_MAX * settings.depth_scale
+        depth = result.depth
+        beyond = int(
+            np.count_nonzero(np.isfinite(depth) & (depth > far + 0.5 * settings.depth_scale))
+        )
+        if beyond:
+            warnings.append(
+                f"depth.png: depths beyond {far:g} m ({DEPTH_PNG_MAX} × depth_scale"
+                f" {settings.depth_scale:g} m) saturate at {DEPTH_PNG_MAX}; a larger"
+                " depth_scale keeps them"
+            )
+    return warnings
 
 
 def encode_exr(channels: dict[str, np.ndarray]) -> bytes:
@@ -272,12 +299,12 @@ of tiles of rows stitch into the frame's (stitch_planes)."""
 
 
 def output_planes(result, name: str, settings: RenderSettings) -> Planes:  # noqa: ANN001
-    """The pixels of one named output of a RenderResult, converted (8-bit sRGB, millimetres,
-    16-bit labels) but not yet compressed (pack_output)."""
+    """The pixels of one named output of a RenderResult, converted (8-bit sRGB, depth counts of
+    ``settings.depth_scale``, 16-bit labels) but not yet compressed (pack_output)."""
     if name == "color.png":
         return {"png": color_to_rgba8(result.color, settings.color_space)}
     if name == "depth.png":
-        return {"png": depth_to_mm16(result.depth)}
+        return {"png": depth_to_counts16(result.depth, settings.depth_scale)}
     if name == "label.png":
         return {"png": np.clip(result.labels, 0, 65535).astype(np.uint16)}
     if name == "depth.exr":

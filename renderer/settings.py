@@ -329,6 +329,12 @@ class RenderSettings(BaseModel):
         default_factory=lambda: ["color.png", "depth.exr"], min_length=1
     )
     color_space: ColorSpace = "srgb"
+    depth_scale: float = Field(
+        0.001,
+        gt=0.0,
+        description="metres (scene units) per count of depth.png (default millimetres: up to"
+        " 65.535 m; farther depths saturate at 65535 with a warning, 0 is no surface)",
+    )
     frames: list[dict[str, Any]] | None = Field(
         None,
         min_length=1,

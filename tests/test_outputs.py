@@ -14,7 +14,7 @@ import OpenEXR
 import pytest
 from PIL import Image
 
-from renderer.outputs import encode_output, linear_to_srgb
+from renderer.outputs import encode_output, linear_to_srgb, output_warnings
 from renderer.render import render
 from renderer.scene.native import load_native
 from renderer.settings import RenderSettings
@@ -67,6 +67,33 @@ def test_depth_png_is_16_bit_millimetres(result):
     assert img.mode == "I;16"
     mm = np.asarray(img)
     assert mm[8, 8] == 2500 and mm[0, 0] == 0
+
+
+def _far_quad(distance: float):
+    """The quad ``distance`` m from an orthographic camera, 8 × 8 pixels."""
+    scene = {**SCENE, "camera": {**SCENE["camera"], "eye": [0, 0, distance], "zfar": 1e4}}
+    return render(load_native(scene), RenderSettings(width=8, height=8, shading="unlit"))
+
+
+def test_depth_png_saturates_beyond_its_range_and_warns():
+    far = _far_quad(100.0)  # 100 m: 100 000 mm, past 65 535
+    settings = RenderSettings()
+    counts = np.asarray(Image.open(io.BytesIO(encode_output(far, "depth.png", settings))))
+    assert counts[4, 4] == 65535  # saturated, not 0 (0 is "no surface")
+    (warning,) = output_warnings(far, ["color.png", "depth.png"], settings)
+    assert "depth.png" in warning and "65.535 m" in warning and "depth_scale" in warning
+    assert output_warnings(far, ["color.png", "depth.exr"], settings) == []  # EXR keeps floats
+
+
+def test_depth_scale_sets_the_metres_per_count_of_depth_png():
+    far = _far_quad(100.0)
+    settings = RenderSettings(depth_scale=0.01)  # centimetres: up to 655.35 m
+    counts = np.asarray(Image.open(io.BytesIO(encode_output(far, "depth.png", settings))))
+    assert counts[4, 4] == 10000 and output_warnings(far, ["depth.png"], settings) == []
+    near = _far_quad(2.5)
+    tenth = RenderSettings(depth_scale=0.0001)  # 0.1 mm: 25 000 counts at 2.5 m
+    counts = np.asarray(Image.open(io.BytesIO(encode_output(near, "depth.png", tenth))))
+    assert counts[4, 4] == 25000
 
 
 def test_label_png_holds_node_index_plus_one(result):

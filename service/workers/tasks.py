@@ -409,10 +409,13 @@ def _run(task: RenderTask, cancel, progress, started: float, stage: _Stage) -> T
         progress(1.0)  # (a tile's share ends at rendering: the service encodes the frame)
     finished = time.monotonic()
     stats = dict(result.stats)
+    from renderer.outputs import output_warnings
+
+    lost = [] if task.drake is not None else output_warnings(result, task.output_names, settings)
     out.stats = {
         "triangles": int(stats.get("triangles", 0)),
         "pixels": int(stats.get("pixels", settings.width * settings.height)),
-        "warnings": list(getattr(scene, "warnings", []) or []),
+        "warnings": list(getattr(scene, "warnings", []) or []) + lost,
         "scene_cached": cached,
     }
     out.timings_ms = {
@@ -480,7 +483,9 @@ def finish_tiles(task: RenderTask, tiles: list[TaskResult]) -> TaskResult:
     out.stats = {
         "triangles": first.stats.get("triangles", 0),
         "pixels": sum(int(tile.stats.get("pixels", 0)) for tile in tiles),
-        "warnings": list(first.stats.get("warnings", [])),
+        "warnings": list(
+            dict.fromkeys(w for tile in tiles for w in tile.stats.get("warnings", []))
+        ),
         "tiles": len(tiles),
     }
     out.timings_ms = {

@@ -17,6 +17,7 @@ import math
 import numpy as np
 import pytest
 
+from tests.service.conftest import wait_job
 from tests.service.images import exr, png, png_mode
 from tests.service.scenes import glb_bytes, gltf_document, quad
 
@@ -91,6 +92,28 @@ def test_json_native_formats(client):
     mm = png(r.content)
     assert png_mode(r.content).startswith("I;16") and mm.dtype == np.uint16
     assert (mm[inside] == 2500).all() and (mm[outside] == 0).all()
+
+
+def test_depth_png_beyond_its_range_saturates_with_a_warning_and_depth_scale_keeps_it(client):
+    camera = {"eye": [0, 0, 100.5], "target": [0, 0, 0], "zfar": 1e4, "yfov_deg": 1.0}
+    far = {**CUBE, "camera": camera}  # the front face at 100 m covers the middle half
+    settings = _settings(format="depth_png", width=16, height=16)
+    r = client.post("/v1/render", json={"scene": far, "settings": settings})
+    assert r.status_code == 200, r.text
+    counts = png(r.content)
+    assert counts[8, 8] == 65535 and counts[0, 0] == 0  # the face at 100 m saturates
+    assert "depth.png: depths beyond 65.535 m" in r.headers["x-render-warnings"]
+    r = client.post(
+        "/v1/render", json={"scene": far, "settings": {**settings, "depth_scale": 0.01}}
+    )
+    assert png(r.content)[8, 8] == 10000 and "x-render-warnings" not in r.headers
+    job = client.post(
+        "/v1/jobs",
+        json={"scene": far, "settings": {**settings, "outputs": ["depth.png", "depth.exr"]}},
+    ).json()
+    job = wait_job(client, job["id"])
+    assert job["status"] == "succeeded"
+    assert any(w.startswith("depth.png: depths beyond") for w in job["stats"]["warnings"])
 
 
 def test_linear_color_space_and_background(client):
