@@ -12,8 +12,6 @@ import functools
 import gc
 import hashlib
 import json
-import threading
-from collections import OrderedDict
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any, TypeVar
@@ -21,6 +19,7 @@ from typing import Any, TypeVar
 import numpy as np
 
 from renderer.errors import SceneError
+from renderer.lru import BoundedLRU
 from renderer.scene.model import Scene
 from renderer.scene.native import load_native
 from renderer.settings import Limits
@@ -155,9 +154,10 @@ def scene_nbytes(scene: Scene) -> int:
     return total + sum(images.values())
 
 
-class SceneCache:
-    """A thread-safe LRU of scenes loaded from file bytes, bounded by entries and by the
-    bytes the scenes hold (:func:`scene_nbytes`); a scene over ``max_bytes`` is not kept.
+class SceneCache(BoundedLRU[bytes, tuple[Scene, int]]):
+    """The LRU of scenes loaded from file bytes — (scene, :func:`scene_nbytes`) by
+    :meth:`key` — bounded by entries and by the bytes the scenes hold; a scene over
+    ``max_bytes`` is not kept.
 
     Loading is a pure function of the file, its name's suffix, its assets and the limits, so a
     scene sent again (a client rendering one scene from many cameras) is loaded once. The
@@ -166,12 +166,12 @@ class SceneCache:
     """
 
     def __init__(self, max_bytes: int = 64 << 20, max_entries: int = 32):
-        self.max_bytes = max_bytes
-        self.max_entries = max_entries
-        self._entries: OrderedDict[bytes, tuple[Scene, int]] = OrderedDict()
-        self._lock = threading.Lock()
-        self.hits = 0
-        self.misses = 0
+        super().__init__(
+            lambda entry: entry[1],
+            keep_oversized=False,
+            max_entries=max_entries,
+            max_bytes=max_bytes,
+        )
 
     @staticmethod
     def key(
@@ -198,37 +198,12 @@ class SceneCache:
         if self.max_bytes <= 0 or self.max_entries <= 0:
             return load_scene_bytes(data, filename, assets, limits, cancel=cancel), False
         key = self.key(data, filename, assets, limits)
-        with self._lock:
-            entry = self._entries.get(key)
-            if entry is not None:
-                self._entries.move_to_end(key)
-                self.hits += 1
-                return entry[0], True
-            self.misses += 1
+        entry = self.get(key)
+        if entry is not None:
+            return entry[0], True
         scene = load_scene_bytes(data, filename, assets, limits, cancel=cancel)
-        size = scene_nbytes(scene)
-        if size <= self.max_bytes:
-            with self._lock:
-                self._entries[key] = (scene, size)
-                held = sum(n for _, n in self._entries.values())
-                while len(self._entries) > self.max_entries or held > self.max_bytes:
-                    _, (_, dropped) = self._entries.popitem(last=False)
-                    held -= dropped
+        self.put(key, (scene, scene_nbytes(scene)))
         return scene, False
-
-    def clear(self) -> None:
-        with self._lock:
-            self._entries.clear()
-            self.hits = self.misses = 0
-
-    def info(self) -> dict[str, int]:
-        with self._lock:
-            return {
-                "hits": self.hits,
-                "misses": self.misses,
-                "entries": len(self._entries),
-                "bytes": sum(n for _, n in self._entries.values()),
-            }
 
 
 SCENE_CACHE = SceneCache()

@@ -14,12 +14,12 @@ import binascii
 import contextlib
 import hashlib
 import threading
-from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
 
 from renderer.errors import LimitError, SettingsError, loc_path
+from renderer.lru import BoundedLRU
 from renderer.scene.model import TextureImage
 from renderer.textures.images import decode_image_rgba
 
@@ -221,65 +221,27 @@ class Texture:
         return f"Texture({self.name!r}, {self.width}×{self.height})"
 
 
-class TextureCache:
-    """A thread-safe LRU of decoded textures, bounded by entries and by bytes held.
+TEXTURE_CACHE_BYTES = 1 << 30
+"""The default bound of a process's decoded textures (the service's
+``RENDER_TEXTURE_CACHE_BYTES``): DamagedHelmet's five 2048² textures hold 0.43 GB as float32
+RGBA pyramids, so a budget under that decodes them again for every frame."""
+
+
+class TextureCache(BoundedLRU[tuple[bytes, bool], Texture]):
+    """The LRU of decoded textures by (content hash, srgb), bounded by entries and by bytes held.
 
     The byte count is re-measured on each access (pyramids and SATs grow textures lazily);
     least recently used entries are dropped while over ``max_bytes`` (the most recent entry
     always stays, so one oversized texture still works).
     """
 
-    def __init__(self, max_entries: int = 64, max_bytes: int = 1 << 30):
-        self.max_entries = max_entries
-        self.max_bytes = max_bytes
-        self._entries: OrderedDict[tuple[bytes, bool], Texture] = OrderedDict()
-        self._lock = threading.Lock()
-        self.hits = 0
-        self.misses = 0
-
-    def get(self, key: tuple[bytes, bool]) -> Texture | None:
-        with self._lock:
-            tex = self._entries.get(key)
-            if tex is None:
-                self.misses += 1
-                return None
-            self.hits += 1
-            self._entries.move_to_end(key)
-            self._evict()
-            return tex
-
-    def put(self, key: tuple[bytes, bool], tex: Texture) -> Texture:
-        """Stores ``tex`` (or returns the texture another thread stored first)."""
-        with self._lock:
-            existing = self._entries.get(key)
-            if existing is not None:
-                return existing
-            self._entries[key] = tex
-            self._evict()
-            return tex
-
-    def _evict(self) -> None:
-        def held() -> int:
-            return sum(t.nbytes for t in self._entries.values())
-
-        while len(self._entries) > self.max_entries or (
-            len(self._entries) > 1 and held() > self.max_bytes
-        ):
-            self._entries.popitem(last=False)
-
-    def clear(self) -> None:
-        with self._lock:
-            self._entries.clear()
-            self.hits = self.misses = 0
-
-    def info(self) -> dict[str, int]:
-        with self._lock:
-            return {
-                "hits": self.hits,
-                "misses": self.misses,
-                "entries": len(self._entries),
-                "bytes": sum(t.nbytes for t in self._entries.values()),
-            }
+    def __init__(self, max_entries: int = 64, max_bytes: int = TEXTURE_CACHE_BYTES):
+        super().__init__(
+            lambda tex: tex.nbytes,
+            keep_oversized=True,
+            max_entries=max_entries,
+            max_bytes=max_bytes,
+        )
 
 
 TEXTURE_CACHE = TextureCache()

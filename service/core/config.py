@@ -16,6 +16,7 @@ from pydantic import Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
 from renderer.settings import Limits
+from renderer.textures.texture import TEXTURE_CACHE_BYTES
 
 _LIMITS = Limits()  # the defaults of the limits below
 
@@ -90,7 +91,7 @@ class ServiceSettings(BaseSettings):
         description="nesting of arrays and objects in any JSON the service reads (400 beyond)",
     )
     texture_cache_bytes: int = Field(
-        256 * 1024 * 1024,
+        TEXTURE_CACHE_BYTES,
         ge=0,
         description="decoded textures each worker keeps for later renders; 0 = none kept",
     )
