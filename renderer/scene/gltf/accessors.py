@@ -130,7 +130,7 @@ class AccessorReader:
                 f"the compressed data holds {raw.shape[0]}×{raw.shape[1]} values; the "
                 f"accessor says {count} {kind}",
             )
-        raw = raw.astype(COMPONENT_DTYPES[component])
+        raw = raw.astype(COMPONENT_DTYPES[component], copy=False)
         for as_float in (False, True):
             self._finish((index, as_float), raw, component, normalized)
 

@@ -293,7 +293,7 @@ class _Loader:
             else:
                 normals = smooth_normals(positions, triangles)
         else:
-            normals = normalize_rows(normals).astype(np.float32)
+            normals = normalize_rows(normals).astype(np.float32, copy=False)
         material = materials[material_index] if material_index is not None else None
         if material is not None:
             for slot, ref in material.textures.items():
