@@ -295,6 +295,15 @@ class RenderSettings(BaseModel):
     texture_filter: TextureFilter = "trilinear"
     samples: int = Field(1, ge=1, description="supersamples per pixel: a square number")
     cull_backfaces: bool = False
+    line_width: float = Field(
+        1.0,
+        gt=0.0,
+        le=64.0,
+        description="width of glTF line primitives (LINES, LINE_STRIP, LINE_LOOP) in output pixels",
+    )
+    point_size: float = Field(
+        1.0, gt=0.0, le=64.0, description="side of glTF POINTS squares in output pixels"
+    )
     shadows: bool = False
     shadow_map_size: int = Field(
         1024,

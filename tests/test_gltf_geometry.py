@@ -63,14 +63,19 @@ def test_non_indexed_strip_without_normals_is_flattened() -> None:
     np.testing.assert_array_equal(prim.normals, np.tile([0, 0, -1], (9, 1)))
 
 
-@pytest.mark.parametrize(("mode", "name"), [(0, "POINTS"), (1, "LINES"), (3, "LINE_STRIP")])
-def test_points_and_lines_are_skipped_with_a_warning(mode, name) -> None:
+@pytest.mark.parametrize(
+    ("mode", "lines", "points"),
+    [(0, None, [0, 1, 2, 0, 2, 3]), (1, [[0, 1], [2, 0], [2, 3]], None)],
+)
+def test_points_and_lines_keep_their_vertices_and_no_triangles(mode, lines, points) -> None:
     b = GltfBuilder()
     b.mesh(QUAD_POSITIONS, QUAD_INDICES)
     b.doc["meshes"][0]["primitives"].append(dict(b.doc["meshes"][0]["primitives"][0], mode=mode))
     scene, _ = load_first(b)
-    assert len(scene.meshes[0].primitives) == 1
-    assert scene.warnings == [f"/meshes/0/primitives/1: mode {name} skipped (only triangles drawn)"]
+    prim = scene.meshes[0].primitives[1]
+    assert prim.indices.shape == (0, 3) and scene.warnings == []
+    assert (None if prim.lines is None else prim.lines.tolist()) == lines
+    assert (None if prim.points is None else prim.points.tolist()) == points
 
 
 def test_flat_normals_for_unindexed_triangles() -> None:
@@ -214,11 +219,8 @@ def test_morph_targets_with_default_mesh_weights() -> None:
 def test_warnings_are_capped() -> None:
     b = GltfBuilder()
     b.mesh(QUAD_POSITIONS, QUAD_INDICES)
-    line = dict(b.doc["meshes"][0]["primitives"][0], mode=1)
-    b.doc["meshes"][0]["primitives"] += [line] * 30
+    b.doc["meshes"][0]["primitives"] += [{"attributes": {}}] * 30
     scene, _ = load_first(b)
     assert len(scene.warnings) == 21
-    assert (
-        scene.warnings[19] == "/meshes/0/primitives/20: mode LINES skipped (only triangles drawn)"
-    )
+    assert scene.warnings[19] == "/meshes/0/primitives/20: no POSITION attribute; skipped"
     assert scene.warnings[20] == "... and 10 more warnings"

@@ -6,7 +6,7 @@ instead of a loop over objects. Attributes a primitive lacks are filled with neu
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -37,6 +37,12 @@ class WorldGeometry:
         item_material: (I,) int32 index into ``materials`` of each item.
         item_label: (I,) int32 label of each item (its node index + 1).
         item_uv_sets: (I,) int8 number of uv sets each item's primitive has.
+        segments: (S, 2) int64 vertex indices of line segments (glTF line modes), with
+            segment_item (S,) int32 their items; points: (P,) int64 vertex indices of points,
+            with point_item (P,) int32. :func:`renderer.pipeline.lines.expand_lines_and_points`
+            turns both into triangles for a camera.
+        screen_aligned: (T,) bool the triangles that are such expanded lines and points (they
+            cast no shadow), or None when there are none.
     """
 
     positions: np.ndarray
@@ -52,6 +58,11 @@ class WorldGeometry:
     item_material: np.ndarray
     item_label: np.ndarray
     item_uv_sets: np.ndarray
+    segments: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.int64))
+    segment_item: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))
+    points: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    point_item: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))
+    screen_aligned: np.ndarray | None = None
 
     @property
     def triangle_count(self) -> int:
@@ -81,10 +92,30 @@ def gather_geometry(scene: Scene) -> WorldGeometry:
     first_face = np.cumsum(item_triangles) - item_triangles
     out = _Gathered(int(item_vertices.sum()), int(item_triangles.sum()), items)
     materials = [*scene.materials, DEFAULT_MATERIAL]
+    segments: list[np.ndarray] = []
+    segment_item: list[np.ndarray] = []
+    points: list[np.ndarray] = []
+    point_item: list[np.ndarray] = []
     for d in draws:
         out.item_material[d.order] = np.where(d.materials < 0, len(scene.materials), d.materials)
         out.item_label[d.order] = d.nodes + 1
         _gather_draw(d, materials, first_vertex, first_face, out)
+        base = first_vertex[d.order]  # (k,) each instance's first vertex
+        for local, into, items in (
+            (d.primitive.lines, segments, segment_item),
+            (d.primitive.points, points, point_item),
+        ):
+            if local is None or not local.size:
+                continue
+            v = d.primitive.positions.reshape(-1, 3).shape[0]
+            if local.min() < 0 or local.max() >= v:
+                raise SceneError(
+                    ["scene", "nodes", int(d.nodes[0]), "mesh"],
+                    f"a line or point index is out of range (vertex count {v})",
+                )
+            shape = (1,) * local.ndim
+            into.append((local[None] + base.reshape(-1, *shape)).reshape(-1, *local.shape[1:]))
+            items.append(np.repeat(d.order.astype(np.int32), local.shape[0]))
     return WorldGeometry(
         positions=out.positions,
         object_positions=out.object_positions,
@@ -99,6 +130,10 @@ def gather_geometry(scene: Scene) -> WorldGeometry:
         item_material=out.item_material,
         item_label=out.item_label,
         item_uv_sets=out.item_uv_sets,
+        segments=np.concatenate(segments) if segments else np.zeros((0, 2), np.int64),
+        segment_item=np.concatenate(segment_item) if segment_item else np.zeros(0, np.int32),
+        points=np.concatenate(points) if points else np.zeros(0, np.int64),
+        point_item=np.concatenate(point_item) if point_item else np.zeros(0, np.int32),
     )
 
 

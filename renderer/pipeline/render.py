@@ -29,6 +29,7 @@ from renderer.pipeline.clip import ClippedTriangles, clip_triangles, guard_band
 from renderer.pipeline.composite import Frame, background_color
 from renderer.pipeline.geometry import WorldGeometry, gather_geometry, to_clip
 from renderer.pipeline.hidden_surface import bsp_paint_list, newell_paint_list
+from renderer.pipeline.lines import expand_lines_and_points
 from renderer.pipeline.outlines import draw_outlines
 from renderer.pipeline.rasterize import RasterSetup, painter_order, setup_triangles
 from renderer.pipeline.resolve import resolve_frame
@@ -225,11 +226,18 @@ def set_up(
     check_limits(settings, limits)
     scene = pose_scene(scene.select_scene(settings.scene), settings.animation)
     geometry = gather_geometry(scene)
-    if geometry.triangle_count > limits.max_triangles:
-        raise LimitError(["scene"], f"{geometry.triangle_count} triangles > {limits.max_triangles}")
-    if geometry.triangle_count == 0:
-        raise SceneError(["scene"], "the scene has no triangles to draw")
+    # a segment or point is drawn as two triangles
+    drawn = geometry.triangle_count + 2 * (geometry.segments.shape[0] + geometry.points.size)
+    if drawn > limits.max_triangles:
+        raise LimitError(["scene"], f"{drawn} triangles > {limits.max_triangles}")
+    if drawn == 0:
+        raise SceneError(["scene"], "the scene has no triangles, lines or points to draw")
     camera = resolve_camera(scene, settings)
+    geometry = expand_lines_and_points(
+        geometry, camera, settings.width, settings.height, settings.line_width, settings.point_size
+    )
+    if geometry.triangle_count == 0:
+        raise SceneError(["scene"], "the scene's lines and points are all behind the camera")
     lights = scene.world_lights()
     if not lights and settings.headlight:
         lights = [headlight(camera.forward)]

@@ -191,6 +191,12 @@ class Primitive:
         targets: morph targets, each {"POSITION" | "NORMAL" | "TANGENT": (V, 3) float32 delta};
             ``positions``/``normals``/``tangents`` already hold the mesh's default weights.
         computed_normals: the normals were computed from the faces (recomputed when posed).
+        lines: (S, 2) int64 vertex indices of line segments (glTF LINES, LINE_STRIP and
+            LINE_LOOP, strips and loops split into segments), or None.
+        points: (P,) int64 vertex indices of points (glTF POINTS), or None. Lines and points
+            are drawn as screen-aligned quads of ``line_width`` / ``point_size`` pixels
+            (:mod:`renderer.pipeline.lines`); such a primitive usually has no triangles
+            (``indices`` (0, 3)).
     """
 
     positions: np.ndarray
@@ -204,6 +210,8 @@ class Primitive:
     weights: list[np.ndarray] = field(default_factory=list)
     targets: list[dict[str, np.ndarray]] = field(default_factory=list)
     computed_normals: bool = False
+    lines: np.ndarray | None = None
+    points: np.ndarray | None = None
 
     @property
     def triangle_count(self) -> int:
@@ -394,6 +402,8 @@ def _array_key(prim: Primitive) -> tuple:
         id(prim.normals),
         id(prim.colors),
         id(prim.tangents),
+        id(prim.lines),
+        id(prim.points),
         *map(id, prim.uvs),
     )
 

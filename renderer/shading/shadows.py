@@ -82,6 +82,8 @@ class ShadowCasters:
         geometry: the frame's world geometry; table: its material table.
         cull: (T,) bool per source triangle: dropped where it faces away from the light
             (``cull_backfaces``, one-sided materials), or None.
+        exclude: (T,) bool per source triangle that never casts (lines and points, quads
+            facing the camera), or None.
         cast_alpha: (M,) float32 per material slot: the alpha a fragment needs to cast (a mask's
             cutoff, BLEND_CAST_ALPHA for blend), NaN for opaque materials.
         max_texture_pixels: ``Limits.max_texture_pixels`` (the textures are the shader's).
@@ -92,6 +94,7 @@ class ShadowCasters:
     cull: np.ndarray | None
     cast_alpha: np.ndarray
     max_texture_pixels: int
+    exclude: np.ndarray | None = None
 
     @classmethod
     def for_frame(
@@ -105,7 +108,14 @@ class ShadowCasters:
         if settings.cull_backfaces:
             cull = ~table.double_sided[geometry.face_material]
         cast_alpha = np.where(table.blend, np.float32(BLEND_CAST_ALPHA), table.mask_cutoff)
-        return cls(geometry, table, cull, cast_alpha.astype(np.float32), max_texture_pixels)
+        return cls(
+            geometry,
+            table,
+            cull,
+            cast_alpha.astype(np.float32),
+            max_texture_pixels,
+            geometry.screen_aligned,
+        )
 
     @property
     def tests_alpha(self) -> bool:
@@ -196,11 +206,14 @@ def depth_map(
     depth = np.full(width * height, np.inf, np.float32)
     band = max(1, (1 << 20) // width)
     alpha = casters is not None and casters.tests_alpha
+    include = None
+    if casters is not None and casters.exclude is not None:
+        include = ~casters.exclude[setup.source]
     for y0 in range(0, height, band):
         y1 = min(height, y0 + band)
         after = None
         for _layer in range(MAX_PEEL_LAYERS if alpha else 1):
-            vis = rasterize(setup, y0, y1, after=after)
+            vis = rasterize(setup, y0, y1, after=after, include=include)
             if not alpha:
                 depth[vis.pixel + y0 * width] = vis.depth
                 break

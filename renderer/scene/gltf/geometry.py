@@ -44,3 +44,25 @@ def triangulate(order: np.ndarray, mode: int) -> np.ndarray:
     tris = tris.astype(np.int64, copy=False)
     keep = (tris[:, 0] != tris[:, 1]) & (tris[:, 1] != tris[:, 2]) & (tris[:, 0] != tris[:, 2])
     return tris[keep]
+
+
+def line_segments(order: np.ndarray, mode: int) -> np.ndarray:
+    """(S, 2) int64 segments for a vertex order in a line mode (glTF 2.0 §3.7.2.1).
+
+    Args:
+        order: (N,) int64 vertex indices in drawing order.
+        mode: 1 LINES (segment i = v_2i, v_2i+1; a trailing odd vertex is dropped),
+            2 LINE_LOOP (v_i, v_i+1, and v_N-1, v_0 closing it), 3 LINE_STRIP (v_i, v_i+1).
+    """
+    n = order.shape[0]
+    order = order.astype(np.int64, copy=False)
+    if mode == 1:
+        return order[: n - n % 2].reshape(-1, 2)
+    if mode not in (2, 3):
+        raise ValueError(f"mode {mode} is not a line mode")
+    if n < 2:
+        return np.zeros((0, 2), np.int64)
+    segments = np.stack([order[:-1], order[1:]], axis=1)
+    if mode == 2 and n > 2:
+        segments = np.concatenate([segments, [[order[-1], order[0]]]])
+    return segments

@@ -24,7 +24,7 @@ from renderer.scene.gltf._json import (
 from renderer.scene.gltf.accessors import AccessorReader
 from renderer.scene.gltf.compression import DRACO, decode_draco
 from renderer.scene.gltf.container import BufferSource, Container, check_assets, parse_container
-from renderer.scene.gltf.geometry import MODE_NAMES, triangulate
+from renderer.scene.gltf.geometry import line_segments, triangulate
 from renderer.scene.gltf.materials import MaterialBuilder
 from renderer.scene.gltf.skins import parse_animations, parse_skins
 from renderer.scene.meshops import (
@@ -201,14 +201,12 @@ class _Loader:
     def primitive(
         self, obj: dict, loc: str, materials: list[Material], weights: Sequence[float] = ()
     ) -> Primitive | None:
-        """One primitive, triangulated; None (with a warning) for point and line modes.
+        """One primitive, triangulated; points and lines (strips and loops as segments) keep
+        their vertices with ``points`` / ``lines`` and no triangles.
 
         Morph targets are applied with the mesh's default ``weights`` (the rest pose).
         """
         mode = get_int(obj, "mode", loc, 4, minimum=0, maximum=6)
-        if mode < 4:
-            self.warnings.append(f"{loc}: mode {MODE_NAMES[mode]} skipped (only triangles drawn)")
-            return None
         aloc = child(loc, "attributes")
         attributes = get_object(obj, "attributes", loc, required=True)
         self.decode_draco(obj, loc, attributes)
@@ -266,8 +264,17 @@ class _Loader:
             self.warnings.append(
                 f"{loc}: {order.size} indices is not a multiple of 3; rest dropped"
             )
-        triangles = triangulate(order, mode)
-        self.triangles_loaded += triangles.shape[0]
+        lines = points = None
+        if mode == 0:
+            points, triangles = order, np.zeros((0, 3), np.int64)
+        elif mode < 4:
+            lines, triangles = line_segments(order, mode), np.zeros((0, 3), np.int64)
+        else:
+            triangles = triangulate(order, mode)
+        # a segment or point is drawn as two triangles
+        self.triangles_loaded += triangles.shape[0] + 2 * (
+            (0 if lines is None else lines.shape[0]) + (0 if points is None else points.size)
+        )
         if self.triangles_loaded > self.limits.max_triangles:
             raise LimitError(
                 loc,
@@ -276,7 +283,9 @@ class _Loader:
             )
         if colors is not None and colors.shape[1] == 3:
             colors = np.concatenate([colors, np.ones((vertex_count, 1), np.float32)], axis=1)
-        computed_normals = normals is None
+        computed_normals = normals is None and mode >= 4
+        if normals is None and mode < 4:  # lines and points are unlit: any normal serves
+            normals = np.tile(np.float32([0.0, 0.0, 1.0]), (vertex_count, 1))
         if normals is None:
             tangents = None  # glTF §3.7.2.1: supplied tangents are ignored without normals
             if index_accessor is None:
@@ -320,6 +329,8 @@ class _Loader:
             weights=skin_weights,
             targets=targets,
             computed_normals=computed_normals,
+            lines=lines,
+            points=points,
         )
 
     def decode_draco(self, obj: dict, loc: str, attributes: dict) -> None:
