@@ -115,3 +115,36 @@ def test_lines_cast_no_shadow_and_are_drawn_beside_triangles():
     np.testing.assert_allclose(shadowed.color[floor], lit.color[floor], atol=1e-6)
     assert (lit.labels[18:21, 10:30] == 2).all()  # the line's node, in front of the floor
     assert floor.sum() == N * N - 60
+
+
+def test_native_meshes_draw_lines_and_points_too():
+    from renderer.scene.native import load_native
+
+    doc = {
+        "meshes": [
+            {
+                "type": "mesh",
+                "positions": [[-10, 0.5, 0], [10, 0.5, 0], [0.5, -9.5, 0]],
+                "lines": [[0, 1]],
+                "points": [2],
+                "material": 0,
+            }
+        ],
+        "materials": [{"color": [0.2, 0.4, 0.6]}],
+    }
+    result = _render(load_native(doc), line_width=3, point_size=5)
+    expected = np.zeros((N, N), bool)
+    expected[18:21, 10:30] = True
+    expected[27:32, 18:23] = True  # (0.5, −9.5) is pixel (29, 20)
+    assert np.array_equal(result.triangle_ids >= 0, expected)
+    np.testing.assert_allclose(result.color[29, 20, :3], [0.2, 0.4, 0.6], atol=1e-6)
+
+
+def test_a_native_line_index_out_of_range_names_it():
+    from renderer.errors import SceneError
+    from renderer.scene.native import load_native
+
+    doc = {"meshes": [{"type": "mesh", "positions": [[0, 0, 0], [1, 0, 0]], "lines": [[0, 2]]}]}
+    with pytest.raises(SceneError) as err:
+        load_native(doc)
+    assert err.value.errors[0]["loc"] == ["scene", "meshes", 0, "lines", 0]

@@ -120,6 +120,14 @@ class InlineMesh(Placement):
     uvs: list[Vec2] | None = None
     uvs1: list[Vec2] | None = None
     colors: list[ColorRGBA] | None = Field(None, description="linear RGB or RGBA per vertex")
+    lines: list[Annotated[list[int], Field(min_length=2, max_length=2)]] | None = Field(
+        None,
+        description="line segments as vertex index pairs, drawn line_width pixels wide (with"
+        " lines or points and no indices the mesh has no triangles)",
+    )
+    points: list[int] | None = Field(
+        None, description="vertex indices drawn as squares of point_size pixels"
+    )
 
 
 NativeMesh = Annotated[
@@ -548,7 +556,24 @@ def _inline_primitive(mesh: InlineMesh, loc: list) -> Primitive:
         bad = int(np.flatnonzero(~np.isfinite(positions).all(axis=1))[0])
         raise SceneError(loc + ["positions", bad], "position is NaN or infinite")
     v = positions.shape[0]
-    if mesh.indices is None:
+
+    def vertex_indices(name: str, values: list | None, width: int) -> np.ndarray | None:
+        if values is None:
+            return None
+        flat = np.asarray(values, np.int64).reshape(-1)
+        bad = np.flatnonzero((flat < 0) | (flat >= v))
+        if bad.size:
+            raise SceneError(
+                loc + [name, int(bad[0]) // width],
+                f"index {int(flat[bad[0]])} out of range (vertex count {v})",
+            )
+        return flat.reshape(-1, width) if width > 1 else flat
+
+    lines = vertex_indices("lines", mesh.lines, 2)
+    points = vertex_indices("points", mesh.points, 1)
+    if mesh.indices is None and (lines is not None or points is not None):
+        indices = np.zeros((0, 3), np.int64)
+    elif mesh.indices is None:
         if v % 3:
             raise SceneError(
                 loc + ["positions"], "without indices, the vertex count must be a multiple of 3"
@@ -593,6 +618,8 @@ def _inline_primitive(mesh: InlineMesh, loc: list) -> Primitive:
         normals=normals,
         uvs=uvs,
         colors=per_vertex("colors", mesh.colors, 4),
+        lines=lines,
+        points=points,
     )
 
 
