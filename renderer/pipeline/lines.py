@@ -106,6 +106,8 @@ def _shift(points: np.ndarray, offset: np.ndarray) -> np.ndarray:
 
 def _mix(values: np.ndarray, first: np.ndarray, second: np.ndarray, weight: np.ndarray):
     """Per corner: weight × values[first] + (1 − weight) × values[second]."""
+    if bool((weight == 1).all()):  # nothing was cut at the near plane: a gather
+        return values[first]
     w = weight.astype(values.dtype)[:, None]
     return values[first] * w + values[second] * (1 - w)
 

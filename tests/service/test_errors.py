@@ -191,6 +191,14 @@ CASES = [
         "samples",
     ),
     (
+        "shadow-map-over-limit",
+        "POST",
+        "/v1/render",
+        _json({"scene": _scene(), "settings": {"shadows": True, "shadow_map_size": 8192}}),
+        413,
+        "shadow_map_size",
+    ),
+    (
         "body-over-limit",
         "POST",
         "/v1/render",
@@ -418,6 +426,7 @@ EXPECTED = {
     "width-over-limit": (413, "over-limit", [S, "width"]),
     "pixels-over-limit": (413, "over-limit", [S, "width"]),
     "samples-over-limit": (413, "over-limit", [S, "samples"]),
+    "shadow-map-over-limit": (413, "over-limit", [S, "shadow_map_size"]),
     "body-over-limit": (413, "over-limit", ["body"]),
     "chunked-body-over-limit": (413, "over-limit", ["body"]),
     "unknown-content-type": (415, "unsupported-media-type", ["header", "content-type"]),
