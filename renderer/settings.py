@@ -258,7 +258,10 @@ Shading = Literal["phong", "gouraud", "flat", "wireframe", "unlit", "normals", "
 SHADINGS: tuple[str, ...] = get_args(Shading)
 TextureFilter = Literal["trilinear", "nearest", "bilinear", "summed_area", "anisotropic"]
 TEXTURE_FILTERS: tuple[str, ...] = get_args(TextureFilter)
-Reflectance = Literal["phong", "blinn_phong"]
+Reflectance = Literal["auto", "phong", "blinn_phong", "pbr"]
+REFLECTANCES: tuple[str, ...] = get_args(Reflectance)
+ToneMapping = Literal["auto", "none", "khr_pbr_neutral", "aces"]
+TONE_MAPPINGS: tuple[str, ...] = get_args(ToneMapping)
 Visibility = Literal["zbuffer", "painter", "newell", "warnock", "watkins", "bsp"]
 VISIBILITIES: tuple[str, ...] = get_args(Visibility)
 Rasterizer = Literal["edge_function", "sweep_line"]
@@ -280,7 +283,20 @@ class RenderSettings(BaseModel):
         None, description="sample a glTF animation before drawing (default: the rest pose)"
     )
     shading: Shading = "phong"
-    reflectance: Reflectance = "phong"
+    reflectance: Reflectance = Field(
+        "auto",
+        description="auto: the glTF metallic-roughness BRDF (pbr) for glTF materials, Phong for"
+        " native materials and materials with explicit Phong terms; phong (V·R), blinn_phong"
+        " (N·H) or pbr for every material",
+    )
+    exposure: float = Field(
+        0.0, ge=-64.0, le=64.0, description="EV stops: 8-bit colour × 2^exposure before tone mapping"
+    )
+    tone_mapping: ToneMapping = Field(
+        "auto",
+        description="8-bit colour only (EXR stays scene-linear): auto = khr_pbr_neutral when a"
+        " PBR material is drawn, else none; aces = Narkowicz's fit",
+    )
     visibility: Visibility = Field(
         "zbuffer",
         description="hidden-surface algorithm: z-buffer, painter's depth sort, Newell-Newell-"
