@@ -316,11 +316,12 @@ def render_sheet(
 ) -> np.ndarray:
     """(H, W, 4) uint8 sheet of ``scene`` rendered with each variant's settings, in this
     process one after the other; each cell the 8-bit colour image ``color.png`` holds."""
-    from renderer.outputs import color_to_rgba8
+    from renderer.outputs import color_to_rgba8, display_color
     from renderer.render import render
 
     images = []
     for variant in variants:
         result = render(scene, variant.settings, threads=threads)
-        images.append(color_to_rgba8(result.color, variant.settings.color_space))
+        color = display_color(result, variant.settings)
+        images.append(color_to_rgba8(color, variant.settings.color_space))
     return contact_sheet(images, [v.caption for v in variants], columns)

@@ -236,7 +236,7 @@ def compile_kernels() -> float:
     import numpy as np
     from PIL import Image
 
-    from renderer.outputs import color_to_rgba8
+    from renderer.outputs import color_to_rgba8, tone_mapped
     from renderer.pipeline.render import render
     from renderer.scene.native import load_native
     from renderer.settings import RenderSettings, Shading, TextureFilter, Visibility
@@ -276,6 +276,8 @@ def compile_kernels() -> float:
     variants += [{"outlines": {"width_px": 3}}, {"shading": "toon", "toon": {"specular": True}}]
     projector = {"image": texture["image"], "camera": {"eye": [0, 2, 3], "target": [0, 0, 0]}}
     variants += [{"projectors": [projector]}]
+    variants += [{"reflectance": "pbr", "shading": mode} for mode in ("phong", "gouraud", "flat")]
+    variants += [{"reflectance": "pbr", "shadows": True, "samples": 4}]
     for serial in (False, True):
         with serial_kernels(serial):
             for extra in variants:
@@ -285,4 +287,5 @@ def compile_kernels() -> float:
             render(scene, tile, kernels="numba", rows=(3, 11))
             for space in ("srgb", "linear"):
                 color_to_rgba8(result.color, space, kernels="numba")
+            tone_mapped(result.color, 1.0, "aces")
     return time.perf_counter() - start

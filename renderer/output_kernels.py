@@ -74,3 +74,69 @@ def rgba8_kernel(color, color_bits, srgb, table, step, shift, out):  # noqa: ANN
                 else:
                     out[y, x, c] = np.uint8(np.rint(clipped * np.float32(255.0)))
             out[y, x, 3] = np.uint8(np.rint(_clip01(a) * np.float32(255.0)))
+
+
+TONE_NONE, TONE_KHR_PBR_NEUTRAL, TONE_ACES = 0, 1, 2
+"""The tone maps of tone_map_kernel, in the order of settings.ToneMapping after ``auto``."""
+_NEUTRAL_START = np.float32(0.8 - 0.04)
+_NEUTRAL_DESATURATION = np.float32(0.15)
+
+
+@njit(cache=True, inline="always")
+def _khr_pbr_neutral(r, g, b):  # noqa: ANN001, ANN202
+    """Khronos PBR Neutral (KhronosGroup/ToneMapping, PBR_Neutral/README.md) of one colour."""
+    x = min(r, min(g, b))
+    offset = x - np.float32(6.25) * x * x if x < np.float32(0.08) else np.float32(0.04)
+    r, g, b = r - offset, g - offset, b - offset
+    peak = max(r, max(g, b))
+    if peak < _NEUTRAL_START:
+        return r, g, b
+    d = np.float32(1.0) - _NEUTRAL_START
+    new_peak = np.float32(1.0) - d * d / (peak + d - _NEUTRAL_START)
+    scale = new_peak / peak
+    mix = np.float32(1.0) - np.float32(1.0) / (
+        _NEUTRAL_DESATURATION * (peak - new_peak) + np.float32(1.0)
+    )
+    keep = np.float32(1.0) - mix
+    return (
+        r * scale * keep + new_peak * mix,
+        g * scale * keep + new_peak * mix,
+        b * scale * keep + new_peak * mix,
+    )
+
+
+@njit(cache=True, inline="always")
+def _aces_narkowicz(v):  # noqa: ANN001, ANN202
+    """Narkowicz's fit of the ACES filmic curve, x (2.51 x + 0.03) / (x (2.43 x + 0.59) + 0.14),
+    clamped to [0, 1] (as the glTF Sample Viewer's toneMapACES_Narkowicz: no 0.6 pre-scale)."""
+    y = (v * (np.float32(2.51) * v + np.float32(0.03))) / (
+        v * (np.float32(2.43) * v + np.float32(0.59)) + np.float32(0.14)
+    )
+    return min(max(y, np.float32(0.0)), np.float32(1.0))
+
+
+@njit(cache=True, parallel=True)
+def tone_map_kernel(color, scale, kind, out):  # noqa: ANN001
+    """(H, W, 4) float32 premultiplied linear colour → ``out``: the straight colour × ``scale``
+    (2^exposure) through tone map ``kind`` (TONE_*), premultiplied again; alpha unchanged."""
+    h, w = color.shape[0], color.shape[1]
+    zero = np.float32(0.0)
+    for y in prange(h):
+        for x in range(w):
+            a = color[y, x, 3]
+            out[y, x, 3] = a
+            if not a > 0:
+                for c in range(3):
+                    out[y, x, c] = color[y, x, c]
+                continue
+            inv = np.float32(1.0) / a if a < 1 else np.float32(1.0)
+            r = max(color[y, x, 0] * inv * scale, zero)
+            g = max(color[y, x, 1] * inv * scale, zero)
+            b = max(color[y, x, 2] * inv * scale, zero)
+            if kind == TONE_KHR_PBR_NEUTRAL:
+                r, g, b = _khr_pbr_neutral(r, g, b)
+            elif kind == TONE_ACES:
+                r, g, b = _aces_narkowicz(r), _aces_narkowicz(g), _aces_narkowicz(b)
+            out[y, x, 0] = r * a
+            out[y, x, 1] = g * a
+            out[y, x, 2] = b * a

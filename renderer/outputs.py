@@ -129,6 +129,36 @@ def color_to_rgba8(
     return _color_to_rgba8(color, color_space)
 
 
+def tone_mapped(color: np.ndarray, exposure: float, tone_mapping: str) -> np.ndarray:
+    """The 8-bit outputs' colour (README "Exposure and tone mapping"): (H, W, 4) premultiplied
+    linear RGBA whose straight colour is × 2^exposure, then through ``tone_mapping`` (``none``,
+    ``khr_pbr_neutral``, ``aces``; resolved, not ``auto``); ``color`` itself when neither
+    changes anything. One compiled kernel (renderer.output_kernels), rows in parallel."""
+    if exposure == 0 and tone_mapping == "none":
+        return color
+    from renderer import output_kernels
+
+    kinds = {
+        "none": output_kernels.TONE_NONE,
+        "khr_pbr_neutral": output_kernels.TONE_KHR_PBR_NEUTRAL,
+        "aces": output_kernels.TONE_ACES,
+    }
+    color = np.ascontiguousarray(color, np.float32)
+    out = np.empty_like(color)
+    with KERNEL_LOCK:
+        output_kernels.tone_map_kernel(color, np.float32(2.0**exposure), kinds[tone_mapping], out)
+    return out
+
+
+def display_color(result, settings: RenderSettings) -> np.ndarray:  # noqa: ANN001
+    """A RenderResult's colour as the 8-bit outputs encode it: exposure and the frame's tone
+    mapping (``result.stats["tone_mapping"]``, ``auto`` resolved by the render) applied."""
+    tone = settings.tone_mapping
+    if tone == "auto":
+        tone = result.stats.get("tone_mapping", "none")
+    return tone_mapped(result.color, settings.exposure, tone)
+
+
 def _color_to_rgba8(color: np.ndarray, color_space: str) -> np.ndarray:
     alpha = color[..., 3]
     out = np.empty(color.shape, np.uint8)
@@ -275,7 +305,7 @@ def output_planes(result, name: str, settings: RenderSettings) -> Planes:  # noq
     """The pixels of one named output of a RenderResult, converted (8-bit sRGB, millimetres,
     16-bit labels) but not yet compressed (pack_output)."""
     if name == "color.png":
-        return {"png": color_to_rgba8(result.color, settings.color_space)}
+        return {"png": color_to_rgba8(display_color(result, settings), settings.color_space)}
     if name == "depth.png":
         return {"png": depth_to_mm16(result.depth)}
     if name == "label.png":

@@ -66,6 +66,7 @@ def stitch_results(tiles: Sequence[RenderResult]) -> RenderResult:
             "pixels": sum(int(t.stats.get("pixels", t.depth.size)) for t in tiles),
             "timings_ms": timings,
             "warnings": list(first.stats.get("warnings", [])),
+            "tone_mapping": first.stats.get("tone_mapping", "none"),
             "tiles": len(tiles),
         },
     )

@@ -39,6 +39,7 @@ from renderer.scene.posing import pose_scene
 from renderer.settings import Limits, RenderSettings, check_limits
 from renderer.shading.environment import EnvironmentMap, environment_from_settings
 from renderer.shading.lighting import headlight
+from renderer.shading.pbr import PBR_HEADLIGHT_LUX, draws_pbr, resolved_tone_mapping
 from renderer.shading.shader import Shader
 
 
@@ -211,6 +212,7 @@ def _render(
             "pixels": settings.width * (out_y1 - out_y0),
             "timings_ms": laps.timings,
             "warnings": list(scene.warnings),
+            "tone_mapping": resolved_tone_mapping(geometry.materials, settings),
             **({"visibility": setup.paint.stats} if setup.paint is not None else {}),
         },
     )
@@ -232,7 +234,8 @@ def set_up(
     camera = resolve_camera(scene, settings)
     lights = scene.world_lights()
     if not lights and settings.headlight:
-        lights = [headlight(camera.forward)]
+        pbr = draws_pbr(geometry.materials, settings)
+        lights = [headlight(camera.forward, PBR_HEADLIGHT_LUX if pbr else 1.0)]
     return scene, geometry, camera, lights
 
 

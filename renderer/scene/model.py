@@ -39,9 +39,11 @@ TextureSlot = Literal[
     "ks",
     "shininess",
     "alpha",
+    "specular",
+    "specular_color",
 ]
 TEXTURE_SLOTS: tuple[str, ...] = get_args(TextureSlot)
-COLOR_SLOTS = ("base_color", "emissive", "kd", "ks")
+COLOR_SLOTS = ("base_color", "emissive", "kd", "ks", "specular_color")
 """The texture slots holding sRGB-encoded colour; the others hold linear data."""
 
 
@@ -142,7 +144,12 @@ class Material:
         solid_texture: replaces the base colour with a procedural texture.
         uv_projection: for meshes without uvs: ``planar``, ``cylindrical``, ``spherical``, ``box``.
         transmission: (3,) K_T, the Phong model's transmission (0: opaque; see
-            renderer.pipeline.transmission); ior: its index of refraction.
+            renderer.pipeline.transmission); ior: its index of refraction, also the PBR
+            dielectric's F0 = ((ior − 1) / (ior + 1))² (KHR_materials_ior).
+        specular, specular_color: KHR_materials_specular's factors (the dielectric's F90 and
+            F0 scale; textures ``specular`` (A) and ``specular_color`` (RGB) multiply them).
+        metallic_roughness: a glTF metallic-roughness material: ``reflectance: "auto"`` draws
+            it with the PBR BRDF (unless it has explicit Phong terms); native ones with Phong.
     """
 
     name: str = ""
@@ -160,6 +167,9 @@ class Material:
     uv_projection: UvProjection | None = None
     transmission: np.ndarray = field(default_factory=lambda: np.zeros(3, np.float32))
     ior: float = 1.5
+    specular: float = 1.0
+    specular_color: np.ndarray = field(default_factory=lambda: np.ones(3, np.float32))
+    metallic_roughness: bool = False
 
     def phong_terms(self) -> dict[str, np.ndarray | float]:
         """Constant (untextured) Phong terms: ``ka, kd, ks`` (3,), ``ke`` (3,), ``shininess``

@@ -182,6 +182,10 @@ class FusedShading:
                 ),
                 np.float32,
             ),
+            _ro(table.pbr, bool),
+            _ro(table.ior_f0, np.float32),
+            _ro(table.specular, np.float32),
+            _ro(table.specular_color, np.float32),
         ]
         camera = frame.camera
         self.eye = _ro(camera.eye, np.float32)

@@ -26,7 +26,8 @@ import numpy as np
 from numba import njit, prange
 
 from renderer.shading import phong
-from renderer.shading.lighting_kernels import light_weights
+from renderer.shading.lighting_kernels import light_weights, pbr_light
+from renderer.shading.pbr_kernels import alpha_squared, surface_f0
 from renderer.textures.sampling_kernels import (
     ANISOTROPIC,
     BILINEAR,
@@ -57,11 +58,23 @@ SLOTS = (
     "shininess",
     "occlusion",
     "normal",
+    "specular",
+    "specular_color",
 )
 """The material texture slots the kernel samples, in its column order."""
-(BASE_COLOR, ALPHA, METALLIC_ROUGHNESS, EMISSIVE, KD, KS, SHININESS, OCCLUSION, NORMAL) = range(
-    len(SLOTS)
-)
+(
+    BASE_COLOR,
+    ALPHA,
+    METALLIC_ROUGHNESS,
+    EMISSIVE,
+    KD,
+    KS,
+    SHININESS,
+    OCCLUSION,
+    NORMAL,
+    SPECULAR,
+    SPECULAR_COLOR,
+) = range(len(SLOTS))
 REF_FIELDS = 13
 """Columns of a packed texture reference (float64): texture, filter, wrap_s, wrap_t, uv set,
 has transform, the transform (its 2 × 2 linear part as applied to (u, v) rows, row-major, then
@@ -279,12 +292,66 @@ def _shadow(maps, depths, first, count, px, py, pz, nx, ny, nz):
     return _F1
 
 
+@njit(cache=True)
+def _pbr_pixel(
+    item, b0, b1, b2, mtl, rough, ke_s0, ke_s1, ke_s2, ambient_s, sw_s, sc_s0, sc_s1, sc_s2,
+    emissive, ior_f0, spec_w, spec_c, px, py, pz, nx, ny, nz, vx, vy, vz, lights, ambient,
+    shadow_maps, shadow_depths, light_maps, has_env, env_texels, env_offsets, env_widths,
+    env_heights, env_turn, env_intensity, env_texel_scale,
+):  # fmt: skip  # noqa: ANN001
+    """The PBR colour of one pixel (README "Reflectance"): K_E + c_diff I_AL (occlusion-scaled)
+    + Σ_i (c_diff (1 − F) N·L / π + F D Vis N·L) S_i E_i (renderer.shading.pbr_kernels), and
+    the environment (until image-based lighting) as Phong's reflection weighted by F0."""
+    cd0, cd1, cd2 = _diffuse(b0, mtl), _diffuse(b1, mtl), _diffuse(b2, mtl)
+    weight = spec_w[item] * sw_s
+    ior = ior_f0[item]
+    f00 = surface_f0(b0, mtl, min(ior * (spec_c[0, item] * sc_s0), _F1) * weight)
+    f01 = surface_f0(b1, mtl, min(ior * (spec_c[1, item] * sc_s1), _F1) * weight)
+    f02 = surface_f0(b2, mtl, min(ior * (spec_c[2, item] * sc_s2), _F1) * weight)
+    f90 = weight + (_F1 - weight) * mtl
+    alpha2 = alpha_squared(rough)
+    dif0 = dif1 = dif2 = spe0 = spe1 = spe2 = _F0
+    for i in range(lights.shape[0]):
+        shade = _F1
+        count = light_maps[i, 1]
+        if count > 0:
+            shade = _shadow(
+                shadow_maps, shadow_depths, light_maps[i, 0], count,
+                np.float64(px), np.float64(py), np.float64(pz),
+                np.float64(nx), np.float64(ny), np.float64(nz),
+            )  # fmt: skip
+        d0, d1, d2, s0, s1, s2 = pbr_light(
+            lights, i, px, py, pz, nx, ny, nz, vx, vy, vz, f00, f01, f02, f90, alpha2, shade
+        )
+        r0 = np.float32(lights[i, 1])
+        r1 = np.float32(lights[i, 2])
+        r2 = np.float32(lights[i, 3])
+        dif0 += d0 * r0
+        dif1 += d1 * r1
+        dif2 += d2 * r2
+        spe0 += s0 * r0
+        spe1 += s1 * r1
+        spe2 += s2 * r2
+    c0 = emissive[0, item] * ke_s0 + cd0 * ambient_s * ambient[0] + cd0 * dif0 + spe0
+    c1 = emissive[1, item] * ke_s1 + cd1 * ambient_s * ambient[1] + cd1 * dif1 + spe1
+    c2 = emissive[2, item] * ke_s2 + cd2 * ambient_s * ambient[2] + cd2 * dif2 + spe2
+    if has_env:
+        e0, e1, e2 = _environment(
+            env_texels, env_offsets, env_widths, env_heights, env_turn, env_texel_scale,
+            nx, ny, nz, vx, vy, vz, np.float32(_shininess(rough)),
+        )  # fmt: skip
+        c0 += f00 * (e0 * env_intensity)
+        c1 += f01 * (e1 * env_intensity)
+        c2 += f02 * (e2 * env_intensity)
+    return c0, c1, c2
+
+
 @njit(cache=True, parallel=True)
 def shade_kernel(
     mode, triangle, bary, dbary_dx, dbary_dy, front, faces, face_item,
     positions, normals, colors, has_colors, uvs, tangents,
     base, metallic, roughness, emissive, ka_o, kd_o, ks_o, ke_o, shininess_o, blend, unlit,
-    mask_cutoff, item_terms, has_mask, mapped, item_ref, active, slot_col, refs,
+    mask_cutoff, item_terms, pbr, ior_f0, spec_w, spec_c, has_mask, mapped, item_ref, active, slot_col, refs,
     texels, tex_texel, tex_level, offsets, widths, heights, sat, tex_sat, sat_size,
     eye, back, orthographic, lights, blinn, ambient,
     shadow_maps, shadow_depths, light_maps,
@@ -305,7 +372,9 @@ def shade_kernel(
             and shininess_o (I,) (NaN: not overridden), blend, unlit (I,) bool, mask_cutoff
             (I,) float32 (NaN: no mask): the material table; item_terms: (13, I) float32 its
             items' constant terms (MaterialTable.item_terms: ka, kd, ks, ke, shininess), read
-            where neither maps nor vertex colours vary them; has_mask: any mask is finite.
+            where neither maps nor vertex colours vary them; pbr (I,) bool the item is drawn
+            with the PBR BRDF, ior_f0 (I,), spec_w (I,) and spec_c (3, I) float32 its dielectric
+            F0 from the ior, specular factor and specular colour; has_mask: any mask is finite.
         mapped: (I,) bool the item's material has maps; item_ref: (I, len(SLOTS)) int64 packed
             reference per slot or -1; active: (A,) int64 the slots some item uses, slot_col:
             (len(SLOTS),) int64 each slot's place among them (the per-block scratch holds the
@@ -473,7 +542,7 @@ def shade_kernel(
             mtl = metallic[item]
             rough = roughness[item]
             ke_s0 = ke_s1 = ke_s2 = kd_s0 = kd_s1 = kd_s2 = ks_s0 = ks_s1 = ks_s2 = _F1
-            shin_s = ambient_s = _F1
+            shin_s = ambient_s = sw_s = sc_s0 = sc_s1 = sc_s2 = _F1
             is_mapped = mapped[item]
             if is_mapped:
                 if item_ref[item, BASE_COLOR] >= 0:
@@ -506,6 +575,14 @@ def shade_kernel(
                     )
                 if item_ref[item, SHININESS] >= 0:
                     shin_s = texel[slot_col[SHININESS], p, 0]
+                if item_ref[item, SPECULAR] >= 0:
+                    sw_s = texel[slot_col[SPECULAR], p, 3]
+                if item_ref[item, SPECULAR_COLOR] >= 0:
+                    sc_s0, sc_s1, sc_s2 = (
+                        texel[slot_col[SPECULAR_COLOR], p, 0],
+                        texel[slot_col[SPECULAR_COLOR], p, 1],
+                        texel[slot_col[SPECULAR_COLOR], p, 2],
+                    )
                 r = item_ref[item, OCCLUSION]
                 if r >= 0:
                     ambient_s = _F1 + np.float32(refs[r, SCALE]) * (
@@ -532,6 +609,27 @@ def shade_kernel(
                 out_rgba[0, k] = b0 * alpha
                 out_rgba[1, k] = b1 * alpha
                 out_rgba[2, k] = b2 * alpha
+                out_rgba[3, k] = alpha
+                continue
+            px = _lerp3(positions, 0, i0, i1, i2, w1, w2)
+            py = _lerp3(positions, 1, i0, i1, i2, w1, w2)
+            pz = _lerp3(positions, 2, i0, i1, i2, w1, w2)
+            if orthographic:
+                vx, vy, vz = back[0], back[1], back[2]
+            else:
+                vx, vy, vz = _unit(eye[0] - px, eye[1] - py, eye[2] - pz)
+            if pbr[item]:
+                c0, c1, c2 = _pbr_pixel(
+                    item, b0, b1, b2, mtl, rough, ke_s0, ke_s1, ke_s2, ambient_s,
+                    sw_s, sc_s0, sc_s1, sc_s2, emissive, ior_f0, spec_w, spec_c,
+                    px, py, pz, nx, ny, nz, vx, vy, vz, lights, ambient,
+                    shadow_maps, shadow_depths, light_maps,
+                    has_env, env_texels, env_offsets, env_widths, env_heights, env_turn,
+                    env_intensity, env_texel_scale,
+                )  # fmt: skip
+                out_rgba[0, k] = c0 * alpha
+                out_rgba[1, k] = c1 * alpha
+                out_rgba[2, k] = c2 * alpha
                 out_rgba[3, k] = alpha
                 continue
             if is_mapped or has_colors:
@@ -563,13 +661,6 @@ def shade_kernel(
                 ks0, ks1, ks2 = ks0 * ks_s0, ks1 * ks_s1, ks2 * ks_s2
                 shin = shin * shin_s
                 ka0, ka1, ka2 = ka0 * ambient_s, ka1 * ambient_s, ka2 * ambient_s
-            px = _lerp3(positions, 0, i0, i1, i2, w1, w2)
-            py = _lerp3(positions, 1, i0, i1, i2, w1, w2)
-            pz = _lerp3(positions, 2, i0, i1, i2, w1, w2)
-            if orthographic:
-                vx, vy, vz = back[0], back[1], back[2]
-            else:
-                vx, vy, vz = _unit(eye[0] - px, eye[1] - py, eye[2] - pz)
             dif0 = dif1 = dif2 = spe0 = spe1 = spe2 = _F0
             for i in range(lights.shape[0]):
                 shade = _F1

@@ -34,10 +34,11 @@ class LightSums:
     specular: np.ndarray
 
 
-def headlight(forward: np.ndarray) -> WorldLight:
-    """The headlight (README "Settings"): a white directional light of intensity 1 along the
-    view direction."""
-    return WorldLight(Light(type="directional", name="headlight"), np.zeros(3), forward.copy())
+def headlight(forward: np.ndarray, intensity: float = 1.0) -> WorldLight:
+    """The headlight (README "Settings"): a white directional light of ``intensity`` (1; π lux
+    where PBR materials are drawn, renderer.shading.pbr) along the view direction."""
+    light = Light(type="directional", name="headlight", intensity=intensity)
+    return WorldLight(light, np.zeros(3), forward.copy())
 
 
 def light_sums(
@@ -132,6 +133,55 @@ def pack_lights(lights: list[WorldLight]) -> np.ndarray:
     return out
 
 
+def pbr_light_sums(
+    points: np.ndarray,
+    normals: np.ndarray,
+    view_dirs: np.ndarray,
+    lights: list[WorldLight],
+    f0: np.ndarray,
+    f90: np.ndarray,
+    roughness: np.ndarray,
+    shadow: list[np.ndarray | None] | None = None,
+) -> LightSums:
+    """The PBR light sums at N points (renderer.shading.pbr_kernels; the compiled kernel is
+    the one implementation): diffuse Σ (1 − F) N·L / π S_i E_i and specular
+    Σ F D Vis N·L S_i E_i, (3, N) each, for combine() with K_D = c_diff and K_S = 1.
+
+    Args:
+        points, normals, view_dirs: (3, N) float32 as :func:`light_sums`.
+        f0: (3, N) F0; f90: (N,) F90; roughness: (N,) perceptual roughness.
+        shadow: per light, (N,) visibility or None.
+    """
+    n = points.shape[1]
+    diffuse = np.empty((3, n), np.float32)
+    specular = np.empty((3, n), np.float32)
+    r = np.clip(np.asarray(roughness, np.float32), 0.05, 1.0)
+    lighting_kernels.pbr_light_sums_kernel(
+        kernel_input(points, np.float32),
+        kernel_input(normals, np.float32),
+        kernel_input(view_dirs, np.float32, shared=True),
+        pack_lights(lights),
+        kernel_input(np.broadcast_to(f0, (3, n)), np.float32),
+        kernel_input(np.broadcast_to(f90, (n,)), np.float32),
+        kernel_input((r * r) ** 2, np.float32),
+        _packed_shadows(shadow, len(lights), n),
+        diffuse,
+        specular,
+    )
+    return LightSums(diffuse, specular)
+
+
+def _packed_shadows(shadow: list[np.ndarray | None] | None, lights: int, n: int) -> np.ndarray:
+    """(L, N) float32 visibility per light, or (0, 0) without shadows."""
+    if shadow is None or all(s is None for s in shadow):
+        return np.zeros((0, 0), np.float32)
+    out = np.ones((lights, n), np.float32)
+    for i, s in enumerate(shadow):
+        if s is not None:
+            out[i] = s
+    return out
+
+
 def _light_sums_numba(
     points: np.ndarray,
     normals: np.ndarray,
@@ -144,12 +194,7 @@ def _light_sums_numba(
     n = points.shape[1]
     diffuse = np.empty((3, n), np.float32)
     specular = np.empty((3, n), np.float32)
-    shadows = np.zeros((0, 0), np.float32)
-    if shadow is not None and any(s is not None for s in shadow):
-        shadows = np.ones((len(lights), n), np.float32)
-        for i, s in enumerate(shadow):
-            if s is not None:
-                shadows[i] = s
+    shadows = _packed_shadows(shadow, len(lights), n)
     lighting_kernels.light_sums_kernel(
         kernel_input(points, np.float32),
         kernel_input(normals, np.float32),

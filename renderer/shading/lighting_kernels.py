@@ -9,6 +9,7 @@ import numpy as np
 from numba import njit, prange
 
 from renderer.kernels import with_serial_twins
+from renderer.shading.pbr_kernels import pbr_direct
 
 DIRECTIONAL, POINT, SPOT = 0, 1, 2
 LIGHT_FIELDS = 13
@@ -17,10 +18,14 @@ none), cos_outer, cone scale."""
 
 
 @njit(cache=True, inline="always")
-def light_weights(lights, i, px, py, pz, nx, ny, nz, vx, vy, vz, exponent, blinn, shade):
-    """Light i's (diffuse, specular) weights at one point: max(N·L, 0) S_i w and
-    max(V·R, 0)^n S_i w (0 where N·L ≤ 0; Blinn–Phong: N·H), w the distance and cone falloff,
-    ``shade`` the shadow factor S_i. Float32 as renderer.shading.lighting."""
+def light_incidence(lights, i, px, py, pz):
+    """Light i at one point: the unit vector L towards it and its weight w (1 / d² and the
+    range window for point and spot lights, the cone falloff for spots; 1 for directional
+    lights). Float32 as renderer.shading.lighting.
+
+    Returns:
+        (lx, ly, lz, w) float32.
+    """
     one = np.float32(1.0)
     zero = np.float32(0.0)
     kind = int(lights[i, 0])
@@ -50,6 +55,17 @@ def light_weights(lights, i, px, py, pz, nx, ny, nz, vx, vy, vz, exponent, blinn
             cone = (cd - np.float32(lights[i, 11])) * np.float32(lights[i, 12])
             cone = min(max(cone, zero), one)
             weight = weight * cone * cone
+    return lx, ly, lz, weight
+
+
+@njit(cache=True, inline="always")
+def light_weights(lights, i, px, py, pz, nx, ny, nz, vx, vy, vz, exponent, blinn, shade):
+    """Light i's (diffuse, specular) weights at one point: max(N·L, 0) S_i w and
+    max(V·R, 0)^n S_i w (0 where N·L ≤ 0; Blinn–Phong: N·H), w the distance and cone falloff,
+    ``shade`` the shadow factor S_i. Float32 as renderer.shading.lighting."""
+    one = np.float32(1.0)
+    zero = np.float32(0.0)
+    lx, ly, lz, weight = light_incidence(lights, i, px, py, pz)
     n_dot_l = nx * lx + ny * ly + nz * lz
     if blinn:
         hx, hy, hz = vx + lx, vy + ly, vz + lz
@@ -105,6 +121,61 @@ def light_sums_kernel(
             s0 += spec * r0
             s1 += spec * r1
             s2 += spec * r2
+        diffuse[0, k], diffuse[1, k], diffuse[2, k] = d0, d1, d2
+        specular[0, k], specular[1, k], specular[2, k] = s0, s1, s2
+
+
+
+@njit(cache=True, inline="always")
+def pbr_light(lights, i, px, py, pz, nx, ny, nz, vx, vy, vz, f00, f01, f02, f90, alpha2, shade):
+    """Light i's PBR terms at one point (pbr_kernels.pbr_direct: the diffuse (1 − F) N·L / π
+    and the specular F D Vis N·L per channel), times its weight w and the shadow factor S_i;
+    the caller multiplies by the radiance (and the diffuse by c_diff)."""
+    lx, ly, lz, weight = light_incidence(lights, i, px, py, pz)
+    d0, d1, d2, s0, s1, s2 = pbr_direct(nx, ny, nz, vx, vy, vz, lx, ly, lz, f00, f01, f02, f90, alpha2)
+    w = weight * shade
+    return d0 * w, d1 * w, d2 * w, s0 * w, s1 * w, s2 * w
+
+
+@njit(cache=True, parallel=True)
+def pbr_light_sums_kernel(
+    points, normals, view_dirs, lights, f0, f90, alpha2, shadow, diffuse, specular
+):  # noqa: ANN001
+    """The PBR light sums at N points: diffuse Σ (1 − F) N·L / π S E and specular
+    Σ F D Vis N·L S E per channel (E the radiance), for combine() with K_D = c_diff, K_S = 1.
+
+    Args:
+        points, normals, view_dirs: (3, N) float32 (view_dirs may have N = 1).
+        lights: (L, LIGHT_FIELDS) float64 packed lights.
+        f0: (3, N) float32 F0; f90: (N,) float32; alpha2: (N,) float32 α².
+        shadow: (L, N) float32 visibility per light, or (0, 0) for none.
+        diffuse, specular: (3, N) float32, written.
+    """
+    n = points.shape[1]
+    view_step = 0 if view_dirs.shape[1] == 1 else 1
+    has_shadow = shadow.shape[0] > 0
+    zero = np.float32(0.0)
+    for k in prange(n):
+        nx, ny, nz = normals[0, k], normals[1, k], normals[2, k]
+        px, py, pz = points[0, k], points[1, k], points[2, k]
+        v = k * view_step
+        vx, vy, vz = view_dirs[0, v], view_dirs[1, v], view_dirs[2, v]
+        d0 = d1 = d2 = s0 = s1 = s2 = zero
+        for i in range(lights.shape[0]):
+            shade = shadow[i, k] if has_shadow else np.float32(1.0)
+            a0, a1, a2, b0, b1, b2 = pbr_light(
+                lights, i, px, py, pz, nx, ny, nz, vx, vy, vz,
+                f0[0, k], f0[1, k], f0[2, k], f90[k], alpha2[k], shade,
+            )  # fmt: skip
+            r0 = np.float32(lights[i, 1])
+            r1 = np.float32(lights[i, 2])
+            r2 = np.float32(lights[i, 3])
+            d0 += a0 * r0
+            d1 += a1 * r1
+            d2 += a2 * r2
+            s0 += b0 * r0
+            s1 += b1 * r1
+            s2 += b2 * r2
         diffuse[0, k], diffuse[1, k], diffuse[2, k] = d0, d1, d2
         specular[0, k], specular[1, k], specular[2, k] = s0, s1, s2
 

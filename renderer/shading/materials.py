@@ -16,6 +16,7 @@ import numpy as np
 
 from renderer.kernels import kernel_input, resolve_kernels
 from renderer.shading import materials_kernels, phong
+from renderer.shading.pbr import uses_pbr
 
 if TYPE_CHECKING:
     from renderer.pipeline.geometry import WorldGeometry
@@ -40,6 +41,10 @@ class MaterialTable:
     double_sided: np.ndarray  # (I,) bool
     blend: np.ndarray  # (I,) bool: alpha_mode "blend" (others are opaque once drawn)
     mask_cutoff: np.ndarray  # (I,) alpha cutoff of "mask" materials, NaN for the others
+    pbr: np.ndarray  # (I,) bool: drawn with the PBR BRDF (renderer.shading.pbr.uses_pbr)
+    ior_f0: np.ndarray  # (I,) ((ior − 1) / (ior + 1))²: the PBR dielectric's F0 before specular
+    specular: np.ndarray  # (I,) KHR_materials_specular's factor (dielectric F90)
+    specular_color: np.ndarray  # (3, I) its colour factor (scales the dielectric F0)
 
     @functools.cached_property
     def item_terms(self) -> SurfaceTerms:
@@ -50,9 +55,10 @@ class MaterialTable:
         )
 
     @classmethod
-    def from_geometry(cls, geometry: WorldGeometry) -> MaterialTable:
+    def from_geometry(cls, geometry: WorldGeometry, reflectance: str = "phong") -> MaterialTable:
         """The table of the geometry's materials: slot i is ``geometry.materials[i]``, what
-        ``geometry.face_material`` indexes."""
+        ``geometry.face_material`` indexes; ``reflectance`` (the setting) picks each slot's
+        model."""
         mats = geometry.materials
         n = len(mats)
 
@@ -83,6 +89,14 @@ class MaterialTable:
             mask_cutoff=np.array(
                 [m.alpha_cutoff if m.alpha_mode == "mask" else np.nan for m in mats], np.float32
             ),
+            pbr=np.array([uses_pbr(m, reflectance) for m in mats], bool),
+            ior_f0=np.array([((m.ior - 1) / (m.ior + 1)) ** 2 for m in mats], np.float32),
+            specular=np.array([m.specular for m in mats], np.float32),
+            specular_color=np.array(
+                [np.asarray(m.specular_color, np.float32) for m in mats], np.float32
+            )
+            .reshape(n, 3)
+            .T.copy(),
         )
 
 

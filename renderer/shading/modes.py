@@ -95,8 +95,8 @@ class PhongMode(ShadingMode):
         f, terms, normals = self.frame, px.terms, px.normals
         points = px.lerp(f.positions)
         view_dirs = f.view_dirs(points)
-        sums = f.light(points, normals, terms.shininess, view_dirs)
-        rgb = combine(terms, sums, f.ambient)
+        sums = f.model_light(points, normals, px.slot, terms, view_dirs)
+        rgb = combine(f.model_terms(px.slot, terms), sums, f.ambient)
         if f.environment is not None:
             reflected = add_environment(
                 rgb,
@@ -123,11 +123,12 @@ class GouraudMode(ShadingMode):
         vertex_item = np.zeros(g.positions.shape[0], np.int32)
         vertex_item[g.faces.ravel()] = np.repeat(g.face_material, 3)
         terms = frame.terms(vertex_item, frame.colors if frame.has_colors else None)
-        self.vertex_sums = frame.light(frame.positions, frame.normals, terms.shininess)
+        self.vertex_sums = frame.model_light(frame.positions, frame.normals, vertex_item, terms)
 
     def shade(self, px: ChunkPixels) -> Shaded:
         sums = LightSums(px.lerp(self.vertex_sums.diffuse), px.lerp(self.vertex_sums.specular))
-        return combine(px.terms, sums, self.frame.ambient), px.terms.alpha, px.normals
+        terms = self.frame.model_terms(px.slot, px.terms)
+        return combine(terms, sums, self.frame.ambient), px.terms.alpha, px.normals
 
 
 class FlatMode(ShadingMode):
@@ -151,8 +152,8 @@ class FlatMode(ShadingMode):
         # Material terms at the centroid: vertex colours averaged over the triangle.
         centroid_color = f.colors[:, g.faces[tris]].mean(axis=2) if f.has_colors else None
         tri_terms = f.terms(slot, centroid_color)
-        sums = f.light(centroid, face_n, tri_terms.shininess)
-        per_tri = combine(tri_terms, sums, f.ambient)
+        sums = f.model_light(centroid, face_n, slot, tri_terms)
+        per_tri = combine(f.model_terms(slot, tri_terms), sums, f.ambient)
         return per_tri[:, inverse], px.terms.alpha, face_n[:, inverse]
 
 

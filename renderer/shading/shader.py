@@ -12,7 +12,7 @@ pixel (never per fragment). Per-pixel arrays are structure-of-arrays, (C, K), li
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -24,7 +24,7 @@ from renderer.scene.model import WorldLight
 from renderer.settings import RenderSettings
 from renderer.shading.environment import EnvironmentMap
 from renderer.shading.fused import FusedShading
-from renderer.shading.lighting import LightSums, light_sums
+from renderer.shading.lighting import LightSums, light_sums, pbr_light_sums
 from renderer.shading.materials import MaterialTable, SurfaceTerms, surface_terms
 from renderer.shading.modes import SHADING_MODES, ChunkPixels
 from renderer.shading.projectors import Projector, build_projectors, project
@@ -112,6 +112,56 @@ class FrameShading:
             self.shadows(points, normals),
         )
 
+    def model_light(
+        self,
+        points: np.ndarray,
+        normals: np.ndarray,
+        slot: np.ndarray,
+        terms: SurfaceTerms,
+        view_dirs: np.ndarray | None = None,
+    ) -> LightSums:
+        """The light sums at (3, N) points of material slots ``slot`` by each slot's model:
+        Phong's (:meth:`light`) where it is Phong, the PBR BRDF's
+        (:func:`renderer.shading.lighting.pbr_light_sums`, from the terms' base colour and the
+        slots' metallic, roughness, ior and specular factors) where it is PBR; combine them
+        with :meth:`model_terms`."""
+        t = self.table
+        pbr = t.pbr[slot]
+        if not pbr.any():
+            return self.light(points, normals, terms.shininess, view_dirs)
+        if view_dirs is None:
+            view_dirs = self.view_dirs(points)
+        metallic, weight = t.metallic[slot], t.specular[slot]
+        dielectric = np.minimum(t.ior_f0[slot] * t.specular_color[:, slot], 1.0) * weight
+        f0 = dielectric + (terms.base - dielectric) * metallic
+        f90 = weight + (1.0 - weight) * metallic
+        sums = pbr_light_sums(
+            points,
+            normals,
+            view_dirs,
+            self.lights,
+            f0,
+            f90,
+            t.roughness[slot],
+            self.shadows(points, normals),
+        )
+        if pbr.all():
+            return sums
+        phong_sums = self.light(points, normals, terms.shininess, view_dirs)
+        return LightSums(
+            np.where(pbr, sums.diffuse, phong_sums.diffuse),
+            np.where(pbr, sums.specular, phong_sums.specular),
+        )
+
+    def model_terms(self, slot: np.ndarray, terms: SurfaceTerms) -> SurfaceTerms:
+        """The terms that weigh :meth:`model_light`'s sums: K_S = 1 where the slot is PBR (its
+        specular sum carries F; K_D = K_A = c_diff = base × (1 − metallic) already)."""
+        pbr = self.table.pbr[slot]
+        if not pbr.any():
+            return terms
+        ks = np.where(pbr, np.float32(1.0), terms.ks).astype(np.float32)
+        return replace(terms, ks=ks)
+
     def terms(self, slot: np.ndarray, vertex_color: np.ndarray | None) -> SurfaceTerms:
         """The constant material terms of material slots ``slot`` times vertex colours."""
         return surface_terms(self.table, slot, vertex_color)
@@ -133,7 +183,7 @@ class Shader:
         environment: EnvironmentMap | None = None,
     ):
         mode_type = SHADING_MODES[settings.shading]
-        table = MaterialTable.from_geometry(geometry)
+        table = MaterialTable.from_geometry(geometry, settings.reflectance)
         positions = np.ascontiguousarray(geometry.positions.T, np.float32)  # (3, V)
         maps = MaterialMaps(
             geometry, table, positions, settings, max_texture_pixels, mode_type.applies_maps

@@ -44,6 +44,8 @@ SUPPORTED_EXTENSIONS = frozenset(
         "KHR_texture_transform",
         "KHR_materials_unlit",
         "KHR_materials_emissive_strength",
+        "KHR_materials_ior",
+        "KHR_materials_specular",
         "KHR_mesh_quantization",
         "EXT_texture_webp",
         "EXT_meshopt_compression",

@@ -115,8 +115,10 @@ class MaterialBuilder:
             alpha_cutoff=get_number(obj, "alphaCutoff", loc, 0.5, minimum=0.0),
             double_sided=get_bool(obj, "doubleSided", loc, False),
             unlit=get_object(extensions, "KHR_materials_unlit", eloc) is not None,
+            metallic_roughness=True,
         )
-        slots = [
+        slots = self._pbr_extensions(material, extensions, eloc)
+        slots += [
             ("base_color", pbr, ploc, "baseColorTexture", None),
             ("metallic_roughness", pbr, ploc, "metallicRoughnessTexture", None),
             ("normal", obj, loc, "normalTexture", "scale"),
@@ -140,6 +142,31 @@ class MaterialBuilder:
             if solid is not None:
                 material.solid_texture = parse_solid_texture(solid, child(xloc, "solid_texture"))
         return material
+
+    def _pbr_extensions(
+        self, material: Material, extensions: dict, eloc: str
+    ) -> list[tuple[str, dict, str, str, None]]:
+        """KHR_materials_ior and KHR_materials_specular into ``material``; the texture slots
+        the latter names (to be read with the core ones)."""
+        ior_ext = get_object(extensions, "KHR_materials_ior", eloc)
+        if ior_ext is not None:
+            iloc = child(eloc, "KHR_materials_ior")
+            ior = get_number(ior_ext, "ior", iloc, 1.5, minimum=0.0)
+            if 0.0 < ior < 1.0:
+                raise SceneError(iloc + "/ior", f"ior {ior} must be 0 or at least 1")
+            material.ior = ior
+        spec = get_object(extensions, "KHR_materials_specular", eloc)
+        if spec is None:
+            return []
+        sloc = child(eloc, "KHR_materials_specular")
+        material.specular = get_number(spec, "specularFactor", sloc, 1.0, minimum=0.0, maximum=1.0)
+        material.specular_color = np.array(
+            get_numbers(spec, "specularColorFactor", sloc, 3, [1.0] * 3, minimum=0.0), np.float32
+        )
+        return [
+            ("specular", spec, sloc, "specularTexture", None),
+            ("specular_color", spec, sloc, "specularColorTexture", None),
+        ]
 
     def texture_ref(
         self, info: dict, loc: str, srgb: bool, scale_key: str | None
