@@ -33,6 +33,7 @@ from bench.scenes import write_scenes  # noqa: E402
 
 CASES = [  # scene, width, height, shading, our extra settings
     ("sphere_100k", 1024, 1024, "phong", {}),
+    ("sphere_100k", 1024, 1024, "phong", {"reflectance": "pbr"}),  # no peer: it draws Phong
     ("sphere_1m", 1024, 1024, "phong", {}),
     ("sphere_1m", 1024, 1024, "gouraud", {}),
     ("textured_plane", 1920, 1080, "phong", {"texture_filter": "trilinear"}),
@@ -52,11 +53,14 @@ def ours(
     threads: int,
 ) -> dict:
     # The peer culls back faces of single-sided materials; so do we here, for the same work.
+    # The peer draws the README's Phong mapping: so do we (glTF's default would be PBR).
     settings = {
         "width": width,
         "height": height,
         "shading": shading,
         "cull_backfaces": True,
+        "reflectance": "phong",
+        "tone_mapping": "none",
         **extra,
     }
     proc = subprocess.run(
@@ -155,14 +159,16 @@ def main() -> int:
     out_dir = Path(tempfile.mkdtemp(prefix="bench-"))
     rows = []
     for name, w, h, shading, extra in CASES:
+        reflectance = extra.get("reflectance", "phong")
+        label = shading if reflectance == "phong" else f"{shading} ({reflectance})"
         mine_png, peer_png = (
-            out_dir / f"{name}-{shading}-ours.png",
-            out_dir / f"{name}-{shading}-peer.png",
+            out_dir / f"{name}-{shading}-{reflectance}-ours.png",
+            out_dir / f"{name}-{shading}-{reflectance}-peer.png",
         )
         mine = ours(scenes[name], w, h, shading, extra, args.n, mine_png, 2)
         one = ours(scenes[name], w, h, shading, extra, args.n, mine_png.with_suffix(".1.png"), 1)
         theirs = None
-        if args.peer_python:
+        if args.peer_python and reflectance == "phong":
             theirs = peer(
                 args.peer_python,
                 Path(args.peer_dir),
@@ -179,7 +185,7 @@ def main() -> int:
                 "scene": name,
                 "triangles": mine["triangles"],
                 "size": f"{w}×{h}",
-                "shading": shading,
+                "shading": label,
                 "ours_ms": mine["median_ms"],
                 "ours_min_ms": mine["min_ms"],
                 "ours_1_thread_ms": one["median_ms"],

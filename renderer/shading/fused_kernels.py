@@ -292,60 +292,6 @@ def _shadow(maps, depths, first, count, px, py, pz, nx, ny, nz):
     return _F1
 
 
-@njit(cache=True)
-def _pbr_pixel(
-    item, b0, b1, b2, mtl, rough, ke_s0, ke_s1, ke_s2, ambient_s, sw_s, sc_s0, sc_s1, sc_s2,
-    emissive, ior_f0, spec_w, spec_c, px, py, pz, nx, ny, nz, vx, vy, vz, lights, ambient,
-    shadow_maps, shadow_depths, light_maps, has_env, env_texels, env_offsets, env_widths,
-    env_heights, env_turn, env_intensity, env_texel_scale,
-):  # fmt: skip  # noqa: ANN001
-    """The PBR colour of one pixel (README "Reflectance"): K_E + c_diff I_AL (occlusion-scaled)
-    + Σ_i (c_diff (1 − F) N·L / π + F D Vis N·L) S_i E_i (renderer.shading.pbr_kernels), and
-    the environment (until image-based lighting) as Phong's reflection weighted by F0."""
-    cd0, cd1, cd2 = _diffuse(b0, mtl), _diffuse(b1, mtl), _diffuse(b2, mtl)
-    weight = spec_w[item] * sw_s
-    ior = ior_f0[item]
-    f00 = surface_f0(b0, mtl, min(ior * (spec_c[0, item] * sc_s0), _F1) * weight)
-    f01 = surface_f0(b1, mtl, min(ior * (spec_c[1, item] * sc_s1), _F1) * weight)
-    f02 = surface_f0(b2, mtl, min(ior * (spec_c[2, item] * sc_s2), _F1) * weight)
-    f90 = weight + (_F1 - weight) * mtl
-    alpha2 = alpha_squared(rough)
-    dif0 = dif1 = dif2 = spe0 = spe1 = spe2 = _F0
-    for i in range(lights.shape[0]):
-        shade = _F1
-        count = light_maps[i, 1]
-        if count > 0:
-            shade = _shadow(
-                shadow_maps, shadow_depths, light_maps[i, 0], count,
-                np.float64(px), np.float64(py), np.float64(pz),
-                np.float64(nx), np.float64(ny), np.float64(nz),
-            )  # fmt: skip
-        d0, d1, d2, s0, s1, s2 = pbr_light(
-            lights, i, px, py, pz, nx, ny, nz, vx, vy, vz, f00, f01, f02, f90, alpha2, shade
-        )
-        r0 = np.float32(lights[i, 1])
-        r1 = np.float32(lights[i, 2])
-        r2 = np.float32(lights[i, 3])
-        dif0 += d0 * r0
-        dif1 += d1 * r1
-        dif2 += d2 * r2
-        spe0 += s0 * r0
-        spe1 += s1 * r1
-        spe2 += s2 * r2
-    c0 = emissive[0, item] * ke_s0 + cd0 * ambient_s * ambient[0] + cd0 * dif0 + spe0
-    c1 = emissive[1, item] * ke_s1 + cd1 * ambient_s * ambient[1] + cd1 * dif1 + spe1
-    c2 = emissive[2, item] * ke_s2 + cd2 * ambient_s * ambient[2] + cd2 * dif2 + spe2
-    if has_env:
-        e0, e1, e2 = _environment(
-            env_texels, env_offsets, env_widths, env_heights, env_turn, env_texel_scale,
-            nx, ny, nz, vx, vy, vz, np.float32(_shininess(rough)),
-        )  # fmt: skip
-        c0 += f00 * (e0 * env_intensity)
-        c1 += f01 * (e1 * env_intensity)
-        c2 += f02 * (e2 * env_intensity)
-    return c0, c1, c2
-
-
 @njit(cache=True, parallel=True)
 def shade_kernel(
     mode, triangle, bary, dbary_dx, dbary_dy, front, faces, face_item,
@@ -619,14 +565,51 @@ def shade_kernel(
             else:
                 vx, vy, vz = _unit(eye[0] - px, eye[1] - py, eye[2] - pz)
             if pbr[item]:
-                c0, c1, c2 = _pbr_pixel(
-                    item, b0, b1, b2, mtl, rough, ke_s0, ke_s1, ke_s2, ambient_s,
-                    sw_s, sc_s0, sc_s1, sc_s2, emissive, ior_f0, spec_w, spec_c,
-                    px, py, pz, nx, ny, nz, vx, vy, vz, lights, ambient,
-                    shadow_maps, shadow_depths, light_maps,
-                    has_env, env_texels, env_offsets, env_widths, env_heights, env_turn,
-                    env_intensity, env_texel_scale,
-                )  # fmt: skip
+                # README "Reflectance" (renderer.shading.pbr_kernels): K_E + c_diff I_AL O
+                # + Σ_i (c_diff (1 − F) N·L / π + F D Vis N·L) S_i E_i, written out here (a
+                # call per pixel, or an inlined helper with this many arguments, cost more)
+                cd0, cd1, cd2 = _diffuse(b0, mtl), _diffuse(b1, mtl), _diffuse(b2, mtl)
+                weight = spec_w[item] * sw_s
+                f0i = ior_f0[item]
+                f00 = surface_f0(b0, mtl, min(f0i * (spec_c[0, item] * sc_s0), _F1) * weight)
+                f01 = surface_f0(b1, mtl, min(f0i * (spec_c[1, item] * sc_s1), _F1) * weight)
+                f02 = surface_f0(b2, mtl, min(f0i * (spec_c[2, item] * sc_s2), _F1) * weight)
+                f90 = weight + (_F1 - weight) * mtl
+                alpha2 = alpha_squared(rough)
+                dif0 = dif1 = dif2 = spe0 = spe1 = spe2 = _F0
+                for i in range(lights.shape[0]):
+                    shade = _F1
+                    count = light_maps[i, 1]
+                    if count > 0:
+                        shade = _shadow(
+                            shadow_maps, shadow_depths, light_maps[i, 0], count,
+                            np.float64(px), np.float64(py), np.float64(pz),
+                            np.float64(nx), np.float64(ny), np.float64(nz),
+                        )  # fmt: skip
+                    d0, d1, d2, s0, s1, s2 = pbr_light(
+                        lights, i, px, py, pz, nx, ny, nz, vx, vy, vz, f00, f01, f02, f90,
+                        alpha2, shade,
+                    )  # fmt: skip
+                    r0 = np.float32(lights[i, 1])
+                    r1 = np.float32(lights[i, 2])
+                    r2 = np.float32(lights[i, 3])
+                    dif0 += d0 * r0
+                    dif1 += d1 * r1
+                    dif2 += d2 * r2
+                    spe0 += s0 * r0
+                    spe1 += s1 * r1
+                    spe2 += s2 * r2
+                c0 = emissive[0, item] * ke_s0 + cd0 * ambient_s * ambient[0] + cd0 * dif0 + spe0
+                c1 = emissive[1, item] * ke_s1 + cd1 * ambient_s * ambient[1] + cd1 * dif1 + spe1
+                c2 = emissive[2, item] * ke_s2 + cd2 * ambient_s * ambient[2] + cd2 * dif2 + spe2
+                if has_env:  # until image-based lighting: Phong's reflection weighted by F0
+                    e0, e1, e2 = _environment(
+                        env_texels, env_offsets, env_widths, env_heights, env_turn,
+                        env_texel_scale, nx, ny, nz, vx, vy, vz, np.float32(_shininess(rough)),
+                    )  # fmt: skip
+                    c0 += f00 * (e0 * env_intensity)
+                    c1 += f01 * (e1 * env_intensity)
+                    c2 += f02 * (e2 * env_intensity)
                 out_rgba[0, k] = c0 * alpha
                 out_rgba[1, k] = c1 * alpha
                 out_rgba[2, k] = c2 * alpha
