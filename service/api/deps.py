@@ -33,9 +33,11 @@ ACCEPTED_TYPES = (*JSON_TYPES, MULTIPART, GLB, GLTF_JSON)
 # Settings that may be given as query parameters with a raw model/gltf-* body.
 QUERY_INT = ("width", "height", "samples", "scene")
 QUERY_BOOL = ("cull_backfaces", "shadows", "headlight")
+QUERY_FLOAT = ("exposure",)
 QUERY_STR = (
     "shading",
     "reflectance",
+    "tone_mapping",
     "visibility",
     "rasterizer",
     "interpolation",
@@ -44,7 +46,7 @@ QUERY_STR = (
     "color_space",
 )
 QUERY_LIST = ("outputs",)
-QUERY_SETTINGS = QUERY_INT + QUERY_BOOL + QUERY_STR + QUERY_LIST
+QUERY_SETTINGS = QUERY_INT + QUERY_BOOL + QUERY_FLOAT + QUERY_STR + QUERY_LIST
 # A turntable batch with a raw body (jobs only): query name -> settings.turntable field.
 QUERY_TURNTABLE = {
     "turntable": "frames",
@@ -351,6 +353,12 @@ def _query_settings(
                 errors.append({"loc": ["query", name], "msg": "must be true or false"})
                 continue
             out[name] = value == "true"
+        elif name in QUERY_FLOAT:
+            try:
+                out[name] = float(value)
+            except ValueError:
+                errors.append({"loc": ["query", name], "msg": "must be a number"})
+                continue
         else:
             out[name] = value
     if errors:
