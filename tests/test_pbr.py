@@ -11,7 +11,7 @@ import struct
 import numpy as np
 import pytest
 
-from helpers import unit_sphere_hits
+from tests.helpers import png_base64, unit_sphere_hits
 from renderer.loading import load_scene_bytes
 from renderer.outputs import encode_output, output_planes, tone_mapped
 from renderer.render import render
@@ -277,8 +277,6 @@ def test_khr_materials_specular_scales_f0_and_f90() -> None:
 
 def test_specular_textures_multiply_the_factors() -> None:
     """specularTexture's A and specularColorTexture's RGB (sRGB) scale the factors."""
-    from helpers import png_base64
-
     spec_png = np.full((2, 2, 4), [255, 255, 255, 128], np.uint8)  # A = 128/255
     colour_png = np.full((2, 2, 3), [255, 188, 0], np.uint8)  # sRGB 188 → 0.5029
     images = [png_base64(spec_png), png_base64(colour_png)]
