@@ -60,6 +60,8 @@ CASES = {
     "painter": ({"visibility": "painter"}, PERSPECTIVE),
     "culled_supersampled": ({"cull_backfaces": True, "samples": 4}, PERSPECTIVE),
     "shadows": ({"shadows": True}, PERSPECTIVE),
+    "pbr_perspective": ({"reflectance": "pbr"}, PERSPECTIVE),
+    "pbr_orthographic_shadows": ({"reflectance": "pbr", "shadows": True}, ORTHO),
     # The camera inside the scene: triangles cross the near plane and are cut.
     "near_clipped": ({}, {"eye": [0, 0, 0.2], "target": [0, 0, -1], "znear": 0.05}),
 }
@@ -105,10 +107,16 @@ def test_alpha_mask_and_blend_are_the_same_with_both_kernels(monkeypatch: pytest
     _assert_same(a, b)
 
 
-@pytest.mark.parametrize("texture_filter", ["trilinear", "anisotropic", "summed_area"])
-def test_textured_scene_is_the_same_with_both_kernels(texture_filter, monkeypatch):
+@pytest.mark.parametrize(
+    "texture_filter, reflectance",
+    [("trilinear", "phong"), ("anisotropic", "phong"), ("summed_area", "phong"),
+     ("trilinear", "pbr")],
+)  # fmt: skip
+def test_textured_scene_is_the_same_with_both_kernels(texture_filter, reflectance, monkeypatch):
     """Base colour, normal and metallic-roughness maps on a grazing plane and a sphere, a
-    masked textured quad, vertex-colour-free materials with overrides beside them."""
+    masked textured quad, vertex-colour-free materials with overrides beside them (under PBR
+    the reference's stage path and the fused kernel evaluate the BRDF from the mapped
+    metallic and roughness)."""
     rng = np.random.default_rng(5)
     colour = png_base64(rng.integers(0, 256, (32, 32, 3), dtype=np.uint8))
     normal = png_base64(
@@ -131,7 +139,9 @@ def test_textured_scene_is_the_same_with_both_kernels(texture_filter, monkeypatc
         "lights": LIGHTS,
         "camera": {"eye": [0.4, 0.3, 2.6], "target": [0, -0.4, 0]},
     }
-    s = RenderSettings(width=120, height=80, texture_filter=texture_filter)
+    s = RenderSettings(
+        width=120, height=80, texture_filter=texture_filter, reflectance=reflectance
+    )
     a, b = _both(doc, s, monkeypatch)
     assert (a.triangle_ids >= 0).sum() > 5000
     _assert_same(a, b)

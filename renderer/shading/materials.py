@@ -62,10 +62,13 @@ class MaterialTable:
         mats = geometry.materials
         n = len(mats)
 
+        pbr = [uses_pbr(m, reflectance) for m in mats]
+
         def override(key: str, size: int) -> np.ndarray:
+            # PBR slots have no Phong terms to override (reflectance "pbr" ignores them)
             out = np.full((size, n), np.nan, np.float32)
             for i, m in enumerate(mats):
-                if key in m.phong:
+                if key in m.phong and not pbr[i]:
                     out[:, i] = np.broadcast_to(np.asarray(m.phong[key], np.float32), (size,))
             return out
 
@@ -89,7 +92,7 @@ class MaterialTable:
             mask_cutoff=np.array(
                 [m.alpha_cutoff if m.alpha_mode == "mask" else np.nan for m in mats], np.float32
             ),
-            pbr=np.array([uses_pbr(m, reflectance) for m in mats], bool),
+            pbr=np.array(pbr, bool),
             ior_f0=np.array([((m.ior - 1) / (m.ior + 1)) ** 2 for m in mats], np.float32),
             specular=np.array([m.specular for m in mats], np.float32),
             specular_color=np.array(
@@ -102,7 +105,8 @@ class MaterialTable:
 
 @dataclass
 class SurfaceTerms:
-    """Phong terms at N points: colours (3, N), ``alpha`` and ``shininess`` (N,)."""
+    """Phong terms at N points: colours (3, N), ``alpha`` and ``shininess`` (N,); the
+    (mapped) ``metallic`` and ``roughness`` (N,) they came from, which the PBR BRDF reads."""
 
     base: np.ndarray
     alpha: np.ndarray
@@ -112,6 +116,8 @@ class SurfaceTerms:
     ke: np.ndarray
     shininess: np.ndarray
     unlit: np.ndarray
+    metallic: np.ndarray
+    roughness: np.ndarray
 
     def take(self, index: np.ndarray) -> SurfaceTerms:
         """The terms at points ``index`` (N',); a broadcast view when all are the same."""
@@ -190,6 +196,8 @@ def material_terms(
         ke=pick(table.ke, lambda: table.emissive[:, slot]),
         shininess=pick(table.shininess, lambda: phong.shininess(roughness)),
         unlit=table.unlit[slot],
+        metallic=np.broadcast_to(np.asarray(metallic, np.float32), (n,)),
+        roughness=np.broadcast_to(np.asarray(roughness, np.float32), (n,)),
     )
 
 
@@ -216,10 +224,12 @@ def _material_terms_numba(
     shininess, alpha = np.empty(n, np.float32), np.empty(n, np.float32)
     unlit = np.empty(n, bool)
     rgba = kernel_input(np.broadcast_to(base, (4, n)), np.float32)
+    metallic = kernel_input(np.broadcast_to(metallic, (n,)), np.float32)
+    roughness = kernel_input(np.broadcast_to(roughness, (n,)), np.float32)
     materials_kernels.material_terms_kernel(
         rgba,
-        kernel_input(np.broadcast_to(metallic, (n,)), np.float32),
-        kernel_input(np.broadcast_to(roughness, (n,)), np.float32),
+        metallic,
+        roughness,
         kernel_input(slot, np.int64),
         table.kd,
         table.ka,
@@ -235,7 +245,7 @@ def _material_terms_numba(
         unlit,
     )
     ka, kd, ks, ke = colours
-    return SurfaceTerms(rgba[:3], alpha, ka, kd, ks, ke, shininess, unlit)
+    return SurfaceTerms(rgba[:3], alpha, ka, kd, ks, ke, shininess, unlit, metallic, roughness)
 
 
 def _combine_numba(terms: SurfaceTerms, sums: LightSums, ambient: np.ndarray) -> np.ndarray:

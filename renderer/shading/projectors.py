@@ -12,7 +12,7 @@ last one wins.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -97,4 +97,4 @@ def project(
         kd[:, hit] = rgb
     if base is None:
         return terms
-    return SurfaceTerms(base, terms.alpha, ka, kd, terms.ks, terms.ke, terms.shininess, terms.unlit)
+    return replace(terms, base=base, ka=ka, kd=kd)

@@ -122,16 +122,16 @@ class FrameShading:
     ) -> LightSums:
         """The light sums at (3, N) points of material slots ``slot`` by each slot's model:
         Phong's (:meth:`light`) where it is Phong, the PBR BRDF's
-        (:func:`renderer.shading.lighting.pbr_light_sums`, from the terms' base colour and the
-        slots' metallic, roughness, ior and specular factors) where it is PBR; combine them
-        with :meth:`model_terms`."""
+        (:func:`renderer.shading.lighting.pbr_light_sums`, from the terms' base colour,
+        metallic and roughness and the slots' ior and specular factors) where it is PBR;
+        combine them with :meth:`model_terms`."""
         t = self.table
         pbr = t.pbr[slot]
         if not pbr.any():
             return self.light(points, normals, terms.shininess, view_dirs)
         if view_dirs is None:
             view_dirs = self.view_dirs(points)
-        metallic, weight = t.metallic[slot], t.specular[slot]
+        metallic, weight = terms.metallic, t.specular[slot]
         dielectric = np.minimum(t.ior_f0[slot] * t.specular_color[:, slot], 1.0) * weight
         f0 = dielectric + (terms.base - dielectric) * metallic
         f90 = weight + (1.0 - weight) * metallic
@@ -142,7 +142,7 @@ class FrameShading:
             self.lights,
             f0,
             f90,
-            t.roughness[slot],
+            terms.roughness,
             self.shadows(points, normals),
         )
         if pbr.all():
