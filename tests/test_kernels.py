@@ -139,9 +139,7 @@ def test_textured_scene_is_the_same_with_both_kernels(texture_filter, reflectanc
         "lights": LIGHTS,
         "camera": {"eye": [0.4, 0.3, 2.6], "target": [0, -0.4, 0]},
     }
-    s = RenderSettings(
-        width=120, height=80, texture_filter=texture_filter, reflectance=reflectance
-    )
+    s = RenderSettings(width=120, height=80, texture_filter=texture_filter, reflectance=reflectance)
     a, b = _both(doc, s, monkeypatch)
     assert (a.triangle_ids >= 0).sum() > 5000
     _assert_same(a, b)
