@@ -40,6 +40,7 @@ from renderer.scene.posing import pose_scene
 from renderer.settings import Limits, RenderSettings, check_limits
 from renderer.shading.environment import EnvironmentMap, environment_from_settings
 from renderer.shading.lighting import headlight
+from renderer.shading.pbr import PBR_HEADLIGHT_LUX, draws_pbr, resolved_tone_mapping
 from renderer.shading.shader import Shader
 
 
@@ -212,6 +213,7 @@ def _render(
             "pixels": settings.width * (out_y1 - out_y0),
             "timings_ms": laps.timings,
             "warnings": list(scene.warnings),
+            "tone_mapping": resolved_tone_mapping(geometry.materials, settings),
             **({"visibility": setup.paint.stats} if setup.paint is not None else {}),
         },
     )
@@ -240,7 +242,8 @@ def set_up(
         raise SceneError(["scene"], "the scene's lines and points are all behind the camera")
     lights = scene.world_lights()
     if not lights and settings.headlight:
-        lights = [headlight(camera.forward)]
+        pbr = draws_pbr(geometry.materials, settings)
+        lights = [headlight(camera.forward, PBR_HEADLIGHT_LUX if pbr else 1.0)]
     return scene, geometry, camera, lights
 
 

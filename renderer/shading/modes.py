@@ -95,8 +95,8 @@ class PhongMode(ShadingMode):
         f, terms, normals = self.frame, px.terms, px.normals
         points = px.lerp(f.positions)
         view_dirs = f.view_dirs(points)
-        sums = f.light(points, normals, terms.shininess, view_dirs)
-        rgb = combine(terms, sums, f.ambient)
+        sums = f.model_light(points, normals, px.slot, terms, view_dirs)
+        rgb = combine(f.model_terms(px.slot, terms), sums, f.ambient)
         if f.environment is not None:
             reflected = add_environment(
                 rgb,
@@ -123,11 +123,12 @@ class GouraudMode(ShadingMode):
         vertex_item = np.zeros(g.positions.shape[0], np.int32)
         vertex_item[g.faces.ravel()] = np.repeat(g.face_material, 3)
         terms = frame.terms(vertex_item, frame.colors if frame.has_colors else None)
-        self.vertex_sums = frame.light(frame.positions, frame.normals, terms.shininess)
+        self.vertex_sums = frame.model_light(frame.positions, frame.normals, vertex_item, terms)
 
     def shade(self, px: ChunkPixels) -> Shaded:
         sums = LightSums(px.lerp(self.vertex_sums.diffuse), px.lerp(self.vertex_sums.specular))
-        return combine(px.terms, sums, self.frame.ambient), px.terms.alpha, px.normals
+        terms = self.frame.model_terms(px.slot, px.terms)
+        return combine(terms, sums, self.frame.ambient), px.terms.alpha, px.normals
 
 
 class FlatMode(ShadingMode):
@@ -149,11 +150,13 @@ class FlatMode(ShadingMode):
         face_n = normalize_soa(np.ascontiguousarray(face_n.T, np.float32))
         face_n = np.where(vis.front[first], face_n, -face_n)
         # The specular exponent of the face's material (a roughness map varies it per pixel;
-        # the lighting is once per face).
-        shininess = f.terms(g.face_material[tris], None).shininess
-        sums = f.light(centroid, face_n, shininess)
+        # the lighting is once per face); PBR faces by the BRDF from the material's factors.
+        slot = g.face_material[tris]
+        face_terms = f.terms(slot, None)
+        sums = f.model_light(centroid, face_n, slot, face_terms)
         per_pixel = LightSums(sums.diffuse[:, inverse], sums.specular[:, inverse])
-        return combine(px.terms, per_pixel, f.ambient), px.terms.alpha, face_n[:, inverse]
+        terms = f.model_terms(px.slot, px.terms)
+        return combine(terms, per_pixel, f.ambient), px.terms.alpha, face_n[:, inverse]
 
 
 class UnlitMode(ShadingMode):
