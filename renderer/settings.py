@@ -116,14 +116,33 @@ class CameraSettings(BaseModel):
         return self
 
 
+BuiltInEnvironment = Literal["neutral"]
+BUILT_IN_ENVIRONMENTS: tuple[str, ...] = get_args(BuiltInEnvironment)
+"""The environments built in (renderer/shading/environment.py ``BUILT_IN``), by name."""
+EnvironmentChoice = Literal[BuiltInEnvironment, "none"]
+ENVIRONMENT_CHOICES: tuple[str, ...] = get_args(EnvironmentChoice)
+
+
 class EnvironmentSettings(BaseModel):
-    """An equirectangular environment image (base64 PNG, JPEG, EXR or Radiance HDR)."""
+    """An environment: an equirectangular image (base64 PNG, JPEG, EXR or Radiance HDR) or a
+    built-in one by ``name``, its radiance scaled by ``intensity`` and turned about +Y."""
 
     model_config = ConfigDict(extra="forbid")
 
-    image: str = Field(..., min_length=1)
+    image: str | None = Field(None, min_length=1, description="base64 equirectangular image")
+    name: BuiltInEnvironment | None = Field(
+        None, description="a built-in environment instead of an image"
+    )
     intensity: float = Field(1.0, ge=0.0)
     rotation_deg: float = 0.0
+
+    @model_validator(mode="after")
+    def _one_source(self) -> EnvironmentSettings:
+        if (self.image is None) == (self.name is None):
+            raise ValueError("give either 'image' or 'name' (a built-in environment)")
+        if not (math.isfinite(self.intensity) and math.isfinite(self.rotation_deg)):
+            raise ValueError("intensity and rotation_deg must be finite")
+        return self
 
 
 class WireframeSettings(BaseModel):
@@ -314,7 +333,13 @@ class RenderSettings(BaseModel):
     shadows: bool = False
     ambient: Vec3 = Field(default_factory=lambda: [0.1, 0.1, 0.1])
     headlight: bool = True
-    environment: EnvironmentSettings | None = None
+    environment: EnvironmentSettings | EnvironmentChoice | None = Field(
+        None,
+        description="light and reflections from around the scene: an image or a built-in"
+        " environment ({image|name, intensity, rotation_deg}, or a name alone); 'none': no"
+        " environment; unset: 'neutral' lights PBR materials (and is the 'environment'"
+        " background), Phong materials get no environment reflection",
+    )
     wireframe: WireframeSettings = Field(default_factory=WireframeSettings)
     toon: ToonSettings = Field(default_factory=ToonSettings)
     hatching: HatchingSettings = Field(default_factory=HatchingSettings)
@@ -350,10 +375,16 @@ class RenderSettings(BaseModel):
             raise ValueError("samples must be a square number (1, 4, 9, 16, ...)")
         return v
 
+    @field_validator("environment", mode="before")
+    @classmethod
+    def _environment_name(cls, v: Any) -> Any:
+        """A built-in environment's name alone means ``{"name": name}`` (one shape after)."""
+        return {"name": v} if isinstance(v, str) and v in BUILT_IN_ENVIRONMENTS else v
+
     @model_validator(mode="after")
     def _background(self) -> RenderSettings:
-        if self.background == "environment" and self.environment is None:
-            raise ValueError("background 'environment' needs an environment map")
+        if self.background == "environment" and self.environment == "none":
+            raise ValueError("background 'environment' needs an environment (not 'none')")
         if not isinstance(self.background, str) and not all(
             math.isfinite(v) for v in self.background
         ):

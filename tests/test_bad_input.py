@@ -132,7 +132,7 @@ def test_settings_outside_the_schema():
         {"visibility": "raytrace"},
         {"format": "gif"},
         {"ambient": [0.1, 0.1]},
-        {"background": "environment"},
+        {"background": "environment", "environment": "none"},
         {"camera": {"eye": [0, 0, 1], "fx": 100}},
         {"colour": 1},
         {"outputs": ["secret.txt"]},

@@ -37,7 +37,11 @@ from renderer.pipeline.wireframe import wireframe_margin
 from renderer.scene.model import Scene, WorldLight
 from renderer.scene.posing import pose_scene
 from renderer.settings import Limits, RenderSettings, check_limits
-from renderer.shading.environment import EnvironmentMap, environment_from_settings
+from renderer.shading.environment import (
+    EnvironmentMap,
+    default_environment,
+    environment_from_settings,
+)
 from renderer.shading.lighting import headlight
 from renderer.shading.shader import Shader
 
@@ -175,11 +179,9 @@ def _render(
     setup = set_up_triangles(
         tris, geometry, camera, settings, width, height, kernels, drawn, limits
     )
-    environment = None
-    if settings.environment is not None:
-        environment = environment_from_settings(
-            settings.environment, max_pixels=limits.max_texture_pixels
-        )
+    environment = environment_from_settings(
+        settings.environment, max_pixels=limits.max_texture_pixels
+    )
     shader = Shader(geometry, lights, camera, settings, limits.max_texture_pixels, environment)
     laps.lap("triangle_setup")
 
@@ -319,8 +321,11 @@ def draw_bands(
     background = background_color(settings)
     frame = Frame.allocate(width, y1 - y0, background, row0=y0, frame_height=height)
     behind = None
-    if settings.background == "environment" and environment is not None:
-        behind = (camera, environment, settings.environment.intensity)
+    if settings.background == "environment":
+        if environment is None and settings.environment is None:
+            environment = default_environment()  # unset: the neutral one, also behind
+        if environment is not None:
+            behind = (camera, environment, environment.intensity)
     transmissive = transmissive_raster(setup, shader.geometry)
     drawer = BandDrawer(
         setup,
@@ -339,7 +344,7 @@ def draw_bands(
     raster_ms, shade_ms = drawer(band_ranges(width, height, y0, y1))
     if transmissive is not None:  # over the finished frame behind
         t0 = time.perf_counter()
-        lookup = None if environment is None else (environment, settings.environment.intensity)
+        lookup = None if environment is None else (environment, environment.intensity)
         draw_transmission(
             setup,
             shader,

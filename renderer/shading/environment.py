@@ -20,7 +20,9 @@ near the poles the blur is narrower in angle than at the equator (documented lim
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -33,6 +35,9 @@ from renderer.textures.texture import (
     decode_settings_image,
     decode_texture,
 )
+
+if TYPE_CHECKING:
+    from renderer.settings import EnvironmentSettings
 
 PHONG_LOBE = 0.83
 """θ_lobe / roughness²: half-width (radians) of the cos^n lobe at half maximum, n = 2/r⁴ − 2."""
@@ -52,14 +57,22 @@ class EnvironmentMap:
 
     texture: Texture
     rotation_deg: float = 0.0
+    intensity: float = 1.0
+    """The settings' ``intensity``: what the callers multiply the map's radiance by."""
 
     @classmethod
-    def from_array(cls, rgb: np.ndarray, rotation_deg: float = 0.0) -> EnvironmentMap:
+    def from_array(
+        cls, rgb: np.ndarray, rotation_deg: float = 0.0, intensity: float = 1.0
+    ) -> EnvironmentMap:
         """From an (H, W, 3 or 4) linear float array, row 0 the top (straight up)."""
         rgb = np.asarray(rgb, np.float32)
         rgba = np.ones(rgb.shape[:2] + (4,), np.float32)
         rgba[..., : min(3, rgb.shape[2])] = rgb[..., :3]
-        return cls(Texture(rgba, name="environment"), float(rotation_deg))
+        return cls(Texture(rgba, name="environment"), float(rotation_deg), float(intensity))
+
+    def turned(self, rotation_deg: float, intensity: float) -> EnvironmentMap:
+        """The same map (the same texture and its cached tables) turned and scaled anew."""
+        return EnvironmentMap(self.texture, float(rotation_deg), float(intensity))
 
     @property
     def width(self) -> int:
@@ -96,15 +109,111 @@ def decode_environment(
 
 
 def environment_from_settings(
-    settings_environment, *, max_pixels: int, cache: TextureCache | None = TEXTURE_CACHE
-) -> EnvironmentMap:
-    """From ``RenderSettings.environment`` (``image`` base64, ``rotation_deg``)."""
-    return decode_environment(
+    settings_environment: EnvironmentSettings | str | None,
+    *,
+    max_pixels: int,
+    cache: TextureCache | None = TEXTURE_CACHE,
+) -> EnvironmentMap | None:
+    """From ``RenderSettings.environment``: an ``image`` (base64) or a built-in ``name``, with
+    its ``rotation_deg`` and ``intensity``; None for ``"none"`` and for unset (the caller picks
+    the default, :func:`default_environment`, where PBR materials are drawn)."""
+    if settings_environment is None or isinstance(settings_environment, str):
+        return None
+    if settings_environment.name is not None:
+        return built_in_environment(settings_environment.name).turned(
+            settings_environment.rotation_deg, settings_environment.intensity
+        )
+    env = decode_environment(
         settings_environment.image,
         rotation_deg=settings_environment.rotation_deg,
         max_pixels=max_pixels,
         cache=cache,
     )
+    env.intensity = float(settings_environment.intensity)
+    return env
+
+
+# --- built-in environments -------------------------------------------------------------------
+
+NEUTRAL_WIDTH = 512
+"""The neutral environment's equirectangular width (height: half of it)."""
+
+
+def _smooth_box(x: np.ndarray, half: float, soft: float) -> np.ndarray:
+    """1 inside |x| < half − soft, 0 beyond half + soft, a smoothstep between (radians)."""
+    t = np.clip((np.abs(x) - (half - soft)) / (2.0 * soft), 0.0, 1.0)
+    return 1.0 - t * t * (3.0 - 2.0 * t)
+
+
+NEUTRAL_SOFTBOXES = (
+    # azimuth (0: +Z, 90: +X, as the camera's), elevation, half width, half height (degrees),
+    # radiance
+    (40.0, 20.0, 18.0, 25.0, 6.0),  # key, front right
+    (-70.0, 10.0, 15.0, 20.0, 2.0),  # fill, left
+    (180.0, 30.0, 30.0, 10.0, 4.0),  # rim, behind
+)
+"""The neutral environment's soft area lights (rectangles in azimuth × elevation)."""
+
+
+def neutral_environment_image(width: int = NEUTRAL_WIDTH) -> np.ndarray:
+    """The built-in ``"neutral"`` environment: a grey studio, (width/2, width, 3) float32
+    linear radiance, row 0 straight up. Deterministic (a formula of the direction):
+
+    - walls: 0.45 at the horizon to 0.30 straight up; floor: 0.12 at the horizon to 0.08
+      straight down, the two blended over ±3° of elevation;
+    - a soft top light: + 3 within 20° of +Y, fading to 0 at 32°;
+    - three softboxes (:data:`NEUTRAL_SOFTBOXES`, edges softened over ±4°): a key light
+      front right (radiance 6), a fill on the left (2) and a rim light behind (4).
+
+    Grey everywhere (R = G = B), so it tints no material.
+    """
+    height = max(1, width // 2)
+    jj, ii = np.mgrid[0:height, 0:width]
+    uv = np.stack([(ii.ravel() + 0.5) / width, (jj.ravel() + 0.5) / height], axis=1)
+    d = equirect_to_direction(uv)
+    y = d[:, 1]
+    elevation = np.arcsin(np.clip(y, -1.0, 1.0))
+    azimuth = np.arctan2(d[:, 0], d[:, 2])
+    walls = 0.45 + (0.30 - 0.45) * np.clip(y, 0.0, 1.0)
+    floor = 0.12 + (0.08 - 0.12) * np.clip(-y, 0.0, 1.0)
+    t = np.clip((elevation + np.radians(3.0)) / np.radians(6.0), 0.0, 1.0)
+    radiance = floor + (walls - floor) * (t * t * (3.0 - 2.0 * t))
+    polar = np.arccos(np.clip(y, -1.0, 1.0))
+    radiance += 3.0 * _smooth_box(polar, np.radians(26.0), np.radians(6.0))
+    soft = np.radians(4.0)
+    for az, el, half_w, half_h, value in NEUTRAL_SOFTBOXES:
+        da = np.angle(np.exp(1j * (azimuth - np.radians(az))))  # wrapped to (−π, π]
+        box = _smooth_box(da, np.radians(half_w), soft) * _smooth_box(
+            elevation - np.radians(el), np.radians(half_h), soft
+        )
+        radiance += value * box
+    rgb = np.repeat(radiance.astype(np.float32)[:, None], 3, axis=1)
+    return rgb.reshape(height, width, 3)
+
+
+_BUILT_IN: dict[str, EnvironmentMap] = {}
+_BUILT_IN_LOCK = threading.Lock()
+BUILT_IN = {"neutral": neutral_environment_image}
+"""The built-in environments' images by name (settings.BuiltInEnvironment lists the names)."""
+
+
+def built_in_environment(name: str) -> EnvironmentMap:
+    """The built-in environment ``name`` (rotation 0, intensity 1), made once per process,
+    with its image-based-lighting tables (they are kept with its texture)."""
+    env = _BUILT_IN.get(name)
+    if env is None:
+        with _BUILT_IN_LOCK:
+            env = _BUILT_IN.get(name)
+            if env is None:
+                env = EnvironmentMap.from_array(BUILT_IN[name]())
+                env.texture.name = f"environment {name}"
+                _BUILT_IN[name] = env
+    return env
+
+
+def default_environment() -> EnvironmentMap:
+    """The environment lighting PBR materials when the settings give none: ``"neutral"``."""
+    return built_in_environment("neutral")
 
 
 def direction_to_equirect(directions: np.ndarray, rotation_deg: float = 0.0) -> np.ndarray:

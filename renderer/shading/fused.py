@@ -251,7 +251,7 @@ class FusedShading:
             _ro(pyr.widths, np.int32),
             _ro(pyr.heights, np.int32),
             np.float32(env.rotation_deg / 360.0),
-            np.float32(frame.settings.environment.intensity),
+            np.float32(env.intensity),
             np.float32(env.width / np.pi),
         ]
 

@@ -105,7 +105,7 @@ class PhongMode(ShadingMode):
                 normals,
                 view_dirs,
                 f.environment,
-                f.settings.environment.intensity,
+                f.environment.intensity,
             )
             rgb = np.where(~terms.unlit, reflected, rgb)
         return rgb, terms.alpha, normals

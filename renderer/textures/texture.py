@@ -15,7 +15,9 @@ import contextlib
 import hashlib
 import threading
 from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -158,6 +160,7 @@ class Texture:
         self._base: np.ndarray | None = np.ascontiguousarray(rgba, np.float32)
         self._pyramid: MipPyramid | None = None
         self._sat: SummedAreaTable | None = None
+        self._derived: dict[str, Any] = {}
         self._lock = threading.Lock()
         self.builds = {"pyramid": 0, "sat": 0}
 
@@ -169,6 +172,7 @@ class Texture:
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
+        self.__dict__.setdefault("_derived", {})
         self._lock = threading.Lock()
 
     @property
@@ -207,14 +211,31 @@ class Texture:
                     self.builds["sat"] += 1
         return self._sat
 
+    def derived(self, name: str, build: Callable[[Texture], Any]) -> Any:
+        """A table computed from this texture once by ``build(self)`` (an environment's
+        image-based-lighting tables), kept with it, and counted in :attr:`nbytes`, for as
+        long as the texture is (so a cached texture's tables are cached with it)."""
+        value = self._derived.get(name)
+        if value is None:
+            with self._lock:
+                value = self._derived.get(name)
+            if value is None:
+                built = build(self)  # outside the lock: build reads the pyramid
+                with self._lock:
+                    value = self._derived.setdefault(name, built)
+                    if value is built:
+                        self.builds[name] = self.builds.get(name, 0) + 1
+        return value
+
     @property
     def nbytes(self) -> int:
-        """Bytes held now (base or pyramid, plus the SAT if built)."""
+        """Bytes held now (base or pyramid, plus the SAT and derived tables if built)."""
         total = self._pyramid.nbytes if self._pyramid is not None else 0
         if self._base is not None:
             total += self._base.nbytes
         if self._sat is not None:
             total += self._sat.table.nbytes
+        total += sum(int(getattr(v, "nbytes", 0)) for v in self._derived.values())
         return total
 
     def __repr__(self) -> str:

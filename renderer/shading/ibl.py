@@ -1,0 +1,134 @@
+"""Image-based lighting tables (the lookups are :mod:`renderer.shading.ibl_kernels`).
+
+Per environment (its decoded texture), built once on first use and kept with the texture
+(``Texture.derived``), so an uploaded map is prefiltered once per worker process for as long
+as the texture cache (keyed by the image bytes' SHA-256, bounded) keeps it, and a built-in one
+once per process (at kernel warm-up):
+
+- ``sh``: (9, 3) float32, the irradiance's spherical-harmonic coefficients over π (E/π, the
+  radiance a white Lambertian surface reflects), projected from a pyramid level at most
+  :data:`SH_MAX_WIDTH` wide;
+- ``prefiltered``: a :class:`~renderer.textures.texture.MipPyramid` of LEVELS − 1
+  equirectangular levels, level k − 1 the map GGX-convolved for roughness k / (LEVELS − 1),
+  level 1 (roughness 0.2) at most :data:`PREFILTER_MAX_WIDTH` wide and each next one half as
+  wide (at least :data:`PREFILTER_MIN_WIDTH`).
+
+Once per process: the split-sum table :func:`split_sum_table` ((32, 32, 2) float32).
+Costs are measured in docs/textures.md.
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass
+
+import numpy as np
+
+from renderer.kernels import kernel_input
+from renderer.shading import ibl_kernels as ik
+from renderer.shading.environment import EnvironmentMap
+from renderer.textures.texture import MipPyramid, Texture
+
+SH_MAX_WIDTH = 512
+"""The SH projection reads the largest pyramid level at most this wide (bands 0-2 vary
+slowly: a box-filtered level keeps their integrals)."""
+PREFILTER_MAX_WIDTH = 256
+"""The first prefiltered level (roughness 0.2, α = 0.04) is at most this wide."""
+PREFILTER_MIN_WIDTH = 32
+_BAND_SCALE = np.array([1.0, 2.0 / 3.0, 0.25])
+"""Â_l / π for bands 0, 1, 2: the clamped cosine's SH convolution (Ramamoorthi, Hanrahan)."""
+
+
+@dataclass(frozen=True)
+class IBLTables:
+    """One environment's prefiltered lighting (see the module docstring)."""
+
+    sh: np.ndarray
+    prefiltered: MipPyramid
+
+    @property
+    def nbytes(self) -> int:
+        return int(self.sh.nbytes + self.prefiltered.nbytes)
+
+
+def project_sh(level: np.ndarray) -> np.ndarray:
+    """(9, 3) float64 radiance coefficients L_lm = ∫ L(ω) Y_lm(ω) dω of an (h, w, 4)
+    equirectangular image (row 0 straight up, rotation 0)."""
+    h, w = level.shape[:2]
+    texels = kernel_input(level.reshape(-1, 4), np.float32)
+    rows = np.empty((h, ik.SH_COUNT, 3), np.float64)
+    ik.sh9_project_kernel(texels, w, h, rows)
+    return rows.sum(axis=0)
+
+
+def irradiance_sh(pyramid: MipPyramid) -> np.ndarray:
+    """(9, 3) float32 coefficients of E(N)/π (``ibl_kernels.ibl_diffuse`` reads them)."""
+    k = 0
+    while k + 1 < pyramid.count and int(pyramid.widths[k]) > SH_MAX_WIDTH:
+        k += 1
+    coefficients = project_sh(pyramid.level(k))
+    scale = _BAND_SCALE[np.asarray(ik.SH_BAND)][:, None]
+    return (coefficients * scale).astype(np.float32)
+
+
+def prefiltered_sizes(width: int, height: int) -> list[tuple[int, int]]:
+    """(w, h) of the LEVELS − 1 prefiltered levels of a ``width`` × ``height`` map."""
+    first = max(PREFILTER_MIN_WIDTH, min(width // 2, PREFILTER_MAX_WIDTH))
+    sizes = []
+    for k in range(ik.LEVELS - 1):
+        w = max(PREFILTER_MIN_WIDTH, first >> k)
+        sizes.append((w, max(1, round(w * height / width))))
+    return sizes
+
+
+def prefilter(pyramid: MipPyramid, samples: int = ik.PREFILTER_SAMPLES) -> MipPyramid:
+    """The GGX-prefiltered levels of an environment's pyramid (module docstring): level k
+    (0-based) with ``samples`` × 2^k half vectors per texel (at most PREFILTER_MAX_SAMPLES);
+    each level has a quarter of the previous one's texels."""
+    texels = kernel_input(pyramid.texels, np.float32)
+    offsets = kernel_input(pyramid.offsets, np.int64)
+    widths = kernel_input(pyramid.widths, np.int32)
+    heights = kernel_input(pyramid.heights, np.int32)
+    sizes = prefiltered_sizes(int(pyramid.widths[0]), int(pyramid.heights[0]))
+    counts = np.array([w * h for w, h in sizes], np.int64)
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
+    out = np.empty((int(counts.sum()), 4), np.float32)
+    for k, ((w, h), start, count) in enumerate(zip(sizes, starts, counts, strict=True)):
+        roughness = (k + 1) / (ik.LEVELS - 1)
+        level = out[start : start + count]
+        level_samples = min(samples << k, ik.PREFILTER_MAX_SAMPLES)  # rougher: fewer texels
+        ik.prefilter_kernel(
+            texels, offsets, widths, heights, roughness, level_samples, w, h, level
+        )
+    return MipPyramid(
+        texels=out,
+        offsets=starts,
+        widths=np.array([w for w, _ in sizes], np.int32),
+        heights=np.array([h for _, h in sizes], np.int32),
+    )
+
+
+def _build(texture: Texture) -> IBLTables:
+    pyramid = texture.pyramid
+    return IBLTables(sh=irradiance_sh(pyramid), prefiltered=prefilter(pyramid))
+
+
+def ibl_tables(env: EnvironmentMap) -> IBLTables:
+    """The environment's tables, built on first use and kept with its texture."""
+    return env.texture.derived("ibl", _build)
+
+
+_LUT: list[np.ndarray] = []
+_LUT_LOCK = threading.Lock()
+
+
+def split_sum_table() -> np.ndarray:
+    """The split-sum table ((LUT_SIZE, LUT_SIZE, 2) float32, read-only: [roughness cell,
+    N·V cell] = (A, B)), computed once per process."""
+    if not _LUT:
+        with _LUT_LOCK:
+            if not _LUT:
+                table = np.empty((ik.LUT_SIZE, ik.LUT_SIZE, 2), np.float32)
+                ik.split_sum_kernel(ik.LUT_SIZE, ik.LUT_SAMPLES, table)
+                _LUT.append(kernel_input(table, np.float32))
+    return _LUT[0]
