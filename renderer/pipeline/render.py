@@ -183,7 +183,20 @@ def _render(
     environment = environment_from_settings(
         settings.environment, max_pixels=limits.max_texture_pixels
     )
-    shader = Shader(geometry, lights, camera, settings, limits.max_texture_pixels, environment)
+    ibl_environment = None
+    if draws_pbr(geometry.materials, settings):  # PBR materials: the default is "neutral"
+        ibl_environment = environment
+        if environment is None and settings.environment is None:
+            ibl_environment = default_environment()
+    shader = Shader(
+        geometry,
+        lights,
+        camera,
+        settings,
+        limits.max_texture_pixels,
+        environment,
+        ibl_environment,
+    )
     laps.lap("triangle_setup")
 
     with kernel_threads(threads):

@@ -21,6 +21,7 @@ from renderer.kernels import kernel_input, resolve_kernels
 from renderer.pipeline.rasterize import Visibility
 from renderer.scene.model import TextureRef
 from renderer.shading import fused_kernels as fk
+from renderer.shading.ibl import ibl_kernel_args
 from renderer.shading.lighting import pack_lights
 from renderer.textures import decode_texture, texcoord_of
 from renderer.textures.sampling import (
@@ -197,6 +198,7 @@ class FusedShading:
         self.ambient = _ro(frame.ambient, np.float32)
         self._pack_shadows(frame, lit)
         self._pack_environment(frame, lit)
+        self.ibl = ibl_kernel_args(frame.ibl_environment if lit else None)
 
     @classmethod
     def for_frame(
@@ -315,6 +317,7 @@ class FusedShading:
             self.shadow_depths,
             self.light_maps,
             *self.env,
+            *self.ibl,
             block_order_step(k),
             rgba,
             normals,

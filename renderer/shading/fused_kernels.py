@@ -26,6 +26,7 @@ import numpy as np
 from numba import njit, prange
 
 from renderer.shading import phong
+from renderer.shading.ibl_kernels import ibl_diffuse, ibl_specular, split_sum
 from renderer.shading.lighting_kernels import light_weights, pbr_light
 from renderer.shading.pbr_kernels import alpha_squared, surface_f0
 from renderer.textures.sampling_kernels import (
@@ -296,12 +297,14 @@ def _shadow(maps, depths, first, count, px, py, pz, nx, ny, nz):
 def _pbr_pixel(
     item, b0, b1, b2, mtl, rough, ke_s0, ke_s1, ke_s2, ambient_s, sw_s, sc_s0, sc_s1, sc_s2,
     emissive, ior_f0, spec_w, spec_c, px, py, pz, nx, ny, nz, vx, vy, vz, lights, ambient,
-    shadow_maps, shadow_depths, light_maps, has_env, env_texels, env_offsets, env_widths,
-    env_heights, env_turn, env_intensity, env_texel_scale,
+    shadow_maps, shadow_depths, light_maps, has_ibl, ibl_sh, ibl_rot, ibl_texels, ibl_offsets,
+    ibl_widths, ibl_heights, ibl_turn, ibl_intensity, pre_texels, pre_offsets, pre_widths,
+    pre_heights, lut,
 ):  # fmt: skip  # noqa: ANN001
-    """The PBR colour of one pixel (README "Reflectance"): K_E + c_diff I_AL (occlusion-scaled)
-    + Σ_i (c_diff (1 − F) N·L / π + F D Vis N·L) S_i E_i (renderer.shading.pbr_kernels), and
-    the environment (until image-based lighting) as Phong's reflection weighted by F0."""
+    """The PBR colour of one pixel (README "Reflectance"): K_E + Σ_i (c_diff (1 − F) N·L / π +
+    F D Vis N·L) S_i E_i (renderer.shading.pbr_kernels) + the environment's light
+    (renderer.shading.ibl_kernels, × occlusion × intensity): c_diff E(N)/π (1 − F0 A − F90 B)
+    + L_r(R) (F0 A + F90 B); without an environment c_diff I_AL (occlusion-scaled) instead."""
     cd0, cd1, cd2 = _diffuse(b0, mtl), _diffuse(b1, mtl), _diffuse(b2, mtl)
     weight = spec_w[item] * sw_s
     ior = ior_f0[item]
@@ -332,17 +335,29 @@ def _pbr_pixel(
         spe0 += s0 * r0
         spe1 += s1 * r1
         spe2 += s2 * r2
-    c0 = emissive[0, item] * ke_s0 + cd0 * ambient_s * ambient[0] + cd0 * dif0 + spe0
-    c1 = emissive[1, item] * ke_s1 + cd1 * ambient_s * ambient[1] + cd1 * dif1 + spe1
-    c2 = emissive[2, item] * ke_s2 + cd2 * ambient_s * ambient[2] + cd2 * dif2 + spe2
-    if has_env:
-        e0, e1, e2 = _environment(
-            env_texels, env_offsets, env_widths, env_heights, env_turn, env_texel_scale,
-            nx, ny, nz, vx, vy, vz, np.float32(_shininess(rough)),
-        )  # fmt: skip
-        c0 += f00 * (e0 * env_intensity)
-        c1 += f01 * (e1 * env_intensity)
-        c2 += f02 * (e2 * env_intensity)
+    c0 = emissive[0, item] * ke_s0 + cd0 * dif0 + spe0
+    c1 = emissive[1, item] * ke_s1 + cd1 * dif1 + spe1
+    c2 = emissive[2, item] * ke_s2 + cd2 * dif2 + spe2
+    if not has_ibl:
+        return (
+            c0 + cd0 * ambient_s * ambient[0],
+            c1 + cd1 * ambient_s * ambient[1],
+            c2 + cd2 * ambient_s * ambient[2],
+        )
+    # roughness unclamped (the prefiltered chain has a mirror level), N·V ≥ 0
+    r = min(max(rough, _F0), _F1)
+    a, b = split_sum(lut, max(nx * vx + ny * vy + nz * vz, _F0), r)
+    s0, s1, s2 = ibl_specular(
+        ibl_texels, ibl_offsets, ibl_widths, ibl_heights,
+        pre_texels, pre_offsets, pre_widths, pre_heights, ibl_turn,
+        nx, ny, nz, vx, vy, vz, r, a, b, f00, f01, f02, f90,
+    )  # fmt: skip
+    i0, i1, i2 = ibl_diffuse(ibl_sh, ibl_rot[0], ibl_rot[1], nx, ny, nz)
+    fb = f90 * b
+    scale = ambient_s * ibl_intensity
+    c0 += scale * (cd0 * i0 * (_F1 - (f00 * a + fb)) + s0)
+    c1 += scale * (cd1 * i1 * (_F1 - (f01 * a + fb)) + s1)
+    c2 += scale * (cd2 * i2 * (_F1 - (f02 * a + fb)) + s2)
     return c0, c1, c2
 
 
@@ -356,6 +371,8 @@ def shade_kernel(
     eye, back, orthographic, lights, blinn, ambient,
     shadow_maps, shadow_depths, light_maps,
     env_texels, env_offsets, env_widths, env_heights, env_turn, env_intensity, env_texel_scale,
+    ibl_sh, ibl_rot, ibl_texels, ibl_offsets, ibl_widths, ibl_heights, ibl_turn, ibl_intensity,
+    pre_texels, pre_offsets, pre_widths, pre_heights, lut,
     order_step, out_rgba, out_normals, out_keep,
 ):  # fmt: skip  # noqa: ANN001
     """Shades K visible pixels.
@@ -389,7 +406,9 @@ def shade_kernel(
             (L, 2) int64 first map and count per light (count 0: no shadows).
         env_texels, env_offsets, env_widths, env_heights: the environment's pyramid ((0, 4)
             texels: none); env_turn: rotation ÷ 360 (float32); env_intensity (float32);
-            env_texel_scale: the map's width ÷ π (float32).
+            env_texel_scale: the map's width ÷ π (float32). The Phong materials' reflection.
+        ibl_sh … lut: the PBR materials' environment (renderer.shading.ibl.ibl_kernel_args;
+            (0, 3) ibl_sh: none, the ambient I_AL instead).
         order_step: block order (sampling_kernels.block_order_step).
         out_rgba (4, K), out_normals (3, K) float32, out_keep (K,) bool: written.
     """
@@ -397,6 +416,7 @@ def shade_kernel(
     n_slots = active.shape[0]
     has_d = dbary_dx.shape[0] > 0
     has_env = env_texels.shape[0] > 0
+    has_ibl = ibl_sh.shape[0] > 0
     blocks = (n + BLOCK - 1) // BLOCK
     for q in prange(blocks):
         start = ((q * order_step) % blocks) * BLOCK
@@ -624,8 +644,9 @@ def shade_kernel(
                     sw_s, sc_s0, sc_s1, sc_s2, emissive, ior_f0, spec_w, spec_c,
                     px, py, pz, nx, ny, nz, vx, vy, vz, lights, ambient,
                     shadow_maps, shadow_depths, light_maps,
-                    has_env, env_texels, env_offsets, env_widths, env_heights, env_turn,
-                    env_intensity, env_texel_scale,
+                    has_ibl, ibl_sh, ibl_rot, ibl_texels, ibl_offsets, ibl_widths,
+                    ibl_heights, ibl_turn, ibl_intensity, pre_texels, pre_offsets, pre_widths,
+                    pre_heights, lut,
                 )  # fmt: skip
                 out_rgba[0, k] = c0 * alpha
                 out_rgba[1, k] = c1 * alpha

@@ -132,3 +132,47 @@ def split_sum_table() -> np.ndarray:
                 ik.split_sum_kernel(ik.LUT_SIZE, ik.LUT_SAMPLES, table)
                 _LUT.append(kernel_input(table, np.float32))
     return _LUT[0]
+
+
+def ibl_kernel_args(env: EnvironmentMap | None) -> list:
+    """The shading kernels' image-based-lighting arguments for ``env`` (None: none, an empty
+    ``ibl_sh``): ibl_sh (9, 3), ibl_rot (cos θ, sin θ), the map's pyramid (texels, offsets,
+    widths, heights), turn θ/360, intensity, the prefiltered levels' pyramid, the split-sum
+    table; every array read-only with one dtype (one kernel specialization)."""
+    if env is None:
+        return list(_NO_IBL)
+    tables = ibl_tables(env)
+    pyr, pre = env.texture.pyramid, tables.prefiltered
+    theta = np.radians(env.rotation_deg)
+    return [
+        kernel_input(tables.sh, np.float32),
+        kernel_input(np.array([np.cos(theta), np.sin(theta)]), np.float32),
+        kernel_input(pyr.texels, np.float32),
+        kernel_input(pyr.offsets, np.int64),
+        kernel_input(pyr.widths, np.int32),
+        kernel_input(pyr.heights, np.int32),
+        np.float32(env.rotation_deg / 360.0),
+        np.float32(env.intensity),
+        kernel_input(pre.texels, np.float32),
+        kernel_input(pre.offsets, np.int64),
+        kernel_input(pre.widths, np.int32),
+        kernel_input(pre.heights, np.int32),
+        split_sum_table(),
+    ]
+
+
+_NO_IBL = (
+    kernel_input(np.zeros((0, 3), np.float32), np.float32),
+    kernel_input(np.array([1.0, 0.0]), np.float32),
+    kernel_input(np.zeros((1, 4), np.float32), np.float32),
+    kernel_input(np.zeros(1, np.int64), np.int64),
+    kernel_input(np.ones(1, np.int32), np.int32),
+    kernel_input(np.ones(1, np.int32), np.int32),
+    np.float32(0.0),
+    np.float32(0.0),
+    kernel_input(np.zeros((1, 4), np.float32), np.float32),
+    kernel_input(np.zeros(1, np.int64), np.int64),
+    kernel_input(np.ones(1, np.int32), np.int32),
+    kernel_input(np.ones(1, np.int32), np.int32),
+    kernel_input(np.zeros((2, 2, 2), np.float32), np.float32),
+)

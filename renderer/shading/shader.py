@@ -57,7 +57,10 @@ class FrameShading:
         maps: the materials' texture maps (falsy when no material has any).
         lights: the lights in world space; shadow_maps: per light, or None without shadows.
         camera: the view; settings: the render settings; ambient: (3,) I_AL.
-        environment: the environment map, or None.
+        environment: the environment map the settings give (Phong materials reflect it), or
+            None.
+        ibl_environment: the environment lighting the PBR materials (the settings' or the
+            default neutral one; renderer.shading.ibl), or None (the ambient I_AL instead).
         positions, normals, colors: (3, V), (3, V), (4, V) float32 vertex attributes;
         has_colors: whether any vertex colour differs from white.
         projectors: photos projected onto the surfaces (renderer.shading.projectors).
@@ -77,6 +80,7 @@ class FrameShading:
     colors: np.ndarray
     has_colors: bool
     projectors: list[Projector]
+    ibl_environment: EnvironmentMap | None = None
 
     def view_dirs(self, points: np.ndarray) -> np.ndarray:
         """(3, N) unit vectors towards the eye (the reverse view direction if orthographic)."""
@@ -181,6 +185,7 @@ class Shader:
         settings: RenderSettings,
         max_texture_pixels: int = 4096 * 4096,
         environment: EnvironmentMap | None = None,
+        ibl_environment: EnvironmentMap | None = None,
     ):
         mode_type = SHADING_MODES[settings.shading]
         table = MaterialTable.from_geometry(geometry, settings.reflectance)
@@ -209,6 +214,7 @@ class Shader:
             colors=np.ascontiguousarray(geometry.colors.T, np.float32),
             has_colors=bool(np.any(geometry.colors != 1.0)),
             projectors=build_projectors(geometry, settings.projectors, max_texture_pixels),
+            ibl_environment=ibl_environment if bool(table.pbr.any()) else None,
         )
         self.mode = mode_type(self.frame)
         self.has_mask = mode_type.masks and bool(np.isfinite(table.mask_cutoff).any())
