@@ -139,3 +139,27 @@ def test_background_environment_with_a_named_or_default_environment():
     assert named[2, 3:5, 0] == pytest.approx(0.45 - 0.15 * math.sin(elevation), abs=0.01)
     assert named[2, 4, 3] == 1.0
     assert named[0, 4, 0] > 1.0
+
+
+def test_every_lit_mode_and_both_kernel_sets_light_a_plane_alike():
+    """A plane facing the orthographic camera (N = V everywhere) in the white furnace: one
+    value, ∫ D Vis N·L dω at N·V = 1, from the fused kernel, the stage path (numpy kernels),
+    Gouraud (per vertex) and flat (per face)."""
+    doc = {
+        "meshes": [{"type": "plane", "size": 2, "rotation": [0.7071068, 0, 0, 0.7071068],
+                    "material": 0}],
+        "materials": [{"color": [0.9, 0.6, 0.3, 1], "metallic": 1.0, "roughness": 0.5}],
+        "camera": {"eye": [0, 0, 3], "target": [0, 0, 0], "projection": "orthographic",
+                   "ymag": 0.5},
+    }  # fmt: skip
+    scene = load_native(doc)
+    want = np.array([0.9, 0.6, 0.3]) * specular_albedo(1.0, 0.5, 1.0)  # F0 = base: F ≈ F0
+    common = {"width": 8, "height": 8, "reflectance": "pbr", "headlight": False,
+              "environment": {"image": WHITE}, "tone_mapping": "none"}  # fmt: skip
+    fused = render(scene, RenderSettings(**common)).color[..., :3].reshape(-1, 3)
+    # at N·V = 1, F = F0 + (1 − F0)(1 − V·H)⁵ ≈ F0 over the lobe: within 2 % of F0 × E
+    np.testing.assert_allclose(fused, np.broadcast_to(want, fused.shape), rtol=0.02)
+    for shading, kernels in (("phong", "numpy"), ("gouraud", "numba"), ("flat", "numba")):
+        got = render(scene, RenderSettings(shading=shading, **common), kernels=kernels)
+        rgb = got.color[..., :3].reshape(-1, 3)
+        np.testing.assert_allclose(rgb, fused, rtol=1e-5, err_msg=f"{shading} {kernels}")

@@ -107,7 +107,8 @@ def psnr(a: np.ndarray, b: np.ndarray) -> float:
 def test_pbr_spheres_match_appendix_b_on_the_true_sphere(shading: str) -> None:
     scene = load_native(sphere_doc([DIELECTRIC, METAL]))
     settings = RenderSettings(
-        width=W, height=H, reflectance="pbr", ambient=[0, 0, 0], shading=shading
+        width=W, height=H, reflectance="pbr", ambient=[0, 0, 0], shading=shading,
+        environment="none",  # direct light only (image-based lighting: tests/test_ibl_render.py)
     )
     result = render(scene, settings)
     got = result.color[..., :3].reshape(-1, 3).astype(np.float64)
@@ -141,17 +142,19 @@ def test_gouraud_and_flat_evaluate_the_brdf_per_vertex_and_per_face() -> None:
     want = 3.0 * ggx_brdf_reference(n, v, l, DIELECTRIC["color"][:3], 0.0, 0.5)[0]
     for shading in ("phong", "gouraud", "flat"):
         settings = RenderSettings(
-            width=8, height=8, reflectance="pbr", ambient=[0, 0, 0], shading=shading
+            width=8, height=8, reflectance="pbr", ambient=[0, 0, 0], shading=shading,
+            environment="none",
         )
         got = render(scene, settings).color[..., :3].reshape(-1, 3)
         np.testing.assert_allclose(got, np.broadcast_to(want, got.shape), rtol=2e-5, err_msg=shading)
 
 
 def test_pbr_ambient_is_the_diffuse_colour_times_ambient() -> None:
-    """No lights, no headlight: base × (1 − metallic) × ambient + emissive."""
+    """No lights, no headlight, no environment: base × (1 − metallic) × ambient + emissive."""
     doc = sphere_doc([DIELECTRIC, {**METAL, "emissive": [0.1, 0.2, 0.3]}], lights=[])
     settings = RenderSettings(
-        width=W, height=H, reflectance="pbr", ambient=[0.5, 0.25, 1.0], headlight=False
+        width=W, height=H, reflectance="pbr", ambient=[0.5, 0.25, 1.0], headlight=False,
+        environment="none",
     )
     rgb = render(load_native(doc), settings).color[..., :3]
     left, right = rgb[H // 2, W // 4], rgb[H // 2, 3 * W // 4]
@@ -211,7 +214,8 @@ def head_on(base: list[float], metallic: float, roughness: float, f0: np.ndarray
 
 def quad_colour(gltf: bytes, **settings) -> np.ndarray:  # noqa: ANN003
     scene = load_scene_bytes(gltf, "quad.gltf")
-    defaults = {"width": 4, "height": 4, "ambient": [0, 0, 0], "tone_mapping": "none"}
+    defaults = {"width": 4, "height": 4, "ambient": [0, 0, 0], "tone_mapping": "none",
+                "environment": "none"}  # fmt: skip
     result = render(scene, RenderSettings(**{**defaults, **settings}))
     return result.color[1, 1, :3].astype(np.float64)
 

@@ -26,7 +26,7 @@ import numpy as np
 from numba import njit, prange
 
 from renderer.shading import phong
-from renderer.shading.ibl_kernels import ibl_diffuse, ibl_specular, split_sum
+from renderer.shading.ibl_kernels import ibl_light
 from renderer.shading.lighting_kernels import light_weights, pbr_light
 from renderer.shading.pbr_kernels import alpha_squared, surface_f0
 from renderer.textures.sampling_kernels import (
@@ -344,20 +344,15 @@ def _pbr_pixel(
             c1 + cd1 * ambient_s * ambient[1],
             c2 + cd2 * ambient_s * ambient[2],
         )
-    # roughness unclamped (the prefiltered chain has a mirror level), N·V ≥ 0
-    r = min(max(rough, _F0), _F1)
-    a, b = split_sum(lut, max(nx * vx + ny * vy + nz * vz, _F0), r)
-    s0, s1, s2 = ibl_specular(
-        ibl_texels, ibl_offsets, ibl_widths, ibl_heights,
-        pre_texels, pre_offsets, pre_widths, pre_heights, ibl_turn,
-        nx, ny, nz, vx, vy, vz, r, a, b, f00, f01, f02, f90,
+    l0, l1, l2 = ibl_light(
+        ibl_sh, ibl_rot, ibl_texels, ibl_offsets, ibl_widths, ibl_heights, ibl_turn,
+        pre_texels, pre_offsets, pre_widths, pre_heights, lut,
+        nx, ny, nz, vx, vy, vz, rough, f00, f01, f02, f90, cd0, cd1, cd2,
     )  # fmt: skip
-    i0, i1, i2 = ibl_diffuse(ibl_sh, ibl_rot[0], ibl_rot[1], nx, ny, nz)
-    fb = f90 * b
     scale = ambient_s * ibl_intensity
-    c0 += scale * (cd0 * i0 * (_F1 - (f00 * a + fb)) + s0)
-    c1 += scale * (cd1 * i1 * (_F1 - (f01 * a + fb)) + s1)
-    c2 += scale * (cd2 * i2 * (_F1 - (f02 * a + fb)) + s2)
+    c0 += scale * l0
+    c1 += scale * l1
+    c2 += scale * l2
     return c0, c1, c2
 
 

@@ -176,3 +176,38 @@ _NO_IBL = (
     kernel_input(np.ones(1, np.int32), np.int32),
     kernel_input(np.zeros((2, 2, 2), np.float32), np.float32),
 )
+
+
+def ibl_light(
+    env: EnvironmentMap,
+    normals: np.ndarray,
+    view_dirs: np.ndarray,
+    roughness: np.ndarray,
+    f0: np.ndarray,
+    f90: np.ndarray,
+    c_diff: np.ndarray,
+    scale: np.ndarray,
+) -> np.ndarray:
+    """The environment's light on N PBR surface points (``ibl_kernels.ibl_light`` × scale ×
+    the map's intensity; the compiled kernel is the one implementation), (3, N) float32.
+
+    Args:
+        normals, view_dirs: (3, N) float32 unit vectors (view_dirs may be a broadcast column).
+        roughness, f90, scale (occlusion): (N,); f0, c_diff: (3, N).
+    """
+    n = normals.shape[1]
+    out = np.empty((3, n), np.float32)
+    if n == 0:
+        return out
+    ik.ibl_light_kernel(
+        kernel_input(normals, np.float32),
+        kernel_input(view_dirs, np.float32, shared=True),
+        kernel_input(np.broadcast_to(roughness, (n,)), np.float32),
+        kernel_input(np.broadcast_to(f0, (3, n)), np.float32),
+        kernel_input(np.broadcast_to(f90, (n,)), np.float32),
+        kernel_input(np.broadcast_to(c_diff, (3, n)), np.float32),
+        kernel_input(np.broadcast_to(scale, (n,)), np.float32),
+        *ibl_kernel_args(env),
+        out,
+    )
+    return out

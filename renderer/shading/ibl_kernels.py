@@ -24,6 +24,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from renderer.kernels import with_serial_twins
 from renderer.shading.pbr_kernels import smith_visibility
 from renderer.textures.sampling_kernels import (
     CLAMP,
@@ -379,3 +380,74 @@ def split_sum_kernel(size, samples, out):
                 b += fc * g_vis
             out[j, i, 0] = a / samples
             out[j, i, 1] = b / samples
+
+
+@njit(cache=True, inline="always")
+def ibl_light(
+    ibl_sh, ibl_rot, ibl_texels, ibl_offsets, ibl_widths, ibl_heights, ibl_turn,
+    pre_texels, pre_offsets, pre_widths, pre_heights, lut,
+    nx, ny, nz, vx, vy, vz, roughness, f00, f01, f02, f90, cd0, cd1, cd2,
+):  # fmt: skip  # noqa: ANN001
+    """The environment's light on a PBR surface point (before occlusion and intensity):
+    c_diff E(N)/π (1 − F0 A − F90 B) + L_r(R) (F0 A + F90 B), per channel (float32).
+
+    Args:
+        ibl_*, pre_*, lut: ``ibl.ibl_kernel_args`` (less the intensity).
+        nx … vz: unit normal (facing the viewer) and direction to the eye.
+        roughness: perceptual, clamped here to [0, 1] (no MIN_ROUGHNESS: a mirror level).
+        f00, f01, f02, f90: F0 per channel and F90; cd0, cd1, cd2: c_diff.
+    """
+    r = min(max(roughness, _F0), _F1) if np.isfinite(roughness) else _F1
+    a, b = split_sum(lut, max(nx * vx + ny * vy + nz * vz, _F0), r)
+    s0, s1, s2 = ibl_specular(
+        ibl_texels, ibl_offsets, ibl_widths, ibl_heights,
+        pre_texels, pre_offsets, pre_widths, pre_heights, ibl_turn,
+        nx, ny, nz, vx, vy, vz, r, a, b, f00, f01, f02, f90,
+    )  # fmt: skip
+    i0, i1, i2 = ibl_diffuse(ibl_sh, ibl_rot[0], ibl_rot[1], nx, ny, nz)
+    fb = f90 * b
+    return (
+        cd0 * i0 * (_F1 - (f00 * a + fb)) + s0,
+        cd1 * i1 * (_F1 - (f01 * a + fb)) + s1,
+        cd2 * i2 * (_F1 - (f02 * a + fb)) + s2,
+    )
+
+
+@njit(cache=True, parallel=True)
+def ibl_light_kernel(
+    normals, view_dirs, roughness, f0, f90, c_diff, scale,
+    ibl_sh, ibl_rot, ibl_texels, ibl_offsets, ibl_widths, ibl_heights, ibl_turn,
+    ibl_intensity, pre_texels, pre_offsets, pre_widths, pre_heights, lut, out,
+):  # fmt: skip  # noqa: ANN001
+    """:func:`ibl_light` × ``scale`` × intensity at N points (the stage-by-stage modes).
+
+    Args:
+        normals: (3, N) float32 unit normals; view_dirs: (3, N) or (3, 1) (orthographic: one
+            for all) unit directions to the eye; roughness, f90, scale (occlusion): (N,);
+            f0, c_diff: (3, N) float32.
+        ibl_* … lut: ``ibl.ibl_kernel_args``.
+        out: (3, N) float32, written.
+    """
+    n = normals.shape[1]
+    step = 0 if view_dirs.shape[1] == 1 else 1
+    for k in prange(n):
+        j = k * step
+        c0, c1, c2 = ibl_light(
+            ibl_sh, ibl_rot, ibl_texels, ibl_offsets, ibl_widths, ibl_heights, ibl_turn,
+            pre_texels, pre_offsets, pre_widths, pre_heights, lut,
+            normals[0, k], normals[1, k], normals[2, k],
+            view_dirs[0, j], view_dirs[1, j], view_dirs[2, j],
+            roughness[k], f0[0, k], f0[1, k], f0[2, k], f90[k],
+            c_diff[0, k], c_diff[1, k], c_diff[2, k],
+        )  # fmt: skip
+        s = scale[k] * ibl_intensity
+        out[0, k] = c0 * s
+        out[1, k] = c1 * s
+        out[2, k] = c2 * s
+
+
+# a serial twin for one-thread renders (renderer.kernels) of the per-point kernel only: the
+# table kernels run once per environment, in parallel on whatever threads the process has
+_TWINS = {"ibl_light_kernel": ibl_light_kernel}
+with_serial_twins(_TWINS)
+ibl_light_kernel = _TWINS["ibl_light_kernel"]

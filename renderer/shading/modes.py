@@ -97,6 +97,7 @@ class PhongMode(ShadingMode):
         view_dirs = f.view_dirs(points)
         sums = f.model_light(points, normals, px.slot, terms, view_dirs)
         rgb = combine(f.model_terms(px.slot, terms), sums, f.ambient)
+        ibl = f.model_ibl(points, normals, px.slot, terms, view_dirs)
         if f.environment is not None:
             reflected = add_environment(
                 rgb,
@@ -107,7 +108,12 @@ class PhongMode(ShadingMode):
                 f.environment,
                 f.environment.intensity,
             )
-            rgb = np.where(~terms.unlit, reflected, rgb)
+            phong = ~terms.unlit
+            if f.ibl_environment is not None:  # PBR points: the image-based light instead
+                phong = phong & ~f.table.pbr[px.slot]
+            rgb = np.where(phong, reflected, rgb)
+        if ibl is not None:
+            rgb = rgb + ibl
         return rgb, terms.alpha, normals
 
 
@@ -124,11 +130,16 @@ class GouraudMode(ShadingMode):
         vertex_item[g.faces.ravel()] = np.repeat(g.face_material, 3)
         terms = frame.terms(vertex_item, frame.colors if frame.has_colors else None)
         self.vertex_sums = frame.model_light(frame.positions, frame.normals, vertex_item, terms)
+        self.vertex_ibl = frame.model_ibl(frame.positions, frame.normals, vertex_item, terms)
+        """The environment's light on PBR materials at the vertices, (3, V), or None."""
 
     def shade(self, px: ChunkPixels) -> Shaded:
         sums = LightSums(px.lerp(self.vertex_sums.diffuse), px.lerp(self.vertex_sums.specular))
         terms = self.frame.model_terms(px.slot, px.terms)
-        return combine(terms, sums, self.frame.ambient), px.terms.alpha, px.normals
+        rgb = combine(terms, sums, self.frame.ambient)
+        if self.vertex_ibl is not None:
+            rgb = np.where(px.terms.unlit, rgb, rgb + px.lerp(self.vertex_ibl))
+        return rgb, px.terms.alpha, px.normals
 
 
 class FlatMode(ShadingMode):
@@ -154,6 +165,9 @@ class FlatMode(ShadingMode):
         tri_terms = f.terms(slot, centroid_color)
         sums = f.model_light(centroid, face_n, slot, tri_terms)
         per_tri = combine(f.model_terms(slot, tri_terms), sums, f.ambient)
+        ibl = f.model_ibl(centroid, face_n, slot, tri_terms)
+        if ibl is not None:
+            per_tri = per_tri + ibl
         return per_tri[:, inverse], px.terms.alpha, face_n[:, inverse]
 
 

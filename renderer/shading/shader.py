@@ -24,6 +24,7 @@ from renderer.scene.model import WorldLight
 from renderer.settings import RenderSettings
 from renderer.shading.environment import EnvironmentMap
 from renderer.shading.fused import FusedShading
+from renderer.shading.ibl import ibl_light
 from renderer.shading.lighting import LightSums, light_sums, pbr_light_sums
 from renderer.shading.materials import MaterialTable, SurfaceTerms, surface_terms
 from renderer.shading.modes import SHADING_MODES, ChunkPixels
@@ -159,12 +160,53 @@ class FrameShading:
 
     def model_terms(self, slot: np.ndarray, terms: SurfaceTerms) -> SurfaceTerms:
         """The terms that weigh :meth:`model_light`'s sums: K_S = 1 where the slot is PBR (its
-        specular sum carries F; K_D = K_A = c_diff = base × (1 − metallic) already)."""
+        specular sum carries F; K_D = K_A = c_diff = base × (1 − metallic) already), and K_A = 0
+        there when the environment lights it (:meth:`model_ibl` replaces the ambient)."""
         pbr = self.table.pbr[slot]
         if not pbr.any():
             return terms
         ks = np.where(pbr, np.float32(1.0), terms.ks).astype(np.float32)
-        return replace(terms, ks=ks)
+        if self.ibl_environment is None:
+            return replace(terms, ks=ks)
+        ka = np.where(pbr, np.float32(0.0), terms.ka).astype(np.float32)
+        return replace(terms, ks=ks, ka=ka)
+
+    def model_ibl(
+        self,
+        points: np.ndarray,
+        normals: np.ndarray,
+        slot: np.ndarray,
+        terms: SurfaceTerms,
+        view_dirs: np.ndarray | None = None,
+    ) -> np.ndarray | None:
+        """(3, N) the environment's light at points of PBR slots (0 elsewhere and on unlit
+        points; renderer.shading.ibl), to add to :func:`combine`'s colour; None when the
+        frame has no image-based lighting or no PBR point.
+
+        The occlusion map's factor is read back from the terms (K_A = c_diff × occlusion where
+        c_diff > 0); a metal's occlusion map is not applied here (the fused kernel applies it).
+        """
+        env = self.ibl_environment
+        if env is None:
+            return None
+        pbr = self.table.pbr[slot] & ~np.broadcast_to(terms.unlit, slot.shape)
+        if not pbr.any():
+            return None
+        if view_dirs is None:
+            view_dirs = self.view_dirs(points)
+        t = self.table
+        metallic, weight = t.metallic[slot], t.specular[slot]
+        dielectric = np.minimum(t.ior_f0[slot] * t.specular_color[:, slot], 1.0) * weight
+        base = np.broadcast_to(terms.base[:3], (3, slot.shape[0]))
+        f0 = dielectric + (base - dielectric) * metallic
+        f90 = weight + (1.0 - weight) * metallic
+        kd = np.broadcast_to(terms.kd, (3, slot.shape[0]))
+        ka = np.broadcast_to(terms.ka, (3, slot.shape[0]))
+        occlusion = np.where(kd[0] > 0, ka[0] / np.where(kd[0] > 0, kd[0], 1.0), 1.0)
+        light = ibl_light(
+            env, normals, view_dirs, t.roughness[slot], f0, f90, kd, occlusion
+        )
+        return np.where(pbr, light, np.float32(0.0))
 
     def terms(self, slot: np.ndarray, vertex_color: np.ndarray | None) -> SurfaceTerms:
         """The constant material terms of material slots ``slot`` times vertex colours."""
