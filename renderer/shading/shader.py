@@ -127,16 +127,16 @@ class FrameShading:
     ) -> LightSums:
         """The light sums at (3, N) points of material slots ``slot`` by each slot's model:
         Phong's (:meth:`light`) where it is Phong, the PBR BRDF's
-        (:func:`renderer.shading.lighting.pbr_light_sums`, from the terms' base colour and the
-        slots' metallic, roughness, ior and specular factors) where it is PBR; combine them
-        with :meth:`model_terms`."""
+        (:func:`renderer.shading.lighting.pbr_light_sums`, from the terms' base colour,
+        metallic and roughness and the slots' ior and specular factors) where it is PBR;
+        combine them with :meth:`model_terms`."""
         t = self.table
         pbr = t.pbr[slot]
         if not pbr.any():
             return self.light(points, normals, terms.shininess, view_dirs)
         if view_dirs is None:
             view_dirs = self.view_dirs(points)
-        metallic, weight = t.metallic[slot], t.specular[slot]
+        metallic, weight = terms.metallic, t.specular[slot]
         dielectric = np.minimum(t.ior_f0[slot] * t.specular_color[:, slot], 1.0) * weight
         f0 = dielectric + (terms.base - dielectric) * metallic
         f90 = weight + (1.0 - weight) * metallic
@@ -147,7 +147,7 @@ class FrameShading:
             self.lights,
             f0,
             f90,
-            t.roughness[slot],
+            terms.roughness,
             self.shadows(points, normals),
         )
         if pbr.all():
@@ -195,7 +195,7 @@ class FrameShading:
         if view_dirs is None:
             view_dirs = self.view_dirs(points)
         t = self.table
-        metallic, weight = t.metallic[slot], t.specular[slot]
+        metallic, weight = terms.metallic, t.specular[slot]
         dielectric = np.minimum(t.ior_f0[slot] * t.specular_color[:, slot], 1.0) * weight
         base = np.broadcast_to(terms.base[:3], (3, slot.shape[0]))
         f0 = dielectric + (base - dielectric) * metallic
@@ -204,7 +204,7 @@ class FrameShading:
         ka = np.broadcast_to(terms.ka, (3, slot.shape[0]))
         occlusion = np.where(kd[0] > 0, ka[0] / np.where(kd[0] > 0, kd[0], 1.0), 1.0)
         light = ibl_light(
-            env, normals, view_dirs, t.roughness[slot], f0, f90, kd, occlusion
+            env, normals, view_dirs, terms.roughness, f0, f90, kd, occlusion
         )
         return np.where(pbr, light, np.float32(0.0))
 
