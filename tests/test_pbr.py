@@ -112,7 +112,11 @@ def psnr(a: np.ndarray, b: np.ndarray) -> float:
 def test_pbr_spheres_match_appendix_b_on_the_true_sphere(shading: str) -> None:
     scene = load_native(sphere_doc([DIELECTRIC, METAL]))
     settings = RenderSettings(
-        width=W, height=H, reflectance="pbr", ambient=[0, 0, 0], shading=shading,
+        width=W,
+        height=H,
+        reflectance="pbr",
+        ambient=[0, 0, 0],
+        shading=shading,
         environment="none",  # direct light only (image-based lighting: tests/test_ibl_render.py)
     )
     result = render(scene, settings)
@@ -147,7 +151,11 @@ def test_gouraud_and_flat_evaluate_the_brdf_per_vertex_and_per_face() -> None:
     want = 3.0 * ggx_brdf_reference(n, v, l, DIELECTRIC["color"][:3], 0.0, 0.5)[0]
     for shading in ("phong", "gouraud", "flat"):
         settings = RenderSettings(
-            width=8, height=8, reflectance="pbr", ambient=[0, 0, 0], shading=shading,
+            width=8,
+            height=8,
+            reflectance="pbr",
+            ambient=[0, 0, 0],
+            shading=shading,
             environment="none",
         )
         got = render(scene, settings).color[..., :3].reshape(-1, 3)
@@ -160,7 +168,11 @@ def test_pbr_ambient_is_the_diffuse_colour_times_ambient() -> None:
     """No lights, no headlight, no environment: base × (1 − metallic) × ambient + emissive."""
     doc = sphere_doc([DIELECTRIC, {**METAL, "emissive": [0.1, 0.2, 0.3]}], lights=[])
     settings = RenderSettings(
-        width=W, height=H, reflectance="pbr", ambient=[0.5, 0.25, 1.0], headlight=False,
+        width=W,
+        height=H,
+        reflectance="pbr",
+        ambient=[0.5, 0.25, 1.0],
+        headlight=False,
         environment="none",
     )
     rgb = render(load_native(doc), settings).color[..., :3]

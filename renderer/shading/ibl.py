@@ -97,9 +97,7 @@ def prefilter(pyramid: MipPyramid, samples: int = ik.PREFILTER_SAMPLES) -> MipPy
         roughness = (k + 1) / (ik.LEVELS - 1)
         level = out[start : start + count]
         level_samples = min(samples << k, ik.PREFILTER_MAX_SAMPLES)  # rougher: fewer texels
-        ik.prefilter_kernel(
-            texels, offsets, widths, heights, roughness, level_samples, w, h, level
-        )
+        ik.prefilter_kernel(texels, offsets, widths, heights, roughness, level_samples, w, h, level)
     return MipPyramid(
         texels=out,
         offsets=starts,

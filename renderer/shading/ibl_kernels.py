@@ -31,8 +31,8 @@ from renderer.textures.sampling_kernels import (
     REPEAT,
     _bilinear_at,
     _finite,
-    _level,
     _lerp,
+    _level,
     _normalize_coord,
     _trilinear,
 )

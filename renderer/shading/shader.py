@@ -203,9 +203,7 @@ class FrameShading:
         kd = np.broadcast_to(terms.kd, (3, slot.shape[0]))
         ka = np.broadcast_to(terms.ka, (3, slot.shape[0]))
         occlusion = np.where(kd[0] > 0, ka[0] / np.where(kd[0] > 0, kd[0], 1.0), 1.0)
-        light = ibl_light(
-            env, normals, view_dirs, terms.roughness, f0, f90, kd, occlusion
-        )
+        light = ibl_light(env, normals, view_dirs, terms.roughness, f0, f90, kd, occlusion)
         return np.where(pbr, light, np.float32(0.0))
 
     def terms(self, slot: np.ndarray, vertex_color: np.ndarray | None) -> SurfaceTerms:

@@ -38,6 +38,7 @@ QUERY_STR = (
     "shading",
     "reflectance",
     "tone_mapping",
+    "environment",
     "visibility",
     "rasterizer",
     "interpolation",

@@ -19,9 +19,9 @@ def srgb_code(linear: np.ndarray) -> np.ndarray:
 def test_auto_is_pbr_with_neutral_tone_mapping_and_phong_is_named_in_the_query(client):
     body = quad_gltf(PLAIN)
     headers = {"Content-Type": "model/gltf+json"}
-    r = client.post("/v1/render?width=4&height=4", content=body, headers=headers)
+    r = client.post("/v1/render?width=4&height=4&environment=none", content=body, headers=headers)
     assert r.status_code == 200, r.text
-    ambient = 0.1 * np.array(BASE[:3])  # c_diff × the default ambient
+    ambient = 0.1 * np.array(BASE[:3])  # c_diff × the default ambient (no environment)
     want = khr_pbr_neutral(head_on(BASE[:3], 0.0, 0.6, np.full(3, 0.04), 1.0) + ambient)
     assert np.abs(png(r.content)[1, 1, :3] - srgb_code(want)).max() <= 1
 
