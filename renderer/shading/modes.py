@@ -144,7 +144,8 @@ class GouraudMode(ShadingMode):
 
 class FlatMode(ShadingMode):
     """One lighting computation per visible triangle, at its centroid with its face normal
-    (which is also the output normal)."""
+    (which is also the output normal); the surface terms (texture maps, vertex colours) are
+    evaluated per pixel as Phong evaluates them, so a textured face keeps its texels."""
 
     name = "flat"
     lit = True
@@ -159,16 +160,17 @@ class FlatMode(ShadingMode):
         face_n = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
         face_n = normalize_soa(np.ascontiguousarray(face_n.T, np.float32))
         face_n = np.where(vis.front[first], face_n, -face_n)
+        # The lighting once per face, with the face's material (a map varies the terms per
+        # pixel, which weigh it; PBR's F0 and roughness are the face material's).
         slot = g.face_material[tris]
-        # Material terms at the centroid: vertex colours averaged over the triangle.
-        centroid_color = f.colors[:, g.faces[tris]].mean(axis=2) if f.has_colors else None
-        tri_terms = f.terms(slot, centroid_color)
+        tri_terms = f.terms(slot, None)
         sums = f.model_light(centroid, face_n, slot, tri_terms)
-        per_tri = combine(f.model_terms(slot, tri_terms), sums, f.ambient)
+        per_pixel = LightSums(sums.diffuse[:, inverse], sums.specular[:, inverse])
+        rgb = combine(f.model_terms(px.slot, px.terms), per_pixel, f.ambient)
         ibl = f.model_ibl(centroid, face_n, slot, tri_terms)
         if ibl is not None:
-            per_tri = per_tri + ibl
-        return per_tri[:, inverse], px.terms.alpha, face_n[:, inverse]
+            rgb = np.where(px.terms.unlit, rgb, rgb + ibl[:, inverse])
+        return rgb, px.terms.alpha, face_n[:, inverse]
 
 
 class UnlitMode(ShadingMode):
