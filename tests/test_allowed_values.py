@@ -14,6 +14,7 @@ from renderer import outputs, settings
 from renderer.scene import model
 from renderer.scene.gltf import materials as gltf_materials
 from renderer.scene.native import NativeMaterial, NativeTexture
+from renderer.shading import environment
 from renderer.shading.modes import SHADING_MODES
 from renderer.textures import sampling
 
@@ -51,6 +52,8 @@ def test_derived_lists_are_the_literals() -> None:
     assert set(gltf_materials.WRAP_MODES.values()) == set(model.WRAP_MODES)
     assert set(gltf_materials.ALPHA_MODES.values()) == set(model.ALPHA_MODES)
     assert set(model.COLOR_SLOTS) <= set(model.TEXTURE_SLOTS)
+    assert set(environment.BUILT_IN) == set(settings.BUILT_IN_ENVIRONMENTS)
+    assert set(settings.ENVIRONMENT_CHOICES) == {*settings.BUILT_IN_ENVIRONMENTS, "none"}
 
 
 def test_the_native_schema_takes_the_model_lists() -> None:

@@ -16,6 +16,11 @@ the Phong lobe cos^n with the mapping's n = 2/roughness⁴ − 2 (cos^n θ = ½ 
 (roughness 0) reads level 0, rougher surfaces read blurrier levels whose texels span the lobe.
 Levels are blended linearly (trilinear). The pyramid is built in equirectangular space, so
 near the poles the blur is narrower in angle than at the equator (documented limitation).
+That is the Phong materials' reflection; PBR materials read GGX-prefiltered levels instead
+(:mod:`renderer.shading.ibl`).
+
+Built-in environments (:data:`BUILT_IN`, named by ``settings.BuiltInEnvironment``): the
+``"neutral"`` studio, the default light of PBR materials (:func:`neutral_environment_image`).
 """
 
 from __future__ import annotations
