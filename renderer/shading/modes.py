@@ -160,14 +160,16 @@ class FlatMode(ShadingMode):
         face_n = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
         face_n = normalize_soa(np.ascontiguousarray(face_n.T, np.float32))
         face_n = np.where(vis.front[first], face_n, -face_n)
-        # The lighting once per face, with the face's material (a map varies the terms per
-        # pixel, which weigh it; PBR's F0 and roughness are the face material's).
+        # The specular exponent of the face's material (a roughness map varies it per pixel;
+        # the lighting is once per face); PBR faces by the BRDF from the material's factors,
+        # and the environment's light on them (image-based lighting) once per face too.
         slot = g.face_material[tris]
-        tri_terms = f.terms(slot, None)
-        sums = f.model_light(centroid, face_n, slot, tri_terms)
+        face_terms = f.terms(slot, None)
+        sums = f.model_light(centroid, face_n, slot, face_terms)
         per_pixel = LightSums(sums.diffuse[:, inverse], sums.specular[:, inverse])
-        rgb = combine(f.model_terms(px.slot, px.terms), per_pixel, f.ambient)
-        ibl = f.model_ibl(centroid, face_n, slot, tri_terms)
+        terms = f.model_terms(px.slot, px.terms)
+        rgb = combine(terms, per_pixel, f.ambient)
+        ibl = f.model_ibl(centroid, face_n, slot, face_terms)
         if ibl is not None:
             rgb = np.where(px.terms.unlit, rgb, rgb + ibl[:, inverse])
         return rgb, px.terms.alpha, face_n[:, inverse]
