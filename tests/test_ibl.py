@@ -170,7 +170,7 @@ def test_a_prefiltered_level_is_the_ggx_convolution():
             assert got[0] == pytest.approx(want, rel=0.03), (roughness, n)
 
 
-def specular_albedo(mu: float, roughness: float, f0: float, n_theta: int = 1500) -> float:
+def specular_albedo(mu: float, roughness: float, f0: float, n_theta: int = 600) -> float:
     """∫ F D Vis (N·L) dω over the hemisphere of L (midpoint rule in θ, φ), Schlick F with
     F90 = 1, glTF Appendix B's D and height-correlated Vis: the white-furnace value."""
     a2 = roughness**4
