@@ -26,6 +26,7 @@ import numpy as np
 from numba import njit, prange
 
 from renderer.shading import phong
+from renderer.shading.ibl_kernels import ibl_light
 from renderer.shading.lighting_kernels import light_weights, pbr_light
 from renderer.shading.pbr_kernels import alpha_squared, surface_f0
 from renderer.textures.sampling_kernels import (
@@ -304,6 +305,8 @@ def shade_kernel(
     eye, back, orthographic, lights, blinn, ambient,
     shadow_maps, shadow_depths, light_maps,
     env_texels, env_offsets, env_widths, env_heights, env_turn, env_intensity, env_texel_scale,
+    ibl_sh, ibl_rot, ibl_texels, ibl_offsets, ibl_widths, ibl_heights, ibl_turn, ibl_intensity,
+    pre_texels, pre_offsets, pre_widths, pre_heights, lut,
     order_step, out_rgba, out_normals, out_keep,
 ):  # fmt: skip  # noqa: ANN001
     """Shades K visible pixels.
@@ -337,7 +340,9 @@ def shade_kernel(
             (L, 2) int64 first map and count per light (count 0: no shadows).
         env_texels, env_offsets, env_widths, env_heights: the environment's pyramid ((0, 4)
             texels: none); env_turn: rotation ÷ 360 (float32); env_intensity (float32);
-            env_texel_scale: the map's width ÷ π (float32).
+            env_texel_scale: the map's width ÷ π (float32). The Phong materials' reflection.
+        ibl_sh … lut: the PBR materials' environment (renderer.shading.ibl.ibl_kernel_args;
+            (0, 3) ibl_sh: none, the ambient I_AL instead).
         order_step: block order (sampling_kernels.block_order_step).
         out_rgba (4, K), out_normals (3, K) float32, out_keep (K,) bool: written.
     """
@@ -345,6 +350,7 @@ def shade_kernel(
     n_slots = active.shape[0]
     has_d = dbary_dx.shape[0] > 0
     has_env = env_texels.shape[0] > 0
+    has_ibl = ibl_sh.shape[0] > 0
     blocks = (n + BLOCK - 1) // BLOCK
     for q in prange(blocks):
         start = ((q * order_step) % blocks) * BLOCK
@@ -567,8 +573,9 @@ def shade_kernel(
             else:
                 vx, vy, vz = _unit(eye[0] - px, eye[1] - py, eye[2] - pz)
             if pbr[item]:
-                # README "Reflectance" (renderer.shading.pbr_kernels): K_E + c_diff I_AL O
-                # + Σ_i (c_diff (1 − F) N·L / π + F D Vis N·L) S_i E_i, written out here (a
+                # README "Reflectance" (renderer.shading.pbr_kernels): K_E + Σ_i (c_diff
+                # (1 − F) N·L / π + F D Vis N·L) S_i E_i + the environment's light (README
+                # "Image-based lighting"; without one c_diff I_AL O), written out here (a
                 # call per pixel, or an inlined helper with this many arguments, cost more)
                 cd0, cd1, cd2 = _diffuse(b0, mtl), _diffuse(b1, mtl), _diffuse(b2, mtl)
                 weight = spec_w[item] * sw_s
@@ -601,17 +608,23 @@ def shade_kernel(
                     spe0 += s0 * r0
                     spe1 += s1 * r1
                     spe2 += s2 * r2
-                c0 = emissive[0, item] * ke_s0 + cd0 * ambient_s * ambient[0] + cd0 * dif0 + spe0
-                c1 = emissive[1, item] * ke_s1 + cd1 * ambient_s * ambient[1] + cd1 * dif1 + spe1
-                c2 = emissive[2, item] * ke_s2 + cd2 * ambient_s * ambient[2] + cd2 * dif2 + spe2
-                if has_env:  # until image-based lighting: Phong's reflection weighted by F0
-                    e0, e1, e2 = _environment(
-                        env_texels, env_offsets, env_widths, env_heights, env_turn,
-                        env_texel_scale, nx, ny, nz, vx, vy, vz, np.float32(_shininess(rough)),
+                c0 = emissive[0, item] * ke_s0 + cd0 * dif0 + spe0
+                c1 = emissive[1, item] * ke_s1 + cd1 * dif1 + spe1
+                c2 = emissive[2, item] * ke_s2 + cd2 * dif2 + spe2
+                if has_ibl:  # the environment's light (renderer.shading.ibl), × occlusion
+                    l0, l1, l2 = ibl_light(
+                        ibl_sh, ibl_rot, ibl_texels, ibl_offsets, ibl_widths, ibl_heights,
+                        ibl_turn, pre_texels, pre_offsets, pre_widths, pre_heights, lut,
+                        nx, ny, nz, vx, vy, vz, rough, f00, f01, f02, f90, cd0, cd1, cd2,
                     )  # fmt: skip
-                    c0 += f00 * (e0 * env_intensity)
-                    c1 += f01 * (e1 * env_intensity)
-                    c2 += f02 * (e2 * env_intensity)
+                    scale = ambient_s * ibl_intensity
+                    c0 += scale * l0
+                    c1 += scale * l1
+                    c2 += scale * l2
+                else:  # no environment: the ambient I_AL
+                    c0 += cd0 * ambient_s * ambient[0]
+                    c1 += cd1 * ambient_s * ambient[1]
+                    c2 += cd2 * ambient_s * ambient[2]
                 out_rgba[0, k] = c0 * alpha
                 out_rgba[1, k] = c1 * alpha
                 out_rgba[2, k] = c2 * alpha

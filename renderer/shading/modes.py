@@ -97,6 +97,7 @@ class PhongMode(ShadingMode):
         view_dirs = f.view_dirs(points)
         sums = f.model_light(points, normals, px.slot, terms, view_dirs)
         rgb = combine(f.model_terms(px.slot, terms), sums, f.ambient)
+        ibl = f.model_ibl(points, normals, px.slot, terms, view_dirs)
         if f.environment is not None:
             reflected = add_environment(
                 rgb,
@@ -105,9 +106,14 @@ class PhongMode(ShadingMode):
                 normals,
                 view_dirs,
                 f.environment,
-                f.settings.environment.intensity,
+                f.environment.intensity,
             )
-            rgb = np.where(~terms.unlit, reflected, rgb)
+            phong = ~terms.unlit
+            if f.ibl_environment is not None:  # PBR points: the image-based light instead
+                phong = phong & ~f.table.pbr[px.slot]
+            rgb = np.where(phong, reflected, rgb)
+        if ibl is not None:
+            rgb = rgb + ibl
         return rgb, terms.alpha, normals
 
 
@@ -124,11 +130,16 @@ class GouraudMode(ShadingMode):
         vertex_item[g.faces.ravel()] = np.repeat(g.face_material, 3)
         terms = frame.terms(vertex_item, frame.colors if frame.has_colors else None)
         self.vertex_sums = frame.model_light(frame.positions, frame.normals, vertex_item, terms)
+        self.vertex_ibl = frame.model_ibl(frame.positions, frame.normals, vertex_item, terms)
+        """The environment's light on PBR materials at the vertices, (3, V), or None."""
 
     def shade(self, px: ChunkPixels) -> Shaded:
         sums = LightSums(px.lerp(self.vertex_sums.diffuse), px.lerp(self.vertex_sums.specular))
         terms = self.frame.model_terms(px.slot, px.terms)
-        return combine(terms, sums, self.frame.ambient), px.terms.alpha, px.normals
+        rgb = combine(terms, sums, self.frame.ambient)
+        if self.vertex_ibl is not None:
+            rgb = np.where(px.terms.unlit, rgb, rgb + px.lerp(self.vertex_ibl))
+        return rgb, px.terms.alpha, px.normals
 
 
 class FlatMode(ShadingMode):
@@ -150,13 +161,18 @@ class FlatMode(ShadingMode):
         face_n = normalize_soa(np.ascontiguousarray(face_n.T, np.float32))
         face_n = np.where(vis.front[first], face_n, -face_n)
         # The specular exponent of the face's material (a roughness map varies it per pixel;
-        # the lighting is once per face); PBR faces by the BRDF from the material's factors.
+        # the lighting is once per face); PBR faces by the BRDF from the material's factors,
+        # and the environment's light on them (image-based lighting) once per face too.
         slot = g.face_material[tris]
         face_terms = f.terms(slot, None)
         sums = f.model_light(centroid, face_n, slot, face_terms)
         per_pixel = LightSums(sums.diffuse[:, inverse], sums.specular[:, inverse])
         terms = f.model_terms(px.slot, px.terms)
-        return combine(terms, per_pixel, f.ambient), px.terms.alpha, face_n[:, inverse]
+        rgb = combine(terms, per_pixel, f.ambient)
+        ibl = f.model_ibl(centroid, face_n, slot, face_terms)
+        if ibl is not None:
+            rgb = np.where(px.terms.unlit, rgb, rgb + ibl[:, inverse])
+        return rgb, px.terms.alpha, face_n[:, inverse]
 
 
 class UnlitMode(ShadingMode):
