@@ -279,6 +279,12 @@ class RenderSettings(BaseModel):
     animation: AnimationSettings | None = Field(
         None, description="sample a glTF animation before drawing (default: the rest pose)"
     )
+    material_variant: str | None = Field(
+        None,
+        min_length=1,
+        description="a KHR_materials_variants variant by name: its materials replace the"
+        " primitives' own where it maps them (default: the file's materials)",
+    )
     shading: Shading = "phong"
     reflectance: Reflectance = "phong"
     visibility: Visibility = Field(

@@ -223,7 +223,8 @@ def set_up(
     where the scene has none), the settings and the triangle count checked against ``limits``.
     """
     check_limits(settings, limits)
-    scene = pose_scene(scene.select_scene(settings.scene), settings.animation)
+    scene = scene.select_scene(settings.scene).select_variant(settings.material_variant)
+    scene = pose_scene(scene, settings.animation)
     geometry = gather_geometry(scene)
     if geometry.triangle_count > limits.max_triangles:
         raise LimitError(["scene"], f"{geometry.triangle_count} triangles > {limits.max_triangles}")

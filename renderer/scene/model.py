@@ -191,6 +191,9 @@ class Primitive:
         targets: morph targets, each {"POSITION" | "NORMAL" | "TANGENT": (V, 3) float32 delta};
             ``positions``/``normals``/``tangents`` already hold the mesh's default weights.
         computed_normals: the normals were computed from the faces (recomputed when posed).
+        variant_materials: KHR_materials_variants: variant index (into ``Scene.variants``) →
+            index into ``Scene.materials`` used instead of ``material`` when that variant is
+            selected.
     """
 
     positions: np.ndarray
@@ -204,6 +207,7 @@ class Primitive:
     weights: list[np.ndarray] = field(default_factory=list)
     targets: list[dict[str, np.ndarray]] = field(default_factory=list)
     computed_normals: bool = False
+    variant_materials: dict[int, int] = field(default_factory=dict)
 
     @property
     def triangle_count(self) -> int:
@@ -404,7 +408,8 @@ class Scene:
 
     ``roots`` lists the root nodes of the scene to draw; ``scenes`` the roots of every glTF
     scene. ``warnings`` collects things the loader skipped (unsupported primitive modes and the
-    like), to be reported to the user.
+    like), to be reported to the user. ``variants`` names the KHR_materials_variants of the
+    file (what :meth:`select_variant` takes).
     """
 
     meshes: list[Mesh] = field(default_factory=list)
@@ -417,6 +422,45 @@ class Scene:
     scenes: list[list[int]] = field(default_factory=list)
     skins: list[Skin] = field(default_factory=list)
     animations: list[Animation] = field(default_factory=list)
+    variants: list[str] = field(default_factory=list)
+
+    def select_variant(self, name: str | None) -> Scene:
+        """This scene with material variant ``name``'s materials on the primitives that map
+        it (KHR_materials_variants; the others keep their own). None: the file's default
+        materials. Primitives keep their arrays, so instancing is unchanged.
+
+        Raises:
+            SettingsError: the scene has no variant ``name`` (loc
+                ``["settings", "material_variant"]``, naming the known ones).
+        """
+        if name is None:
+            return self
+        if name not in self.variants:
+            from renderer.errors import SettingsError
+
+            known = ", ".join(repr(v) for v in self.variants) or "none"
+            raise SettingsError(
+                ["settings", "material_variant"],
+                f"the scene has no material variant {name!r} (KHR_materials_variants at "
+                f"/extensions/KHR_materials_variants/variants; its variants: {known})",
+            )
+        variant = self.variants.index(name)  # the first of that name
+        meshes = [
+            Mesh(
+                name=mesh.name,
+                primitives=[
+                    replace(prim, material=prim.variant_materials[variant])
+                    if variant in prim.variant_materials
+                    else prim
+                    for prim in mesh.primitives
+                ],
+                weights=mesh.weights,
+            )
+            if any(variant in prim.variant_materials for prim in mesh.primitives)
+            else mesh
+            for mesh in self.meshes
+        ]
+        return replace(self, meshes=meshes)
 
     def select_scene(self, index: int | None) -> Scene:
         """This scene drawing glTF scene ``index``'s roots (None: keep the default roots).

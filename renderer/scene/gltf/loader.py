@@ -27,6 +27,7 @@ from renderer.scene.gltf.container import BufferSource, Container, check_assets,
 from renderer.scene.gltf.geometry import MODE_NAMES, triangulate
 from renderer.scene.gltf.materials import MaterialBuilder
 from renderer.scene.gltf.skins import parse_animations, parse_skins
+from renderer.scene.gltf.variants import VARIANTS, parse_variant_mappings, parse_variant_names
 from renderer.scene.meshops import (
     flat_normals,
     generate_tangents,
@@ -48,6 +49,7 @@ SUPPORTED_EXTENSIONS = frozenset(
         "EXT_texture_webp",
         "EXT_meshopt_compression",
         "KHR_draco_mesh_compression",
+        VARIANTS,
     }
 )
 """Extensions a file may list in ``extensionsRequired``."""
@@ -117,6 +119,7 @@ class _Loader:
             self.doc, self.accessors, assets, limits.max_texture_pixels, self.warnings
         )
         self.triangles_loaded = 0
+        self.variants: list[str] = []  # KHR_materials_variants' names, read by load()
 
     def poll(self) -> None:
         """Raises RenderCancelled when the cancel flag says so."""
@@ -138,6 +141,7 @@ class _Loader:
             for i, c in enumerate(get_objects(self.doc, "cameras", ""))
         ]
         lights = parse_lights(self.doc)
+        self.variants = parse_variant_names(self.doc)
         meshes = [
             self.mesh(i, m, materials) for i, m in enumerate(get_objects(self.doc, "meshes", ""))
         ]
@@ -155,6 +159,7 @@ class _Loader:
             scenes=scenes,
             skins=parse_skins(self.doc, self.accessors, nodes),
             animations=parse_animations(self.doc, self.accessors, nodes, meshes),
+            variants=self.variants,
         )
         self.check_drawn_triangles(scene)
         self.check_skinned_meshes(scene)
@@ -213,6 +218,9 @@ class _Loader:
         attributes = get_object(obj, "attributes", loc, required=True)
         self.decode_draco(obj, loc, attributes)
         material_index = get_index(obj, "material", loc, len(materials), "materials")
+        variant_materials = parse_variant_mappings(
+            obj, loc, len(materials), len(self.variants)
+        )
         positions = self.attribute(attributes, "POSITION", aloc, ("VEC3",))
         if positions is None:
             self.warnings.append(f"{loc}: no POSITION attribute; skipped")
@@ -294,19 +302,22 @@ class _Loader:
                 normals = smooth_normals(positions, triangles)
         else:
             normals = normalize_rows(normals).astype(np.float32)
-        material = materials[material_index] if material_index is not None else None
-        if material is not None:
-            for slot, ref in material.textures.items():
+        # the default material and every variant's: each must find its uv sets and tangents
+        used = [material_index] if material_index is not None else []
+        used += sorted(set(variant_materials.values()) - set(used))
+        for index in used:
+            for slot, ref in materials[index].textures.items():
                 if texcoord_of(ref) >= len(uvs):
                     # The Khronos validator's MESH_PRIMITIVE_TOO_FEW_TEXCOORDS: an error.
                     raise SceneError(
                         f"{loc}/attributes",
-                        f"material {material_index} samples its {slot} texture "
+                        f"material {index} samples its {slot} texture "
                         f"({ref.image.name}) with TEXCOORD_{texcoord_of(ref)}, which the "
                         "primitive lacks",
                     )
-        if tangents is None and material is not None and "normal" in material.textures:
-            uv_set = texcoord_of(material.textures["normal"])
+        normal_mapped = [i for i in used if "normal" in materials[i].textures]
+        if tangents is None and normal_mapped:
+            uv_set = texcoord_of(materials[normal_mapped[0]].textures["normal"])
             tangents = generate_tangents(positions, normals, uvs[uv_set], triangles)
         return Primitive(
             positions=np.ascontiguousarray(positions, np.float32),
@@ -320,6 +331,7 @@ class _Loader:
             weights=skin_weights,
             targets=targets,
             computed_normals=computed_normals,
+            variant_materials=variant_materials,
         )
 
     def decode_draco(self, obj: dict, loc: str, attributes: dict) -> None:
