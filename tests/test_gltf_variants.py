@@ -120,7 +120,7 @@ def test_a_file_without_variants_refuses_any_variant() -> None:
         ),
     ],
 )
-def test_bad_mappings_name_their_glTF_path(mappings, loc) -> None:
+def test_bad_mappings_name_their_gltf_path(mappings, loc) -> None:
     with pytest.raises(SceneError) as err:
         load_gltf(two_quads([], mappings).glb())
     assert err.value.errors[0]["loc"] == (

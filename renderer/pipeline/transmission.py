@@ -25,23 +25,23 @@ from renderer.pipeline.bands import band_ranges
 from renderer.pipeline.camera import ViewCamera
 from renderer.pipeline.composite import Frame
 from renderer.pipeline.geometry import WorldGeometry
-from renderer.pipeline.interpolate import PixelInterpolator
+from renderer.pipeline.interpolate import PixelInterpolator, take_visibility
 from renderer.pipeline.rasterize import RasterSetup, rasterize
 from renderer.shading.environment import EnvironmentMap, environment_background
 from renderer.shading.shader import Shader
 
 
 def transmissive_materials(geometry: WorldGeometry) -> tuple[np.ndarray, np.ndarray]:
-    """(K_T (3, M) float32, ior (M,) float32) of the geometry's M material slots."""
+    """(K_T (3, M) float32, ior (M,) float32) of the geometry's M material slots (glTF
+    transmission: K_T of the untextured factors, refined per pixel by the maps)."""
     kt = np.array([m.transmission for m in geometry.materials], np.float32).reshape(-1, 3)
-    ior = np.array([m.ior for m in geometry.materials], np.float32)
+    ior = np.array([m.refraction_ior for m in geometry.materials], np.float32)
     return np.ascontiguousarray(kt.T), ior
 
 
 def transmissive_raster(setup: RasterSetup, geometry: WorldGeometry) -> np.ndarray | None:
     """(R,) bool: the raster triangles of transmissive materials; None when there are none."""
-    kt, _ = transmissive_materials(geometry)
-    slot = (kt > 0).any(axis=0)
+    slot = np.array([m.transmissive for m in geometry.materials], bool)
     if not slot.any():
         return None
     return slot[geometry.face_material[setup.source]]
@@ -123,9 +123,19 @@ def draw_transmission(
                 radiance[3, lost] = 1.0
             else:
                 radiance[:, lost] = background[:, None]
+        kt = kt_slots[:, slot]
+        if shader.frame.maps:  # glTF transmission: K_T per pixel (textures, vertex colours)
+            sub = take_visibility(vis, sel)
+            colors = shader.frame.colors
+            vertex_color = (
+                PixelInterpolator(shader.geometry.faces, sub)(colors)
+                if shader.frame.has_colors
+                else None
+            )
+            kt = shader.frame.maps.transmittance(sub, slot, vertex_color, normals, kt)
         local = shaded.rgba[:, sel]
         rgba = np.empty((4, k), np.float32)
-        rgba[:3] = local[:3] + kt_slots[:, slot] * radiance[:3]
+        rgba[:3] = local[:3] + kt * radiance[:3]
         rgba[3] = local[3] + (1.0 - local[3]) * radiance[3]
         drawn.append((pixel, rgba, vis.depth[sel], normals, vis.triangle[sel]))
     for pixel, rgba, depth, normals, triangle in drawn:

@@ -41,6 +41,10 @@ TextureSlot = Literal[
     "alpha",
 ]
 TEXTURE_SLOTS: tuple[str, ...] = get_args(TextureSlot)
+TransmissionSlot = Literal["transmission", "thickness"]
+TRANSMISSION_SLOTS: tuple[str, ...] = get_args(TransmissionSlot)
+"""glTF-only texture slots (KHR_materials_transmission's R, KHR_materials_volume's G), read
+by :class:`Transmission` materials."""
 COLOR_SLOTS = ("base_color", "emissive", "kd", "ks")
 """The texture slots holding sRGB-encoded colour; the others hold linear data."""
 
@@ -122,6 +126,45 @@ class SolidTexture:
 
 
 @dataclass
+class Transmission:
+    """KHR_materials_transmission with KHR_materials_volume (docs/gltf.md): the fraction of
+    the dielectric base that is transmitted instead of diffusely reflected, and the
+    attenuation of what comes through.
+
+    At a pixel with transmission τ = ``factor`` × the ``transmission`` texture's R, K_D (and
+    K_A) are weighted by 1 − τ and K_T = τ (1 − metallic) base.rgb × A, A the Beer-Lambert
+    attenuation ``attenuation_color`` ^ (thickness / ``attenuation_distance``), thickness =
+    ``thickness`` × the ``thickness`` texture's G (scene units of the mesh; the node's scale is
+    not applied). ``thickness`` 0 is thin-walled: the ray is not bent. Otherwise it refracts
+    with ``ior`` (KHR_materials_ior, 1.5).
+
+    Attributes:
+        factor: transmissionFactor in [0, 1].
+        thickness: thicknessFactor ≥ 0.
+        attenuation_distance: > 0, inf: no attenuation.
+        attenuation_color: (3,) linear RGB in [0, 1].
+        ior: index of refraction ≥ 1.
+    """
+
+    factor: float = 0.0
+    thickness: float = 0.0
+    attenuation_distance: float = float("inf")
+    attenuation_color: np.ndarray = field(default_factory=lambda: np.ones(3, np.float32))
+    ior: float = 1.5
+
+    def attenuation(self, thickness: np.ndarray | float) -> np.ndarray:
+        """(3, N) (or (3,)) Beer-Lambert transmittance through ``thickness`` (N,) units."""
+        exponent = np.asarray(thickness, np.float64) / self.attenuation_distance
+        colour = np.asarray(self.attenuation_color, np.float64)
+        return np.power(colour.reshape((3,) + (1,) * exponent.ndim), exponent).astype(np.float32)
+
+    @property
+    def refraction_ior(self) -> float:
+        """The ior the transmission pass bends rays with: 1 (straight through) when thin-walled."""
+        return self.ior if self.thickness > 0.0 else 1.0
+
+
+@dataclass
 class Material:
     """A surface, described by glTF's metallic-roughness parameters plus Phong overrides.
 
@@ -143,6 +186,9 @@ class Material:
         uv_projection: for meshes without uvs: ``planar``, ``cylindrical``, ``spherical``, ``box``.
         transmission: (3,) K_T, the Phong model's transmission (0: opaque; see
             renderer.pipeline.transmission); ior: its index of refraction.
+        gltf_transmission: KHR_materials_transmission / _volume (:class:`Transmission`):
+            K_T and the diffuse weight per pixel; ``transmission`` then holds K_T of the
+            untextured factors.
     """
 
     name: str = ""
@@ -160,6 +206,21 @@ class Material:
     uv_projection: UvProjection | None = None
     transmission: np.ndarray = field(default_factory=lambda: np.zeros(3, np.float32))
     ior: float = 1.5
+    gltf_transmission: Transmission | None = None
+
+    @property
+    def transmissive(self) -> bool:
+        """Drawn by the transmission pass (K_T > 0 somewhere)."""
+        return bool(np.any(np.asarray(self.transmission) > 0)) or (
+            self.gltf_transmission is not None and self.gltf_transmission.factor > 0
+        )
+
+    @property
+    def refraction_ior(self) -> float:
+        """The ior of the transmission pass's refraction."""
+        if self.gltf_transmission is not None:
+            return self.gltf_transmission.refraction_ior
+        return self.ior
 
     def phong_terms(self) -> dict[str, np.ndarray | float]:
         """Constant (untextured) Phong terms: ``ka, kd, ks`` (3,), ``ke`` (3,), ``shininess``

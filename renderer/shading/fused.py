@@ -22,6 +22,7 @@ from renderer.pipeline.rasterize import Visibility
 from renderer.scene.model import TextureRef
 from renderer.shading import fused_kernels as fk
 from renderer.shading.lighting import pack_lights
+from renderer.shading.texturing import gltf_transmissive
 from renderer.textures import decode_texture, texcoord_of
 from renderer.textures.sampling import (
     FILTERS,
@@ -203,6 +204,8 @@ class FusedShading:
             return None
         if frame.projectors:  # photos replace terms in the chunk loop (shading/projectors.py)
             return None
+        if any(map(gltf_transmissive, frame.geometry.materials)):
+            return None  # K_D weighted by 1 − τ per pixel in the maps (shading/texturing.py)
         mode = FUSED_MODES[mode_name]
         if mode != fk.NORMALS:
             for m in frame.geometry.materials:

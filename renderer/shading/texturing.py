@@ -38,8 +38,16 @@ from renderer.textures.sampling import apply_texture_transform
 
 
 def needs_maps(material: Material) -> bool:
-    """Whether the material has per-pixel work beyond its constant terms."""
-    return bool(material.textures) or material.solid_texture is not None
+    """Whether the material has per-pixel work beyond its constant terms (glTF transmission
+    weights K_D per pixel)."""
+    return (
+        bool(material.textures) or material.solid_texture is not None or gltf_transmissive(material)
+    )
+
+
+def gltf_transmissive(material: Material) -> bool:
+    """A KHR_materials_transmission material that transmits."""
+    return material.gltf_transmission is not None and material.gltf_transmission.factor > 0
 
 
 def preload(material: Material, max_pixels: int) -> None:
@@ -130,6 +138,11 @@ def apply_maps(
     if "occlusion" in tex:
         occ = _sample(tex["occlusion"], s, settings, max_pixels)[0]
         scale["ambient"] = 1.0 + tex["occlusion"].scale * (occ - 1.0)
+    if gltf_transmissive(material):  # K_D, K_A × (1 − τ): the rest is transmitted
+        n = s.normal.shape[1]
+        weight = 1.0 - transmission_fraction(material, s, settings, max_pixels)
+        scale["kd"] = scale["kd"] * weight if "kd" in scale else np.broadcast_to(weight, (3, n))
+        scale["ambient"] = scale["ambient"] * weight if "ambient" in scale else weight
 
     normal = s.normal
     if "normal" in tex and s.tangent is not None:
@@ -148,6 +161,36 @@ def apply_maps(
         )
         normal = bump_map_normal(normal.T, s.dp_dx.T, s.dp_dy.T, hx, hy, ref.scale).T
     return base, metallic, roughness, scale, np.ascontiguousarray(normal, np.float32)
+
+
+def transmission_fraction(
+    material: Material, s: PixelSurface, settings: RenderSettings, max_pixels: int
+) -> np.ndarray:
+    """(N,) τ = transmissionFactor × the transmission texture's R (KHR_materials_transmission)."""
+    factor = np.float32(material.gltf_transmission.factor)
+    if "transmission" not in material.textures:
+        return np.full(s.normal.shape[1], factor, np.float32)
+    return factor * _sample(material.textures["transmission"], s, settings, max_pixels)[0]
+
+
+def gltf_transmittance(
+    material: Material,
+    s: PixelSurface,
+    base: np.ndarray,
+    metallic: np.ndarray,
+    settings: RenderSettings,
+    max_pixels: int,
+) -> np.ndarray:
+    """(3, N) K_T = τ (1 − metallic) base.rgb × attenuation_color ^ (thickness / distance) of a
+    glTF transmission material (:class:`renderer.scene.model.Transmission`) at N pixels, from
+    their mapped base colour (4, N) and metallic (N,)."""
+    t = material.gltf_transmission
+    thickness = np.full(s.normal.shape[1], t.thickness, np.float32)
+    if "thickness" in material.textures:
+        thickness = thickness * _sample(material.textures["thickness"], s, settings, max_pixels)[1]
+    tau = transmission_fraction(material, s, settings, max_pixels)
+    kt = (tau * (1.0 - metallic)) * base[:3] * t.attenuation(thickness)
+    return kt.astype(np.float32)
 
 
 def add_environment(
@@ -268,6 +311,47 @@ class MaterialMaps:
                 getattr(terms, f.name)[..., idx] = getattr(sub, f.name)
             normals[:, idx] = normal
         return (terms if materialized else plain_terms()), normals, keep
+
+    def transmittance(
+        self,
+        vis: Visibility,
+        slot: np.ndarray,
+        vertex_color: np.ndarray | None,
+        normals: np.ndarray,
+        kt: np.ndarray,
+    ) -> np.ndarray:
+        """(3, K) K_T at the K pixels of ``vis`` (material slots ``slot``, vertex colours
+        (4, K) or None, unit normals (3, K) facing the viewer): ``kt`` (3, K), the slots'
+        constants, with every glTF transmission material's per-pixel K_T in place."""
+        out = kt
+        for material, slots in self.mapped:
+            if not gltf_transmissive(material):
+                continue
+            idx = np.flatnonzero(np.isin(slot, slots))
+            if idx.size == 0:
+                continue
+            sub_vis = take_visibility(vis, idx)
+            lerp = PixelInterpolator(self.geometry.faces, sub_vis)
+            surface = self._pixel_surface(material, sub_vis, lerp, normals[:, idx])
+            it = slot[idx]
+            base = self.table.base[:, it]
+            if vertex_color is not None:
+                base = base * vertex_color[:, idx]
+            base, metallic, *_ = apply_maps(
+                material,
+                surface,
+                base,
+                self.table.metallic[it],
+                self.table.roughness[it],
+                self.settings,
+                self.max_texture_pixels,
+            )
+            if out is kt:
+                out = np.array(kt, np.float32)
+            out[:, idx] = gltf_transmittance(
+                material, surface, base, metallic, self.settings, self.max_texture_pixels
+            )
+        return out
 
     def _pixel_surface(
         self, material: Material, vis: Visibility, lerp: PixelInterpolator, normals: np.ndarray

@@ -25,6 +25,7 @@ from renderer.scene.gltf.accessors import AccessorReader
 from renderer.scene.gltf.compression import DRACO, decode_draco
 from renderer.scene.gltf.container import BufferSource, Container, check_assets, parse_container
 from renderer.scene.gltf.geometry import MODE_NAMES, triangulate
+from renderer.scene.gltf.khr_materials import MATERIAL_EXTENSIONS
 from renderer.scene.gltf.materials import MaterialBuilder
 from renderer.scene.gltf.skins import parse_animations, parse_skins
 from renderer.scene.gltf.variants import VARIANTS, parse_variant_mappings, parse_variant_names
@@ -50,6 +51,7 @@ SUPPORTED_EXTENSIONS = frozenset(
         "EXT_meshopt_compression",
         "KHR_draco_mesh_compression",
         VARIANTS,
+        *MATERIAL_EXTENSIONS,
     }
 )
 """Extensions a file may list in ``extensionsRequired``."""
@@ -218,9 +220,7 @@ class _Loader:
         attributes = get_object(obj, "attributes", loc, required=True)
         self.decode_draco(obj, loc, attributes)
         material_index = get_index(obj, "material", loc, len(materials), "materials")
-        variant_materials = parse_variant_mappings(
-            obj, loc, len(materials), len(self.variants)
-        )
+        variant_materials = parse_variant_mappings(obj, loc, len(materials), len(self.variants))
         positions = self.attribute(attributes, "POSITION", aloc, ("VEC3",))
         if positions is None:
             self.warnings.append(f"{loc}: no POSITION attribute; skipped")
