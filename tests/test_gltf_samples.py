@@ -61,10 +61,15 @@ def test_sample_loads_with_manifest_triangle_counts(path: Path) -> None:
         np.testing.assert_allclose(np.linalg.norm(prim.normals, axis=1), 1, atol=1e-4)
         if "normal" in item.material.textures:
             assert prim.tangents is not None and prim.tangents.shape == (v, 4)
-    # LightsPunctualLamp uses KHR_materials_transmission (optional): drawn opaque, with a note
     assert all(w.endswith("is not supported; ignored") for w in scene.warnings)
     if path.stem == "LightsPunctualLamp":
-        assert scene.warnings == ["extension KHR_materials_transmission is not supported; ignored"]
+        # its glass: KHR_materials_transmission with a texture (docs/gltf.md)
+        assert scene.warnings == []
+        glass = scene.materials[2]
+        assert glass.gltf_transmission.factor == 1.0 and glass.transmissive
+        assert glass.gltf_transmission.refraction_ior == 1.0  # no volume: thin-walled
+        assert glass.textures["transmission"].srgb is False
+        assert not any(m.transmissive for i, m in enumerate(scene.materials) if i != 2)
 
 
 MIRROR = SAMPLES / "NormalTangentMirrorTest/glTF-Binary/NormalTangentMirrorTest.glb"
