@@ -6,7 +6,9 @@
   and a point light): the multipart example uploads all four files;
 - ``examples/small_scene.glb``: the benchmark's small scene (``bench/scenes.py``);
 - ``examples/arm.gltf``: a square bar skinned to two joints (the upper half bends about
-  the joint at y = 1) with an animation ``bend``: 0° → 90° about +z over 2 s, LINEAR.
+  the joint at y = 1) with an animation ``bend``: 0° → 90° about +z over 2 s, LINEAR;
+- ``examples/khr_materials.gltf``: a wall behind a glass pane (KHR_materials_transmission,
+  _volume, _ior) and a box with KHR_materials_variants ``red``, ``blue`` and ``glass``.
 
 The files are committed (a few KB each); this script is how they were made, and it makes
 them again byte for byte. usage: python examples/make_examples.py
@@ -321,15 +323,136 @@ def arm(path: Path) -> None:
     path.write_text(json.dumps(doc, indent=1) + "\n")
 
 
+def khr_materials(path: Path) -> None:
+    """A wall behind a glass pane (KHR_materials_transmission + _volume + _ior) and a box with
+    KHR_materials_variants "red" (its default), "blue" and "glass"; a directional light."""
+    import base64
+
+    parts = [
+        box((0.0, 0.0, -1.5), (6.0, 4.0, 0.1)),  # the wall
+        box((-1.2, 0.0, 0.0), (1.6, 2.0, 0.1)),  # the pane
+        box((1.2, -0.2, 0.0), (1.2, 1.2, 1.2)),  # the box with variants
+    ]
+    blob = bytearray()
+    views, accessors, meshes = [], [], []
+    for m, (pos, nor, _, idx) in enumerate(parts):
+        attributes = {}
+        for name, array in (
+            ("POSITION", pos.astype(np.float32)),
+            ("NORMAL", nor.astype(np.float32)),
+            ("indices", idx.astype(np.uint16)),
+        ):
+            blob.extend(b"\0" * (-len(blob) % 4))
+            data = array.tobytes()
+            views.append({"buffer": 0, "byteOffset": len(blob), "byteLength": len(data)})
+            blob.extend(data)
+            accessor = {
+                "bufferView": len(views) - 1,
+                "componentType": 5126 if array.dtype == np.float32 else 5123,
+                "count": int(array.shape[0]),
+                "type": "VEC3" if array.ndim == 2 else "SCALAR",
+            }
+            if name == "POSITION":
+                accessor.update(min=array.min(0).tolist(), max=array.max(0).tolist())
+            accessors.append(accessor)
+            attributes[name] = len(accessors) - 1
+        primitive = {
+            "attributes": {"POSITION": attributes["POSITION"], "NORMAL": attributes["NORMAL"]},
+            "indices": attributes["indices"],
+            "material": [0, 1, 2][m],
+        }
+        if m == 2:
+            primitive["extensions"] = {
+                "KHR_materials_variants": {
+                    "mappings": [
+                        {"material": 2, "variants": [0]},
+                        {"material": 3, "variants": [1]},
+                        {"material": 1, "variants": [2]},
+                    ]
+                }
+            }
+        meshes.append({"primitives": [primitive]})
+
+    def plain(name: str, rgb: list[float], roughness: float) -> dict:
+        return {
+            "name": name,
+            "pbrMetallicRoughness": {
+                "baseColorFactor": [*rgb, 1],
+                "metallicFactor": 0,
+                "roughnessFactor": roughness,
+            },
+        }
+
+    glass = plain("glass", [1.0, 1.0, 1.0], 0.1)
+    glass["extensions"] = {
+        "KHR_materials_transmission": {"transmissionFactor": 1.0},
+        "KHR_materials_volume": {
+            "thicknessFactor": 0.1,
+            "attenuationDistance": 0.2,
+            "attenuationColor": [0.6, 0.9, 0.7],
+        },
+        "KHR_materials_ior": {"ior": 1.5},
+    }
+    s45 = math.sin(math.pi / 8)
+    doc = {
+        "asset": {"version": "2.0", "generator": "examples/make_examples.py"},
+        "extensionsUsed": [
+            "KHR_materials_variants",
+            "KHR_materials_transmission",
+            "KHR_materials_volume",
+            "KHR_materials_ior",
+            "KHR_lights_punctual",
+        ],
+        "extensions": {
+            "KHR_materials_variants": {
+                "variants": [{"name": "red"}, {"name": "blue"}, {"name": "glass"}]
+            },
+            "KHR_lights_punctual": {"lights": [{"type": "directional", "intensity": 1.5}]},
+        },
+        "scene": 0,
+        "scenes": [{"nodes": [0, 1, 2, 3, 4]}],
+        "nodes": [
+            {"name": "wall", "mesh": 0},
+            {"name": "pane", "mesh": 1},
+            {"name": "box", "mesh": 2},
+            {"name": "camera", "camera": 0, "translation": [0, 0.6, 5]},
+            {  # shining down and away from the camera, turned 45° about x
+                "name": "sun",
+                "rotation": [-s45, 0, 0, math.cos(math.pi / 8)],
+                "extensions": {"KHR_lights_punctual": {"light": 0}},
+            },
+        ],
+        "cameras": [{"type": "perspective", "perspective": {"yfov": 0.7, "znear": 0.1}}],
+        "meshes": meshes,
+        "materials": [
+            plain("wall", [0.9, 0.45, 0.15], 0.8),
+            glass,
+            plain("red", [0.8, 0.1, 0.1], 0.4),
+            plain("blue", [0.1, 0.2, 0.8], 0.4),
+        ],
+        "buffers": [
+            {
+                "byteLength": len(blob),
+                "uri": "data:application/octet-stream;base64," + base64.b64encode(blob).decode(),
+            }
+        ],
+        "bufferViews": views,
+        "accessors": accessors,
+    }
+    path.write_text(json.dumps(doc, indent=1) + "\n")
+
+
 def main() -> int:
     lamp(HERE / "lamp")
     arm(HERE / "arm.gltf")
+    khr_materials(HERE / "khr_materials.gltf")
     sys.path.insert(0, str(HERE.parent / "bench"))
     from scenes import SCENES
 
     target = HERE / "small_scene.glb"
     SCENES["small_scene"](target)
-    for path in sorted([*(HERE / "lamp").iterdir(), target, HERE / "arm.gltf"]):
+    made = [*(HERE / "lamp").iterdir(), target, HERE / "arm.gltf", HERE / "khr_materials.gltf"]
+    for path in sorted(made):
         print(path.relative_to(HERE.parent), path.stat().st_size)
     return 0
 

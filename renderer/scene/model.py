@@ -41,10 +41,19 @@ TextureSlot = Literal[
     "alpha",
 ]
 TEXTURE_SLOTS: tuple[str, ...] = get_args(TextureSlot)
-TransmissionSlot = Literal["transmission", "thickness"]
-TRANSMISSION_SLOTS: tuple[str, ...] = get_args(TransmissionSlot)
-"""glTF-only texture slots (KHR_materials_transmission's R, KHR_materials_volume's G), read
-by :class:`Transmission` materials."""
+LayerSlot = Literal[
+    "transmission",
+    "thickness",
+    "clearcoat",
+    "clearcoat_roughness",
+    "clearcoat_normal",
+    "sheen_color",
+    "sheen_roughness",
+]
+LAYER_SLOTS: tuple[str, ...] = get_args(LayerSlot)
+"""glTF-only texture slots of the KHR_materials_* layers: transmission (R), volume thickness
+(G), clearcoat (R), clearcoat roughness (G), clearcoat normal map, sheen colour (sRGB RGB),
+sheen roughness (A); read by :class:`Transmission`, :class:`Clearcoat`, :class:`Sheen`."""
 COLOR_SLOTS = ("base_color", "emissive", "kd", "ks")
 """The texture slots holding sRGB-encoded colour; the others hold linear data."""
 
@@ -165,6 +174,27 @@ class Transmission:
 
 
 @dataclass
+class Clearcoat:
+    """KHR_materials_clearcoat: a GGX layer (F0 0.04, α = roughness²) over the base, which it
+    attenuates by 1 − clearcoat × Fc. ``factor`` × the ``clearcoat`` texture's R is the
+    layer's weight, ``roughness`` × the ``clearcoat_roughness`` texture's G its roughness;
+    the ``clearcoat_normal`` texture (with its scale) perturbs the layer's normal only."""
+
+    factor: float = 0.0
+    roughness: float = 0.0
+
+
+@dataclass
+class Sheen:
+    """KHR_materials_sheen: a Charlie (Estevez-Kulla) sheen lobe over the base. ``color``
+    (3,) linear × the ``sheen_color`` texture's RGB, ``roughness`` × the ``sheen_roughness``
+    texture's A; colour 0 disables the layer."""
+
+    color: np.ndarray = field(default_factory=lambda: np.zeros(3, np.float32))
+    roughness: float = 0.0
+
+
+@dataclass
 class Material:
     """A surface, described by glTF's metallic-roughness parameters plus Phong overrides.
 
@@ -189,6 +219,8 @@ class Material:
         gltf_transmission: KHR_materials_transmission / _volume (:class:`Transmission`):
             K_T and the diffuse weight per pixel; ``transmission`` then holds K_T of the
             untextured factors.
+        clearcoat, sheen: KHR_materials_clearcoat / _sheen layers (:class:`Clearcoat`,
+            :class:`Sheen`), or None.
     """
 
     name: str = ""
@@ -207,6 +239,8 @@ class Material:
     transmission: np.ndarray = field(default_factory=lambda: np.zeros(3, np.float32))
     ior: float = 1.5
     gltf_transmission: Transmission | None = None
+    clearcoat: Clearcoat | None = None
+    sheen: Sheen | None = None
 
     @property
     def transmissive(self) -> bool:

@@ -1,5 +1,6 @@
 """The KHR_materials_* extensions layered on a glTF material: transmission with volume
-(:class:`renderer.scene.model.Transmission`)."""
+(:class:`renderer.scene.model.Transmission`), clearcoat and sheen
+(:class:`~renderer.scene.model.Clearcoat`, :class:`~renderer.scene.model.Sheen`)."""
 
 from __future__ import annotations
 
@@ -10,12 +11,14 @@ import numpy as np
 
 from renderer.errors import SceneError
 from renderer.scene.gltf._json import child, get_number, get_numbers, get_object
-from renderer.scene.model import Material, TextureRef, Transmission
+from renderer.scene.model import Clearcoat, Material, Sheen, TextureRef, Transmission
 
 TRANSMISSION = "KHR_materials_transmission"
 VOLUME = "KHR_materials_volume"
 IOR = "KHR_materials_ior"
-MATERIAL_EXTENSIONS = (TRANSMISSION, VOLUME)
+CLEARCOAT = "KHR_materials_clearcoat"
+SHEEN = "KHR_materials_sheen"
+MATERIAL_EXTENSIONS = (TRANSMISSION, VOLUME, CLEARCOAT, SHEEN)
 """The material extensions this module reads (what ``extensionsRequired`` may name)."""
 
 TextureReader = Callable[[dict, str, bool, str | None], TextureRef | None]
@@ -39,11 +42,7 @@ def apply_transmission(
     result = Transmission(
         factor=get_number(ext, "transmissionFactor", tloc, 0.0, minimum=0.0, maximum=1.0)
     )
-    info = get_object(ext, "transmissionTexture", tloc)
-    if info is not None:
-        ref = texture_ref(info, child(tloc, "transmissionTexture"), False, None)
-        if ref is not None:
-            material.textures["transmission"] = ref
+    _texture(material, "transmission", ext, "transmissionTexture", tloc, texture_ref)
     volume = get_object(extensions, VOLUME, eloc)
     if volume is not None:
         vloc = child(eloc, VOLUME)
@@ -54,11 +53,7 @@ def apply_transmission(
             get_numbers(volume, "attenuationColor", vloc, 3, [1.0] * 3, minimum=0.0, maximum=1.0),
             np.float32,
         )
-        info = get_object(volume, "thicknessTexture", vloc)
-        if info is not None:
-            ref = texture_ref(info, child(vloc, "thicknessTexture"), False, None)
-            if ref is not None:
-                material.textures["thickness"] = ref
+        _texture(material, "thickness", volume, "thicknessTexture", vloc, texture_ref)
     ior = get_object(extensions, IOR, eloc)
     if ior is not None:
         iloc = child(eloc, IOR)
@@ -74,3 +69,54 @@ def apply_transmission(
     material.transmission = (
         result.factor * (1.0 - material.metallic) * rgb * result.attenuation(result.thickness)
     ).astype(np.float32)
+
+
+def _texture(
+    material: Material,
+    slot: str,
+    ext: dict,
+    key: str,
+    loc: str,
+    texture_ref: TextureReader,
+    *,
+    srgb: bool = False,
+    scale_key: str | None = None,
+) -> None:
+    """``ext[key]`` (a textureInfo at ``loc``), if given, as ``material.textures[slot]``."""
+    info = get_object(ext, key, loc)
+    if info is not None:
+        ref = texture_ref(info, child(loc, key), srgb, scale_key)
+        if ref is not None:
+            material.textures[slot] = ref
+
+
+def apply_clearcoat_and_sheen(
+    material: Material, extensions: dict, eloc: str, texture_ref: TextureReader
+) -> None:
+    """KHR_materials_clearcoat and KHR_materials_sheen of the material whose ``extensions``
+    lie at ``eloc``: ``material.clearcoat`` / ``material.sheen`` and their textures (a
+    clearcoat factor of 0 or a black sheen colour disables the layer: None)."""
+    coat = get_object(extensions, CLEARCOAT, eloc)
+    if coat is not None:
+        cloc = child(eloc, CLEARCOAT)
+        factor = get_number(coat, "clearcoatFactor", cloc, 0.0, minimum=0.0, maximum=1.0)
+        roughness = get_number(
+            coat, "clearcoatRoughnessFactor", cloc, 0.0, minimum=0.0, maximum=1.0
+        )
+        for slot, key, scale in (
+            ("clearcoat", "clearcoatTexture", None),
+            ("clearcoat_roughness", "clearcoatRoughnessTexture", None),
+            ("clearcoat_normal", "clearcoatNormalTexture", "scale"),
+        ):
+            _texture(material, slot, coat, key, cloc, texture_ref, scale_key=scale)
+        if factor > 0.0:
+            material.clearcoat = Clearcoat(factor=factor, roughness=roughness)
+    sheen = get_object(extensions, SHEEN, eloc)
+    if sheen is not None:
+        sloc = child(eloc, SHEEN)
+        color = get_numbers(sheen, "sheenColorFactor", sloc, 3, [0.0] * 3, minimum=0.0, maximum=1.0)
+        roughness = get_number(sheen, "sheenRoughnessFactor", sloc, 0.0, minimum=0.0, maximum=1.0)
+        _texture(material, "sheen_color", sheen, "sheenColorTexture", sloc, texture_ref, srgb=True)
+        _texture(material, "sheen_roughness", sheen, "sheenRoughnessTexture", sloc, texture_ref)
+        if any(c > 0.0 for c in color):
+            material.sheen = Sheen(color=np.array(color, np.float32), roughness=roughness)

@@ -315,9 +315,14 @@ class _Loader:
                         f"({ref.image.name}) with TEXCOORD_{texcoord_of(ref)}, which the "
                         "primitive lacks",
                     )
-        normal_mapped = [i for i in used if "normal" in materials[i].textures]
-        if tangents is None and normal_mapped:
-            uv_set = texcoord_of(materials[normal_mapped[0]].textures["normal"])
+        normal_maps = [
+            materials[i].textures[slot]
+            for i in used
+            for slot in ("normal", "clearcoat_normal")
+            if slot in materials[i].textures
+        ]
+        if tangents is None and normal_maps:
+            uv_set = texcoord_of(normal_maps[0])
             tangents = generate_tangents(positions, normals, uvs[uv_set], triangles)
         return Primitive(
             positions=np.ascontiguousarray(positions, np.float32),

@@ -27,7 +27,7 @@ from renderer.scene.gltf._json import (
 )
 from renderer.scene.gltf.accessors import AccessorReader
 from renderer.scene.gltf.container import resolve_uri
-from renderer.scene.gltf.khr_materials import apply_transmission
+from renderer.scene.gltf.khr_materials import apply_clearcoat_and_sheen, apply_transmission
 from renderer.scene.model import ALPHA_MODES as OUR_ALPHA_MODES
 from renderer.scene.model import (
     COLOR_SLOTS,
@@ -132,6 +132,7 @@ class MaterialBuilder:
             if ref is not None:
                 material.textures[slot] = ref
         apply_transmission(material, extensions, eloc, self.texture_ref)
+        apply_clearcoat_and_sheen(material, extensions, eloc, self.texture_ref)
         extras = obj.get("extras")
         if isinstance(extras, dict):
             xloc = child(loc, "extras")
