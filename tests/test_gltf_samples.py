@@ -67,7 +67,7 @@ def test_sample_loads_with_manifest_triangle_counts(path: Path) -> None:
         assert scene.warnings == []
         glass = scene.materials[2]
         assert glass.gltf_transmission.factor == 1.0 and glass.transmissive
-        assert glass.gltf_transmission.refraction_ior == 1.0  # no volume: thin-walled
+        assert glass.refraction_ior == 1.0  # no volume: thin-walled
         assert glass.textures["transmission"].srgb is False
         assert not any(m.transmissive for i, m in enumerate(scene.materials) if i != 2)
 

@@ -253,6 +253,6 @@ def test_parsed_material() -> None:
     b.doc["extensionsRequired"] = ["KHR_materials_transmission", "KHR_materials_volume"]
     m = load_gltf(b.glb()).materials[1]
     t = m.gltf_transmission
-    assert (t.factor, t.thickness, t.attenuation_distance, t.ior) == (0.5, 0.0, math.inf, 1.5)
+    assert (t.factor, t.thickness, t.attenuation_distance, m.ior) == (0.5, 0.0, math.inf, 1.5)
     assert m.refraction_ior == 1.0 and m.transmissive
     np.testing.assert_allclose(m.transmission, 0.5 * BASE, rtol=1e-6)

@@ -39,6 +39,8 @@ TextureSlot = Literal[
     "ks",
     "shininess",
     "alpha",
+    "specular",
+    "specular_color",
 ]
 TEXTURE_SLOTS: tuple[str, ...] = get_args(TextureSlot)
 LayerSlot = Literal[
@@ -54,7 +56,7 @@ LAYER_SLOTS: tuple[str, ...] = get_args(LayerSlot)
 """glTF-only texture slots of the KHR_materials_* layers: transmission (R), volume thickness
 (G), clearcoat (R), clearcoat roughness (G), clearcoat normal map, sheen colour (sRGB RGB),
 sheen roughness (A); read by :class:`Transmission`, :class:`Clearcoat`, :class:`Sheen`."""
-COLOR_SLOTS = ("base_color", "emissive", "kd", "ks")
+COLOR_SLOTS = ("base_color", "emissive", "kd", "ks", "specular_color")
 """The texture slots holding sRGB-encoded colour; the others hold linear data."""
 
 
@@ -145,32 +147,25 @@ class Transmission:
     attenuation ``attenuation_color`` ^ (thickness / ``attenuation_distance``), thickness =
     ``thickness`` × the ``thickness`` texture's G (scene units of the mesh; the node's scale is
     not applied). ``thickness`` 0 is thin-walled: the ray is not bent. Otherwise it refracts
-    with ``ior`` (KHR_materials_ior, 1.5).
+    with the material's ``ior`` (KHR_materials_ior, 1.5).
 
     Attributes:
         factor: transmissionFactor in [0, 1].
         thickness: thicknessFactor ≥ 0.
         attenuation_distance: > 0, inf: no attenuation.
         attenuation_color: (3,) linear RGB in [0, 1].
-        ior: index of refraction ≥ 1.
     """
 
     factor: float = 0.0
     thickness: float = 0.0
     attenuation_distance: float = float("inf")
     attenuation_color: np.ndarray = field(default_factory=lambda: np.ones(3, np.float32))
-    ior: float = 1.5
 
     def attenuation(self, thickness: np.ndarray | float) -> np.ndarray:
         """(3, N) (or (3,)) Beer-Lambert transmittance through ``thickness`` (N,) units."""
         exponent = np.asarray(thickness, np.float64) / self.attenuation_distance
         colour = np.asarray(self.attenuation_color, np.float64)
         return np.power(colour.reshape((3,) + (1,) * exponent.ndim), exponent).astype(np.float32)
-
-    @property
-    def refraction_ior(self) -> float:
-        """The ior the transmission pass bends rays with: 1 (straight through) when thin-walled."""
-        return self.ior if self.thickness > 0.0 else 1.0
 
 
 @dataclass
@@ -215,7 +210,12 @@ class Material:
         solid_texture: replaces the base colour with a procedural texture.
         uv_projection: for meshes without uvs: ``planar``, ``cylindrical``, ``spherical``, ``box``.
         transmission: (3,) K_T, the Phong model's transmission (0: opaque; see
-            renderer.pipeline.transmission); ior: its index of refraction.
+            renderer.pipeline.transmission); ior: its index of refraction, also the PBR
+            dielectric's F0 = ((ior − 1) / (ior + 1))² (KHR_materials_ior).
+        specular, specular_color: KHR_materials_specular's factors (the dielectric's F90 and
+            F0 scale; textures ``specular`` (A) and ``specular_color`` (RGB) multiply them).
+        metallic_roughness: a glTF metallic-roughness material: ``reflectance: "auto"`` draws
+            it with the PBR BRDF (unless it has explicit Phong terms); native ones with Phong.
         gltf_transmission: KHR_materials_transmission / _volume (:class:`Transmission`):
             K_T and the diffuse weight per pixel; ``transmission`` then holds K_T of the
             untextured factors.
@@ -238,6 +238,9 @@ class Material:
     uv_projection: UvProjection | None = None
     transmission: np.ndarray = field(default_factory=lambda: np.zeros(3, np.float32))
     ior: float = 1.5
+    specular: float = 1.0
+    specular_color: np.ndarray = field(default_factory=lambda: np.ones(3, np.float32))
+    metallic_roughness: bool = False
     gltf_transmission: Transmission | None = None
     clearcoat: Clearcoat | None = None
     sheen: Sheen | None = None
@@ -251,9 +254,10 @@ class Material:
 
     @property
     def refraction_ior(self) -> float:
-        """The ior of the transmission pass's refraction."""
-        if self.gltf_transmission is not None:
-            return self.gltf_transmission.refraction_ior
+        """The ior the transmission pass bends rays with: a thin-walled glTF transmission
+        (no volume thickness) lets them through straight (1)."""
+        if self.gltf_transmission is not None and self.gltf_transmission.thickness == 0.0:
+            return 1.0
         return self.ior
 
     def phong_terms(self) -> dict[str, np.ndarray | float]:

@@ -9,13 +9,11 @@ from collections.abc import Callable
 
 import numpy as np
 
-from renderer.errors import SceneError
 from renderer.scene.gltf._json import child, get_number, get_numbers, get_object
 from renderer.scene.model import Clearcoat, Material, Sheen, TextureRef, Transmission
 
 TRANSMISSION = "KHR_materials_transmission"
 VOLUME = "KHR_materials_volume"
-IOR = "KHR_materials_ior"
 CLEARCOAT = "KHR_materials_clearcoat"
 SHEEN = "KHR_materials_sheen"
 MATERIAL_EXTENSIONS = (TRANSMISSION, VOLUME, CLEARCOAT, SHEEN)
@@ -28,8 +26,8 @@ TextureReader = Callable[[dict, str, bool, str | None], TextureRef | None]
 def apply_transmission(
     material: Material, extensions: dict, eloc: str, texture_ref: TextureReader
 ) -> None:
-    """KHR_materials_transmission (+ _volume, + _ior for the refraction) of the material whose
-    ``extensions`` object lies at ``eloc``: sets ``material.gltf_transmission``, its
+    """KHR_materials_transmission (+ _volume; ``material.ior``, KHR_materials_ior, bends the
+    rays of a volume) of the material whose ``extensions`` object lies at ``eloc``: sets ``material.gltf_transmission``, its
     ``transmission`` / ``thickness`` textures and K_T of its factors (``transmission``).
 
     A volume without transmission changes nothing we draw (the spec's volume only attenuates
@@ -54,16 +52,8 @@ def apply_transmission(
             np.float32,
         )
         _texture(material, "thickness", volume, "thicknessTexture", vloc, texture_ref)
-    ior = get_object(extensions, IOR, eloc)
-    if ior is not None:
-        iloc = child(eloc, IOR)
-        value = get_number(ior, "ior", iloc, 1.5, minimum=0.0)
-        if 0.0 < value < 1.0:
-            raise SceneError(child(iloc, "ior"), f"{value} is neither ≥ 1 nor 0")
-        if value == 0.0:  # KHR_materials_ior: ∞, a perfect mirror, which transmits nothing
-            result.factor = 0.0
-        else:
-            result.ior = value
+    if material.ior == 0.0:  # KHR_materials_ior: ∞, a perfect mirror, which transmits nothing
+        result.factor = 0.0
     material.gltf_transmission = result
     rgb = np.asarray(material.base_color[:3], np.float32)
     material.transmission = (
