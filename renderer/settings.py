@@ -296,7 +296,10 @@ class RenderSettings(BaseModel):
         " (N·H) or pbr for every material",
     )
     exposure: float = Field(
-        0.0, ge=-64.0, le=64.0, description="EV stops: 8-bit colour × 2^exposure before tone mapping"
+        0.0,
+        ge=-64.0,
+        le=64.0,
+        description="EV stops: 8-bit colour × 2^exposure before tone mapping",
     )
     tone_mapping: ToneMapping = Field(
         "auto",

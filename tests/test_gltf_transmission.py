@@ -58,7 +58,14 @@ def material(extensions: dict, base=BASE, metallic: float = 0.0) -> dict:
 
 
 def draw(b: GltfBuilder, **settings) -> np.ndarray:
-    base = {"width": SIZE, "height": SIZE, "camera": CAMERA, "ambient": [AMBIENT] * 3}
+    """The linear colour under the README's Phong mapping (``reflectance`` "phong")."""
+    base = {
+        "width": SIZE,
+        "height": SIZE,
+        "camera": CAMERA,
+        "ambient": [AMBIENT] * 3,
+        "reflectance": "phong",
+    }
     return render(load_gltf(b.glb()), RenderSettings(**{**base, **settings})).color
 
 
@@ -77,6 +84,22 @@ def test_transmission_factor_weights_the_diffuse_and_passes_the_tinted_wall() ->
     )
     np.testing.assert_array_equal(color[INSIDE][..., 3], 1.0)
     np.testing.assert_allclose(color[2, 2, :3], WALL_RGB, atol=1e-6)  # the wall beside it
+
+
+@pytest.mark.parametrize("kernels", ["numba", "numpy"])
+def test_under_the_pbr_brdf(kernels: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    # glTF Appendix B at normal incidence (N·L = N·V = N·H = V·H = 1) under the PBR headlight
+    # of π lux, roughness 1 (α = 1): F = F0 = 0.04, D = 1 / π, Vis = 0.5 / 2, so the specular
+    # is E F D Vis = 0.01 and the diffuse E (1 − F) c_diff / π = 0.96 c_diff with
+    # c_diff = base (1 − τ); K_A = c_diff; what passes through is (1 − F) K_T
+    monkeypatch.setenv("RENDER_KERNELS", kernels)
+    b = glass_scene(material({"KHR_materials_transmission": {"transmissionFactor": 0.75}}))
+    color = draw(b, reflectance="pbr")
+    c_diff = BASE * 0.25
+    expected = c_diff * (0.96 + AMBIENT) + 0.01 + 0.96 * 0.75 * BASE * WALL_RGB
+    np.testing.assert_allclose(
+        color[INSIDE][..., :3], np.broadcast_to(expected, (28, 28, 3)), atol=1e-5
+    )
 
 
 def test_metals_do_not_transmit() -> None:

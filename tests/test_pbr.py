@@ -31,8 +31,13 @@ LIGHTS = [
 def sphere_doc(materials: list[dict], **extra: dict) -> dict:
     return {
         "meshes": [
-            {"type": "sphere", "segments": 256, "rings": 128, "translation": c.tolist(),
-             "material": i}
+            {
+                "type": "sphere",
+                "segments": 256,
+                "rings": 128,
+                "translation": c.tolist(),
+                "material": i,
+            }
             for i, c in enumerate(CENTRES)
         ],  # fmt: skip
         "materials": materials,
@@ -144,7 +149,9 @@ def test_gouraud_and_flat_evaluate_the_brdf_per_vertex_and_per_face() -> None:
             width=8, height=8, reflectance="pbr", ambient=[0, 0, 0], shading=shading
         )
         got = render(scene, settings).color[..., :3].reshape(-1, 3)
-        np.testing.assert_allclose(got, np.broadcast_to(want, got.shape), rtol=2e-5, err_msg=shading)
+        np.testing.assert_allclose(
+            got, np.broadcast_to(want, got.shape), rtol=2e-5, err_msg=shading
+        )
 
 
 def test_pbr_ambient_is_the_diffuse_colour_times_ambient() -> None:
@@ -224,7 +231,9 @@ PLAIN = {"pbrMetallicRoughness": {"baseColorFactor": BASE, "metallicFactor": 0.0
 def test_auto_draws_gltf_with_pbr_and_native_with_phong() -> None:
     want_pbr = head_on(BASE[:3], 0.0, 0.6, np.full(3, 0.04), 1.0)
     np.testing.assert_allclose(quad_colour(quad_gltf(PLAIN)), want_pbr, rtol=1e-5)
-    np.testing.assert_allclose(quad_colour(quad_gltf(PLAIN), reflectance="pbr"), want_pbr, rtol=1e-5)
+    np.testing.assert_allclose(
+        quad_colour(quad_gltf(PLAIN), reflectance="pbr"), want_pbr, rtol=1e-5
+    )
     # Phong forced, and auto on a glTF material with explicit Phong terms: K_D N·L E + K_S E
     n = 2.0 / 0.6**4 - 2.0
     want_phong = 2.0 * (np.array(BASE[:3]) + 0.04 * 1.0**n)
@@ -368,8 +377,15 @@ def test_exposure_doubles_the_colour_per_stop() -> None:
 
 
 def test_tone_mapping_defaults_to_neutral_with_pbr_and_none_with_phong() -> None:
-    gltf = quad_gltf({**PLAIN, "pbrMetallicRoughness": {**PLAIN["pbrMetallicRoughness"],
-                                                        "baseColorFactor": [1, 1, 1, 1]}})
+    gltf = quad_gltf(
+        {
+            **PLAIN,
+            "pbrMetallicRoughness": {
+                **PLAIN["pbrMetallicRoughness"],
+                "baseColorFactor": [1, 1, 1, 1],
+            },
+        }
+    )
     scene = load_scene_bytes(gltf, "quad.gltf")
     for reflectance, tone in (("auto", "khr_pbr_neutral"), ("phong", "none")):
         settings = RenderSettings(width=4, height=4, reflectance=reflectance,

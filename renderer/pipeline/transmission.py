@@ -132,7 +132,8 @@ def draw_transmission(
                 if shader.frame.has_colors
                 else None
             )
-            kt = shader.frame.maps.transmittance(sub, slot, vertex_color, normals, kt)
+            n_dot_v = (normals * shader.frame.view_dirs(points)).sum(axis=0)
+            kt = shader.frame.maps.transmittance(sub, slot, vertex_color, normals, n_dot_v, kt)
         local = shaded.rgba[:, sel]
         rgba = np.empty((4, k), np.float32)
         rgba[:3] = local[:3] + kt * radiance[:3]

@@ -125,14 +125,15 @@ def light_sums_kernel(
         specular[0, k], specular[1, k], specular[2, k] = s0, s1, s2
 
 
-
 @njit(cache=True, inline="always")
 def pbr_light(lights, i, px, py, pz, nx, ny, nz, vx, vy, vz, f00, f01, f02, f90, alpha2, shade):
     """Light i's PBR terms at one point (pbr_kernels.pbr_direct: the diffuse (1 − F) N·L / π
     and the specular F D Vis N·L per channel), times its weight w and the shadow factor S_i;
     the caller multiplies by the radiance (and the diffuse by c_diff)."""
     lx, ly, lz, weight = light_incidence(lights, i, px, py, pz)
-    d0, d1, d2, s0, s1, s2 = pbr_direct(nx, ny, nz, vx, vy, vz, lx, ly, lz, f00, f01, f02, f90, alpha2)
+    d0, d1, d2, s0, s1, s2 = pbr_direct(
+        nx, ny, nz, vx, vy, vz, lx, ly, lz, f00, f01, f02, f90, alpha2
+    )
     w = weight * shade
     return d0 * w, d1 * w, d2 * w, s0 * w, s1 * w, s2 * w
 

@@ -318,11 +318,14 @@ class MaterialMaps:
         slot: np.ndarray,
         vertex_color: np.ndarray | None,
         normals: np.ndarray,
+        n_dot_v: np.ndarray,
         kt: np.ndarray,
     ) -> np.ndarray:
         """(3, K) K_T at the K pixels of ``vis`` (material slots ``slot``, vertex colours
-        (4, K) or None, unit normals (3, K) facing the viewer): ``kt`` (3, K), the slots'
-        constants, with every glTF transmission material's per-pixel K_T in place."""
+        (4, K) or None, unit normals (3, K) facing the viewer, N·V (K,)): ``kt`` (3, K), the
+        slots' constants, with every glTF transmission material's per-pixel K_T in place.
+        Where the slot is drawn with the PBR BRDF, what passes is also weighted by 1 − F(N·V)
+        (Schlick, the dielectric's F0 and F90: glTF's fresnel_mix of the layers)."""
         out = kt
         for material, slots in self.mapped:
             if not gltf_transmissive(material):
@@ -351,6 +354,14 @@ class MaterialMaps:
             out[:, idx] = gltf_transmittance(
                 material, surface, base, metallic, self.settings, self.max_texture_pixels
             )
+            pbr = self.table.pbr[it]
+            if pbr.any():
+                t = self.table
+                f0 = np.minimum(t.ior_f0[it] * t.specular_color[:, it], 1.0) * t.specular[it]
+                f90 = t.specular[it]
+                m = (1.0 - np.clip(n_dot_v[idx], 0.0, 1.0)) ** 5
+                fresnel = f0 + (f90 - f0) * m
+                out[:, idx] = np.where(pbr, out[:, idx] * (1.0 - fresnel), out[:, idx])
         return out
 
     def _pixel_surface(
