@@ -231,6 +231,7 @@ def compile_kernels() -> float:
     import base64
     import io
     import time
+    from dataclasses import replace
     from typing import get_args
 
     import numpy as np
@@ -238,6 +239,7 @@ def compile_kernels() -> float:
 
     from renderer.outputs import color_to_rgba8, tone_mapped
     from renderer.pipeline.render import render
+    from renderer.scene.model import Clearcoat, Sheen
     from renderer.scene.native import load_native
     from renderer.settings import RenderSettings, Shading, TextureFilter, Visibility
 
@@ -278,8 +280,14 @@ def compile_kernels() -> float:
     variants += [{"projectors": [projector]}]
     variants += [{"reflectance": "pbr", "shading": mode} for mode in ("phong", "gouraud", "flat")]
     variants += [{"reflectance": "pbr", "shadows": True, "samples": 4}]
+    # KHR_materials_clearcoat / _sheen over the PBR base (renderer.shading.layers)
+    coat, sheen = Clearcoat(factor=1.0, roughness=0.3), Sheen(np.full(3, 0.5, np.float32), 0.5)
+    layered = replace(
+        scene, materials=[replace(m, clearcoat=coat, sheen=sheen) for m in scene.materials]
+    )
     for serial in (False, True):
         with serial_kernels(serial):
+            render(layered, RenderSettings(width=16, height=16, reflectance="pbr"), kernels="numba")
             for extra in variants:
                 settings = RenderSettings(width=16, height=16, **extra)
                 result = render(scene, settings, kernels="numba")

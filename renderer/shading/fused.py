@@ -21,6 +21,7 @@ from renderer.kernels import kernel_input, resolve_kernels
 from renderer.pipeline.rasterize import Visibility
 from renderer.scene.model import TextureRef
 from renderer.shading import fused_kernels as fk
+from renderer.shading.layers import layered
 from renderer.shading.lighting import pack_lights
 from renderer.shading.texturing import gltf_transmissive
 from renderer.textures import decode_texture, texcoord_of
@@ -210,6 +211,10 @@ class FusedShading:
             return None
         if any(map(gltf_transmissive, frame.geometry.materials)):
             return None  # K_D weighted by 1 − τ per pixel in the maps (shading/texturing.py)
+        if any(
+            p and layered(m) for m, p in zip(frame.geometry.materials, frame.table.pbr, strict=True)
+        ):
+            return None  # clear coat and sheen over the base (shading/layers.py)
         mode = FUSED_MODES[mode_name]
         if mode != fk.NORMALS:
             for m in frame.geometry.materials:

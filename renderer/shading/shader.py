@@ -24,6 +24,7 @@ from renderer.scene.model import WorldLight
 from renderer.settings import RenderSettings
 from renderer.shading.environment import EnvironmentMap
 from renderer.shading.fused import FusedShading
+from renderer.shading.layers import MaterialLayers
 from renderer.shading.lighting import LightSums, light_sums, pbr_light_sums
 from renderer.shading.materials import MaterialTable, SurfaceTerms, surface_terms
 from renderer.shading.modes import SHADING_MODES, ChunkPixels
@@ -211,6 +212,8 @@ class Shader:
             projectors=build_projectors(geometry, settings.projectors, max_texture_pixels),
         )
         self.mode = mode_type(self.frame)
+        self.layers = MaterialLayers(geometry.materials, table.pbr, maps) if mode_type.lit else None
+        """KHR_materials_clearcoat / _sheen over the PBR base (None or falsy: no layers)."""
         self.has_mask = mode_type.masks and bool(np.isfinite(table.mask_cutoff).any())
         self.fused = FusedShading.for_frame(
             self.frame, settings.shading, self.has_mask, self.needs_derivatives
@@ -261,6 +264,7 @@ class Shader:
         k = sub.triangle.shape[0]
         vertex_color = lerp(f.colors) if f.has_colors else None
         normals = normalize_soa(lerp(f.normals), sub.front)  # facing the viewer
+        geometric = normals
         keep = np.ones(k, bool)
         if self.has_mask:
             # Masked materials without maps: coverage = base alpha × vertex alpha.
@@ -280,6 +284,13 @@ class Shader:
         if f.projectors:
             terms = project(f.projectors, lerp(f.positions), normals, terms)
         rgb, alpha, normals = self.mode.shade(ChunkPixels(sub, lerp, slot, terms, normals))
+        if self.layers:
+            points = lerp(f.positions)
+            shadows = f.shadows(points, normals)
+            views = f.view_dirs(points)
+            rgb = self.layers.apply(
+                sub, slot, rgb, terms.ke, points, normals, geometric, views, f.lights, shadows
+            )
         rgba = np.empty((4, k), np.float32)
         rgba[:3] = rgb * alpha
         rgba[3] = alpha

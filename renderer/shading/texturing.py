@@ -383,7 +383,7 @@ class MaterialMaps:
                 if duv_dx is not None and duv_dy is not None:
                     duv_dx[k], duv_dy[k] = duv_dx[sets[0]], duv_dy[sets[0]]
         tangent = None
-        if "normal" in material.textures:
+        if "normal" in material.textures or "clearcoat_normal" in material.textures:
             tangent = lerp(self.tangents)
             if not np.any(tangent[:3]):
                 tangent = None

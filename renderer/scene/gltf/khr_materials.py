@@ -27,8 +27,9 @@ def apply_transmission(
     material: Material, extensions: dict, eloc: str, texture_ref: TextureReader
 ) -> None:
     """KHR_materials_transmission (+ _volume; ``material.ior``, KHR_materials_ior, bends the
-    rays of a volume) of the material whose ``extensions`` object lies at ``eloc``: sets ``material.gltf_transmission``, its
-    ``transmission`` / ``thickness`` textures and K_T of its factors (``transmission``).
+    rays of a volume) of the material whose ``extensions`` object lies at ``eloc``: sets
+    ``material.gltf_transmission``, its ``transmission`` / ``thickness`` textures and K_T of
+    its factors (``material.transmission``).
 
     A volume without transmission changes nothing we draw (the spec's volume only attenuates
     transmitted light) and is ignored.
