@@ -8,7 +8,8 @@
 - ``examples/arm.gltf``: a square bar skinned to two joints (the upper half bends about
   the joint at y = 1) with an animation ``bend``: 0° → 90° about +z over 2 s, LINEAR;
 - ``examples/khr_materials.gltf``: a wall behind a glass pane (KHR_materials_transmission,
-  _volume, _ior) and a box with KHR_materials_variants ``red``, ``blue`` and ``glass``.
+  _volume, _ior), a box with KHR_materials_variants ``red``, ``blue`` and ``glass``, a
+  lacquered box (KHR_materials_clearcoat) and a velvet one (KHR_materials_sheen).
 
 The files are committed (a few KB each); this script is how they were made, and it makes
 them again byte for byte. usage: python examples/make_examples.py
@@ -324,14 +325,17 @@ def arm(path: Path) -> None:
 
 
 def khr_materials(path: Path) -> None:
-    """A wall behind a glass pane (KHR_materials_transmission + _volume + _ior) and a box with
-    KHR_materials_variants "red" (its default), "blue" and "glass"; a directional light."""
+    """A wall behind a glass pane (KHR_materials_transmission + _volume + _ior), a box with
+    KHR_materials_variants "red" (its default), "blue" and "glass", a lacquered box
+    (KHR_materials_clearcoat) and a velvet one (KHR_materials_sheen); a directional light."""
     import base64
 
     parts = [
         box((0.0, 0.0, -1.5), (6.0, 4.0, 0.1)),  # the wall
         box((-1.2, 0.0, 0.0), (1.6, 2.0, 0.1)),  # the pane
         box((1.2, -0.2, 0.0), (1.2, 1.2, 1.2)),  # the box with variants
+        box((-0.45, -0.45, 0.9), (0.5, 0.5, 0.5)),  # lacquer: clearcoat
+        box((0.3, -0.45, 1.1), (0.5, 0.5, 0.5)),  # velvet: sheen
     ]
     blob = bytearray()
     views, accessors, meshes = [], [], []
@@ -359,7 +363,7 @@ def khr_materials(path: Path) -> None:
         primitive = {
             "attributes": {"POSITION": attributes["POSITION"], "NORMAL": attributes["NORMAL"]},
             "indices": attributes["indices"],
-            "material": [0, 1, 2][m],
+            "material": [0, 1, 2, 4, 5][m],
         }
         if m == 2:
             primitive["extensions"] = {
@@ -393,6 +397,14 @@ def khr_materials(path: Path) -> None:
         },
         "KHR_materials_ior": {"ior": 1.5},
     }
+    lacquer = plain("lacquer", [0.05, 0.1, 0.4], 0.8)
+    lacquer["extensions"] = {
+        "KHR_materials_clearcoat": {"clearcoatFactor": 1.0, "clearcoatRoughnessFactor": 0.05}
+    }
+    velvet = plain("velvet", [0.3, 0.02, 0.05], 1.0)
+    velvet["extensions"] = {
+        "KHR_materials_sheen": {"sheenColorFactor": [1.0, 0.6, 0.6], "sheenRoughnessFactor": 0.4}
+    }
     s45 = math.sin(math.pi / 8)
     doc = {
         "asset": {"version": "2.0", "generator": "examples/make_examples.py"},
@@ -401,6 +413,8 @@ def khr_materials(path: Path) -> None:
             "KHR_materials_transmission",
             "KHR_materials_volume",
             "KHR_materials_ior",
+            "KHR_materials_clearcoat",
+            "KHR_materials_sheen",
             "KHR_lights_punctual",
         ],
         "extensions": {
@@ -410,11 +424,13 @@ def khr_materials(path: Path) -> None:
             "KHR_lights_punctual": {"lights": [{"type": "directional", "intensity": 1.5}]},
         },
         "scene": 0,
-        "scenes": [{"nodes": [0, 1, 2, 3, 4]}],
+        "scenes": [{"nodes": [0, 1, 2, 3, 4, 5, 6]}],
         "nodes": [
             {"name": "wall", "mesh": 0},
             {"name": "pane", "mesh": 1},
             {"name": "box", "mesh": 2},
+            {"name": "lacquer", "mesh": 3},
+            {"name": "velvet", "mesh": 4},
             {"name": "camera", "camera": 0, "translation": [0, 0.6, 5]},
             {  # shining down and away from the camera, turned 45° about x
                 "name": "sun",
@@ -429,6 +445,8 @@ def khr_materials(path: Path) -> None:
             glass,
             plain("red", [0.8, 0.1, 0.1], 0.4),
             plain("blue", [0.1, 0.2, 0.8], 0.4),
+            lacquer,
+            velvet,
         ],
         "buffers": [
             {
