@@ -52,6 +52,7 @@ def test_a_transmissive_plane_over_http(client) -> None:
         "camera": ORTHOGRAPHIC,
         "ambient": [0.2, 0.2, 0.2],
         "color_space": "linear",
+        "reflectance": "phong",  # the README's Phong mapping: no tone mapping either
     }
     response = _post(client, glb, settings)
     assert response.status_code == 200, response.text
