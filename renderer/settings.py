@@ -320,7 +320,29 @@ class RenderSettings(BaseModel):
     texture_filter: TextureFilter = "trilinear"
     samples: int = Field(1, ge=1, description="supersamples per pixel: a square number")
     cull_backfaces: bool = False
+    line_width: float = Field(
+        1.0,
+        gt=0.0,
+        le=64.0,
+        description="width of glTF line primitives (LINES, LINE_STRIP, LINE_LOOP) in output pixels",
+    )
+    point_size: float = Field(
+        1.0, gt=0.0, le=64.0, description="side of glTF POINTS squares in output pixels"
+    )
     shadows: bool = False
+    shadow_map_size: int = Field(
+        1024,
+        ge=16,
+        description="texels along a shadow map's side (with shadows; at most the configured"
+        " max_shadow_map_size)",
+    )
+    shadow_bias: float = Field(
+        1.5,
+        ge=0.0,
+        le=64.0,
+        description="shadow-map texels a point moves along its normal before the lookup"
+        " (against acne; larger detaches shadows from their casters)",
+    )
     ambient: Vec3 = Field(default_factory=lambda: [0.1, 0.1, 0.1])
     headlight: bool = True
     environment: EnvironmentSettings | None = None
@@ -341,6 +363,12 @@ class RenderSettings(BaseModel):
         default_factory=lambda: ["color.png", "depth.exr"], min_length=1
     )
     color_space: ColorSpace = "srgb"
+    depth_scale: float = Field(
+        0.001,
+        gt=0.0,
+        description="metres (scene units) per count of depth.png (default millimetres: up to"
+        " 65.535 m; farther depths saturate at 65535 with a warning, 0 is no surface)",
+    )
     frames: list[dict[str, Any]] | None = Field(
         None,
         min_length=1,
@@ -445,6 +473,8 @@ class Limits:
     max_compare_pixels: int = 4096 * 4096
     max_visibility_fragments: int = 4_000_000
     """Triangles and split pieces the newell and bsp visibility modes may make (else 413)."""
+    max_shadow_map_size: int = 4096
+    """Texels along a shadow map's side (``shadow_map_size``)."""
 
 
 def check_limits(settings: RenderSettings, limits: Limits, triangles: int | None = None) -> None:
@@ -464,6 +494,11 @@ def check_limits(settings: RenderSettings, limits: Limits, triangles: int | None
         raise LimitError(
             ["settings", "samples"],
             f"{pixels * settings.samples} samples in all > {limits.max_supersampled_pixels}",
+        )
+    if settings.shadows and settings.shadow_map_size > limits.max_shadow_map_size:
+        raise LimitError(
+            ["settings", "shadow_map_size"],
+            f"shadow_map_size {settings.shadow_map_size} > {limits.max_shadow_map_size}",
         )
     if triangles is not None and triangles > limits.max_triangles:
         raise LimitError(["scene"], f"{triangles} triangles > {limits.max_triangles}")

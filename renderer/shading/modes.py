@@ -133,7 +133,8 @@ class GouraudMode(ShadingMode):
 
 class FlatMode(ShadingMode):
     """One lighting computation per visible triangle, at its centroid with its face normal
-    (which is also the output normal)."""
+    (which is also the output normal); the surface terms (texture maps, vertex colours) are
+    evaluated per pixel as Phong evaluates them, so a textured face keeps its texels."""
 
     name = "flat"
     lit = True
@@ -149,12 +150,13 @@ class FlatMode(ShadingMode):
         face_n = normalize_soa(np.ascontiguousarray(face_n.T, np.float32))
         face_n = np.where(vis.front[first], face_n, -face_n)
         slot = g.face_material[tris]
-        # Material terms at the centroid: vertex colours averaged over the triangle.
+        # The lighting once per face with its material's constant terms (a roughness map
+        # varies the exponent per pixel), vertex colours averaged over the triangle (PBR F0).
         centroid_color = f.colors[:, g.faces[tris]].mean(axis=2) if f.has_colors else None
-        tri_terms = f.terms(slot, centroid_color)
-        sums = f.model_light(centroid, face_n, slot, tri_terms)
-        per_tri = combine(f.model_terms(slot, tri_terms), sums, f.ambient)
-        return per_tri[:, inverse], px.terms.alpha, face_n[:, inverse]
+        sums = f.model_light(centroid, face_n, slot, f.terms(slot, centroid_color))
+        per_pixel = LightSums(sums.diffuse[:, inverse], sums.specular[:, inverse])
+        terms = f.model_terms(px.slot, px.terms)
+        return combine(terms, per_pixel, f.ambient), px.terms.alpha, face_n[:, inverse]
 
 
 class UnlitMode(ShadingMode):
