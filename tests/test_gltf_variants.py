@@ -3,6 +3,7 @@ the ``material_variant`` setting choosing them before drawing, and the refusals.
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -144,3 +145,35 @@ def test_a_variant_material_needs_its_texcoords_too() -> None:
     with pytest.raises(SceneError, match="material 1 samples its base_color texture") as err:
         load_gltf(b.glb())
     assert err.value.errors[0]["loc"] == "/meshes/1/primitives/0/attributes"
+
+
+def test_the_command_line_takes_the_variant(tmp_path) -> None:
+    # examples/khr_materials.gltf: the box at (1.2, −0.2, 0) is red by default, blue in "blue";
+    # its centre projects to about pixel (row 34, column 47) of 64 × 48 through the file's camera
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from PIL import Image
+
+    root = Path(__file__).resolve().parents[1]
+
+    def cli(variant: str | None) -> subprocess.CompletedProcess:
+        settings = {"width": 64, "height": 48, **({"material_variant": variant} if variant else {})}
+        return subprocess.run(
+            [sys.executable, "-m", "renderer", str(root / "examples/khr_materials.gltf"),
+             "-o", str(tmp_path / f"{variant}.png"), "--settings", json.dumps(settings)],
+            capture_output=True, text=True, timeout=120,
+            env={**os.environ, "PYTHONPATH": str(root)},
+        )  # fmt: skip
+
+    for variant, (hot, cold) in ((None, (0, 2)), ("blue", (2, 0))):
+        done = cli(variant)
+        assert done.returncode == 0, done.stderr
+        pixel = np.asarray(Image.open(tmp_path / f"{variant}.png").convert("RGB"))[34, 47]
+        assert int(pixel[hot]) > int(pixel[cold]) + 40, pixel
+    done = cli("green")
+    assert done.returncode == 2
+    assert "settings.material_variant: the scene has no material variant 'green'" in done.stderr
+    assert "'red', 'blue', 'glass'" in done.stderr
