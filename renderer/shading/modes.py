@@ -149,11 +149,11 @@ class FlatMode(ShadingMode):
         face_n = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
         face_n = normalize_soa(np.ascontiguousarray(face_n.T, np.float32))
         face_n = np.where(vis.front[first], face_n, -face_n)
+        # The specular exponent of the face's material (a roughness map varies it per pixel;
+        # the lighting is once per face); PBR faces by the BRDF from the material's factors.
         slot = g.face_material[tris]
-        # The lighting once per face with its material's constant terms (a roughness map
-        # varies the exponent per pixel), vertex colours averaged over the triangle (PBR F0).
-        centroid_color = f.colors[:, g.faces[tris]].mean(axis=2) if f.has_colors else None
-        sums = f.model_light(centroid, face_n, slot, f.terms(slot, centroid_color))
+        face_terms = f.terms(slot, None)
+        sums = f.model_light(centroid, face_n, slot, face_terms)
         per_pixel = LightSums(sums.diffuse[:, inverse], sums.specular[:, inverse])
         terms = f.model_terms(px.slot, px.terms)
         return combine(terms, per_pixel, f.ambient), px.terms.alpha, face_n[:, inverse]
