@@ -60,7 +60,12 @@ def plane(extensions: dict, textures: list[bytes] = ()) -> GltfBuilder:
 
 def draw(b: GltfBuilder) -> np.ndarray:
     settings = RenderSettings(
-        width=SIZE, height=SIZE, camera=CAMERA, ambient=[0, 0, 0], reflectance="pbr"
+        width=SIZE,
+        height=SIZE,
+        camera=CAMERA,
+        ambient=[0, 0, 0],
+        reflectance="pbr",
+        environment="none",
     )
     return render(load_gltf(b.glb()), settings).color[..., :3]
 

@@ -94,7 +94,7 @@ def test_under_the_pbr_brdf(kernels: str, monkeypatch: pytest.MonkeyPatch) -> No
     # c_diff = base (1 − τ); K_A = c_diff; what passes through is (1 − F) K_T
     monkeypatch.setenv("RENDER_KERNELS", kernels)
     b = glass_scene(material({"KHR_materials_transmission": {"transmissionFactor": 0.75}}))
-    color = draw(b, reflectance="pbr")
+    color = draw(b, reflectance="pbr", environment="none")  # direct light and ambient only
     c_diff = BASE * 0.25
     expected = c_diff * (0.96 + AMBIENT) + 0.01 + 0.96 * 0.75 * BASE * WALL_RGB
     np.testing.assert_allclose(
