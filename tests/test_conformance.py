@@ -1,0 +1,139 @@
+"""bench/conformance.py on a tiny corpus built here, whose reference screenshots are drawn by
+hand from the geometry: an unlit red quad x ∈ [-1, 1], y ∈ [-0.5, 0.5] at z = 0 in a 64 × 32
+frame.
+
+The glTF-Sample-Viewer's default view of it: yfov 45°, its x-extent fills yfov × aspect = 90°
+(distance 1 / tan 45° = 1) and its y-extent yfov (distance 1 / tan 22.5° = 2.414); it keeps the
+larger. Its camera sees y ∈ [-1, 1] and (aspect 2) x ∈ [-2, 2] at z = 0, so the quad covers
+rows 8 to 23 and columns 16 to 47. A file camera at z = 1 with yfov 90°
+sees the same. The screenshot around it is grey (128) and the composite takes that colour from
+its border. Also the real corpus's Box, where ../shared is present.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from bench import conformance
+from renderer.image_metrics import ssim
+from tests.test_gltf_builder import GltfBuilder
+
+WIDTH, HEIGHT = 64, 32
+GREY = 128
+SHARED_SAMPLES = Path(__file__).resolve().parents[1] / "../shared/gltf-samples"
+
+
+def quad_glb(camera: bool = False) -> bytes:
+    """The unlit red quad facing +Z (counter-clockwise seen from +Z), optionally with a
+    perspective camera (yfov 90°, no aspect ratio) at (0, 0, 1) looking down -Z."""
+    b = GltfBuilder()
+    positions = np.array([[-1, -0.5, 0], [1, -0.5, 0], [1, 0.5, 0], [-1, 0.5, 0]], np.float32)
+    b.doc["extensionsUsed"] = ["KHR_materials_unlit"]
+    material = b.add(
+        "materials",
+        {
+            "pbrMetallicRoughness": {"baseColorFactor": [1, 0, 0, 1]},
+            "extensions": {"KHR_materials_unlit": {}},
+        },
+    )
+    b.mesh(positions, np.array([0, 1, 2, 0, 2, 3], np.uint16), material=material)
+    roots = [b.node(mesh=0)]
+    if camera:
+        b.add("cameras", {"type": "perspective", "perspective": {"yfov": math.pi / 2, "znear": 0.1}})
+        roots.append(b.node(camera=0, translation=[0, 0, 1]))
+    b.scene(*roots)
+    return b.glb()
+
+
+def screenshot(red: int = 255) -> np.ndarray:
+    """(32, 64, 3) uint8: grey, the quad's rows 8..23 × columns 16..47 in (red, 0, 0)."""
+    image = np.full((HEIGHT, WIDTH, 3), GREY, np.uint8)
+    image[8:24, 16:48] = (red, 0, 0)
+    return image
+
+
+def add_model(root: Path, name: str, model: bytes | None, shot: np.ndarray | None) -> None:
+    if model is not None:
+        (root / name / "glTF-Binary").mkdir(parents=True)
+        (root / name / "glTF-Binary" / f"{name}.glb").write_bytes(model)
+    if shot is not None:
+        (root / name / "screenshot").mkdir(parents=True)
+        Image.fromarray(shot).save(root / name / "screenshot" / "screenshot.png")
+
+
+def test_the_script_frames_composites_and_scores_a_hand_built_corpus(tmp_path: Path) -> None:
+    samples, out = tmp_path / "samples", tmp_path / "out"
+    add_model(samples, "Same", quad_glb(), screenshot())
+    add_model(samples, "Offset", quad_glb(), screenshot(red=245))
+    add_model(samples, "Camera", quad_glb(camera=True), screenshot())
+    add_model(samples, "Broken", b"glTF not really", screenshot())
+    (samples / "NoShot" / "glTF-Binary").mkdir(parents=True)
+    (samples / "NoShot" / "glTF-Binary" / "NoShot.glb").write_bytes(quad_glb())
+    docs = tmp_path / "docs" / "gltf.md"
+    docs.parent.mkdir()
+    docs.write_text(f"intro\n\n{conformance.START_MARKER}\nold table\n{conformance.END_MARKER}\nend\n")
+
+    status = conformance.main([str(samples), "--out", str(out), "--write-docs", "--docs", str(docs)])
+
+    assert status == 1  # Broken failed; the others were still scored
+    results = json.loads((out / "results.json").read_text())
+    models = {m["name"]: m for m in results["models"]}
+    assert sorted(models) == ["Broken", "Camera", "Offset", "Same"]  # NoShot: no screenshot
+    assert models["Broken"]["error"].startswith("SceneError")
+
+    same = models["Same"]
+    assert (same["width"], same["height"], same["framing"]) == (64, 32, "viewer fit")
+    assert same["background"] == [GREY] * 3 and same["background_uniform"]
+    assert same["identical"] and same["psnr_db"] is None  # PSNR ∞ (not JSON)
+    assert same["ssim"] == 1.0 and same["silhouette_iou"] == 1.0
+    ours = np.asarray(Image.open(out / "Same.png"))
+    assert np.array_equal(ours, screenshot())
+
+    camera = models["Camera"]
+    assert camera["framing"] == "file camera 0" and camera["identical"]
+
+    # 16 × 32 pixels 10 codes lower in one of 3 channels: MSE = 100 · 512 / (64 · 32 · 3)
+    offset = models["Offset"]
+    assert offset["psnr_db"] == pytest.approx(10 * math.log10(255**2 / (100 / 12)), abs=0.005)
+    assert offset["ssim"] == pytest.approx(ssim(screenshot(), screenshot(245)), abs=5e-5)
+    assert offset["ssim"] < 1.0
+    assert results["mean_psnr_db"] == offset["psnr_db"]  # the only finite one
+    assert results["settings"]["reflectance"] == conformance.RenderSettings().reflectance
+
+    text = docs.read_text()
+    assert "old table" not in text and text.startswith("intro\n") and text.endswith("end\n")
+    assert "| Same | 64×32 | viewer fit | ∞ | 1.000 | 1.00 |" in text
+    assert f"| Offset | 64×32 | viewer fit | {offset['psnr_db']:.2f} |" in text
+    assert "| Broken | | | | | | failed: SceneError" in text
+    full = Image.open(out / "contact_sheet.png")
+    small = Image.open(docs.parent / "conformance.jpg")
+    assert full.width > conformance.DOCS_SHEET_WIDTH  # 3 pairs of 192-pixel cells with gaps
+    assert small.format == "JPEG" and small.width == conformance.DOCS_SHEET_WIDTH
+    assert abs(small.height - full.height * small.width / full.width) <= 1
+
+
+def test_a_missing_corpus_is_a_message_not_a_failure(tmp_path: Path, capsys) -> None:
+    assert conformance.main([str(tmp_path / "absent"), "--out", str(tmp_path / "out")]) == 0
+    assert "nothing to do" in capsys.readouterr().out
+
+
+@pytest.mark.skipif(not (SHARED_SAMPLES / "Box").is_dir(), reason="needs ../shared/gltf-samples")
+def test_the_khronos_box_is_scored_against_its_screenshot(tmp_path: Path) -> None:
+    shutil.copytree(SHARED_SAMPLES / "Box", tmp_path / "samples" / "Box")
+    assert conformance.main([str(tmp_path / "samples"), "--out", str(tmp_path / "out")]) == 0
+    (box,) = json.loads((tmp_path / "out" / "results.json").read_text())["models"]
+    assert (box["width"], box["height"], box["framing"]) == (128, 128, "viewer fit")
+    assert box["background"] == [128, 128, 128] and box["background_uniform"]
+    # the viewer's camera is 0.5 / tan 22.5° = 1.207 from the cube's centre, 0.707 from its
+    # front face, whose half side 0.5 then projects to 0.5 / 0.707 / tan 22.5° = 1.71 > 1 in
+    # NDC: the front face fills the whole frame, one flat colour (red, lit head-on)
+    ours = np.asarray(Image.open(tmp_path / "out" / "Box.png")).astype(int)
+    assert np.all(ours == ours[0, 0]) and ours[0, 0, 0] > 150 and ours[0, 0, 1] < 60
+    assert 5.0 < box["psnr_db"] < 40.0 and 0.0 < box["ssim"] < 1.0
