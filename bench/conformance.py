@@ -1,4 +1,4 @@
-"""Renders every Khronos sample model framed like its reference screenshot and scores it (PSNR, SSIM).
+"""Renders every Khronos sample model framed like its reference screenshot; scores it (PSNR, SSIM).
 
 Usage: python bench/conformance.py [SAMPLES_DIR] [--out DIR] [--write-docs] [--docs FILE]
 
@@ -17,8 +17,13 @@ file (``<Name>/glTF*/<file>.glb|.gltf``, the sibling files supplied as assets) w
   window, σ = 1.5) on BT.601 luma (``renderer.image_metrics``); where the screenshot's border is
   one colour, also the silhouette IoU (our coverage vs the screenshot's pixels that differ from
   its background), which separates framing from shading;
-- writes ``DIR/<Name>.png`` (our render, composited), ``DIR/contact_sheet.png`` (ours beside
-  the reference, with the scores) and ``DIR/results.json``.
+- where that silhouette lies inside the screenshot (most screenshots are crops of a larger
+  viewer window), renders and scores it again "zoomed": the same viewpoint through pinhole
+  intrinsics that put our silhouette's bounding box on the screenshot's (:func:`matched_camera`),
+  which is what cropping and scaling a screenshot does;
+- writes ``DIR/<Name>.png`` and ``DIR/<Name>-zoomed.png`` (our renders, composited),
+  ``DIR/contact_sheet.png`` (ours beside the reference, with the scores) and
+  ``DIR/results.json``.
 
 ``--write-docs`` also rewrites the table between the conformance markers of ``--docs``
 (docs/gltf.md) and writes the downscaled sheet ``docs/conformance.jpg`` beside it: the one
@@ -63,7 +68,7 @@ SILHOUETTE_THRESHOLD = 12
 
 START_MARKER = "<!-- conformance-table:start (bench/conformance.py --write-docs) -->"
 END_MARKER = "<!-- conformance-table:end -->"
-SHEET_COLUMNS = 3
+SHEET_COLUMNS = 2
 SHEET_CELL = 192
 DOCS_SHEET_WIDTH = 1100
 LABEL_HEIGHT = 28
@@ -108,6 +113,16 @@ DIFFERENCES: dict[str, str] = {
 
 
 @dataclass
+class Scores:
+    """How one render of a model compares with its screenshot (``psnr_db`` None: identical
+    images, PSNR ∞, which JSON cannot write)."""
+
+    psnr_db: float | None
+    ssim: float
+    silhouette_iou: float | None
+
+
+@dataclass
 class ModelResult:
     """One scored model: what was rendered, how it was framed, and the scores."""
 
@@ -115,12 +130,16 @@ class ModelResult:
     file: str
     width: int
     height: int
-    framing: str
-    background: list[int]
-    background_uniform: bool
-    psnr_db: float | None = None
-    ssim: float | None = None
-    silhouette_iou: float | None = None
+    framing: str = ""
+    background: list[int] = field(default_factory=list)
+    background_uniform: bool = False
+    viewer: Scores | None = None
+    """The rule's framing: the file's camera, else the Sample Viewer's default view."""
+    matched: Scores | None = None
+    """The same viewpoint zoomed and shifted (intrinsics) onto the screenshot's silhouette."""
+    matched_zoom: float | None = None
+    """The matched render's focal length over the rule's (> 1: the screenshot is tighter)."""
+    matched_note: str = ""
     triangles: int = 0
     load_ms: float = 0.0
     render_ms: float = 0.0
@@ -157,6 +176,14 @@ def background_colour(reference: np.ndarray) -> tuple[np.ndarray, bool]:
     return median, bool(near.mean() >= UNIFORM_BORDER)
 
 
+def reference_silhouette(reference: np.ndarray, background: np.ndarray) -> np.ndarray:
+    """(H, W) bool: the screenshot's pixels with a channel more than ``SILHOUETTE_THRESHOLD``
+    codes from its background colour (the model, where the background is one colour)."""
+    return np.any(
+        np.abs(reference.astype(int) - background.astype(int)) > SILHOUETTE_THRESHOLD, axis=-1
+    )
+
+
 def viewer_camera(scene: Scene, width: int, height: int) -> CameraSettings:
     """The glTF-Sample-Viewer's default view of ``scene`` (its ``UserCamera.resetView``): from
     +Z towards the centre of the world bounds, up +Y, yfov 45°, at the distance where the
@@ -185,43 +212,113 @@ def viewer_camera(scene: Scene, width: int, height: int) -> CameraSettings:
     )
 
 
-def render_model(path: Path, width: int, height: int) -> tuple[np.ndarray, ModelResult]:
-    """Our (H, W, 4) uint8 straight-alpha sRGB render of one model file and its record."""
+@dataclass
+class Framing:
+    """The rule's camera for one model: ``camera`` None = the file's first camera
+    (``gltf_camera`` index ``file_camera``); ``yfov`` its vertical field of view in radians
+    (None: orthographic, which the crop match leaves alone)."""
+
+    label: str
+    camera: CameraSettings | None
+    file_camera: int | None
+    yfov: float | None
+
+    def with_intrinsics(self, f: float, cx: float, cy: float) -> CameraSettings:
+        """The same viewpoint through pinhole intrinsics (focal ``f``, centre ``cx``, ``cy`` in
+        output pixels): a zoom and shift of the image, as cropping a screenshot is."""
+        if self.camera is None:
+            return CameraSettings(gltf_camera=self.file_camera, fx=f, fy=f, cx=cx, cy=cy)
+        c = self.camera
+        return CameraSettings(
+            eye=c.eye,
+            target=c.target,
+            up=c.up,
+            znear=c.znear,
+            zfar=c.zfar,
+            fx=f,
+            fy=f,
+            cx=cx,
+            cy=cy,
+        )
+
+
+def rule_framing(scene: Scene, width: int, height: int) -> Framing:
+    """The file's first camera where it has one, else :func:`viewer_camera`."""
+    cameras = scene.world_cameras()
+    if not cameras:
+        return Framing(
+            "viewer fit",
+            viewer_camera(scene, width, height),
+            None,
+            VIEWER_YFOV_DEG * math.pi / 180.0,
+        )
+    camera = cameras[0][0]
+    index = next(i for i, c in enumerate(scene.cameras) if c is camera)
+    yfov = camera.yfov if camera.projection == "perspective" else None
+    return Framing(f"file camera {index}", None, index, yfov)
+
+
+def coverage_box(alpha: np.ndarray) -> tuple[float, float, float, float] | None:
+    """(x0, y0, x1, y1) pixel edges around the covered pixels of an (H, W) mask, or None when
+    it is empty or touches the image's edge (then the box is not the whole model's)."""
+    rows, cols = np.flatnonzero(alpha.any(axis=1)), np.flatnonzero(alpha.any(axis=0))
+    if rows.size == 0:
+        return None
+    y0, y1, x0, x1 = rows[0], rows[-1] + 1, cols[0], cols[-1] + 1
+    if x0 == 0 or y0 == 0 or x1 == alpha.shape[1] or y1 == alpha.shape[0]:
+        return None
+    return float(x0), float(y0), float(x1), float(y1)
+
+
+def rgba8(scene: Scene, settings: RenderSettings) -> np.ndarray:
+    """Our (H, W, 4) uint8 straight-alpha sRGB render."""
     from renderer.outputs import color_to_rgba8
     from renderer.render import render
 
-    assets = {p.name: p.read_bytes() for p in path.parent.iterdir() if p.is_file() and p != path}
-    start = time.perf_counter()
-    scene = load_gltf(path.read_bytes(), assets)
-    loaded = time.perf_counter()
-    if scene.world_cameras():
-        camera, framing = None, "file camera 0"
-    else:
-        camera, framing = viewer_camera(scene, width, height), "viewer fit"
-    settings = RenderSettings(
+    return color_to_rgba8(render(scene, settings).color, settings.color_space)
+
+
+def settings_for(
+    width: int, height: int, camera: CameraSettings | None, samples: int
+) -> RenderSettings:
+    """The defaults, but for the size, the camera, glTF's single-sided culling, ``samples``."""
+    return RenderSettings(
         width=width,
         height=height,
         camera=camera,
         cull_backfaces=True,
-        samples=SAMPLES_PER_PIXEL,
+        samples=samples,
         outputs=["color.png"],
     )
-    result = render(scene, settings)
-    rendered = time.perf_counter()
-    record = ModelResult(
-        name="",
-        file=str(Path(*path.parts[-3:])),
-        width=width,
-        height=height,
-        framing=framing,
-        background=[],
-        background_uniform=False,
-        triangles=scene.triangle_count,
-        load_ms=round(1000 * (loaded - start), 1),
-        render_ms=round(1000 * (rendered - loaded), 1),
-        warnings=list(scene.warnings),
+
+
+def matched_camera(
+    scene: Scene, framing: Framing, width: int, height: int, target: tuple[float, ...]
+) -> tuple[CameraSettings | None, float | None, str]:
+    """The rule's viewpoint with intrinsics that put our silhouette's bounding box on the
+    screenshot's ``target`` box (x0, y0, x1, y1): (camera, zoom over the rule's focal, note).
+
+    Measures our box in a render twice the size with the rule's focal length (twice the field
+    of view, so a model that overflows the rule's frame is still seen whole); one focal for
+    both axes, the geometric mean of the two boxes' width and height ratios."""
+    if framing.yfov is None:
+        return None, None, "orthographic camera: not zoomed"
+    f0 = height / 2.0 / math.tan(framing.yfov / 2.0)
+    measure = framing.with_intrinsics(f0, float(width), float(height))
+    box = coverage_box(rgba8(scene, settings_for(2 * width, 2 * height, measure, 1))[..., 3] >= 128)
+    if box is None:
+        return None, None, "our model overflows even twice the field of view"
+    # tangent-plane coordinates (X/Z, Y/Z in pixel orientation) of our box's edges
+    u0, v0, u1, v1 = (
+        (box[0] - width) / f0,
+        (box[1] - height) / f0,
+        (box[2] - width) / f0,
+        (box[3] - height) / f0,
     )
-    return color_to_rgba8(result.color, settings.color_space), record
+    f = math.sqrt((target[2] - target[0]) / (u1 - u0) * (target[3] - target[1]) / (v1 - v0))
+    cx = (target[0] + target[2]) / 2.0 - f * (u0 + u1) / 2.0
+    cy = (target[1] + target[3]) / 2.0 - f * (v0 + v1) / 2.0
+    return framing.with_intrinsics(f, cx, cy), f / f0, ""
 
 
 def over_background(rgba: np.ndarray, background: np.ndarray) -> np.ndarray:
@@ -231,37 +328,67 @@ def over_background(rgba: np.ndarray, background: np.ndarray) -> np.ndarray:
     return np.clip(np.rint(mixed), 0, 255).astype(np.uint8)
 
 
-def silhouette_iou(rgba: np.ndarray, reference: np.ndarray, background: np.ndarray) -> float:
-    """Intersection over union of our coverage (alpha ≥ 50 %) and the screenshot's model
-    pixels (a channel more than ``SILHOUETTE_THRESHOLD`` codes from the background)."""
-    ours = rgba[..., 3] >= 128
-    theirs = np.any(
-        np.abs(reference.astype(int) - background.astype(int)) > SILHOUETTE_THRESHOLD, axis=-1
-    )
-    union = np.count_nonzero(ours | theirs)
-    return 1.0 if union == 0 else np.count_nonzero(ours & theirs) / union
+def compare(
+    rgba: np.ndarray, reference: np.ndarray, background: np.ndarray, silhouette: np.ndarray | None
+) -> tuple[Scores, np.ndarray]:
+    """(the scores of one render against the screenshot, the render over the background).
+
+    ``silhouette``: the screenshot's model pixels, where its background is one colour; the
+    IoU is of it and our coverage (alpha ≥ 50 %)."""
+    ours = over_background(rgba, background)
+    db = psnr(ours, reference)
+    iou = None
+    if silhouette is not None:
+        covered = rgba[..., 3] >= 128
+        union = np.count_nonzero(covered | silhouette)
+        iou = round(1.0 if union == 0 else np.count_nonzero(covered & silhouette) / union, 3)
+    return Scores(
+        round(db, 2) if math.isfinite(db) else None, round(ssim(ours, reference), 4), iou
+    ), ours
 
 
-def score(name: str, path: Path, shot: Path) -> tuple[ModelResult, np.ndarray | None, np.ndarray]:
-    """(record, our composited (H, W, 3) render or None when it failed, the reference)."""
+def score(
+    name: str, path: Path, shot: Path
+) -> tuple[ModelResult, list[np.ndarray | None], np.ndarray]:
+    """(record, [our render framed by the rule, crop-matched (None where not)] over the
+    screenshot's background (H, W, 3), the screenshot (H, W, 3))."""
     reference = reference_rgb(shot)
     background, uniform = background_colour(reference)
     height, width = reference.shape[:2]
-    try:
-        rgba, record = render_model(path, width, height)
-    except Exception as exc:  # report and go on: the sheet shows which model failed
-        record = ModelResult(name, str(Path(*path.parts[-3:])), width, height, "", [], False)
-        record.error = f"{type(exc).__name__}: {exc}"
-        record.background, record.background_uniform = background.tolist(), uniform
-        return record, None, reference
-    ours = over_background(rgba, background)
-    record.name = name
+    record = ModelResult(name, str(Path(*path.parts[-3:])), width, height)
     record.background, record.background_uniform = background.tolist(), uniform
-    record.psnr_db = round(psnr(ours, reference), 2)
-    record.ssim = round(ssim(ours, reference), 4)
-    if uniform:
-        record.silhouette_iou = round(silhouette_iou(rgba, reference, background), 3)
-    return record, ours, reference
+    silhouette = reference_silhouette(reference, background) if uniform else None
+    try:
+        assets = {
+            p.name: p.read_bytes() for p in path.parent.iterdir() if p.is_file() and p != path
+        }
+        start = time.perf_counter()
+        scene = load_gltf(path.read_bytes(), assets)
+        loaded = time.perf_counter()
+        framing = rule_framing(scene, width, height)
+        rgba = rgba8(scene, settings_for(width, height, framing.camera, SAMPLES_PER_PIXEL))
+        rendered = time.perf_counter()
+    except Exception as exc:  # report and go on: the sheet shows which model failed
+        record.error = f"{type(exc).__name__}: {exc}"
+        return record, [None, None], reference
+    record.framing, record.triangles = framing.label, scene.triangle_count
+    record.load_ms = round(1000 * (loaded - start), 1)
+    record.render_ms = round(1000 * (rendered - loaded), 1)
+    record.warnings = list(scene.warnings)
+    record.viewer, ours = compare(rgba, reference, background, silhouette)
+    matched = None
+    target = coverage_box(silhouette) if silhouette is not None else None
+    if silhouette is None:
+        record.matched_note = "the screenshot's background is not one colour: not zoomed"
+    elif target is None:
+        record.matched_note = "the screenshot's model touches its edge: not zoomed"
+    else:
+        camera, zoom, record.matched_note = matched_camera(scene, framing, width, height, target)
+        if camera is not None:
+            rgba = rgba8(scene, settings_for(width, height, camera, SAMPLES_PER_PIXEL))
+            record.matched, matched = compare(rgba, reference, background, silhouette)
+            record.matched_zoom = round(zoom, 3)
+    return record, [ours, matched], reference
 
 
 def fit(image: Image.Image, size: int) -> Image.Image:
@@ -273,43 +400,58 @@ def fit(image: Image.Image, size: int) -> Image.Image:
     return cell
 
 
+def score_text(scores: Scores | None) -> str:
+    if scores is None:
+        return "-"
+    db = "inf" if scores.psnr_db is None else f"{scores.psnr_db:.1f}"
+    iou = "" if scores.silhouette_iou is None else f" IoU {scores.silhouette_iou:.2f}"
+    return f"{db} dB SSIM {scores.ssim:.3f}{iou}"
+
+
 def caption(record: ModelResult) -> str:
     if record.error:
         return record.error
-    iou = f", IoU {record.silhouette_iou:.2f}" if record.silhouette_iou is not None else ""
-    return f"PSNR {record.psnr_db:.1f} dB, SSIM {record.ssim:.3f}{iou}, {record.framing}"
+    return f"{record.framing}: {score_text(record.viewer)}; matched: {score_text(record.matched)}"
 
 
 def contact_sheet(
-    cells: list[tuple[ModelResult, np.ndarray | None, np.ndarray]], size: int
+    cells: list[tuple[ModelResult, list[np.ndarray | None], np.ndarray]], size: int
 ) -> Image.Image:
-    """A grid of (ours | reference) pairs, each labelled with its name and scores."""
+    """A grid of (ours by the rule | ours crop-matched | reference) triples, each labelled with
+    its name and scores."""
     font = ImageFont.load_default()
-    pair_width = 2 * size + GAP
+    group_width = 3 * size + 2 * GAP
     rows = -(-len(cells) // SHEET_COLUMNS)
     sheet = Image.new(
         "RGB",
-        (SHEET_COLUMNS * (pair_width + GAP) + GAP, rows * (size + LABEL_HEIGHT + GAP) + GAP + 16),
+        (
+            SHEET_COLUMNS * (group_width + 2 * GAP) + GAP,
+            rows * (size + LABEL_HEIGHT + GAP) + GAP + 16,
+        ),
         (255, 255, 255),
     )
     draw = ImageDraw.Draw(sheet)
     draw.text(
         (GAP, 2),
-        "each pair: our render (left) | Khronos reference screenshot (right)",
+        "each model: ours, framed by the file's camera or the Sample Viewer's default view |"
+        " ours, zoomed onto the screenshot's silhouette | the Khronos reference screenshot",
         fill=(0, 0, 0),
         font=font,
     )
-    for i, (record, ours, reference) in enumerate(cells):
-        x = GAP + (i % SHEET_COLUMNS) * (pair_width + GAP)
+    for i, (record, renders, reference) in enumerate(cells):
+        x = GAP + (i % SHEET_COLUMNS) * (group_width + 2 * GAP)
         y = GAP + 16 + (i // SHEET_COLUMNS) * (size + LABEL_HEIGHT + GAP)
-        if ours is not None:
-            sheet.paste(fit(Image.fromarray(ours), size), (x, y))
-        else:
-            draw.rectangle([x, y, x + size - 1, y + size - 1], fill=(120, 0, 0))
-            draw.text((x + 4, y + 4), "FAILED", fill=(255, 255, 255), font=font)
-        sheet.paste(fit(Image.fromarray(reference), size), (x + size + GAP, y))
+        for k, ours in enumerate(renders):
+            left = x + k * (size + GAP)
+            if ours is not None:
+                sheet.paste(fit(Image.fromarray(ours), size), (left, y))
+            else:
+                draw.rectangle([left, y, left + size - 1, y + size - 1], fill=BACKDROP)
+                label = "FAILED" if record.error else "not zoomed"
+                draw.text((left + 4, y + 4), label, fill=(255, 255, 255), font=font)
+        sheet.paste(fit(Image.fromarray(reference), size), (x + 2 * (size + GAP), y))
         draw.text((x, y + size + 2), record.name, fill=(0, 0, 0), font=font)
-        draw.text((x, y + size + 14), caption(record)[:80], fill=(90, 90, 90), font=font)
+        draw.text((x, y + size + 14), caption(record)[:100], fill=(90, 90, 90), font=font)
     return sheet
 
 
@@ -327,29 +469,41 @@ def renderer_revision() -> str:
         return "unknown"
 
 
+def _cells(scores: dict | None) -> str:
+    """Three table cells (PSNR dB, SSIM, silhouette IoU) of one results.json score block."""
+    if scores is None:
+        return " | | "
+    db = "∞" if scores["psnr_db"] is None else f"{scores['psnr_db']:.2f}"
+    iou = "" if scores["silhouette_iou"] is None else f"{scores['silhouette_iou']:.2f}"
+    return f"{db} | {scores['ssim']:.3f} | {iou}"
+
+
 def docs_table(results: dict) -> str:
     """The docs' Markdown table of ``results`` (results.json's shape) with its preamble."""
     defaults = results["settings"]
+    means = results["means"]
     lines = [
-        f"Measured with `{results['command']}` at renderer `{results['revision']}`"
-        f" (default settings: reflectance `{defaults['reflectance']}`, shading"
-        f" `{defaults['shading']}`; samples {defaults['samples']}, back faces culled).",
-        f"Mean over {len(results['models'])} models: PSNR"
-        f" {results['mean_psnr_db']:.2f} dB, SSIM {results['mean_ssim']:.3f}.",
+        f"Measured with `{results['command']}` at renderer `{results['revision']}` (default"
+        f" settings: reflectance `{defaults['reflectance']}`, shading `{defaults['shading']}`;"
+        f" samples {defaults['samples']}, back faces culled). Means over the"
+        f" {means['models']} models: PSNR {means['viewer_psnr_db']:.2f} dB, SSIM"
+        f" {means['viewer_ssim']:.3f} as framed by the rule; over the {means['matched_models']}"
+        f" zoomed ones, PSNR {means['matched_psnr_db']:.2f} dB, SSIM"
+        f" {means['matched_ssim']:.3f} zoomed vs {means['matched_viewer_ssim']:.3f} unzoomed.",
         "",
-        "| model | size | framing | PSNR dB | SSIM | silhouette IoU | what still differs |",
-        "| --- | ---: | --- | ---: | ---: | ---: | --- |",
+        "| model | size | framing | PSNR dB | SSIM | IoU | zoom | zoomed PSNR dB | zoomed SSIM"
+        " | zoomed IoU | what still differs |",
+        "| --- | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- |",
     ]
     for m in results["models"]:
         if m["error"]:
-            lines.append(f"| {m['name']} | | | | | | failed: {m['error']} |")
+            lines.append(f"| {m['name']} | | | | | | | | | | failed: {m['error']} |")
             continue
-        iou = "" if m["silhouette_iou"] is None else f"{m['silhouette_iou']:.2f}"
-        db = "∞" if m.get("identical") else f"{m['psnr_db']:.2f}"
+        zoom = "" if m["matched_zoom"] is None else f"{m['matched_zoom']:.2f}×"
         why = DIFFERENCES.get(m["name"].split("-")[0], "")
         lines.append(
             f"| {m['name']} | {m['width']}×{m['height']} | {m['framing']} |"
-            f" {db} | {m['ssim']:.3f} | {iou} | {why} |"
+            f" {_cells(m['viewer'])} | {zoom} | {_cells(m['matched'])} | {why} |"
         )
     return "\n".join(lines)
 
@@ -367,6 +521,28 @@ def write_docs(results: dict, sheet: Image.Image, docs: Path) -> None:
     small = sheet.copy()
     small.thumbnail((DOCS_SHEET_WIDTH, DOCS_SHEET_WIDTH * 4), Image.Resampling.LANCZOS)
     small.save(docs.parent / "conformance.jpg", quality=80, optimize=True)
+
+
+def _mean(values: list[float | None]) -> float | None:
+    """The mean of the finite values (an identical image's PSNR, ∞, is left out)."""
+    finite = [v for v in values if v is not None and math.isfinite(v)]
+    return round(float(np.mean(finite)), 4) if finite else None
+
+
+def summary(records: list[ModelResult]) -> dict:
+    """results.json's means: by the rule over every scored model; zoomed, over the models that
+    were zoomed, beside the rule's SSIM of the same models."""
+    scored = [r for r in records if r.viewer is not None]
+    zoomed = [r for r in scored if r.matched is not None]
+    return {
+        "models": len(scored),
+        "viewer_psnr_db": _mean([r.viewer.psnr_db for r in scored]),
+        "viewer_ssim": _mean([r.viewer.ssim for r in scored]),
+        "matched_models": len(zoomed),
+        "matched_psnr_db": _mean([r.matched.psnr_db for r in zoomed]),
+        "matched_ssim": _mean([r.matched.ssim for r in zoomed]),
+        "matched_viewer_ssim": _mean([r.viewer.ssim for r in zoomed]),
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -393,16 +569,14 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{path.parts[-3]:28s} skipped: no screenshot")
             continue
         name = output_name(path, taken)
-        record, ours, reference = score(name, path, shots[0])
-        record.name = name
-        if ours is not None:
-            Image.fromarray(ours).save(out / f"{name}.png")
-        print(f"{name:28s} {caption(record)}")
-        cells.append((record, ours, reference))
+        record, renders, reference = score(name, path, shots[0])
+        for suffix, ours in zip(("", "-zoomed"), renders, strict=True):
+            if ours is not None:
+                Image.fromarray(ours).save(out / f"{name}{suffix}.png")
+        print(f"{name:24s} {caption(record)}")
+        cells.append((record, renders, reference))
     records = [c[0] for c in cells]
-    scored = [r for r in records if r.error is None]
     defaults = RenderSettings()
-    finite = [r.psnr_db for r in scored if r.psnr_db is not None and math.isfinite(r.psnr_db)]
     results = {
         "command": "python bench/conformance.py",
         "revision": renderer_revision(),
@@ -412,25 +586,22 @@ def main(argv: list[str] | None = None) -> int:
             "samples": SAMPLES_PER_PIXEL,
             "cull_backfaces": True,
         },
-        "mean_psnr_db": round(float(np.mean(finite)), 2) if finite else None,
-        "mean_ssim": round(float(np.mean([r.ssim for r in scored])), 4) if scored else None,
+        "means": summary(records),
         "models": [asdict(r) for r in records],
     }
-    # inf (identical images) is not JSON: written as null, with the mean over finite values
-    for m in results["models"]:
-        if m["psnr_db"] is not None and not math.isfinite(m["psnr_db"]):
-            m["psnr_db"] = None
-            m["identical"] = True
-    (out / "results.json").write_text(json.dumps(results, indent=1) + "\n")
+    (out / "results.json").write_text(json.dumps(results, indent=1, ensure_ascii=False) + "\n")
     sheet = contact_sheet(cells, SHEET_CELL)
     sheet.save(out / "contact_sheet.png")
     if args.write_docs:
         write_docs(results, sheet, Path(args.docs))
         print(f"rewrote the table in {args.docs}")
-    failures = len(records) - len(scored)
+    failures = sum(r.error is not None for r in records)
+    means = results["means"]
     print(
-        f"scored {len(scored)} of {len(records)} models: mean PSNR {results['mean_psnr_db']} dB,"
-        f" mean SSIM {results['mean_ssim']}; wrote {out / 'results.json'}"
+        f"scored {means['models']} of {len(records)} models: mean PSNR"
+        f" {means['viewer_psnr_db']} dB, SSIM {means['viewer_ssim']}; zoomed"
+        f" ({means['matched_models']}): PSNR {means['matched_psnr_db']} dB, SSIM"
+        f" {means['matched_ssim']}; wrote {out / 'results.json'}"
     )
     return 1 if failures else 0
 

@@ -46,17 +46,25 @@ def quad_glb(camera: bool = False) -> bytes:
     b.mesh(positions, np.array([0, 1, 2, 0, 2, 3], np.uint16), material=material)
     roots = [b.node(mesh=0)]
     if camera:
-        b.add("cameras", {"type": "perspective", "perspective": {"yfov": math.pi / 2, "znear": 0.1}})
+        b.add(
+            "cameras", {"type": "perspective", "perspective": {"yfov": math.pi / 2, "znear": 0.1}}
+        )
         roots.append(b.node(camera=0, translation=[0, 0, 1]))
     b.scene(*roots)
     return b.glb()
 
 
-def screenshot(red: int = 255) -> np.ndarray:
-    """(32, 64, 3) uint8: grey, the quad's rows 8..23 × columns 16..47 in (red, 0, 0)."""
+def screenshot(red: int = 255, cols: tuple[int, int] = (16, 48), rows: tuple[int, int] = (8, 24)):
+    """(32, 64, 3) uint8: grey, the quad's ``rows`` × ``cols`` (ends excluded) in (red, 0, 0)."""
     image = np.full((HEIGHT, WIDTH, 3), GREY, np.uint8)
-    image[8:24, 16:48] = (red, 0, 0)
+    image[rows[0] : rows[1], cols[0] : cols[1]] = (red, 0, 0)
     return image
+
+
+# A crop of a bigger window, scaled: the quad 1.5 times as large (48 × 24 pixels), its centre
+# 2 pixels left of the frame's: columns 6..53, rows 4..27. Our zoomed camera must find focal
+# 1.5 × f0 and the centre (30, 16), and then draw exactly this.
+CROP = {"cols": (6, 54), "rows": (4, 28)}
 
 
 def add_model(root: Path, name: str, model: bytes | None, shot: np.ndarray | None) -> None:
@@ -73,48 +81,69 @@ def test_the_script_frames_composites_and_scores_a_hand_built_corpus(tmp_path: P
     add_model(samples, "Same", quad_glb(), screenshot())
     add_model(samples, "Offset", quad_glb(), screenshot(red=245))
     add_model(samples, "Camera", quad_glb(camera=True), screenshot())
+    add_model(samples, "Crop", quad_glb(), screenshot(**CROP))
     add_model(samples, "Broken", b"glTF not really", screenshot())
     (samples / "NoShot" / "glTF-Binary").mkdir(parents=True)
     (samples / "NoShot" / "glTF-Binary" / "NoShot.glb").write_bytes(quad_glb())
     docs = tmp_path / "docs" / "gltf.md"
     docs.parent.mkdir()
-    docs.write_text(f"intro\n\n{conformance.START_MARKER}\nold table\n{conformance.END_MARKER}\nend\n")
+    docs.write_text(
+        f"intro\n\n{conformance.START_MARKER}\nold table\n{conformance.END_MARKER}\nend\n"
+    )
 
-    status = conformance.main([str(samples), "--out", str(out), "--write-docs", "--docs", str(docs)])
+    status = conformance.main(
+        [str(samples), "--out", str(out), "--write-docs", "--docs", str(docs)]
+    )
 
     assert status == 1  # Broken failed; the others were still scored
     results = json.loads((out / "results.json").read_text())
     models = {m["name"]: m for m in results["models"]}
-    assert sorted(models) == ["Broken", "Camera", "Offset", "Same"]  # NoShot: no screenshot
+    assert sorted(models) == ["Broken", "Camera", "Crop", "Offset", "Same"]  # NoShot: no shot
     assert models["Broken"]["error"].startswith("SceneError")
+    identical = {"psnr_db": None, "ssim": 1.0, "silhouette_iou": 1.0}  # PSNR ∞: null in JSON
 
     same = models["Same"]
     assert (same["width"], same["height"], same["framing"]) == (64, 32, "viewer fit")
     assert same["background"] == [GREY] * 3 and same["background_uniform"]
-    assert same["identical"] and same["psnr_db"] is None  # PSNR ∞ (not JSON)
-    assert same["ssim"] == 1.0 and same["silhouette_iou"] == 1.0
-    ours = np.asarray(Image.open(out / "Same.png"))
-    assert np.array_equal(ours, screenshot())
+    assert same["viewer"] == identical
+    assert np.array_equal(np.asarray(Image.open(out / "Same.png")), screenshot())
+    # the zoom that puts our silhouette on the screenshot's is 1: the same image again
+    assert same["matched_zoom"] == 1.0 and same["matched"] == identical
 
     camera = models["Camera"]
-    assert camera["framing"] == "file camera 0" and camera["identical"]
+    assert camera["framing"] == "file camera 0"
+    assert camera["viewer"] == identical and camera["matched"] == identical
+
+    crop = models["Crop"]
+    assert crop["viewer"]["psnr_db"] < 20 and crop["viewer"]["silhouette_iou"] == pytest.approx(
+        512 / 1152, abs=1e-3
+    )  # our 32 × 16 quad inside its 48 × 24
+    assert crop["matched_zoom"] == 1.5 and crop["matched"] == identical
+    assert np.array_equal(np.asarray(Image.open(out / "Crop-zoomed.png")), screenshot(**CROP))
 
     # 16 × 32 pixels 10 codes lower in one of 3 channels: MSE = 100 · 512 / (64 · 32 · 3)
-    offset = models["Offset"]
+    offset = models["Offset"]["viewer"]
     assert offset["psnr_db"] == pytest.approx(10 * math.log10(255**2 / (100 / 12)), abs=0.005)
     assert offset["ssim"] == pytest.approx(ssim(screenshot(), screenshot(245)), abs=5e-5)
-    assert offset["ssim"] < 1.0
-    assert results["mean_psnr_db"] == offset["psnr_db"]  # the only finite one
+    assert offset["ssim"] < 1.0 and offset["silhouette_iou"] == 1.0
+    means = results["means"]
+    assert (means["models"], means["matched_models"]) == (4, 4)
+    # PSNR means leave out the identical (∞) ones
+    assert means["viewer_psnr_db"] == pytest.approx(
+        (offset["psnr_db"] + crop["viewer"]["psnr_db"]) / 2, abs=1e-4
+    )
+    assert means["matched_psnr_db"] == pytest.approx(offset["psnr_db"], abs=1e-4)
     assert results["settings"]["reflectance"] == conformance.RenderSettings().reflectance
 
     text = docs.read_text()
     assert "old table" not in text and text.startswith("intro\n") and text.endswith("end\n")
-    assert "| Same | 64×32 | viewer fit | ∞ | 1.000 | 1.00 |" in text
-    assert f"| Offset | 64×32 | viewer fit | {offset['psnr_db']:.2f} |" in text
-    assert "| Broken | | | | | | failed: SceneError" in text
+    assert "| Same | 64×32 | viewer fit | ∞ | 1.000 | 1.00 | 1.00× | ∞ | 1.000 | 1.00 |" in text
+    assert f"| Offset | 64×32 | viewer fit | {offset['psnr_db']:.2f} | " in text
+    assert "| Crop | 64×32 | viewer fit | " in text and "| 1.50× | ∞ | 1.000 | 1.00 |" in text
+    assert "| Broken | | | | | | | | | | failed: SceneError" in text
     full = Image.open(out / "contact_sheet.png")
     small = Image.open(docs.parent / "conformance.jpg")
-    assert full.width > conformance.DOCS_SHEET_WIDTH  # 3 pairs of 192-pixel cells with gaps
+    assert full.width > conformance.DOCS_SHEET_WIDTH  # 2 triples of 192-pixel cells with gaps
     assert small.format == "JPEG" and small.width == conformance.DOCS_SHEET_WIDTH
     assert abs(small.height - full.height * small.width / full.width) <= 1
 
@@ -136,4 +165,21 @@ def test_the_khronos_box_is_scored_against_its_screenshot(tmp_path: Path) -> Non
     # NDC: the front face fills the whole frame, one flat colour (red, lit head-on)
     ours = np.asarray(Image.open(tmp_path / "out" / "Box.png")).astype(int)
     assert np.all(ours == ours[0, 0]) and ours[0, 0, 0] > 150 and ours[0, 0, 1] < 60
-    assert 5.0 < box["psnr_db"] < 40.0 and 0.0 < box["ssim"] < 1.0
+    assert 5.0 < box["viewer"]["psnr_db"] < 40.0 and 0.0 < box["viewer"]["ssim"] < 1.0
+    # zoomed: the front face, a square, takes the screenshot's silhouette box's centre and the
+    # geometric mean of its width and height (the screenshot shows the cube three-quarter on)
+    shot = np.asarray(Image.open(SHARED_SAMPLES / "Box" / "screenshot" / "screenshot.png"))
+    zoomed = np.asarray(Image.open(tmp_path / "out" / "Box-zoomed.png"))
+
+    def box_of(image: np.ndarray) -> tuple[float, float, float, float]:
+        mask = (np.abs(image[..., :3].astype(int) - 128) > 12).any(-1)
+        rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+        return cols[0], rows[0], cols[-1] + 1, rows[-1] + 1
+
+    rx0, ry0, rx1, ry1 = box_of(shot)
+    zx0, zy0, zx1, zy1 = box_of(zoomed)
+    side = math.sqrt((rx1 - rx0) * (ry1 - ry0))
+    assert zx1 - zx0 == pytest.approx(side, abs=2) and zy1 - zy0 == pytest.approx(side, abs=2)
+    assert (zx0 + zx1) / 2 == pytest.approx((rx0 + rx1) / 2, abs=1.5)
+    assert (zy0 + zy1) / 2 == pytest.approx((ry0 + ry1) / 2, abs=1.5)
+    assert box["matched_zoom"] < 1.0  # the rule's front face overflowed the frame

@@ -64,8 +64,9 @@ def test_ssim_map_matches_the_formula_window_by_window() -> None:
     assert got.shape == (3, 2)  # 'valid' positions of an 11 × 11 window
     for r in range(3):
         for c in range(2):
-            assert got[r, c] == pytest.approx(_ssim_by_hand(x[r : r + 11, c : c + 11],
-                                                            y[r : r + 11, c : c + 11]), rel=1e-9)
+            assert got[r, c] == pytest.approx(
+                _ssim_by_hand(x[r : r + 11, c : c + 11], y[r : r + 11, c : c + 11]), rel=1e-9
+            )
     assert ssim(x, y) == pytest.approx(np.mean(got))
     # an inverted image is anti-correlated: the structure term makes SSIM negative
     assert _ssim_by_hand(x[:11, :11], 255 - x[:11, :11]) < 0
