@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 APT_PACKAGES := chromium openexr pngcheck libegl1 libegl-mesa0 postgresql
 
-.PHONY: install system-packages serve test lint bench conformance openapi lecture clean
+.PHONY: install system-packages serve test lint bench conformance conformance-docs openapi lecture clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $$(command -v $(PYTHON) || command -v python3) -m venv $(VENV)
@@ -63,9 +63,14 @@ bench: install $(PEER_DIR)/.venv/.installed
 	  $(PY) bench/run.py --peer-python $(PEER_DIR)/.venv/bin/python --peer-dir $(PEER_DIR) --write BENCHMARKS.md; \
 	else $(PY) bench/run.py --write BENCHMARKS.md; fi
 
-# Renders every glTF sample model and writes conformance/contact_sheet.png beside the references.
+# Renders every glTF sample model framed like its Khronos screenshot, scores it (PSNR, SSIM):
+# conformance/results.json and contact_sheet.png. conformance-docs also rewrites docs/gltf.md's
+# table and docs/conformance.jpg.
 conformance: $(STAMP)
 	$(PY) bench/conformance.py ../shared/gltf-samples --out conformance
+
+conformance-docs: $(STAMP)
+	$(PY) bench/conformance.py ../shared/gltf-samples --out conformance --write-docs
 
 # docs/lecture.md and its pictures (docs/lecture/*.png), rendered from the topics' requests.
 lecture: $(STAMP)

@@ -70,45 +70,56 @@ START_MARKER = "<!-- conformance-table:start (bench/conformance.py --write-docs)
 END_MARKER = "<!-- conformance-table:end -->"
 SHEET_COLUMNS = 2
 SHEET_CELL = 192
-DOCS_SHEET_WIDTH = 1100
+DOCS_SHEET_WIDTH = 1000
 LABEL_HEIGHT = 28
 GAP = 8
 BACKDROP = (48, 48, 48)
 
-# Why each model still differs from its screenshot, for the docs table (one place to edit when
-# the renderer changes; the scores are measured, these are read off the contact sheet).
-# Common to all: the references come from PBR viewers under image-based light.
+# Why each model still differs from its screenshot, for the docs table: read off the contact
+# sheet, with main's renderer (Phong mapping, headlight) — edit here when the renderer changes
+# (docs/gltf.md explains the causes: lighting, default material, viewpoint, not rendered).
 DIFFERENCES: dict[str, str] = {
-    "2CylinderEngine": "the file's camera is a close-up of the crank; the screenshot shows the"
-    " whole engine (another viewer's view); metals without image-based light",
-    "AlphaBlendModeTest": "the reference is lit by an environment (IBL) and tone mapped; the"
-    " metal plinth is dark under our headlight",
-    "Avocado": "screenshot from another viewer, framed tighter and turned; IBL lighting",
-    "Box": "screenshot from a three-quarter view above (Cesium's viewer); ours is the"
-    " Sample Viewer's front view",
-    "BoxInterleaved": "as Box: three-quarter reference view vs the viewer's front view",
-    "BoxTextured": "as Box: three-quarter reference view vs the viewer's front view",
-    "BoxVertexColors": "as Box: three-quarter reference view vs the viewer's front view",
-    "Cameras": "the file's perspective camera, as the screenshot: small shading and size"
-    " differences of the plane",
-    "DamagedHelmet": "reference framed tighter from another viewer; metal parts and the"
-    " visor need IBL",
-    "Duck": "the file's camera; the reference is brighter (IBL, tone mapping)",
-    "EmissiveStrengthTest": "the reference's bloom and tone mapping of strong emission;"
-    " environment background",
-    "LightsPunctualLamp": "glass shade (KHR_materials_transmission) and the metal stand"
-    " without IBL; the reference frames the lamp tighter",
-    "MultiUVTest": "the reference's skybox background and IBL; the file's camera",
-    "NormalTangentMirrorTest": "skybox background and IBL reflections on the metal spheres",
-    "NormalTangentTest": "IBL reflections on the metal spheres; framing",
-    "OrientationTest": "the reference is a three-quarter view under an environment",
-    "ReciprocatingSaw": "the file's camera is a close-up; the screenshot shows the whole saw",
-    "SimpleSparseAccessor": "the reference is a front view of the same shape; small framing"
-    " differences",
-    "TextureCoordinateTest": "lighting of the panels (IBL vs headlight); framing",
-    "TextureSettingsTest": "lighting of the panels (IBL vs headlight); framing",
-    "TextureTransformTest": "the reference's environment background; lighting",
-    "VertexColorTest": "lighting (IBL vs headlight); framing",
+    "2CylinderEngine": "viewpoint: the file's camera is a close-up, the screenshot a side view"
+    " of the whole engine; its black and yellow metal parts need image-based light",
+    "AlphaBlendModeTest": "zoomed, the silhouettes match; lighting: ours paler,"
+    " the metal plinth and the marble flatter",
+    "Avocado": "viewpoint: the screenshot is turned, more of the skin shows; lighting: ours"
+    " brighter and yellower",
+    "Box": "viewpoint: Cesium's three-quarter view from above vs the viewer's front face;"
+    " lighting: ours brighter red",
+    "BoxInterleaved": "as Box",
+    "BoxTextured": "as Box (the logo face seen head-on)",
+    "BoxTextured-Embedded": "as Box (the same model, data: URIs)",
+    "BoxVertexColors": "as Box; no material: ours white dielectric, glTF's default a rough metal",
+    "Cameras": "the file's camera: the plane's shape matches; no material:"
+    " ours white, the reference's rough metal grey",
+    "DamagedHelmet": "viewpoint (the screenshot is a three-quarter view); metal and visor need"
+    " image-based light; the model touches the screenshot's edges: not zoomed",
+    "Duck": "zoomed, the file camera's duck matches in size, but the screenshot shows it from"
+    " its other side; lighting",
+    "EmissiveStrengthTest": "viewpoint (three-quarter from above); bloom; vignetted background:"
+    " not zoomed",
+    "LightsPunctualLamp": "the glass shade is opaque (no transmission), so the lamp's own point"
+    " lights barely reach the stand, black here; the reference is lit by an environment",
+    "MultiUVTest": "the file's camera matches the pose; skybox background and image-based"
+    " light: not zoomed",
+    "NormalTangentMirrorTest": "the right-hand metal spheres are black without image-based"
+    " light; the normal maps' bumps match",
+    "NormalTangentTest": "zoomed, the silhouettes match; the right-hand metal spheres black without"
+    " image-based light",
+    "OrientationTest": "viewpoint: the front view from +Z sees the blue arrow head-on and the"
+    " cube's frame at the image's edges; skybox background: not zoomed",
+    "ReciprocatingSaw": "viewpoint: the file's camera is a close three-quarter view, the"
+    " screenshot a side view of the whole saw",
+    "SimpleSparseAccessor": "zoomed, the shape matches exactly; no material: ours"
+    " white, the reference's rough metal shaded grey",
+    "TextureCoordinateTest": "zoomed, the silhouettes match; lighting: ours paler colours",
+    "TextureSettingsTest": "framing matches; lighting: ours paler colours; the model fills the"
+    " screenshot: not zoomed",
+    "TextureTransformTest": "the screenshot is cropped tighter and its background is a"
+    " gradient: not zoomed; textures and transforms match",
+    "VertexColorTest": "framing matches; lighting: ours paler colours; the model fills the"
+    " screenshot: not zoomed",
 }
 
 
@@ -500,7 +511,7 @@ def docs_table(results: dict) -> str:
             lines.append(f"| {m['name']} | | | | | | | | | | failed: {m['error']} |")
             continue
         zoom = "" if m["matched_zoom"] is None else f"{m['matched_zoom']:.2f}×"
-        why = DIFFERENCES.get(m["name"].split("-")[0], "")
+        why = DIFFERENCES.get(m["name"], "")
         lines.append(
             f"| {m['name']} | {m['width']}×{m['height']} | {m['framing']} |"
             f" {_cells(m['viewer'])} | {zoom} | {_cells(m['matched'])} | {why} |"
@@ -520,7 +531,7 @@ def write_docs(results: dict, sheet: Image.Image, docs: Path) -> None:
     docs.write_text(text[:start] + body + text[end:])
     small = sheet.copy()
     small.thumbnail((DOCS_SHEET_WIDTH, DOCS_SHEET_WIDTH * 4), Image.Resampling.LANCZOS)
-    small.save(docs.parent / "conformance.jpg", quality=80, optimize=True)
+    small.save(docs.parent / "conformance.jpg", quality=75, optimize=True)
 
 
 def _mean(values: list[float | None]) -> float | None:

@@ -183,3 +183,12 @@ def test_the_khronos_box_is_scored_against_its_screenshot(tmp_path: Path) -> Non
     assert (zx0 + zx1) / 2 == pytest.approx((rx0 + rx1) / 2, abs=1.5)
     assert (zy0 + zy1) / 2 == pytest.approx((ry0 + ry1) / 2, abs=1.5)
     assert box["matched_zoom"] < 1.0  # the rule's front face overflowed the frame
+
+
+def test_the_docs_hold_the_block_that_write_docs_replaces() -> None:
+    text = (Path(__file__).resolve().parents[1] / "docs" / "gltf.md").read_text()
+    start, end = text.find(conformance.START_MARKER), text.find(conformance.END_MARKER)
+    assert 0 <= start < end and "](conformance.jpg)" in text
+    assert (
+        Path(__file__).resolve().parents[1] / "docs" / "conformance.jpg"
+    ).stat().st_size < 400_000
