@@ -19,7 +19,7 @@ file (``<Name>/glTF*/<file>.glb|.gltf``, the sibling files supplied as assets) w
   its background), which separates framing from shading;
 - where that silhouette lies inside the screenshot (most screenshots are crops of a larger
   viewer window), renders and scores it again "zoomed": the same viewpoint through pinhole
-  intrinsics that put our silhouette's bounding box on the screenshot's (:func:`matched_camera`),
+  intrinsics that put our silhouette's bounding box on the screenshot's (:func:`zoomed_camera`),
   which is what cropping and scaling a screenshot does;
 - writes ``DIR/<Name>.png`` and ``DIR/<Name>-zoomed.png`` (our renders, composited),
   ``DIR/contact_sheet.png`` (ours beside the reference, with the scores) and
@@ -144,13 +144,13 @@ class ModelResult:
     framing: str = ""
     background: list[int] = field(default_factory=list)
     background_uniform: bool = False
-    viewer: Scores | None = None
+    framed: Scores | None = None
     """The rule's framing: the file's camera, else the Sample Viewer's default view."""
-    matched: Scores | None = None
+    zoomed: Scores | None = None
     """The same viewpoint zoomed and shifted (intrinsics) onto the screenshot's silhouette."""
-    matched_zoom: float | None = None
-    """The matched render's focal length over the rule's (> 1: the screenshot is tighter)."""
-    matched_note: str = ""
+    zoom: float | None = None
+    """The zoomed render's focal length over the rule's (> 1: the screenshot is tighter)."""
+    zoom_note: str = ""
     triangles: int = 0
     load_ms: float = 0.0
     render_ms: float = 0.0
@@ -303,7 +303,7 @@ def settings_for(
     )
 
 
-def matched_camera(
+def zoomed_camera(
     scene: Scene, framing: Framing, width: int, height: int, target: tuple[float, ...]
 ) -> tuple[CameraSettings | None, float | None, str]:
     """The rule's viewpoint with intrinsics that put our silhouette's bounding box on the
@@ -361,7 +361,7 @@ def compare(
 def score(
     name: str, path: Path, shot: Path
 ) -> tuple[ModelResult, list[np.ndarray | None], np.ndarray]:
-    """(record, [our render framed by the rule, crop-matched (None where not)] over the
+    """(record, [our render framed by the rule, zoomed (None where not)] over the
     screenshot's background (H, W, 3), the screenshot (H, W, 3))."""
     reference = reference_rgb(shot)
     background, uniform = background_colour(reference)
@@ -386,20 +386,23 @@ def score(
     record.load_ms = round(1000 * (loaded - start), 1)
     record.render_ms = round(1000 * (rendered - loaded), 1)
     record.warnings = list(scene.warnings)
-    record.viewer, ours = compare(rgba, reference, background, silhouette)
-    matched = None
+    record.framed, ours = compare(rgba, reference, background, silhouette)
+    zoomed = None
     target = coverage_box(silhouette) if silhouette is not None else None
     if silhouette is None:
-        record.matched_note = "the screenshot's background is not one colour: not zoomed"
+        record.zoom_note = "the screenshot's background is not one colour: not zoomed"
     elif target is None:
-        record.matched_note = "the screenshot's model touches its edge: not zoomed"
+        record.zoom_note = "the screenshot's model touches its edge: not zoomed"
     else:
-        camera, zoom, record.matched_note = matched_camera(scene, framing, width, height, target)
-        if camera is not None:
-            rgba = rgba8(scene, settings_for(width, height, camera, SAMPLES_PER_PIXEL))
-            record.matched, matched = compare(rgba, reference, background, silhouette)
-            record.matched_zoom = round(zoom, 3)
-    return record, [ours, matched], reference
+        try:
+            camera, zoom, record.zoom_note = zoomed_camera(scene, framing, width, height, target)
+            if camera is not None:
+                rgba = rgba8(scene, settings_for(width, height, camera, SAMPLES_PER_PIXEL))
+                record.zoomed, zoomed = compare(rgba, reference, background, silhouette)
+                record.zoom = round(zoom, 3)
+        except Exception as exc:  # the rule's scores stand; say why there is no zoomed one
+            record.zoom_note = f"zoom failed: {type(exc).__name__}: {exc}"
+    return record, [ours, zoomed], reference
 
 
 def fit(image: Image.Image, size: int) -> Image.Image:
@@ -422,13 +425,13 @@ def score_text(scores: Scores | None) -> str:
 def caption(record: ModelResult) -> str:
     if record.error:
         return record.error
-    return f"{record.framing}: {score_text(record.viewer)}; matched: {score_text(record.matched)}"
+    return f"{record.framing}: {score_text(record.framed)}; zoomed: {score_text(record.zoomed)}"
 
 
 def contact_sheet(
     cells: list[tuple[ModelResult, list[np.ndarray | None], np.ndarray]], size: int
 ) -> Image.Image:
-    """A grid of (ours by the rule | ours crop-matched | reference) triples, each labelled with
+    """A grid of (ours by the rule | ours zoomed | reference) triples, each labelled with
     its name and scores."""
     font = ImageFont.load_default()
     group_width = 3 * size + 2 * GAP
@@ -497,10 +500,10 @@ def docs_table(results: dict) -> str:
         f"Measured with `{results['command']}` at renderer `{results['revision']}` (default"
         f" settings: reflectance `{defaults['reflectance']}`, shading `{defaults['shading']}`;"
         f" samples {defaults['samples']}, back faces culled). Means over the"
-        f" {means['models']} models: PSNR {means['viewer_psnr_db']:.2f} dB, SSIM"
-        f" {means['viewer_ssim']:.3f} as framed by the rule; over the {means['matched_models']}"
-        f" zoomed ones, PSNR {means['matched_psnr_db']:.2f} dB, SSIM"
-        f" {means['matched_ssim']:.3f} zoomed vs {means['matched_viewer_ssim']:.3f} unzoomed.",
+        f" {means['models']} models: PSNR {means['framed_psnr_db']:.2f} dB, SSIM"
+        f" {means['framed_ssim']:.3f} as framed by the rule; over the {means['zoomed_models']}"
+        f" zoomed ones, PSNR {means['zoomed_psnr_db']:.2f} dB, SSIM"
+        f" {means['zoomed_ssim']:.3f} zoomed vs {means['zoomed_framed_ssim']:.3f} unzoomed.",
         "",
         "| model | size | framing | PSNR dB | SSIM | IoU | zoom | zoomed PSNR dB | zoomed SSIM"
         " | zoomed IoU | what still differs |",
@@ -510,11 +513,11 @@ def docs_table(results: dict) -> str:
         if m["error"]:
             lines.append(f"| {m['name']} | | | | | | | | | | failed: {m['error']} |")
             continue
-        zoom = "" if m["matched_zoom"] is None else f"{m['matched_zoom']:.2f}×"
+        zoom = "" if m["zoom"] is None else f"{m['zoom']:.2f}×"
         why = DIFFERENCES.get(m["name"], "")
         lines.append(
             f"| {m['name']} | {m['width']}×{m['height']} | {m['framing']} |"
-            f" {_cells(m['viewer'])} | {zoom} | {_cells(m['matched'])} | {why} |"
+            f" {_cells(m['framed'])} | {zoom} | {_cells(m['zoomed'])} | {why} |"
         )
     return "\n".join(lines)
 
@@ -543,16 +546,16 @@ def _mean(values: list[float | None]) -> float | None:
 def summary(records: list[ModelResult]) -> dict:
     """results.json's means: by the rule over every scored model; zoomed, over the models that
     were zoomed, beside the rule's SSIM of the same models."""
-    scored = [r for r in records if r.viewer is not None]
-    zoomed = [r for r in scored if r.matched is not None]
+    scored = [r for r in records if r.framed is not None]
+    zoomed = [r for r in scored if r.zoomed is not None]
     return {
         "models": len(scored),
-        "viewer_psnr_db": _mean([r.viewer.psnr_db for r in scored]),
-        "viewer_ssim": _mean([r.viewer.ssim for r in scored]),
-        "matched_models": len(zoomed),
-        "matched_psnr_db": _mean([r.matched.psnr_db for r in zoomed]),
-        "matched_ssim": _mean([r.matched.ssim for r in zoomed]),
-        "matched_viewer_ssim": _mean([r.viewer.ssim for r in zoomed]),
+        "framed_psnr_db": _mean([r.framed.psnr_db for r in scored]),
+        "framed_ssim": _mean([r.framed.ssim for r in scored]),
+        "zoomed_models": len(zoomed),
+        "zoomed_psnr_db": _mean([r.zoomed.psnr_db for r in zoomed]),
+        "zoomed_ssim": _mean([r.zoomed.ssim for r in zoomed]),
+        "zoomed_framed_ssim": _mean([r.framed.ssim for r in zoomed]),
     }
 
 
@@ -610,9 +613,9 @@ def main(argv: list[str] | None = None) -> int:
     means = results["means"]
     print(
         f"scored {means['models']} of {len(records)} models: mean PSNR"
-        f" {means['viewer_psnr_db']} dB, SSIM {means['viewer_ssim']}; zoomed"
-        f" ({means['matched_models']}): PSNR {means['matched_psnr_db']} dB, SSIM"
-        f" {means['matched_ssim']}; wrote {out / 'results.json'}"
+        f" {means['framed_psnr_db']} dB, SSIM {means['framed_ssim']}; zoomed"
+        f" ({means['zoomed_models']}): PSNR {means['zoomed_psnr_db']} dB, SSIM"
+        f" {means['zoomed_ssim']}; wrote {out / 'results.json'}"
     )
     return 1 if failures else 0
 

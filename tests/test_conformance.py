@@ -105,34 +105,34 @@ def test_the_script_frames_composites_and_scores_a_hand_built_corpus(tmp_path: P
     same = models["Same"]
     assert (same["width"], same["height"], same["framing"]) == (64, 32, "viewer fit")
     assert same["background"] == [GREY] * 3 and same["background_uniform"]
-    assert same["viewer"] == identical
+    assert same["framed"] == identical
     assert np.array_equal(np.asarray(Image.open(out / "Same.png")), screenshot())
     # the zoom that puts our silhouette on the screenshot's is 1: the same image again
-    assert same["matched_zoom"] == 1.0 and same["matched"] == identical
+    assert same["zoom"] == 1.0 and same["zoomed"] == identical
 
     camera = models["Camera"]
     assert camera["framing"] == "file camera 0"
-    assert camera["viewer"] == identical and camera["matched"] == identical
+    assert camera["framed"] == identical and camera["zoomed"] == identical
 
     crop = models["Crop"]
-    assert crop["viewer"]["psnr_db"] < 20 and crop["viewer"]["silhouette_iou"] == pytest.approx(
+    assert crop["framed"]["psnr_db"] < 20 and crop["framed"]["silhouette_iou"] == pytest.approx(
         512 / 1152, abs=1e-3
     )  # our 32 × 16 quad inside its 48 × 24
-    assert crop["matched_zoom"] == 1.5 and crop["matched"] == identical
+    assert crop["zoom"] == 1.5 and crop["zoomed"] == identical
     assert np.array_equal(np.asarray(Image.open(out / "Crop-zoomed.png")), screenshot(**CROP))
 
     # 16 × 32 pixels 10 codes lower in one of 3 channels: MSE = 100 · 512 / (64 · 32 · 3)
-    offset = models["Offset"]["viewer"]
+    offset = models["Offset"]["framed"]
     assert offset["psnr_db"] == pytest.approx(10 * math.log10(255**2 / (100 / 12)), abs=0.005)
     assert offset["ssim"] == pytest.approx(ssim(screenshot(), screenshot(245)), abs=5e-5)
     assert offset["ssim"] < 1.0 and offset["silhouette_iou"] == 1.0
     means = results["means"]
-    assert (means["models"], means["matched_models"]) == (4, 4)
+    assert (means["models"], means["zoomed_models"]) == (4, 4)
     # PSNR means leave out the identical (∞) ones
-    assert means["viewer_psnr_db"] == pytest.approx(
-        (offset["psnr_db"] + crop["viewer"]["psnr_db"]) / 2, abs=1e-4
+    assert means["framed_psnr_db"] == pytest.approx(
+        (offset["psnr_db"] + crop["framed"]["psnr_db"]) / 2, abs=1e-4
     )
-    assert means["matched_psnr_db"] == pytest.approx(offset["psnr_db"], abs=1e-4)
+    assert means["zoomed_psnr_db"] == pytest.approx(offset["psnr_db"], abs=1e-4)
     assert results["settings"]["reflectance"] == conformance.RenderSettings().reflectance
 
     text = docs.read_text()
@@ -165,7 +165,7 @@ def test_the_khronos_box_is_scored_against_its_screenshot(tmp_path: Path) -> Non
     # NDC: the front face fills the whole frame, one flat colour (red, lit head-on)
     ours = np.asarray(Image.open(tmp_path / "out" / "Box.png")).astype(int)
     assert np.all(ours == ours[0, 0]) and ours[0, 0, 0] > 150 and ours[0, 0, 1] < 60
-    assert 5.0 < box["viewer"]["psnr_db"] < 40.0 and 0.0 < box["viewer"]["ssim"] < 1.0
+    assert 5.0 < box["framed"]["psnr_db"] < 40.0 and 0.0 < box["framed"]["ssim"] < 1.0
     # zoomed: the front face, a square, takes the screenshot's silhouette box's centre and the
     # geometric mean of its width and height (the screenshot shows the cube three-quarter on)
     shot = np.asarray(Image.open(SHARED_SAMPLES / "Box" / "screenshot" / "screenshot.png"))
@@ -182,7 +182,7 @@ def test_the_khronos_box_is_scored_against_its_screenshot(tmp_path: Path) -> Non
     assert zx1 - zx0 == pytest.approx(side, abs=2) and zy1 - zy0 == pytest.approx(side, abs=2)
     assert (zx0 + zx1) / 2 == pytest.approx((rx0 + rx1) / 2, abs=1.5)
     assert (zy0 + zy1) / 2 == pytest.approx((ry0 + ry1) / 2, abs=1.5)
-    assert box["matched_zoom"] < 1.0  # the rule's front face overflowed the frame
+    assert box["zoom"] < 1.0  # the rule's front face overflowed the frame
 
 
 def test_the_docs_hold_the_block_that_write_docs_replaces() -> None:
