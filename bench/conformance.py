@@ -85,7 +85,7 @@ DIFFERENCES: dict[str, str] = {
     " the metal plinth and the marble flatter",
     "Avocado": "viewpoint: the screenshot is turned, more of the skin shows; lighting: ours"
     " brighter and yellower",
-    "Box": "viewpoint: Cesium's three-quarter view from above vs the viewer's front face;"
+    "Box": "viewpoint: a three-quarter view from above vs the viewer's front face;"
     " lighting: ours brighter red",
     "BoxInterleaved": "as Box",
     "BoxTextured": "as Box (the logo face seen head-on)",
