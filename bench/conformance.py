@@ -282,11 +282,12 @@ def coverage_box(alpha: np.ndarray) -> tuple[float, float, float, float] | None:
 
 
 def rgba8(scene: Scene, settings: RenderSettings) -> np.ndarray:
-    """Our (H, W, 4) uint8 straight-alpha sRGB render."""
-    from renderer.outputs import color_to_rgba8
+    """Our (H, W, 4) uint8 straight-alpha sRGB render: the pixels of ``color.png``, through
+    the same conversion (and whatever exposure or tone mapping it applies)."""
+    from renderer.outputs import output_planes
     from renderer.render import render
 
-    return color_to_rgba8(render(scene, settings).color, settings.color_space)
+    return output_planes(render(scene, settings), "color.png", settings)["png"]
 
 
 def settings_for(
