@@ -66,6 +66,9 @@ BACKGROUND_TOLERANCE = 3
 SILHOUETTE_THRESHOLD = 12
 """A screenshot pixel is the model's when a channel differs from the background by more."""
 
+DEFAULTS_SHOWN = ("reflectance", "tone_mapping", "exposure", "shading", "headlight", "ambient")
+"""The default settings that decide the look, written into results.json and the docs (those
+this renderer has)."""
 START_MARKER = "<!-- conformance-table:start (bench/conformance.py --write-docs) -->"
 END_MARKER = "<!-- conformance-table:end -->"
 SHEET_COLUMNS = 2
@@ -495,12 +498,12 @@ def _cells(scores: dict | None) -> str:
 
 def docs_table(results: dict) -> str:
     """The docs' Markdown table of ``results`` (results.json's shape) with its preamble."""
-    defaults = results["settings"]
+    defaults = ", ".join(f"{k} `{json.dumps(v)}`" for k, v in results["defaults"].items())
     means = results["means"]
     lines = [
         f"Measured with `{results['command']}` at renderer `{results['revision']}` (default"
-        f" settings: reflectance `{defaults['reflectance']}`, shading `{defaults['shading']}`;"
-        f" samples {defaults['samples']}, back faces culled). Means over the"
+        f" settings: {defaults}; samples {results['settings']['samples']}, back faces culled)."
+        " Means over the"
         f" {means['models']} models: PSNR {means['framed_psnr_db']:.2f} dB, SSIM"
         f" {means['framed_ssim']:.3f} as framed by the rule; over the {means['zoomed_models']}"
         f" zoomed ones, PSNR {means['zoomed_psnr_db']:.2f} dB, SSIM"
@@ -595,12 +598,10 @@ def main(argv: list[str] | None = None) -> int:
     results = {
         "command": "python bench/conformance.py",
         "revision": renderer_revision(),
-        "settings": {
-            "reflectance": defaults.reflectance,
-            "shading": defaults.shading,
-            "samples": SAMPLES_PER_PIXEL,
-            "cull_backfaces": True,
+        "defaults": {
+            k: getattr(defaults, k) for k in DEFAULTS_SHOWN if k in RenderSettings.model_fields
         },
+        "settings": {"samples": SAMPLES_PER_PIXEL, "cull_backfaces": True},
         "means": summary(records),
         "models": [asdict(r) for r in records],
     }

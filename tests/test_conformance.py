@@ -133,9 +133,11 @@ def test_the_script_frames_composites_and_scores_a_hand_built_corpus(tmp_path: P
         (offset["psnr_db"] + crop["framed"]["psnr_db"]) / 2, abs=1e-4
     )
     assert means["zoomed_psnr_db"] == pytest.approx(offset["psnr_db"], abs=1e-4)
-    assert results["settings"]["reflectance"] == conformance.RenderSettings().reflectance
+    assert results["defaults"]["reflectance"] == conformance.RenderSettings().reflectance
+    assert results["settings"] == {"samples": 4, "cull_backfaces": True}
 
     text = docs.read_text()
+    assert f'reflectance `"{results["defaults"]["reflectance"]}"`' in text
     assert "old table" not in text and text.startswith("intro\n") and text.endswith("end\n")
     assert "| Same | 64×32 | viewer fit | ∞ | 1.000 | 1.00 | 1.00× | ∞ | 1.000 | 1.00 |" in text
     assert f"| Offset | 64×32 | viewer fit | {offset['psnr_db']:.2f} | " in text
