@@ -66,7 +66,15 @@ BACKGROUND_TOLERANCE = 3
 SILHOUETTE_THRESHOLD = 12
 """A screenshot pixel is the model's when a channel differs from the background by more."""
 
-DEFAULTS_SHOWN = ("reflectance", "tone_mapping", "exposure", "shading", "headlight", "ambient")
+DEFAULTS_SHOWN = (
+    "reflectance",
+    "tone_mapping",
+    "exposure",
+    "environment",
+    "shading",
+    "headlight",
+    "ambient",
+)
 """The default settings that decide the look, written into results.json and the docs (those
 this renderer has)."""
 START_MARKER = "<!-- conformance-table:start (bench/conformance.py --write-docs) -->"
@@ -598,9 +606,7 @@ def main(argv: list[str] | None = None) -> int:
     results = {
         "command": "python bench/conformance.py",
         "revision": renderer_revision(),
-        "defaults": {
-            k: getattr(defaults, k) for k in DEFAULTS_SHOWN if k in RenderSettings.model_fields
-        },
+        "defaults": defaults.model_dump(mode="json", include=set(DEFAULTS_SHOWN)),
         "settings": {"samples": SAMPLES_PER_PIXEL, "cull_backfaces": True},
         "means": summary(records),
         "models": [asdict(r) for r in records],
