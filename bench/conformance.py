@@ -36,6 +36,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import re
 import subprocess
 import sys
 import time
@@ -48,7 +49,7 @@ sys.path.insert(0, str(REPO))
 import numpy as np  # noqa: E402
 from PIL import Image, ImageDraw, ImageFont  # noqa: E402
 
-from renderer.image_metrics import psnr, ssim  # noqa: E402
+from renderer.image_metrics import luma, psnr, ssim  # noqa: E402
 from renderer.pipeline.camera import scene_bounds  # noqa: E402
 from renderer.scene.gltf import load_gltf  # noqa: E402
 from renderer.scene.model import Scene  # noqa: E402
@@ -66,6 +67,8 @@ BACKGROUND_TOLERANCE = 3
 SILHOUETTE_THRESHOLD = 12
 """A screenshot pixel is the model's when a channel differs from the background by more."""
 
+IGNORED_EXTENSION = re.compile(r"extension (\S+) is not supported; ignored")
+"""The loader's warning for an extension a file uses and the renderer does not render."""
 DEFAULTS_SHOWN = (
     "reflectance",
     "tone_mapping",
@@ -86,51 +89,45 @@ LABEL_HEIGHT = 28
 GAP = 8
 BACKDROP = (48, 48, 48)
 
-# Why each model still differs from its screenshot, for the docs table: read off the contact
-# sheet, with main's renderer (Phong mapping, headlight) — edit here when the renderer changes
-# (docs/gltf.md explains the causes: lighting, default material, viewpoint, not rendered).
+# What the scores cannot separate, per model, for the docs table: the screenshot's viewpoint,
+# background and effects, read off the contact sheet. They describe the references (and the
+# framing), so they stay true as the renderer changes; how bright ours is and which of the
+# file's extensions the loader ignored are measured into their own columns.
 DIFFERENCES: dict[str, str] = {
     "2CylinderEngine": "viewpoint: the file's camera is a close-up, the screenshot a side view"
-    " of the whole engine; its black and yellow metal parts need image-based light",
-    "AlphaBlendModeTest": "zoomed, the silhouettes match; lighting: ours paler,"
-    " the metal plinth and the marble flatter",
-    "Avocado": "viewpoint: the screenshot is turned, more of the skin shows; lighting: ours"
-    " brighter and yellower",
-    "Box": "viewpoint: a three-quarter view from above vs the viewer's front face;"
-    " lighting: ours brighter red",
-    "BoxInterleaved": "as Box",
-    "BoxTextured": "as Box (the logo face seen head-on)",
-    "BoxTextured-Embedded": "as Box (the same model, data: URIs)",
-    "BoxVertexColors": "as Box; no material: ours white dielectric, glTF's default a rough metal",
-    "Cameras": "the file's camera: the plane's shape matches; no material:"
-    " ours white, the reference's rough metal grey",
-    "DamagedHelmet": "viewpoint (the screenshot is a three-quarter view); metal and visor need"
-    " image-based light; the model touches the screenshot's edges: not zoomed",
-    "Duck": "zoomed, the file camera's duck matches in size, but the screenshot shows it from"
-    " its other side; lighting",
-    "EmissiveStrengthTest": "viewpoint (three-quarter from above); bloom; vignetted background:"
-    " not zoomed",
-    "LightsPunctualLamp": "the glass shade is opaque (no transmission), so the lamp's own point"
-    " lights barely reach the stand, black here; the reference is lit by an environment",
-    "MultiUVTest": "the file's camera matches the pose; skybox background and image-based"
-    " light: not zoomed",
-    "NormalTangentMirrorTest": "the right-hand metal spheres are black without image-based"
-    " light; the normal maps' bumps match",
-    "NormalTangentTest": "zoomed, the silhouettes match; the right-hand metal spheres black without"
-    " image-based light",
+    " of the whole engine; the reference's black and gold parts are reflective metals",
+    "AlphaBlendModeTest": "zoomed, the silhouettes match; the plinth's metal and the marble"
+    " reflect the reference's environment",
+    "Avocado": "viewpoint: the screenshot is turned, more of the skin shows",
+    "Box": "viewpoint: a three-quarter view from above vs the viewer's front face",
+    "BoxInterleaved": "as Box; its material has no metallicFactor: a metal (glTF's default 1)",
+    "BoxTextured": "as Box (our front face is the logo, head-on)",
+    "BoxTextured-Embedded": "as BoxTextured (the same model, data: URIs)",
+    "BoxVertexColors": "as Box; no material (see below)",
+    "Cameras": "the file's camera: the plane's shape matches; no material (see below)",
+    "DamagedHelmet": "viewpoint (a three-quarter view); metal and visor reflect the reference's"
+    " environment; the model touches the screenshot's edges: not zoomed",
+    "Duck": "zoomed, the file camera's duck matches in size, but the screenshot shows its other"
+    " side",
+    "EmissiveStrengthTest": "viewpoint (three-quarter from above); the reference's bloom;"
+    " vignetted background: not zoomed",
+    "LightsPunctualLamp": "the glass shade lets the lamp's own point lights through in the"
+    " reference; its stand reflects the environment",
+    "MultiUVTest": "the file's camera gives the screenshot's pose; skybox background: not zoomed",
+    "NormalTangentMirrorTest": "the right-hand spheres are metals that reflect the reference's"
+    " environment; skybox-coloured background",
+    "NormalTangentTest": "zoomed, the silhouettes match; the right-hand spheres are metals that"
+    " reflect the reference's environment",
     "OrientationTest": "viewpoint: the front view from +Z sees the blue arrow head-on and the"
     " cube's frame at the image's edges; skybox background: not zoomed",
     "ReciprocatingSaw": "viewpoint: the file's camera is a close three-quarter view, the"
     " screenshot a side view of the whole saw",
-    "SimpleSparseAccessor": "zoomed, the shape matches exactly; no material: ours"
-    " white, the reference's rough metal shaded grey",
-    "TextureCoordinateTest": "zoomed, the silhouettes match; lighting: ours paler colours",
-    "TextureSettingsTest": "framing matches; lighting: ours paler colours; the model fills the"
-    " screenshot: not zoomed",
+    "SimpleSparseAccessor": "zoomed, the shape matches exactly; no material (see below)",
+    "TextureCoordinateTest": "zoomed, the silhouettes match: colour only",
+    "TextureSettingsTest": "framing matches; the model fills the screenshot: not zoomed",
     "TextureTransformTest": "the screenshot is cropped tighter and its background is a"
-    " gradient: not zoomed; textures and transforms match",
-    "VertexColorTest": "framing matches; lighting: ours paler colours; the model fills the"
-    " screenshot: not zoomed",
+    " gradient: not zoomed",
+    "VertexColorTest": "framing matches; the model fills the screenshot: not zoomed",
 }
 
 
@@ -142,6 +139,9 @@ class Scores:
     psnr_db: float | None
     ssim: float
     silhouette_iou: float | None
+    luma_ratio: float | None
+    """Our mean luma over the reference's where both show the model (both silhouettes where
+    the screenshot's background is one colour, else our coverage): > 1, ours is brighter."""
 
 
 @dataclass
@@ -166,6 +166,8 @@ class ModelResult:
     load_ms: float = 0.0
     render_ms: float = 0.0
     warnings: list[str] = field(default_factory=list)
+    ignored_extensions: list[str] = field(default_factory=list)
+    """Extensions the file uses that the loader ignored (its warnings say which)."""
     error: str | None = None
 
 
@@ -360,13 +362,21 @@ def compare(
     IoU is of it and our coverage (alpha ≥ 50 %)."""
     ours = over_background(rgba, background)
     db = psnr(ours, reference)
-    iou = None
+    covered = rgba[..., 3] >= 128
+    iou, shared = None, covered
     if silhouette is not None:
-        covered = rgba[..., 3] >= 128
         union = np.count_nonzero(covered | silhouette)
         iou = round(1.0 if union == 0 else np.count_nonzero(covered & silhouette) / union, 3)
+        shared = covered & silhouette
+    ratio = None
+    if shared.any():
+        theirs = float(luma(reference[shared]).mean())
+        ratio = round(float(luma(ours[shared]).mean()) / theirs, 3) if theirs > 0 else None
     return Scores(
-        round(db, 2) if math.isfinite(db) else None, round(ssim(ours, reference), 4), iou
+        round(db, 2) if math.isfinite(db) else None,
+        round(ssim(ours, reference), 4),
+        iou,
+        ratio,
     ), ours
 
 
@@ -398,6 +408,9 @@ def score(
     record.load_ms = round(1000 * (loaded - start), 1)
     record.render_ms = round(1000 * (rendered - loaded), 1)
     record.warnings = list(scene.warnings)
+    record.ignored_extensions = [
+        m.group(1) for w in scene.warnings if (m := IGNORED_EXTENSION.search(w))
+    ]
     record.framed, ours = compare(rgba, reference, background, silhouette)
     zoomed = None
     target = coverage_box(silhouette) if silhouette is not None else None
@@ -518,18 +531,23 @@ def docs_table(results: dict) -> str:
         f" {means['zoomed_ssim']:.3f} zoomed vs {means['zoomed_framed_ssim']:.3f} unzoomed.",
         "",
         "| model | size | framing | PSNR dB | SSIM | IoU | zoom | zoomed PSNR dB | zoomed SSIM"
-        " | zoomed IoU | what still differs |",
-        "| --- | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- |",
+        " | zoomed IoU | luma ours/ref | what still differs |",
+        "| --- | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- |",
     ]
     for m in results["models"]:
         if m["error"]:
-            lines.append(f"| {m['name']} | | | | | | | | | | failed: {m['error']} |")
+            lines.append(f"| {m['name']} | | | | | | | | | | | failed: {m['error']} |")
             continue
         zoom = "" if m["zoom"] is None else f"{m['zoom']:.2f}×"
-        why = DIFFERENCES.get(m["name"], "")
+        best = m["zoomed"] or m["framed"]
+        ratio = "" if best["luma_ratio"] is None else f"{best['luma_ratio']:.2f}"
+        notes = [DIFFERENCES.get(m["name"], "")]
+        if m["ignored_extensions"]:
+            notes.insert(0, "ignored: " + ", ".join(m["ignored_extensions"]))
+        why = "; ".join(n for n in notes if n)
         lines.append(
             f"| {m['name']} | {m['width']}×{m['height']} | {m['framing']} |"
-            f" {_cells(m['framed'])} | {zoom} | {_cells(m['zoomed'])} | {why} |"
+            f" {_cells(m['framed'])} | {zoom} | {_cells(m['zoomed'])} | {ratio} | {why} |"
         )
     return "\n".join(lines)
 

@@ -30,12 +30,13 @@ GREY = 128
 SHARED_SAMPLES = Path(__file__).resolve().parents[1] / "../shared/gltf-samples"
 
 
-def quad_glb(camera: bool = False) -> bytes:
+def quad_glb(camera: bool = False, used: tuple[str, ...] = ()) -> bytes:
     """The unlit red quad facing +Z (counter-clockwise seen from +Z), optionally with a
-    perspective camera (yfov 90°, no aspect ratio) at (0, 0, 1) looking down -Z."""
+    perspective camera (yfov 90°, no aspect ratio) at (0, 0, 1) looking down -Z and more
+    ``extensionsUsed``."""
     b = GltfBuilder()
     positions = np.array([[-1, -0.5, 0], [1, -0.5, 0], [1, 0.5, 0], [-1, 0.5, 0]], np.float32)
-    b.doc["extensionsUsed"] = ["KHR_materials_unlit"]
+    b.doc["extensionsUsed"] = ["KHR_materials_unlit", *used]
     material = b.add(
         "materials",
         {
@@ -79,7 +80,7 @@ def add_model(root: Path, name: str, model: bytes | None, shot: np.ndarray | Non
 def test_the_script_frames_composites_and_scores_a_hand_built_corpus(tmp_path: Path) -> None:
     samples, out = tmp_path / "samples", tmp_path / "out"
     add_model(samples, "Same", quad_glb(), screenshot())
-    add_model(samples, "Offset", quad_glb(), screenshot(red=245))
+    add_model(samples, "Offset", quad_glb(used=("EXT_made_up",)), screenshot(red=245))
     add_model(samples, "Camera", quad_glb(camera=True), screenshot())
     add_model(samples, "Crop", quad_glb(), screenshot(**CROP))
     add_model(samples, "Broken", b"glTF not really", screenshot())
@@ -100,7 +101,8 @@ def test_the_script_frames_composites_and_scores_a_hand_built_corpus(tmp_path: P
     models = {m["name"]: m for m in results["models"]}
     assert sorted(models) == ["Broken", "Camera", "Crop", "Offset", "Same"]  # NoShot: no shot
     assert models["Broken"]["error"].startswith("SceneError")
-    identical = {"psnr_db": None, "ssim": 1.0, "silhouette_iou": 1.0}  # PSNR ∞: null in JSON
+    # PSNR ∞ is null in JSON; the luma ratio is over the pixels both show the quad in
+    identical = {"psnr_db": None, "ssim": 1.0, "silhouette_iou": 1.0, "luma_ratio": 1.0}
 
     same = models["Same"]
     assert (same["width"], same["height"], same["framing"]) == (64, 32, "viewer fit")
@@ -126,6 +128,9 @@ def test_the_script_frames_composites_and_scores_a_hand_built_corpus(tmp_path: P
     assert offset["psnr_db"] == pytest.approx(10 * math.log10(255**2 / (100 / 12)), abs=0.005)
     assert offset["ssim"] == pytest.approx(ssim(screenshot(), screenshot(245)), abs=5e-5)
     assert offset["ssim"] < 1.0 and offset["silhouette_iou"] == 1.0
+    assert offset["luma_ratio"] == pytest.approx(255 / 245, abs=1e-3)  # 0.299 R over 0.299 R
+    assert models["Offset"]["ignored_extensions"] == ["EXT_made_up"]
+    assert models["Same"]["ignored_extensions"] == []
     means = results["means"]
     assert (means["models"], means["zoomed_models"]) == (4, 4)
     # PSNR means leave out the identical (∞) ones
@@ -142,7 +147,8 @@ def test_the_script_frames_composites_and_scores_a_hand_built_corpus(tmp_path: P
     assert "| Same | 64×32 | viewer fit | ∞ | 1.000 | 1.00 | 1.00× | ∞ | 1.000 | 1.00 |" in text
     assert f"| Offset | 64×32 | viewer fit | {offset['psnr_db']:.2f} | " in text
     assert "| Crop | 64×32 | viewer fit | " in text and "| 1.50× | ∞ | 1.000 | 1.00 |" in text
-    assert "| Broken | | | | | | | | | | failed: SceneError" in text
+    assert "| Broken | | | | | | | | | | | failed: SceneError" in text
+    assert "| 1.04 | ignored: EXT_made_up |" in text
     full = Image.open(out / "contact_sheet.png")
     small = Image.open(docs.parent / "conformance.jpg")
     assert full.width > conformance.DOCS_SHEET_WIDTH  # 2 triples of 192-pixel cells with gaps
