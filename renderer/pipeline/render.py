@@ -38,8 +38,13 @@ from renderer.pipeline.wireframe import wireframe_margin
 from renderer.scene.model import Scene, WorldLight
 from renderer.scene.posing import pose_scene
 from renderer.settings import Limits, RenderSettings, check_limits
-from renderer.shading.environment import EnvironmentMap, environment_from_settings
+from renderer.shading.environment import (
+    EnvironmentMap,
+    default_environment,
+    environment_from_settings,
+)
 from renderer.shading.lighting import headlight
+from renderer.shading.pbr import PBR_HEADLIGHT_LUX, draws_pbr, resolved_tone_mapping
 from renderer.shading.shader import Shader
 
 
@@ -176,12 +181,23 @@ def _render(
     setup = set_up_triangles(
         tris, geometry, camera, settings, width, height, kernels, drawn, limits
     )
-    environment = None
-    if settings.environment is not None:
-        environment = environment_from_settings(
-            settings.environment, max_pixels=limits.max_texture_pixels
-        )
-    shader = Shader(geometry, lights, camera, settings, limits.max_texture_pixels, environment)
+    environment = environment_from_settings(
+        settings.environment, max_pixels=limits.max_texture_pixels
+    )
+    ibl_environment = None
+    if draws_pbr(geometry.materials, settings):  # PBR materials: the default is "neutral"
+        ibl_environment = environment
+        if environment is None and settings.environment is None:
+            ibl_environment = default_environment()
+    shader = Shader(
+        geometry,
+        lights,
+        camera,
+        settings,
+        limits.max_texture_pixels,
+        environment,
+        ibl_environment,
+    )
     laps.lap("triangle_setup")
 
     with kernel_threads(threads):
@@ -212,6 +228,7 @@ def _render(
             "pixels": settings.width * (out_y1 - out_y0),
             "timings_ms": laps.timings,
             "warnings": list(scene.warnings),
+            "tone_mapping": resolved_tone_mapping(geometry.materials, settings),
             **({"visibility": setup.paint.stats} if setup.paint is not None else {}),
         },
     )
@@ -240,7 +257,8 @@ def set_up(
         raise SceneError(["scene"], "the scene's lines and points are all behind the camera")
     lights = scene.world_lights()
     if not lights and settings.headlight:
-        lights = [headlight(camera.forward)]
+        pbr = draws_pbr(geometry.materials, settings)
+        lights = [headlight(camera.forward, PBR_HEADLIGHT_LUX if pbr else 1.0)]
     return scene, geometry, camera, lights
 
 
@@ -327,8 +345,11 @@ def draw_bands(
     background = background_color(settings)
     frame = Frame.allocate(width, y1 - y0, background, row0=y0, frame_height=height)
     behind = None
-    if settings.background == "environment" and environment is not None:
-        behind = (camera, environment, settings.environment.intensity)
+    if settings.background == "environment":
+        if environment is None and settings.environment is None:
+            environment = default_environment()  # unset: the neutral one, also behind
+        if environment is not None:
+            behind = (camera, environment, environment.intensity)
     transmissive = transmissive_raster(setup, shader.geometry)
     drawer = BandDrawer(
         setup,
@@ -347,7 +368,7 @@ def draw_bands(
     raster_ms, shade_ms = drawer(band_ranges(width, height, y0, y1))
     if transmissive is not None:  # over the finished frame behind
         t0 = time.perf_counter()
-        lookup = None if environment is None else (environment, settings.environment.intensity)
+        lookup = None if environment is None else (environment, environment.intensity)
         draw_transmission(
             setup,
             shader,

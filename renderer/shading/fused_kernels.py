@@ -26,7 +26,9 @@ import numpy as np
 from numba import njit, prange
 
 from renderer.shading import phong
-from renderer.shading.lighting_kernels import light_weights
+from renderer.shading.ibl_kernels import ibl_light
+from renderer.shading.lighting_kernels import light_weights, pbr_light
+from renderer.shading.pbr_kernels import alpha_squared, surface_f0
 from renderer.textures.sampling_kernels import (
     ANISOTROPIC,
     BILINEAR,
@@ -57,11 +59,23 @@ SLOTS = (
     "shininess",
     "occlusion",
     "normal",
+    "specular",
+    "specular_color",
 )
 """The material texture slots the kernel samples, in its column order."""
-(BASE_COLOR, ALPHA, METALLIC_ROUGHNESS, EMISSIVE, KD, KS, SHININESS, OCCLUSION, NORMAL) = range(
-    len(SLOTS)
-)
+(
+    BASE_COLOR,
+    ALPHA,
+    METALLIC_ROUGHNESS,
+    EMISSIVE,
+    KD,
+    KS,
+    SHININESS,
+    OCCLUSION,
+    NORMAL,
+    SPECULAR,
+    SPECULAR_COLOR,
+) = range(len(SLOTS))
 REF_FIELDS = 13
 """Columns of a packed texture reference (float64): texture, filter, wrap_s, wrap_t, uv set,
 has transform, the transform (its 2 × 2 linear part as applied to (u, v) rows, row-major, then
@@ -285,11 +299,14 @@ def shade_kernel(
     mode, triangle, bary, dbary_dx, dbary_dy, front, faces, face_item,
     positions, normals, colors, has_colors, uvs, tangents,
     base, metallic, roughness, emissive, ka_o, kd_o, ks_o, ke_o, shininess_o, blend, unlit,
-    mask_cutoff, item_terms, has_mask, mapped, item_ref, active, slot_col, refs,
+    mask_cutoff, item_terms, pbr, ior_f0, spec_w, spec_c, has_mask, mapped, item_ref, active,
+    slot_col, refs,
     texels, tex_texel, tex_level, offsets, widths, heights, sat, tex_sat, sat_size,
     eye, back, orthographic, lights, blinn, ambient,
     shadow_maps, shadow_depths, light_maps,
     env_texels, env_offsets, env_widths, env_heights, env_turn, env_intensity, env_texel_scale,
+    ibl_sh, ibl_rot, ibl_texels, ibl_offsets, ibl_widths, ibl_heights, ibl_turn, ibl_intensity,
+    pre_texels, pre_offsets, pre_widths, pre_heights, lut,
     order_step, out_rgba, out_normals, out_keep,
 ):  # fmt: skip  # noqa: ANN001
     """Shades K visible pixels.
@@ -306,7 +323,9 @@ def shade_kernel(
             and shininess_o (I,) (NaN: not overridden), blend, unlit (I,) bool, mask_cutoff
             (I,) float32 (NaN: no mask): the material table; item_terms: (13, I) float32 its
             items' constant terms (MaterialTable.item_terms: ka, kd, ks, ke, shininess), read
-            where neither maps nor vertex colours vary them; has_mask: any mask is finite.
+            where neither maps nor vertex colours vary them; pbr (I,) bool the item is drawn
+            with the PBR BRDF, ior_f0 (I,), spec_w (I,) and spec_c (3, I) float32 its dielectric
+            F0 from the ior, specular factor and specular colour; has_mask: any mask is finite.
         mapped: (I,) bool the item's material has maps; item_ref: (I, len(SLOTS)) int64 packed
             reference per slot or -1; active: (A,) int64 the slots some item uses, slot_col:
             (len(SLOTS),) int64 each slot's place among them (the per-block scratch holds the
@@ -321,7 +340,9 @@ def shade_kernel(
             (L, 2) int64 first map and count per light (count 0: no shadows).
         env_texels, env_offsets, env_widths, env_heights: the environment's pyramid ((0, 4)
             texels: none); env_turn: rotation ÷ 360 (float32); env_intensity (float32);
-            env_texel_scale: the map's width ÷ π (float32).
+            env_texel_scale: the map's width ÷ π (float32). The Phong materials' reflection.
+        ibl_sh … lut: the PBR materials' environment (renderer.shading.ibl.ibl_kernel_args;
+            (0, 3) ibl_sh: none, the ambient I_AL instead).
         order_step: block order (sampling_kernels.block_order_step).
         out_rgba (4, K), out_normals (3, K) float32, out_keep (K,) bool: written.
     """
@@ -329,6 +350,7 @@ def shade_kernel(
     n_slots = active.shape[0]
     has_d = dbary_dx.shape[0] > 0
     has_env = env_texels.shape[0] > 0
+    has_ibl = ibl_sh.shape[0] > 0
     blocks = (n + BLOCK - 1) // BLOCK
     for q in prange(blocks):
         start = ((q * order_step) % blocks) * BLOCK
@@ -474,7 +496,7 @@ def shade_kernel(
             mtl = metallic[item]
             rough = roughness[item]
             ke_s0 = ke_s1 = ke_s2 = kd_s0 = kd_s1 = kd_s2 = ks_s0 = ks_s1 = ks_s2 = _F1
-            shin_s = ambient_s = _F1
+            shin_s = ambient_s = sw_s = sc_s0 = sc_s1 = sc_s2 = _F1
             is_mapped = mapped[item]
             if is_mapped:
                 if item_ref[item, BASE_COLOR] >= 0:
@@ -507,6 +529,14 @@ def shade_kernel(
                     )
                 if item_ref[item, SHININESS] >= 0:
                     shin_s = texel[slot_col[SHININESS], p, 0]
+                if item_ref[item, SPECULAR] >= 0:
+                    sw_s = texel[slot_col[SPECULAR], p, 3]
+                if item_ref[item, SPECULAR_COLOR] >= 0:
+                    sc_s0, sc_s1, sc_s2 = (
+                        texel[slot_col[SPECULAR_COLOR], p, 0],
+                        texel[slot_col[SPECULAR_COLOR], p, 1],
+                        texel[slot_col[SPECULAR_COLOR], p, 2],
+                    )
                 r = item_ref[item, OCCLUSION]
                 if r >= 0:
                     ambient_s = _F1 + np.float32(refs[r, SCALE]) * (
@@ -533,6 +563,71 @@ def shade_kernel(
                 out_rgba[0, k] = b0 * alpha
                 out_rgba[1, k] = b1 * alpha
                 out_rgba[2, k] = b2 * alpha
+                out_rgba[3, k] = alpha
+                continue
+            px = _lerp3(positions, 0, i0, i1, i2, w1, w2)
+            py = _lerp3(positions, 1, i0, i1, i2, w1, w2)
+            pz = _lerp3(positions, 2, i0, i1, i2, w1, w2)
+            if orthographic:
+                vx, vy, vz = back[0], back[1], back[2]
+            else:
+                vx, vy, vz = _unit(eye[0] - px, eye[1] - py, eye[2] - pz)
+            if pbr[item]:
+                # README "Reflectance" (renderer.shading.pbr_kernels): K_E + Σ_i (c_diff
+                # (1 − F) N·L / π + F D Vis N·L) S_i E_i + the environment's light (README
+                # "Image-based lighting"; without one c_diff I_AL O), written out here (a
+                # call per pixel, or an inlined helper with this many arguments, cost more)
+                cd0, cd1, cd2 = _diffuse(b0, mtl), _diffuse(b1, mtl), _diffuse(b2, mtl)
+                weight = spec_w[item] * sw_s
+                f0i = ior_f0[item]
+                f00 = surface_f0(b0, mtl, min(f0i * (spec_c[0, item] * sc_s0), _F1) * weight)
+                f01 = surface_f0(b1, mtl, min(f0i * (spec_c[1, item] * sc_s1), _F1) * weight)
+                f02 = surface_f0(b2, mtl, min(f0i * (spec_c[2, item] * sc_s2), _F1) * weight)
+                f90 = weight + (_F1 - weight) * mtl
+                alpha2 = alpha_squared(rough)
+                dif0 = dif1 = dif2 = spe0 = spe1 = spe2 = _F0
+                for i in range(lights.shape[0]):
+                    shade = _F1
+                    count = light_maps[i, 1]
+                    if count > 0:
+                        shade = _shadow(
+                            shadow_maps, shadow_depths, light_maps[i, 0], count,
+                            np.float64(px), np.float64(py), np.float64(pz),
+                            np.float64(nx), np.float64(ny), np.float64(nz),
+                        )  # fmt: skip
+                    d0, d1, d2, s0, s1, s2 = pbr_light(
+                        lights, i, px, py, pz, nx, ny, nz, vx, vy, vz, f00, f01, f02, f90,
+                        alpha2, shade,
+                    )  # fmt: skip
+                    r0 = np.float32(lights[i, 1])
+                    r1 = np.float32(lights[i, 2])
+                    r2 = np.float32(lights[i, 3])
+                    dif0 += d0 * r0
+                    dif1 += d1 * r1
+                    dif2 += d2 * r2
+                    spe0 += s0 * r0
+                    spe1 += s1 * r1
+                    spe2 += s2 * r2
+                c0 = emissive[0, item] * ke_s0 + cd0 * dif0 + spe0
+                c1 = emissive[1, item] * ke_s1 + cd1 * dif1 + spe1
+                c2 = emissive[2, item] * ke_s2 + cd2 * dif2 + spe2
+                if has_ibl:  # the environment's light (renderer.shading.ibl), × occlusion
+                    l0, l1, l2 = ibl_light(
+                        ibl_sh, ibl_rot, ibl_texels, ibl_offsets, ibl_widths, ibl_heights,
+                        ibl_turn, pre_texels, pre_offsets, pre_widths, pre_heights, lut,
+                        nx, ny, nz, vx, vy, vz, rough, f00, f01, f02, f90, cd0, cd1, cd2,
+                    )  # fmt: skip
+                    scale = ambient_s * ibl_intensity
+                    c0 += scale * l0
+                    c1 += scale * l1
+                    c2 += scale * l2
+                else:  # no environment: the ambient I_AL
+                    c0 += cd0 * ambient_s * ambient[0]
+                    c1 += cd1 * ambient_s * ambient[1]
+                    c2 += cd2 * ambient_s * ambient[2]
+                out_rgba[0, k] = c0 * alpha
+                out_rgba[1, k] = c1 * alpha
+                out_rgba[2, k] = c2 * alpha
                 out_rgba[3, k] = alpha
                 continue
             if is_mapped or has_colors:
@@ -564,13 +659,6 @@ def shade_kernel(
                 ks0, ks1, ks2 = ks0 * ks_s0, ks1 * ks_s1, ks2 * ks_s2
                 shin = shin * shin_s
                 ka0, ka1, ka2 = ka0 * ambient_s, ka1 * ambient_s, ka2 * ambient_s
-            px = _lerp3(positions, 0, i0, i1, i2, w1, w2)
-            py = _lerp3(positions, 1, i0, i1, i2, w1, w2)
-            pz = _lerp3(positions, 2, i0, i1, i2, w1, w2)
-            if orthographic:
-                vx, vy, vz = back[0], back[1], back[2]
-            else:
-                vx, vy, vz = _unit(eye[0] - px, eye[1] - py, eye[2] - pz)
             dif0 = dif1 = dif2 = spe0 = spe1 = spe2 = _F0
             for i in range(lights.shape[0]):
                 shade = _F1

@@ -12,7 +12,7 @@ pixel (never per fragment). Per-pixel arrays are structure-of-arrays, (C, K), li
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -24,7 +24,8 @@ from renderer.scene.model import WorldLight
 from renderer.settings import RenderSettings
 from renderer.shading.environment import EnvironmentMap
 from renderer.shading.fused import FusedShading
-from renderer.shading.lighting import LightSums, light_sums
+from renderer.shading.ibl import ibl_light
+from renderer.shading.lighting import LightSums, light_sums, pbr_light_sums
 from renderer.shading.materials import MaterialTable, SurfaceTerms, surface_terms
 from renderer.shading.modes import SHADING_MODES, ChunkPixels
 from renderer.shading.projectors import Projector, build_projectors, project
@@ -57,7 +58,10 @@ class FrameShading:
         maps: the materials' texture maps (falsy when no material has any).
         lights: the lights in world space; shadow_maps: per light, or None without shadows.
         camera: the view; settings: the render settings; ambient: (3,) I_AL.
-        environment: the environment map, or None.
+        environment: the environment map the settings give (Phong materials reflect it), or
+            None.
+        ibl_environment: the environment lighting the PBR materials (the settings' or the
+            default neutral one; renderer.shading.ibl), or None (the ambient I_AL instead).
         positions, normals, colors: (3, V), (3, V), (4, V) float32 vertex attributes;
         has_colors: whether any vertex colour differs from white.
         projectors: photos projected onto the surfaces (renderer.shading.projectors).
@@ -77,6 +81,7 @@ class FrameShading:
     colors: np.ndarray
     has_colors: bool
     projectors: list[Projector]
+    ibl_environment: EnvironmentMap | None = None
 
     def view_dirs(self, points: np.ndarray) -> np.ndarray:
         """(3, N) unit vectors towards the eye (the reverse view direction if orthographic)."""
@@ -112,6 +117,95 @@ class FrameShading:
             self.shadows(points, normals),
         )
 
+    def model_light(
+        self,
+        points: np.ndarray,
+        normals: np.ndarray,
+        slot: np.ndarray,
+        terms: SurfaceTerms,
+        view_dirs: np.ndarray | None = None,
+    ) -> LightSums:
+        """The light sums at (3, N) points of material slots ``slot`` by each slot's model:
+        Phong's (:meth:`light`) where it is Phong, the PBR BRDF's
+        (:func:`renderer.shading.lighting.pbr_light_sums`, from the terms' base colour,
+        metallic and roughness and the slots' ior and specular factors) where it is PBR;
+        combine them with :meth:`model_terms`."""
+        t = self.table
+        pbr = t.pbr[slot]
+        if not pbr.any():
+            return self.light(points, normals, terms.shininess, view_dirs)
+        if view_dirs is None:
+            view_dirs = self.view_dirs(points)
+        metallic, weight = terms.metallic, t.specular[slot]
+        dielectric = np.minimum(t.ior_f0[slot] * t.specular_color[:, slot], 1.0) * weight
+        f0 = dielectric + (terms.base - dielectric) * metallic
+        f90 = weight + (1.0 - weight) * metallic
+        sums = pbr_light_sums(
+            points,
+            normals,
+            view_dirs,
+            self.lights,
+            f0,
+            f90,
+            terms.roughness,
+            self.shadows(points, normals),
+        )
+        if pbr.all():
+            return sums
+        phong_sums = self.light(points, normals, terms.shininess, view_dirs)
+        return LightSums(
+            np.where(pbr, sums.diffuse, phong_sums.diffuse),
+            np.where(pbr, sums.specular, phong_sums.specular),
+        )
+
+    def model_terms(self, slot: np.ndarray, terms: SurfaceTerms) -> SurfaceTerms:
+        """The terms that weigh :meth:`model_light`'s sums: K_S = 1 where the slot is PBR (its
+        specular sum carries F; K_D = K_A = c_diff = base × (1 − metallic) already), and K_A = 0
+        there when the environment lights it (:meth:`model_ibl` replaces the ambient)."""
+        pbr = self.table.pbr[slot]
+        if not pbr.any():
+            return terms
+        ks = np.where(pbr, np.float32(1.0), terms.ks).astype(np.float32)
+        if self.ibl_environment is None:
+            return replace(terms, ks=ks)
+        ka = np.where(pbr, np.float32(0.0), terms.ka).astype(np.float32)
+        return replace(terms, ks=ks, ka=ka)
+
+    def model_ibl(
+        self,
+        points: np.ndarray,
+        normals: np.ndarray,
+        slot: np.ndarray,
+        terms: SurfaceTerms,
+        view_dirs: np.ndarray | None = None,
+    ) -> np.ndarray | None:
+        """(3, N) the environment's light at points of PBR slots (0 elsewhere and on unlit
+        points; renderer.shading.ibl), to add to :func:`combine`'s colour; None when the
+        frame has no image-based lighting or no PBR point.
+
+        The occlusion map's factor is read back from the terms (K_A = c_diff × occlusion where
+        c_diff > 0); a metal's occlusion map is not applied here (the fused kernel applies it).
+        """
+        env = self.ibl_environment
+        if env is None:
+            return None
+        pbr = self.table.pbr[slot] & ~np.broadcast_to(terms.unlit, slot.shape)
+        if not pbr.any():
+            return None
+        if view_dirs is None:
+            view_dirs = self.view_dirs(points)
+        t = self.table
+        metallic, weight = terms.metallic, t.specular[slot]
+        dielectric = np.minimum(t.ior_f0[slot] * t.specular_color[:, slot], 1.0) * weight
+        base = np.broadcast_to(terms.base[:3], (3, slot.shape[0]))
+        f0 = dielectric + (base - dielectric) * metallic
+        f90 = weight + (1.0 - weight) * metallic
+        kd = np.broadcast_to(terms.kd, (3, slot.shape[0]))
+        ka = np.broadcast_to(terms.ka, (3, slot.shape[0]))
+        occlusion = np.where(kd[0] > 0, ka[0] / np.where(kd[0] > 0, kd[0], 1.0), 1.0)
+        light = ibl_light(env, normals, view_dirs, terms.roughness, f0, f90, kd, occlusion)
+        return np.where(pbr, light, np.float32(0.0))
+
     def terms(self, slot: np.ndarray, vertex_color: np.ndarray | None) -> SurfaceTerms:
         """The constant material terms of material slots ``slot`` times vertex colours."""
         return surface_terms(self.table, slot, vertex_color)
@@ -131,9 +225,10 @@ class Shader:
         settings: RenderSettings,
         max_texture_pixels: int = 4096 * 4096,
         environment: EnvironmentMap | None = None,
+        ibl_environment: EnvironmentMap | None = None,
     ):
         mode_type = SHADING_MODES[settings.shading]
-        table = MaterialTable.from_geometry(geometry)
+        table = MaterialTable.from_geometry(geometry, settings.reflectance)
         positions = np.ascontiguousarray(geometry.positions.T, np.float32)  # (3, V)
         maps = MaterialMaps(
             geometry, table, positions, settings, max_texture_pixels, mode_type.applies_maps
@@ -165,6 +260,7 @@ class Shader:
             colors=np.ascontiguousarray(geometry.colors.T, np.float32),
             has_colors=bool(np.any(geometry.colors != 1.0)),
             projectors=build_projectors(geometry, settings.projectors, max_texture_pixels),
+            ibl_environment=ibl_environment if bool(table.pbr.any()) else None,
         )
         self.mode = mode_type(self.frame)
         self.has_mask = mode_type.masks and bool(np.isfinite(table.mask_cutoff).any())
