@@ -111,8 +111,8 @@ DIFFERENCES: dict[str, str] = {
     " side",
     "EmissiveStrengthTest": "viewpoint (three-quarter from above); the reference's bloom;"
     " vignetted background: not zoomed",
-    "LightsPunctualLamp": "the glass shade lets the lamp's own point lights through in the"
-    " reference; its stand reflects the environment",
+    "LightsPunctualLamp": "the reference's glass shade is translucent"
+    " (KHR_materials_transmission); its stand reflects the environment",
     "MultiUVTest": "the file's camera gives the screenshot's pose; skybox background: not zoomed",
     "NormalTangentMirrorTest": "the right-hand spheres are metals that reflect the reference's"
     " environment; skybox-coloured background",
