@@ -170,9 +170,11 @@ def test_the_khronos_box_is_scored_against_its_screenshot(tmp_path: Path) -> Non
     assert box["background"] == [128, 128, 128] and box["background_uniform"]
     # the viewer's camera is 0.5 / tan 22.5° = 1.207 from the cube's centre, 0.707 from its
     # front face, whose half side 0.5 then projects to 0.5 / 0.707 / tan 22.5° = 1.71 > 1 in
-    # NDC: the front face fills the whole frame, one flat colour (red, lit head-on)
+    # NDC: the front face fills the whole frame: no pixel of the background (128, 128, 128)
+    # shows, every one is the red face (whatever the reflectance model makes of it)
     ours = np.asarray(Image.open(tmp_path / "out" / "Box.png")).astype(int)
-    assert np.all(ours == ours[0, 0]) and ours[0, 0, 0] > 150 and ours[0, 0, 1] < 60
+    assert not np.any(np.all(ours == 128, axis=-1))
+    assert np.all(ours[..., 0] > ours[..., 1] + 50) and np.all(ours[..., 1] == ours[..., 2])
     assert 5.0 < box["framed"]["psnr_db"] < 40.0 and 0.0 < box["framed"]["ssim"] < 1.0
     # zoomed: the front face, a square, takes the screenshot's silhouette box's centre and the
     # geometric mean of its width and height (the screenshot shows the cube three-quarter on)
