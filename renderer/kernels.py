@@ -94,6 +94,34 @@ def kernel_input(a: np.ndarray, dtype: type, *, shared: bool = False) -> np.ndar
     return view
 
 
+RETAINED_FREE_BYTES = 512 << 20
+"""Freed memory a render process keeps for its next frame (see :func:`retain_freed_memory`)."""
+
+
+def retain_freed_memory(max_retained_bytes: int = RETAINED_FREE_BYTES) -> bool:
+    """Keeps the memory a frame frees for the next frame instead of returning it to the OS.
+
+    glibc's malloc maps every block over 128 KiB-32 MiB (the frame buffers, the visibility
+    buffer, the shading outputs) with its own ``mmap`` and unmaps it on free, so each frame
+    page-faults all of them afresh and the kernel zeroes every page: on this 2-core machine
+    a quarter of a 1920×1080 textured frame's CPU time (``perf``: ``clear_page_erms``). Here
+    every block comes from malloc's heap (``M_MMAP_MAX`` 0) and up to ``max_retained_bytes``
+    freed at its top stay mapped (``M_TRIM_THRESHOLD``): a process's resident memory stays
+    near its largest frame's peak, bounded by the same limits. A no-op (False) where the C
+    library is not glibc. Called once by the processes that render many frames: the CLI and
+    every service worker.
+    """
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL(None)
+        mallopt = libc.mallopt
+    except (OSError, AttributeError):
+        return False
+    m_trim_threshold, m_mmap_max = -1, -4
+    return bool(mallopt(m_mmap_max, 0)) and bool(mallopt(m_trim_threshold, max_retained_bytes))
+
+
 def set_kernel_threads(threads: int) -> int:
     """Sets the numba threads of this process (clamped to [1, the cores numba saw]).
 
@@ -142,11 +170,15 @@ class KernelTwins:
     Calling it runs the serial twin inside a :func:`serial_kernels` (True) block, the parallel
     kernel inside a (False) one, and outside both the serial twin when argument ``items_arg``
     (if given) has at most :data:`SERIAL_ITEMS` rows; both compute the same values (the loops
-    are over independent items). Other attributes (``signatures``, ``py_func``) are the
-    parallel kernel's.
+    are over independent items). ``large_arg``: a kernel whose serial twin is slow on much
+    work runs the parallel kernel whenever that argument has more than :data:`SERIAL_ITEMS`
+    rows, in a serial block too (on one thread: the same work, without the twin's cost).
+    Other attributes (``signatures``, ``py_func``) are the parallel kernel's.
     """
 
-    def __init__(self, kernel: Callable, items_arg: int | None = None):
+    def __init__(
+        self, kernel: Callable, items_arg: int | None = None, large_arg: int | None = None
+    ):
         import numba
 
         py = kernel.py_func
@@ -161,10 +193,13 @@ class KernelTwins:
         self.parallel = kernel
         self.serial = numba.njit(cache=True, **options)(twin)
         self.items_arg = items_arg
+        self.large_arg = large_arg
         self.__doc__ = py.__doc__
 
     def pick(self, args: tuple) -> Callable:
         """The dispatcher a call with ``args`` runs."""
+        if self.large_arg is not None and len(args[self.large_arg]) > SERIAL_ITEMS:  # type: ignore[arg-type]
+            return self.parallel
         serial = _SERIAL.get()
         if serial is None and self.items_arg is not None:
             serial = len(args[self.items_arg]) <= SERIAL_ITEMS  # type: ignore[arg-type]
@@ -177,15 +212,23 @@ class KernelTwins:
         return getattr(self.parallel, name)
 
 
-def with_serial_twins(namespace: dict, items_arg: dict[str, int] | None = None) -> None:
+def with_serial_twins(
+    namespace: dict,
+    items_arg: dict[str, int] | None = None,
+    large_arg: dict[str, int] | None = None,
+) -> None:
     """Replaces every parallel numba kernel in a kernel module's namespace (``globals()``,
     called at the module's end) by its :class:`KernelTwins`; ``items_arg`` names the kernels
-    whose work is counted by one argument (its index): vertices or triangles."""
+    whose work is counted by one argument (its index): vertices or triangles; ``large_arg``
+    the kernels whose serial twin is not used on more than SERIAL_ITEMS rows of that
+    argument (see KernelTwins)."""
     from numba.core.registry import CPUDispatcher
 
     for name, value in list(namespace.items()):
         if isinstance(value, CPUDispatcher) and value.targetoptions.get("parallel"):
-            namespace[name] = KernelTwins(value, (items_arg or {}).get(name))
+            namespace[name] = KernelTwins(
+                value, (items_arg or {}).get(name), (large_arg or {}).get(name)
+            )
 
 
 def prefers_serial(pixels: int, threads: int | None = None, *, shadows: bool = False) -> bool:
@@ -231,6 +274,7 @@ def compile_kernels() -> float:
     import base64
     import io
     import time
+    from dataclasses import replace
     from typing import get_args
 
     import numpy as np
@@ -238,6 +282,7 @@ def compile_kernels() -> float:
 
     from renderer.outputs import color_to_rgba8, tone_mapped
     from renderer.pipeline.render import render
+    from renderer.scene.model import Clearcoat, Sheen
     from renderer.scene.native import load_native
     from renderer.settings import RenderSettings, Shading, TextureFilter, Visibility
 
@@ -278,8 +323,14 @@ def compile_kernels() -> float:
     variants += [{"projectors": [projector]}]
     variants += [{"reflectance": "pbr", "shading": mode} for mode in ("phong", "gouraud", "flat")]
     variants += [{"reflectance": "pbr", "shadows": True, "samples": 4}]
+    # KHR_materials_clearcoat / _sheen over the PBR base (renderer.shading.layers)
+    coat, sheen = Clearcoat(factor=1.0, roughness=0.3), Sheen(np.full(3, 0.5, np.float32), 0.5)
+    layered = replace(
+        scene, materials=[replace(m, clearcoat=coat, sheen=sheen) for m in scene.materials]
+    )
     for serial in (False, True):
         with serial_kernels(serial):
+            render(layered, RenderSettings(width=16, height=16, reflectance="pbr"), kernels="numba")
             for extra in variants:
                 settings = RenderSettings(width=16, height=16, **extra)
                 result = render(scene, settings, kernels="numba")

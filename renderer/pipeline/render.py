@@ -241,7 +241,8 @@ def set_up(
     where the scene has none), the settings and the triangle count checked against ``limits``.
     """
     check_limits(settings, limits)
-    scene = pose_scene(scene.select_scene(settings.scene), settings.animation)
+    scene = scene.select_scene(settings.scene).select_variant(settings.material_variant)
+    scene = pose_scene(scene, settings.animation)
     geometry = gather_geometry(scene)
     # a segment or point is drawn as two triangles
     drawn = geometry.triangle_count + 2 * (geometry.segments.shape[0] + geometry.points.size)

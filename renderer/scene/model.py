@@ -43,6 +43,19 @@ TextureSlot = Literal[
     "specular_color",
 ]
 TEXTURE_SLOTS: tuple[str, ...] = get_args(TextureSlot)
+LayerSlot = Literal[
+    "transmission",
+    "thickness",
+    "clearcoat",
+    "clearcoat_roughness",
+    "clearcoat_normal",
+    "sheen_color",
+    "sheen_roughness",
+]
+LAYER_SLOTS: tuple[str, ...] = get_args(LayerSlot)
+"""glTF-only texture slots of the KHR_materials_* layers: transmission (R), volume thickness
+(G), clearcoat (R), clearcoat roughness (G), clearcoat normal map, sheen colour (sRGB RGB),
+sheen roughness (A); read by :class:`Transmission`, :class:`Clearcoat`, :class:`Sheen`."""
 COLOR_SLOTS = ("base_color", "emissive", "kd", "ks", "specular_color")
 """The texture slots holding sRGB-encoded colour; the others hold linear data."""
 
@@ -124,6 +137,59 @@ class SolidTexture:
 
 
 @dataclass
+class Transmission:
+    """KHR_materials_transmission with KHR_materials_volume (docs/gltf.md): the fraction of
+    the dielectric base that is transmitted instead of diffusely reflected, and the
+    attenuation of what comes through.
+
+    At a pixel with transmission τ = ``factor`` × the ``transmission`` texture's R, K_D (and
+    K_A) are weighted by 1 − τ and K_T = τ (1 − metallic) base.rgb × A, A the Beer-Lambert
+    attenuation ``attenuation_color`` ^ (thickness / ``attenuation_distance``), thickness =
+    ``thickness`` × the ``thickness`` texture's G (scene units of the mesh; the node's scale is
+    not applied). ``thickness`` 0 is thin-walled: the ray is not bent. Otherwise it refracts
+    with the material's ``ior`` (KHR_materials_ior, 1.5).
+
+    Attributes:
+        factor: transmissionFactor in [0, 1].
+        thickness: thicknessFactor ≥ 0.
+        attenuation_distance: > 0, inf: no attenuation.
+        attenuation_color: (3,) linear RGB in [0, 1].
+    """
+
+    factor: float = 0.0
+    thickness: float = 0.0
+    attenuation_distance: float = float("inf")
+    attenuation_color: np.ndarray = field(default_factory=lambda: np.ones(3, np.float32))
+
+    def attenuation(self, thickness: np.ndarray | float) -> np.ndarray:
+        """(3, N) (or (3,)) Beer-Lambert transmittance through ``thickness`` (N,) units."""
+        exponent = np.asarray(thickness, np.float64) / self.attenuation_distance
+        colour = np.asarray(self.attenuation_color, np.float64)
+        return np.power(colour.reshape((3,) + (1,) * exponent.ndim), exponent).astype(np.float32)
+
+
+@dataclass
+class Clearcoat:
+    """KHR_materials_clearcoat: a GGX layer (F0 0.04, α = roughness²) over the base, which it
+    attenuates by 1 − clearcoat × Fc. ``factor`` × the ``clearcoat`` texture's R is the
+    layer's weight, ``roughness`` × the ``clearcoat_roughness`` texture's G its roughness;
+    the ``clearcoat_normal`` texture (with its scale) perturbs the layer's normal only."""
+
+    factor: float = 0.0
+    roughness: float = 0.0
+
+
+@dataclass
+class Sheen:
+    """KHR_materials_sheen: a Charlie (Estevez-Kulla) sheen lobe over the base. ``color``
+    (3,) linear × the ``sheen_color`` texture's RGB, ``roughness`` × the ``sheen_roughness``
+    texture's A; colour 0 disables the layer."""
+
+    color: np.ndarray = field(default_factory=lambda: np.zeros(3, np.float32))
+    roughness: float = 0.0
+
+
+@dataclass
 class Material:
     """A surface, described by glTF's metallic-roughness parameters plus Phong overrides.
 
@@ -150,6 +216,11 @@ class Material:
             F0 scale; textures ``specular`` (A) and ``specular_color`` (RGB) multiply them).
         metallic_roughness: a glTF metallic-roughness material: ``reflectance: "auto"`` draws
             it with the PBR BRDF (unless it has explicit Phong terms); native ones with Phong.
+        gltf_transmission: KHR_materials_transmission / _volume (:class:`Transmission`):
+            K_T and the diffuse weight per pixel; ``transmission`` then holds K_T of the
+            untextured factors.
+        clearcoat, sheen: KHR_materials_clearcoat / _sheen layers (:class:`Clearcoat`,
+            :class:`Sheen`), or None.
     """
 
     name: str = ""
@@ -170,6 +241,24 @@ class Material:
     specular: float = 1.0
     specular_color: np.ndarray = field(default_factory=lambda: np.ones(3, np.float32))
     metallic_roughness: bool = False
+    gltf_transmission: Transmission | None = None
+    clearcoat: Clearcoat | None = None
+    sheen: Sheen | None = None
+
+    @property
+    def transmissive(self) -> bool:
+        """Drawn by the transmission pass (K_T > 0 somewhere)."""
+        return bool(np.any(np.asarray(self.transmission) > 0)) or (
+            self.gltf_transmission is not None and self.gltf_transmission.factor > 0
+        )
+
+    @property
+    def refraction_ior(self) -> float:
+        """The ior the transmission pass bends rays with: a thin-walled glTF transmission
+        (no volume thickness) lets them through straight (1)."""
+        if self.gltf_transmission is not None and self.gltf_transmission.thickness == 0.0:
+            return 1.0
+        return self.ior
 
     def phong_terms(self) -> dict[str, np.ndarray | float]:
         """Constant (untextured) Phong terms: ``ka, kd, ks`` (3,), ``ke`` (3,), ``shininess``
@@ -207,6 +296,9 @@ class Primitive:
             are drawn as screen-aligned quads of ``line_width`` / ``point_size`` pixels
             (:mod:`renderer.pipeline.lines`); such a primitive usually has no triangles
             (``indices`` (0, 3)).
+        variant_materials: KHR_materials_variants: variant index (into ``Scene.variants``) →
+            index into ``Scene.materials`` used instead of ``material`` when that variant is
+            selected.
     """
 
     positions: np.ndarray
@@ -222,6 +314,7 @@ class Primitive:
     computed_normals: bool = False
     lines: np.ndarray | None = None
     points: np.ndarray | None = None
+    variant_materials: dict[int, int] = field(default_factory=dict)
 
     @property
     def triangle_count(self) -> int:
@@ -424,7 +517,8 @@ class Scene:
 
     ``roots`` lists the root nodes of the scene to draw; ``scenes`` the roots of every glTF
     scene. ``warnings`` collects things the loader skipped (unsupported primitive modes and the
-    like), to be reported to the user.
+    like), to be reported to the user. ``variants`` names the KHR_materials_variants of the
+    file (what :meth:`select_variant` takes).
     """
 
     meshes: list[Mesh] = field(default_factory=list)
@@ -437,6 +531,45 @@ class Scene:
     scenes: list[list[int]] = field(default_factory=list)
     skins: list[Skin] = field(default_factory=list)
     animations: list[Animation] = field(default_factory=list)
+    variants: list[str] = field(default_factory=list)
+
+    def select_variant(self, name: str | None) -> Scene:
+        """This scene with material variant ``name``'s materials on the primitives that map
+        it (KHR_materials_variants; the others keep their own). None: the file's default
+        materials. Primitives keep their arrays, so instancing is unchanged.
+
+        Raises:
+            SettingsError: the scene has no variant ``name`` (loc
+                ``["settings", "material_variant"]``, naming the known ones).
+        """
+        if name is None:
+            return self
+        if name not in self.variants:
+            from renderer.errors import SettingsError
+
+            known = ", ".join(repr(v) for v in self.variants) or "none"
+            raise SettingsError(
+                ["settings", "material_variant"],
+                f"the scene has no material variant {name!r} (KHR_materials_variants at "
+                f"/extensions/KHR_materials_variants/variants; its variants: {known})",
+            )
+        variant = self.variants.index(name)  # the first of that name
+        meshes = [
+            Mesh(
+                name=mesh.name,
+                primitives=[
+                    replace(prim, material=prim.variant_materials[variant])
+                    if variant in prim.variant_materials
+                    else prim
+                    for prim in mesh.primitives
+                ],
+                weights=mesh.weights,
+            )
+            if any(variant in prim.variant_materials for prim in mesh.primitives)
+            else mesh
+            for mesh in self.meshes
+        ]
+        return replace(self, meshes=meshes)
 
     def select_scene(self, index: int | None) -> Scene:
         """This scene drawing glTF scene ``index``'s roots (None: keep the default roots).
