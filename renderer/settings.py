@@ -363,7 +363,12 @@ class RenderSettings(BaseModel):
         " (against acne; larger detaches shadows from their casters)",
     )
     ambient: Vec3 = Field(default_factory=lambda: [0.1, 0.1, 0.1])
-    headlight: bool = True
+    headlight: bool | None = Field(
+        None,
+        description="a white directional light along the view for a scene without lights;"
+        " null (default): on, except where image-based light lights the frame's PBR materials"
+        " (as glTF viewers light a file without lights by its environment alone)",
+    )
     environment: EnvironmentSettings | EnvironmentChoice | None = Field(
         None,
         description="light and reflections from around the scene: an image or a built-in"

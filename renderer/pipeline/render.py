@@ -44,7 +44,12 @@ from renderer.shading.environment import (
     environment_from_settings,
 )
 from renderer.shading.lighting import headlight
-from renderer.shading.pbr import PBR_HEADLIGHT_LUX, draws_pbr, resolved_tone_mapping
+from renderer.shading.pbr import (
+    PBR_HEADLIGHT_LUX,
+    draws_pbr,
+    resolved_tone_mapping,
+    wants_headlight,
+)
 from renderer.shading.shader import Shader
 
 
@@ -257,7 +262,7 @@ def set_up(
     if geometry.triangle_count == 0:
         raise SceneError(["scene"], "the scene's lines and points are all behind the camera")
     lights = scene.world_lights()
-    if not lights and settings.headlight:
+    if not lights and wants_headlight(geometry.materials, settings):
         pbr = draws_pbr(geometry.materials, settings)
         lights = [headlight(camera.forward, PBR_HEADLIGHT_LUX if pbr else 1.0)]
     return scene, geometry, camera, lights

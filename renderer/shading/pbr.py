@@ -1,5 +1,6 @@
 """Which reflectance model draws each material (README "Reflectance"), and the frame-wide
-choices that follow from it: the default tone mapping and the headlight's intensity.
+choices that follow from it: the default tone mapping, whether the headlight shines and its
+intensity.
 
 ``reflectance: "auto"`` draws glTF metallic-roughness materials with the PBR BRDF
 (:mod:`renderer.shading.pbr_kernels`) and native materials, and materials with explicit Phong
@@ -30,6 +31,14 @@ def uses_pbr(material: Material, reflectance: str) -> bool:
 def draws_pbr(materials: Sequence[Material], settings: RenderSettings) -> bool:
     """Whether any lit material of the frame is drawn with the PBR BRDF."""
     return any(uses_pbr(m, settings.reflectance) and not m.unlit for m in materials)
+
+
+def wants_headlight(materials: Sequence[Material], settings: RenderSettings) -> bool:
+    """``settings.headlight``, null resolved: on unless image-based light (any environment but
+    ``"none"``, the built-in neutral one when unset) lights PBR materials of the frame."""
+    if settings.headlight is not None:
+        return settings.headlight
+    return settings.environment == "none" or not draws_pbr(materials, settings)
 
 
 def resolved_tone_mapping(materials: Sequence[Material], settings: RenderSettings) -> str:
