@@ -461,7 +461,7 @@ def hostile_requests() -> list[tuple[str, str, str, dict]]:
         "env-truncated-png": {
             "environment": {"image": base64.b64encode(_png_header(64, 64)[:30]).decode()}
         },
-        "background-env-missing": {"background": "environment"},
+        "background-env-none": {"background": "environment", "environment": "none"},
     }.items():
         add(name, json={"scene": CUBE, "settings": settings})
     for name, scene in {

@@ -102,9 +102,9 @@ def test_a_split_frame_renders_across_the_dask_workers(cluster, client, tmp_path
                     before = sum(dc.run(tasks_done).values())
                 split, tiles = outputs_of(c, settings)
                 with cluster.client() as dc:
-                    assert sum(dc.run(tasks_done).values()) >= before + 2  # one task a tile
+                    assert sum(dc.run(tasks_done).values()) >= before + 4  # one task a tile
                 whole, _ = outputs_of(client, settings)
-                assert tiles == "2"
+                assert tiles == "4"  # RENDER_TILES unset: 2 per worker
                 assert split == whole, variant
     finally:
         svc.stop()
