@@ -1,4 +1,4 @@
-"""Decoding encoded images (PNG, JPEG, WebP, OpenEXR, Radiance HDR) to linear float32 RGBA.
+"""Decoding encoded images (PNG, JPEG, WebP, KTX2, OpenEXR, Radiance HDR) to linear float32 RGBA.
 
 Pure functions of the bytes: the format is sniffed from the first bytes (the declared MIME type
 is ignored), the pixel count is checked against the caller's limit *before* the pixels are
@@ -27,19 +27,25 @@ PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 JPEG_MAGIC = b"\xff\xd8\xff"
 EXR_MAGIC = b"\x76\x2f\x31\x01"
 HDR_MAGICS = (b"#?RADIANCE", b"#?RGBE")
+KTX2_MAGIC = b"\xabKTX 20\xbb\r\n\x1a\n"
+KTX2_HEADER_BYTES = 80
+"""KTX 2.0 §3.1: identifier, 9 uint32 fields, then the index (DFD, KVD, SGD offsets)."""
 PILLOW_FORMATS = ("PNG", "JPEG", "WEBP")
 FLOAT_CLIP = 65504.0
 """Non-finite EXR/HDR values are replaced: NaN by 0, ±inf by ±65504 (the largest half)."""
 
 
 def sniff_format(data: bytes) -> str | None:
-    """``"png"``, ``"jpeg"``, ``"webp"``, ``"exr"``, ``"hdr"`` from the magic bytes, else None."""
+    """``"png"``, ``"jpeg"``, ``"webp"``, ``"ktx2"``, ``"exr"``, ``"hdr"`` from the magic bytes,
+    else None."""
     if data.startswith(PNG_MAGIC):
         return "png"
     if data.startswith(JPEG_MAGIC):
         return "jpeg"
     if len(data) >= 12 and data[:4] == b"RIFF" and data[8:12] == b"WEBP":
         return "webp"
+    if data.startswith(KTX2_MAGIC):
+        return "ktx2"
     if data.startswith(EXR_MAGIC):
         return "exr"
     if any(data.startswith(m) for m in HDR_MAGICS):
@@ -68,7 +74,7 @@ def decode_image_rgba(data: bytes, *, name: str, srgb: bool, max_pixels: int) ->
     """Decodes an image's bytes to linear float32 RGBA.
 
     Args:
-        data: the encoded bytes (PNG, JPEG, WebP, EXR, Radiance HDR; sniffed).
+        data: the encoded bytes (PNG, JPEG, WebP, KTX2, EXR, Radiance HDR; sniffed).
         name: the texture's name (a glTF path or native field) used as the errors' ``loc``.
         srgb: apply the sRGB decoding curve to the colour channels (8/16-bit sources only).
         max_pixels: the largest width × height accepted.
@@ -80,7 +86,10 @@ def decode_image_rgba(data: bytes, *, name: str, srgb: bool, max_pixels: int) ->
     """
     kind = sniff_format(data)
     if kind is None:
-        raise SceneError(name, "not a PNG, JPEG, WebP, OpenEXR or Radiance HDR image")
+        raise SceneError(name, "not a PNG, JPEG, WebP, KTX2, OpenEXR or Radiance HDR image")
+    if kind == "ktx2":
+        return _expand_rgba(decode_ktx2_rgba8(data, name=name, max_pixels=max_pixels), srgb=srgb,
+                            eight_bit=True)
     if kind == "exr":
         rgba = _decode_exr(data, name=name, max_pixels=max_pixels)
     elif kind == "hdr":
@@ -152,6 +161,60 @@ def _expand_rgba(channels: np.ndarray, *, srgb: bool, eight_bit: bool) -> np.nda
     else:
         out[..., 3] = alpha
     return out
+
+
+# --- KTX2 (KHR_texture_basisu) --------------------------------------------------------------
+
+
+def ktx2_header_size(data: bytes, *, name: str) -> tuple[int, int, int]:
+    """(width, height, levels) of a KTX2 file's level 0, read from its 80-byte header only.
+
+    Raises:
+        SceneError: truncated header, or a 3D / array / cube texture (glTF images are 2D).
+    """
+    if len(data) < KTX2_HEADER_BYTES or not data.startswith(KTX2_MAGIC):
+        raise SceneError(name, f"truncated KTX2 header ({len(data)} bytes)")
+    width, height, depth, layers, faces, levels = struct.unpack_from("<6I", data, 20)
+    if depth > 0 or layers > 0 or faces != 1:
+        raise SceneError(
+            name,
+            f"a KTX2 texture for glTF is one 2D image (this one has depth {depth}, "
+            f"{layers} layers, {faces} faces)",
+        )
+    return width, height, max(levels, 1)
+
+
+def decode_ktx2_rgba8(data: bytes, *, name: str, max_pixels: int) -> np.ndarray:
+    """Level 0 of a Basis Universal (ETC1S or UASTC) KTX2 file, transcoded to RGBA8.
+
+    The size in the header is checked against ``max_pixels`` before the transcoder sees the
+    payload; the file's own mip levels are not read (the sampler builds its pyramid from
+    level 0). Rows run top to bottom as KTX2 stores them (glTF's default orientation).
+
+    Args:
+        data: the KTX2 bytes.
+        name: the errors' ``loc`` (the glTF image path).
+        max_pixels: the largest width × height accepted.
+    Returns:
+        (H, W, 4) uint8, colour channels as encoded (the sRGB curve is the caller's).
+    Raises:
+        SceneError: truncated or corrupt, not 2D, or a payload that is not ETC1S / UASTC LDR.
+        LimitError: more than ``max_pixels`` pixels.
+    """
+    import opengl_basisu
+
+    width, height, levels = ktx2_header_size(data, name=name)
+    _check_size(width, height, name=name, max_pixels=max_pixels)
+    if levels > max(width, height).bit_length():
+        raise SceneError(name, f"a {width}×{height} KTX2 texture cannot have {levels} mip levels")
+    try:
+        texture = opengl_basisu.open(bytes(data))
+        if (texture.width, texture.height) != (width, height):  # the transcoder's own reading
+            raise opengl_basisu.BasisuError("the header's size is inconsistent")
+        image = texture.transcode(opengl_basisu.Target.RGBA8, level=0)
+    except (opengl_basisu.BasisuError, IndexError, ValueError) as exc:
+        raise SceneError(name, f"cannot decode the KTX2 texture: {exc}") from None
+    return np.ascontiguousarray(image.data, dtype=np.uint8).reshape(height, width, 4)
 
 
 # --- OpenEXR ---------------------------------------------------------------------------------

@@ -90,3 +90,33 @@ def test_unknown_animation_and_corrupt_draco_are_problems(client) -> None:
         "extensions",
         "KHR_draco_mesh_compression",
     ], loc
+
+
+def test_ktx2_texture_renders_and_a_damaged_one_is_a_problem_naming_the_image(client) -> None:
+    fixtures = ROOT / "tests/fixtures/ktx2"
+    settings = json.dumps({"width": 32, "height": 32, "outputs": ["color.png"]})
+    renders = {
+        name: client.post(
+            "/v1/render",
+            files={"scene": (f"{name}.glb", (fixtures / f"{name}.glb").read_bytes())},
+            data={"settings": settings},
+        )
+        for name in ("quad_png", "quad_uastc")
+    }
+    assert all(r.status_code == 200 for r in renders.values()), renders["quad_uastc"].text
+    np.testing.assert_array_equal(
+        _alpha(renders["quad_png"].content), _alpha(renders["quad_uastc"].content)
+    )
+    # the KTX2 payload after its 80-byte header (level index, data format descriptor, the
+    # Zstandard-compressed blocks) overwritten with 0xff inside the GLB's BIN chunk
+    blob = bytearray((fixtures / "quad_uastc.glb").read_bytes())
+    doc_length = int.from_bytes(blob[12:16], "little")
+    doc = json.loads(blob[20 : 20 + doc_length])
+    view = doc["bufferViews"][doc["images"][0]["bufferView"]]
+    start = 20 + doc_length + 8 + view.get("byteOffset", 0) + 80
+    end = start - 80 + view["byteLength"]
+    blob[start:end] = b"\xff" * (end - start)
+    response = client.post("/v1/render", files={"scene": ("k.glb", bytes(blob))})
+    assert response.status_code == 422, response.text
+    assert response.headers["content-type"].startswith("application/problem+json")
+    assert response.json()["errors"][0]["loc"] == ["scene", "gltf", "images", 0]

@@ -50,6 +50,7 @@ SUPPORTED_EXTENSIONS = frozenset(
         "KHR_materials_specular",
         "KHR_mesh_quantization",
         "EXT_texture_webp",
+        "KHR_texture_basisu",
         "EXT_meshopt_compression",
         "KHR_draco_mesh_compression",
         VARIANTS,

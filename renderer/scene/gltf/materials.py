@@ -41,7 +41,7 @@ from renderer.scene.model import (
 )
 from renderer.scene.model import WRAP_MODES as OUR_WRAP_MODES
 from renderer.shading.phong import PHONG_COLOURS, PHONG_TERMS
-from renderer.textures.images import sniff_format
+from renderer.textures.images import decode_ktx2_rgba8, sniff_format
 from renderer.textures.sampling import GL_FILTER_NAMES
 
 WRAP_MODES = {10497: "repeat", 33071: "clamp_to_edge", 33648: "mirrored_repeat"}
@@ -50,8 +50,18 @@ MAG_FILTERS = {k: v for k, v in GL_FILTER_NAMES.items() if k in (9728, 9729)}
 ALPHA_MODES = {"OPAQUE": "opaque", "MASK": "mask", "BLEND": "blend"}
 assert set(WRAP_MODES.values()) == set(OUR_WRAP_MODES)
 assert set(ALPHA_MODES.values()) == set(OUR_ALPHA_MODES)
-GLTF_IMAGE_MIMES = {"png": "image/png", "jpeg": "image/jpeg", "webp": "image/webp"}
-"""The sniffed formats a glTF image may have (glTF 2.0 core PNG and JPEG, EXT_texture_webp)."""
+GLTF_IMAGE_MIMES = {
+    "png": "image/png",
+    "jpeg": "image/jpeg",
+    "webp": "image/webp",
+    "ktx2": "image/ktx2",
+}
+"""The sniffed formats a glTF image may have (glTF 2.0 core PNG and JPEG, EXT_texture_webp,
+KHR_texture_basisu)."""
+IMAGE_EXTENSIONS = ("KHR_texture_basisu", "EXT_texture_webp")
+"""Texture extensions whose ``source`` replaces the core one (we read both formats, so the
+spec's rule applies: a client that supports the extension uses its image, the core ``source``
+being the fallback for those that do not)."""
 
 
 class MaterialBuilder:
@@ -185,16 +195,18 @@ class MaterialBuilder:
         texture = self.textures[texture_index]
         source = get_index(texture, "source", tloc, len(self.images), "images")
         texture_ext = get_object(texture, "extensions", tloc) or {}
-        webp = get_object(texture_ext, "EXT_texture_webp", child(tloc, "extensions"))
-        if webp is not None:
-            source = get_index(
-                webp,
-                "source",
-                child(child(tloc, "extensions"), "EXT_texture_webp"),
-                len(self.images),
-                "images",
-                required=True,
-            )
+        for name in IMAGE_EXTENSIONS:
+            ext = get_object(texture_ext, name, child(tloc, "extensions"))
+            if ext is not None:
+                source = get_index(
+                    ext,
+                    "source",
+                    child(child(tloc, "extensions"), name),
+                    len(self.images),
+                    "images",
+                    required=True,
+                )
+                break
         if source is None:
             self.warnings.append(f"{tloc}: texture has no image we can read; ignored")
             return None
@@ -233,7 +245,8 @@ class MaterialBuilder:
         return self._samplers[index]
 
     def image(self, index: int) -> TextureImage:
-        """Image ``index``'s bytes, checked to be a decodable PNG/JPEG/WebP within the limits."""
+        """Image ``index``'s bytes, checked to be a decodable PNG/JPEG/WebP/KTX2 within the
+        limits."""
         if index in self._images:
             return self._images[index]
         loc = f"/images/{index}"
@@ -259,12 +272,18 @@ def check_image(data: bytes, loc: str, max_pixels: int) -> str:
     """Sniffs and verifies encoded image bytes; returns their MIME type.
 
     Raises:
-        SceneError: not a PNG/JPEG/WebP, or Pillow cannot read its header / verify it.
+        SceneError: not a PNG/JPEG/WebP/KTX2, or Pillow cannot read its header / verify it,
+            or the KTX2 transcoder rejects it.
         LimitError: more than ``max_pixels`` pixels, or over Pillow's decompression-bomb size.
     """
     mime = GLTF_IMAGE_MIMES.get(sniff_format(data))
     if mime is None:
-        raise SceneError(loc, f"not a PNG, JPEG or WebP image (starts with {data[:8]!r})")
+        raise SceneError(loc, f"not a PNG, JPEG, WebP or KTX2 image (starts with {data[:8]!r})")
+    if mime == "image/ktx2":
+        # transcoded here (size checked first) so a corrupt payload is refused when the file
+        # loads, as a corrupt Draco stream is; a few ms for a 1024² texture (BENCHMARKS.md)
+        decode_ktx2_rgba8(data, name=loc, max_pixels=max_pixels)
+        return mime
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("error", Image.DecompressionBombWarning)
