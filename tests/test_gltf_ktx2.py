@@ -35,7 +35,9 @@ MEAN_ERROR = {"etc1s": 10.0, "uastc": 1.0}
 SETTINGS = RenderSettings(
     width=64,
     height=64,
-    camera=CameraSettings(eye=[0, 0, 5], target=[0, 0, 0], yfov_deg=math.degrees(2 * math.atan(0.4))),
+    camera=CameraSettings(
+        eye=[0, 0, 5], target=[0, 0, 0], yfov_deg=math.degrees(2 * math.atan(0.4))
+    ),
     texture_filter="nearest",
 )
 QUAD = (slice(16, 48), slice(16, 48))

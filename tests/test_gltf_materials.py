@@ -374,7 +374,7 @@ def test_decompression_bomb_header() -> None:
 
 def test_texture_without_source_is_skipped_with_a_warning() -> None:
     b = GltfBuilder()
-    tex = b.add("textures", {"extensions": {"KHR_texture_basisu": {"source": 0}}})
+    tex = b.add("textures", {"extensions": {"MSFT_texture_dds": {"source": 0}}})
     b = with_material({"pbrMetallicRoughness": {"baseColorTexture": {"index": tex}}}, b)
     scene = load_gltf(b.glb())
     assert scene.materials[0].textures == {}

@@ -268,20 +268,20 @@ def test_node_light_index_out_of_range() -> None:
 def test_required_extensions() -> None:
     b = quad_builder()
     b.scene(b.node(mesh=0))
-    b.doc["extensionsUsed"] = ["KHR_materials_unlit", "KHR_texture_basisu", "X_fancy"]
-    b.doc["extensionsRequired"] = ["KHR_materials_unlit", "KHR_texture_basisu"]
+    b.doc["extensionsUsed"] = ["KHR_materials_unlit", "MSFT_texture_dds", "X_fancy"]
+    b.doc["extensionsRequired"] = ["KHR_materials_unlit", "MSFT_texture_dds"]
     with pytest.raises(SceneError) as err:
         load_gltf(b.glb())
     assert err.value.status == 422
     assert err.value.errors[0]["loc"] == "/extensionsRequired/1"
-    assert "KHR_texture_basisu" in err.value.errors[0]["msg"]
+    assert "MSFT_texture_dds" in err.value.errors[0]["msg"]
     # only used (not required): ignored
     b.doc["extensionsRequired"] = ["KHR_materials_unlit"]
     b.doc["nodes"][0]["extensions"] = {"X_fancy": {"anything": 1}}
     scene = load_gltf(b.glb())
     assert scene.triangle_count == 2
     assert scene.warnings == [
-        "extension KHR_texture_basisu is not supported; ignored",
+        "extension MSFT_texture_dds is not supported; ignored",
         "extension X_fancy is not supported; ignored",
     ]
 

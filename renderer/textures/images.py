@@ -88,8 +88,9 @@ def decode_image_rgba(data: bytes, *, name: str, srgb: bool, max_pixels: int) ->
     if kind is None:
         raise SceneError(name, "not a PNG, JPEG, WebP, KTX2, OpenEXR or Radiance HDR image")
     if kind == "ktx2":
-        return _expand_rgba(decode_ktx2_rgba8(data, name=name, max_pixels=max_pixels), srgb=srgb,
-                            eight_bit=True)
+        return _expand_rgba(
+            decode_ktx2_rgba8(data, name=name, max_pixels=max_pixels), srgb=srgb, eight_bit=True
+        )
     if kind == "exr":
         rgba = _decode_exr(data, name=name, max_pixels=max_pixels)
     elif kind == "hdr":

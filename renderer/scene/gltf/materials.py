@@ -281,7 +281,7 @@ def check_image(data: bytes, loc: str, max_pixels: int) -> str:
         raise SceneError(loc, f"not a PNG, JPEG, WebP or KTX2 image (starts with {data[:8]!r})")
     if mime == "image/ktx2":
         # transcoded here (size checked first) so a corrupt payload is refused when the file
-        # loads, as a corrupt Draco stream is; a few ms for a 1024² texture (BENCHMARKS.md)
+        # loads, as a corrupt Draco stream is (≈ 15 ms for a 1024² texture, BENCHMARKS.md)
         decode_ktx2_rgba8(data, name=loc, max_pixels=max_pixels)
         return mime
     try:
