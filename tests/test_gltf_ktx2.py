@@ -156,3 +156,17 @@ def test_a_ktx2_array_or_cube_map_is_refused() -> None:
     with pytest.raises(SceneError, match="one 2D image") as error:
         load_gltf(quad([(bytes(data), "image/ktx2")], _basisu_texture(), required=True))
     assert error.value.errors[0]["loc"] == "/images/0"
+
+
+def test_a_ktx2_image_by_uri_is_read_from_the_uploaded_assets() -> None:
+    glb_scene = load_scene_bytes((FIXTURES / "quad_uastc.glb").read_bytes(), "quad_uastc.glb")
+    blob = (FIXTURES / "quad_uastc.glb").read_bytes()
+    length = int.from_bytes(blob[12:16], "little")
+    doc = json.loads(blob[20 : 20 + length])
+    binary = blob[20 + length + 8 :]  # the BIN chunk's data
+    doc["images"][0] = {"uri": "texture_uastc.ktx2"}  # the view stays, unreferenced
+    doc["buffers"][0]["uri"] = "scene.bin"
+    scene = load_gltf(doc, {"scene.bin": binary, "texture_uastc.ktx2": _ktx2("uastc")})
+    image = scene.materials[0].textures["base_color"].image
+    assert image.data == glb_scene.materials[0].textures["base_color"].image.data
+    np.testing.assert_array_equal(render(scene, SETTINGS).color, render(glb_scene, SETTINGS).color)
