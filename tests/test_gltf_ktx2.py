@@ -170,3 +170,13 @@ def test_a_ktx2_image_by_uri_is_read_from_the_uploaded_assets() -> None:
     image = scene.materials[0].textures["base_color"].image
     assert image.data == glb_scene.materials[0].textures["base_color"].image.data
     np.testing.assert_array_equal(render(scene, SETTINGS).color, render(glb_scene, SETTINGS).color)
+
+
+def test_a_ktx2_that_is_not_basis_universal_is_refused() -> None:
+    # vkFormat 37 (VK_FORMAT_R8G8B8A8_UNORM): a plain KTX2, not ETC1S / UASTC (glTF's
+    # KHR_texture_basisu allows only those)
+    data = bytearray(_ktx2("etc1s"))
+    data[12:16] = (37).to_bytes(4, "little")
+    with pytest.raises(SceneError, match="cannot decode the KTX2 texture") as error:
+        decode_ktx2_rgba8(bytes(data), name="/images/0", max_pixels=32 * 32)
+    assert error.value.errors[0]["loc"] == "/images/0"

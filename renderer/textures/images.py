@@ -213,7 +213,7 @@ def decode_ktx2_rgba8(data: bytes, *, name: str, max_pixels: int) -> np.ndarray:
         if (texture.width, texture.height) != (width, height):  # the transcoder's own reading
             raise opengl_basisu.BasisuError("the header's size is inconsistent")
         image = texture.transcode(opengl_basisu.Target.RGBA8, level=0)
-    except (opengl_basisu.BasisuError, IndexError, ValueError) as exc:
+    except Exception as exc:  # BasisuError / UnsupportedError, and whatever else it raises
         raise SceneError(name, f"cannot decode the KTX2 texture: {exc}") from None
     return np.ascontiguousarray(image.data, dtype=np.uint8).reshape(height, width, 4)
 
