@@ -91,6 +91,46 @@ def _equirect_direction(u, v):
     return s * np.sin(phi), np.cos(theta), -s * np.cos(phi)
 
 
+_ATAN_SERIES = tuple(
+    np.float32(c)
+    for c in (
+        -0.3333314528, 0.1999355085, -0.1420889944, 0.1065626393,
+        -0.0752896400, 0.0429096138, -0.0161657367, 0.0028662257,
+    )
+)  # fmt: skip
+"""Abramowitz & Stegun 4.4.47: atan t = t (1 + Σ a_2k t^2k) on |t| ≤ 1, |error| ≤ 2e-8 rad."""
+_HALF_PI = np.float32(np.pi / 2)
+_PI32 = np.float32(np.pi)
+
+
+@njit(cache=True, inline="always")
+def _atan2(y, x):
+    """atan2(y, x) in float32 by the A&S 4.4.47 polynomial (error ≤ 2e-8 rad, below float32's
+    own): a lookup per pixel needs two, and libm's atan2/acos were half the image-based
+    light's cost. atan2(0, 0) = 0."""
+    ax, ay = abs(x), abs(y)
+    big = max(ax, ay)
+    if not big > _F0:
+        return _F0
+    t = min(ax, ay) / big
+    t2 = t * t
+    a = _ATAN_SERIES
+    p = a[7]
+    p = p * t2 + a[6]
+    p = p * t2 + a[5]
+    p = p * t2 + a[4]
+    p = p * t2 + a[3]
+    p = p * t2 + a[2]
+    p = p * t2 + a[1]
+    p = p * t2 + a[0]
+    r = t + t * t2 * p
+    if ay > ax:
+        r = _HALF_PI - r
+    if x < _F0:
+        r = _PI32 - r
+    return -r if y < _F0 else r
+
+
 @njit(cache=True, inline="always")
 def _equirect_uv(x, y, z, turn):
     """environment.direction_to_equirect of one direction (any length; float32), turned by
@@ -98,10 +138,9 @@ def _equirect_uv(x, y, z, turn):
     x = x if np.isfinite(x) else _F0
     y = y if np.isfinite(y) else _F0
     z = z if np.isfinite(z) else _F0
-    norm = np.sqrt(x * x + y * y + z * z)
-    cos_polar = y / norm if norm > 0 else _F1
-    u = np.arctan2(x, -z) * _INV_2PI + (np.float32(0.5) + turn)
-    v = np.arccos(min(max(cos_polar, -_F1), _F1)) * _INV_PI
+    # acos(y / |d|) = atan2(√(x² + z²), y): no normalization needed
+    u = _atan2(x, -z) * _INV_2PI + (np.float32(0.5) + turn)
+    v = _atan2(np.sqrt(x * x + z * z), y) * _INV_PI
     return _normalize_coord(_finite(u), REPEAT), _normalize_coord(_finite(v), CLAMP)
 
 
