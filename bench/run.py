@@ -34,6 +34,7 @@ from PIL import Image
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 from bench.scenes import write_scenes  # noqa: E402
+from renderer.image_metrics import psnr  # noqa: E402
 
 CASES = [  # scene, width, height, shading, our extra settings
     ("sphere_100k", 1024, 1024, "phong", {}),
@@ -131,15 +132,13 @@ def peer(
     return json.loads(out.read_text())
 
 
-def psnr(a: Path, b: Path) -> float | None:
+def png_psnr(a: Path, b: Path) -> float | None:
+    """renderer.image_metrics.psnr of two PNGs' RGB; None when one is missing or sizes differ."""
     if not (a.exists() and b.exists()):
         return None
-    x = np.asarray(Image.open(a).convert("RGB"), np.float64)
-    y = np.asarray(Image.open(b).convert("RGB"), np.float64)
-    if x.shape != y.shape:
-        return None
-    mse = np.mean((x - y) ** 2)
-    return float("inf") if mse == 0 else 10 * np.log10(255.0**2 / mse)
+    x = np.asarray(Image.open(a).convert("RGB"))
+    y = np.asarray(Image.open(b).convert("RGB"))
+    return psnr(x, y) if x.shape == y.shape else None
 
 
 def machine() -> str:
@@ -214,7 +213,7 @@ def main() -> int:
                 "peer_min_ms": peer_min_ms,
                 "ratio": round(mine["median_ms"] / peer_ms, 1) if peer_ms else None,
                 "min_ratio": round(mine["min_ms"] / peer_min_ms, 1) if peer_min_ms else None,
-                "psnr": psnr(mine_png, peer_png),
+                "psnr": png_psnr(mine_png, peer_png),
             }
         )
         print(json.dumps(rows[-1]), flush=True)
