@@ -11,7 +11,7 @@ $(STAMP): pyproject.toml
 	test -x $(PY) || $$(command -v $(PYTHON) || command -v python3) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -e '.[dev]'
-	$(PY) -m renderer --compile-kernels  # numba's on-disk cache: no render pays a compile
+	$(PY) -m renderer --compile-kernels 2  # numba's on-disk cache, 2 processes: no render pays a compile
 	@touch $(STAMP)
 
 install: $(STAMP) system-packages
@@ -37,7 +37,7 @@ openapi: $(STAMP)
 
 test: install
 	$(PY) -m ruff check renderer service tests bench
-	$(PY) -m pytest -n 2  # two processes: the suite mostly waits on real services
+	$(PY) -m pytest -n 2 --dist loadfile  # two processes (the suite mostly waits on real services), a module in one: its services start once
 
 lint: $(STAMP)
 	$(PY) -m ruff check renderer service tests bench

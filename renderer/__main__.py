@@ -370,14 +370,21 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument(
         "--compile-kernels",
-        action="store_true",
-        help="compile the numba kernels into their on-disk cache (make install does) and exit",
+        nargs="?",
+        const=1,
+        type=int,
+        metavar="JOBS",
+        help="compile the numba kernels into their on-disk cache (make install does, in 2"
+        " processes: JOBS, default 1) and exit",
     )
     args = parser.parse_args(argv)
-    if args.compile_kernels:
+    if args.compile_kernels is not None:
         from renderer.kernels import compile_kernels
 
-        print(f"kernels ready in {compile_kernels():.1f} s", file=sys.stderr)
+        if args.compile_kernels < 1:
+            parser.error("--compile-kernels JOBS must be at least 1")
+        seconds = compile_kernels(args.compile_kernels)
+        print(f"kernels ready in {seconds:.1f} s", file=sys.stderr)
         return 0
     from renderer.kernels import retain_freed_memory
 

@@ -32,6 +32,7 @@ import types
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from contextvars import ContextVar
+from dataclasses import dataclass
 from threading import RLock
 from typing import Literal, get_args
 
@@ -260,24 +261,31 @@ def serial_kernels(serial: bool | None) -> Iterator[None]:
         _SERIAL.reset(token)
 
 
-def compile_kernels() -> float:
-    """Compiles (or loads from numba's on-disk cache) every kernel a render can use, by
-    rendering a tiny scene through each shading mode, texture filter and visibility mode,
-    once with the parallel kernels and once with their serial twins.
+@dataclass(frozen=True)
+class WarmUpStep:
+    """One render of :func:`compile_kernels`'s warm-up.
 
-    The service's workers call it on start and ``make install`` calls it once, so that no
-    request pays a compile.
-
-    Returns:
-        Seconds it took (milliseconds when the cache is warm, seconds per kernel when cold).
+    ``stand_in``: for a render that shades through the fused kernel
+    (``renderer.shading.fused_kernels.shade_kernel``, by far the longest compile), the same
+    render shaded by the stage kernels (Gouraud) instead: it compiles the step's other kernels
+    (visibility, rasterizer, shadow maps, texture sampling) without waiting for that one
+    (:func:`_compile_in_processes`). None for a render that does not use the fused kernel.
     """
+
+    call: Callable[[], object]
+    stand_in: Callable[[], object] | None = None
+
+
+def _warm_up_steps() -> list[WarmUpStep]:
+    """The renders :func:`compile_kernels` runs, in order: a tiny scene through each shading
+    mode, texture filter and visibility mode, once with the parallel kernels and once with
+    their serial twins."""
     import base64
     import io
-    import time
     from dataclasses import replace
+    from functools import partial
     from typing import get_args
 
-    import numpy as np
     from PIL import Image
 
     from renderer.outputs import color_to_rgba8, tone_mapped
@@ -285,8 +293,8 @@ def compile_kernels() -> float:
     from renderer.scene.model import Clearcoat, Sheen
     from renderer.scene.native import load_native
     from renderer.settings import RenderSettings, Shading, TextureFilter, Visibility
+    from renderer.shading.fused import FUSED_MODES
 
-    start = time.perf_counter()
     checker = (np.indices((8, 8)).sum(axis=0) % 2 * 255).astype(np.uint8)
     png = io.BytesIO()
     Image.fromarray(np.stack([checker] * 3, axis=-1)).save(png, format="PNG")
@@ -328,15 +336,166 @@ def compile_kernels() -> float:
     layered = replace(
         scene, materials=[replace(m, clearcoat=coat, sheen=sheen) for m in scene.materials]
     )
-    for serial in (False, True):
+
+    def in_mode(serial: bool, call: Callable[[], object]) -> None:
         with serial_kernels(serial):
-            render(layered, RenderSettings(width=16, height=16, reflectance="pbr"), kernels="numba")
-            for extra in variants:
-                settings = RenderSettings(width=16, height=16, **extra)
-                result = render(scene, settings, kernels="numba")
-            tile = RenderSettings(width=16, height=16)
-            render(scene, tile, kernels="numba", rows=(3, 11))
-            for space in ("srgb", "linear"):
-                color_to_rgba8(result.color, space, kernels="numba")
-            tone_mapped(result.color, 1.0, "aces")
+            call()
+
+    def outputs() -> None:
+        result = render(scene, RenderSettings(width=16, height=16, shading="flat"), kernels="numba")
+        for space in ("srgb", "linear"):
+            color_to_rgba8(result.color, space, kernels="numba")
+        tone_mapped(result.color, 1.0, "aces")
+
+    def gouraud(settings: RenderSettings) -> RenderSettings:
+        return settings.model_copy(update={"shading": "gouraud"})
+
+    steps: list[WarmUpStep] = []
+    for serial in (False, True):
+
+        def add(
+            call: Callable[[], object],
+            stand_in: Callable[[], object] | None,
+            serial: bool = serial,
+        ) -> None:
+            steps.append(
+                WarmUpStep(
+                    partial(in_mode, serial, call),
+                    None if stand_in is None else partial(in_mode, serial, stand_in),
+                )
+            )
+
+        layers = RenderSettings(width=16, height=16, reflectance="pbr")
+        add(partial(render, layered, layers, kernels="numba"), None)
+        for extra in variants:
+            settings = RenderSettings(width=16, height=16, **extra)
+            stand_in = None
+            if settings.shading in FUSED_MODES and not settings.projectors:
+                stand_in = partial(render, scene, gouraud(settings), kernels="numba")
+            add(partial(render, scene, settings, kernels="numba"), stand_in)
+        tile = RenderSettings(width=16, height=16)
+        add(
+            partial(render, scene, tile, kernels="numba", rows=(3, 11)),
+            partial(render, scene, gouraud(tile), kernels="numba", rows=(3, 11)),
+        )
+        add(outputs, None)
+    return steps
+
+
+def compile_kernels(jobs: int = 1) -> float:
+    """Compiles (or loads from numba's on-disk cache) every kernel a render can use, by
+    running :func:`_warm_up_steps` (a tiny scene through each shading mode, texture filter
+    and visibility mode, with the parallel kernels and with their serial twins).
+
+    The service's workers call it on start and ``make install`` calls it once (in 2
+    processes), so that no request pays a compile.
+
+    ``jobs`` > 1 (``python -m renderer --compile-kernels 2``) compiles a cold cache in that many
+    processes first (:func:`_compile_in_processes`), then runs every step here, loading what
+    they saved (and compiling anything they did not).
+
+    Returns:
+        Seconds it took (milliseconds when the cache is warm, seconds per kernel when cold).
+    """
+    import time
+
+    start = time.perf_counter()
+    if jobs > 1:
+        _compile_in_processes(jobs)
+    for step in _warm_up_steps():
+        step.call()
     return time.perf_counter() - start
+
+
+def _compile_in_processes(jobs: int) -> None:
+    """Runs :func:`_warm_up_steps` shared between ``jobs`` processes, each compiling into
+    numba's on-disk cache: the steps that shade through the fused kernel in the first, the
+    others and those steps' stand-ins (:class:`WarmUpStep`) in the rest.
+
+    numba does not guard its cache against two processes: each function's index file maps a
+    signature to a data file numbered when it is saved, and two processes saving different
+    signatures of one function at once can leave the index naming the other's data (a wrong
+    kernel loaded later). So here every compile of a cached function holds an exclusive lock
+    (``fcntl.flock``) on a file of its own for the whole compile and save
+    (:func:`_locked_compiles`): one process at a time compiles a given function, and the other
+    then finds it in the cache instead of compiling it again. The call graph of the kernels has
+    no cycles, so two processes never wait for each other. Where numba's internals differ from
+    what this reads, it compiles in this process alone.
+    """
+    import multiprocessing
+    import tempfile
+
+    from numba.core.dispatcher import Dispatcher
+
+    if not hasattr(Dispatcher, "compile") or _cache_index_path(_probe_dispatcher()) is None:
+        return
+    with tempfile.TemporaryDirectory(prefix="renderer-compile-") as lock_dir:
+        context = multiprocessing.get_context("spawn")
+        processes = [
+            context.Process(target=_compile_share, args=(i, jobs, lock_dir)) for i in range(jobs)
+        ]
+        for p in processes:
+            p.start()
+        for p in processes:
+            p.join()
+        failed = [p.exitcode for p in processes if p.exitcode]
+        if failed:
+            raise RuntimeError(f"compiling the kernels failed in a process (exit {failed[0]})")
+
+
+def _compile_share(index: int, jobs: int, lock_dir: str) -> None:
+    """Process ``index`` of ``jobs``: its share of the warm-up steps, compiles locked."""
+    steps = _warm_up_steps()
+    if index == 0:  # the fused kernel first, then the rest of the steps that use it
+        mine = [step.call for step in steps if step.stand_in is not None]
+    else:  # the other steps, then the stand-ins of the fused ones
+        mine = [step.call for step in steps if step.stand_in is None]
+        mine += [step.stand_in for step in steps if step.stand_in is not None]
+        mine = mine[index - 1 :: jobs - 1]
+    with _locked_compiles(lock_dir):
+        for call in mine:
+            call()
+
+
+def _probe_dispatcher() -> object:
+    from renderer.pipeline import vertex_kernels
+
+    return vertex_kernels.to_clip_kernel.parallel
+
+
+def _cache_index_path(dispatcher: object) -> str | None:
+    """The path of a cached numba dispatcher's index file (None: not cached, or numba's
+    internals are not the ones this reads)."""
+    cache_file = getattr(getattr(dispatcher, "_cache", None), "_cache_file", None)
+    path = getattr(cache_file, "_index_path", None)
+    return path if isinstance(path, str) else None
+
+
+@contextmanager
+def _locked_compiles(lock_dir: str) -> Iterator[None]:
+    """In the block, every ``Dispatcher.compile`` of a cached function holds an exclusive
+    ``flock`` on ``lock_dir``/<hash of its index path>.lock (see :func:`_compile_in_processes`)."""
+    import fcntl
+    import hashlib
+
+    from numba.core.dispatcher import Dispatcher
+
+    original = Dispatcher.compile
+
+    def compile_locked(self: Dispatcher, sig: object) -> object:
+        index = _cache_index_path(self)
+        if index is None:
+            return original(self, sig)
+        name = hashlib.sha1(index.encode()).hexdigest()
+        with open(os.path.join(lock_dir, name + ".lock"), "w") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            try:
+                return original(self, sig)
+            finally:
+                fcntl.flock(lock, fcntl.LOCK_UN)
+
+    Dispatcher.compile = compile_locked  # type: ignore[method-assign]
+    try:
+        yield
+    finally:
+        Dispatcher.compile = original  # type: ignore[method-assign]

@@ -418,3 +418,79 @@ def test_8_bit_encode_gives_the_same_codes_with_both_kernels():
     half = np.full((1, 1, 4), 0.5, np.float32)
     half[..., 3] = 1.0
     assert color_to_rgba8(half, "srgb", kernels="numba")[0, 0].tolist() == [188, 188, 188, 255]
+
+
+CACHED_MODULE = """
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def plus_one(x):
+    return np.full(1, x + 1)
+"""
+
+COMPILE_SHARE = """
+import sys
+import numpy as np
+from renderer.kernels import _locked_compiles
+import plus_one_module as m
+
+values = {"0": [np.int64(1), np.float64(1.5), np.complex128(2j)],
+          "1": [np.float32(2.5), np.int32(3), np.uint8(4)]}[sys.argv[1]]
+with _locked_compiles(sys.argv[2]):
+    for v in values:
+        assert m.plus_one(v)[0] == v + 1
+"""
+
+LOAD_ALL = """
+import numpy as np
+import plus_one_module as m
+
+for v in (np.int64(1), np.float64(1.5), np.complex128(2j), np.float32(2.5), np.int32(3),
+          np.uint8(4)):
+    got = m.plus_one(v)
+    print(got.dtype, got[0])
+print(sum(m.plus_one.stats.cache_misses.values()), sum(m.plus_one.stats.cache_hits.values()))
+"""
+
+
+def test_two_processes_compiling_one_cached_function_leave_every_signature_in_its_file(tmp_path):
+    """make install compiles in 2 processes (compile_kernels(2)); numba numbers a function's
+    cache data files as it saves them, so two processes saving different signatures of one
+    function at once could leave its index naming the other's data. Under _locked_compiles
+    they take turns: two processes compile 3 signatures each at once, then a third loads all
+    6 from the cache (no compile) and each computes x + 1 in its own type."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    (tmp_path / "plus_one_module.py").write_text(CACHED_MODULE)
+    locks = tmp_path / "locks"
+    locks.mkdir()
+    env = {**os.environ, "PYTHONPATH": f"{tmp_path}{os.pathsep}{root}"}
+    env.pop("NUMBA_CACHE_DIR", None)
+    shares = [
+        subprocess.Popen(
+            [sys.executable, "-c", COMPILE_SHARE, str(i), str(locks)], cwd=tmp_path, env=env
+        )
+        for i in (0, 1)
+    ]
+    assert [p.wait(120) for p in shares] == [0, 0]
+    assert len(list((tmp_path / "__pycache__").glob("plus_one_module.plus_one-*.nbc"))) == 6
+    done = subprocess.run(
+        [sys.executable, "-c", LOAD_ALL], cwd=tmp_path, env=env, capture_output=True, text=True,
+        timeout=120,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split("\n")[:7] == [
+        "int64 2",
+        "float64 2.5",
+        "complex128 (1+2j)",
+        "float64 3.5",  # numba's float32 + int64 is float64
+        "int64 4",  # and its int32 + int64 int64
+        "int64 5",
+        "0 6",  # no compile, six loads
+    ]

@@ -335,7 +335,19 @@ def test_the_command_line_takes_every_mode_and_rasterizer(tmp_path):
         return (tmp_path / f"{name}.png").read_bytes()
 
     reference = run("zbuffer", {})
-    assert run("painter", {"visibility": "painter"}) != reference
-    assert run("sweep", {"rasterizer": "sweep_line"}) == reference
-    for mode in HIDDEN:
-        assert run(mode, {"visibility": mode}) == reference, mode
+    # the other modes as one batch (--frames): one process, each mode named on the command line
+    frames = [{"visibility": "painter"}, {"rasterizer": "sweep_line"}]
+    frames += [{"visibility": mode} for mode in HIDDEN]
+    settings = json.dumps({"width": 64, "height": 48})
+    done = subprocess.run(
+        [sys.executable, "-m", "renderer", "pair.json", "-o", "modes", "--quiet",
+         "--settings", settings, "--frames", json.dumps(frames)],
+        cwd=tmp_path, capture_output=True, text=True, timeout=120,
+        env={**os.environ, "PYTHONPATH": str(root)},
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    drawn = [(tmp_path / f"modes/frames/{k:04d}/color.png").read_bytes() for k in range(6)]
+    assert drawn[0] != reference  # the painter's algorithm gets the pair wrong
+    assert drawn[1] == reference, "sweep_line"
+    for mode, png in zip(HIDDEN, drawn[2:], strict=True):
+        assert png == reference, mode
