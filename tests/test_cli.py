@@ -228,3 +228,9 @@ def test_a_frames_file_and_its_errors(tmp_path):
 
 
 CUBE_FACES_TEXT = {"meshes": [{"type": "cube"}]}
+
+
+def test_compile_kernels_takes_a_number_of_processes_of_at_least_one(tmp_path):
+    done = cli("--compile-kernels", "0", cwd=tmp_path)
+    assert done.returncode == 2
+    assert "--compile-kernels JOBS must be at least 1" in done.stderr
