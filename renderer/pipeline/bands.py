@@ -100,7 +100,10 @@ class BandDrawer:
         width = self.setup.width
         raster_ms = shade_ms = 0.0
         t0 = time.perf_counter()
-        opaque_key = None if self.painter else np.full((y1 - y0) * width, EMPTY, np.uint64)
+        # The opaque layer's keys bound the blended layers in front of it (draw_translucent):
+        # kept only when there are any (a 1080p band's 8 MB fill and scatter otherwise).
+        translucent = not self.painter and self.blend is not None
+        opaque_key = np.full((y1 - y0) * width, EMPTY, np.uint64) if translucent else None
         after = None
         # Opaque and masked surfaces; pixels a mask discards peel to the layer behind.
         for _layer in range(MAX_PEEL_LAYERS):
@@ -125,10 +128,11 @@ class BandDrawer:
             shade_ms += (t0 - t1) * 1000.0
             if self.painter:
                 break
-            opaque_key[vis.pixel[shaded.keep]] = vis.key[shaded.keep]
-            discarded = ~shaded.keep
-            if not discarded.any():
+            if opaque_key is not None:
+                opaque_key[vis.pixel[shaded.keep]] = vis.key[shaded.keep]
+            if shaded.keep.all():
                 break
+            discarded = ~shaded.keep
             after = np.full((y1 - y0) * width, EMPTY, np.uint64)
             after[vis.pixel[discarded]] = vis.key[discarded]
         if self.blend is not None:

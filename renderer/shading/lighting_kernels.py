@@ -75,7 +75,13 @@ def light_weights(lights, i, px, py, pz, nx, ny, nz, vx, vy, vz, exponent, blinn
         two = np.float32(2.0) * n_dot_l
         spec_dot = vx * (two * nx - lx) + vy * (two * ny - ly) + vz * (two * nz - lz)
     lit = max(n_dot_l, zero)
-    spec = max(spec_dot, zero) ** exponent if n_dot_l > 0 else zero
+    base = max(spec_dot, zero)
+    # 0^n = 0 for n > 0 exactly: the call to powf (and the spill of every live register
+    # around it) only where the lobe is lit; NaN n and n ≤ 0 still take powf's answer.
+    if n_dot_l > 0 and (base > zero or not exponent > zero):
+        spec = base**exponent
+    else:
+        spec = zero
     weight = weight * shade
     return lit * weight, spec * weight
 
