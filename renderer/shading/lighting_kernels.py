@@ -12,6 +12,8 @@ from renderer.kernels import with_serial_twins
 from renderer.shading.pbr_kernels import pbr_direct
 
 DIRECTIONAL, POINT, SPOT = 0, 1, 2
+FLT_MIN = np.float32(np.finfo(np.float32).tiny)
+"""The smallest normal float32 (2^-126)."""
 LIGHT_FIELDS = 13
 """Columns of a packed light: kind, radiance (3), position (3), direction (3), range (0 for
 none), cos_outer, cone scale."""
@@ -78,10 +80,14 @@ def light_weights(lights, i, px, py, pz, nx, ny, nz, vx, vy, vz, exponent, blinn
     base = max(spec_dot, zero)
     # 0^n = 0 for n > 0 exactly: the call to powf (and the spill of every live register
     # around it) only where the lobe is lit; NaN n and n ≤ 0 still take powf's answer.
+    spec = zero
     if n_dot_l > 0 and (base > zero or not exponent > zero):
         spec = base**exponent
-    else:
-        spec = zero
+        # A subnormal lobe (< 2^-126, the fringe of every highlight) is flushed to 0: each
+        # multiply that reads a subnormal takes a microcode assist (~150 cycles), for a
+        # term 1e-38 of the colour.
+        if spec < FLT_MIN:
+            spec = zero
     weight = weight * shade
     return lit * weight, spec * weight
 
