@@ -65,3 +65,35 @@ def test_every_shading_setting_has_one_mode() -> None:
 
     assert sorted(SHADING_MODES) == sorted(get_args(Shading))
     assert all(mode.name == name for name, mode in SHADING_MODES.items())
+
+
+@pytest.mark.parametrize("reflectance", ["phong", "blinn_phong"])
+def test_the_specular_lobe_edge_is_the_formula_with_both_kernels(reflectance, monkeypatch):
+    """max(V·R, 0)^n at the lobe's edge: a zero base (0^n = 0, but 0^0 = 1), a base whose
+    n-th power is subnormal in float32 (the kernel flushes it to 0: below 1.2e-38 of the
+    colour), normal values — both kernels against the formula in float64."""
+    from renderer.shading.lighting import headlight, light_sums
+
+    n = np.array([0.0, 0.0, 1.0], np.float32)
+    # light along −z: L = +z = N, so R = N and V·R = cos θ (Blinn–Phong: N·H = cos θ/2)
+    light = headlight(np.array([0.0, 0.0, -1.0]))
+    cos = np.array([-0.5, -0.5, 0.06, 0.06, 0.5, 1.0], np.float32)
+    exponent = np.array([32.0, 0.0, 32.0, 8.0, 32.0, 32.0], np.float32)
+    theta = np.arccos(cos.astype(np.float64))
+    views = np.stack([np.sin(theta), np.zeros(6), np.cos(theta)]).astype(np.float32)
+    dots = np.cos(theta) if reflectance == "phong" else np.cos(theta / 2)
+    expected = np.maximum(dots, 0.0) ** exponent.astype(np.float64)
+    expected[expected < np.finfo(np.float32).tiny] = 0.0  # 0.06^32 ≈ 8e-40 → 0
+    expected[1] = 1.0 if reflectance == "phong" else expected[1]  # 0^0
+    for kernels in ("numpy", "numba"):
+        monkeypatch.setenv("RENDER_KERNELS", kernels)
+        sums = light_sums(
+            np.zeros((3, 6), np.float32),
+            np.repeat(n[:, None], 6, axis=1),
+            views,
+            [light],
+            exponent,
+            reflectance,
+        )
+        np.testing.assert_allclose(sums.specular[0], expected, rtol=1e-5, atol=1e-37)
+        np.testing.assert_array_equal(sums.diffuse[0], np.ones(6, np.float32))
