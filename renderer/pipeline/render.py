@@ -20,6 +20,7 @@ from renderer.kernels import (
     KERNEL_LOCK,
     kernel_threads,
     prefers_serial,
+    resolve_kernels,
     serial_kernels,
     using_kernels,
 )
@@ -27,16 +28,16 @@ from renderer.pipeline.bands import BandDrawer, band_ranges
 from renderer.pipeline.camera import ViewCamera, resolve_camera
 from renderer.pipeline.clip import ClippedTriangles, clip_triangles, guard_band
 from renderer.pipeline.composite import Frame, background_color
-from renderer.pipeline.geometry import WorldGeometry, gather_geometry, to_clip
+from renderer.pipeline.geometry import WorldGeometry, to_clip
 from renderer.pipeline.hidden_surface import bsp_paint_list, newell_paint_list
 from renderer.pipeline.lines import expand_lines_and_points
 from renderer.pipeline.outlines import draw_outlines
+from renderer.pipeline.prepared import PREPARED_SCENES, PreparedScene
 from renderer.pipeline.rasterize import RasterSetup, painter_order, setup_triangles
 from renderer.pipeline.resolve import resolve_frame
 from renderer.pipeline.transmission import draw_transmission, transmissive_raster
 from renderer.pipeline.wireframe import wireframe_margin
 from renderer.scene.model import Scene, WorldLight
-from renderer.scene.posing import pose_scene
 from renderer.settings import Limits, RenderSettings, check_limits
 from renderer.shading.environment import (
     EnvironmentMap,
@@ -169,7 +170,8 @@ def _render(
 ) -> RenderResult:
     """:func:`render` with the kernels chosen: the stages in order."""
     laps = _Laps()
-    scene, geometry, camera, lights = set_up(scene, settings, limits)
+    prepared, geometry, camera, lights = prepare_frame(scene, settings, limits, kernels)
+    scene = prepared.scene
     laps.lap("setup")
 
     s = settings.samples_per_axis
@@ -202,6 +204,9 @@ def _render(
         limits.max_texture_pixels,
         environment,
         ibl_environment,
+        # the tables of the prepared geometry are kept (lines and points expanded for this
+        # camera are another geometry)
+        memo=prepared.memo if geometry is prepared.geometry else None,
     )
     laps.lap("triangle_setup")
 
@@ -240,32 +245,44 @@ def _render(
 
 
 def set_up(
-    scene: Scene, settings: RenderSettings, limits: Limits
+    scene: Scene, settings: RenderSettings, limits: Limits, kernels: str | None = None
 ) -> tuple[Scene, WorldGeometry, ViewCamera, list[WorldLight]]:
     """The scene to draw, its world geometry, the camera and the lights (with the headlight
     where the scene has none), the settings and the triangle count checked against ``limits``.
     """
+    prepared, geometry, camera, lights = prepare_frame(scene, settings, limits, kernels)
+    return prepared.scene, geometry, camera, lights
+
+
+def prepare_frame(
+    scene: Scene, settings: RenderSettings, limits: Limits, kernels: str | None = None
+) -> tuple[PreparedScene, WorldGeometry, ViewCamera, list[WorldLight]]:
+    """:func:`set_up` with the prepared scene (renderer.pipeline.prepared: kept across
+    frames) in place of the scene drawn."""
     check_limits(settings, limits)
-    scene = scene.select_scene(settings.scene).select_variant(settings.material_variant)
-    scene = pose_scene(scene, settings.animation)
-    geometry = gather_geometry(scene)
+    prepared = PREPARED_SCENES.prepare(scene, settings, resolve_kernels(kernels))
+    geometry = prepared.geometry
     # a segment or point is drawn as two triangles
     drawn = geometry.triangle_count + 2 * (geometry.segments.shape[0] + geometry.points.size)
     if drawn > limits.max_triangles:
         raise LimitError(["scene"], f"{drawn} triangles > {limits.max_triangles}")
     if drawn == 0:
         raise SceneError(["scene"], "the scene has no triangles, lines or points to draw")
-    camera = resolve_camera(scene, settings)
+    cam = settings.camera
+    camera = prepared.memo(
+        ("camera", settings.width, settings.height, None if cam is None else cam.model_dump_json()),
+        lambda: resolve_camera(prepared.scene, settings),
+    )
     geometry = expand_lines_and_points(
         geometry, camera, settings.width, settings.height, settings.line_width, settings.point_size
     )
     if geometry.triangle_count == 0:
         raise SceneError(["scene"], "the scene's lines and points are all behind the camera")
-    lights = scene.world_lights()
+    lights = list(prepared.lights)
     if not lights and wants_headlight(geometry.materials, settings):
         pbr = draws_pbr(geometry.materials, settings)
         lights = [headlight(camera.forward, PBR_HEADLIGHT_LUX if pbr else 1.0)]
-    return scene, geometry, camera, lights
+    return prepared, geometry, camera, lights
 
 
 def transform_and_clip(

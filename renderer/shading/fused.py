@@ -12,8 +12,9 @@ numpy reference take the stage-by-stage path of :class:`renderer.shading.shader.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Hashable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -40,6 +41,10 @@ if TYPE_CHECKING:
 
 FUSED_MODES = {"phong": fk.PHONG, "unlit": fk.UNLIT, "normals": fk.NORMALS}
 """The shading modes the fused kernel runs, by their settings name."""
+
+
+Memo = Callable[[Hashable, Callable[[], Any]], Any]
+"""``memo(key, build)``: the value kept under ``key``, else ``build()`` kept under it."""
 
 
 def _ro(a: np.ndarray, dtype: type) -> np.ndarray:
@@ -104,21 +109,33 @@ class _Textures:
         )
 
 
-class FusedShading:
-    """A frame's shading by the fused kernel: :meth:`for_frame` packs the tables (or says the
-    frame is not one the kernel serves), :meth:`shade` runs it on a visibility buffer."""
+@dataclass
+class _SceneTables:
+    """What the fused kernel reads of a frame's geometry, materials and textures: a function
+    of the geometry, its material table, the mode, the texture filter setting, whether the
+    rasterizer gives derivatives and the decoded textures (kept across frames by
+    :meth:`FusedShading.for_frame`'s ``memo``)."""
 
-    def __init__(self, frame: FrameShading, mode: int, has_mask: bool, derivatives: bool):
+    faces: np.ndarray
+    face_item: np.ndarray
+    positions: np.ndarray
+    normals: np.ndarray
+    colors: np.ndarray
+    mapped: np.ndarray
+    item_ref: np.ndarray
+    active: np.ndarray
+    slot_col: np.ndarray
+    refs: np.ndarray
+    textures: _Textures
+    uvs: np.ndarray
+    tangents: np.ndarray
+    table: list[np.ndarray]
+    decoded: list[Texture]
+    """The textures packed (held, so that a key naming their ids stays valid)."""
+
+    @classmethod
+    def pack(cls, frame: FrameShading, mode: int, derivatives: bool) -> _SceneTables:
         g, table, settings = frame.geometry, frame.table, frame.settings
-        self.mode = mode
-        self.derivatives = derivatives
-        self.faces = _ro(g.faces, np.int64)
-        self.face_item = _ro(g.face_material, np.int64)  # the kernel's "item": a material slot
-        self.positions = _ro(frame.positions, np.float32)
-        self.normals = _ro(frame.normals, np.float32)
-        self.colors = _ro(frame.colors, np.float32)
-        self.has_colors = frame.has_colors
-        self.has_mask = has_mask
         items = len(g.materials)
         item_ref = np.full((items, len(fk.SLOTS)), -1, np.int64)
         mapped = np.zeros(items, bool)
@@ -153,43 +170,98 @@ class FusedShading:
                         ref_index[key] = len(refs)
                         refs.append(row)
                     item_ref[i, fk.SLOTS.index(name)] = ref_index[key]
-        self.mapped = _ro(mapped, bool)
-        self.item_ref = _ro(item_ref, np.int64)
         active = np.flatnonzero((item_ref >= 0).any(axis=0))
         slot_col = np.full(len(fk.SLOTS), -1, np.int64)
         slot_col[active] = np.arange(active.size)
-        self.active = _ro(active, np.int64)
-        self.slot_col = _ro(slot_col, np.int64)
-        self.refs = _ro(np.array(refs).reshape(-1, fk.REF_FIELDS), np.float64)
-        self.textures = _Textures.pack(textures, summed_area)
-        self.uvs = _ro(np.stack([u.T for u in g.uvs]), np.float32)
         tangents = g.tangents.T if bool(mapped.any()) else np.zeros((4, 1), np.float32)
-        self.tangents = _ro(tangents, np.float32)
         terms = table.item_terms
-        self.table = [
-            _ro(table.base, np.float32),
-            _ro(table.metallic, np.float32),
-            _ro(table.roughness, np.float32),
-            _ro(table.emissive, np.float32),
-            _ro(table.ka, np.float32),
-            _ro(table.kd, np.float32),
-            _ro(table.ks, np.float32),
-            _ro(table.ke, np.float32),
-            _ro(table.shininess, np.float32),
-            _ro(table.blend, bool),
-            _ro(table.unlit, bool),
-            _ro(table.mask_cutoff, np.float32),
-            _ro(
-                np.concatenate(
-                    [getattr(terms, f) for f in ("ka", "kd", "ks", "ke")] + [terms.shininess[None]]
+        return cls(
+            faces=_ro(g.faces, np.int64),
+            face_item=_ro(g.face_material, np.int64),  # the kernel's "item": a material slot
+            positions=_ro(frame.positions, np.float32),
+            normals=_ro(frame.normals, np.float32),
+            colors=_ro(frame.colors, np.float32),
+            mapped=_ro(mapped, bool),
+            item_ref=_ro(item_ref, np.int64),
+            active=_ro(active, np.int64),
+            slot_col=_ro(slot_col, np.int64),
+            refs=_ro(np.array(refs).reshape(-1, fk.REF_FIELDS), np.float64),
+            textures=_Textures.pack(textures, summed_area),
+            uvs=_ro(np.stack([u.T for u in g.uvs]), np.float32),
+            tangents=_ro(tangents, np.float32),
+            table=[
+                _ro(table.base, np.float32),
+                _ro(table.metallic, np.float32),
+                _ro(table.roughness, np.float32),
+                _ro(table.emissive, np.float32),
+                _ro(table.ka, np.float32),
+                _ro(table.kd, np.float32),
+                _ro(table.ks, np.float32),
+                _ro(table.ke, np.float32),
+                _ro(table.shininess, np.float32),
+                _ro(table.blend, bool),
+                _ro(table.unlit, bool),
+                _ro(table.mask_cutoff, np.float32),
+                _ro(
+                    np.concatenate(
+                        [getattr(terms, f) for f in ("ka", "kd", "ks", "ke")]
+                        + [terms.shininess[None]]
+                    ),
+                    np.float32,
                 ),
-                np.float32,
-            ),
-            _ro(table.pbr, bool),
-            _ro(table.ior_f0, np.float32),
-            _ro(table.specular, np.float32),
-            _ro(table.specular_color, np.float32),
-        ]
+                _ro(table.pbr, bool),
+                _ro(table.ior_f0, np.float32),
+                _ro(table.specular, np.float32),
+                _ro(table.specular_color, np.float32),
+            ],
+            decoded=textures,
+        )
+
+
+def _decoded_textures(frame: FrameShading, mode: int) -> tuple[int, ...]:
+    """The ids of the textures :meth:`_SceneTables.pack` would pack, in its order (lookups
+    in the texture cache: a texture decoded again is another object, another key)."""
+    if mode == fk.NORMALS:
+        return ()
+    limit = frame.maps.max_texture_pixels
+    return tuple(
+        id(decode_texture(ref.image, srgb=ref.srgb, max_pixels=limit))
+        for m in frame.geometry.materials
+        for ref in m.textures.values()
+    )
+
+
+def _no_memo(key: Hashable, build: Callable[[], _SceneTables]) -> _SceneTables:
+    return build()
+
+
+class FusedShading:
+    """A frame's shading by the fused kernel: :meth:`for_frame` packs the tables (or says the
+    frame is not one the kernel serves), :meth:`shade` runs it on a visibility buffer."""
+
+    def __init__(
+        self,
+        frame: FrameShading,
+        mode: int,
+        has_mask: bool,
+        derivatives: bool,
+        memo: Memo | None = None,
+    ):
+        settings = frame.settings
+        self.mode = mode
+        self.derivatives = derivatives
+        self.has_colors = frame.has_colors
+        self.has_mask = has_mask
+        key = (
+            "fused_scene_tables",
+            mode,
+            settings.texture_filter,
+            settings.reflectance,
+            derivatives,
+            frame.maps.max_texture_pixels,
+            _decoded_textures(frame, mode),
+        )
+        self.scene = (memo or _no_memo)(key, lambda: _SceneTables.pack(frame, mode, derivatives))
         camera = frame.camera
         self.eye = _ro(camera.eye, np.float32)
         self.back = _ro(-camera.forward.astype(np.float32), np.float32)
@@ -204,9 +276,18 @@ class FusedShading:
 
     @classmethod
     def for_frame(
-        cls, frame: FrameShading, mode_name: str, has_mask: bool, derivatives: bool
+        cls,
+        frame: FrameShading,
+        mode_name: str,
+        has_mask: bool,
+        derivatives: bool,
+        memo: Memo | None = None,
     ) -> FusedShading | None:
-        """The fused shading of ``frame``, or None where the kernel does not serve it."""
+        """The fused shading of ``frame``, or None where the kernel does not serve it.
+
+        ``memo(key, build)``: where the tables of the frame's geometry, materials and textures
+        are kept across frames (renderer.pipeline.prepared.PreparedScene.memo, for the
+        geometry it prepared); None packs them afresh."""
         if resolve_kernels() != "numba" or mode_name not in FUSED_MODES:
             return None
         if frame.projectors:  # photos replace terms in the chunk loop (shading/projectors.py)
@@ -222,7 +303,7 @@ class FusedShading:
             for m in frame.geometry.materials:
                 if m.solid_texture is not None or not set(m.textures) <= set(fk.SLOTS):
                     return None
-        return cls(frame, mode, has_mask, derivatives)
+        return cls(frame, mode, has_mask, derivatives, memo)
 
     def _pack_shadows(self, frame: FrameShading, lit: bool) -> None:
         n_lights = self.lights.shape[0]
@@ -287,7 +368,8 @@ class FusedShading:
             dx, dy = _ro(vis.dbary_dx, np.float32), _ro(vis.dbary_dy, np.float32)
         else:
             dx = dy = _NO_DERIVATIVES
-        t = self.textures
+        sc = self.scene
+        t = sc.textures
         fk.shade_kernel(
             self.mode,
             _ro(vis.triangle, np.int64),
@@ -295,21 +377,21 @@ class FusedShading:
             dx,
             dy,
             _ro(vis.front, bool),
-            self.faces,
-            self.face_item,
-            self.positions,
-            self.normals,
-            self.colors,
+            sc.faces,
+            sc.face_item,
+            sc.positions,
+            sc.normals,
+            sc.colors,
             self.has_colors,
-            self.uvs,
-            self.tangents,
-            *self.table,
+            sc.uvs,
+            sc.tangents,
+            *sc.table,
             self.has_mask,
-            self.mapped,
-            self.item_ref,
-            self.active,
-            self.slot_col,
-            self.refs,
+            sc.mapped,
+            sc.item_ref,
+            sc.active,
+            sc.slot_col,
+            sc.refs,
             t.texels,
             t.texel_start,
             t.level_start,

@@ -12,7 +12,9 @@ pixel (never per fragment). Per-pixel arrays are structure-of-arrays, (C, K), li
 
 from __future__ import annotations
 
+from collections.abc import Callable, Hashable
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
@@ -23,7 +25,7 @@ from renderer.pipeline.rasterize import RasterSetup, Visibility
 from renderer.scene.model import WorldLight
 from renderer.settings import RenderSettings
 from renderer.shading.environment import EnvironmentMap
-from renderer.shading.fused import FusedShading
+from renderer.shading.fused import FusedShading, Memo
 from renderer.shading.ibl import ibl_light
 from renderer.shading.layers import MaterialLayers
 from renderer.shading.lighting import LightSums, light_sums, pbr_light_sums
@@ -212,6 +214,30 @@ class FrameShading:
         return surface_terms(self.table, slot, vertex_color)
 
 
+@dataclass
+class _VertexAttributes:
+    """A geometry's vertex attributes as the shading stage reads them: (3, V) positions and
+    normals, (4, V) colours, float32; whether any colour differs from white."""
+
+    positions: np.ndarray
+    normals: np.ndarray
+    colors: np.ndarray
+    has_colors: bool
+
+    @classmethod
+    def of(cls, geometry: WorldGeometry) -> _VertexAttributes:
+        return cls(
+            positions=np.ascontiguousarray(geometry.positions.T, np.float32),
+            normals=np.ascontiguousarray(geometry.normals.T, np.float32),
+            colors=np.ascontiguousarray(geometry.colors.T, np.float32),
+            has_colors=bool(np.any(geometry.colors != 1.0)),
+        )
+
+
+def _no_memo(key: Hashable, build: Callable[[], Any]) -> Any:
+    return build()
+
+
 class Shader:
     """Shades visibility buffers of one frame with the mode ``settings.shading`` names."""
 
@@ -227,10 +253,20 @@ class Shader:
         max_texture_pixels: int = 4096 * 4096,
         environment: EnvironmentMap | None = None,
         ibl_environment: EnvironmentMap | None = None,
+        memo: Memo | None = None,
     ):
+        """``memo(key, build)``: where what depends on ``geometry`` and a few settings alone
+        (the material table, the vertex attributes as (C, V), the fused kernel's tables) is
+        kept across frames of the same geometry (renderer.pipeline.prepared); None builds
+        them for this frame."""
         mode_type = SHADING_MODES[settings.shading]
-        table = MaterialTable.from_geometry(geometry, settings.reflectance)
-        positions = np.ascontiguousarray(geometry.positions.T, np.float32)  # (3, V)
+        memo = memo or _no_memo
+        table = memo(
+            ("material_table", settings.reflectance),
+            lambda: MaterialTable.from_geometry(geometry, settings.reflectance),
+        )
+        vertices = memo(("vertex_attributes",), lambda: _VertexAttributes.of(geometry))
+        positions = vertices.positions
         maps = MaterialMaps(
             geometry, table, positions, settings, max_texture_pixels, mode_type.applies_maps
         )
@@ -257,9 +293,9 @@ class Shader:
             ambient=np.asarray(settings.ambient, np.float32),
             environment=environment,
             positions=positions,
-            normals=np.ascontiguousarray(geometry.normals.T, np.float32),
-            colors=np.ascontiguousarray(geometry.colors.T, np.float32),
-            has_colors=bool(np.any(geometry.colors != 1.0)),
+            normals=vertices.normals,
+            colors=vertices.colors,
+            has_colors=vertices.has_colors,
             projectors=build_projectors(geometry, settings.projectors, max_texture_pixels),
             ibl_environment=ibl_environment if bool(table.pbr.any()) else None,
         )
@@ -268,7 +304,7 @@ class Shader:
         """KHR_materials_clearcoat / _sheen over the PBR base (None or falsy: no layers)."""
         self.has_mask = mode_type.masks and bool(np.isfinite(table.mask_cutoff).any())
         self.fused = FusedShading.for_frame(
-            self.frame, settings.shading, self.has_mask, self.needs_derivatives
+            self.frame, settings.shading, self.has_mask, self.needs_derivatives, memo
         )
         """The one-kernel shading of the frame where the compiled kernels serve it, else None
         (the stage-by-stage chunk loop below)."""
