@@ -89,8 +89,10 @@ def server_timing(header: str) -> dict[str, float]:
 
 def _timed_posts(client: httpx.Client, url: str, n: int, **request: object) -> dict:
     """Wall time of n sequential POSTs after 5 warm-ups (median, p99, min), and the medians
-    of the worker's stages (``Server-Timing``: load, render, encode) and of the rest (HTTP,
-    parsing, the hand-over to the worker process and back)."""
+    of the stages ``Server-Timing`` names (the API's parse and pool: the wait for a worker and
+    the hand-over to its process and back; the worker's load, render, encode), of the time
+    outside the worker (wall − load − render − encode) and of ``http``: the rest (the
+    client, the connection, uvicorn and FastAPI before and after the route)."""
     for _ in range(5):
         client.post(url, **request).raise_for_status()
     walls, renders, stages = [], [], []
@@ -102,7 +104,8 @@ def _timed_posts(client: httpx.Client, url: str, n: int, **request: object) -> d
         renders.append(float(r.headers["x-render-time-ms"]) / 1000)
         stages.append(server_timing(r.headers["server-timing"]))
     ordered = sorted(walls)
-    worker = [sum(s.values()) / 1000 for s in stages]
+    worker = [sum(s.get(k, 0.0) for k in ("load", "render", "encode")) / 1000 for s in stages]
+    service = [sum(s.values()) / 1000 for s in stages]
     return {
         "median_ms": _median_ms(walls),
         "p99_ms": round(ordered[min(n - 1, math.ceil(0.99 * n) - 1)] * 1000, 2),
@@ -111,6 +114,7 @@ def _timed_posts(client: httpx.Client, url: str, n: int, **request: object) -> d
         "stage_median_ms": {
             **{k: round(statistics.median(s[k] for s in stages), 3) for k in stages[0]},
             "outside_worker": _median_ms([w - k for w, k in zip(walls, worker, strict=True)]),
+            "http": _median_ms([w - k for w, k in zip(walls, service, strict=True)]),
         },
         "requests": n,
     }

@@ -65,7 +65,14 @@ def test_json_native_png(client):
     assert int(r.headers["x-triangles"]) == 12
     assert float(r.headers["x-render-time-ms"]) > 0
     assert int(r.headers["x-pixels"]) == W * H
-    assert "render;dur=" in r.headers["server-timing"]
+    timing = {}
+    for entry in r.headers["server-timing"].split(", "):
+        name, duration = entry.split(";")[:2]
+        timing[name] = float(duration.removeprefix("dur="))
+    # the API's stages first, then the worker's; the worker's render is X-Render-Time-Ms
+    assert list(timing) == ["parse", "pool", "load", "render", "encode"]
+    assert all(v >= 0 for v in timing.values())
+    assert timing["render"] == float(r.headers["x-render-time-ms"])
     assert r.headers["x-request-id"]
     check_color(r.content)
 

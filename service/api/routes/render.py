@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import secrets
+import time
 
 from fastapi import APIRouter, Request
 from fastapi.responses import Response
@@ -33,16 +34,21 @@ RENDER_HEADERS = {
         "schema": {"type": "integer"},
     },
     "Server-Timing": {
-        "description": 'load, render, encode durations (load has desc="cached" when the'
-        " worker had loaded the same scene file before)",
+        "description": "durations in ms: parse (reading and validating the request), pool (the"
+        " wait for a worker and the hand-over to its process and back), then the worker's load,"
+        ' render and encode (load has desc="cached" when the worker had loaded the same scene'
+        " file before)",
         "schema": {"type": "string"},
     },
 }
 
 
-def render_headers(result: TaskResult) -> dict[str, str]:
-    """Response headers describing a finished render."""
-    timings = result.timings_ms
+def render_headers(
+    result: TaskResult, service_ms: dict[str, float] | None = None
+) -> dict[str, str]:
+    """Response headers describing a finished render; ``service_ms``: the API process's own
+    stages (``parse``, ``pool``), listed first in ``Server-Timing``."""
+    timings = {**(service_ms or {}), **result.timings_ms}
     stats = result.stats
     headers = {
         "X-Render-Time-Ms": f"{timings.get('render', 0.0):.3f}",
@@ -108,12 +114,14 @@ def multipart_mixed(parts: list[tuple[str, str, bytes]]) -> tuple[bytes, str]:
     response_class=Response,
 )
 async def render_now(request: Request) -> Response:
+    received = time.perf_counter()
     runtime = state(request)
     if not runtime.pool.ready:
         raise ProblemError(
             503, "Unavailable", "the worker pool is starting", headers={"Retry-After": "1"}
         )
     parsed = await parse_render_request(request)
+    parsed_at = time.perf_counter()
     outputs = requested_outputs(parsed.settings)
     task = RenderTask(
         outputs=outputs,
@@ -135,7 +143,12 @@ async def render_now(request: Request) -> Response:
     )
     if not result.ok:
         raise result.error()
-    headers = render_headers(result)
+    worker_ms = sum(result.timings_ms.values())
+    pool_ms = (time.perf_counter() - parsed_at) * 1000.0 - worker_ms
+    headers = render_headers(
+        result,
+        {"parse": round((parsed_at - received) * 1000.0, 3), "pool": round(max(0.0, pool_ms), 3)},
+    )
     if outputs:
         parts = result.parts
         if len(parts) == 1:
