@@ -1,8 +1,9 @@
 """The worker pool: renders run in processes, never in the event loop.
 
-:class:`SupervisedProcessPool` is a ``concurrent.futures.Executor`` over one single-process
-``ProcessPoolExecutor`` per worker, each replaced when its process dies, so a SIGKILLed worker
-costs only the task it was running, never the other workers' tasks nor the service.
+:class:`SupervisedProcessPool` is a ``concurrent.futures.Executor`` over one worker process per
+lane (:class:`PipeLane`: a process and a pipe of its own), each replaced when its process dies,
+so a SIGKILLed worker costs only the task it was running, never the other workers' tasks nor
+the service.
 :class:`RenderPool` is what the routes use: a bounded number of tasks in flight (running +
 waiting), slots in the shared cancel/progress arrays, a watchdog that kills a worker stuck past
 its time limit, one retry of a task whose worker died, and the fair turn policy between
@@ -41,11 +42,12 @@ import threading
 import time
 import uuid
 from collections.abc import Awaitable, Callable
-from concurrent.futures import Executor, Future, ProcessPoolExecutor
+from concurrent.futures import Executor, Future
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
 from service.workers.dask_backend import ExecutorLost
+from service.workers.lane import PipeLane
 from service.workers.tasks import (
     CANCELLED,
     RENDER_SHARE,
@@ -106,20 +108,15 @@ class SupervisedProcessPool(Executor):
         self._lanes = [self._new() for _ in range(workers)]
         self._load = [0] * workers  # tasks submitted to each lane and not done
 
-    def _new(self) -> ProcessPoolExecutor:
+    def _new(self) -> PipeLane:
         # One render per process, with the process's share of the cores for its numba kernels
         # (init_worker): BLAS/OpenMP thread pools inside each worker would only fight the other
         # workers for the cores (children inherit the environment at spawn).
         for name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
             os.environ.setdefault(name, "1")
-        return ProcessPoolExecutor(
-            1,
-            mp_context=self._context,
-            initializer=self._initializer,
-            initargs=self._initargs,
-        )
+        return PipeLane(self._context, self._initializer, self._initargs)
 
-    def _rebuild(self, lane: int, broken: ProcessPoolExecutor) -> None:
+    def _rebuild(self, lane: int, broken: PipeLane) -> None:
         with self._lock:
             if self._shutdown or broken is not self._lanes[lane]:
                 return
@@ -153,7 +150,7 @@ class SupervisedProcessPool(Executor):
             return future
         raise BrokenProcessPool("the worker process could not be restarted")
 
-    def _done(self, future: Future, lane: int, executor: ProcessPoolExecutor) -> None:
+    def _done(self, future: Future, lane: int, executor: PipeLane) -> None:
         with self._lock:
             if self._lanes[lane] is executor:
                 self._load[lane] -= 1

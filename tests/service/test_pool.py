@@ -128,3 +128,51 @@ def test_free_workers_alternate_between_renders_and_jobs():
         return order
 
     assert asyncio.run(main()) == ["j0", "r0", "j1", "r1", "r2", "d0"]
+
+
+def test_a_pipe_lane_runs_tasks_in_order_and_fails_them_when_its_worker_dies():
+    """PipeLane, the worker process of each lane of the local pool: answers come back in
+    order (one waiting while another runs), a big argument (over INLINE_SEND_BYTES, written
+    by a thread) arrives whole, an exception is the future's, a cancelled waiting task never
+    runs; a SIGKILLed worker fails the running and the waiting task with BrokenProcessPool,
+    and the lane takes no more."""
+    import multiprocessing
+    import os
+    import signal
+    import time
+    from concurrent.futures.process import BrokenProcessPool
+
+    import pytest
+
+    from service.workers.lane import INLINE_SEND_BYTES, PipeLane
+
+    # the tasks are built-ins: the worker imports nothing of the tests
+    lane = PipeLane(multiprocessing.get_context("spawn"))
+    try:
+        pid = lane.submit(os.getpid).result(timeout=60)
+        assert list(lane._processes) == [pid] and pid != os.getpid()
+        slow = lane.submit(time.sleep, 0.5)
+        big = bytes(range(256)) * (INLINE_SEND_BYTES // 256 + 7)
+        echoed = lane.submit(bytes, big)
+        skipped = lane.submit(bytes, b"never")
+        assert skipped.cancel()  # still waiting behind the others
+        failing = lane.submit(int, "in the worker")
+        later = lane.submit(os.getpid)
+        assert slow.result(timeout=60) is None
+        assert echoed.result(timeout=60) == big
+        with pytest.raises(ValueError, match="in the worker"):
+            failing.result(timeout=60)
+        assert skipped.cancelled() and later.result(timeout=60) == pid
+
+        running = lane.submit(time.sleep, 30.0)
+        waiting = lane.submit(os.getpid)
+        assert running.running()  # sent: the worker is sleeping in it
+        os.kill(pid, signal.SIGKILL)
+        for future in (running, waiting):
+            with pytest.raises(BrokenProcessPool):
+                future.result(timeout=60)
+        with pytest.raises(BrokenProcessPool):
+            lane.submit(os.getpid)
+        assert lane._processes == {}
+    finally:
+        lane.shutdown(wait=True, cancel_futures=True)

@@ -1,0 +1,159 @@
+"""A worker process and a duplex pipe to it (:class:`PipeLane`): each lane of the local worker
+pool (service.workers.pool.SupervisedProcessPool).
+
+Standard library only: a spawned worker imports this module to run :func:`_lane_main`, and
+nothing more than its tasks need (service.workers.pool imports the Dask client, seconds and
+100 MB per process).
+"""
+
+from __future__ import annotations
+
+import collections
+import contextlib
+import threading
+from collections.abc import Callable
+from concurrent.futures import Executor, Future
+from concurrent.futures.process import BrokenProcessPool
+from multiprocessing.reduction import ForkingPickler
+from typing import Any
+
+
+def _lane_main(conn: Any, initializer: Callable[..., Any] | None, initargs: tuple) -> None:
+    """A lane's worker process: the initializer, then (fn, args, kwargs) from the pipe, each
+    answered with (True, result) or (False, exception), until None or the pipe closes."""
+    if initializer is not None:
+        initializer(*initargs)
+    while True:
+        try:
+            message = conn.recv()
+        except (EOFError, OSError):
+            return
+        if message is None:
+            return
+        fn, args, kwargs = message
+        try:
+            answer: tuple[bool, Any] = (True, fn(*args, **kwargs))
+        except BaseException as exc:  # the caller's future gets it
+            answer = (False, exc)
+        try:
+            conn.send(answer)
+        except Exception as exc:  # an unpicklable result or exception
+            conn.send((False, RuntimeError(f"the worker could not send its answer: {exc!r}")))
+
+
+INLINE_SEND_BYTES = 1 << 20
+"""Pickled tasks up to this size are written to the worker's pipe by the submitting thread
+(the event loop: a few µs); bigger ones by a thread of their own."""
+
+
+class PipeLane(Executor):
+    """One worker process and a duplex pipe to it: an Executor running one task at a time.
+
+    A task goes down the pipe from the submitting thread when the worker is idle (else it
+    waits here and goes when the previous answer comes back); one reader thread per lane takes
+    the answers and completes the futures. A render's hand-over is then one pipe write to the
+    worker and one wake-up of the reader, where ``ProcessPoolExecutor``'s goes through its
+    management and queue-feeder threads both ways (bench/bench_service.py's ``pool`` stage).
+    A worker that dies (SIGKILL, out of memory) fails its task and every waiting one with
+    ``BrokenProcessPool``, and the lane takes no more (SupervisedProcessPool replaces it).
+    """
+
+    def __init__(
+        self,
+        context: Any,
+        initializer: Callable[..., Any] | None = None,
+        initargs: tuple = (),
+    ):
+        self._conn, child = context.Pipe()
+        self._process = context.Process(
+            target=_lane_main, args=(child, initializer, initargs), daemon=True
+        )
+        self._process.start()
+        child.close()
+        self._lock = threading.Lock()
+        self._queued: collections.deque[tuple[Future, tuple]] = collections.deque()
+        self._running: Future | None = None
+        self._broken = False
+        self._shutdown = False
+        self._reader = threading.Thread(target=self._read, daemon=True, name="lane-reader")
+        self._reader.start()
+
+    @property
+    def _processes(self) -> dict[int, Any]:
+        """The live process by pid (what SupervisedProcessPool.pids reads)."""
+        pid = self._process.pid
+        return {} if pid is None or self._broken else {pid: self._process}
+
+    def submit(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> Future:
+        future: Future = Future()
+        with self._lock:
+            if self._broken:
+                raise BrokenProcessPool("the worker process died")
+            if self._shutdown:
+                raise RuntimeError("the lane is shut down")
+            self._queued.append((future, (fn, args, kwargs)))
+            self._send_next()
+        return future
+
+    def _send_next(self) -> None:
+        """Sends the first queued task that was not cancelled, if the worker is idle (lock
+        held)."""
+        while self._running is None and self._queued:
+            future, message = self._queued.popleft()
+            if not future.set_running_or_notify_cancel():
+                continue
+            try:
+                data = ForkingPickler.dumps(message)
+            except Exception as exc:  # the task could not be pickled: its failure alone
+                future.set_exception(exc)
+                continue
+            self._running = future
+            if len(data) > INLINE_SEND_BYTES:  # a big upload: not written from the event loop
+                threading.Thread(target=self._send, args=(data,), daemon=True).start()
+            else:
+                self._send(data)
+        if self._running is None and not self._queued and self._shutdown:
+            with contextlib.suppress(OSError, ValueError):
+                self._conn.send(None)
+
+    def _send(self, data: bytes | memoryview) -> None:
+        # a worker that died as this was written: its reader sees the pipe's end and fails
+        # the task with BrokenProcessPool
+        with contextlib.suppress(OSError, ValueError):
+            self._conn.send_bytes(data)
+
+    def _read(self) -> None:
+        while True:
+            try:
+                ok, value = self._conn.recv()
+            except (EOFError, OSError):
+                break
+            with self._lock:
+                future, self._running = self._running, None
+                self._send_next()
+            if future is not None:
+                (future.set_result if ok else future.set_exception)(value)
+        with self._lock:
+            self._broken = True  # the worker is gone: the lane takes nothing more
+            running, self._running = self._running, None
+            lost = [future for future, _ in self._queued]
+            self._queued.clear()
+        if running is not None:
+            running.set_exception(BrokenProcessPool("the worker process died"))
+        for future in lost:
+            if future.set_running_or_notify_cancel():
+                future.set_exception(BrokenProcessPool("the worker process died"))
+        with contextlib.suppress(OSError):
+            self._conn.close()
+
+    def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
+        with self._lock:
+            self._shutdown = True
+            if cancel_futures:
+                for future, _ in self._queued:
+                    future.cancel()
+                self._queued.clear()
+            self._send_next()  # the worker gets None once its tasks are done
+        if wait:
+            self._process.join()
+            self._reader.join()
