@@ -19,6 +19,7 @@ whose geometry alone is over the budget is prepared afresh for every frame, as b
 
 from __future__ import annotations
 
+import functools
 import json
 from collections.abc import Callable, Hashable
 from dataclasses import dataclass, field
@@ -64,16 +65,19 @@ class PreparedScene:
             self._memo[key] = value
         return value
 
-    @property
+    @functools.cached_property
     def nbytes(self) -> int:
-        """The geometry's arrays, counted twice: the memoized tables hold transposed copies
-        of the vertex attributes (the rest they hold is per material, small)."""
+        """What the entry holds: the scene it keeps alive (renderer.loading.scene_nbytes)
+        and the geometry's arrays, counted twice (the memoized tables hold transposed copies
+        of the vertex attributes; the rest they hold is per material, small)."""
+        from renderer.loading import scene_nbytes
+
         g = self.geometry
         arrays = [
             g.positions, g.object_positions, g.normals, g.colors, g.tangents, g.faces,
             g.face_item, g.face_material, *g.uvs,
         ]  # fmt: skip
-        return 2 * sum(a.nbytes for a in arrays)
+        return scene_nbytes(self.source) + 2 * sum(a.nbytes for a in arrays)
 
 
 def scene_key(scene: Scene, settings: RenderSettings, kernels: str) -> tuple:
