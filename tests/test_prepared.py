@@ -159,3 +159,19 @@ def test_the_cache_is_bounded() -> None:
     tiny = PreparedScenes(max_bytes=prepared.nbytes - 1)
     tiny.prepare(SMALL, settings, "numba")
     assert tiny.info()["entries"] == 0  # a scene over the budget is prepared every frame
+
+
+def test_many_cameras_keep_the_tables_every_frame_uses() -> None:
+    """A turntable's frames each add a camera; the least recently used entries go, never the
+    material table and the fused kernel's tables that every frame reads."""
+    from renderer.pipeline.prepared import MEMO_ENTRIES
+
+    for i in range(MEMO_ENTRIES + 4):
+        eye = [3.0 * np.cos(i / 7), 1.0, 3.0 * np.sin(i / 7)]
+        settings = RenderSettings(**SIZE, camera={"eye": eye, "target": [0, 0, 0]})
+        result = render(SMALL, settings)
+    assert_same(result, fresh(SMALL, settings))
+    (entry,) = PREPARED_SCENES._entries.values()
+    kinds = [k[0] for k in entry._memo]
+    assert len(kinds) == MEMO_ENTRIES
+    assert {"material_table", "vertex_attributes", "fused_scene_tables"} <= set(kinds)

@@ -34,7 +34,8 @@ from renderer.settings import RenderSettings
 T = TypeVar("T")
 
 MEMO_ENTRIES = 32
-"""Derived values one prepared scene keeps (cameras, tables, packs); the oldest go first."""
+"""Derived values one prepared scene keeps (cameras, tables, packs); the least recently used
+go first (a turntable's cameras do not push out the tables every frame uses)."""
 
 
 @dataclass(eq=False)
@@ -57,12 +58,12 @@ class PreparedScene:
     def memo(self, key: Hashable, build: Callable[[], T]) -> T:
         """The value stored under ``key``, else ``build()`` stored under it (an exception
         stores nothing). ``key`` must name everything ``build`` reads besides this scene."""
-        value = self._memo.get(key)
+        value = self._memo.pop(key, None)  # reinserted last: the least recently used go first
         if value is None:
             value = build()
             while len(self._memo) >= MEMO_ENTRIES:
                 self._memo.pop(next(iter(self._memo)))
-            self._memo[key] = value
+        self._memo[key] = value
         return value
 
     @functools.cached_property
