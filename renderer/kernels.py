@@ -323,14 +323,17 @@ def _warm_up_steps() -> list[WarmUpStep]:
     variants: list[dict] = [{"shading": mode} for mode in get_args(Shading)]
     variants += [{"texture_filter": f} for f in get_args(TextureFilter)]
     variants += [{"visibility": v} for v in get_args(Visibility) if v != "zbuffer"]
-    variants += [{"rasterizer": "sweep_line"}, {"samples": 4, "shadows": True}]
+    # a 16² shadow map runs the same kernels as the default 1024² (its side is a runtime value)
+    # in a 60th of the time: each worker start runs these
+    shadows = {"shadows": True, "shadow_map_size": 16}
+    variants += [{"rasterizer": "sweep_line"}, {"samples": 4, **shadows}]
     ortho = {"eye": [0, 0, 3], "target": [0, 0, 0], "projection": "orthographic", "ymag": 2}
     variants += [{"camera": ortho}, {"camera": ortho, "visibility": "bsp"}]
     variants += [{"outlines": {"width_px": 3}}, {"shading": "toon", "toon": {"specular": True}}]
     projector = {"image": texture["image"], "camera": {"eye": [0, 2, 3], "target": [0, 0, 0]}}
     variants += [{"projectors": [projector]}]
     variants += [{"reflectance": "pbr", "shading": mode} for mode in ("phong", "gouraud", "flat")]
-    variants += [{"reflectance": "pbr", "shadows": True, "samples": 4}]
+    variants += [{"reflectance": "pbr", "samples": 4, **shadows}]
     # KHR_materials_clearcoat / _sheen over the PBR base (renderer.shading.layers)
     coat, sheen = Clearcoat(factor=1.0, roughness=0.3), Sheen(np.full(3, 0.5, np.float32), 0.5)
     layered = replace(
