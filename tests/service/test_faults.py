@@ -28,7 +28,8 @@ def no_retries(tmp_path_factory):
 
 def test_one_worker_death_costs_only_that_workers_task(no_retries):
     with no_retries.client() as c:
-        jobs = [c.post("/v1/jobs", json=slow_body(1024)).json() for _ in range(2)]
+        # 768²: ~10 s of rendering for each of the two workers side by side, killed after ~1 s
+        jobs = [c.post("/v1/jobs", json=slow_body(768)).json() for _ in range(2)]
         for job in jobs:
             wait_status(c, job["id"], "running")
         time.sleep(1.0)  # both renders on their workers

@@ -189,7 +189,8 @@ def test_cancel_queued_job(single):
 
 def test_sigkilled_worker_is_replaced_and_the_job_retried(single):
     with single.client() as c:
-        job = c.post("/v1/jobs", json=slow_body(1024)).json()
+        # 768²: seconds of rendering (killed after 0.5 s), then the whole rerun to wait for
+        job = c.post("/v1/jobs", json=slow_body(768)).json()
         wait_status(c, job["id"], "running")
         time.sleep(0.5)
         pids = worker_pids(single.proc.pid)
