@@ -109,8 +109,10 @@ def test_cancelling_a_split_job_stops_every_tile(tiled):
 
 
 def test_a_killed_worker_reruns_only_its_tile(client, tiled):
-    body = slow_body(512, lights=4)
-    body["settings"]["outputs"] = ["depth.exr"]
+    # Shaded by 16 lights, each of the 3 tiles takes over a second even on an idle machine, so
+    # the worker killed 0.3 s after the job starts is still on its first tile.
+    body = slow_body(512, lights=16)
+    body["settings"]["outputs"] = ["color.png", "depth.exr"]
     whole = client.post("/v1/render", json=body)
     assert whole.status_code == 200
     with tiled.client() as c:
@@ -123,7 +125,8 @@ def test_a_killed_worker_reruns_only_its_tile(client, tiled):
         job = wait_job(c, job["id"], timeout=120)
         assert job["status"] == "succeeded", job
         assert job["stats"]["tiles"] == 3
-        assert c.get(f"/v1/jobs/{job['id']}/outputs/depth.exr").content == whole.content
+        for name, _, part in _mixed_parts(whole):
+            assert c.get(f"/v1/jobs/{job['id']}/outputs/{name}").content == part, name
         survivors = worker_pids(tiled.proc.pid)
         assert pids[1] in survivors and pids[0] not in survivors  # the other worker lived on
     retried = [r for r in tiled.log_records() if "retrying the render" in r.get("msg", "")]
