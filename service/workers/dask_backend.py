@@ -38,16 +38,14 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+from service.workers.tasks import ExecutorLost
+
 log = logging.getLogger("service.dask")
 
 PROGRESS_TOPIC = "render-progress"
 """The event topic of renders' progress on Dask workers: ``[cancel event name, fraction]``."""
 PROGRESS_INTERVAL_S = 0.2
 """A render logs its progress at most this often (and always once done)."""
-
-
-class ExecutorLost(Exception):
-    """The task was lost with the scheduler (not a worker's death): submit it again."""
 
 
 def _setup_this_worker() -> None:

@@ -46,12 +46,12 @@ from concurrent.futures import Executor, Future
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
-from service.workers.dask_backend import ExecutorLost
 from service.workers.lane import PipeLane
 from service.workers.tasks import (
     CANCELLED,
     RENDER_SHARE,
     TIMED_OUT,
+    ExecutorLost,
     RenderTask,
     TaskResult,
     finish_tiles,

@@ -48,6 +48,11 @@ TIMED_OUT = 2
 """``cancel_flags[slot]`` value: the parent's watchdog gave up on the render."""
 
 
+class ExecutorLost(Exception):
+    """The task was lost with the executor's scheduler (not a worker's death): submit it again.
+    Raised by the Dask backend; here so that the pool catches it without importing Dask."""
+
+
 @dataclass
 class DrakeRequest:
     """The parts of Drake's ``POST /render`` form that change what the worker produces."""
