@@ -271,6 +271,9 @@ def test_finished_jobs_expire(limited):
         while time.monotonic() < deadline and c.get(f"/v1/jobs/{job['id']}").status_code == 200:
             time.sleep(0.2)
         assert c.get(f"/v1/jobs/{job['id']}").status_code == 404
+        # the store deletes the row, then the folder: a poll can land between the two
+        while time.monotonic() < deadline and folder.exists():
+            time.sleep(0.05)
         assert not folder.exists()
 
 
