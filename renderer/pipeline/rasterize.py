@@ -877,37 +877,35 @@ def _resolve_numba(
     derivatives: bool,
 ) -> Visibility:
     empty = np.uint64(0) if painter else EMPTY
-    counts = np.empty(-(-band.size // rk.COMPACT_CHUNK), np.int64)
-    rk.count_covered_kernel(band, empty, counts)
+    counts = np.empty(y1 - y0, np.int64)
+    rk.count_rows_kernel(band, empty, setup.width, counts)
     starts = np.cumsum(counts) - counts
     k = int(counts.sum())
-    covered, key = np.empty(k, np.int64), np.empty(k, np.uint64)
-    r, triangle, front = np.empty(k, np.int64), np.empty(k, np.int64), np.empty(k, bool)
-    rk.list_covered_kernel(
-        band, empty, starts, setup.source, setup.front, covered, key, r, triangle, front
-    )
     vis = Visibility(
         y0=y0,
         width=setup.width,
         height=y1 - y0,
-        pixel=covered,
-        raster=r,
-        triangle=triangle,
+        pixel=np.empty(k, np.int64),
+        raster=np.empty(k, np.int64),
+        triangle=np.empty(k, np.int64),
         bary=np.empty((k, 3), np.float32),
         depth=np.empty(k, np.float32),
-        front=front,
+        front=np.empty(k, bool),
         dbary_dx=np.empty((k, 3), np.float32) if derivatives else None,
         dbary_dy=np.empty((k, 3), np.float32) if derivatives else None,
-        key=key,
+        key=np.empty(k, np.uint64),
     )
     swapped = setup.front & (setup.piece < 0)
     bary = setup.bary if setup.bary.size else np.zeros((1, 3, 3), np.float32)
     none = np.empty((0, 3), np.float32)
-    rk.resolve_kernel(
-        covered,
-        r,
+    rk.covered_resolve_kernel(
+        band,
+        empty,
+        starts,
         y0,
         setup.width,
+        setup.source,
+        setup.front,
         setup.lam_plane,
         setup.inv_w,
         setup.view_depth,
@@ -917,6 +915,11 @@ def _resolve_numba(
         setup.piece,
         np.ascontiguousarray(bary, np.float32),
         derivatives,
+        vis.pixel,
+        vis.key,
+        vis.raster,
+        vis.triangle,
+        vis.front,
         vis.bary,
         vis.depth,
         none if vis.dbary_dx is None else vis.dbary_dx,

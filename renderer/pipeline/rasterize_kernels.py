@@ -505,81 +505,6 @@ def sweep_kernel(
                 a += 1
 
 
-@njit(cache=True, parallel=True)
-def resolve_kernel(
-    covered,
-    raster,
-    y0,
-    width,
-    lam_plane,
-    inv_w,
-    view_depth,
-    perspective,
-    perspective_correct,
-    swapped,
-    piece,
-    piece_bary,
-    derivatives,
-    bary_out,
-    depth_out,
-    dx_out,
-    dy_out,
-):  # noqa: ANN001
-    """Barycentrics (in the source triangle), depth and their screen derivatives at the
-    centres of the K covered pixels, in the reference's float64 arithmetic.
-
-    Args:
-        covered, raster: (K,) pixel in the band and its raster triangle.
-        swapped: (R,) bool: vertices 1 and 2 were swapped (an unclipped front face).
-        piece: (R,) int64 piece row of ``piece_bary`` ((P, 3, 3) float32), -1 if unclipped.
-        bary_out, dx_out, dy_out: (K, 3) float32; depth_out: (K,) float32.
-    """
-    correct = perspective_correct and perspective
-    for i in prange(covered.shape[0]):
-        r = raster[i]
-        row = covered[i] // width
-        px = np.float64(covered[i] - row * width) + 0.5
-        py = np.float64(row + y0) + 0.5
-        a1, b1, a2, b2 = lam_plane[0, r], lam_plane[1, r], lam_plane[3, r], lam_plane[4, r]
-        l1 = a1 * px + b1 * py + lam_plane[2, r]
-        l2 = a2 * px + b2 * py + lam_plane[5, r]
-        l0 = 1.0 - l1 - l2
-        iw0, iw1, iw2 = inv_w[0, r], inv_w[1, r], inv_w[2, r]
-        q0, q1, q2 = l0 * iw0, l1 * iw1, l2 * iw2
-        q_sum = q0 + q1 + q2
-        if perspective:
-            depth_out[i] = 1.0 / q_sum
-        else:
-            depth_out[i] = l0 * view_depth[0, r] + l1 * view_depth[1, r] + l2 * view_depth[2, r]
-        inv_sum = 1.0
-        if correct:
-            inv_sum = 1.0 / q_sum
-            v0, v1, v2 = q0 * inv_sum, q1 * inv_sum, q2 * inv_sum
-        else:
-            v0, v1, v2 = l0, l1, l2
-        _to_source(v0, v1, v2, swapped[r], piece[r], piece_bary, bary_out, i)
-        if derivatives:
-            dlx0, dlx1, dlx2 = -(a1 + a2), a1, a2
-            dly0, dly1, dly2 = -(b1 + b2), b1, b2
-            if correct:
-                dqx0, dqx1, dqx2 = dlx0 * iw0, dlx1 * iw1, dlx2 * iw2
-                dqy0, dqy1, dqy2 = dly0 * iw0, dly1 * iw1, dly2 * iw2
-                sx = dqx0 + dqx1 + dqx2
-                sy = dqy0 + dqy1 + dqy2
-                dlx0, dlx1, dlx2 = (
-                    (dqx0 - v0 * sx) * inv_sum,
-                    (dqx1 - v1 * sx) * inv_sum,
-                    (dqx2 - v2 * sx) * inv_sum,
-                )
-                dly0, dly1, dly2 = (
-                    (dqy0 - v0 * sy) * inv_sum,
-                    (dqy1 - v1 * sy) * inv_sum,
-                    (dqy2 - v2 * sy) * inv_sum,
-                )
-            _to_source(dlx0, dlx1, dlx2, swapped[r], piece[r], piece_bary, dx_out, i)
-            _to_source(dly0, dly1, dly2, swapped[r], piece[r], piece_bary, dy_out, i)
-
-
 @njit(cache=True, inline="always")
 def _to_source(v0, v1, v2, swapped, piece, piece_bary, out, i):  # noqa: ANN001, ANN202
     """Raster-vertex weights → weights of the source triangle's vertices (undoing the swap
@@ -597,41 +522,117 @@ def _to_source(v0, v1, v2, swapped, piece, piece_bary, out, i):  # noqa: ANN001,
         out[i, 0], out[i, 1], out[i, 2] = v0, v1, v2
 
 
-COMPACT_CHUNK = 1 << 16
-"""Pixels of the key buffer one thread scans at a time when listing the covered ones."""
-
-
 @njit(cache=True, parallel=True)
-def count_covered_kernel(band, empty, counts):  # noqa: ANN001
-    """counts[c] = pixels of chunk c (COMPACT_CHUNK pixels) whose key is not ``empty``."""
-    n = band.shape[0]
-    for c in prange(counts.shape[0]):
+def count_rows_kernel(band, empty, width, counts):  # noqa: ANN001
+    """counts[y] = pixels of the band's row y (``width`` pixels) whose key is not ``empty``."""
+    for y in prange(counts.shape[0]):
         total = 0
-        for p in range(c * COMPACT_CHUNK, min(n, (c + 1) * COMPACT_CHUNK)):
+        for p in range(y * width, (y + 1) * width):
             if band[p] != empty:
                 total += 1
-        counts[c] = total
+        counts[y] = total
 
 
 @njit(cache=True, parallel=True)
-def list_covered_kernel(band, empty, starts, source, front, pixel, key, raster, triangle, faces):  # noqa: ANN001
-    """The covered pixels in ascending order, with their key, raster triangle, source triangle
-    and facing (the visibility buffer's index columns); ``starts`` (chunks,) are the offsets
-    of each chunk's first covered pixel."""
-    n = band.shape[0]
+def covered_resolve_kernel(
+    band,
+    empty,
+    starts,
+    y0,
+    width,
+    source,
+    front,
+    lam_plane,
+    inv_w,
+    view_depth,
+    perspective,
+    perspective_correct,
+    swapped,
+    piece,
+    piece_bary,
+    derivatives,
+    pixel,
+    key,
+    raster,
+    triangle,
+    faces,
+    bary_out,
+    depth_out,
+    dx_out,
+    dy_out,
+):  # noqa: ANN001
+    """Compaction and resolve in one pass over the band's rows: the K covered pixels in
+    ascending order with their key, raster and source triangle and facing (the visibility
+    buffer's index columns), and the barycentrics (in the source triangle), depth and their
+    screen derivatives at their centres, in the reference's float64 arithmetic.
+
+    Args:
+        band: (rows · width,) uint64 keys; empty: the key of an uncovered pixel.
+        starts: (rows,) int64 offset of each row's first covered pixel (the exclusive prefix
+            sum of count_rows_kernel's counts).
+        source, front: (R,) each raster triangle's source triangle and facing.
+        swapped: (R,) bool: vertices 1 and 2 were swapped (an unclipped front face).
+        piece: (R,) int64 piece row of ``piece_bary`` ((P, 3, 3) float32), -1 if unclipped.
+        pixel, key, raster, triangle, faces: (K,) written.
+        bary_out, dx_out, dy_out: (K, 3) float32; depth_out: (K,) float32: written.
+    """
+    correct = perspective_correct and perspective
     low = np.uint64(0xFFFFFFFF)
-    for c in prange(starts.shape[0]):
-        out = starts[c]
-        for p in range(c * COMPACT_CHUNK, min(n, (c + 1) * COMPACT_CHUNK)):
-            k = band[p]
-            if k != empty:
-                r = np.int64(k & low)
-                pixel[out] = p
-                key[out] = k
-                raster[out] = r
-                triangle[out] = source[r]
-                faces[out] = front[r]
-                out += 1
+    for y in prange(starts.shape[0]):
+        i = starts[y]
+        py = np.float64(y + y0) + 0.5
+        for x in range(width):
+            k = band[y * width + x]
+            if k == empty:
+                continue
+            r = np.int64(k & low)
+            pixel[i] = y * width + x
+            key[i] = k
+            raster[i] = r
+            triangle[i] = source[r]
+            faces[i] = front[r]
+            px = np.float64(x) + 0.5
+            a1, b1, a2, b2 = lam_plane[0, r], lam_plane[1, r], lam_plane[3, r], lam_plane[4, r]
+            l1 = a1 * px + b1 * py + lam_plane[2, r]
+            l2 = a2 * px + b2 * py + lam_plane[5, r]
+            l0 = 1.0 - l1 - l2
+            iw0, iw1, iw2 = inv_w[0, r], inv_w[1, r], inv_w[2, r]
+            q0, q1, q2 = l0 * iw0, l1 * iw1, l2 * iw2
+            q_sum = q0 + q1 + q2
+            if perspective:
+                depth_out[i] = 1.0 / q_sum
+            else:
+                depth_out[i] = (
+                    l0 * view_depth[0, r] + l1 * view_depth[1, r] + l2 * view_depth[2, r]
+                )
+            inv_sum = 1.0
+            if correct:
+                inv_sum = 1.0 / q_sum
+                v0, v1, v2 = q0 * inv_sum, q1 * inv_sum, q2 * inv_sum
+            else:
+                v0, v1, v2 = l0, l1, l2
+            _to_source(v0, v1, v2, swapped[r], piece[r], piece_bary, bary_out, i)
+            if derivatives:
+                dlx0, dlx1, dlx2 = -(a1 + a2), a1, a2
+                dly0, dly1, dly2 = -(b1 + b2), b1, b2
+                if correct:
+                    dqx0, dqx1, dqx2 = dlx0 * iw0, dlx1 * iw1, dlx2 * iw2
+                    dqy0, dqy1, dqy2 = dly0 * iw0, dly1 * iw1, dly2 * iw2
+                    sx = dqx0 + dqx1 + dqx2
+                    sy = dqy0 + dqy1 + dqy2
+                    dlx0, dlx1, dlx2 = (
+                        (dqx0 - v0 * sx) * inv_sum,
+                        (dqx1 - v1 * sx) * inv_sum,
+                        (dqx2 - v2 * sx) * inv_sum,
+                    )
+                    dly0, dly1, dly2 = (
+                        (dqy0 - v0 * sy) * inv_sum,
+                        (dqy1 - v1 * sy) * inv_sum,
+                        (dqy2 - v2 * sy) * inv_sum,
+                    )
+                _to_source(dlx0, dlx1, dlx2, swapped[r], piece[r], piece_bary, dx_out, i)
+                _to_source(dly0, dly1, dly2, swapped[r], piece[r], piece_bary, dy_out, i)
+            i += 1
 
 
 # serial twins (renderer.kernels); the setup kernels' own for few triangles (their ``source``,
