@@ -14,7 +14,7 @@ written out in the block functions). The trilinear, anisotropic and summed-area 
 two passes over a block (λ or footprints first, then the texel reads), which lets the CPU
 overlap the pixels' long dependency chains.
 
-The helpers named after a reference helper (``_finite``, ``_finite_derivative``, ``_raw_lod``,
+The helpers named after a reference helper (``_finite``, ``_finite_derivative``, ``_block_lods``,
 ``_normalize_coord``, ``_texel_axis``, ``_wrap_one``, ``_integral_terms``, ``_box_terms``,
 ``_shift_to_base_period``) are its per-pixel (scalar) twins in
 :mod:`renderer.textures.sampling`, with the same operations in the same order and the same
@@ -35,6 +35,7 @@ import time
 import numpy as np
 from numba import njit, prange
 
+from renderer.kernel_math import log2_positive
 from renderer.kernels import with_serial_twins
 from renderer.textures.sampling import FILTERS, MAX_COORD, MAX_DERIVATIVE, WRAP_MODES
 
@@ -75,18 +76,6 @@ def _finite(x):
 def _finite_derivative(x):
     """``sampling._finite_derivative`` for one float32: NaN/inf → 0, clipped to ±MAX_DERIVATIVE."""
     return min(max(_finite(x), -_MAX_DERIVATIVE), _MAX_DERIVATIVE)
-
-
-@njit(cache=True)
-def _raw_lod(w2, h2, dx0, dx1, dy0, dy1, bias):
-    """``sampling._raw_lod`` + bias for one pixel (float32), where a magnified pixel (ρ ≤ 1,
-    bias ≤ 0: λ ≤ 0, which every filter clamps to level 0) skips the logarithm."""
-    rho2_x = dx0 * dx0 * w2 + dx1 * dx1 * h2
-    rho2_y = dy0 * dy0 * w2 + dy1 * dy1 * h2
-    rho2 = max(max(rho2_x, rho2_y), _RHO2_MIN)
-    if rho2 <= _F1 and bias <= _F0:
-        return bias
-    return np.log2(rho2) * _HALF + bias
 
 
 @njit(cache=True)
@@ -233,7 +222,7 @@ def _footprint(w, h, dx0, dx1, dy0, dy1, bias, max_aniso):
     taps_f = np.ceil(p_max / max(p_min, _P_MIN) - _TAP_SLACK)
     taps_f = min(max(taps_f, _F1), np.float32(max_aniso))
     ratio = max(p_max / taps_f, _RHO2_MIN)
-    lam = bias if ratio <= _F1 and bias <= _F0 else np.log2(ratio) + bias  # as _raw_lod
+    lam = bias if ratio <= _F1 and bias <= _F0 else np.log2(ratio) + bias  # as _block_lods
     if major_is_x:
         return np.int64(taps_f), lam, dx0, dx1
     return np.int64(taps_f), lam, dy0, dy1
@@ -388,21 +377,41 @@ def _block_bilinear(uv, texels, offsets, widths, heights, ws, wt, start, stop, o
         _store(out, p, _bilinear_at(texels, w, base, wf, hf, u, v, ws, wt, False))
 
 
+@njit(cache=True, error_model="numpy")
+def _block_lods(dx, dy, wf, hf, bias, start, m, lams):
+    """``sampling._raw_lod`` + bias of pixels start … start + m − 1 into ``lams[:m]``, as
+    two loops that LLVM vectorizes (ρ², then λ): a magnified pixel (ρ ≤ 1, bias ≤ 0: λ ≤ 0,
+    which every filter clamps to level 0) takes λ = bias by a select, not a branch; no libm
+    call (kernel_math.log2_positive in place of ``log2f``, as close to the exact logarithm);
+    no division check (``error_model="numpy"``; log2_positive's one divisor is never 0)."""
+    w2 = wf * wf
+    h2 = hf * hf
+    for q in range(m):  # ρ² first: with the logarithm in the same loop, it stays scalar
+        p = start + q
+        dx0 = _finite_derivative(dx[p, 0])
+        dx1 = _finite_derivative(dx[p, 1])
+        dy0 = _finite_derivative(dy[p, 0])
+        dy1 = _finite_derivative(dy[p, 1])
+        rho2_x = dx0 * dx0 * w2 + dx1 * dx1 * h2
+        rho2_y = dy0 * dy0 * w2 + dy1 * dy1 * h2
+        lams[q] = max(max(rho2_x, rho2_y), _RHO2_MIN)
+    for q in range(m):
+        rho2 = lams[q]
+        lam = np.float32(log2_positive(rho2)) * _HALF + bias
+        lams[q] = bias if rho2 <= _F1 and bias <= _F0 else lam
+
+
 @njit(cache=True)
 def _block_trilinear(
     uv, dx, dy, has_d, texels, offsets, widths, heights, ws, wt, bias, start, stop, out
 ):
     """Two passes over the block, as the anisotropic one: λ of every pixel, then the taps."""
-    w2 = np.float32(widths[0] * widths[0])
-    h2 = np.float32(heights[0] * heights[0])
     m = stop - start
     lams = np.empty(m, np.float32)
-    for q in range(m):
-        lam = bias
-        if has_d:
-            _, _, dx0, dx1, dy0, dy1 = _pixel(uv, dx, dy, has_d, start + q)
-            lam = _raw_lod(w2, h2, dx0, dx1, dy0, dy1, bias)
-        lams[q] = lam
+    if has_d:
+        _block_lods(dx, dy, np.float32(widths[0]), np.float32(heights[0]), bias, start, m, lams)
+    else:
+        lams[:] = bias
     for q in range(m):
         p = start + q
         un = _normalize_coord(_finite(uv[p, 0]), ws)
