@@ -602,9 +602,7 @@ def covered_resolve_kernel(
             if perspective:
                 depth_out[i] = 1.0 / q_sum
             else:
-                depth_out[i] = (
-                    l0 * view_depth[0, r] + l1 * view_depth[1, r] + l2 * view_depth[2, r]
-                )
+                depth_out[i] = l0 * view_depth[0, r] + l1 * view_depth[1, r] + l2 * view_depth[2, r]
             inv_sum = 1.0
             if correct:
                 inv_sum = 1.0 / q_sum
