@@ -15,9 +15,9 @@ usage: python bench/scenes.py [OUT_DIR]  (from any directory; default: bench/sce
 
 from __future__ import annotations
 
+import argparse
 import io
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -324,7 +324,13 @@ def write_scenes(out: Path) -> dict[str, Path]:
 
 
 if __name__ == "__main__":
-    for name, path in write_scenes(
-        Path(sys.argv[1]) if len(sys.argv) > 1 else Path(__file__).resolve().parent / "scenes"
-    ).items():
+    parser = argparse.ArgumentParser(description="Writes the benchmark .glb scenes.")
+    parser.add_argument(
+        "out",
+        nargs="?",
+        type=Path,
+        default=Path(__file__).resolve().parent / "scenes",
+        help="the folder to write them into (default: bench/scenes beside this file)",
+    )
+    for name, path in write_scenes(parser.parse_args().out).items():
         print(name, path)
