@@ -17,6 +17,7 @@ them again byte for byte. usage: python examples/make_examples.py
 
 from __future__ import annotations
 
+import base64
 import io
 import json
 import math
@@ -27,6 +28,37 @@ import numpy as np
 from PIL import Image
 
 HERE = Path(__file__).resolve().parent
+COMPONENT_TYPES = {np.float32: 5126, np.uint16: 5123, np.uint8: 5121}
+"""glTF accessor componentType codes of the numpy dtypes the files use."""
+
+
+def add_accessor(
+    blob: bytearray, views: list[dict], accessors: list[dict], array: np.ndarray, kind: str, **extra
+) -> int:
+    """Appends ``array`` to ``blob`` (4-byte aligned) as a bufferView and an accessor of type
+    ``kind`` (with ``extra`` fields such as min and max); returns the accessor's index."""
+    blob.extend(b"\0" * (-len(blob) % 4))
+    data = array.tobytes()
+    views.append({"buffer": 0, "byteOffset": len(blob), "byteLength": len(data)})
+    blob.extend(data)
+    accessors.append(
+        {
+            "bufferView": len(views) - 1,
+            "componentType": COMPONENT_TYPES[array.dtype.type],
+            "count": int(array.shape[0]),
+            "type": kind,
+            **extra,
+        }
+    )
+    return len(accessors) - 1
+
+
+def embedded_buffer(blob: bytearray) -> dict:
+    """The glTF buffer holding ``blob`` as a base64 data URI."""
+    return {
+        "byteLength": len(blob),
+        "uri": "data:application/octet-stream;base64," + base64.b64encode(blob).decode(),
+    }
 
 
 def box(center, size):
@@ -226,7 +258,6 @@ def lamp(directory: Path) -> None:
 
 def arm(path: Path) -> None:
     """A 0.4 × 2 × 0.4 bar in 8 segments along +y, skinned to joints at y = 0 and y = 1."""
-    import base64
 
     rings = np.linspace(0.0, 2.0, 9)
     corners = np.array([[-0.2, -0.2], [0.2, -0.2], [0.2, 0.2], [-0.2, 0.2]])  # (x, z)
@@ -260,21 +291,7 @@ def arm(path: Path) -> None:
         (times, "SCALAR", {"min": [0.0], "max": [2.0]}),
         (rotations, "VEC4", {}),
     ]:
-        blob.extend(b"\0" * (-len(blob) % 4))
-        data = array.tobytes()
-        views.append({"buffer": 0, "byteOffset": len(blob), "byteLength": len(data)})
-        blob.extend(data)
-        component = {np.float32: 5126, np.uint16: 5123, np.uint8: 5121}[array.dtype.type]
-        count = array.shape[0]
-        accessors.append(
-            {
-                "bufferView": len(views) - 1,
-                "componentType": component,
-                "count": count,
-                "type": kind,
-                **extra,
-            }
-        )
+        add_accessor(blob, views, accessors, array, kind, **extra)
     doc = {
         "asset": {"version": "2.0", "generator": "examples/make_examples.py"},
         "scene": 0,
@@ -312,12 +329,7 @@ def arm(path: Path) -> None:
                 "samplers": [{"input": 5, "output": 6, "interpolation": "LINEAR"}],
             }
         ],
-        "buffers": [
-            {
-                "byteLength": len(blob),
-                "uri": "data:application/octet-stream;base64," + base64.b64encode(blob).decode(),
-            }
-        ],
+        "buffers": [embedded_buffer(blob)],
         "bufferViews": views,
         "accessors": accessors,
     }
@@ -328,7 +340,6 @@ def khr_materials(path: Path) -> None:
     """A wall behind a glass pane (KHR_materials_transmission + _volume + _ior), a box with
     KHR_materials_variants "red" (its default), "blue" and "glass", a lacquered box
     (KHR_materials_clearcoat) and a velvet one (KHR_materials_sheen); a directional light."""
-    import base64
 
     parts = [
         box((0.0, 0.0, -1.5), (6.0, 4.0, 0.1)),  # the wall
@@ -346,20 +357,11 @@ def khr_materials(path: Path) -> None:
             ("NORMAL", nor.astype(np.float32)),
             ("indices", idx.astype(np.uint16)),
         ):
-            blob.extend(b"\0" * (-len(blob) % 4))
-            data = array.tobytes()
-            views.append({"buffer": 0, "byteOffset": len(blob), "byteLength": len(data)})
-            blob.extend(data)
-            accessor = {
-                "bufferView": len(views) - 1,
-                "componentType": 5126 if array.dtype == np.float32 else 5123,
-                "count": int(array.shape[0]),
-                "type": "VEC3" if array.ndim == 2 else "SCALAR",
-            }
+            kind = "VEC3" if array.ndim == 2 else "SCALAR"
+            extra = {}
             if name == "POSITION":
-                accessor.update(min=array.min(0).tolist(), max=array.max(0).tolist())
-            accessors.append(accessor)
-            attributes[name] = len(accessors) - 1
+                extra = {"min": array.min(0).tolist(), "max": array.max(0).tolist()}
+            attributes[name] = add_accessor(blob, views, accessors, array, kind, **extra)
         primitive = {
             "attributes": {"POSITION": attributes["POSITION"], "NORMAL": attributes["NORMAL"]},
             "indices": attributes["indices"],
@@ -448,12 +450,7 @@ def khr_materials(path: Path) -> None:
             lacquer,
             velvet,
         ],
-        "buffers": [
-            {
-                "byteLength": len(blob),
-                "uri": "data:application/octet-stream;base64," + base64.b64encode(blob).decode(),
-            }
-        ],
+        "buffers": [embedded_buffer(blob)],
         "bufferViews": views,
         "accessors": accessors,
     }
