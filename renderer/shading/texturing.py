@@ -278,20 +278,8 @@ class MaterialMaps:
                 continue
             sub_vis = vis if full else take_visibility(vis, idx)
             sl = lerp if full else PixelInterpolator(self.geometry.faces, sub_vis)
-            surface = self._pixel_surface(material, sub_vis, sl, normals[:, idx])
-            it = slot[idx]
-            base = self.table.base[:, it]
-            if vertex_color is not None:
-                base = base * vertex_color[:, idx]
-            base, metallic, roughness, scale, normal = apply_maps(
-                material,
-                surface,
-                base,
-                self.table.metallic[it],
-                self.table.roughness[it],
-                self.settings,
-                self.max_texture_pixels,
-            )
+            it, _, maps = self._maps_at(material, sub_vis, sl, slot, idx, vertex_color, normals)
+            base, metallic, roughness, scale, normal = maps
             sub = material_terms(self.table, it, base, metallic, roughness)
             for name in ("ke", "kd", "ks", "shininess"):
                 if name in scale:
@@ -335,20 +323,10 @@ class MaterialMaps:
                 continue
             sub_vis = take_visibility(vis, idx)
             lerp = PixelInterpolator(self.geometry.faces, sub_vis)
-            surface = self._pixel_surface(material, sub_vis, lerp, normals[:, idx])
-            it = slot[idx]
-            base = self.table.base[:, it]
-            if vertex_color is not None:
-                base = base * vertex_color[:, idx]
-            base, metallic, *_ = apply_maps(
-                material,
-                surface,
-                base,
-                self.table.metallic[it],
-                self.table.roughness[it],
-                self.settings,
-                self.max_texture_pixels,
+            it, surface, maps = self._maps_at(
+                material, sub_vis, lerp, slot, idx, vertex_color, normals
             )
+            base, metallic, *_ = maps
             if out is kt:
                 out = np.array(kt, np.float32)
             out[:, idx] = gltf_transmittance(
@@ -363,6 +341,40 @@ class MaterialMaps:
                 fresnel = f0 + (f90 - f0) * m
                 out[:, idx] = np.where(pbr, out[:, idx] * (1.0 - fresnel), out[:, idx])
         return out
+
+    def _maps_at(
+        self,
+        material: Material,
+        vis: Visibility,
+        lerp: PixelInterpolator,
+        slot: np.ndarray,
+        idx: np.ndarray | slice,
+        vertex_color: np.ndarray | None,
+        normals: np.ndarray,
+    ) -> tuple[
+        np.ndarray,
+        PixelSurface,
+        tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray], np.ndarray],
+    ]:
+        """``material``'s maps at the chunk's pixels ``idx`` (``vis`` and ``lerp`` already
+        taken at them): their material slots (K',), their surface, and :func:`apply_maps`'s
+        base colour (times the vertex colours (4, K) when given), metallic, roughness, scales
+        and normals."""
+        surface = self._pixel_surface(material, vis, lerp, normals[:, idx])
+        it = slot[idx]
+        base = self.table.base[:, it]
+        if vertex_color is not None:
+            base = base * vertex_color[:, idx]
+        maps = apply_maps(
+            material,
+            surface,
+            base,
+            self.table.metallic[it],
+            self.table.roughness[it],
+            self.settings,
+            self.max_texture_pixels,
+        )
+        return it, surface, maps
 
     def _pixel_surface(
         self, material: Material, vis: Visibility, lerp: PixelInterpolator, normals: np.ndarray
