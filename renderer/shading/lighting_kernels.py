@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from renderer.kernel_math import power
 from renderer.kernels import with_serial_twins
 from renderer.shading.pbr_kernels import pbr_direct
 
@@ -20,6 +21,55 @@ none), cos_outer, cone scale."""
 
 
 @njit(cache=True, inline="always")
+def light_row(lights, i):
+    """Light i's packed row as the scalars :func:`incidence_at` takes: kind (int), position
+    (3) and direction (3) float32, has a range (bool), range, cos_outer, cone scale float32."""
+    return (
+        int(lights[i, 0]),
+        np.float32(lights[i, 4]),
+        np.float32(lights[i, 5]),
+        np.float32(lights[i, 6]),
+        np.float32(lights[i, 7]),
+        np.float32(lights[i, 8]),
+        np.float32(lights[i, 9]),
+        lights[i, 10] > 0,
+        np.float32(lights[i, 10]),
+        np.float32(lights[i, 11]),
+        np.float32(lights[i, 12]),
+    )
+
+
+@njit(cache=True, inline="always")
+def incidence_at(kind, qx, qy, qz, dx, dy, dz, has_range, rng, cos_outer, cone_scale, px, py, pz):
+    """:func:`light_incidence` of a light given as :func:`light_row`'s scalars (a block pass
+    reads the row once, outside its loop over pixels; inside, the kind is a branch on a
+    loop-invariant value, the range window and the cone selects of exact factors of 1)."""
+    one = np.float32(1.0)
+    zero = np.float32(0.0)
+    weight = one
+    if kind == DIRECTIONAL:
+        lx, ly, lz = -dx, -dy, -dz
+    else:
+        lx = qx - px
+        ly = qy - py
+        lz = qz - pz
+        dist2 = max(lx * lx + ly * ly + lz * lz, np.float32(1e-12))
+        inv_dist = one / np.sqrt(dist2)
+        lx, ly, lz = lx * inv_dist, ly * inv_dist, lz * inv_dist
+        weight = inv_dist * inv_dist
+        if has_range:
+            ratio = dist2 * inv_dist / rng
+            window = min(max(one - ratio**4, zero), one)
+            weight = weight * window * window
+        if kind == SPOT:
+            cd = -(lx * dx + ly * dy + lz * dz)
+            cone = (cd - cos_outer) * cone_scale
+            cone = min(max(cone, zero), one)
+            weight = weight * cone * cone
+    return lx, ly, lz, weight
+
+
+@njit(cache=True, inline="always")
 def light_incidence(lights, i, px, py, pz):
     """Light i at one point: the unit vector L towards it and its weight w (1 / d² and the
     range window for point and spot lights, the cone falloff for spots; 1 for directional
@@ -28,36 +78,22 @@ def light_incidence(lights, i, px, py, pz):
     Returns:
         (lx, ly, lz, w) float32.
     """
-    one = np.float32(1.0)
-    zero = np.float32(0.0)
-    kind = int(lights[i, 0])
-    weight = one
-    if kind == DIRECTIONAL:
-        lx = np.float32(-lights[i, 7])
-        ly = np.float32(-lights[i, 8])
-        lz = np.float32(-lights[i, 9])
-    else:
-        lx = np.float32(lights[i, 4]) - px
-        ly = np.float32(lights[i, 5]) - py
-        lz = np.float32(lights[i, 6]) - pz
-        dist2 = max(lx * lx + ly * ly + lz * lz, np.float32(1e-12))
-        inv_dist = one / np.sqrt(dist2)
-        lx, ly, lz = lx * inv_dist, ly * inv_dist, lz * inv_dist
-        weight = inv_dist * inv_dist
-        if lights[i, 10] > 0:
-            ratio = dist2 * inv_dist / np.float32(lights[i, 10])
-            window = min(max(one - ratio**4, zero), one)
-            weight = weight * window * window
-        if kind == SPOT:
-            cd = -(
-                lx * np.float32(lights[i, 7])
-                + ly * np.float32(lights[i, 8])
-                + lz * np.float32(lights[i, 9])
-            )
-            cone = (cd - np.float32(lights[i, 11])) * np.float32(lights[i, 12])
-            cone = min(max(cone, zero), one)
-            weight = weight * cone * cone
-    return lx, ly, lz, weight
+    kind, qx, qy, qz, dx, dy, dz, has_range, rng, cos_outer, cone_scale = light_row(lights, i)
+    return incidence_at(
+        kind, qx, qy, qz, dx, dy, dz, has_range, rng, cos_outer, cone_scale, px, py, pz
+    )
+
+
+@njit(cache=True, inline="always")
+def lobe_cosine(blinn, nx, ny, nz, vx, vy, vz, lx, ly, lz, n_dot_l):
+    """The specular lobe's cosine: V·R, R = 2 (N·L) N − L (Phong), or N·H, H = (V + L) / |V + L|
+    (Blinn–Phong); float32 as renderer.shading.lighting."""
+    if blinn:
+        hx, hy, hz = vx + lx, vy + ly, vz + lz
+        inv_h = np.float32(1.0) / np.sqrt(max(hx * hx + hy * hy + hz * hz, np.float32(1e-20)))
+        return (nx * hx + ny * hy + nz * hz) * inv_h
+    two = np.float32(2.0) * n_dot_l
+    return vx * (two * nx - lx) + vy * (two * ny - ly) + vz * (two * nz - lz)
 
 
 @njit(cache=True, inline="always")
@@ -65,17 +101,10 @@ def light_weights(lights, i, px, py, pz, nx, ny, nz, vx, vy, vz, exponent, blinn
     """Light i's (diffuse, specular) weights at one point: max(N·L, 0) S_i w and
     max(V·R, 0)^n S_i w (0 where N·L ≤ 0; Blinn–Phong: N·H), w the distance and cone falloff,
     ``shade`` the shadow factor S_i. Float32 as renderer.shading.lighting."""
-    one = np.float32(1.0)
     zero = np.float32(0.0)
     lx, ly, lz, weight = light_incidence(lights, i, px, py, pz)
     n_dot_l = nx * lx + ny * ly + nz * lz
-    if blinn:
-        hx, hy, hz = vx + lx, vy + ly, vz + lz
-        inv_h = one / np.sqrt(max(hx * hx + hy * hy + hz * hz, np.float32(1e-20)))
-        spec_dot = (nx * hx + ny * hy + nz * hz) * inv_h
-    else:
-        two = np.float32(2.0) * n_dot_l
-        spec_dot = vx * (two * nx - lx) + vy * (two * ny - ly) + vz * (two * nz - lz)
+    spec_dot = lobe_cosine(blinn, nx, ny, nz, vx, vy, vz, lx, ly, lz, n_dot_l)
     lit = max(n_dot_l, zero)
     base = max(spec_dot, zero)
     # 0^n = 0 for n > 0 exactly: the call to powf (and the spill of every live register
@@ -90,6 +119,81 @@ def light_weights(lights, i, px, py, pz, nx, ny, nz, vx, vy, vz, exponent, blinn
             spec = zero
     weight = weight * shade
     return lit * weight, spec * weight
+
+
+@njit(cache=True, inline="always")
+def _light_block_pass(
+    kind, blinn, row, r0, r1, r2, m, px, py, pz, nx, ny, nz, vx, vy, vz, exponent, shade,
+    dif0, dif1, dif2, spe0, spe1, spe2,
+):  # fmt: skip  # noqa: ANN001
+    """:func:`light_block`'s loop for one (kind, blinn) pair (the caller's branches on them
+    dominate the loop, so the loop body has none of its own). ``row``: :func:`light_row`'s
+    tuple. (At most 30 arguments: CPython passes a longer call as ``*args``, which numba
+    does not inline.)"""
+    zero = np.float32(0.0)
+    _, qx, qy, qz, dx, dy, dz, has_range, rng, cos_outer, cone_scale = row
+    for p in range(m):
+        lx, ly, lz, weight = incidence_at(
+            kind, qx, qy, qz, dx, dy, dz, has_range, rng, cos_outer, cone_scale,
+            px[p], py[p], pz[p],
+        )  # fmt: skip
+        x, y, z = nx[p], ny[p], nz[p]
+        n_dot_l = x * lx + y * ly + z * lz
+        spec_dot = lobe_cosine(blinn, x, y, z, vx[p], vy[p], vz[p], lx, ly, lz, n_dot_l)
+        lit = max(n_dot_l, zero)
+        lobe = power(max(spec_dot, zero), exponent[p])
+        # flushed below 2^-126 as light_weights does, in float64 (a subnormal float32 result
+        # of the conversion would take the microcode assist the flush avoids)
+        lobe = 0.0 if lobe < FLT_MIN else lobe
+        spec = np.float32(lobe) if n_dot_l > 0 else zero
+        weight = weight * shade[p]
+        lit = lit * weight
+        spec = spec * weight
+        dif0[p] += lit * r0
+        dif1[p] += lit * r1
+        dif2[p] += lit * r2
+        spe0[p] += spec * r0
+        spe1[p] += spec * r1
+        spe2[p] += spec * r2
+
+
+@njit(cache=True, inline="always")
+def light_block(
+    lights, i, blinn, m, px, py, pz, nx, ny, nz, vx, vy, vz, exponent, shade,
+    dif0, dif1, dif2, spe0, spe1, spe2,
+):  # fmt: skip  # noqa: ANN001
+    """Adds light i's diffuse and specular terms (:func:`light_weights` times its radiance, per
+    channel) at the first m points of a block, given as (≥ m,) float32 arrays (points P,
+    unit normals N facing the viewer, unit view directions V, exponents n, shadow factors),
+    to dif0..2 and spe0..2: one branch-free loop that LLVM vectorizes (the lobe by
+    kernel_math.power instead of powf; the same results within a few float32 ulps)."""
+    row = light_row(lights, i)
+    kind = row[0]
+    r0 = np.float32(lights[i, 1])
+    r1 = np.float32(lights[i, 2])
+    r2 = np.float32(lights[i, 3])
+    if kind == DIRECTIONAL:
+        if blinn:
+            _light_block_pass(
+                DIRECTIONAL, True, row, r0, r1, r2, m, px, py, pz, nx, ny, nz, vx, vy, vz,
+                exponent, shade, dif0, dif1, dif2, spe0, spe1, spe2,
+            )  # fmt: skip
+        else:
+            _light_block_pass(
+                DIRECTIONAL, False, row, r0, r1, r2, m, px, py, pz, nx, ny, nz, vx, vy, vz,
+                exponent, shade, dif0, dif1, dif2, spe0, spe1, spe2,
+            )  # fmt: skip
+    elif blinn:
+        _light_block_pass(
+            kind, True, row, r0, r1, r2, m, px, py, pz, nx, ny, nz, vx, vy, vz,
+            exponent, shade, dif0, dif1, dif2, spe0, spe1, spe2,
+        )  # fmt: skip
+    else:
+        _light_block_pass(
+            kind, False, row, r0, r1, r2, m, px, py, pz, nx, ny, nz, vx, vy, vz,
+            exponent, shade, dif0, dif1, dif2, spe0, spe1, spe2,
+        )  # fmt: skip
+
 
 
 @njit(cache=True, parallel=True)
