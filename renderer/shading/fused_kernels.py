@@ -9,15 +9,23 @@ that the threads' shares each cover the whole frame):
 2. each slot is sampled for the block by the texture kernel's own filter loops
    (:mod:`renderer.textures.sampling_kernels` ``_block_*``: the same code, the same results),
    the block's pixels grouped by texture reference;
-3. per pixel, all in registers: the normal (interpolated, normalized, facing the viewer,
-   normal-mapped), the vertex colour, the base colour and every map applied to it, the Phong
-   terms (:mod:`renderer.shading.phong`, compiled as it is), the light sums (directional,
-   point and spot lights, Phong or Blinn–Phong, shadow maps with 2 × 2 PCF), the environment
-   reflection, the alpha mask, and the premultiplied colour and the output normal written.
+3. per sub-block of :data:`SUB` pixels, in passes over per-block scratch rows (one float32
+   array, :data:`FIELDS` rows at constant offsets): (a) the normal and position interpolated
+   (gathers); (b) the normal normalized and turned to the viewer, the view direction (a
+   vectorized loop); (c) per pixel, the vertex colour, the base colour and every map applied
+   to it, the normal map, the Phong terms (:mod:`renderer.shading.phong`, compiled as it is),
+   the alpha mask and the output normal; the ``normals`` and ``unlit`` colours and the PBR
+   ones (its lights per pixel) written here; (d) per light, the Phong or Blinn–Phong sums of
+   the sub-block (directional, point and spot lights: one branch-free loop that LLVM
+   vectorizes, :func:`renderer.shading.lighting_kernels.light_block`, the specular power by
+   :func:`renderer.kernel_math.power` instead of a ``powf`` call), after a scalar pass of
+   the shadow-map lookups (2 × 2 PCF) where the light has maps; (e) the colour: the terms and
+   sums combined, the environment reflection, premultiplied alpha.
 
 The per-pixel arithmetic repeats the numpy reference's float32 (and, where it promotes,
 float64) operations in the same order, so the two agree to rounding (tests/test_kernels.py
-compares them within 1e-5).
+compares them within 1e-5); the specular power differs from ``powf`` by a few float32 ulps.
+``error_model="numpy"``: a division has no zero check (a branch that keeps a loop scalar).
 """
 
 from __future__ import annotations
@@ -168,9 +176,16 @@ def _lerp3(a, c, i0, i1, i2, w1, w2):
 
 
 @njit(cache=True, inline="always")
-def _sum3(a, c, i0, i1, i2, w0, w1, w2):
-    """a0 w0 + a1 w1 + a2 w2 of channel c (derivatives)."""
-    return a[c, i0] * w0 + a[c, i1] * w1 + a[c, i2] * w2
+def _lerp3_set(a, s, c, i0, i1, i2, w1, w2):
+    """:func:`_lerp3` of channel c of set s of a (S, C, V) array."""
+    a0 = a[s, c, i0]
+    return a0 + w1 * (a[s, c, i1] - a0) + w2 * (a[s, c, i2] - a0)
+
+
+@njit(cache=True, inline="always")
+def _sum3_set(a, s, c, i0, i1, i2, w0, w1, w2):
+    """a0 w0 + a1 w1 + a2 w2 of channel c of set s of a (S, C, V) array (derivatives)."""
+    return a[s, c, i0] * w0 + a[s, c, i1] * w1 + a[s, c, i2] * w2
 
 
 @njit(cache=True, inline="always")
@@ -396,9 +411,11 @@ def shade_kernel(
                     continue
                 used[s] = True
                 slot_ref[s, p] = r
-                uv = uvs[np.int64(refs[r, 4])]
-                u = _lerp3(uv, 0, i0, i1, i2, w1, w2)
-                v = _lerp3(uv, 1, i0, i1, i2, w1, w2)
+                # the uv set indexed in place (a view of it per pixel cost two atomic
+                # reference count updates)
+                uv_set = np.int64(refs[r, 4])
+                u = _lerp3_set(uvs, uv_set, 0, i0, i1, i2, w1, w2)
+                v = _lerp3_set(uvs, uv_set, 1, i0, i1, i2, w1, w2)
                 transform = refs[r, 5] > 0
                 if transform:
                     l00, l01 = np.float32(refs[r, 6]), np.float32(refs[r, 7])
@@ -412,10 +429,10 @@ def shade_kernel(
                 if has_d:
                     d0, d1, d2 = dbary_dx[k, 0], dbary_dx[k, 1], dbary_dx[k, 2]
                     e0, e1, e2 = dbary_dy[k, 0], dbary_dy[k, 1], dbary_dy[k, 2]
-                    ux = _sum3(uv, 0, i0, i1, i2, d0, d1, d2)
-                    vx = _sum3(uv, 1, i0, i1, i2, d0, d1, d2)
-                    uy = _sum3(uv, 0, i0, i1, i2, e0, e1, e2)
-                    vy = _sum3(uv, 1, i0, i1, i2, e0, e1, e2)
+                    ux = _sum3_set(uvs, uv_set, 0, i0, i1, i2, d0, d1, d2)
+                    vx = _sum3_set(uvs, uv_set, 1, i0, i1, i2, d0, d1, d2)
+                    uy = _sum3_set(uvs, uv_set, 0, i0, i1, i2, e0, e1, e2)
+                    vy = _sum3_set(uvs, uv_set, 1, i0, i1, i2, e0, e1, e2)
                     if transform:
                         ux, vx = ux * l00 + vx * l10, ux * l01 + vx * l11
                         uy, vy = uy * l00 + vy * l10, uy * l01 + vy * l11
@@ -752,14 +769,8 @@ def shade_kernel(
                         fields[_SHADE + p] = _F1
                     shaded = False
                 light_block(
-                    lights, i, blinn, n_sub,
-                    fields[_PX : _PX + SUB], fields[_PY : _PY + SUB], fields[_PZ : _PZ + SUB],
-                    fields[_NX : _NX + SUB], fields[_NY : _NY + SUB], fields[_NZ : _NZ + SUB],
-                    fields[_VX : _VX + SUB], fields[_VY : _VY + SUB], fields[_VZ : _VZ + SUB],
-                    fields[_SHIN : _SHIN + SUB], fields[_SHADE : _SHADE + SUB],
-                    fields[_DIF0 : _DIF0 + SUB], fields[_DIF1 : _DIF1 + SUB],
-                    fields[_DIF2 : _DIF2 + SUB], fields[_SPE0 : _SPE0 + SUB],
-                    fields[_SPE1 : _SPE1 + SUB], fields[_SPE2 : _SPE2 + SUB],
+                    lights, i, blinn, n_sub, fields, _PX, _PY, _PZ, _NX, _NY, _NZ, _VX, _VY,
+                    _VZ, _SHIN, _SHADE, _DIF0, _DIF1, _DIF2, _SPE0, _SPE1, _SPE2,
                 )  # fmt: skip
             # (e) K_E + K_A I_AL + K_D Σ diffuse + K_S Σ specular (+ the environment), × alpha
             for p in range(n_sub):

@@ -123,7 +123,7 @@ def light_weights(lights, i, px, py, pz, nx, ny, nz, vx, vy, vz, exponent, blinn
 
 @njit(cache=True, inline="always")
 def _light_block_pass(
-    kind, blinn, row, r0, r1, r2, m, px, py, pz, nx, ny, nz, vx, vy, vz, exponent, shade,
+    kind, blinn, row, r0, r1, r2, m, f, px, py, pz, nx, ny, nz, vx, vy, vz, exponent, shade,
     dif0, dif1, dif2, spe0, spe1, spe2,
 ):  # fmt: skip  # noqa: ANN001
     """:func:`light_block`'s loop for one (kind, blinn) pair (the caller's branches on them
@@ -135,38 +135,44 @@ def _light_block_pass(
     for p in range(m):
         lx, ly, lz, weight = incidence_at(
             kind, qx, qy, qz, dx, dy, dz, has_range, rng, cos_outer, cone_scale,
-            px[p], py[p], pz[p],
+            f[px + p], f[py + p], f[pz + p],
         )  # fmt: skip
-        x, y, z = nx[p], ny[p], nz[p]
+        x, y, z = f[nx + p], f[ny + p], f[nz + p]
         n_dot_l = x * lx + y * ly + z * lz
-        spec_dot = lobe_cosine(blinn, x, y, z, vx[p], vy[p], vz[p], lx, ly, lz, n_dot_l)
+        spec_dot = lobe_cosine(
+            blinn, x, y, z, f[vx + p], f[vy + p], f[vz + p], lx, ly, lz, n_dot_l
+        )
         lit = max(n_dot_l, zero)
-        lobe = power(max(spec_dot, zero), exponent[p])
+        lobe = power(max(spec_dot, zero), f[exponent + p])
         # flushed below 2^-126 as light_weights does, in float64 (a subnormal float32 result
         # of the conversion would take the microcode assist the flush avoids)
         lobe = 0.0 if lobe < FLT_MIN else lobe
         spec = np.float32(lobe) if n_dot_l > 0 else zero
-        weight = weight * shade[p]
+        weight = weight * f[shade + p]
         lit = lit * weight
         spec = spec * weight
-        dif0[p] += lit * r0
-        dif1[p] += lit * r1
-        dif2[p] += lit * r2
-        spe0[p] += spec * r0
-        spe1[p] += spec * r1
-        spe2[p] += spec * r2
+        f[dif0 + p] += lit * r0
+        f[dif1 + p] += lit * r1
+        f[dif2 + p] += lit * r2
+        f[spe0 + p] += spec * r0
+        f[spe1 + p] += spec * r1
+        f[spe2 + p] += spec * r2
 
 
 @njit(cache=True, inline="always")
 def light_block(
-    lights, i, blinn, m, px, py, pz, nx, ny, nz, vx, vy, vz, exponent, shade,
+    lights, i, blinn, m, f, px, py, pz, nx, ny, nz, vx, vy, vz, exponent, shade,
     dif0, dif1, dif2, spe0, spe1, spe2,
 ):  # fmt: skip  # noqa: ANN001
     """Adds light i's diffuse and specular terms (:func:`light_weights` times its radiance, per
-    channel) at the first m points of a block, given as (≥ m,) float32 arrays (points P,
-    unit normals N facing the viewer, unit view directions V, exponents n, shadow factors),
-    to dif0..2 and spe0..2: one branch-free loop that LLVM vectorizes (the lobe by
-    kernel_math.power instead of powf; the same results within a few float32 ulps)."""
+    channel) at the first m points of a block to its sums: ``f`` a flat float32 scratch array,
+    the other arguments the offsets in it of the (≥ m,) rows of the points P, unit normals N
+    facing the viewer, unit view directions V, exponents n and shadow factors (read) and of
+    the sums dif0..2 and spe0..2 (added to). One branch-free loop that LLVM vectorizes (the
+    lobe by kernel_math.power instead of powf: the same results within a few float32 ulps);
+    one array at constant offsets (the caller's constants, inlined), so that the vectorizer
+    proves the rows apart without run-time alias checks (and no views: a view costs two
+    atomic reference count updates)."""
     row = light_row(lights, i)
     kind = row[0]
     r0 = np.float32(lights[i, 1])
@@ -175,25 +181,24 @@ def light_block(
     if kind == DIRECTIONAL:
         if blinn:
             _light_block_pass(
-                DIRECTIONAL, True, row, r0, r1, r2, m, px, py, pz, nx, ny, nz, vx, vy, vz,
+                DIRECTIONAL, True, row, r0, r1, r2, m, f, px, py, pz, nx, ny, nz, vx, vy, vz,
                 exponent, shade, dif0, dif1, dif2, spe0, spe1, spe2,
             )  # fmt: skip
         else:
             _light_block_pass(
-                DIRECTIONAL, False, row, r0, r1, r2, m, px, py, pz, nx, ny, nz, vx, vy, vz,
+                DIRECTIONAL, False, row, r0, r1, r2, m, f, px, py, pz, nx, ny, nz, vx, vy, vz,
                 exponent, shade, dif0, dif1, dif2, spe0, spe1, spe2,
             )  # fmt: skip
     elif blinn:
         _light_block_pass(
-            kind, True, row, r0, r1, r2, m, px, py, pz, nx, ny, nz, vx, vy, vz,
+            kind, True, row, r0, r1, r2, m, f, px, py, pz, nx, ny, nz, vx, vy, vz,
             exponent, shade, dif0, dif1, dif2, spe0, spe1, spe2,
         )  # fmt: skip
     else:
         _light_block_pass(
-            kind, False, row, r0, r1, r2, m, px, py, pz, nx, ny, nz, vx, vy, vz,
+            kind, False, row, r0, r1, r2, m, f, px, py, pz, nx, ny, nz, vx, vy, vz,
             exponent, shade, dif0, dif1, dif2, spe0, spe1, spe2,
         )  # fmt: skip
-
 
 
 @njit(cache=True, parallel=True)
