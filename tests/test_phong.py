@@ -155,7 +155,7 @@ def test_the_vectorized_light_pass_keeps_the_lobes_special_cases(blinn: bool) ->
     dif, spe = _light_block_sums(lights, blinn, np.zeros((3, m), np.float32), normals, views,
                                  exponent, shade)  # fmt: skip
     for c in range(3):
-        np.testing.assert_allclose(spe[c], expected, rtol=1e-6, atol=0)
+        np.testing.assert_allclose(spe[c], expected, rtol=1e-5, atol=0)  # float32 V, L: × n
         np.testing.assert_array_equal(dif[c], np.r_[np.ones(m - 2), 0.0, 0.0])
     if not blinn:
         assert spe[0, 1] == 1.0 and spe[0, 7] == np.inf  # 0^0 and 0^−1 (V·R = −0.5 → 0)
