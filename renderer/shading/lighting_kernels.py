@@ -126,9 +126,10 @@ def _light_block_pass(
     kind, blinn, row, r0, r1, r2, m, f, px, py, pz, nx, ny, nz, vx, vy, vz, exponent, shade,
     dif0, dif1, dif2, spe0, spe1, spe2,
 ):  # fmt: skip  # noqa: ANN001
-    """:func:`light_block`'s loop for one (kind, blinn) pair (the caller's branches on them
-    dominate the loop, so the loop body has none of its own). ``row``: :func:`light_row`'s
-    tuple. (At most 30 arguments: CPython passes a longer call as ``*args``, which numba
+    """:func:`light_block`'s loop for one kind of light (the caller's branch on it dominates
+    the loop, so the loop body has none of its own; ``blinn`` is a loop-invariant select: a
+    copy of the loop per (kind, blinn) pair measured no faster and took 60 s more CPU to
+    compile). ``row``: :func:`light_row`'s tuple. (At most 30 arguments: CPython passes a longer call as ``*args``, which numba
     does not inline.)"""
     zero = np.float32(0.0)
     _, qx, qy, qz, dx, dy, dz, has_range, rng, cos_outer, cone_scale = row
@@ -179,24 +180,13 @@ def light_block(
     r1 = np.float32(lights[i, 2])
     r2 = np.float32(lights[i, 3])
     if kind == DIRECTIONAL:
-        if blinn:
-            _light_block_pass(
-                DIRECTIONAL, True, row, r0, r1, r2, m, f, px, py, pz, nx, ny, nz, vx, vy, vz,
-                exponent, shade, dif0, dif1, dif2, spe0, spe1, spe2,
-            )  # fmt: skip
-        else:
-            _light_block_pass(
-                DIRECTIONAL, False, row, r0, r1, r2, m, f, px, py, pz, nx, ny, nz, vx, vy, vz,
-                exponent, shade, dif0, dif1, dif2, spe0, spe1, spe2,
-            )  # fmt: skip
-    elif blinn:
         _light_block_pass(
-            kind, True, row, r0, r1, r2, m, f, px, py, pz, nx, ny, nz, vx, vy, vz,
+            DIRECTIONAL, blinn, row, r0, r1, r2, m, f, px, py, pz, nx, ny, nz, vx, vy, vz,
             exponent, shade, dif0, dif1, dif2, spe0, spe1, spe2,
         )  # fmt: skip
     else:
         _light_block_pass(
-            kind, False, row, r0, r1, r2, m, f, px, py, pz, nx, ny, nz, vx, vy, vz,
+            kind, blinn, row, r0, r1, r2, m, f, px, py, pz, nx, ny, nz, vx, vy, vz,
             exponent, shade, dif0, dif1, dif2, spe0, spe1, spe2,
         )  # fmt: skip
 
