@@ -175,3 +175,28 @@ def test_many_cameras_keep_the_tables_every_frame_uses() -> None:
     kinds = [k[0] for k in entry._memo]
     assert len(kinds) == MEMO_ENTRIES
     assert {"material_table", "vertex_attributes", "fused_scene_tables"} <= set(kinds)
+
+
+def test_a_million_triangle_scene_is_kept() -> None:
+    """A scene counted over the former 64 MB budget (a 500 × 500 vertex grid: 250k vertices,
+    498k triangles, as bench/scenes/sphere_1m.glb's million count 191 MB) stays prepared
+    under the default budget: the second frame is a hit, and the frame drawn afresh."""
+    from tests.helpers import mesh_scene
+
+    n = 500
+    u, v = np.meshgrid(np.linspace(-1, 1, n), np.linspace(-1, 1, n))
+    positions = np.stack([u.ravel(), v.ravel(), np.zeros(n * n)], axis=1)
+    corner = (np.arange(n - 1)[:, None] * n + np.arange(n - 1)).ravel()
+    quads = np.stack([corner, corner + 1, corner + n + 1, corner + n], axis=1)
+    indices = np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]])
+    grid = mesh_scene(positions, indices)
+    camera = {"eye": [0.0, 0.0, 2.0], "target": [0.0, 0.0, 0.0]}  # the grid fills the frame
+    settings = RenderSettings(width=24, height=24, camera=camera)
+    first = render(grid, settings)
+    (entry,) = PREPARED_SCENES._entries.values()
+    assert entry.nbytes > 64 << 20
+    hits = PREPARED_SCENES.info()["hits"]
+    assert_same(render(grid, settings), first)
+    assert PREPARED_SCENES.info()["hits"] == hits + 1
+    assert_same(first, fresh(grid, settings))
+    assert (first.labels == 1).all()

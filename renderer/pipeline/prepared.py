@@ -90,10 +90,16 @@ def scene_key(scene: Scene, settings: RenderSettings, kernels: str) -> tuple:
     return (id(scene), settings.scene, settings.material_variant, posed, kernels)
 
 
+PREPARED_SCENE_BYTES = 256 << 20
+"""The default budget: a million-triangle scene (bench/scenes/sphere_1m.glb, 500k vertices)
+counts 191 MB and is kept, which saves its 35-45 ms gather every frame; 64 MB (the former
+budget) re-prepared it each frame."""
+
+
 class PreparedScenes(BoundedLRU[tuple, PreparedScene]):
     """The process's prepared scenes by :func:`scene_key` (see the module's docstring)."""
 
-    def __init__(self, max_bytes: int = 64 << 20, max_entries: int = 16):
+    def __init__(self, max_bytes: int = PREPARED_SCENE_BYTES, max_entries: int = 16):
         super().__init__(
             lambda p: p.nbytes, keep_oversized=False, max_entries=max_entries, max_bytes=max_bytes
         )
