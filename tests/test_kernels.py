@@ -22,7 +22,7 @@ from renderer.kernels import (
     serial_kernels,
 )
 from renderer.outputs import color_to_rgba8
-from renderer.pipeline.clip import clip_triangles, guard_band
+from renderer.pipeline.clip import clip_triangles, clip_world_triangles, guard_band
 from renderer.pipeline.geometry import to_clip
 from renderer.pipeline.rasterize import coverage_count, painter_order, rasterize, setup_triangles
 from renderer.render import render
@@ -335,6 +335,51 @@ def _random_setup(seed: int, n: int, width: int, height: int, cull: bool):  # no
     tris = clip_triangles(clip, faces, guard_band(width, height))
     cull_back = np.ones(n, bool) if cull else None
     return [setup_triangles(tris, width, height, True, cull_back, kernels=k) for k in KERNELS]
+
+
+def _camera_matrices(width: int, height: int, far: bool) -> tuple[np.ndarray, np.ndarray]:
+    """A view looking down -z from the origin; a 0.1-10 (or infinite) perspective projection."""
+    f = 1.0 / np.tan(0.4)
+    p22, p23 = (-1.02, -0.202) if far else (-1.0, -0.2)
+    proj = np.array([[f * height / width, 0, 0, 0], [0, f, 0, 0], [0, 0, p22, p23], [0, 0, -1, 0]])
+    return np.eye(4), proj
+
+
+@pytest.mark.parametrize("far", [True, False])
+def test_clip_world_triangles_is_the_reference(far: bool):
+    """The one-pass kernel (clip positions and both outcodes) and the compaction give the
+    reference's arrays, and the hand-placed triangles land where the planes say: inside (kept,
+    also when partly outside the viewport but inside the guard band), behind the camera,
+    beyond the guard band or the far plane (rejected), across the near plane (cut); a vertex
+    whose clip coordinates overflow takes the planes' dot products in both."""
+    rng = np.random.default_rng(5)
+    n = 2000
+    centres = rng.uniform(-4, 4, (n, 1, 3)) * [1, 1, 1.5] + [0, 0, -5]
+    random = centres + rng.normal(0, 1.5, (n, 3, 3))
+    placed = [
+        [[-0.1, 0, -2], [0.1, 0, -2], [0, 0.1, -2]],  # inside: kept
+        [[1.0, 0, -2], [1.2, 0, -2], [1.1, 0.1, -2]],  # right of the viewport, in the guard band
+        [[-0.1, 0, 2], [0.1, 0, 2], [0, 0.1, 2]],  # behind the camera: rejected
+        [[-0.1, 0, 0.5], [0.1, 0, -2], [0, 0.1, -2]],  # across the near plane: cut
+        [[1e4, 0, -2], [1.1e4, 0, -2], [1e4, 1, -2]],  # beyond the guard band: rejected
+        [[-0.1, 0, -20], [0.1, 0, -20], [0, 0.1, -20]],  # beyond the far plane (if any)
+        [[0, 0, -2], [1e308, 1e308, -2], [0, 1, -2]],  # overflows to inf in clip space
+    ]
+    vertices = np.concatenate([np.asarray(placed, float), random]).reshape(-1, 3)
+    faces = np.arange(vertices.shape[0]).reshape(-1, 3)
+    view, proj = _camera_matrices(160, 120, far)
+    guard = guard_band(160, 120)
+    with np.errstate(over="ignore", invalid="ignore"):  # the overflowing vertex, in numpy
+        a, b = [clip_world_triangles(vertices, faces, view, proj, guard, far, k) for k in KERNELS]
+    for name in ("vertices", "faces", "kept", "pieces", "piece_source", "piece_bary"):
+        assert np.array_equal(getattr(a, name), getattr(b, name), equal_nan=True), name
+    assert b.kept[:2].tolist() == [0, 1]
+    assert 2 not in b.kept and 2 not in b.piece_source
+    assert 3 in b.piece_source and 4 not in b.kept and 4 not in b.piece_source
+    assert (5 in b.kept) is not far
+    assert 100 < b.unclipped < n and b.piece_source.size > 10  # every kind among the random
+    inside = clip_world_triangles(vertices[:3], faces[:1], view, proj, guard, far, "numba")
+    assert inside.faces is not None and inside.kept.tolist() == [0]
 
 
 @pytest.mark.parametrize("cull", [False, True])

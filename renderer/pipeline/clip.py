@@ -15,6 +15,7 @@ import numpy as np
 
 from renderer.kernels import resolve_kernels
 from renderer.pipeline import vertex_kernels
+from renderer.pipeline.geometry import clip_matrix, to_clip
 
 
 @dataclass
@@ -108,20 +109,79 @@ def clip_triangles(
     # Outcodes: one bit per plane a vertex is outside of.
     view_code = outcodes(clip_vertices, viewport, kernels)
     guard_code = outcodes(clip_vertices, planes, kernels)
+    return _clip_classified(clip_vertices, faces, view_code, guard_code, planes, kernels)
+
+
+def clip_world_triangles(
+    positions: np.ndarray,
+    faces: np.ndarray,
+    view: np.ndarray,
+    projection: np.ndarray,
+    guard: float,
+    far: bool = True,
+    kernels: str | None = None,
+) -> ClippedTriangles:
+    """World-space triangles to clip space (:func:`renderer.pipeline.geometry.to_clip`),
+    clipped (:func:`clip_triangles`): the same arrays, where the compiled kernels transform
+    every vertex and take both its outcodes in one pass.
+
+    Args:
+        positions: (V, 3) float64 world positions; faces: (T, 3) int64 vertex indices.
+        view, projection: (4, 4) float64 camera matrices.
+        guard, far, kernels: as :func:`clip_triangles`.
+    """
+    if resolve_kernels(kernels) != "numba":
+        clip = to_clip(positions, view, projection, kernels)
+        return clip_triangles(clip, faces, guard, far, kernels)
+    planes = clip_planes(guard, far)
+    n = positions.shape[0]
+    clip = np.empty((n, 4))
+    view_code, guard_code = np.empty(n, np.uint8), np.empty(n, np.uint8)
+    vertex_kernels.clip_codes_kernel(
+        np.ascontiguousarray(positions, np.float64),
+        clip_matrix(view, projection),
+        clip_planes(1.0, far),
+        planes,
+        float(guard),
+        bool(far),
+        clip,
+        view_code,
+        guard_code,
+    )
+    return _clip_classified(clip, faces, view_code, guard_code, planes, "numba")
+
+
+def _clip_classified(
+    clip_vertices: np.ndarray,
+    faces: np.ndarray,
+    view_code: np.ndarray,
+    guard_code: np.ndarray,
+    planes: np.ndarray,
+    kernels: str | None,
+) -> ClippedTriangles:
+    """:func:`clip_triangles` from the vertices' (V,) outcodes against the viewport and the
+    guard ``planes``."""
     if resolve_kernels(kernels) == "numba":
+        faces = np.ascontiguousarray(faces, np.int64)
         kind = np.empty(faces.shape[0], np.int8)
-        vertex_kernels.classify_kernel(view_code, guard_code, np.ascontiguousarray(faces), kind)
-        cut, kept = np.flatnonzero(kind == 2), np.flatnonzero(kind == 1)
+        n_kept, n_cut = vertex_kernels.classify_kernel(view_code, guard_code, faces, kind)
+        if n_kept == faces.shape[0]:  # all inside the guard band (often): no copy
+            kept, kept_faces, cut = np.arange(n_kept), faces, np.zeros(0, np.int64)
+        else:
+            kept, kept_faces = np.empty(n_kept, np.int64), np.empty((n_kept, 3), np.int64)
+            cut = np.empty(n_cut, np.int64)
+            vertex_kernels.split_kinds_kernel(kind, faces, kept, kept_faces, cut)
     else:
         vc, gc = view_code[faces], guard_code[faces]
         rejected = (vc[:, 0] & vc[:, 1] & vc[:, 2]) != 0
         crossing = (gc[:, 0] | gc[:, 1] | gc[:, 2]) != 0
         cut = np.flatnonzero(~rejected & crossing)
         kept = np.flatnonzero(~rejected & ~crossing)
+        kept_faces = faces[kept]
 
     empty = ClippedTriangles(
         clip_vertices,
-        faces[kept],
+        kept_faces,
         kept,
         np.zeros((0, 3, 4)),
         np.zeros(0, np.int64),

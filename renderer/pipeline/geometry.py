@@ -394,6 +394,11 @@ def transform_instances(
     out[_rows(np.asarray(first_row, np.int64), p.shape[0]), :3] = values.reshape(-1, 3)
 
 
+def clip_matrix(view: np.ndarray, projection: np.ndarray) -> np.ndarray:
+    """(4, 4) float64 ``projection · view``: world → clip space."""
+    return np.ascontiguousarray(projection @ view, np.float64)
+
+
 def to_clip(
     positions: np.ndarray, view: np.ndarray, projection: np.ndarray, kernels: str | None = None
 ) -> np.ndarray:
@@ -402,7 +407,7 @@ def to_clip(
     Each coordinate is ``x·m0 + y·m1 + z·m2 + m3`` summed left to right (no BLAS, whose fused
     multiply-adds would round differently from the compiled kernel).
     """
-    m = np.ascontiguousarray(projection @ view, np.float64)
+    m = clip_matrix(view, projection)
     positions = np.ascontiguousarray(positions, np.float64)
     if resolve_kernels(kernels) == "numba":
         out = np.empty((positions.shape[0], 4))

@@ -26,9 +26,9 @@ from renderer.kernels import (
 )
 from renderer.pipeline.bands import BandDrawer, band_ranges
 from renderer.pipeline.camera import ViewCamera, resolve_camera
-from renderer.pipeline.clip import ClippedTriangles, clip_triangles, guard_band
+from renderer.pipeline.clip import ClippedTriangles, clip_world_triangles, guard_band
 from renderer.pipeline.composite import Frame, background_color
-from renderer.pipeline.geometry import WorldGeometry, to_clip
+from renderer.pipeline.geometry import WorldGeometry
 from renderer.pipeline.hidden_surface import bsp_paint_list, newell_paint_list
 from renderer.pipeline.lines import expand_lines_and_points
 from renderer.pipeline.outlines import draw_outlines
@@ -289,10 +289,11 @@ def transform_and_clip(
     geometry: WorldGeometry, camera: ViewCamera, width: int, height: int, kernels: str
 ) -> ClippedTriangles:
     """The triangles in clip space, clipped to near, far and the guard band."""
-    clip = to_clip(geometry.positions, camera.view, camera.projection, kernels)
-    return clip_triangles(
-        clip,
+    return clip_world_triangles(
+        geometry.positions,
         geometry.faces,
+        camera.view,
+        camera.projection,
         guard_band(width, height),
         far=bool(np.isfinite(camera.zfar)),
         kernels=kernels,
