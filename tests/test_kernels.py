@@ -184,7 +184,7 @@ def test_single_thread_or_tiny_frames_and_small_setups_pick_the_serial_twins():
     few, many = np.zeros((SERIAL_ITEMS, 3)), np.zeros((SERIAL_ITEMS + 1, 3))
     assert vk.to_clip_kernel.pick((few,)) is vk.to_clip_kernel.serial
     assert vk.to_clip_kernel.pick((many,)) is vk.to_clip_kernel.parallel
-    assert rk.setup_kernel.pick((None,) * 4 + (np.arange(10),)) is rk.setup_kernel.serial
+    assert rk.setup_kernel.pick((None,) * 5 + (np.arange(10),)) is rk.setup_kernel.serial
     assert rk.rasterize_kernel.pick((few,)) is rk.rasterize_kernel.parallel  # per pixel
     with serial_kernels(False):
         assert vk.to_clip_kernel.pick((few,)) is vk.to_clip_kernel.parallel

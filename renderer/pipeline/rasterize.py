@@ -779,9 +779,11 @@ def _setup_triangles_numba(
     source = np.ascontiguousarray(tris.source, np.int64)
     cull = _NONE_BOOL if cull_back is None else np.ascontiguousarray(cull_back, bool)
     unclipped = tris.unclipped
+    screen, fixed = np.empty((vertices.shape[0], 4)), np.empty((vertices.shape[0], 2))
+    rk.viewport_kernel(vertices, width, height, screen, fixed)
     keep = np.empty(source.shape[0], bool)
     rk.setup_keep_kernel(
-        vertices, faces, pieces, unclipped, source, cull, width, height, row0, row1, keep
+        screen, fixed, faces, pieces, unclipped, source, cull, width, height, row0, row1, keep
     )
     idx = np.flatnonzero(keep)
     r = idx.size
@@ -792,7 +794,8 @@ def _setup_triangles_numba(
     front = np.empty(r, bool)
     lam_plane = np.empty((6, r))
     rk.setup_kernel(
-        vertices,
+        screen,
+        fixed,
         faces,
         pieces,
         unclipped,

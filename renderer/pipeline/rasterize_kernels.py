@@ -37,20 +37,34 @@ def _viewport(x, y, z, w, half_w, half_h):  # noqa: ANN001, ANN202 - numba scala
     return (x * inv + 1.0) * half_w, (1.0 - y * inv) * half_h, z * inv, w
 
 
+@njit(cache=True, parallel=True)
+def viewport_kernel(vertices, width, height, screen, fixed):  # noqa: ANN001
+    """The viewport transform of every clip-space vertex, once (the setup kernels read it for
+    the corners of unclipped faces, three to six corners a vertex): screen (V, 4) float64
+    x, y (pixels), NDC z and w; fixed (V, 2) float64 x, y snapped to fixed point. Vertices
+    with w = 0 (the eye plane: no unclipped face has one) get zeros."""
+    half_w, half_h = 0.5 * width, 0.5 * height
+    for v in prange(vertices.shape[0]):
+        x, y, z, w = vertices[v, 0], vertices[v, 1], vertices[v, 2], vertices[v, 3]
+        if w == 0:
+            screen[v, 0], screen[v, 1], screen[v, 2], screen[v, 3] = 0.0, 0.0, 0.0, 0.0
+            fixed[v, 0], fixed[v, 1] = 0.0, 0.0
+            continue
+        sx, sy, nz, w = _viewport(x, y, z, w, half_w, half_h)
+        screen[v, 0], screen[v, 1], screen[v, 2], screen[v, 3] = sx, sy, nz, w
+        fixed[v, 0], fixed[v, 1] = np.rint(sx * SUBPIXEL), np.rint(sy * SUBPIXEL)
+
+
 @njit(cache=True, inline="always")
-def _corner(vertices, faces, pieces, unclipped, j, k):  # noqa: ANN001, ANN202
-    """Clip-space corner k of raster candidate j (an unclipped face, or a piece)."""
+def _snapped(screen, fixed, faces, pieces, unclipped, j, k, half_w, half_h):  # noqa: ANN001, ANN202
+    """Corner k of raster candidate j (an unclipped face, whose vertex
+    :func:`viewport_kernel` transformed, or a piece): screen x, y (pixels), NDC z, w, and
+    fixed-point x, y."""
     if j < unclipped:
         v = faces[j, k]
-        return vertices[v, 0], vertices[v, 1], vertices[v, 2], vertices[v, 3]
+        return screen[v, 0], screen[v, 1], screen[v, 2], screen[v, 3], fixed[v, 0], fixed[v, 1]
     p = j - unclipped
-    return pieces[p, k, 0], pieces[p, k, 1], pieces[p, k, 2], pieces[p, k, 3]
-
-
-@njit(cache=True, inline="always")
-def _snapped(vertices, faces, pieces, unclipped, j, k, half_w, half_h):  # noqa: ANN001, ANN202
-    """Corner k of candidate j: screen x, y (pixels), NDC z, w, and fixed-point x, y."""
-    x, y, z, w = _corner(vertices, faces, pieces, unclipped, j, k)
+    x, y, z, w = pieces[p, k, 0], pieces[p, k, 1], pieces[p, k, 2], pieces[p, k, 3]
     sx, sy, nz, w = _viewport(x, y, z, w, half_w, half_h)
     return sx, sy, nz, w, np.rint(sx * SUBPIXEL), np.rint(sy * SUBPIXEL)
 
@@ -68,22 +82,29 @@ def _box(fx0, fx1, fx2, fy0, fy1, fy2, width, height):  # noqa: ANN001, ANN202
 
 @njit(cache=True, parallel=True)
 def setup_keep_kernel(
-    vertices, faces, pieces, unclipped, source, cull_back, width, height, row0, row1, out_keep
+    screen, fixed, faces, pieces, unclipped, source, cull_back, width, height, row0, row1, out_keep
 ):  # noqa: ANN001
     """Pass 1 of setup: which of the U + C candidates can cover a pixel centre of rows
     [row0, row1) (the whole frame, or one tile of it: sort-first).
 
     Args:
-        vertices: (V, 4) float64 clip vertices; faces: (U, 3) int64; pieces: (C, 3, 4) float64.
+        screen, fixed: the vertices' viewport transform (:func:`viewport_kernel`); faces:
+            (U, 3) int64; pieces: (C, 3, 4) float64 clip-space corners.
         source: (U + C,) int64 source triangle; cull_back: (T,) bool, or a (0,) array.
         out_keep: (U + C,) bool, written.
     """
     half_w, half_h = 0.5 * width, 0.5 * height
     cull = cull_back.shape[0] > 0
     for j in prange(out_keep.shape[0]):
-        _, _, _, _, fx0, fy0 = _snapped(vertices, faces, pieces, unclipped, j, 0, half_w, half_h)
-        _, _, _, _, fx1, fy1 = _snapped(vertices, faces, pieces, unclipped, j, 1, half_w, half_h)
-        _, _, _, _, fx2, fy2 = _snapped(vertices, faces, pieces, unclipped, j, 2, half_w, half_h)
+        _, _, _, _, fx0, fy0 = _snapped(
+            screen, fixed, faces, pieces, unclipped, j, 0, half_w, half_h
+        )
+        _, _, _, _, fx1, fy1 = _snapped(
+            screen, fixed, faces, pieces, unclipped, j, 1, half_w, half_h
+        )
+        _, _, _, _, fx2, fy2 = _snapped(
+            screen, fixed, faces, pieces, unclipped, j, 2, half_w, half_h
+        )
         area = (fx1 - fx0) * (fy2 - fy0) - (fx2 - fx0) * (fy1 - fy0)
         keep = area != 0
         if cull and not area < 0 and cull_back[source[j]]:
@@ -105,7 +126,8 @@ def _edge(xa, ya, xb, yb, px, py):  # noqa: ANN001, ANN202
 
 @njit(cache=True, parallel=True)
 def setup_kernel(
-    vertices,
+    screen,
+    fixed,
     faces,
     pieces,
     unclipped,
@@ -131,13 +153,13 @@ def setup_kernel(
     for r in prange(idx.shape[0]):
         j = idx[r]
         sx0, sy0, nz0, w0, fx0, fy0 = _snapped(
-            vertices, faces, pieces, unclipped, j, 0, half_w, half_h
+            screen, fixed, faces, pieces, unclipped, j, 0, half_w, half_h
         )
         sx1, sy1, nz1, w1, fx1, fy1 = _snapped(
-            vertices, faces, pieces, unclipped, j, 1, half_w, half_h
+            screen, fixed, faces, pieces, unclipped, j, 1, half_w, half_h
         )
         sx2, sy2, nz2, w2, fx2, fy2 = _snapped(
-            vertices, faces, pieces, unclipped, j, 2, half_w, half_h
+            screen, fixed, faces, pieces, unclipped, j, 2, half_w, half_h
         )
         area = (fx1 - fx0) * (fy2 - fy0) - (fx2 - fx0) * (fy1 - fy0)
         front = area < 0
@@ -639,6 +661,6 @@ def covered_resolve_kernel(
 # against 16, rasterize 86 against 28, setup 63 against 18), so they run parallel there.
 with_serial_twins(
     globals(),
-    {"setup_keep_kernel": 4, "setup_kernel": 4},
-    large_arg={"setup_keep_kernel": 4, "setup_kernel": 4, "rasterize_kernel": 0},
+    {"setup_keep_kernel": 5, "setup_kernel": 5, "viewport_kernel": 0},
+    large_arg={"setup_keep_kernel": 5, "setup_kernel": 5, "rasterize_kernel": 0},
 )
