@@ -46,7 +46,10 @@ class ClippedTriangles:
 
     @property
     def source(self) -> np.ndarray:
-        """(U + C,) source triangle of every triangle: unclipped ones first, then pieces."""
+        """(U + C,) source triangle of every triangle: unclipped ones first, then pieces (not
+        to be written: ``kept`` itself when nothing was cut)."""
+        if self.piece_source.size == 0:
+            return self.kept
         return np.concatenate([self.kept, self.piece_source])
 
     def __len__(self) -> int:

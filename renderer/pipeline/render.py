@@ -44,6 +44,7 @@ from renderer.shading.environment import (
     default_environment,
     environment_from_settings,
 )
+from renderer.shading.fused import Memo
 from renderer.shading.lighting import headlight
 from renderer.shading.pbr import (
     PBR_HEADLIGHT_LUX,
@@ -185,8 +186,11 @@ def _render(
     tile = (out_y0 * s, out_y1 * s)
     margin = wireframe_margin(settings) if settings.shading == "wireframe" else 0
     drawn = (max(0, tile[0] - margin), min(height, tile[1] + margin))
+    # the tables of the prepared geometry are kept (lines and points expanded for this
+    # camera are another geometry)
+    memo = prepared.memo if geometry is prepared.geometry else None
     setup = set_up_triangles(
-        tris, geometry, camera, settings, width, height, kernels, drawn, limits
+        tris, geometry, camera, settings, width, height, kernels, drawn, limits, memo
     )
     environment = environment_from_settings(
         settings.environment, max_pixels=limits.max_texture_pixels
@@ -204,9 +208,7 @@ def _render(
         limits.max_texture_pixels,
         environment,
         ibl_environment,
-        # the tables of the prepared geometry are kept (lines and points expanded for this
-        # camera are another geometry)
-        memo=prepared.memo if geometry is prepared.geometry else None,
+        memo=memo,
     )
     laps.lap("triangle_setup")
 
@@ -310,11 +312,13 @@ def set_up_triangles(
     kernels: str,
     rows: tuple[int, int] | None = None,
     limits: Limits | None = None,
+    memo: Memo | None = None,
 ) -> RasterSetup:
     """The rasterizer's triangle setup: back faces culled where asked (not of double-sided
     materials), drawing order for the painter's algorithm, the paint list of the ``newell``
     and ``bsp`` modes; only the triangles overlapping ``rows`` (supersampled rows [y0, y1))
-    when given.
+    when given. ``memo``: where the per-face culling flags of the geometry are kept across
+    frames (renderer.pipeline.prepared), or None.
 
     Raises:
         LimitError: newell or bsp split the scene into more than
@@ -322,8 +326,10 @@ def set_up_triangles(
     """
     cull = None
     if settings.cull_backfaces:
-        double_sided = np.array([m.double_sided for m in geometry.materials], bool)
-        cull = ~double_sided[geometry.face_material]
+        if memo is None:
+            cull = single_sided_faces(geometry)
+        else:
+            cull = memo(("single_sided_faces",), lambda: single_sided_faces(geometry))
     setup = setup_triangles(
         tris,
         width,
@@ -348,6 +354,12 @@ def set_up_triangles(
             eye = np.append(-np.asarray(camera.forward, np.float64), 0.0)
         setup.paint = bsp_paint_list(setup, geometry.positions, geometry.faces, eye, max_fragments)
     return setup
+
+
+def single_sided_faces(geometry: WorldGeometry) -> np.ndarray:
+    """(T,) bool the triangles whose material is single-sided: culled when facing away."""
+    double_sided = np.array([m.double_sided for m in geometry.materials], bool)
+    return ~double_sided[geometry.face_material]
 
 
 def draw_bands(

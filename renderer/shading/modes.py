@@ -28,6 +28,7 @@ from renderer.shading.materials import SurfaceTerms, combine
 from renderer.shading.texturing import add_environment
 
 if TYPE_CHECKING:
+    from renderer.pipeline.geometry import WorldGeometry
     from renderer.shading.shader import FrameShading
 
 
@@ -117,6 +118,14 @@ class PhongMode(ShadingMode):
         return rgb, terms.alpha, normals
 
 
+def vertex_material(geometry: WorldGeometry) -> np.ndarray:
+    """(V,) int32 the material slot of each vertex: that of the last triangle using it (0 for
+    a vertex no triangle uses); Gouraud lights each vertex once, with that material."""
+    slot = np.zeros(geometry.positions.shape[0], np.int32)
+    slot[geometry.faces.ravel()] = np.repeat(geometry.face_material, 3)
+    return slot
+
+
 class GouraudMode(ShadingMode):
     """Lighting at the vertices (once per frame), its light sums interpolated per pixel."""
 
@@ -126,8 +135,7 @@ class GouraudMode(ShadingMode):
     def __init__(self, frame: FrameShading):
         super().__init__(frame)
         g = frame.geometry
-        vertex_item = np.zeros(g.positions.shape[0], np.int32)
-        vertex_item[g.faces.ravel()] = np.repeat(g.face_material, 3)
+        vertex_item = frame.memo(("vertex_material",), lambda: vertex_material(g))
         terms = frame.terms(vertex_item, frame.colors if frame.has_colors else None)
         self.vertex_sums = frame.model_light(frame.positions, frame.normals, vertex_item, terms)
         self.vertex_ibl = frame.model_ibl(frame.positions, frame.normals, vertex_item, terms)

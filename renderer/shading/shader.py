@@ -51,6 +51,10 @@ class ShadedPixels:
     keep: np.ndarray
 
 
+def _no_memo(key: Hashable, build: Callable[[], Any]) -> Any:
+    return build()
+
+
 @dataclass
 class FrameShading:
     """Everything a shading mode may use, built once per frame.
@@ -68,6 +72,8 @@ class FrameShading:
         positions, normals, colors: (3, V), (3, V), (4, V) float32 vertex attributes;
         has_colors: whether any vertex colour differs from white.
         projectors: photos projected onto the surfaces (renderer.shading.projectors).
+        memo: ``memo(key, build)`` keeps what depends on the geometry alone across frames
+            (the Shader's ``memo``); by default nothing is kept.
     """
 
     geometry: WorldGeometry
@@ -85,6 +91,7 @@ class FrameShading:
     has_colors: bool
     projectors: list[Projector]
     ibl_environment: EnvironmentMap | None = None
+    memo: Memo = _no_memo
 
     def view_dirs(self, points: np.ndarray) -> np.ndarray:
         """(3, N) unit vectors towards the eye (the reverse view direction if orthographic)."""
@@ -234,10 +241,6 @@ class _VertexAttributes:
         )
 
 
-def _no_memo(key: Hashable, build: Callable[[], Any]) -> Any:
-    return build()
-
-
 class Shader:
     """Shades visibility buffers of one frame with the mode ``settings.shading`` names."""
 
@@ -298,6 +301,7 @@ class Shader:
             has_colors=vertices.has_colors,
             projectors=build_projectors(geometry, settings.projectors, max_texture_pixels),
             ibl_environment=ibl_environment if bool(table.pbr.any()) else None,
+            memo=memo,
         )
         self.mode = mode_type(self.frame)
         self.layers = MaterialLayers(geometry.materials, table.pbr, maps) if mode_type.lit else None
