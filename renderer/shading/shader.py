@@ -33,7 +33,7 @@ from renderer.shading.materials import MaterialTable, SurfaceTerms, surface_term
 from renderer.shading.modes import SHADING_MODES, ChunkPixels
 from renderer.shading.projectors import Projector, build_projectors, project
 from renderer.shading.shadows import DepthMap, ShadowCasters, build_shadow_maps, shadow_factor
-from renderer.shading.texturing import MaterialMaps
+from renderer.shading.texturing import MaterialMaps, materials_used
 
 
 @dataclass
@@ -270,8 +270,9 @@ class Shader:
         )
         vertices = memo(("vertex_attributes",), lambda: _VertexAttributes.of(geometry))
         positions = vertices.positions
+        used = memo(("materials_used",), lambda: materials_used(geometry))
         maps = MaterialMaps(
-            geometry, table, positions, settings, max_texture_pixels, mode_type.applies_maps
+            geometry, table, positions, settings, max_texture_pixels, mode_type.applies_maps, used
         )
         self.needs_derivatives = maps.derivatives or mode_type.needs_derivatives
         """Whether the rasterizer must give barycentric derivatives (texture footprints)."""

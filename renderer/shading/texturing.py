@@ -211,6 +211,13 @@ def add_environment(
     return rgb + ks * radiance
 
 
+def materials_used(geometry: WorldGeometry) -> np.ndarray:
+    """(M,) bool the material slots some triangle of the geometry uses."""
+    used = np.zeros(len(geometry.materials), bool)
+    used[geometry.face_material] = True
+    return used
+
+
 class MaterialMaps:
     """The texture maps of a frame's materials: which material slots have maps, and their
     evaluation at a chunk's pixels (a collaborator the shading modes are handed).
@@ -227,9 +234,10 @@ class MaterialMaps:
         settings: RenderSettings,
         max_texture_pixels: int,
         derivatives: bool,
+        used: np.ndarray | None = None,
     ):
-        used = np.zeros(len(geometry.materials), bool)
-        used[geometry.face_material] = True
+        """``used``: :func:`materials_used` of the geometry (computed here when None)."""
+        used = materials_used(geometry) if used is None else used
         self.mapped = [
             (m, np.array([i]))
             for i, m in enumerate(geometry.materials)
