@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 
+from renderer.kernels import SERIAL_ITEMS, serial_kernels
 from renderer.pipeline.interpolate import PixelInterpolator, normalize_soa
 from renderer.pipeline.rasterize import RasterSetup, Visibility
 from renderer.pipeline.wireframe import wireframe_coverage
@@ -137,9 +138,14 @@ class GouraudMode(ShadingMode):
         g = frame.geometry
         vertex_item = frame.memo(("vertex_material",), lambda: vertex_material(g))
         terms = frame.terms(vertex_item, frame.colors if frame.has_colors else None)
-        self.vertex_sums = frame.model_light(frame.positions, frame.normals, vertex_item, terms)
-        self.vertex_ibl = frame.model_ibl(frame.positions, frame.normals, vertex_item, terms)
-        """The environment's light on PBR materials at the vertices, (3, V), or None."""
+        # The light kernels' serial twins (one-thread renders) measured 1.6× slower than the
+        # parallel kernels on one thread for many points (sphere_1m's 500k vertices, CPU ms:
+        # 28 against 18): many vertices take the parallel kernels, on however many threads.
+        many = None if vertex_item.shape[0] <= SERIAL_ITEMS else False
+        with serial_kernels(many):
+            self.vertex_sums = frame.model_light(frame.positions, frame.normals, vertex_item, terms)
+            self.vertex_ibl = frame.model_ibl(frame.positions, frame.normals, vertex_item, terms)
+            """The environment's light on PBR materials at the vertices, (3, V), or None."""
 
     def shade(self, px: ChunkPixels) -> Shaded:
         sums = LightSums(px.lerp(self.vertex_sums.diffuse), px.lerp(self.vertex_sums.specular))
