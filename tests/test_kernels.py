@@ -392,6 +392,22 @@ def test_setup_arrays_are_bit_identical(cull: bool):
         assert np.array_equal(getattr(a, name), getattr(b, name)), name
 
 
+def test_a_vertex_in_the_eye_plane_is_cut_away_alike():
+    """A vertex with w = 0 (in the camera's plane, view z = 0): the per-vertex viewport
+    transform leaves it (no division by zero); its triangles are cut at the near plane and
+    set up exactly as the reference sets them up."""
+    view, proj = _camera_matrices(64, 48, True)
+    vertices = np.array([[0.5, 0.2, 0.0], [-0.4, -0.3, -2.0], [0.6, -0.2, -2.5], [0, 0.4, -2]])
+    faces = np.array([[0, 1, 2], [1, 3, 2]])
+    tris = clip_world_triangles(vertices, faces, view, proj, guard_band(64, 48), True, "numba")
+    assert tris.vertices[0, 3] == 0.0 and tris.piece_source.tolist().count(0) >= 1
+    with np.errstate(divide="ignore", invalid="ignore"):  # the reference's w = 0 vertex
+        a, b = [setup_triangles(tris, 64, 48, True, kernels=k) for k in KERNELS]
+    assert set(b.source.tolist()) == {0, 1}
+    for name in ("edge", "box", "depth_plane", "sx", "sy", "inv_w", "view_depth", "source"):
+        assert np.array_equal(getattr(a, name), getattr(b, name)), name
+
+
 @settings(max_examples=25, deadline=None)
 @given(
     seed=st.integers(0, 2**31),
