@@ -55,7 +55,7 @@ def _frustum_code(x, y, z, w, gw, far):  # noqa: ANN001, ANN202 - numba scalars
     """:func:`_outcode` of ``renderer.pipeline.clip.clip_planes(g, far)`` for finite
     coordinates, ``gw`` = g·w: each plane's dot product is the one sum of two terms that is
     not a product with 0 (x·1 + y·0 + z·0 + g·w rounds as x + g·w), so the bits are the same
-    and the 20 multiplications by the planes' zeros and ones are skipped."""
+    without the multiplications by the planes' zeros and ones."""
     code = np.int64(z + w < 0)
     s = 1
     if far:
