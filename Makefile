@@ -3,6 +3,7 @@ PYTHON ?= python3.11
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
+KERNELS_STAMP := $(VENV)/.kernels
 APT_PACKAGES := chromium openexr pngcheck libegl1 libegl-mesa0 postgresql
 
 .PHONY: install system-packages serve test lint bench conformance conformance-docs openapi lecture clean
@@ -11,10 +12,15 @@ $(STAMP): pyproject.toml
 	test -x $(PY) || $$(command -v $(PYTHON) || command -v python3) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -e '.[dev]'
-	$(PY) -m renderer --compile-kernels 2  # numba's on-disk cache, 2 processes: no render pays a compile
 	@touch $(STAMP)
 
-install: $(STAMP) system-packages
+# numba's on-disk cache, compiled in 2 processes (no render pays a compile), again whenever a
+# renderer source changes (renderer/kernel_cache.py drops the kernels a change made stale).
+$(KERNELS_STAMP): $(STAMP) $(shell find renderer -name '*.py')
+	$(PY) -m renderer --compile-kernels 2
+	@touch $(KERNELS_STAMP)
+
+install: $(KERNELS_STAMP) system-packages
 
 # Debian packages the tests use (a headless browser, EXR and PNG checkers, PostgreSQL for the
 # shared job store's tests); skipped when present.

@@ -38,6 +38,8 @@ from typing import Literal, get_args
 
 import numpy as np
 
+from renderer.kernel_cache import drop_stale_kernel_caches
+
 if "NUMBA_THREADING_LAYER" not in os.environ:
     # Set before numba is imported (it reads the variable then), so that importing the
     # renderer, as the service's API process does for its models, does not import numba.
@@ -45,6 +47,7 @@ if "NUMBA_THREADING_LAYER" not in os.environ:
         sys.modules["numba"].config.THREADING_LAYER = "workqueue"
     else:
         os.environ["NUMBA_THREADING_LAYER"] = "workqueue"
+drop_stale_kernel_caches()  # before any kernel module loads its cache (renderer.kernel_cache)
 KERNEL_LOCK = RLock()
 """Held by a render while its kernels run: one parallel region at a time per process."""
 
