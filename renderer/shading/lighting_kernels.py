@@ -129,8 +129,8 @@ def _light_block_pass(
     """:func:`light_block`'s loop for one kind of light (the caller's branch on it dominates
     the loop, so the loop body has none of its own; ``blinn`` is a loop-invariant select: a
     copy of the loop per (kind, blinn) pair measured no faster and took 60 s more CPU to
-    compile). ``row``: :func:`light_row`'s tuple. (At most 30 arguments: CPython passes a longer call as ``*args``, which numba
-    does not inline.)"""
+    compile). ``row``: :func:`light_row`'s tuple. (At most 30 arguments: CPython passes a
+    longer call as ``*args``, which numba does not inline.)"""
     zero = np.float32(0.0)
     _, qx, qy, qz, dx, dy, dz, has_range, rng, cos_outer, cone_scale = row
     for p in range(m):
@@ -140,9 +140,7 @@ def _light_block_pass(
         )  # fmt: skip
         x, y, z = f[nx + p], f[ny + p], f[nz + p]
         n_dot_l = x * lx + y * ly + z * lz
-        spec_dot = lobe_cosine(
-            blinn, x, y, z, f[vx + p], f[vy + p], f[vz + p], lx, ly, lz, n_dot_l
-        )
+        spec_dot = lobe_cosine(blinn, x, y, z, f[vx + p], f[vy + p], f[vz + p], lx, ly, lz, n_dot_l)
         lit = max(n_dot_l, zero)
         lobe = power(max(spec_dot, zero), f[exponent + p])
         # flushed below 2^-126 as light_weights does, in float64 (a subnormal float32 result
