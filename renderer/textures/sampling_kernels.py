@@ -37,6 +37,14 @@ from numba import njit, prange
 
 from renderer.kernel_math import log2_positive
 from renderer.kernels import with_serial_twins
+from renderer.textures.texel_simd import (
+    rgba4_divide,
+    rgba4_lerp,
+    rgba4_store,
+    rgba4_zero,
+    texel_bilinear,
+    texel_weighted_sum,
+)
 from renderer.textures.sampling import FILTERS, MAX_COORD, MAX_DERIVATIVE, WRAP_MODES
 
 BLOCK = 1024
@@ -61,6 +69,7 @@ _MAX_DERIVATIVE = np.float32(MAX_DERIVATIVE)
 _RHO2_MIN = np.float32(1e-30)
 _P_MIN = np.float32(1e-12)
 _TAP_SLACK = np.float32(0.01)
+_LANE_COORD = float(1 << 30)
 
 
 # --- scalar twins of the reference helpers ---------------------------------------------------
@@ -246,6 +255,14 @@ def _quad(w, base, wf, hf, u, v, ws, wt):
 
 
 @njit(cache=True, inline="always")
+def _bilinear4(texels, w, base, wf, hf, u, v, ws, wt):
+    """:func:`_bilinear_at` of float32 coordinates (bit for bit), the texels read and blended
+    as 4-lane vectors (texel_simd)."""
+    a00, a01, a10, a11, fx, fy = _quad(w, base, wf, hf, u, v, ws, wt)
+    return texel_bilinear(texels, a00, a01, a10, a11, fx, fy)
+
+
+@njit(cache=True, inline="always")
 def _weighted(texels, a00, a01, a10, a11, w00, w01, w10, w11, c):
     return w00 * texels[a00, c] + w01 * texels[a01, c] + w10 * texels[a10, c] + w11 * texels[a11, c]
 
@@ -374,7 +391,7 @@ def _block_bilinear(uv, texels, offsets, widths, heights, ws, wt, start, stop, o
     for p in range(start, stop):
         u = _normalize_coord(_finite(uv[p, 0]), ws)
         v = _normalize_coord(_finite(uv[p, 1]), wt)
-        _store(out, p, _bilinear_at(texels, w, base, wf, hf, u, v, ws, wt, False))
+        rgba4_store(out, p, _bilinear4(texels, w, base, wf, hf, u, v, ws, wt))
 
 
 @njit(cache=True, error_model="numpy")
@@ -386,12 +403,14 @@ def _block_lods(dx, dy, wf, hf, bias, start, m, lams):
     no division check (``error_model="numpy"``; log2_positive's one divisor is never 0)."""
     w2 = wf * wf
     h2 = hf * hf
+    flat_dx = dx[start : start + m].reshape(-1)  # unit-stride reads from 0 (see
+    flat_dy = dy[start : start + m].reshape(-1)  # _block_footprints)
     for q in range(m):  # ρ² first: with the logarithm in the same loop, it stays scalar
-        p = start + q
-        dx0 = _finite_derivative(dx[p, 0])
-        dx1 = _finite_derivative(dx[p, 1])
-        dy0 = _finite_derivative(dy[p, 0])
-        dy1 = _finite_derivative(dy[p, 1])
+        p = np.uint64(2 * q)
+        dx0 = _finite_derivative(flat_dx[p])
+        dx1 = _finite_derivative(flat_dx[p + 1])
+        dy0 = _finite_derivative(flat_dy[p])
+        dy1 = _finite_derivative(flat_dy[p + 1])
         rho2_x = dx0 * dx0 * w2 + dx1 * dx1 * h2
         rho2_y = dy0 * dy0 * w2 + dy1 * dy1 * h2
         lams[q] = max(max(rho2_x, rho2_y), _RHO2_MIN)
@@ -412,11 +431,106 @@ def _block_trilinear(
         _block_lods(dx, dy, np.float32(widths[0]), np.float32(heights[0]), bias, start, m, lams)
     else:
         lams[:] = bias
-    for q in range(m):
+    count = offsets.shape[0]
+    for q in range(m):  # _trilinear, bit for bit, on 4-lane texels
         p = start + q
         un = _normalize_coord(_finite(uv[p, 0]), ws)
         vn = _normalize_coord(_finite(uv[p, 1]), wt)
-        _store(out, p, _trilinear(texels, offsets, widths, heights, lams[q], un, vn, ws, wt))
+        k0, k1, frac = _mip_levels(count, lams[q])
+        w, base, wf, hf = _level(offsets, widths, heights, k0)
+        lo = _bilinear4(texels, w, base, wf, hf, un, vn, ws, wt)
+        if frac > 0:
+            w, base, wf, hf = _level(offsets, widths, heights, k1)
+            lo = rgba4_lerp(lo, _bilinear4(texels, w, base, wf, hf, un, vn, ws, wt), frac)
+        rgba4_store(out, p, lo)
+
+
+@njit(cache=True, inline="always")
+def _wrap_params(n, mode):
+    """An axis of n texels (a float32 count) under ``mode`` as :func:`_tap_texels` takes it: (n, period,
+    1 / period, mirror_from) as float64; clamp_to_edge has period 0 (no wrap), only
+    mirrored_repeat reflects (texels beyond mirror_from)."""
+    nf = np.float64(n)
+    if mode == REPEAT:
+        return nf, nf, 1.0 / nf, np.inf
+    if mode == MIRRORED:
+        return nf, 2.0 * nf, 0.5 / nf, nf - 1.0
+    return nf, 0.0, 0.0, np.inf
+
+
+@njit(cache=True, inline="always")
+def _tap_texels(x, nf, period, inv_period, mirror_from):
+    """The two texels and the blend weight of texel coordinate x (float64, texel centres at
+    integers, unwrapped) on an axis (:func:`_wrap_params`): (i0, i1, weight of i1), float64.
+
+    GL's per-texel wrap, i0 = wrap(⌊x⌋), i1 = wrap(⌊x⌋ + 1), written without branches (the
+    tap loop compiles to SIMD code for every wrap mode): repeat and mirrored_repeat reduce
+    modulo the period (one period off at most after the product's rounding, corrected),
+    mirrored_repeat reflects texel r > n − 1 to 2n − 1 − r, and every index is clamped to
+    [0, n − 1] (the clamp_to_edge rule; a no-op for the others). This equals the reference's
+    wrap of the coordinate followed by ``_texel_axis`` up to the rounding of the weight (a
+    reflected weight is 1 − f on the swapped texels)."""
+    x0 = np.floor(x)
+    f = x - x0
+    last = nf - 1.0
+    r = x0 - period * np.floor(x0 * inv_period)
+    r = r - period if r >= period else r  # clamp_to_edge (period 0): r ≥ 0 − 0
+    r = r + period if r < 0.0 else r
+    r1 = r + 1.0
+    r1 = r1 - period if r1 >= period else r1
+    r = period - 1.0 - r if r > mirror_from else r
+    r1 = period - 1.0 - r1 if r1 > mirror_from else r1
+    return min(max(r, 0.0), last), min(max(r1, 0.0), last), f
+
+
+@njit(cache=True, error_model="numpy")
+def _block_footprints(dx, dy, has_d, wf, hf, bias, max_aniso, count, start, m, feet):
+    """``sampling._anisotropic``'s footprints of pixels start … start + m − 1 into
+    ``feet[:m]`` (m, 4) float32: the tap count, λ's level0 + frac (then split by the caller:
+    see below) and the major axis (du, dv).
+
+    Row q after the call: (taps, λ clamped to [0, L − 1], du, dv). The tap count is computed
+    exactly as the reference (float32); λ in float32 where the reference promotes to float64
+    (a difference < 1e-6 in λ, far below 1e-5 in colour), with kernel_math.log2_positive in
+    place of ``log2f`` (within one float32 ulp). Two loops that LLVM vectorizes, as
+    :func:`_block_lods` (each stores one interleaved stream: more separate streams and LLVM
+    gives up its runtime overlap checks, and the loop stays scalar)."""
+    top = np.float32(max_aniso)
+    if has_d:
+        flat_dx = dx[start : start + m].reshape(-1)  # (2m,): LLVM vectorizes unit-stride
+        flat_dy = dy[start : start + m].reshape(-1)  # reads from 0, not rows of (N, 2)
+        for q in range(m):
+            p = np.uint64(2 * q)
+            dx0 = _finite_derivative(flat_dx[p])
+            dx1 = _finite_derivative(flat_dx[p + 1])
+            dy0 = _finite_derivative(flat_dy[p])
+            dy1 = _finite_derivative(flat_dy[p + 1])
+            ax, ay, bx, by = dx0 * wf, dx1 * hf, dy0 * wf, dy1 * hf  # float32, squared exactly
+            len_x = np.sqrt(ax * ax + ay * ay)
+            len_y = np.sqrt(bx * bx + by * by)
+            major_is_x = len_x >= len_y
+            p_max = max(len_x, len_y)
+            taps = np.ceil(p_max / max(min(len_x, len_y), _P_MIN) - _TAP_SLACK)
+            taps = min(max(taps, _F1), top)
+            f = np.uint64(4 * q)
+            feet[f] = taps
+            feet[f + 1] = max(p_max / taps, _RHO2_MIN)  # λ's argument, for now
+            feet[f + 2] = dx0 if major_is_x else dy0
+            feet[f + 3] = dx1 if major_is_x else dy1
+    else:
+        for q in range(m):  # no derivatives: a point footprint, one tap
+            f = np.uint64(4 * q)
+            feet[f] = _F1
+            feet[f + 1] = _RHO2_MIN
+            feet[f + 2] = _F0
+            feet[f + 3] = _F0
+    last = np.float32(count - 1)
+    for q in range(m):
+        f = np.uint64(4 * q + 1)
+        ratio = feet[f]
+        lam = np.float32(log2_positive(ratio)) + bias
+        lam = bias if ratio <= _F1 and bias <= _F0 else lam  # as _block_lods
+        feet[f] = min(max(lam, _F0), last)
 
 
 @njit(cache=True)
@@ -436,84 +550,84 @@ def _block_anisotropic(
     every tap is a full trilinear sample. Either way the weights are float32 and the result
     differs from the reference's per-tap lerps by rounding (< 1e-6).
     """
-    wf = np.float32(widths[0])
-    hf = np.float32(heights[0])
-    count = offsets.shape[0]
     m = stop - start
-    tap_counts = np.empty(m, np.int64)
-    level0 = np.empty(m, np.int64)
-    level1 = np.empty(m, np.int64)
-    fracs = np.empty(m, np.float32)
-    axis = np.empty((m, 2), np.float32)
-    for q in range(m):
-        _, _, dx0, dx1, dy0, dy1 = _pixel(uv, dx, dy, has_d, start + q)
-        tap_counts[q], lam, axis[q, 0], axis[q, 1] = _footprint(
-            wf, hf, dx0, dx1, dy0, dy1, bias, max_aniso
-        )
-        level0[q], level1[q], fracs[q] = _mip_levels(count, lam)
+    feet = np.empty(4 * m, np.float32)
+    _block_footprints(
+        dx, dy, has_d, np.float32(widths[0]), np.float32(heights[0]), bias, max_aniso,
+        offsets.shape[0], start, m, feet,
+    )  # fmt: skip
+    last = offsets.shape[0] - 1
+    most = (max(max_aniso, 1) + 3) // 4 * 4
+    rows = np.empty((4, most), np.int64)
+    weights = np.empty((2, most), np.float32)
     for q in range(m):  # the taps (written out here: inlined from a helper, numba would
         # reference-count the arrays per pixel)
         p = start + q
         u = _finite(uv[p, 0])
         v = _finite(uv[p, 1])
-        taps = tap_counts[q]
-        k0 = level0[q]
-        k1 = level1[q]
-        frac = fracs[q]
-        au = axis[q, 0]
-        av = axis[q, 1]
-        w0, base0, wf0, hf0 = _level(offsets, widths, heights, k0)
+        taps = np.int64(feet[4 * q])
+        lam = feet[4 * q + 1]
+        au = feet[4 * q + 2]
+        av = feet[4 * q + 3]
+        level0 = np.floor(lam)
+        frac = lam - level0
+        k0 = np.int64(level0)
         step = 1.0 / taps  # t = (k + ½)/taps − ½ to ~1e-16 (the reference divides)
-        t0 = _F0
-        t1 = _F0
-        t2 = _F0
-        t3 = _F0
-        if frac > 0:
-            w1, base1, wf1, hf1 = _level(offsets, widths, heights, k1)
-            for k in range(taps):
-                t = (np.float32(k) + _HALF) * step - _HALF
-                us = _normalize_coord(u + au * t, ws)
-                vs = _normalize_coord(v + av * t, wt)
-                s = _blend(
-                    _bilinear_at(texels, w0, base0, wf0, hf0, us, vs, ws, wt, True),
-                    _bilinear_at(texels, w1, base1, wf1, hf1, us, vs, ws, wt, True),
-                    frac,
-                )
-                t0 += s[0]
-                t1 += s[1]
-                t2 += s[2]
-                t3 += s[3]
-        else:
-            b00 = b01 = b10 = b11 = np.uint64(0)
-            w00 = w01 = w10 = w11 = _F0
-            for k in range(taps):
+        lo = rgba4_zero()
+        acc = rgba4_zero()
+        for level in range(2 if frac > 0 else 1):
+            lo = acc
+            acc = rgba4_zero()
+            w0, base0, wf0, hf0 = _level(
+                offsets, widths, heights, k0 if level == 0 else min(k0 + 1, last)
+            )
+            cx = np.float64(u) * wf0 - 0.5  # texel coordinates of the pixel centre
+            cy = np.float64(v) * hf0 - 0.5
+            if abs(cx) < _LANE_COORD and abs(cy) < _LANE_COORD:
+                lanes = (taps + 3) // 4 * 4  # no scalar remainder after the SIMD steps
+                nx, px, ipx, mx = _wrap_params(wf0, ws)
+                ny, py, ipy, my = _wrap_params(hf0, wt)
+                du = au * nx
+                dv = av * ny
+                base = np.float64(base0)
+                for k in range(lanes):  # one axis a loop (SIMD, 4 taps a step)
+                    i0, i1, f = _tap_texels(cx + du * ((k + 0.5) * step - 0.5), nx, px, ipx, mx)
+                    rows[0, k] = np.int64(i0)
+                    rows[1, k] = np.int64(i1)
+                    weights[0, k] = np.float32(f)
+                for k in range(lanes):
+                    j0, j1, g = _tap_texels(cy + dv * ((k + 0.5) * step - 0.5), ny, py, ipy, my)
+                    rows[2, k] = np.int64(j0 * nx + base)
+                    rows[3, k] = np.int64(j1 * nx + base)
+                    weights[1, k] = np.float32(g)
+                for k in range(taps):
+                    fx = weights[0, k]
+                    fy = weights[1, k]
+                    gx = _F1 - fx
+                    gy = _F1 - fy
+                    i0 = rows[0, k]
+                    i1 = rows[1, k]
+                    r0 = rows[2, k]
+                    r1 = rows[3, k]
+                    acc = texel_weighted_sum(
+                        acc, texels, np.uint64(r0 + i0), np.uint64(r0 + i1),
+                        np.uint64(r1 + i0), np.uint64(r1 + i1),
+                        gx * gy, fx * gy, gx * fy, fx * fy,
+                    )  # fmt: skip
+                continue
+            for k in range(taps):  # far outside [0, 1]: the reference's float64 steps
                 t = (np.float32(k) + _HALF) * step - _HALF
                 us = _normalize_coord(u + au * t, ws)
                 vs = _normalize_coord(v + av * t, wt)
                 a00, a01, a10, a11, fx, fy = _quad(w0, base0, wf0, hf0, us, vs, ws, wt)
-                if k == 0 or a00 != b00:  # a new 2 × 2: add the previous run's texels
-                    if k > 0:
-                        t0 += _weighted(texels, b00, b01, b10, b11, w00, w01, w10, w11, 0)
-                        t1 += _weighted(texels, b00, b01, b10, b11, w00, w01, w10, w11, 1)
-                        t2 += _weighted(texels, b00, b01, b10, b11, w00, w01, w10, w11, 2)
-                        t3 += _weighted(texels, b00, b01, b10, b11, w00, w01, w10, w11, 3)
-                    b00, b01, b10, b11 = a00, a01, a10, a11
-                    w00 = w01 = w10 = w11 = _F0
                 gx = _F1 - fx
                 gy = _F1 - fy
-                w00 += gx * gy
-                w01 += fx * gy
-                w10 += gx * fy
-                w11 += fx * fy
-            t0 += _weighted(texels, b00, b01, b10, b11, w00, w01, w10, w11, 0)
-            t1 += _weighted(texels, b00, b01, b10, b11, w00, w01, w10, w11, 1)
-            t2 += _weighted(texels, b00, b01, b10, b11, w00, w01, w10, w11, 2)
-            t3 += _weighted(texels, b00, b01, b10, b11, w00, w01, w10, w11, 3)
-        if taps == 1:
-            _store(out, p, (t0, t1, t2, t3))
-        else:
-            n = np.float32(taps)
-            _store(out, p, (t0 / n, t1 / n, t2 / n, t3 / n))
+                acc = texel_weighted_sum(
+                    acc, texels, a00, a01, a10, a11, gx * gy, fx * gy, gx * fy, fx * fy
+                )
+        if frac > 0:
+            acc = rgba4_lerp(lo, acc, frac)
+        rgba4_store(out, p, acc if taps == 1 else rgba4_divide(acc, np.float32(taps)))
 
 
 @njit(cache=True)
