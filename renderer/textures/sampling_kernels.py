@@ -12,7 +12,10 @@ inlined: no per-pixel calls, no numpy temporaries per pixel (small per-block scr
 only), and no per-pixel reference counting of the arrays (the loops that read them are
 written out in the block functions). The trilinear, anisotropic and summed-area loops make
 two passes over a block (λ or footprints first, then the texel reads), which lets the CPU
-overlap the pixels' long dependency chains.
+overlap the pixels' long dependency chains; those first passes and the anisotropic taps' texel
+coordinates are branch-free loops over unit-stride arrays, which LLVM compiles to SIMD code.
+Texels are read and blended as one 4-lane float32 vector each (:mod:`texel_simd`; numba
+would read and blend the four channels one by one), bit for bit the scalar arithmetic.
 
 The helpers named after a reference helper (``_finite``, ``_finite_derivative``, ``_block_lods``,
 ``_normalize_coord``, ``_texel_axis``, ``_wrap_one``, ``_integral_terms``, ``_box_terms``,
@@ -22,7 +25,8 @@ float32/float64 types, so the results agree to rounding (the tests compare both 
 1e-5). The reference's helpers are array code (``np.clip``, ``np.where``, ``astype``, string
 modes) that numba cannot run on scalars, hence the two shapes; the numpy path stays the
 readable reference. Deliberate differences, by rounding only, are documented where they are
-(anisotropic λ and weights in float32, shared 2 × 2 runs; products by reciprocals).
+(anisotropic λ and weights in float32, GL's per-texel wrap of the taps, the two levels
+blended once per pixel; products by reciprocals).
 
 The compiled code is cached on disk (``cache=True``, in ``__pycache__`` beside this file): the
 first call in a fresh environment compiles (~10 s), later processes load it (:func:`warm_up`).
@@ -37,6 +41,7 @@ from numba import njit, prange
 
 from renderer.kernel_math import log2_positive
 from renderer.kernels import with_serial_twins
+from renderer.textures.sampling import FILTERS, MAX_COORD, MAX_DERIVATIVE, WRAP_MODES
 from renderer.textures.texel_simd import (
     rgba4_divide,
     rgba4_lerp,
@@ -45,7 +50,6 @@ from renderer.textures.texel_simd import (
     texel_bilinear,
     texel_weighted_sum,
 )
-from renderer.textures.sampling import FILTERS, MAX_COORD, MAX_DERIVATIVE, WRAP_MODES
 
 BLOCK = 1024
 """Pixels per parallel work item."""
@@ -70,6 +74,8 @@ _RHO2_MIN = np.float32(1e-30)
 _P_MIN = np.float32(1e-12)
 _TAP_SLACK = np.float32(0.01)
 _LANE_COORD = float(1 << 30)
+"""Anisotropic taps at texel coordinates beyond ±this take the reference's per-tap float64
+steps (below it, float64 holds u·n − ½ + d·t to < 1e-6 texel)."""
 
 
 # --- scalar twins of the reference helpers ---------------------------------------------------
@@ -216,28 +222,6 @@ def _trilinear(texels, offsets, widths, heights, lam, u, v, ws, wt):
 
 
 @njit(cache=True, inline="always")
-def _footprint(w, h, dx0, dx1, dy0, dy1, bias, max_aniso):
-    """``sampling._anisotropic``'s footprint: (taps, λ, major axis u, v) of one pixel.
-
-    The tap count is computed exactly as the reference (float32); λ in float32 where the
-    reference promotes to float64 (a difference < 1e-6 in λ, far below 1e-5 in colour).
-    """
-    ax, ay, bx, by = dx0 * w, dx1 * h, dy0 * w, dy1 * h  # float32, squared exactly below
-    len_x = np.sqrt(ax * ax + ay * ay)
-    len_y = np.sqrt(bx * bx + by * by)
-    major_is_x = len_x >= len_y
-    p_max = max(len_x, len_y)
-    p_min = min(len_x, len_y)
-    taps_f = np.ceil(p_max / max(p_min, _P_MIN) - _TAP_SLACK)
-    taps_f = min(max(taps_f, _F1), np.float32(max_aniso))
-    ratio = max(p_max / taps_f, _RHO2_MIN)
-    lam = bias if ratio <= _F1 and bias <= _F0 else np.log2(ratio) + bias  # as _block_lods
-    if major_is_x:
-        return np.int64(taps_f), lam, dx0, dx1
-    return np.int64(taps_f), lam, dy0, dy1
-
-
-@njit(cache=True, inline="always")
 def _quad(w, base, wf, hf, u, v, ws, wt):
     """The 2 × 2 texels (indices) and float32 blend weights of a bilinear lookup."""
     i0, i1, fx = _texel_axis(u, wf, ws == REPEAT)
@@ -260,11 +244,6 @@ def _bilinear4(texels, w, base, wf, hf, u, v, ws, wt):
     as 4-lane vectors (texel_simd)."""
     a00, a01, a10, a11, fx, fy = _quad(w, base, wf, hf, u, v, ws, wt)
     return texel_bilinear(texels, a00, a01, a10, a11, fx, fy)
-
-
-@njit(cache=True, inline="always")
-def _weighted(texels, a00, a01, a10, a11, w00, w01, w10, w11, c):
-    return w00 * texels[a00, c] + w01 * texels[a01, c] + w10 * texels[a10, c] + w11 * texels[a11, c]
 
 
 @njit(cache=True)
@@ -447,9 +426,9 @@ def _block_trilinear(
 
 @njit(cache=True, inline="always")
 def _wrap_params(n, mode):
-    """An axis of n texels (a float32 count) under ``mode`` as :func:`_tap_texels` takes it: (n, period,
-    1 / period, mirror_from) as float64; clamp_to_edge has period 0 (no wrap), only
-    mirrored_repeat reflects (texels beyond mirror_from)."""
+    """An axis of n texels (a float32 count) under ``mode`` as :func:`_tap_texels` takes it:
+    (n, period, 1 / period, mirror_from) as float64; clamp_to_edge has period 0 (no wrap),
+    only mirrored_repeat reflects (texels beyond mirror_from)."""
     nf = np.float64(n)
     if mode == REPEAT:
         return nf, nf, 1.0 / nf, np.inf
@@ -538,17 +517,21 @@ def _block_anisotropic(
     uv, dx, dy, has_d, texels, offsets, widths, heights, ws, wt, bias, max_aniso, start, stop,
     out,
 ):  # fmt: skip
-    """Two passes over the block: the footprints (independent per pixel, so the CPU overlaps
-    their sqrt/divide/log chains), then the taps.
+    """The mean of ``taps`` trilinear samples along the major axis (du, dv) per pixel, as
+    ``sampling._anisotropic``: the footprints of the whole block first
+    (:func:`_block_footprints`, SIMD), then per pixel and level (both levels of a tap share
+    λ) three loops over the taps:
 
-    The taps: the mean of ``taps`` trilinear samples along (au, av).
+    1. and 2. per axis, the two texels and the weight of every tap at texel coordinate
+       c + d·t_k (c = u·n − ½ of the pixel centre, d = du·n, t_k = (k + ½)/taps − ½, float64
+       as the reference's tap positions) by GL's per-texel wrap (:func:`_tap_texels`,
+       branch-free: LLVM turns each loop into SIMD code, 4 taps a step);
+    3. the texel rows and weights summed on 4-lane RGBA vectors (texel_simd).
 
-    Tap positions are float64 as in the reference (float32 ÷ int32 promotes there); the levels
-    are chosen once for all taps (they share λ). On one level (λ ≤ 0 or an integer: most
-    taps), consecutive taps inside the same 2 × 2 texels (80 % of them on a magnified plane)
-    only add up their bilinear weights, and the texels are read once per run; with two levels
-    every tap is a full trilinear sample. Either way the weights are float32 and the result
-    differs from the reference's per-tap lerps by rounding (< 1e-6).
+    The levels' sums are blended once (Σ lo + (Σ hi − Σ lo)·frac, the reference blends per
+    tap) and divided by taps. Pixels with texel coordinates beyond ±2³⁰ (uv far outside
+    [0, 1], where u·n − ½ no longer holds the half texel) take the reference's per-tap
+    float64 steps instead. The results differ from the reference by rounding (< 1e-6).
     """
     m = stop - start
     feet = np.empty(4 * m, np.float32)
