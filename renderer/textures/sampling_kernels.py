@@ -540,7 +540,9 @@ def _block_anisotropic(
         offsets.shape[0], start, m, feet,
     )  # fmt: skip
     last = offsets.shape[0] - 1
-    most = (max(max_aniso, 1) + 3) // 4 * 4
+    most = 4  # the block's most taps, rounded up to whole SIMD steps (the scratch's length)
+    for q in range(m):
+        most = max(most, (np.int64(feet[4 * q]) + 3) // 4 * 4)
     rows = np.empty((4, most), np.int64)
     weights = np.empty((2, most), np.float32)
     for q in range(m):  # the taps (written out here: inlined from a helper, numba would
