@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 
+from renderer.kernels import SERIAL_ITEMS, serial_kernels
 from renderer.pipeline.interpolate import PixelInterpolator, normalize_soa
 from renderer.pipeline.rasterize import RasterSetup, Visibility
 from renderer.pipeline.wireframe import wireframe_coverage
@@ -28,6 +29,7 @@ from renderer.shading.materials import SurfaceTerms, combine
 from renderer.shading.texturing import add_environment
 
 if TYPE_CHECKING:
+    from renderer.pipeline.geometry import WorldGeometry
     from renderer.shading.shader import FrameShading
 
 
@@ -117,6 +119,14 @@ class PhongMode(ShadingMode):
         return rgb, terms.alpha, normals
 
 
+def vertex_material(geometry: WorldGeometry) -> np.ndarray:
+    """(V,) int32 the material slot of each vertex: that of the last triangle using it (0 for
+    a vertex no triangle uses); Gouraud lights each vertex once, with that material."""
+    slot = np.zeros(geometry.positions.shape[0], np.int32)
+    slot[geometry.faces.ravel()] = np.repeat(geometry.face_material, 3)
+    return slot
+
+
 class GouraudMode(ShadingMode):
     """Lighting at the vertices (once per frame), its light sums interpolated per pixel."""
 
@@ -126,12 +136,16 @@ class GouraudMode(ShadingMode):
     def __init__(self, frame: FrameShading):
         super().__init__(frame)
         g = frame.geometry
-        vertex_item = np.zeros(g.positions.shape[0], np.int32)
-        vertex_item[g.faces.ravel()] = np.repeat(g.face_material, 3)
+        vertex_item = frame.memo(("vertex_material",), lambda: vertex_material(g))
         terms = frame.terms(vertex_item, frame.colors if frame.has_colors else None)
-        self.vertex_sums = frame.model_light(frame.positions, frame.normals, vertex_item, terms)
-        self.vertex_ibl = frame.model_ibl(frame.positions, frame.normals, vertex_item, terms)
-        """The environment's light on PBR materials at the vertices, (3, V), or None."""
+        # The light kernels' serial twins (one-thread renders) measured 1.6× slower than the
+        # parallel kernels on one thread for many points (sphere_1m's 500k vertices, CPU ms:
+        # 28 against 18): many vertices take the parallel kernels, on however many threads.
+        many = None if vertex_item.shape[0] <= SERIAL_ITEMS else False
+        with serial_kernels(many):
+            self.vertex_sums = frame.model_light(frame.positions, frame.normals, vertex_item, terms)
+            self.vertex_ibl = frame.model_ibl(frame.positions, frame.normals, vertex_item, terms)
+            """The environment's light on PBR materials at the vertices, (3, V), or None."""
 
     def shade(self, px: ChunkPixels) -> Shaded:
         sums = LightSums(px.lerp(self.vertex_sums.diffuse), px.lerp(self.vertex_sums.specular))
