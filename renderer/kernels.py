@@ -29,7 +29,8 @@ from __future__ import annotations
 import os
 import sys
 import types
-from collections.abc import Callable, Iterator
+import warnings
+from collections.abc import Callable, Collection, Iterator
 from contextlib import contextmanager
 from contextvars import ContextVar
 from dataclasses import dataclass
@@ -168,6 +169,15 @@ class KernelTwins:
     """A parallel numba kernel and its serial twin: the same function compiled without
     ``parallel=True`` (``prange`` is ``range`` there), cached on disk under its own name.
 
+    The twin is compiled without numba's runtime (``_nrt=False``: no reference counts) unless
+    ``allocates`` (the kernel makes arrays, which need it). In a kernel called from Python
+    every array carries its reference count, and each array passed to an inlined helper in a
+    loop is counted up and down around it (two atomic operations each, which numba's pruning
+    leaves in place across the helper's branches); the parallel kernel's loop body gets
+    arrays without counts. setup_keep_kernel, 364 triangles on one thread: 51 µs with
+    counts, 6 µs without, 25 µs parallel. The values are the same: only memory management
+    differs, and a kernel that does not allocate has none.
+
     Calling it runs the serial twin inside a :func:`serial_kernels` (True) block, the parallel
     kernel inside a (False) one, and outside both the serial twin when argument ``items_arg``
     (if given) has at most :data:`SERIAL_ITEMS` rows; both compute the same values (the loops
@@ -178,24 +188,18 @@ class KernelTwins:
     """
 
     def __init__(
-        self, kernel: Callable, items_arg: int | None = None, large_arg: int | None = None
+        self,
+        kernel: Callable,
+        items_arg: int | None = None,
+        large_arg: int | None = None,
+        allocates: bool = False,
     ):
-        import numba
-
-        py = kernel.py_func
-        twin = types.FunctionType(
-            py.__code__, py.__globals__, py.__name__ + "_serial", py.__defaults__, py.__closure__
-        )
-        twin.__qualname__ = py.__qualname__ + "_serial"  # numba's cache file name
-        twin.__module__, twin.__doc__ = py.__module__, py.__doc__
-        options = {
-            k: v for k, v in kernel.targetoptions.items() if k not in ("parallel", "nopython")
-        }
         self.parallel = kernel
-        self.serial = numba.njit(cache=True, **options)(twin)
+        self.serial = _serial_twin(kernel, allocates)
+        self.allocates = allocates
         self.items_arg = items_arg
         self.large_arg = large_arg
-        self.__doc__ = py.__doc__
+        self.__doc__ = kernel.py_func.__doc__
 
     def pick(self, args: tuple) -> Callable:
         """The dispatcher a call with ``args`` runs."""
@@ -207,28 +211,70 @@ class KernelTwins:
         return self.serial if serial else self.parallel
 
     def __call__(self, *args: object) -> object:
-        return self.pick(args)(*args)
+        chosen = self.pick(args)
+        if chosen is self.parallel or self.allocates:
+            return chosen(*args)
+        try:
+            return chosen(*args)
+        except Exception as error:
+            from numba.core.errors import NumbaError
+
+            if not isinstance(error, NumbaError):
+                raise
+            # A kernel that allocates but is not named so in with_serial_twins: its twin
+            # cannot compile without the runtime; compile it with it (and say so).
+            self.serial, self.allocates = _serial_twin(self.parallel, True), True
+            warnings.warn(
+                f"{self.parallel.py_func.__name__} allocates arrays: name it in "
+                "with_serial_twins(allocating=...) (its serial twin needs numba's runtime)",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+            return self.serial(*args)
 
     def __getattr__(self, name: str) -> object:
         return getattr(self.parallel, name)
+
+
+def _serial_twin(kernel: Callable, allocates: bool) -> Callable:
+    """The serial twin of a parallel numba kernel (see :class:`KernelTwins`): compiled
+    without numba's runtime unless it ``allocates``, cached under its own name."""
+    import numba
+
+    py = kernel.py_func
+    suffix = "_serial" if allocates else "_serial_uncounted"  # numba's cache file name
+    twin = types.FunctionType(
+        py.__code__, py.__globals__, py.__name__ + suffix, py.__defaults__, py.__closure__
+    )
+    twin.__qualname__ = py.__qualname__ + suffix
+    twin.__module__, twin.__doc__ = py.__module__, py.__doc__
+    options = {k: v for k, v in kernel.targetoptions.items() if k not in ("parallel", "nopython")}
+    if not allocates:
+        options["_nrt"] = False
+    return numba.njit(cache=True, **options)(twin)
 
 
 def with_serial_twins(
     namespace: dict,
     items_arg: dict[str, int] | None = None,
     large_arg: dict[str, int] | None = None,
+    allocating: Collection[str] = (),
 ) -> None:
     """Replaces every parallel numba kernel in a kernel module's namespace (``globals()``,
     called at the module's end) by its :class:`KernelTwins`; ``items_arg`` names the kernels
     whose work is counted by one argument (its index): vertices or triangles; ``large_arg``
     the kernels whose serial twin is not used on more than SERIAL_ITEMS rows of that
-    argument (see KernelTwins)."""
+    argument; ``allocating`` the kernels that make arrays (their twins keep numba's runtime;
+    see KernelTwins)."""
     from numba.core.registry import CPUDispatcher
 
     for name, value in list(namespace.items()):
         if isinstance(value, CPUDispatcher) and value.targetoptions.get("parallel"):
             namespace[name] = KernelTwins(
-                value, (items_arg or {}).get(name), (large_arg or {}).get(name)
+                value,
+                (items_arg or {}).get(name),
+                (large_arg or {}).get(name),
+                allocates=name in allocating,
             )
 
 

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from numba import njit, prange
 
 from renderer.kernels import (
     KERNELS,
@@ -191,6 +192,41 @@ def test_single_thread_or_tiny_frames_and_small_setups_pick_the_serial_twins():
     with serial_kernels(True):
         assert rk.rasterize_kernel.pick((few,)) is rk.rasterize_kernel.serial
 
+
+
+def _prefix_sums(values, out):  # noqa: ANN001, ANN202 - a parallel kernel that allocates
+    for i in prange(values.shape[0]):
+        partial = np.zeros(1)
+        for j in range(i + 1):
+            partial[0] += values[j]
+        out[i] = partial[0]
+
+
+def _doubled(values, out):  # noqa: ANN001, ANN202 - one that does not
+    for i in prange(values.shape[0]):
+        out[i] = 2.0 * values[i]
+
+
+def test_serial_twins_run_without_reference_counts_unless_they_allocate():
+    from renderer.pipeline import frame_kernels as fk
+    from renderer.pipeline import rasterize_kernels as rk
+
+    for twins in (rk.rasterize_kernel, rk.setup_kernel, fk.frame_write_kernel):
+        assert twins.serial.targetoptions["_nrt"] is False
+    assert rk.sweep_kernel.allocates and "_nrt" not in rk.sweep_kernel.serial.targetoptions
+
+    values = np.array([1.0, 2.0, 3.0, 4.0])
+    doubled = KernelTwins(njit(parallel=True)(_doubled))
+    out = np.empty(4)
+    with serial_kernels(True):
+        doubled(values, out)
+    assert out.tolist() == [2.0, 4.0, 6.0, 8.0]
+    # an allocating kernel not named so still runs, its twin compiled with the runtime
+    sums = KernelTwins(njit(parallel=True)(_prefix_sums))
+    with serial_kernels(True), pytest.warns(RuntimeWarning, match="_prefix_sums allocates"):
+        sums(values, out)
+        assert sums.allocates and sums.pick((values, out)) is sums.serial
+    assert out.tolist() == [1.0, 3.0, 6.0, 10.0]
 
 def _map_scene() -> dict:
     """Every texture slot the fused kernel samples, on four materials with different wrap

@@ -843,28 +843,27 @@ def _rasterize_numba(
     before: np.ndarray | None,
     rasterizer: str = "edge_function",
 ) -> None:
-    args = (
-        setup.depth_plane,
-        _NONE_INT if setup.order is None else np.ascontiguousarray(setup.order, np.int64),
-        setup.perspective,
-        setup.width,
-        y0,
-        y1,
-        _NONE_BOOL if include is None else np.ascontiguousarray(include, bool),
-        _NONE_KEYS if after is None else after,
-        _NONE_KEYS if before is None else before,
-        mode,
-        band,
-    )
+    order = _NONE_INT if setup.order is None else np.ascontiguousarray(setup.order, np.int64)
+    include = _NONE_BOOL if include is None else np.ascontiguousarray(include, bool)
+    after = _NONE_KEYS if after is None else after
+    before = _NONE_KEYS if before is None else before
+    plane, perspective, width = setup.depth_plane, setup.perspective, setup.width
     if rasterizer == "sweep_line":
         fixed_y = setup.derived.get("fixed_y")
         if fixed_y is None:  # the snapped vertex rows: setup's own np.rint(sy · SUBPIXEL)
             fixed_y = setup.derived["fixed_y"] = kernel_input(
                 np.rint(setup.sy * SUBPIXEL), np.float64
             )
-        rk.sweep_kernel(setup.edge, setup.box, fixed_y, *args)
-    else:
-        rk.rasterize_kernel(setup.edge, setup.box, *args)
+        rk.sweep_kernel(
+            setup.edge, setup.box, fixed_y, plane, order, perspective, width, y0, y1,
+            include, after, before, mode, band,
+        )  # fmt: skip
+        return
+    counts, members, scratch = rk.raster_bins(setup.box, include, y0, y1)
+    rk.rasterize_kernel(
+        setup.edge, setup.box, counts, members, scratch, plane, order, perspective, width,
+        y0, y1, after, before, mode, band,
+    )  # fmt: skip
 
 
 def _resolve_numba(

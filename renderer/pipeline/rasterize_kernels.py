@@ -315,21 +315,45 @@ def _write_row(
         x = seg_end + 1
 
 
+@njit(cache=True)
+def raster_bins(box, include, y0, y1):  # noqa: ANN001, ANN201
+    """:func:`rasterize_kernel`'s bins of rows [y0, y1): the triangles of each BIN_ROWS-row
+    bin as CSR (offsets (bins + 1,) int64, members int64; ``include`` (R,) bool or (0,) for
+    all) and a (bins, TILE) float32 scratch row per bin."""
+    counts, members = _bin_triangles(box, include, y0, y1, BIN_ROWS)
+    return counts, members, np.empty((counts.shape[0] - 1, TILE), np.float32)
+
+
 @njit(cache=True, parallel=True)
 def rasterize_kernel(
-    edge, box, depth_plane, order, perspective, width, y0, y1, include, after, before, mode, band
+    edge,
+    box,
+    counts,
+    members,
+    scratch,
+    depth_plane,
+    order,
+    perspective,
+    width,
+    y0,
+    y1,
+    after,
+    before,
+    mode,
+    band,
 ):  # noqa: ANN001
     """Scan-converts rows [y0, y1) into ``band`` ((y1 − y0)·W uint64, pre-filled with the
     mode's empty value): the minimum (depth, triangle) key per pixel (MODE_DEPTH), the maximum
     (draw order, triangle) key (MODE_PAINTER), or the number of covering triangles
-    (MODE_COUNT). ``include`` (R,) bool, ``after``/``before`` (pixels,) uint64 key bounds and
-    ``order`` (R,) may be (0,) arrays for "none"."""
-    counts, members = _bin_triangles(box, include, y0, y1, BIN_ROWS)
+    (MODE_COUNT). ``counts``, ``members``, ``scratch``: :func:`raster_bins` of the rows (it
+    allocates, this kernel does not: its serial twin runs without numba's runtime).
+    ``after``/``before`` (pixels,) uint64 key bounds and ``order`` (R,) may be (0,) arrays for
+    "none"."""
     nbins = counts.shape[0] - 1
     for b in prange(nbins):
         row0 = y0 + b * BIN_ROWS
         row1 = min(y1, row0 + BIN_ROWS)
-        vals = np.empty(TILE, np.float32)
+        vals = scratch[b]
         ubits = vals.view(np.uint32)  # the bit patterns order like the non-negative values
         for m in range(counts[b], counts[b + 1]):
             r = members[m]
@@ -641,4 +665,5 @@ with_serial_twins(
     globals(),
     {"setup_keep_kernel": 4, "setup_kernel": 4},
     large_arg={"setup_keep_kernel": 4, "setup_kernel": 4, "rasterize_kernel": 0},
+    allocating={"sweep_kernel"},
 )
