@@ -193,7 +193,6 @@ def test_single_thread_or_tiny_frames_and_small_setups_pick_the_serial_twins():
         assert rk.rasterize_kernel.pick((few,)) is rk.rasterize_kernel.serial
 
 
-
 def _prefix_sums(values, out):  # noqa: ANN001, ANN202 - a parallel kernel that allocates
     for i in prange(values.shape[0]):
         partial = np.zeros(1)
@@ -227,6 +226,7 @@ def test_serial_twins_run_without_reference_counts_unless_they_allocate():
         sums(values, out)
         assert sums.allocates and sums.pick((values, out)) is sums.serial
     assert out.tolist() == [1.0, 3.0, 6.0, 10.0]
+
 
 def _map_scene() -> dict:
     """Every texture slot the fused kernel samples, on four materials with different wrap
