@@ -19,7 +19,7 @@ Serial twins: every parallel kernel has one (:class:`KernelTwins`, the same code
 without ``parallel=True``). A parallel region costs 13-25 µs to launch even on one thread (the
 calling thread hands the loop to a pool thread and sleeps until it is done), and on a loaded
 machine each hand-over waits for the scheduler. A render with one kernel thread (the
-service's default: cores ÷ workers) or a tiny frame runs every twin (:func:`prefers_serial`);
+service's default: cores ÷ workers) or a small frame runs every twin (:func:`prefers_serial`);
 otherwise the vertex and triangle-setup kernels run theirs when they get at most
 :data:`SERIAL_ITEMS` vertices or triangles, and the per-pixel kernels run in parallel.
 """
@@ -56,8 +56,10 @@ KERNELS_ENV = "RENDER_KERNELS"
 _ACTIVE: ContextVar[str | None] = ContextVar("renderer_kernels", default=None)
 _SERIAL: ContextVar[bool | None] = ContextVar("renderer_serial_kernels", default=None)
 
-SERIAL_FRAME_PIXELS = 64 * 64
-"""Frames of at most this many (supersampled) pixels run every kernel serially."""
+SERIAL_FRAME_PIXELS = 256 * 256
+"""Frames of at most this many (supersampled) pixels run every kernel serially (small_scene at
+256² with two kernel threads asked, serial twins against parallel kernels, load 2: 3.5 against
+4.4 ms, minimums of 150; gouraud 10.0 against 14.7; and still ahead at 512²)."""
 SERIAL_ITEMS = 1 << 13
 """Vertex and triangle-setup kernels given at most this many items run serially (a few µs
 of work, against the 13-25 µs of a parallel launch)."""

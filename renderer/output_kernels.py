@@ -1,13 +1,17 @@
 """Compiled kernel of the 8-bit encode (numba): premultiplied linear RGBA → straight-alpha
 sRGB (or linear) codes, exactly the codes of renderer.outputs' numpy reference (the same
 table on the float's top bits, the same comparison in the bins that straddle a code step),
-rows in parallel, no temporaries. It has no serial twin (renderer.kernels): compiled without
-``parallel=True`` it took 2.5× as long on one thread (1054 against 426 µs at 256²)."""
+rows in parallel, no temporaries. Both kernels have serial twins (renderer.kernels), compiled
+without numba's runtime: with it (reference counts on every array handed to the inlined
+helpers) the serial encode took 2.5× as long as the parallel kernel on one thread (1054
+against 426 µs at 256²)."""
 
 from __future__ import annotations
 
 import numpy as np
 from numba import njit, prange
+
+from renderer.kernels import with_serial_twins
 
 
 @njit(cache=True, inline="always")
@@ -33,7 +37,7 @@ def _srgb_code(bits, v, table, step, shift):  # noqa: ANN001, ANN202
 
 
 @njit(cache=True, parallel=True)
-def rgba8_kernel(color, color_bits, srgb, table, step, shift, out):  # noqa: ANN001
+def rgba8_kernel(color, color_bits, srgb, table, step, shift, scratch, out):  # noqa: ANN001
     """(H, W, 4) float32 premultiplied linear colour → (H, W, 4) uint8 ``out``.
 
     Args:
@@ -42,10 +46,12 @@ def rgba8_kernel(color, color_bits, srgb, table, step, shift, out):  # noqa: ANN
         table: (B,) int16 code of each bin of float32 patterns ``>> shift`` (bit 8 set where
             the bin straddles a step); step: (B,) float32 smallest value of the upper code in
             straddling bins.
+        scratch: (H,) float32, one value per row to read a computed float's bit pattern from
+            (the kernel allocates nothing).
     """
     h, w = color.shape[0], color.shape[1]
     for y in prange(h):
-        value = np.empty(1, np.float32)
+        value = scratch[y : y + 1]
         value_bits = value.view(np.uint32)
         for x in range(w):
             if (
@@ -140,3 +146,6 @@ def tone_map_kernel(color, scale, kind, out):  # noqa: ANN001
             out[y, x, 0] = r * a
             out[y, x, 1] = g * a
             out[y, x, 2] = b * a
+
+
+with_serial_twins(globals())  # serial twins for one-thread renders (renderer.kernels)

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 from isal import isal_zlib
 
-from renderer.kernels import KERNEL_LOCK, resolve_kernels
+from renderer.kernels import KERNEL_LOCK, prefers_serial, resolve_kernels, serial_kernels
 from renderer.settings import RenderSettings
 
 PNG_COMPRESS_LEVEL = 1
@@ -104,13 +104,16 @@ def color_to_rgba8(
     color: np.ndarray, color_space: str = "srgb", kernels: str | None = None
 ) -> np.ndarray:
     """(H, W, 4) premultiplied linear float → (H, W, 4) uint8 straight-alpha RGBA (big images
-    in two threads, one half of the rows each; the numba kernel runs rows in parallel)."""
+    in two threads, one half of the rows each; the numba kernel runs rows in parallel, or its
+    serial twin for a small image or one kernel thread)."""
     if resolve_kernels(kernels) == "numba":
         from renderer import output_kernels  # numba: only where colour is converted
 
         out = np.empty(color.shape, np.uint8)
         color = np.ascontiguousarray(color, np.float32)
-        with KERNEL_LOCK:  # one parallel region at a time per process (renderer.kernels)
+        # one parallel region at a time per process; a small image or one kernel thread: the
+        # serial twin (renderer.kernels.prefers_serial)
+        with KERNEL_LOCK, serial_kernels(prefers_serial(color.shape[0] * color.shape[1])):
             output_kernels.rgba8_kernel(
                 color,
                 color.view(np.uint32),
@@ -118,6 +121,7 @@ def color_to_rgba8(
                 _SRGB_TABLE,
                 _SRGB_STEP,
                 SRGB_BIN_SHIFT,
+                np.empty(color.shape[0], np.float32),
                 out,
             )
         return out
@@ -134,7 +138,8 @@ def tone_mapped(color: np.ndarray, exposure: float, tone_mapping: str) -> np.nda
     """The 8-bit outputs' colour (README "Exposure and tone mapping"): (H, W, 4) premultiplied
     linear RGBA whose straight colour is × 2^exposure, then through ``tone_mapping`` (``none``,
     ``khr_pbr_neutral``, ``aces``; resolved, not ``auto``); ``color`` itself when neither
-    changes anything. One compiled kernel (renderer.output_kernels), rows in parallel."""
+    changes anything. One compiled kernel (renderer.output_kernels), rows in parallel (its serial
+twin for a small image or one kernel thread)."""
     if exposure == 0 and tone_mapping == "none":
         return color
     from renderer import output_kernels
@@ -146,7 +151,7 @@ def tone_mapped(color: np.ndarray, exposure: float, tone_mapping: str) -> np.nda
     }
     color = np.ascontiguousarray(color, np.float32)
     out = np.empty_like(color)
-    with KERNEL_LOCK:
+    with KERNEL_LOCK, serial_kernels(prefers_serial(color.shape[0] * color.shape[1])):
         output_kernels.tone_map_kernel(color, np.float32(2.0**exposure), kinds[tone_mapping], out)
     return out
 

@@ -10,12 +10,38 @@ from __future__ import annotations
 
 import collections
 import contextlib
+import os
+import struct
 import threading
 from collections.abc import Callable
 from concurrent.futures import Executor, Future
 from concurrent.futures.process import BrokenProcessPool
 from multiprocessing.reduction import ForkingPickler
 from typing import Any
+
+
+FRAME_HEADER = struct.Struct("!i")
+"""multiprocessing.connection's frame: the payload's length, then the payload."""
+
+
+def send_framed(conn: Any, data: bytes | memoryview) -> None:
+    """Writes one message to a multiprocessing Connection in its own framing (``recv`` and
+    ``recv_bytes`` read it), header and payload in one write: ``send_bytes`` writes a payload
+    over 16 KB after its header in a second write, and each write wakes the reader once (on a
+    loaded machine a switch to it and back: the worker, then the lane's reader thread)."""
+    payload = memoryview(data).cast("B")
+    n = payload.nbytes
+    if n > 0x7FFFFFFF:  # the long form of the header: send_bytes' own
+        conn.send_bytes(payload)
+        return
+    header = FRAME_HEADER.pack(n)
+    fd = conn.fileno()
+    sent = os.writev(fd, [header, payload])  # one system call, no copy
+    while sent < len(header):  # (a socket pair's buffer is far larger than a header)
+        sent += os.write(fd, header[sent:])
+    sent -= len(header)
+    while sent < n:
+        sent += os.write(fd, payload[sent:])
 
 
 def _lane_main(conn: Any, initializer: Callable[..., Any] | None, initargs: tuple) -> None:
@@ -36,9 +62,11 @@ def _lane_main(conn: Any, initializer: Callable[..., Any] | None, initargs: tupl
         except BaseException as exc:  # the caller's future gets it
             answer = (False, exc)
         try:
-            conn.send(answer)
+            data = ForkingPickler.dumps(answer)
         except Exception as exc:  # an unpicklable result or exception
-            conn.send((False, RuntimeError(f"the worker could not send its answer: {exc!r}")))
+            error = RuntimeError(f"the worker could not send its answer: {exc!r}")
+            data = ForkingPickler.dumps((False, error))
+        send_framed(conn, data)
 
 
 INLINE_SEND_BYTES = 1 << 20
@@ -120,7 +148,7 @@ class PipeLane(Executor):
         # a worker that died as this was written: its reader sees the pipe's end and fails
         # the task with BrokenProcessPool
         with contextlib.suppress(OSError, ValueError):
-            self._conn.send_bytes(data)
+            send_framed(self._conn, data)
 
     def _read(self) -> None:
         while True:

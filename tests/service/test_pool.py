@@ -176,3 +176,26 @@ def test_a_pipe_lane_runs_tasks_in_order_and_fails_them_when_its_worker_dies():
         assert lane._processes == {}
     finally:
         lane.shutdown(wait=True, cancel_futures=True)
+
+
+def test_framed_messages_read_back_as_sent():
+    """lane.send_framed writes multiprocessing's own frame (header and payload in one system
+    call): recv_bytes and recv read each message back whole, across the 16 KB size at which
+    send_bytes splits its writes, and a pickled answer as the worker sends it."""
+    import multiprocessing
+    import threading
+    from multiprocessing.reduction import ForkingPickler
+
+    from service.workers.lane import send_framed
+
+    ours, theirs = multiprocessing.get_context("spawn").Pipe()
+    sizes = [0, 1, 16384, 16385, 300_000]
+    payloads = [bytes(range(256)) * (n // 256) + bytes(n % 256) for n in sizes]
+    writer = threading.Thread(target=lambda: [send_framed(ours, p) for p in payloads])
+    writer.start()  # 300 KB is more than a socket pair holds: read while it writes
+    received = [theirs.recv_bytes() for _ in payloads]
+    writer.join()
+    assert [len(r) for r in received] == sizes and received == payloads
+    answer = (True, {"body": b"\x89PNG" * 5000, "timings_ms": {"render": 1.5}})
+    send_framed(ours, ForkingPickler.dumps(answer))
+    assert theirs.recv() == answer
