@@ -149,6 +149,9 @@ def kernel_threads(threads: int | None) -> Iterator[None]:
     import numba
 
     previous = numba.get_num_threads()
+    if max(1, min(int(threads), numba.config.NUMBA_NUM_THREADS)) == previous:
+        yield  # already so (every render of a service worker): nothing to set and reset
+        return
     set_kernel_threads(threads)
     try:
         yield

@@ -373,7 +373,7 @@ def draw_bands(
             environment = default_environment()  # unset: the neutral one, also behind
         if environment is not None:
             behind = (camera, environment, environment.intensity)
-    transmissive = transmissive_raster(setup, shader.geometry)
+    transmissive = transmissive_raster(setup, shader.geometry, shader.table.transmissive)
     drawer = BandDrawer(
         setup,
         shader,

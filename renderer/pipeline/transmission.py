@@ -39,12 +39,16 @@ def transmissive_materials(geometry: WorldGeometry) -> tuple[np.ndarray, np.ndar
     return np.ascontiguousarray(kt.T), ior
 
 
-def transmissive_raster(setup: RasterSetup, geometry: WorldGeometry) -> np.ndarray | None:
-    """(R,) bool: the raster triangles of transmissive materials; None when there are none."""
-    slot = np.array([m.transmissive for m in geometry.materials], bool)
-    if not slot.any():
+def transmissive_raster(
+    setup: RasterSetup, geometry: WorldGeometry, slots: np.ndarray | None = None
+) -> np.ndarray | None:
+    """(R,) bool: the raster triangles of transmissive materials; None when there are none.
+    ``slots``: (M,) bool the transmissive material slots when known (the frame's
+    MaterialTable.transmissive, kept across frames), else read from the materials."""
+    slot = slots if slots is not None else [m.transmissive for m in geometry.materials]
+    if not any(slot):
         return None
-    return slot[geometry.face_material[setup.source]]
+    return np.asarray(slot, bool)[geometry.face_material[setup.source]]
 
 
 def draw_transmission(

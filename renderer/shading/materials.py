@@ -40,6 +40,7 @@ class MaterialTable:
     unlit: np.ndarray  # (I,) bool
     double_sided: np.ndarray  # (I,) bool
     blend: np.ndarray  # (I,) bool: alpha_mode "blend" (others are opaque once drawn)
+    transmissive: np.ndarray  # (I,) bool: drawn by the transmission pass (Material.transmissive)
     mask_cutoff: np.ndarray  # (I,) alpha cutoff of "mask" materials, NaN for the others
     pbr: np.ndarray  # (I,) bool: drawn with the PBR BRDF (renderer.shading.pbr.uses_pbr)
     ior_f0: np.ndarray  # (I,) ((ior − 1) / (ior + 1))²: the PBR dielectric's F0 before specular
@@ -89,6 +90,7 @@ class MaterialTable:
             unlit=np.array([m.unlit for m in mats], bool),
             double_sided=np.array([m.double_sided for m in mats], bool),
             blend=np.array([m.alpha_mode == "blend" for m in mats], bool),
+            transmissive=np.array([m.transmissive for m in mats], bool),
             mask_cutoff=np.array(
                 [m.alpha_cutoff if m.alpha_mode == "mask" else np.nan for m in mats], np.float32
             ),
