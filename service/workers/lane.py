@@ -19,7 +19,6 @@ from concurrent.futures.process import BrokenProcessPool
 from multiprocessing.reduction import ForkingPickler
 from typing import Any
 
-
 FRAME_HEADER = struct.Struct("!i")
 """multiprocessing.connection's frame: the payload's length, then the payload."""
 
