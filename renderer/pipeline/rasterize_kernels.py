@@ -660,7 +660,11 @@ def covered_resolve_kernel(
 # serial twins (renderer.kernels); the setup kernels' own for few triangles (their ``source``,
 # ``idx``: the candidates). On many triangles these three kernels' serial twins measured 3-11×
 # slower than the parallel kernels on one thread (sphere_1m at 1024², CPU ms: setup_keep 174
-# against 16, rasterize 86 against 28, setup 63 against 18), so they run parallel there.
+# against 16, rasterize 86 against 28, setup 63 against 18), so they run parallel there. That
+# was the twins' reference counting: compiled without numba's runtime they take what the
+# parallel kernels take (bench/bench_twins.py, sphere_1m, one thread: setup_keep 21.6 against
+# 21.7 ms, setup 17.0 against 16.2, rasterize 18.0 against 16.1), and 8-10× less than before
+# on small_scene's 364 triangles.
 with_serial_twins(
     globals(),
     {"setup_keep_kernel": 4, "setup_kernel": 4},
