@@ -432,7 +432,10 @@ def test_a_jittered_grid_is_covered_exactly_once_by_the_kernel():
 
 def test_8_bit_encode_gives_the_same_codes_with_both_kernels():
     """Every float32 bin of the sRGB table (and its steps), partial alpha, out-of-range and
-    NaN values: the compiled encode gives exactly the reference's codes."""
+    NaN values: the compiled encode gives exactly the reference's codes, its serial twin and
+    its parallel kernel alike; so do the tone map's two."""
+    from renderer.outputs import tone_mapped
+
     rng = np.random.default_rng(3)
     color = rng.uniform(-0.2, 1.3, (64, 80, 4)).astype(np.float32)
     color[..., 3] = rng.choice([0.0, 1.0, 0.5, 0.25, 1.2, -0.1], (64, 80))
@@ -449,7 +452,15 @@ def test_8_bit_encode_gives_the_same_codes_with_both_kernels():
         for space in ("srgb", "linear"):
             with np.errstate(invalid="ignore"):
                 expected = color_to_rgba8(image, space, kernels="numpy")
-            assert np.array_equal(color_to_rgba8(image, space, kernels="numba"), expected)
+            for serial in (True, False):
+                with serial_kernels(serial):
+                    got = color_to_rgba8(image, space, kernels="numba")
+                assert np.array_equal(got, expected), (space, serial)
+    for tone in ("khr_pbr_neutral", "aces"):
+        with serial_kernels(True):
+            serial_tones = tone_mapped(ramp, 0.5, tone)
+        with serial_kernels(False):
+            assert np.array_equal(tone_mapped(ramp, 0.5, tone), serial_tones), tone
     # and by hand: linear 0.5 is sRGB code round(255 · (1.055 · 0.5^(1/2.4) − 0.055)) = 188
     half = np.full((1, 1, 4), 0.5, np.float32)
     half[..., 3] = 1.0
