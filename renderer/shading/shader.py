@@ -33,7 +33,7 @@ from renderer.shading.materials import MaterialTable, SurfaceTerms, surface_term
 from renderer.shading.modes import SHADING_MODES, ChunkPixels
 from renderer.shading.projectors import Projector, build_projectors, project
 from renderer.shading.shadows import DepthMap, ShadowCasters, build_shadow_maps, shadow_factor
-from renderer.shading.texturing import MaterialMaps
+from renderer.shading.texturing import MaterialMaps, materials_used
 
 
 @dataclass
@@ -49,6 +49,10 @@ class ShadedPixels:
     rgba: np.ndarray
     normals: np.ndarray
     keep: np.ndarray
+
+
+def _no_memo(key: Hashable, build: Callable[[], Any]) -> Any:
+    return build()
 
 
 @dataclass
@@ -68,6 +72,8 @@ class FrameShading:
         positions, normals, colors: (3, V), (3, V), (4, V) float32 vertex attributes;
         has_colors: whether any vertex colour differs from white.
         projectors: photos projected onto the surfaces (renderer.shading.projectors).
+        memo: ``memo(key, build)`` keeps what depends on the geometry alone across frames
+            (the Shader's ``memo``); by default nothing is kept.
     """
 
     geometry: WorldGeometry
@@ -85,6 +91,7 @@ class FrameShading:
     has_colors: bool
     projectors: list[Projector]
     ibl_environment: EnvironmentMap | None = None
+    memo: Memo = _no_memo
 
     def view_dirs(self, points: np.ndarray) -> np.ndarray:
         """(3, N) unit vectors towards the eye (the reverse view direction if orthographic)."""
@@ -234,10 +241,6 @@ class _VertexAttributes:
         )
 
 
-def _no_memo(key: Hashable, build: Callable[[], Any]) -> Any:
-    return build()
-
-
 class Shader:
     """Shades visibility buffers of one frame with the mode ``settings.shading`` names."""
 
@@ -267,8 +270,9 @@ class Shader:
         )
         vertices = memo(("vertex_attributes",), lambda: _VertexAttributes.of(geometry))
         positions = vertices.positions
+        used = memo(("materials_used",), lambda: materials_used(geometry))
         maps = MaterialMaps(
-            geometry, table, positions, settings, max_texture_pixels, mode_type.applies_maps
+            geometry, table, positions, settings, max_texture_pixels, mode_type.applies_maps, used
         )
         self.needs_derivatives = maps.derivatives or mode_type.needs_derivatives
         """Whether the rasterizer must give barycentric derivatives (texture footprints)."""
@@ -298,6 +302,7 @@ class Shader:
             has_colors=vertices.has_colors,
             projectors=build_projectors(geometry, settings.projectors, max_texture_pixels),
             ibl_environment=ibl_environment if bool(table.pbr.any()) else None,
+            memo=memo,
         )
         self.mode = mode_type(self.frame)
         self.layers = MaterialLayers(geometry.materials, table.pbr, maps) if mode_type.lit else None
