@@ -136,9 +136,9 @@ def color_to_rgba8(
 
 def tone_mapped(color: np.ndarray, exposure: float, tone_mapping: str) -> np.ndarray:
     """The 8-bit outputs' colour (README "Exposure and tone mapping"): (H, W, 4) premultiplied
-        linear RGBA whose straight colour is × 2^exposure, then through ``tone_mapping`` (``none``,
-        ``khr_pbr_neutral``, ``aces``; resolved, not ``auto``); ``color`` itself when neither
-        changes anything. One compiled kernel (renderer.output_kernels), rows in parallel (its
+    linear RGBA whose straight colour is × 2^exposure, then through ``tone_mapping`` (``none``,
+    ``khr_pbr_neutral``, ``aces``; resolved, not ``auto``); ``color`` itself when neither
+    changes anything. One compiled kernel (renderer.output_kernels), rows in parallel (its
     serial twin for a small image or one kernel thread)."""
     if exposure == 0 and tone_mapping == "none":
         return color
