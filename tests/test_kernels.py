@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from numba import njit, prange
 
 from renderer.kernels import (
     KERNELS,
@@ -190,6 +191,41 @@ def test_single_thread_or_tiny_frames_and_small_setups_pick_the_serial_twins():
         assert vk.to_clip_kernel.pick((few,)) is vk.to_clip_kernel.parallel
     with serial_kernels(True):
         assert rk.rasterize_kernel.pick((few,)) is rk.rasterize_kernel.serial
+
+
+def _prefix_sums(values, out):  # noqa: ANN001, ANN202 - a parallel kernel that allocates
+    for i in prange(values.shape[0]):
+        partial = np.zeros(1)
+        for j in range(i + 1):
+            partial[0] += values[j]
+        out[i] = partial[0]
+
+
+def _doubled(values, out):  # noqa: ANN001, ANN202 - one that does not
+    for i in prange(values.shape[0]):
+        out[i] = 2.0 * values[i]
+
+
+def test_serial_twins_run_without_reference_counts_unless_they_allocate():
+    from renderer.pipeline import frame_kernels as fk
+    from renderer.pipeline import rasterize_kernels as rk
+
+    for twins in (rk.rasterize_kernel, rk.setup_kernel, fk.frame_write_kernel):
+        assert twins.serial.targetoptions["_nrt"] is False
+    assert rk.sweep_kernel.allocates and "_nrt" not in rk.sweep_kernel.serial.targetoptions
+
+    values = np.array([1.0, 2.0, 3.0, 4.0])
+    doubled = KernelTwins(njit(parallel=True)(_doubled))
+    out = np.empty(4)
+    with serial_kernels(True):
+        doubled(values, out)
+    assert out.tolist() == [2.0, 4.0, 6.0, 8.0]
+    # an allocating kernel not named so still runs, its twin compiled with the runtime
+    sums = KernelTwins(njit(parallel=True)(_prefix_sums))
+    with serial_kernels(True), pytest.warns(RuntimeWarning, match="_prefix_sums allocates"):
+        sums(values, out)
+        assert sums.allocates and sums.pick((values, out)) is sums.serial
+    assert out.tolist() == [1.0, 3.0, 6.0, 10.0]
 
 
 def _map_scene() -> dict:
@@ -457,7 +493,10 @@ def test_a_jittered_grid_is_covered_exactly_once_by_the_kernel():
 
 def test_8_bit_encode_gives_the_same_codes_with_both_kernels():
     """Every float32 bin of the sRGB table (and its steps), partial alpha, out-of-range and
-    NaN values: the compiled encode gives exactly the reference's codes."""
+    NaN values: the compiled encode gives exactly the reference's codes, its serial twin and
+    its parallel kernel alike; so do the tone map's two."""
+    from renderer.outputs import tone_mapped
+
     rng = np.random.default_rng(3)
     color = rng.uniform(-0.2, 1.3, (64, 80, 4)).astype(np.float32)
     color[..., 3] = rng.choice([0.0, 1.0, 0.5, 0.25, 1.2, -0.1], (64, 80))
@@ -474,7 +513,15 @@ def test_8_bit_encode_gives_the_same_codes_with_both_kernels():
         for space in ("srgb", "linear"):
             with np.errstate(invalid="ignore"):
                 expected = color_to_rgba8(image, space, kernels="numpy")
-            assert np.array_equal(color_to_rgba8(image, space, kernels="numba"), expected)
+            for serial in (True, False):
+                with serial_kernels(serial):
+                    got = color_to_rgba8(image, space, kernels="numba")
+                assert np.array_equal(got, expected), (space, serial)
+    for tone in ("khr_pbr_neutral", "aces"):
+        with serial_kernels(True):
+            serial_tones = tone_mapped(ramp, 0.5, tone)
+        with serial_kernels(False):
+            assert np.array_equal(tone_mapped(ramp, 0.5, tone), serial_tones), tone
     # and by hand: linear 0.5 is sRGB code round(255 · (1.055 · 0.5^(1/2.4) − 0.055)) = 188
     half = np.full((1, 1, 4), 0.5, np.float32)
     half[..., 3] = 1.0
