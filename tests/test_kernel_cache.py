@@ -138,7 +138,7 @@ def test_an_edited_inlined_helper_is_compiled_again(tmp_path: Path) -> None:
     )
 
     def f_of_one(mode: str) -> str:
-        env = {"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"}
+        env = {"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin", "PYTHONDONTWRITEBYTECODE": "1"}
         proc = subprocess.run(
             [sys.executable, "-c", run, mode], capture_output=True, text=True, env=env, check=True
         )
@@ -146,6 +146,9 @@ def test_an_edited_inlined_helper_is_compiled_again(tmp_path: Path) -> None:
 
     assert f_of_one("check") == "2.0"  # compiled and cached: helper adds 1
     b = pkg / "b.py"
-    b.write_text(b.read_text().replace("x + 1.0", "x + 2.0"))  # a_kernels.py untouched
+    # Another size as well as other bytes: Python's own .pyc check compares the source's
+    # whole-second mtime and size, so a same-size edit in the same second would import the
+    # old bytecode (and no .pyc is written anyway). a_kernels.py stays untouched.
+    b.write_text(b.read_text().replace("x + 1.0", "x + 2.000"))
     assert f_of_one("numba alone") == "2.0"  # numba loads the stale kernel
     assert f_of_one("check") == "3.0"  # the check dropped it: the new helper
