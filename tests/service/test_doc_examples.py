@@ -17,6 +17,7 @@ from pathlib import Path
 
 import pytest
 
+from renderer.kernel_cache import STAMP_SUFFIX
 from tests.service.conftest import ServiceProcess
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -86,10 +87,13 @@ def clone(tmp_path_factory) -> Path:
             (target / raw.decode()).parent.mkdir(parents=True, exist_ok=True)
             shutil.copy2(source, target / raw.decode())
     # what `make install` adds to a clone: numba's compiled kernels (same sources, same stamps)
-    for cached in (ROOT / "renderer").rglob("__pycache__/*.nb[ic]"):
-        destination = target / cached.relative_to(ROOT)
-        destination.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copy2(cached, destination)
+    # and the fingerprints of their sources (renderer/kernel_cache.py: without them the first
+    # import would drop every cached kernel as of unknown sources)
+    for pattern in ("__pycache__/*.nb[ic]", f"__pycache__/*{STAMP_SUFFIX}"):
+        for cached in (ROOT / "renderer").rglob(pattern):
+            destination = target / cached.relative_to(ROOT)
+            destination.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(cached, destination)
     return target
 
 
