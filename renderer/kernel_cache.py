@@ -72,19 +72,17 @@ def module_imports(source: Path, package: Path = PACKAGE) -> set[Path]:
     found: set[Path] = set()
     for match in _IMPORT.finditer(source.read_text(encoding="utf-8")):
         module, names, plain = match.groups()
-        if plain is not None:
-            for name in plain.split(","):
-                f = _module_file(name.split()[0] if name.split() else "", package)
-                if f:
+        if plain is not None:  # import a.b[ as c], ...
+            for words in (name.split() for name in plain.split(",")):
+                if words and (f := _module_file(words[0], package)):
                     found.add(f)
             continue
-        for name in re.sub(r"#[^\n]*", "", names).strip("()").split(","):
-            words = name.split()
+        for words in (n.split() for n in re.sub(r"#[^\n]*", "", names).strip("()").split(",")):
             f = _module_file(f"{module}.{words[0]}", package) if words else None
-            f = f or _module_file(module, package)
-            if f:
+            if f := f or _module_file(module, package):
                 found.add(f)
     found.discard(source)
+    found.discard(Path(__file__).resolve())  # renderer.kernels imports this: it compiles nothing
     return found
 
 
