@@ -35,11 +35,14 @@ from contextlib import contextmanager
 from contextvars import ContextVar
 from dataclasses import dataclass
 from threading import RLock
-from typing import Literal, get_args
+from typing import TYPE_CHECKING, Literal, get_args
 
 import numpy as np
 
 from renderer.kernel_cache import drop_stale_kernel_caches
+
+if TYPE_CHECKING:
+    from multiprocessing.sharedctypes import SynchronizedArray
 
 if "NUMBA_THREADING_LAYER" not in os.environ:
     # Set before numba is imported (it reads the variable then), so that importing the
@@ -328,6 +331,8 @@ class WarmUpStep:
 
     call: Callable[[], object]
     stand_in: Callable[[], object] | None = None
+    serial: bool = False
+    """It runs the serial twins (a :func:`serial_kernels` (True) block)."""
 
 
 def _warm_up_steps() -> list[WarmUpStep]:
@@ -419,6 +424,7 @@ def _warm_up_steps() -> list[WarmUpStep]:
                 WarmUpStep(
                     partial(in_mode, serial, call),
                     None if stand_in is None else partial(in_mode, serial, stand_in),
+                    serial,
                 )
             )
 
@@ -466,8 +472,17 @@ def compile_kernels(jobs: int = 1) -> float:
 
 def _compile_in_processes(jobs: int) -> None:
     """Runs :func:`_warm_up_steps` shared between ``jobs`` processes, each compiling into
-    numba's on-disk cache: the steps that shade through the fused kernel in the first, the
-    others and those steps' stand-ins (:class:`WarmUpStep`) in the rest.
+    numba's on-disk cache.
+
+    The work is two lists (:func:`_compile_phases`), the steps with the parallel kernels and
+    then those with their serial twins, each in the order: the steps that shade through the
+    fused kernel, then, reversed, the other steps and the fused steps' stand-ins
+    (:class:`WarmUpStep`). The first process takes steps from a list's front (the fused
+    kernel, the longest compile, first) and the others from its back, until they meet; then
+    the next list. So the processes finish together however the compile times fall, and
+    in the serial list they compile different twins at a time (a twin compiled without
+    numba's runtime compiles the helpers it calls the same way, unless they are compiled
+    already: the parallel list first, where they are, with it).
 
     numba does not guard its cache against two processes: each function's index file maps a
     signature to a data file numbered when it is saved, and two processes saving different
@@ -488,8 +503,12 @@ def _compile_in_processes(jobs: int) -> None:
         return
     with tempfile.TemporaryDirectory(prefix="renderer-compile-") as lock_dir:
         context = multiprocessing.get_context("spawn")
+        # per list, the next step from the front and one past the next from the back
+        bounds = context.Array(
+            "q", [n for p in _compile_phases(_warm_up_steps()) for n in (0, len(p))]
+        )
         processes = [
-            context.Process(target=_compile_share, args=(i, jobs, lock_dir)) for i in range(jobs)
+            context.Process(target=_compile_share, args=(i, lock_dir, bounds)) for i in range(jobs)
         ]
         for p in processes:
             p.start()
@@ -500,18 +519,40 @@ def _compile_in_processes(jobs: int) -> None:
             raise RuntimeError(f"compiling the kernels failed in a process (exit {failed[0]})")
 
 
-def _compile_share(index: int, jobs: int, lock_dir: str) -> None:
-    """Process ``index`` of ``jobs``: its share of the warm-up steps, compiles locked."""
-    steps = _warm_up_steps()
-    if index == 0:  # the fused kernel first, then the rest of the steps that use it
-        mine = [step.call for step in steps if step.stand_in is not None]
-    else:  # the other steps, then the stand-ins of the fused ones
-        mine = [step.call for step in steps if step.stand_in is None]
-        mine += [step.stand_in for step in steps if step.stand_in is not None]
-        mine = mine[index - 1 :: jobs - 1]
+def _compile_phases(steps: list[WarmUpStep]) -> list[list[Callable[[], object]]]:
+    """The renders :func:`_compile_in_processes` shares out: a list of the steps with the
+    parallel kernels and one with their serial twins, each the steps that use the fused
+    kernel, then, reversed, the other steps and the fused steps' stand-ins."""
+    phases = []
+    for serial in (False, True):
+        mine = [step for step in steps if step.serial == serial]
+        fused = [step for step in mine if step.stand_in is not None]
+        rest = [step.call for step in mine if step.stand_in is None]
+        rest += [step.stand_in for step in fused[::-1] if step.stand_in is not None]
+        phases.append([step.call for step in fused] + rest[::-1])
+    return phases
+
+
+def _compile_share(index: int, lock_dir: str, bounds: SynchronizedArray[int]) -> None:
+    """Process ``index`` of :func:`_compile_in_processes`: steps from the front of each list
+    of :func:`_compile_phases` (the first process) or its back (the others) while any are
+    left, compiles locked. ``bounds``: shared int64, per list the next step from the front and
+    one past the next from the back."""
+    phases = _compile_phases(_warm_up_steps())
     with _locked_compiles(lock_dir):
-        for call in mine:
-            call()
+        for j, calls in enumerate(phases):
+            while True:
+                with bounds.get_lock():
+                    front, back = bounds[2 * j], bounds[2 * j + 1]
+                    if front >= back:
+                        break
+                    if index == 0:
+                        bounds[2 * j] = front + 1
+                        call = calls[front]
+                    else:
+                        bounds[2 * j + 1] = back - 1
+                        call = calls[back - 1]
+                call()
 
 
 def _probe_dispatcher() -> object:

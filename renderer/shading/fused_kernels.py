@@ -33,6 +33,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from renderer.kernels import with_serial_twins
 from renderer.shading import phong
 from renderer.shading.ibl_kernels import ibl_light
 from renderer.shading.lighting_kernels import light_block, pbr_light
@@ -322,6 +323,448 @@ def _shadow(maps, depths, first, count, px, py, pz, nx, ny, nz):
     return _F1
 
 
+@njit(cache=True, error_model="numpy")
+def _shade_block(
+    q, mode, triangle, bary, dbary_dx, dbary_dy, front, faces, face_item,
+    positions, normals, colors, has_colors, uvs, tangents,
+    base, metallic, roughness, emissive, ka_o, kd_o, ks_o, ke_o, shininess_o, blend, unlit,
+    mask_cutoff, item_terms, pbr, ior_f0, spec_w, spec_c, has_mask, mapped, item_ref, active,
+    slot_col, refs,
+    texels, tex_texel, tex_level, offsets, widths, heights, sat, tex_sat, sat_size,
+    eye, back, orthographic, lights, blinn, ambient,
+    shadow_maps, shadow_depths, light_maps,
+    env_texels, env_offsets, env_widths, env_heights, env_turn, env_intensity, env_texel_scale,
+    ibl_sh, ibl_rot, ibl_texels, ibl_offsets, ibl_widths, ibl_heights, ibl_turn, ibl_intensity,
+    pre_texels, pre_offsets, pre_widths, pre_heights, lut,
+    order_step, out_rgba, out_normals, out_keep,
+):  # fmt: skip  # noqa: ANN001
+    """Shades block ``q`` of :func:`shade_kernel`'s pixels (its arguments). A plain function
+    compiled once, which the parallel kernel and its serial twin both call: as the body of the
+    ``prange`` loop it went through numba's parfor passes, which took 3 of the kernel's 4
+    minutes to compile (copy propagation over the inlined helpers)."""
+    n = triangle.shape[0]
+    n_slots = active.shape[0]
+    has_d = dbary_dx.shape[0] > 0
+    has_env = env_texels.shape[0] > 0
+    has_ibl = ibl_sh.shape[0] > 0
+    blocks = (n + BLOCK - 1) // BLOCK
+    start = ((q * order_step) % blocks) * BLOCK
+    stop = min(start + BLOCK, n)
+    m = stop - start
+    # the scratch of step 3's passes: FIELDS rows of SUB float32, at constant offsets
+    # (one array: the vectorizer proves the rows apart without run-time alias checks)
+    fields = np.empty(FIELDS * SUB, np.float32)
+    phong_px = np.empty(SUB, np.bool_)
+    for p in range(SUB):
+        fields[_SHADE + p] = _F1
+    shaded = False
+    # 1. uv and derivatives of every slot in use, per pixel of the block.
+    slot_ref = np.full((n_slots, m), -1, np.int64)
+    suv = np.empty((n_slots, m, 2), np.float32)
+    sdx = np.empty((n_slots, m if has_d else 0, 2), np.float32)
+    sdy = np.empty((n_slots, m if has_d else 0, 2), np.float32)
+    used = np.zeros(n_slots, np.bool_)
+    for p in range(m):
+        k = start + p
+        item = face_item[triangle[k]]
+        if not mapped[item]:
+            continue
+        t = triangle[k]
+        i0, i1, i2 = faces[t, 0], faces[t, 1], faces[t, 2]
+        w1, w2 = bary[k, 1], bary[k, 2]
+        for s in range(n_slots):
+            r = item_ref[item, active[s]]
+            if r < 0:
+                continue
+            used[s] = True
+            slot_ref[s, p] = r
+            # the uv set indexed in place (a view of it per pixel cost two atomic
+            # reference count updates)
+            uv_set = np.int64(refs[r, 4])
+            u = _lerp3_set(uvs, uv_set, 0, i0, i1, i2, w1, w2)
+            v = _lerp3_set(uvs, uv_set, 1, i0, i1, i2, w1, w2)
+            transform = refs[r, 5] > 0
+            if transform:
+                l00, l01 = np.float32(refs[r, 6]), np.float32(refs[r, 7])
+                l10, l11 = np.float32(refs[r, 8]), np.float32(refs[r, 9])
+                u, v = (
+                    u * l00 + v * l10 + np.float32(refs[r, 10]),
+                    u * l01 + v * l11 + np.float32(refs[r, 11]),
+                )
+            suv[s, p, 0] = u
+            suv[s, p, 1] = v
+            if has_d:
+                d0, d1, d2 = dbary_dx[k, 0], dbary_dx[k, 1], dbary_dx[k, 2]
+                e0, e1, e2 = dbary_dy[k, 0], dbary_dy[k, 1], dbary_dy[k, 2]
+                ux = _sum3_set(uvs, uv_set, 0, i0, i1, i2, d0, d1, d2)
+                vx = _sum3_set(uvs, uv_set, 1, i0, i1, i2, d0, d1, d2)
+                uy = _sum3_set(uvs, uv_set, 0, i0, i1, i2, e0, e1, e2)
+                vy = _sum3_set(uvs, uv_set, 1, i0, i1, i2, e0, e1, e2)
+                if transform:
+                    ux, vx = ux * l00 + vx * l10, ux * l01 + vx * l11
+                    uy, vy = uy * l00 + vy * l10, uy * l01 + vy * l11
+                sdx[s, p, 0] = ux
+                sdx[s, p, 1] = vx
+                sdy[s, p, 0] = uy
+                sdy[s, p, 1] = vy
+    # 2. each slot sampled for the block, grouped by texture reference.
+    texel = np.empty((n_slots, m, 4), np.float32)
+    for s in range(n_slots):
+        if not used[s]:
+            continue
+        first = -1
+        uniform = True
+        for p in range(m):
+            r = slot_ref[s, p]
+            if first < 0:
+                first = r
+            elif r != first:
+                uniform = False
+                break
+        if uniform and first >= 0:
+            _sample_ref(
+                first, refs, suv[s], sdx[s], sdy[s], has_d, m, texels, tex_texel,
+                tex_level, offsets, widths, heights, sat, tex_sat, sat_size, texel[s],
+            )  # fmt: skip
+            continue
+        done = slot_ref[s] < 0
+        cuv = np.empty((m, 2), np.float32)
+        cdx = np.empty((m if has_d else 0, 2), np.float32)
+        cdy = np.empty((m if has_d else 0, 2), np.float32)
+        cidx = np.empty(m, np.int64)
+        cout = np.empty((m, 4), np.float32)
+        for p0 in range(m):
+            if done[p0]:
+                continue
+            r = slot_ref[s, p0]
+            c = 0
+            for p in range(p0, m):
+                if not done[p] and slot_ref[s, p] == r:
+                    done[p] = True
+                    cidx[c] = p
+                    cuv[c, 0] = suv[s, p, 0]
+                    cuv[c, 1] = suv[s, p, 1]
+                    if has_d:
+                        cdx[c, 0] = sdx[s, p, 0]
+                        cdx[c, 1] = sdx[s, p, 1]
+                        cdy[c, 0] = sdy[s, p, 0]
+                        cdy[c, 1] = sdy[s, p, 1]
+                    c += 1
+            _sample_ref(
+                r, refs, cuv, cdx, cdy, has_d, c, texels, tex_texel, tex_level, offsets,
+                widths, heights, sat, tex_sat, sat_size, cout,
+            )  # fmt: skip
+            for j in range(c):
+                for ch in range(4):
+                    texel[s, cidx[j], ch] = cout[j, ch]
+    # 3. per sub-block of SUB pixels, in passes over the scratch fields: (a) gather,
+    # (b) normals and view directions, (c) material, maps and the pixels that need no
+    # Phong light sum, (d) per light, the light sums (vectorized), (e) the colour.
+    for sub in range(0, m, SUB):
+        n_sub = min(SUB, m - sub)
+        k0 = start + sub
+        # (a) the normal and position interpolated (gathers from the triangles' vertices)
+        for p in range(n_sub):
+            k = k0 + p
+            t = triangle[k]
+            i0, i1, i2 = faces[t, 0], faces[t, 1], faces[t, 2]
+            w1, w2 = bary[k, 1], bary[k, 2]
+            fields[_NX + p] = _lerp3(normals, 0, i0, i1, i2, w1, w2)
+            fields[_NY + p] = _lerp3(normals, 1, i0, i1, i2, w1, w2)
+            fields[_NZ + p] = _lerp3(normals, 2, i0, i1, i2, w1, w2)
+            fields[_PX + p] = _lerp3(positions, 0, i0, i1, i2, w1, w2)
+            fields[_PY + p] = _lerp3(positions, 1, i0, i1, i2, w1, w2)
+            fields[_PZ + p] = _lerp3(positions, 2, i0, i1, i2, w1, w2)
+        # (b) N normalized and turned to the viewer, V = normalize(eye − P) or −forward
+        for p in range(n_sub):
+            x, y, z = _unit(fields[_NX + p], fields[_NY + p], fields[_NZ + p])
+            facing = front[k0 + p]
+            fields[_NX + p] = x if facing else -x
+            fields[_NY + p] = y if facing else -y
+            fields[_NZ + p] = z if facing else -z
+        if orthographic:
+            for p in range(n_sub):
+                fields[_VX + p] = back[0]
+                fields[_VY + p] = back[1]
+                fields[_VZ + p] = back[2]
+        else:
+            ex, ey, ez = eye[0], eye[1], eye[2]
+            for p in range(n_sub):
+                x, y, z = _unit(ex - fields[_PX + p], ey - fields[_PY + p], ez - fields[_PZ + p])
+                fields[_VX + p] = x
+                fields[_VY + p] = y
+                fields[_VZ + p] = z
+        # (c) per pixel: material and maps; the NORMALS and UNLIT modes, unlit and PBR
+        # items written here, Phong pixels' terms left in the fields for (d) and (e)
+        any_phong = False
+        for p in range(n_sub):
+            k = k0 + p
+            bp = sub + p  # the pixel's place in the block (texel)
+            phong_px[p] = False
+            fields[_SHIN + p] = _F0  # a defined lobe exponent for the pixels (d) skips
+            t = triangle[k]
+            item = face_item[t]
+            i0, i1, i2 = faces[t, 0], faces[t, 1], faces[t, 2]
+            w1, w2 = bary[k, 1], bary[k, 2]
+            facing = front[k]
+            nx, ny, nz = fields[_NX + p], fields[_NY + p], fields[_NZ + p]
+            if mode == NORMALS:
+                keep = True
+                if has_mask:
+                    a = base[3, item]
+                    if has_colors:
+                        a = a * _lerp3(colors, 3, i0, i1, i2, w1, w2)
+                    keep = not (a < mask_cutoff[item])
+                h = np.float32(0.5)
+                out_rgba[0, k] = nx * h + h
+                out_rgba[1, k] = ny * h + h
+                out_rgba[2, k] = nz * h + h
+                out_rgba[3, k] = _F1
+                out_normals[0, k], out_normals[1, k], out_normals[2, k] = nx, ny, nz
+                out_keep[k] = keep
+                continue
+            b0, b1, b2, b3 = base[0, item], base[1, item], base[2, item], base[3, item]
+            if has_colors:
+                b0 = b0 * _lerp3(colors, 0, i0, i1, i2, w1, w2)
+                b1 = b1 * _lerp3(colors, 1, i0, i1, i2, w1, w2)
+                b2 = b2 * _lerp3(colors, 2, i0, i1, i2, w1, w2)
+                b3 = b3 * _lerp3(colors, 3, i0, i1, i2, w1, w2)
+            keep = True
+            cutoff = mask_cutoff[item]
+            if has_mask:
+                keep = not (b3 < cutoff)
+            mtl = metallic[item]
+            rough = roughness[item]
+            ke_s0 = ke_s1 = ke_s2 = kd_s0 = kd_s1 = kd_s2 = ks_s0 = ks_s1 = ks_s2 = _F1
+            shin_s = ambient_s = sw_s = sc_s0 = sc_s1 = sc_s2 = _F1
+            is_mapped = mapped[item]
+            if is_mapped:
+                if item_ref[item, BASE_COLOR] >= 0:
+                    b0 = b0 * texel[slot_col[BASE_COLOR], bp, 0]
+                    b1 = b1 * texel[slot_col[BASE_COLOR], bp, 1]
+                    b2 = b2 * texel[slot_col[BASE_COLOR], bp, 2]
+                    b3 = b3 * texel[slot_col[BASE_COLOR], bp, 3]
+                if item_ref[item, ALPHA] >= 0:
+                    b3 = b3 * texel[slot_col[ALPHA], bp, 0]
+                if item_ref[item, METALLIC_ROUGHNESS] >= 0:
+                    mtl = mtl * texel[slot_col[METALLIC_ROUGHNESS], bp, 2]
+                    rough = rough * texel[slot_col[METALLIC_ROUGHNESS], bp, 1]
+                if item_ref[item, EMISSIVE] >= 0:
+                    ke_s0, ke_s1, ke_s2 = (
+                        texel[slot_col[EMISSIVE], bp, 0],
+                        texel[slot_col[EMISSIVE], bp, 1],
+                        texel[slot_col[EMISSIVE], bp, 2],
+                    )
+                if item_ref[item, KD] >= 0:
+                    kd_s0, kd_s1, kd_s2 = (
+                        texel[slot_col[KD], bp, 0],
+                        texel[slot_col[KD], bp, 1],
+                        texel[slot_col[KD], bp, 2],
+                    )
+                if item_ref[item, KS] >= 0:
+                    ks_s0, ks_s1, ks_s2 = (
+                        texel[slot_col[KS], bp, 0],
+                        texel[slot_col[KS], bp, 1],
+                        texel[slot_col[KS], bp, 2],
+                    )
+                if item_ref[item, SHININESS] >= 0:
+                    shin_s = texel[slot_col[SHININESS], bp, 0]
+                if item_ref[item, SPECULAR] >= 0:
+                    sw_s = texel[slot_col[SPECULAR], bp, 3]
+                if item_ref[item, SPECULAR_COLOR] >= 0:
+                    sc_s0, sc_s1, sc_s2 = (
+                        texel[slot_col[SPECULAR_COLOR], bp, 0],
+                        texel[slot_col[SPECULAR_COLOR], bp, 1],
+                        texel[slot_col[SPECULAR_COLOR], bp, 2],
+                    )
+                r = item_ref[item, OCCLUSION]
+                if r >= 0:
+                    ambient_s = _F1 + np.float32(refs[r, SCALE]) * (
+                        texel[slot_col[OCCLUSION], bp, 0] - _F1
+                    )
+                r = item_ref[item, NORMAL]
+                if r >= 0:
+                    tx = _lerp3(tangents, 0, i0, i1, i2, w1, w2)
+                    ty = _lerp3(tangents, 1, i0, i1, i2, w1, w2)
+                    tz = _lerp3(tangents, 2, i0, i1, i2, w1, w2)
+                    tw = _lerp3(tangents, 3, i0, i1, i2, w1, w2)
+                    if tx != 0 or ty != 0 or tz != 0:
+                        c = slot_col[NORMAL]
+                        nx, ny, nz = _normal_mapped(
+                            nx, ny, nz, facing, tx, ty, tz, tw, texel[c, bp, 0],
+                            texel[c, bp, 1], texel[c, bp, 2], refs[r, SCALE],
+                        )  # fmt: skip
+                        fields[_NX + p], fields[_NY + p], fields[_NZ + p] = nx, ny, nz
+                if not np.isnan(cutoff):
+                    keep = keep and b3 >= cutoff
+            out_normals[0, k], out_normals[1, k], out_normals[2, k] = nx, ny, nz
+            out_keep[k] = keep
+            alpha = b3 if blend[item] else _F1
+            if mode == UNLIT or unlit[item]:
+                out_rgba[0, k] = b0 * alpha
+                out_rgba[1, k] = b1 * alpha
+                out_rgba[2, k] = b2 * alpha
+                out_rgba[3, k] = alpha
+                continue
+            px, py, pz = fields[_PX + p], fields[_PY + p], fields[_PZ + p]
+            vx, vy, vz = fields[_VX + p], fields[_VY + p], fields[_VZ + p]
+            if pbr[item]:
+                # README "Reflectance" (renderer.shading.pbr_kernels): K_E + Σ_i (c_diff
+                # (1 − F) N·L / π + F D Vis N·L) S_i E_i + the environment's light (README
+                # "Image-based lighting"; without one c_diff I_AL O), written out here (a
+                # call per pixel, or an inlined helper with this many arguments, cost
+                # more)
+                cd0, cd1, cd2 = _diffuse(b0, mtl), _diffuse(b1, mtl), _diffuse(b2, mtl)
+                weight = spec_w[item] * sw_s
+                f0i = ior_f0[item]
+                f00 = surface_f0(b0, mtl, min(f0i * (spec_c[0, item] * sc_s0), _F1) * weight)
+                f01 = surface_f0(b1, mtl, min(f0i * (spec_c[1, item] * sc_s1), _F1) * weight)
+                f02 = surface_f0(b2, mtl, min(f0i * (spec_c[2, item] * sc_s2), _F1) * weight)
+                f90 = weight + (_F1 - weight) * mtl
+                alpha2 = alpha_squared(rough)
+                dif0 = dif1 = dif2 = spe0 = spe1 = spe2 = _F0
+                for i in range(lights.shape[0]):
+                    shade = _F1
+                    count = light_maps[i, 1]
+                    if count > 0:
+                        shade = _shadow(
+                            shadow_maps, shadow_depths, light_maps[i, 0], count,
+                            np.float64(px), np.float64(py), np.float64(pz),
+                            np.float64(nx), np.float64(ny), np.float64(nz),
+                        )  # fmt: skip
+                    d0, d1, d2, s0, s1, s2 = pbr_light(
+                        lights, i, px, py, pz, nx, ny, nz, vx, vy, vz, f00, f01, f02, f90,
+                        alpha2, shade,
+                    )  # fmt: skip
+                    r0 = np.float32(lights[i, 1])
+                    r1 = np.float32(lights[i, 2])
+                    r2 = np.float32(lights[i, 3])
+                    dif0 += d0 * r0
+                    dif1 += d1 * r1
+                    dif2 += d2 * r2
+                    spe0 += s0 * r0
+                    spe1 += s1 * r1
+                    spe2 += s2 * r2
+                c0 = emissive[0, item] * ke_s0 + cd0 * dif0 + spe0
+                c1 = emissive[1, item] * ke_s1 + cd1 * dif1 + spe1
+                c2 = emissive[2, item] * ke_s2 + cd2 * dif2 + spe2
+                if has_ibl:  # the environment's light (renderer.shading.ibl), × occlusion
+                    l0, l1, l2 = ibl_light(
+                        ibl_sh, ibl_rot, ibl_texels, ibl_offsets, ibl_widths, ibl_heights,
+                        ibl_turn, pre_texels, pre_offsets, pre_widths, pre_heights, lut,
+                        nx, ny, nz, vx, vy, vz, rough, f00, f01, f02, f90, cd0, cd1, cd2,
+                    )  # fmt: skip
+                    scale = ambient_s * ibl_intensity
+                    c0 += scale * l0
+                    c1 += scale * l1
+                    c2 += scale * l2
+                else:  # no environment: the ambient I_AL
+                    c0 += cd0 * ambient_s * ambient[0]
+                    c1 += cd1 * ambient_s * ambient[1]
+                    c2 += cd2 * ambient_s * ambient[2]
+                out_rgba[0, k] = c0 * alpha
+                out_rgba[1, k] = c1 * alpha
+                out_rgba[2, k] = c2 * alpha
+                out_rgba[3, k] = alpha
+                continue
+            if is_mapped or has_colors:
+                # materials.material_terms at the pixel (overrides win), then the maps'
+                # scales
+                kd0 = _pick(kd_o[0, item], _diffuse(b0, mtl))
+                kd1 = _pick(kd_o[1, item], _diffuse(b1, mtl))
+                kd2 = _pick(kd_o[2, item], _diffuse(b2, mtl))
+                ka0 = _pick(ka_o[0, item], kd0)
+                ka1 = _pick(ka_o[1, item], kd1)
+                ka2 = _pick(ka_o[2, item], kd2)
+                ks0 = _pick(ks_o[0, item], _specular(b0, mtl))
+                ks1 = _pick(ks_o[1, item], _specular(b1, mtl))
+                ks2 = _pick(ks_o[2, item], _specular(b2, mtl))
+                ke0 = _pick(ke_o[0, item], emissive[0, item])
+                ke1 = _pick(ke_o[1, item], emissive[1, item])
+                ke2 = _pick(ke_o[2, item], emissive[2, item])
+                shin = shininess_o[item]
+                if np.isnan(shin):
+                    shin = np.float32(_shininess(rough))
+            else:  # constant per item: MaterialTable.item_terms, as the reference has them
+                ka0, ka1, ka2 = item_terms[0, item], item_terms[1, item], item_terms[2, item]
+                kd0, kd1, kd2 = item_terms[3, item], item_terms[4, item], item_terms[5, item]
+                ks0, ks1, ks2 = item_terms[6, item], item_terms[7, item], item_terms[8, item]
+                ke0, ke1 = item_terms[9, item], item_terms[10, item]
+                ke2 = item_terms[11, item]
+                shin = item_terms[12, item]
+            if is_mapped:
+                ke0, ke1, ke2 = ke0 * ke_s0, ke1 * ke_s1, ke2 * ke_s2
+                kd0, kd1, kd2 = kd0 * kd_s0, kd1 * kd_s1, kd2 * kd_s2
+                ks0, ks1, ks2 = ks0 * ks_s0, ks1 * ks_s1, ks2 * ks_s2
+                shin = shin * shin_s
+                ka0, ka1, ka2 = ka0 * ambient_s, ka1 * ambient_s, ka2 * ambient_s
+            # K_E + K_A I_AL first: the reference's order of the colour sum
+            fields[_BASE0 + p] = ke0 + ka0 * ambient[0]
+            fields[_BASE1 + p] = ke1 + ka1 * ambient[1]
+            fields[_BASE2 + p] = ke2 + ka2 * ambient[2]
+            fields[_KD0 + p], fields[_KD1 + p], fields[_KD2 + p] = kd0, kd1, kd2
+            fields[_KS0 + p], fields[_KS1 + p], fields[_KS2 + p] = ks0, ks1, ks2
+            fields[_SHIN + p] = shin
+            fields[_ALPHA + p] = alpha
+            phong_px[p] = True
+            any_phong = True
+        if not any_phong:
+            continue
+        # (d) the light sums of every pixel of the sub-block, a vectorized pass per light
+        # (the pixels (c) wrote are computed too and ignored: cheaper than a branch);
+        # shadow factors by a scalar pass where the light has maps
+        for f in range(_DIF0, _SPE2 + SUB):
+            fields[f] = _F0
+        for i in range(lights.shape[0]):
+            count = light_maps[i, 1]
+            if count > 0:
+                for p in range(n_sub):
+                    shade = _F1
+                    if phong_px[p]:
+                        shade = _shadow(
+                            shadow_maps, shadow_depths, light_maps[i, 0], count,
+                            np.float64(fields[_PX + p]), np.float64(fields[_PY + p]),
+                            np.float64(fields[_PZ + p]), np.float64(fields[_NX + p]),
+                            np.float64(fields[_NY + p]), np.float64(fields[_NZ + p]),
+                        )  # fmt: skip
+                    fields[_SHADE + p] = shade
+                shaded = True
+            elif shaded:
+                for p in range(SUB):
+                    fields[_SHADE + p] = _F1
+                shaded = False
+            light_block(
+                lights, i, blinn, n_sub, fields, _PX, _PY, _PZ, _NX, _NY, _NZ, _VX, _VY,
+                _VZ, _SHIN, _SHADE, _DIF0, _DIF1, _DIF2, _SPE0, _SPE1, _SPE2,
+            )  # fmt: skip
+        # (e) K_E + K_A I_AL + K_D Σ diffuse + K_S Σ specular (+ the environment), × alpha
+        for p in range(n_sub):
+            if not phong_px[p]:
+                continue
+            k = k0 + p
+            c0 = fields[_BASE0 + p] + fields[_KD0 + p] * fields[_DIF0 + p]
+            c1 = fields[_BASE1 + p] + fields[_KD1 + p] * fields[_DIF1 + p]
+            c2 = fields[_BASE2 + p] + fields[_KD2 + p] * fields[_DIF2 + p]
+            ks0, ks1, ks2 = fields[_KS0 + p], fields[_KS1 + p], fields[_KS2 + p]
+            c0 = c0 + ks0 * fields[_SPE0 + p]
+            c1 = c1 + ks1 * fields[_SPE1 + p]
+            c2 = c2 + ks2 * fields[_SPE2 + p]
+            if has_env:
+                e0, e1, e2 = _environment(
+                    env_texels, env_offsets, env_widths, env_heights, env_turn,
+                    env_texel_scale, fields[_NX + p], fields[_NY + p], fields[_NZ + p],
+                    fields[_VX + p], fields[_VY + p], fields[_VZ + p], fields[_SHIN + p],
+                )  # fmt: skip
+                c0 += ks0 * (e0 * env_intensity)
+                c1 += ks1 * (e1 * env_intensity)
+                c2 += ks2 * (e2 * env_intensity)
+            alpha = fields[_ALPHA + p]
+            out_rgba[0, k] = c0 * alpha
+            out_rgba[1, k] = c1 * alpha
+            out_rgba[2, k] = c2 * alpha
+            out_rgba[3, k] = alpha
+
+
 @njit(cache=True, parallel=True, error_model="numpy")
 def shade_kernel(
     mode, triangle, bary, dbary_dx, dbary_dy, front, faces, face_item,
@@ -374,427 +817,21 @@ def shade_kernel(
         order_step: block order (sampling_kernels.block_order_step).
         out_rgba (4, K), out_normals (3, K) float32, out_keep (K,) bool: written.
     """
-    n = triangle.shape[0]
-    n_slots = active.shape[0]
-    has_d = dbary_dx.shape[0] > 0
-    has_env = env_texels.shape[0] > 0
-    has_ibl = ibl_sh.shape[0] > 0
-    blocks = (n + BLOCK - 1) // BLOCK
+    blocks = (triangle.shape[0] + BLOCK - 1) // BLOCK
     for q in prange(blocks):
-        start = ((q * order_step) % blocks) * BLOCK
-        stop = min(start + BLOCK, n)
-        m = stop - start
-        # the scratch of step 3's passes: FIELDS rows of SUB float32, at constant offsets
-        # (one array: the vectorizer proves the rows apart without run-time alias checks)
-        fields = np.empty(FIELDS * SUB, np.float32)
-        phong_px = np.empty(SUB, np.bool_)
-        for p in range(SUB):
-            fields[_SHADE + p] = _F1
-        shaded = False
-        # 1. uv and derivatives of every slot in use, per pixel of the block.
-        slot_ref = np.full((n_slots, m), -1, np.int64)
-        suv = np.empty((n_slots, m, 2), np.float32)
-        sdx = np.empty((n_slots, m if has_d else 0, 2), np.float32)
-        sdy = np.empty((n_slots, m if has_d else 0, 2), np.float32)
-        used = np.zeros(n_slots, np.bool_)
-        for p in range(m):
-            k = start + p
-            item = face_item[triangle[k]]
-            if not mapped[item]:
-                continue
-            t = triangle[k]
-            i0, i1, i2 = faces[t, 0], faces[t, 1], faces[t, 2]
-            w1, w2 = bary[k, 1], bary[k, 2]
-            for s in range(n_slots):
-                r = item_ref[item, active[s]]
-                if r < 0:
-                    continue
-                used[s] = True
-                slot_ref[s, p] = r
-                # the uv set indexed in place (a view of it per pixel cost two atomic
-                # reference count updates)
-                uv_set = np.int64(refs[r, 4])
-                u = _lerp3_set(uvs, uv_set, 0, i0, i1, i2, w1, w2)
-                v = _lerp3_set(uvs, uv_set, 1, i0, i1, i2, w1, w2)
-                transform = refs[r, 5] > 0
-                if transform:
-                    l00, l01 = np.float32(refs[r, 6]), np.float32(refs[r, 7])
-                    l10, l11 = np.float32(refs[r, 8]), np.float32(refs[r, 9])
-                    u, v = (
-                        u * l00 + v * l10 + np.float32(refs[r, 10]),
-                        u * l01 + v * l11 + np.float32(refs[r, 11]),
-                    )
-                suv[s, p, 0] = u
-                suv[s, p, 1] = v
-                if has_d:
-                    d0, d1, d2 = dbary_dx[k, 0], dbary_dx[k, 1], dbary_dx[k, 2]
-                    e0, e1, e2 = dbary_dy[k, 0], dbary_dy[k, 1], dbary_dy[k, 2]
-                    ux = _sum3_set(uvs, uv_set, 0, i0, i1, i2, d0, d1, d2)
-                    vx = _sum3_set(uvs, uv_set, 1, i0, i1, i2, d0, d1, d2)
-                    uy = _sum3_set(uvs, uv_set, 0, i0, i1, i2, e0, e1, e2)
-                    vy = _sum3_set(uvs, uv_set, 1, i0, i1, i2, e0, e1, e2)
-                    if transform:
-                        ux, vx = ux * l00 + vx * l10, ux * l01 + vx * l11
-                        uy, vy = uy * l00 + vy * l10, uy * l01 + vy * l11
-                    sdx[s, p, 0] = ux
-                    sdx[s, p, 1] = vx
-                    sdy[s, p, 0] = uy
-                    sdy[s, p, 1] = vy
-        # 2. each slot sampled for the block, grouped by texture reference.
-        texel = np.empty((n_slots, m, 4), np.float32)
-        for s in range(n_slots):
-            if not used[s]:
-                continue
-            first = -1
-            uniform = True
-            for p in range(m):
-                r = slot_ref[s, p]
-                if first < 0:
-                    first = r
-                elif r != first:
-                    uniform = False
-                    break
-            if uniform and first >= 0:
-                _sample_ref(
-                    first, refs, suv[s], sdx[s], sdy[s], has_d, m, texels, tex_texel,
-                    tex_level, offsets, widths, heights, sat, tex_sat, sat_size, texel[s],
-                )  # fmt: skip
-                continue
-            done = slot_ref[s] < 0
-            cuv = np.empty((m, 2), np.float32)
-            cdx = np.empty((m if has_d else 0, 2), np.float32)
-            cdy = np.empty((m if has_d else 0, 2), np.float32)
-            cidx = np.empty(m, np.int64)
-            cout = np.empty((m, 4), np.float32)
-            for p0 in range(m):
-                if done[p0]:
-                    continue
-                r = slot_ref[s, p0]
-                c = 0
-                for p in range(p0, m):
-                    if not done[p] and slot_ref[s, p] == r:
-                        done[p] = True
-                        cidx[c] = p
-                        cuv[c, 0] = suv[s, p, 0]
-                        cuv[c, 1] = suv[s, p, 1]
-                        if has_d:
-                            cdx[c, 0] = sdx[s, p, 0]
-                            cdx[c, 1] = sdx[s, p, 1]
-                            cdy[c, 0] = sdy[s, p, 0]
-                            cdy[c, 1] = sdy[s, p, 1]
-                        c += 1
-                _sample_ref(
-                    r, refs, cuv, cdx, cdy, has_d, c, texels, tex_texel, tex_level, offsets,
-                    widths, heights, sat, tex_sat, sat_size, cout,
-                )  # fmt: skip
-                for j in range(c):
-                    for ch in range(4):
-                        texel[s, cidx[j], ch] = cout[j, ch]
-        # 3. per sub-block of SUB pixels, in passes over the scratch fields: (a) gather,
-        # (b) normals and view directions, (c) material, maps and the pixels that need no
-        # Phong light sum, (d) per light, the light sums (vectorized), (e) the colour.
-        for sub in range(0, m, SUB):
-            n_sub = min(SUB, m - sub)
-            k0 = start + sub
-            # (a) the normal and position interpolated (gathers from the triangles' vertices)
-            for p in range(n_sub):
-                k = k0 + p
-                t = triangle[k]
-                i0, i1, i2 = faces[t, 0], faces[t, 1], faces[t, 2]
-                w1, w2 = bary[k, 1], bary[k, 2]
-                fields[_NX + p] = _lerp3(normals, 0, i0, i1, i2, w1, w2)
-                fields[_NY + p] = _lerp3(normals, 1, i0, i1, i2, w1, w2)
-                fields[_NZ + p] = _lerp3(normals, 2, i0, i1, i2, w1, w2)
-                fields[_PX + p] = _lerp3(positions, 0, i0, i1, i2, w1, w2)
-                fields[_PY + p] = _lerp3(positions, 1, i0, i1, i2, w1, w2)
-                fields[_PZ + p] = _lerp3(positions, 2, i0, i1, i2, w1, w2)
-            # (b) N normalized and turned to the viewer, V = normalize(eye − P) or −forward
-            for p in range(n_sub):
-                x, y, z = _unit(fields[_NX + p], fields[_NY + p], fields[_NZ + p])
-                facing = front[k0 + p]
-                fields[_NX + p] = x if facing else -x
-                fields[_NY + p] = y if facing else -y
-                fields[_NZ + p] = z if facing else -z
-            if orthographic:
-                for p in range(n_sub):
-                    fields[_VX + p] = back[0]
-                    fields[_VY + p] = back[1]
-                    fields[_VZ + p] = back[2]
-            else:
-                ex, ey, ez = eye[0], eye[1], eye[2]
-                for p in range(n_sub):
-                    x, y, z = _unit(
-                        ex - fields[_PX + p], ey - fields[_PY + p], ez - fields[_PZ + p]
-                    )
-                    fields[_VX + p] = x
-                    fields[_VY + p] = y
-                    fields[_VZ + p] = z
-            # (c) per pixel: material and maps; the NORMALS and UNLIT modes, unlit and PBR
-            # items written here, Phong pixels' terms left in the fields for (d) and (e)
-            any_phong = False
-            for p in range(n_sub):
-                k = k0 + p
-                bp = sub + p  # the pixel's place in the block (texel)
-                phong_px[p] = False
-                fields[_SHIN + p] = _F0  # a defined lobe exponent for the pixels (d) skips
-                t = triangle[k]
-                item = face_item[t]
-                i0, i1, i2 = faces[t, 0], faces[t, 1], faces[t, 2]
-                w1, w2 = bary[k, 1], bary[k, 2]
-                facing = front[k]
-                nx, ny, nz = fields[_NX + p], fields[_NY + p], fields[_NZ + p]
-                if mode == NORMALS:
-                    keep = True
-                    if has_mask:
-                        a = base[3, item]
-                        if has_colors:
-                            a = a * _lerp3(colors, 3, i0, i1, i2, w1, w2)
-                        keep = not (a < mask_cutoff[item])
-                    h = np.float32(0.5)
-                    out_rgba[0, k] = nx * h + h
-                    out_rgba[1, k] = ny * h + h
-                    out_rgba[2, k] = nz * h + h
-                    out_rgba[3, k] = _F1
-                    out_normals[0, k], out_normals[1, k], out_normals[2, k] = nx, ny, nz
-                    out_keep[k] = keep
-                    continue
-                b0, b1, b2, b3 = base[0, item], base[1, item], base[2, item], base[3, item]
-                if has_colors:
-                    b0 = b0 * _lerp3(colors, 0, i0, i1, i2, w1, w2)
-                    b1 = b1 * _lerp3(colors, 1, i0, i1, i2, w1, w2)
-                    b2 = b2 * _lerp3(colors, 2, i0, i1, i2, w1, w2)
-                    b3 = b3 * _lerp3(colors, 3, i0, i1, i2, w1, w2)
-                keep = True
-                cutoff = mask_cutoff[item]
-                if has_mask:
-                    keep = not (b3 < cutoff)
-                mtl = metallic[item]
-                rough = roughness[item]
-                ke_s0 = ke_s1 = ke_s2 = kd_s0 = kd_s1 = kd_s2 = ks_s0 = ks_s1 = ks_s2 = _F1
-                shin_s = ambient_s = sw_s = sc_s0 = sc_s1 = sc_s2 = _F1
-                is_mapped = mapped[item]
-                if is_mapped:
-                    if item_ref[item, BASE_COLOR] >= 0:
-                        b0 = b0 * texel[slot_col[BASE_COLOR], bp, 0]
-                        b1 = b1 * texel[slot_col[BASE_COLOR], bp, 1]
-                        b2 = b2 * texel[slot_col[BASE_COLOR], bp, 2]
-                        b3 = b3 * texel[slot_col[BASE_COLOR], bp, 3]
-                    if item_ref[item, ALPHA] >= 0:
-                        b3 = b3 * texel[slot_col[ALPHA], bp, 0]
-                    if item_ref[item, METALLIC_ROUGHNESS] >= 0:
-                        mtl = mtl * texel[slot_col[METALLIC_ROUGHNESS], bp, 2]
-                        rough = rough * texel[slot_col[METALLIC_ROUGHNESS], bp, 1]
-                    if item_ref[item, EMISSIVE] >= 0:
-                        ke_s0, ke_s1, ke_s2 = (
-                            texel[slot_col[EMISSIVE], bp, 0],
-                            texel[slot_col[EMISSIVE], bp, 1],
-                            texel[slot_col[EMISSIVE], bp, 2],
-                        )
-                    if item_ref[item, KD] >= 0:
-                        kd_s0, kd_s1, kd_s2 = (
-                            texel[slot_col[KD], bp, 0],
-                            texel[slot_col[KD], bp, 1],
-                            texel[slot_col[KD], bp, 2],
-                        )
-                    if item_ref[item, KS] >= 0:
-                        ks_s0, ks_s1, ks_s2 = (
-                            texel[slot_col[KS], bp, 0],
-                            texel[slot_col[KS], bp, 1],
-                            texel[slot_col[KS], bp, 2],
-                        )
-                    if item_ref[item, SHININESS] >= 0:
-                        shin_s = texel[slot_col[SHININESS], bp, 0]
-                    if item_ref[item, SPECULAR] >= 0:
-                        sw_s = texel[slot_col[SPECULAR], bp, 3]
-                    if item_ref[item, SPECULAR_COLOR] >= 0:
-                        sc_s0, sc_s1, sc_s2 = (
-                            texel[slot_col[SPECULAR_COLOR], bp, 0],
-                            texel[slot_col[SPECULAR_COLOR], bp, 1],
-                            texel[slot_col[SPECULAR_COLOR], bp, 2],
-                        )
-                    r = item_ref[item, OCCLUSION]
-                    if r >= 0:
-                        ambient_s = _F1 + np.float32(refs[r, SCALE]) * (
-                            texel[slot_col[OCCLUSION], bp, 0] - _F1
-                        )
-                    r = item_ref[item, NORMAL]
-                    if r >= 0:
-                        tx = _lerp3(tangents, 0, i0, i1, i2, w1, w2)
-                        ty = _lerp3(tangents, 1, i0, i1, i2, w1, w2)
-                        tz = _lerp3(tangents, 2, i0, i1, i2, w1, w2)
-                        tw = _lerp3(tangents, 3, i0, i1, i2, w1, w2)
-                        if tx != 0 or ty != 0 or tz != 0:
-                            c = slot_col[NORMAL]
-                            nx, ny, nz = _normal_mapped(
-                                nx, ny, nz, facing, tx, ty, tz, tw, texel[c, bp, 0],
-                                texel[c, bp, 1], texel[c, bp, 2], refs[r, SCALE],
-                            )  # fmt: skip
-                            fields[_NX + p], fields[_NY + p], fields[_NZ + p] = nx, ny, nz
-                    if not np.isnan(cutoff):
-                        keep = keep and b3 >= cutoff
-                out_normals[0, k], out_normals[1, k], out_normals[2, k] = nx, ny, nz
-                out_keep[k] = keep
-                alpha = b3 if blend[item] else _F1
-                if mode == UNLIT or unlit[item]:
-                    out_rgba[0, k] = b0 * alpha
-                    out_rgba[1, k] = b1 * alpha
-                    out_rgba[2, k] = b2 * alpha
-                    out_rgba[3, k] = alpha
-                    continue
-                px, py, pz = fields[_PX + p], fields[_PY + p], fields[_PZ + p]
-                vx, vy, vz = fields[_VX + p], fields[_VY + p], fields[_VZ + p]
-                if pbr[item]:
-                    # README "Reflectance" (renderer.shading.pbr_kernels): K_E + Σ_i (c_diff
-                    # (1 − F) N·L / π + F D Vis N·L) S_i E_i + the environment's light (README
-                    # "Image-based lighting"; without one c_diff I_AL O), written out here (a
-                    # call per pixel, or an inlined helper with this many arguments, cost
-                    # more)
-                    cd0, cd1, cd2 = _diffuse(b0, mtl), _diffuse(b1, mtl), _diffuse(b2, mtl)
-                    weight = spec_w[item] * sw_s
-                    f0i = ior_f0[item]
-                    f00 = surface_f0(b0, mtl, min(f0i * (spec_c[0, item] * sc_s0), _F1) * weight)
-                    f01 = surface_f0(b1, mtl, min(f0i * (spec_c[1, item] * sc_s1), _F1) * weight)
-                    f02 = surface_f0(b2, mtl, min(f0i * (spec_c[2, item] * sc_s2), _F1) * weight)
-                    f90 = weight + (_F1 - weight) * mtl
-                    alpha2 = alpha_squared(rough)
-                    dif0 = dif1 = dif2 = spe0 = spe1 = spe2 = _F0
-                    for i in range(lights.shape[0]):
-                        shade = _F1
-                        count = light_maps[i, 1]
-                        if count > 0:
-                            shade = _shadow(
-                                shadow_maps, shadow_depths, light_maps[i, 0], count,
-                                np.float64(px), np.float64(py), np.float64(pz),
-                                np.float64(nx), np.float64(ny), np.float64(nz),
-                            )  # fmt: skip
-                        d0, d1, d2, s0, s1, s2 = pbr_light(
-                            lights, i, px, py, pz, nx, ny, nz, vx, vy, vz, f00, f01, f02, f90,
-                            alpha2, shade,
-                        )  # fmt: skip
-                        r0 = np.float32(lights[i, 1])
-                        r1 = np.float32(lights[i, 2])
-                        r2 = np.float32(lights[i, 3])
-                        dif0 += d0 * r0
-                        dif1 += d1 * r1
-                        dif2 += d2 * r2
-                        spe0 += s0 * r0
-                        spe1 += s1 * r1
-                        spe2 += s2 * r2
-                    c0 = emissive[0, item] * ke_s0 + cd0 * dif0 + spe0
-                    c1 = emissive[1, item] * ke_s1 + cd1 * dif1 + spe1
-                    c2 = emissive[2, item] * ke_s2 + cd2 * dif2 + spe2
-                    if has_ibl:  # the environment's light (renderer.shading.ibl), × occlusion
-                        l0, l1, l2 = ibl_light(
-                            ibl_sh, ibl_rot, ibl_texels, ibl_offsets, ibl_widths, ibl_heights,
-                            ibl_turn, pre_texels, pre_offsets, pre_widths, pre_heights, lut,
-                            nx, ny, nz, vx, vy, vz, rough, f00, f01, f02, f90, cd0, cd1, cd2,
-                        )  # fmt: skip
-                        scale = ambient_s * ibl_intensity
-                        c0 += scale * l0
-                        c1 += scale * l1
-                        c2 += scale * l2
-                    else:  # no environment: the ambient I_AL
-                        c0 += cd0 * ambient_s * ambient[0]
-                        c1 += cd1 * ambient_s * ambient[1]
-                        c2 += cd2 * ambient_s * ambient[2]
-                    out_rgba[0, k] = c0 * alpha
-                    out_rgba[1, k] = c1 * alpha
-                    out_rgba[2, k] = c2 * alpha
-                    out_rgba[3, k] = alpha
-                    continue
-                if is_mapped or has_colors:
-                    # materials.material_terms at the pixel (overrides win), then the maps'
-                    # scales
-                    kd0 = _pick(kd_o[0, item], _diffuse(b0, mtl))
-                    kd1 = _pick(kd_o[1, item], _diffuse(b1, mtl))
-                    kd2 = _pick(kd_o[2, item], _diffuse(b2, mtl))
-                    ka0 = _pick(ka_o[0, item], kd0)
-                    ka1 = _pick(ka_o[1, item], kd1)
-                    ka2 = _pick(ka_o[2, item], kd2)
-                    ks0 = _pick(ks_o[0, item], _specular(b0, mtl))
-                    ks1 = _pick(ks_o[1, item], _specular(b1, mtl))
-                    ks2 = _pick(ks_o[2, item], _specular(b2, mtl))
-                    ke0 = _pick(ke_o[0, item], emissive[0, item])
-                    ke1 = _pick(ke_o[1, item], emissive[1, item])
-                    ke2 = _pick(ke_o[2, item], emissive[2, item])
-                    shin = shininess_o[item]
-                    if np.isnan(shin):
-                        shin = np.float32(_shininess(rough))
-                else:  # constant per item: MaterialTable.item_terms, as the reference has them
-                    ka0, ka1, ka2 = item_terms[0, item], item_terms[1, item], item_terms[2, item]
-                    kd0, kd1, kd2 = item_terms[3, item], item_terms[4, item], item_terms[5, item]
-                    ks0, ks1, ks2 = item_terms[6, item], item_terms[7, item], item_terms[8, item]
-                    ke0, ke1 = item_terms[9, item], item_terms[10, item]
-                    ke2 = item_terms[11, item]
-                    shin = item_terms[12, item]
-                if is_mapped:
-                    ke0, ke1, ke2 = ke0 * ke_s0, ke1 * ke_s1, ke2 * ke_s2
-                    kd0, kd1, kd2 = kd0 * kd_s0, kd1 * kd_s1, kd2 * kd_s2
-                    ks0, ks1, ks2 = ks0 * ks_s0, ks1 * ks_s1, ks2 * ks_s2
-                    shin = shin * shin_s
-                    ka0, ka1, ka2 = ka0 * ambient_s, ka1 * ambient_s, ka2 * ambient_s
-                # K_E + K_A I_AL first: the reference's order of the colour sum
-                fields[_BASE0 + p] = ke0 + ka0 * ambient[0]
-                fields[_BASE1 + p] = ke1 + ka1 * ambient[1]
-                fields[_BASE2 + p] = ke2 + ka2 * ambient[2]
-                fields[_KD0 + p], fields[_KD1 + p], fields[_KD2 + p] = kd0, kd1, kd2
-                fields[_KS0 + p], fields[_KS1 + p], fields[_KS2 + p] = ks0, ks1, ks2
-                fields[_SHIN + p] = shin
-                fields[_ALPHA + p] = alpha
-                phong_px[p] = True
-                any_phong = True
-            if not any_phong:
-                continue
-            # (d) the light sums of every pixel of the sub-block, a vectorized pass per light
-            # (the pixels (c) wrote are computed too and ignored: cheaper than a branch);
-            # shadow factors by a scalar pass where the light has maps
-            for f in range(_DIF0, _SPE2 + SUB):
-                fields[f] = _F0
-            for i in range(lights.shape[0]):
-                count = light_maps[i, 1]
-                if count > 0:
-                    for p in range(n_sub):
-                        shade = _F1
-                        if phong_px[p]:
-                            shade = _shadow(
-                                shadow_maps, shadow_depths, light_maps[i, 0], count,
-                                np.float64(fields[_PX + p]), np.float64(fields[_PY + p]),
-                                np.float64(fields[_PZ + p]), np.float64(fields[_NX + p]),
-                                np.float64(fields[_NY + p]), np.float64(fields[_NZ + p]),
-                            )  # fmt: skip
-                        fields[_SHADE + p] = shade
-                    shaded = True
-                elif shaded:
-                    for p in range(SUB):
-                        fields[_SHADE + p] = _F1
-                    shaded = False
-                light_block(
-                    lights, i, blinn, n_sub, fields, _PX, _PY, _PZ, _NX, _NY, _NZ, _VX, _VY,
-                    _VZ, _SHIN, _SHADE, _DIF0, _DIF1, _DIF2, _SPE0, _SPE1, _SPE2,
-                )  # fmt: skip
-            # (e) K_E + K_A I_AL + K_D Σ diffuse + K_S Σ specular (+ the environment), × alpha
-            for p in range(n_sub):
-                if not phong_px[p]:
-                    continue
-                k = k0 + p
-                c0 = fields[_BASE0 + p] + fields[_KD0 + p] * fields[_DIF0 + p]
-                c1 = fields[_BASE1 + p] + fields[_KD1 + p] * fields[_DIF1 + p]
-                c2 = fields[_BASE2 + p] + fields[_KD2 + p] * fields[_DIF2 + p]
-                ks0, ks1, ks2 = fields[_KS0 + p], fields[_KS1 + p], fields[_KS2 + p]
-                c0 = c0 + ks0 * fields[_SPE0 + p]
-                c1 = c1 + ks1 * fields[_SPE1 + p]
-                c2 = c2 + ks2 * fields[_SPE2 + p]
-                if has_env:
-                    e0, e1, e2 = _environment(
-                        env_texels, env_offsets, env_widths, env_heights, env_turn,
-                        env_texel_scale, fields[_NX + p], fields[_NY + p], fields[_NZ + p],
-                        fields[_VX + p], fields[_VY + p], fields[_VZ + p], fields[_SHIN + p],
-                    )  # fmt: skip
-                    c0 += ks0 * (e0 * env_intensity)
-                    c1 += ks1 * (e1 * env_intensity)
-                    c2 += ks2 * (e2 * env_intensity)
-                alpha = fields[_ALPHA + p]
-                out_rgba[0, k] = c0 * alpha
-                out_rgba[1, k] = c1 * alpha
-                out_rgba[2, k] = c2 * alpha
-                out_rgba[3, k] = alpha
+        _shade_block(
+            np.int64(q),  # prange's index is unsigned in the parallel loop
+            mode, triangle, bary, dbary_dx, dbary_dy, front, faces, face_item, positions, normals,
+            colors, has_colors, uvs, tangents, base, metallic, roughness, emissive, ka_o, kd_o,
+            ks_o, ke_o, shininess_o, blend, unlit, mask_cutoff, item_terms, pbr, ior_f0, spec_w,
+            spec_c, has_mask, mapped, item_ref, active, slot_col, refs, texels, tex_texel,
+            tex_level, offsets, widths, heights, sat, tex_sat, sat_size, eye, back, orthographic,
+            lights, blinn, ambient, shadow_maps, shadow_depths, light_maps, env_texels, env_offsets,
+            env_widths, env_heights, env_turn, env_intensity, env_texel_scale, ibl_sh, ibl_rot,
+            ibl_texels, ibl_offsets, ibl_widths, ibl_heights, ibl_turn, ibl_intensity, pre_texels,
+            pre_offsets, pre_widths, pre_heights, lut, order_step, out_rgba, out_normals, out_keep,
+        )  # fmt: skip
+
+
+# the serial twin for one-thread and small renders (renderer.kernels); _shade_block allocates
+with_serial_twins(globals(), allocating={"shade_kernel"})
