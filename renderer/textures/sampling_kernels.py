@@ -756,4 +756,7 @@ def sample_numba(
     return out
 
 
-with_serial_twins(globals())  # serial twins for one-thread renders (renderer.kernels)
+# serial twins for one-thread renders (renderer.kernels); sample_kernel's keeps numba's runtime
+# for the filter helpers it calls, which allocate: compiled first from a twin without it (as
+# make install's processes may), they failed to compile
+with_serial_twins(globals(), allocating={"sample_kernel"})
