@@ -602,3 +602,31 @@ def test_two_processes_compiling_one_cached_function_leave_every_signature_in_it
         "int64 5",
         "0 6",  # no compile, six loads
     ]
+
+
+def test_the_compile_processes_take_the_parallel_steps_then_the_twins_from_both_ends():
+    """compile_kernels(2)'s shared lists (_compile_phases): per phase (parallel kernels, then
+    serial twins) the fused steps in order at the front, for the first process; at the back,
+    for the others taking from there, the other steps in order, then the fused steps'
+    stand-ins last-first (so neither process waits on a kernel the other is compiling)."""
+    from renderer.kernels import WarmUpStep, _compile_phases
+
+    def step(name: str, fused: bool, serial: bool) -> WarmUpStep:
+        tag = f"{name}-{'serial' if serial else 'parallel'}"
+        return WarmUpStep(lambda: tag, (lambda: tag + "-stand-in") if fused else None, serial)
+
+    steps = [
+        step(name, fused, serial)
+        for serial in (False, True)
+        for name, fused in (("f1", True), ("o1", False), ("f2", True), ("o2", False))
+    ]
+    phases = [[call() for call in phase] for phase in _compile_phases(steps)]
+    for phase, mode in zip(phases, ("parallel", "serial"), strict=True):
+        assert phase == [
+            f"f1-{mode}",
+            f"f2-{mode}",
+            f"f1-{mode}-stand-in",
+            f"f2-{mode}-stand-in",
+            f"o2-{mode}",
+            f"o1-{mode}",
+        ]
