@@ -480,9 +480,11 @@ def _compile_in_processes(jobs: int) -> None:
     (:class:`WarmUpStep`). The first process takes steps from a list's front (the fused
     kernel, the longest compile, first) and the others from its back, until they meet; then
     the next list. So the processes finish together however the compile times fall, and
-    in the serial list they compile different twins at a time (a twin compiled without
-    numba's runtime compiles the helpers it calls the same way, unless they are compiled
-    already: the parallel list first, where they are, with it).
+    in the serial list they compile different twins at a time. A process starts the serial
+    list while the other may still run its last parallel step, so a twin can be the first to
+    compile a helper: one compiled without numba's runtime compiles the helpers it calls the
+    same way, and a twin whose helpers allocate must be named in ``with_serial_twins(...,
+    allocating=...)`` whatever the order.
 
     numba does not guard its cache against two processes: each function's index file maps a
     signature to a data file numbered when it is saved, and two processes saving different
