@@ -1,7 +1,7 @@
 """A worker process and a duplex pipe to it (:class:`PipeLane`): each lane of the local worker
 pool (service.workers.pool.SupervisedProcessPool).
 
-Standard library only: a spawned worker imports this module to run :func:`_lane_main`, and
+Standard library only: a worker imports this module to run :func:`_lane_main`, and
 nothing more than its tasks need (service.workers.pool imports the Dask client, seconds and
 100 MB per process).
 """

@@ -1,5 +1,9 @@
 """The worker pool: renders run in processes, never in the event loop.
 
+The processes fork from a fork server (multiprocessing's ``forkserver``) that imported the
+renderer and loaded every compiled kernel once (service.workers.preload): a worker starts, or
+replaces a dead one, in milliseconds, and the kernels' pages are shared between workers.
+
 :class:`SupervisedProcessPool` is a ``concurrent.futures.Executor`` over one worker process per
 lane (:class:`PipeLane`: a process and a pipe of its own), each replaced when its process dies,
 so a SIGKILLed worker costs only the task it was running, never the other workers' tasks nor
@@ -88,6 +92,8 @@ class SupervisedProcessPool(Executor):
         workers: processes (lanes).
         initializer, initargs: run once in each process.
         on_restart: called (with no arguments) after each replaced process, e.g. to count.
+        start_method: ``forkserver`` (workers fork from a server that loaded the kernels) or
+            ``spawn`` (each loads them itself: bench/bench_worker_start.py's comparison).
     """
 
     def __init__(
@@ -96,12 +102,19 @@ class SupervisedProcessPool(Executor):
         initializer: Callable[..., Any] | None = None,
         initargs: tuple = (),
         on_restart: Callable[[], None] | None = None,
+        start_method: str = "forkserver",
     ):
         self._workers = workers
         self._initializer = initializer
         self._initargs = initargs
         self._on_restart = on_restart
-        self._context = multiprocessing.get_context("spawn")
+        # Workers fork from a fork server that loaded the renderer and its compiled kernels
+        # once (service.workers.preload): a start or a restart takes milliseconds instead of
+        # the seconds a spawned worker spends loading them. (The server runs no thread of its
+        # own; numba's workqueue threads, idle, are started afresh in a forked child.)
+        self._context = multiprocessing.get_context(start_method)
+        if start_method == "forkserver":
+            self._context.set_forkserver_preload(["service.workers.preload"])
         self._lock = threading.Lock()
         self._shutdown = False
         self.restarts = 0

@@ -187,21 +187,46 @@ def init_worker(
     kernel threads and cache sizes, and loads every compiled kernel (so that no request pays
     a compile)."""
     global _CANCEL_FLAGS, _PROGRESS, _PIDS
+    forked = _PRELOADED_IN not in (0, os.getpid())  # forked from the pool's fork server
     if parent_pid != os.getpid():  # a process of its own (not a thread of the service)
-        _die_with_parent(parent_pid)
+        # a forked worker's parent is the fork server, which exits with the service
+        _die_with_parent(_PRELOADED_IN if forked else parent_pid)
     _CANCEL_FLAGS, _PROGRESS, _PIDS = cancel_flags, progress, pids
-    setup_worker(kernel_threads, texture_cache_bytes, scene_cache_bytes)
+    setup_worker(kernel_threads, texture_cache_bytes, scene_cache_bytes, load_kernels=not forked)
+
+
+_PRELOADED_IN = 0
+"""The id of the process that ran :func:`preload_kernels` (the pool's fork server), or 0."""
+
+
+def preload_kernels() -> None:
+    """Loads the renderer and every compiled kernel into this process, the worker pool's fork
+    server (service.workers.preload), so that the workers forked from it start with them
+    loaded. A failure is logged: each worker then loads the kernels itself."""
+    global _PRELOADED_IN
+    from renderer.kernels import compile_kernels
+
+    try:
+        seconds = compile_kernels()
+    except Exception:
+        log.exception("the fork server could not load the kernels; each worker will")
+        return
+    _PRELOADED_IN = os.getpid()
+    log.info("fork server %d: kernels ready in %.2f s", os.getpid(), seconds)
 
 
 def setup_worker(
     kernel_threads: int,
     texture_cache_bytes: int | None = None,
     scene_cache_bytes: int | None = None,
+    *,
+    load_kernels: bool = True,
 ) -> None:
     """What every render worker does once (pool process or Dask worker): its kernel threads,
     its texture and scene cache bounds (``RENDER_TEXTURE_CACHE_BYTES``,
     ``RENDER_SCENE_CACHE_BYTES``), freed frame memory kept for the next frame
-    (renderer.kernels.retain_freed_memory) and the compiled kernels loaded."""
+    (renderer.kernels.retain_freed_memory) and the compiled kernels loaded (unless
+    ``load_kernels`` is False: a worker forked with them loaded)."""
     from renderer.kernels import compile_kernels, retain_freed_memory, set_kernel_threads
     from renderer.loading import SCENE_CACHE
     from renderer.textures import TEXTURE_CACHE
@@ -212,7 +237,7 @@ def setup_worker(
         SCENE_CACHE.max_bytes = scene_cache_bytes
     set_kernel_threads(kernel_threads)
     retain_freed_memory()
-    seconds = compile_kernels()
+    seconds = compile_kernels() if load_kernels else 0.0
     log.info("worker %d: kernels ready in %.2f s, %d threads", os.getpid(), seconds, kernel_threads)
 
 

@@ -54,17 +54,19 @@ def wait_status(client, job_id: str, status: str, timeout: float = 30.0) -> dict
 
 
 def worker_pids(service_pid: int) -> list[int]:
-    """The service's pool processes (multiprocessing spawn children)."""
-    pids = []
+    """The service's pool processes: the children of its fork server (multiprocessing's
+    forkserver, the service's child; the workers run its command line too)."""
+    parents: dict[int, int] = {}
     for stat in Path("/proc").glob("[0-9]*/stat"):
         try:
             fields = stat.read_text().rsplit(")", 1)[1].split()
             cmdline = (stat.parent / "cmdline").read_bytes()
         except OSError:
             continue
-        if int(fields[1]) == service_pid and b"spawn_main" in cmdline:
-            pids.append(int(stat.parent.name))
-    return pids
+        if b"multiprocessing.forkserver" in cmdline:
+            parents[int(stat.parent.name)] = int(fields[1])
+    servers = {pid for pid, parent in parents.items() if parent == service_pid}
+    return [pid for pid, parent in parents.items() if parent in servers]
 
 
 def test_job_lifecycle_all_outputs(client):

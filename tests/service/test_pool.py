@@ -199,3 +199,47 @@ def test_framed_messages_read_back_as_sent():
     answer = (True, {"body": b"\x89PNG" * 5000, "timings_ms": {"render": 1.5}})
     send_framed(ours, ForkingPickler.dumps(answer))
     assert theirs.recv() == answer
+
+
+def _worker_state() -> tuple[int, int, int, int]:
+    """(pid, parent pid, the fork server's pid as the worker knows it, compiled signatures
+    of the fused shading kernel and its twin in this process)."""
+    import os
+
+    from renderer.shading.fused_kernels import shade_kernel
+    from service.workers import tasks
+
+    loaded = len(shade_kernel.signatures) + len(shade_kernel.serial.signatures)
+    return os.getpid(), os.getppid(), tasks._PRELOADED_IN, loaded
+
+
+def test_workers_fork_from_a_server_that_loaded_the_kernels():
+    """The local pool's workers are forked from a fork server that loaded every compiled
+    kernel (service.workers.preload): a worker, and the one replacing it after a SIGKILL, has
+    them before it renders anything, and its parent is that server, not this process."""
+    import os
+    import signal
+
+    async def main() -> list[tuple[int, int, int, int]]:
+        pool = RenderPool(1, 0)
+        try:
+            await pool.start()
+            first = pool.executor.submit(_worker_state).result(timeout=60)
+            os.kill(first[0], signal.SIGKILL)
+            while pool.executor.pids() == [first[0]]:
+                await asyncio.sleep(0.01)
+            for _ in range(2):  # the first may still meet the dead lane
+                try:
+                    second = pool.executor.submit(_worker_state).result(timeout=60)
+                    break
+                except Exception:
+                    continue
+            return [first, second]
+        finally:
+            pool.close()
+
+    first, second = asyncio.run(main())
+    for pid, parent, server, loaded in (first, second):
+        assert parent == server and server not in (0, os.getpid(), pid)
+        assert loaded >= 2  # the parallel kernel and its serial twin, loaded in the server
+    assert second[0] != first[0] and second[1] == first[1]  # replaced, from the same server
