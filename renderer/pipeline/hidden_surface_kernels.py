@@ -847,142 +847,153 @@ def warnock_kernel(edge, box, depth_plane, plane, perspective, width, y0, y1, ep
     counts, members = _bin_triangles(box, np.zeros(0, np.bool_), y0, y1, WINDOW)
     nby = counts.shape[0] - 1
     for task in prange(nbx * nby):
-        by, bx = task // nbx, task % nbx
-        wx0, wy0 = bx * WINDOW, y0 + by * WINDOW
-        wx1, wy1 = min(width, wx0 + WINDOW) - 1, min(y1, wy0 + WINDOW) - 1
-        m0, m1 = counts[by], counts[by + 1]
-        n0 = 0
-        for m in range(m0, m1):
-            r = members[m]
-            if box[r, 0] <= wx1 and box[r, 2] >= wx0:
-                n0 += 1
-        if n0 == 0:
+        _warnock_window(
+            np.int64(task), nbx, counts, members, edge, box, depth_plane, plane, perspective,
+            width, y0, y1, eps, band,
+        )  # fmt: skip
+
+
+@njit(cache=True)
+def _warnock_window(
+    task, nbx, counts, members, edge, box, depth_plane, plane, perspective, width, y0, y1, eps,
+    band,
+):  # fmt: skip  # noqa: ANN001, ANN202
+    """One window of :func:`warnock_kernel` (a plain function that the ``prange`` loop calls,
+    so that numba's parfor passes do not run over it: half the kernel's compile time)."""
+    by, bx = task // nbx, task % nbx
+    wx0, wy0 = bx * WINDOW, y0 + by * WINDOW
+    wx1, wy1 = min(width, wx0 + WINDOW) - 1, min(y1, wy0 + WINDOW) - 1
+    m0, m1 = counts[by], counts[by + 1]
+    n0 = 0
+    for m in range(m0, m1):
+        r = members[m]
+        if box[r, 0] <= wx1 and box[r, 2] >= wx0:
+            n0 += 1
+    if n0 == 0:
+        return
+    levels = 2
+    size = 1
+    while size < WINDOW:
+        size *= 2
+        levels += 1
+    buf = np.empty(n0 * (3 * levels + 2), np.int64)
+    n = 0
+    for m in range(m0, m1):
+        r = members[m]
+        if box[r, 0] <= wx1 and box[r, 2] >= wx0:
+            buf[n] = r
+            n += 1
+    stack = np.empty((4 * levels + 4, 6), np.int64)  # x0, y0, x1, y1, list start, count
+    stack[0, 0], stack[0, 1], stack[0, 2], stack[0, 3] = wx0, wy0, wx1, wy1
+    stack[0, 4], stack[0, 5] = 0, n0
+    sp = 1
+    top = n0  # first free slot of buf
+    scratch = np.empty(1, np.float32)
+    scratch_bits = scratch.view(np.uint32)
+    while sp > 0:
+        sp -= 1
+        x0, ya, x1, yb = stack[sp, 0], stack[sp, 1], stack[sp, 2], stack[sp, 3]
+        ls, ln = stack[sp, 4], stack[sp, 5]
+        top = ls + ln  # the stack discipline frees every list above this one
+        # Classify: keep the polygons that may meet the window's centres.
+        start = top
+        n_surround = 0
+        for i in range(ls, ls + ln):
+            r = buf[i]
+            if box[r, 0] > x1 or box[r, 2] < x0 or box[r, 1] > yb or box[r, 3] < ya:
+                continue
+            disjoint = False
+            inside = True
+            for k in range(3):
+                e00 = _edge_at(edge, box, r, k, x0, ya)
+                e10 = _edge_at(edge, box, r, k, x1, ya)
+                e01 = _edge_at(edge, box, r, k, x0, yb)
+                e11 = _edge_at(edge, box, r, k, x1, yb)
+                if e00 < 0 and e10 < 0 and e01 < 0 and e11 < 0:
+                    disjoint = True
+                    break
+                if e00 < 0 or e10 < 0 or e01 < 0 or e11 < 0:
+                    inside = False
+            if disjoint:
+                continue
+            buf[top] = r
+            top += 1
+            if inside:
+                n_surround += 1
+        count = top - start
+        if count == 0:
             continue
-        levels = 2
-        size = 1
-        while size < WINDOW:
-            size *= 2
-            levels += 1
-        buf = np.empty(n0 * (3 * levels + 2), np.int64)
-        n = 0
-        for m in range(m0, m1):
-            r = members[m]
-            if box[r, 0] <= wx1 and box[r, 2] >= wx0:
-                buf[n] = r
-                n += 1
-        stack = np.empty((4 * levels + 4, 6), np.int64)  # x0, y0, x1, y1, list start, count
-        stack[0, 0], stack[0, 1], stack[0, 2], stack[0, 3] = wx0, wy0, wx1, wy1
-        stack[0, 4], stack[0, 5] = 0, n0
-        sp = 1
-        top = n0  # first free slot of buf
-        scratch = np.empty(1, np.float32)
-        scratch_bits = scratch.view(np.uint32)
-        while sp > 0:
-            sp -= 1
-            x0, ya, x1, yb = stack[sp, 0], stack[sp, 1], stack[sp, 2], stack[sp, 3]
-            ls, ln = stack[sp, 4], stack[sp, 5]
-            top = ls + ln  # the stack discipline frees every list above this one
-            # Classify: keep the polygons that may meet the window's centres.
-            start = top
-            n_surround = 0
-            for i in range(ls, ls + ln):
+        if x0 == x1 and ya == yb:  # a pixel: the nearest polygon covering its centre
+            best = np.uint64(0xFFFFFFFFFFFFFFFF)
+            winner = -1
+            for i in range(start, top):
                 r = buf[i]
-                if box[r, 0] > x1 or box[r, 2] < x0 or box[r, 1] > yb or box[r, 3] < ya:
-                    continue
-                disjoint = False
-                inside = True
-                for k in range(3):
-                    e00 = _edge_at(edge, box, r, k, x0, ya)
-                    e10 = _edge_at(edge, box, r, k, x1, ya)
-                    e01 = _edge_at(edge, box, r, k, x0, yb)
-                    e11 = _edge_at(edge, box, r, k, x1, yb)
-                    if e00 < 0 and e10 < 0 and e01 < 0 and e11 < 0:
-                        disjoint = True
-                        break
-                    if e00 < 0 or e10 < 0 or e01 < 0 or e11 < 0:
-                        inside = False
-                if disjoint:
-                    continue
-                buf[top] = r
-                top += 1
-                if inside:
-                    n_surround += 1
-            count = top - start
-            if count == 0:
-                continue
-            if x0 == x1 and ya == yb:  # a pixel: the nearest polygon covering its centre
-                best = np.uint64(0xFFFFFFFFFFFFFFFF)
-                winner = -1
-                for i in range(start, top):
-                    r = buf[i]
-                    if _covers(edge, box, r, x0, ya):
-                        key = _depth_key(
-                            depth_plane, box, r, x0, ya, y0, y1, perspective, scratch, scratch_bits
-                        )
-                        if key < best:
-                            best = key
-                            winner = r
-                if winner >= 0:
-                    band[(ya - y0) * width + x0] = VISIBLE_TAG | np.uint64(winner)
-                continue
-            if count == 1:
-                r = buf[start]
-                key = VISIBLE_TAG | np.uint64(r)
-                bx0, bx1 = box[r, 0], box[r, 2]
-                for y in range(max(ya, box[r, 1]), min(yb, box[r, 3]) + 1):
-                    lo, hi = _row_span(
-                        edge, r, y - box[r, 1], max(x0, bx0) - bx0, min(x1, bx1) - bx0
+                if _covers(edge, box, r, x0, ya):
+                    key = _depth_key(
+                        depth_plane, box, r, x0, ya, y0, y1, perspective, scratch, scratch_bits
                     )
-                    for x in range(lo, hi + 1):
-                        band[(y - y0) * width + bx0 + x] = key
-                continue
-            if n_surround > 0:
-                # The surrounding polygon nearest at the corners, if it is nearer than all.
-                front = -1
-                for i in range(start, top):
-                    r = buf[i]
-                    if not (
-                        _covers(edge, box, r, x0, ya)
-                        and _covers(edge, box, r, x1, ya)
-                        and _covers(edge, box, r, x0, yb)
-                        and _covers(edge, box, r, x1, yb)
-                    ):
-                        continue
-                    nearest = True
-                    for j in range(start, top):
-                        o = buf[j]
-                        if o == r:
-                            continue
-                        for cx, cy in ((x0, ya), (x1, ya), (x0, yb), (x1, yb)):
-                            px, py = cx + 0.5, cy + 0.5
-                            if _plane_at(plane, r, px, py) <= _plane_at(plane, o, px, py) + eps:
-                                nearest = False
-                                break
-                        if not nearest:
-                            break
-                    if nearest:
-                        front = r
-                        break
-                if front >= 0:
-                    key = VISIBLE_TAG | np.uint64(front)
-                    for y in range(ya, yb + 1):
-                        for x in range(x0, x1 + 1):
-                            band[(y - y0) * width + x] = key
+                    if key < best:
+                        best = key
+                        winner = r
+            if winner >= 0:
+                band[(ya - y0) * width + x0] = VISIBLE_TAG | np.uint64(winner)
+            continue
+        if count == 1:
+            r = buf[start]
+            key = VISIBLE_TAG | np.uint64(r)
+            bx0, bx1 = box[r, 0], box[r, 2]
+            for y in range(max(ya, box[r, 1]), min(yb, box[r, 3]) + 1):
+                lo, hi = _row_span(edge, r, y - box[r, 1], max(x0, bx0) - bx0, min(x1, bx1) - bx0)
+                for x in range(lo, hi + 1):
+                    band[(y - y0) * width + bx0 + x] = key
+            continue
+        if n_surround > 0:
+            # The surrounding polygon nearest at the corners, if it is nearer than all.
+            front = -1
+            for i in range(start, top):
+                r = buf[i]
+                if not (
+                    _covers(edge, box, r, x0, ya)
+                    and _covers(edge, box, r, x1, ya)
+                    and _covers(edge, box, r, x0, yb)
+                    and _covers(edge, box, r, x1, yb)
+                ):
                     continue
-            # Subdivide into (up to) four windows, each inheriting this list.
-            mx = (x0 + x1) // 2
-            my = (ya + yb) // 2
-            for qy in range(2):
-                for qx in range(2):
-                    cx0 = x0 if qx == 0 else mx + 1
-                    cx1 = mx if qx == 0 else x1
-                    cy0 = ya if qy == 0 else my + 1
-                    cy1 = my if qy == 0 else yb
-                    if cx0 > cx1 or cy0 > cy1:
+                nearest = True
+                for j in range(start, top):
+                    o = buf[j]
+                    if o == r:
                         continue
-                    stack[sp, 0], stack[sp, 1], stack[sp, 2], stack[sp, 3] = cx0, cy0, cx1, cy1
-                    stack[sp, 4], stack[sp, 5] = start, count
-                    sp += 1
+                    for cx, cy in ((x0, ya), (x1, ya), (x0, yb), (x1, yb)):
+                        px, py = cx + 0.5, cy + 0.5
+                        if _plane_at(plane, r, px, py) <= _plane_at(plane, o, px, py) + eps:
+                            nearest = False
+                            break
+                    if not nearest:
+                        break
+                if nearest:
+                    front = r
+                    break
+            if front >= 0:
+                key = VISIBLE_TAG | np.uint64(front)
+                for y in range(ya, yb + 1):
+                    for x in range(x0, x1 + 1):
+                        band[(y - y0) * width + x] = key
+                continue
+        # Subdivide into (up to) four windows, each inheriting this list.
+        mx = (x0 + x1) // 2
+        my = (ya + yb) // 2
+        for qy in range(2):
+            for qx in range(2):
+                cx0 = x0 if qx == 0 else mx + 1
+                cx1 = mx if qx == 0 else x1
+                cy0 = ya if qy == 0 else my + 1
+                cy1 = my if qy == 0 else yb
+                if cx0 > cx1 or cy0 > cy1:
+                    continue
+                stack[sp, 0], stack[sp, 1], stack[sp, 2], stack[sp, 3] = cx0, cy0, cx1, cy1
+                stack[sp, 4], stack[sp, 5] = start, count
+                sp += 1
 
 
 # --- Watkins's scan-line algorithm -------------------------------------------------------------
@@ -1001,107 +1012,116 @@ def watkins_kernel(edge, box, depth_plane, perspective, width, y0, y1, band):  #
     """
     counts, members = _bin_triangles(box, np.zeros(0, np.bool_), y0, y1, BIN_ROWS)
     for y in prange(y0, y1):
-        b = (y - y0) // BIN_ROWS
-        m0, m1 = counts[b], counts[b + 1]
-        cap = m1 - m0
-        if cap == 0:
+        _watkins_row(
+            np.int64(y), counts, members, edge, box, depth_plane, perspective, width, y0, y1, band
+        )
+
+
+@njit(cache=True)
+def _watkins_row(y, counts, members, edge, box, depth_plane, perspective, width, y0, y1, band):  # noqa: ANN001, ANN202
+    """One scan line of :func:`watkins_kernel` (a plain function that the ``prange`` loop
+    calls, so that numba's parfor passes do not run over it)."""
+    b = (y - y0) // BIN_ROWS
+    m0, m1 = counts[b], counts[b + 1]
+    cap = m1 - m0
+    if cap == 0:
+        return
+    poly = np.empty(cap, np.int64)
+    span_lo = np.empty(cap, np.int64)
+    span_hi = np.empty(cap, np.int64)
+    n = 0
+    for m in range(m0, m1):
+        r = members[m]
+        if box[r, 1] > y or box[r, 3] < y:
             continue
-        poly = np.empty(cap, np.int64)
-        span_lo = np.empty(cap, np.int64)
-        span_hi = np.empty(cap, np.int64)
-        n = 0
-        for m in range(m0, m1):
-            r = members[m]
-            if box[r, 1] > y or box[r, 3] < y:
-                continue
-            lo, hi = _row_span(edge, r, y - box[r, 1], 0, box[r, 2] - box[r, 0])
-            if lo > hi:
-                continue
-            poly[n] = r
-            span_lo[n] = box[r, 0] + lo
-            span_hi[n] = box[r, 0] + hi
-            n += 1
-        if n == 0:
+        lo, hi = _row_span(edge, r, y - box[r, 1], 0, box[r, 2] - box[r, 0])
+        if lo > hi:
             continue
-        cuts = np.empty(2 * n, np.int64)
-        for i in range(n):
-            cuts[2 * i] = span_lo[i]
-            cuts[2 * i + 1] = span_hi[i] + 1
-        cuts = np.unique(cuts)
-        by_lo = np.argsort(span_lo[:n], kind="mergesort")
-        active = np.empty(n, np.int64)
-        n_active = 0
-        nxt = 0
-        stack = np.empty((64, 2), np.int64)
-        scratch = np.empty(1, np.float32)
-        scratch_bits = scratch.view(np.uint32)
-        base = (y - y0) * width
-        for c in range(cuts.shape[0] - 1):
-            a, z = cuts[c], cuts[c + 1] - 1
-            while nxt < n and span_lo[by_lo[nxt]] <= a:  # spans starting here join
-                active[n_active] = by_lo[nxt]
-                n_active += 1
-                nxt += 1
-            i = 0
-            while i < n_active:  # spans that ended leave
-                if span_hi[active[i]] < a:
-                    n_active -= 1
-                    active[i] = active[n_active]
+        poly[n] = r
+        span_lo[n] = box[r, 0] + lo
+        span_hi[n] = box[r, 0] + hi
+        n += 1
+    if n == 0:
+        return
+    cuts = np.empty(2 * n, np.int64)
+    for i in range(n):
+        cuts[2 * i] = span_lo[i]
+        cuts[2 * i + 1] = span_hi[i] + 1
+    cuts = np.unique(cuts)
+    by_lo = np.argsort(span_lo[:n], kind="mergesort")
+    active = np.empty(n, np.int64)
+    n_active = 0
+    nxt = 0
+    stack = np.empty((64, 2), np.int64)
+    scratch = np.empty(1, np.float32)
+    scratch_bits = scratch.view(np.uint32)
+    base = (y - y0) * width
+    for c in range(cuts.shape[0] - 1):
+        a, z = cuts[c], cuts[c + 1] - 1
+        while nxt < n and span_lo[by_lo[nxt]] <= a:  # spans starting here join
+            active[n_active] = by_lo[nxt]
+            n_active += 1
+            nxt += 1
+        i = 0
+        while i < n_active:  # spans that ended leave
+            if span_hi[active[i]] < a:
+                n_active -= 1
+                active[i] = active[n_active]
+            else:
+                i += 1
+        if n_active == 0:
+            continue
+        if n_active == 1:
+            key = VISIBLE_TAG | np.uint64(poly[active[0]])
+            for x in range(a, z + 1):
+                band[base + x] = key
+            continue
+        sp = 1
+        stack[0, 0], stack[0, 1] = a, z
+        while sp > 0:
+            sp -= 1
+            sa, sz = stack[sp, 0], stack[sp, 1]
+            wa = _nearest_at(
+                poly,
+                active,
+                n_active,
+                sa,
+                y,
+                depth_plane,
+                box,
+                y0,
+                y1,
+                perspective,
+                scratch,
+                scratch_bits,
+            )
+            wz = _nearest_at(
+                poly,
+                active,
+                n_active,
+                sz,
+                y,
+                depth_plane,
+                box,
+                y0,
+                y1,
+                perspective,
+                scratch,
+                scratch_bits,
+            )
+            if wa == wz or sz - sa <= 1:
+                if wa == wz:
+                    key = VISIBLE_TAG | np.uint64(wa)
+                    for x in range(sa, sz + 1):
+                        band[base + x] = key
                 else:
-                    i += 1
-            if n_active == 0:
+                    band[base + sa] = VISIBLE_TAG | np.uint64(wa)
+                    band[base + sz] = VISIBLE_TAG | np.uint64(wz)
                 continue
-            if n_active == 1:
-                key = VISIBLE_TAG | np.uint64(poly[active[0]])
-                for x in range(a, z + 1):
-                    band[base + x] = key
-                continue
-            sp = 1
-            stack[0, 0], stack[0, 1] = a, z
-            while sp > 0:
-                sp -= 1
-                sa, sz = stack[sp, 0], stack[sp, 1]
-                wa = _nearest_at(
-                    poly,
-                    active,
-                    n_active,
-                    sa,
-                    y,
-                    depth_plane,
-                    box,
-                    y0,
-                    y1,
-                    perspective,
-                    scratch,
-                    scratch_bits,
-                )
-                wz = _nearest_at(
-                    poly,
-                    active,
-                    n_active,
-                    sz,
-                    y,
-                    depth_plane,
-                    box,
-                    y0,
-                    y1,
-                    perspective,
-                    scratch,
-                    scratch_bits,
-                )
-                if wa == wz or sz - sa <= 1:
-                    if wa == wz:
-                        key = VISIBLE_TAG | np.uint64(wa)
-                        for x in range(sa, sz + 1):
-                            band[base + x] = key
-                    else:
-                        band[base + sa] = VISIBLE_TAG | np.uint64(wa)
-                        band[base + sz] = VISIBLE_TAG | np.uint64(wz)
-                    continue
-                mid = (sa + sz) // 2
-                stack[sp, 0], stack[sp, 1] = sa, mid
-                stack[sp + 1, 0], stack[sp + 1, 1] = mid + 1, sz
-                sp += 2
+            mid = (sa + sz) // 2
+            stack[sp, 0], stack[sp, 1] = sa, mid
+            stack[sp + 1, 0], stack[sp + 1, 1] = mid + 1, sz
+            sp += 2
 
 
 @njit(cache=True, inline="always")

@@ -442,113 +442,134 @@ def sweep_kernel(
     counts, members = _bin_triangles(box, include, y0, y1, BIN_ROWS)
     nbins = counts.shape[0] - 1
     for b in prange(nbins):
-        row0 = y0 + b * BIN_ROWS
-        row1 = min(y1, row0 + BIN_ROWS)
-        vals = np.empty(TILE, np.float32)
-        ubits = vals.view(np.uint32)
         n = counts[b + 1] - counts[b]
-        # The edge table: the bin's triangles bucketed by their first row in the bin.
-        start = np.zeros(BIN_ROWS + 1, np.int64)
-        for m in range(counts[b], counts[b + 1]):
-            start[max(box[members[m], 1], row0) - row0 + 1] += 1
-        for i in range(BIN_ROWS):
-            start[i + 1] += start[i]
-        table = np.empty(n, np.int64)
-        fill = start.copy()
-        for m in range(counts[b], counts[b + 1]):
-            r = members[m]
-            e = max(box[r, 1], row0) - row0
-            table[fill[e]] = r
-            fill[e] += 1
-        # The active list: triangle, and per edge the quotient, remainder, their steps per
-        # row, divisor, kind (1 left bound, -1 right bound, 0 horizontal) and active rows.
-        active = np.empty(n, np.int64)
-        quot = np.empty((n, 3), np.int64)
-        rem = np.empty((n, 3), np.int64)
-        dquot = np.empty((n, 3), np.int64)
-        drem = np.empty((n, 3), np.int64)
-        div = np.empty((n, 3), np.int64)
-        kind = np.empty((n, 3), np.int64)
-        first = np.empty((n, 3), np.int64)
-        last = np.empty((n, 3), np.int64)
-        n_active = 0
-        for y in range(row0, row1):
-            for t in range(start[y - row0], start[y - row0 + 1]):  # edges entering at row y
-                r = table[t]
-                a = n_active
-                active[a] = r
-                oy = y - box[r, 1]
-                for k in range(3):
-                    ya, yb = fy[(k + 1) % 3, r], fy[(k + 2) % 3, r]
-                    first[a, k] = np.int64(np.ceil((min(ya, yb) - HALF) / SUBPIXEL))
-                    last[a, k] = np.int64(np.floor((max(ya, yb) - HALF) / SUBPIXEL))
-                    e = edge[r, k] + edge[r, 6 + k] * oy
-                    s = edge[r, 3 + k]
-                    step = edge[r, 6 + k]
-                    if s == 0:
-                        kind[a, k] = 0
-                        quot[a, k] = e
-                        dquot[a, k] = step
-                        continue
-                    d = s if s > 0 else -s
-                    kind[a, k] = 1 if s > 0 else -1
-                    div[a, k] = d
-                    quot[a, k] = e // d
-                    rem[a, k] = e - quot[a, k] * d
-                    dquot[a, k] = step // d
-                    drem[a, k] = step - dquot[a, k] * d
-                n_active += 1
-            a = 0
-            while a < n_active:
-                r = active[a]
-                lo, hi = 0, box[r, 2] - box[r, 0]
-                for k in range(3):
-                    if y < first[a, k] or y > last[a, k]:
-                        continue
-                    if kind[a, k] == 0:
-                        if quot[a, k] < 0:
-                            lo, hi = 1, 0
-                    elif kind[a, k] > 0:
-                        lo = max(lo, -quot[a, k])
-                    else:
-                        hi = min(hi, quot[a, k])
-                if lo <= hi:
-                    _write_row(
-                        band,
-                        mode,
-                        r,
-                        y,
-                        lo,
-                        hi,
-                        box,
-                        depth_plane,
-                        order,
-                        perspective,
-                        width,
-                        y0,
-                        y1,
-                        after,
-                        before,
-                        vals,
-                        ubits,
-                    )
-                if y >= min(box[r, 3], row1 - 1):  # leaves the active list
-                    n_active -= 1
-                    active[a] = active[n_active]
-                    for k in range(3):
-                        quot[a, k], rem[a, k] = quot[n_active, k], rem[n_active, k]
-                        dquot[a, k], drem[a, k] = dquot[n_active, k], drem[n_active, k]
-                        div[a, k], kind[a, k] = div[n_active, k], kind[n_active, k]
-                        first[a, k], last[a, k] = first[n_active, k], last[n_active, k]
+        _sweep_bin(
+            np.int64(b), counts, members, edge, box, fy, depth_plane, order, perspective,
+            width, y0, y1, after, before, mode, band,
+            np.empty(TILE, np.float32), np.empty(SWEEP_SCRATCH_ROWS + 26 * n, np.int64),
+        )  # fmt: skip
+
+
+SWEEP_SCRATCH_ROWS = 2 * (BIN_ROWS + 1)
+"""int64 scratch of :func:`_sweep_bin` besides its 26 per triangle of the bin."""
+
+
+@njit(cache=True, _nrt=False)
+def _sweep_bin(
+    b, counts, members, edge, box, fy, depth_plane, order, perspective, width, y0, y1, after,
+    before, mode, band, vals, scratch,
+):  # fmt: skip  # noqa: ANN001, ANN202
+    """Bin ``b`` of :func:`sweep_kernel`: a plain function that the kernel's ``prange`` loop
+    and its serial twin both call, so that numba's parfor passes do not run over it and it
+    compiles once (7.9 -> 4.6 s). Its arrays come from the caller (``vals``: (TILE,) float32;
+    ``scratch``: (SWEEP_SCRATCH_ROWS + 26 n,) int64 for the bin's n triangles) and it is
+    compiled without numba's runtime: reference counts on the arrays passed to the inlined
+    row writer cost 15 % of the kernel (renderer.kernels.KernelTwins)."""
+    row0 = y0 + b * BIN_ROWS
+    row1 = min(y1, row0 + BIN_ROWS)
+    ubits = vals.view(np.uint32)
+    n = counts[b + 1] - counts[b]
+    # The edge table: the bin's triangles bucketed by their first row in the bin.
+    start = scratch[: BIN_ROWS + 1]
+    fill = scratch[BIN_ROWS + 1 : SWEEP_SCRATCH_ROWS]
+    start[:] = 0
+    for m in range(counts[b], counts[b + 1]):
+        start[max(box[members[m], 1], row0) - row0 + 1] += 1
+    for i in range(BIN_ROWS):
+        start[i + 1] += start[i]
+    o = SWEEP_SCRATCH_ROWS
+    table = scratch[o : o + n]
+    for i in range(BIN_ROWS + 1):  # (a slice assignment may copy: an allocation)
+        fill[i] = start[i]
+    for m in range(counts[b], counts[b + 1]):
+        r = members[m]
+        e = max(box[r, 1], row0) - row0
+        table[fill[e]] = r
+        fill[e] += 1
+    # The active list: triangle, and per edge the quotient, remainder, their steps per
+    # row, divisor, kind (1 left bound, -1 right bound, 0 horizontal) and active rows.
+    active = scratch[o + n : o + 2 * n]
+    per_edge = scratch[o + 2 * n : o + 26 * n].reshape((8, n, 3))
+    quot, rem, dquot, drem = per_edge[0], per_edge[1], per_edge[2], per_edge[3]
+    div, kind, first, last = per_edge[4], per_edge[5], per_edge[6], per_edge[7]
+    n_active = 0
+    for y in range(row0, row1):
+        for t in range(start[y - row0], start[y - row0 + 1]):  # edges entering at row y
+            r = table[t]
+            a = n_active
+            active[a] = r
+            oy = y - box[r, 1]
+            for k in range(3):
+                ya, yb = fy[(k + 1) % 3, r], fy[(k + 2) % 3, r]
+                first[a, k] = np.int64(np.ceil((min(ya, yb) - HALF) / SUBPIXEL))
+                last[a, k] = np.int64(np.floor((max(ya, yb) - HALF) / SUBPIXEL))
+                e = edge[r, k] + edge[r, 6 + k] * oy
+                s = edge[r, 3 + k]
+                step = edge[r, 6 + k]
+                if s == 0:
+                    kind[a, k] = 0
+                    quot[a, k] = e
+                    dquot[a, k] = step
                     continue
-                for k in range(3):  # step every edge to the next row
-                    quot[a, k] += dquot[a, k]
-                    if kind[a, k] != 0:
-                        rem[a, k] += drem[a, k]
-                        if rem[a, k] >= div[a, k]:
-                            rem[a, k] -= div[a, k]
-                            quot[a, k] += 1
-                a += 1
+                d = s if s > 0 else -s
+                kind[a, k] = 1 if s > 0 else -1
+                div[a, k] = d
+                quot[a, k] = e // d
+                rem[a, k] = e - quot[a, k] * d
+                dquot[a, k] = step // d
+                drem[a, k] = step - dquot[a, k] * d
+            n_active += 1
+        a = 0
+        while a < n_active:
+            r = active[a]
+            lo, hi = 0, box[r, 2] - box[r, 0]
+            for k in range(3):
+                if y < first[a, k] or y > last[a, k]:
+                    continue
+                if kind[a, k] == 0:
+                    if quot[a, k] < 0:
+                        lo, hi = 1, 0
+                elif kind[a, k] > 0:
+                    lo = max(lo, -quot[a, k])
+                else:
+                    hi = min(hi, quot[a, k])
+            if lo <= hi:
+                _write_row(
+                    band,
+                    mode,
+                    r,
+                    y,
+                    lo,
+                    hi,
+                    box,
+                    depth_plane,
+                    order,
+                    perspective,
+                    width,
+                    y0,
+                    y1,
+                    after,
+                    before,
+                    vals,
+                    ubits,
+                )
+            if y >= min(box[r, 3], row1 - 1):  # leaves the active list
+                n_active -= 1
+                active[a] = active[n_active]
+                for k in range(3):
+                    quot[a, k], rem[a, k] = quot[n_active, k], rem[n_active, k]
+                    dquot[a, k], drem[a, k] = dquot[n_active, k], drem[n_active, k]
+                    div[a, k], kind[a, k] = div[n_active, k], kind[n_active, k]
+                    first[a, k], last[a, k] = first[n_active, k], last[n_active, k]
+                continue
+            for k in range(3):  # step every edge to the next row
+                quot[a, k] += dquot[a, k]
+                if kind[a, k] != 0:
+                    rem[a, k] += drem[a, k]
+                    if rem[a, k] >= div[a, k]:
+                        rem[a, k] -= div[a, k]
+                        quot[a, k] += 1
+            a += 1
 
 
 @njit(cache=True, inline="always")

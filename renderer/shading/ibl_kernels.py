@@ -452,6 +452,10 @@ def ibl_light(
     )
 
 
+IBL_POINTS_CHUNK = 1024
+"""Points one call of :func:`_ibl_light_points` lights (the parallel kernel's unit of work)."""
+
+
 @njit(cache=True, parallel=True)
 def ibl_light_kernel(
     normals, view_dirs, roughness, f0, f90, c_diff, scale,
@@ -468,8 +472,29 @@ def ibl_light_kernel(
         out: (3, N) float32, written.
     """
     n = normals.shape[1]
+    for c in prange((n + IBL_POINTS_CHUNK - 1) // IBL_POINTS_CHUNK):
+        start = np.int64(c) * IBL_POINTS_CHUNK
+        _ibl_light_points(
+            start, min(n, start + IBL_POINTS_CHUNK),
+            normals, view_dirs, roughness, f0, f90, c_diff, scale,
+            ibl_sh, ibl_rot, ibl_texels, ibl_offsets, ibl_widths, ibl_heights, ibl_turn,
+            ibl_intensity, pre_texels, pre_offsets, pre_widths, pre_heights, lut, out,
+        )  # fmt: skip
+
+
+@njit(cache=True, _nrt=False)
+def _ibl_light_points(
+    start, stop, normals, view_dirs, roughness, f0, f90, c_diff, scale,
+    ibl_sh, ibl_rot, ibl_texels, ibl_offsets, ibl_widths, ibl_heights, ibl_turn,
+    ibl_intensity, pre_texels, pre_offsets, pre_widths, pre_heights, lut, out,
+):  # fmt: skip  # noqa: ANN001, ANN202
+    """Points [start, stop) of :func:`ibl_light_kernel`. A plain function that the kernel's
+    ``prange`` loop and its serial twin both call: numba's parfor passes do not run over the
+    inlined helpers, and the body compiles once, not once per twin (13 -> 8 s). Compiled
+    without numba's runtime: it makes no array, and reference counts on the arrays passed to
+    the inlined helpers would cost (renderer.kernels.KernelTwins)."""
     step = 0 if view_dirs.shape[1] == 1 else 1
-    for k in prange(n):
+    for k in range(start, stop):
         j = k * step
         c0, c1, c2 = ibl_light(
             ibl_sh, ibl_rot, ibl_texels, ibl_offsets, ibl_widths, ibl_heights, ibl_turn,
