@@ -243,3 +243,49 @@ def test_workers_fork_from_a_server_that_loaded_the_kernels():
         assert parent == server and server not in (0, os.getpid(), pid)
         assert loaded >= 2  # the parallel kernel and its serial twin, loaded in the server
     assert second[0] != first[0] and second[1] == first[1]  # replaced, from the same server
+
+
+def _running(pid: int) -> bool:
+    """The process exists and is not a zombie (dead, not yet reaped)."""
+    from pathlib import Path
+
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return False
+    return stat.rsplit(")", 1)[1].split()[0] != "Z"
+
+
+def test_a_killed_fork_server_takes_its_workers_and_a_new_one_serves_their_replacements():
+    """The fork server is the workers' parent: SIGKILLed, its workers die with it (their
+    parent-death signal, the one that stops them when the service dies), and the pool's
+    next worker forks from a new server that loaded the kernels again."""
+    import os
+    import signal
+    import time
+
+    async def main() -> tuple[tuple[int, int, int, int], tuple[int, int, int, int]]:
+        pool = RenderPool(1, 0)
+        try:
+            await pool.start()
+            first = pool.executor.submit(_worker_state).result(timeout=60)
+            os.kill(first[1], signal.SIGKILL)  # the fork server
+            deadline = time.monotonic() + 10
+            while _running(first[0]) and time.monotonic() < deadline:
+                await asyncio.sleep(0.01)
+            assert not _running(first[0])
+            second = None
+            for _ in range(3):  # the first may meet the dead lane
+                try:
+                    second = pool.executor.submit(_worker_state).result(timeout=120)
+                    break
+                except Exception:
+                    continue
+            assert second is not None
+            return first, second
+        finally:
+            pool.close()
+
+    first, second = asyncio.run(main())
+    assert second[0] != first[0] and second[1] != first[1]  # a new worker, a new server
+    assert second[1] == second[2] and second[3] >= 2  # forked from it, the kernels loaded
