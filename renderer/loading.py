@@ -155,9 +155,9 @@ def scene_nbytes(scene: Scene) -> int:
 
 
 class SceneCache(BoundedLRU[bytes, tuple[Scene, int]]):
-    """The LRU of scenes loaded from file bytes — (scene, :func:`scene_nbytes`) by
-    :meth:`key` — bounded by entries and by the bytes the scenes hold; a scene over
-    ``max_bytes`` is not kept.
+    """The LRU of scenes loaded from file bytes (:meth:`load`) or inline JSON documents
+    (:meth:`load_document`) — (scene, :func:`scene_nbytes`) by :meth:`key` — bounded by
+    entries and by the bytes the scenes hold; a scene over ``max_bytes`` is not kept.
 
     Loading is a pure function of the file, its name's suffix, its assets and the limits, so a
     scene sent again (a client rendering one scene from many cameras) is loaded once. The
@@ -205,6 +205,38 @@ class SceneCache(BoundedLRU[bytes, tuple[Scene, int]]):
         self.put(key, (scene, scene_nbytes(scene)))
         return scene, False
 
+    def load_document(
+        self,
+        doc: Any,
+        assets: Mapping[str, bytes] | None = None,
+        limits: Limits | None = None,
+        *,
+        cancel: Callable[[], bool] | None = None,
+    ) -> tuple[Scene, bool]:
+        """(:func:`load_scene_document` of the arguments, whether it came from the cache):
+        the same cache, keyed by the document's canonical JSON (keys sorted), so a scene sent
+        again inline is loaded once too. A document that is not plain JSON data (a library
+        caller's numpy arrays) is loaded without the cache."""
+        if self.max_bytes <= 0 or self.max_entries <= 0:
+            return load_scene_document(doc, assets, limits, cancel=cancel), False
+        try:
+            data = json.dumps(doc, sort_keys=True, separators=(",", ":")).encode()
+        except (TypeError, ValueError):
+            return load_scene_document(doc, assets, limits, cancel=cancel), False
+        key = self.key(data, DOCUMENT_NAME, assets, limits)
+        entry = self.get(key)
+        if entry is not None:
+            return entry[0], True
+        scene = load_scene_document(doc, assets, limits, cancel=cancel)
+        self.put(key, (scene, scene_nbytes(scene)))
+        return scene, False
+
+
+DOCUMENT_NAME = "inline.scene-document"
+"""The file name :meth:`SceneCache.load_document` keys documents under (its suffix is in the
+key: a file of the same bytes is another entry)."""
+
 
 SCENE_CACHE = SceneCache()
-"""The process-wide scene cache the service's workers load uploaded scene files through."""
+"""The process-wide scene cache the service's workers load uploaded scene files and inline
+scene documents through."""

@@ -82,3 +82,36 @@ def test_the_cache_is_bounded_by_entries_and_bytes():
     off = SceneCache(max_bytes=0)
     off.load(files[0], "s.json")
     assert not off.load(files[0], "s.json")[1]
+
+
+def test_an_inline_document_sent_again_is_loaded_once_whatever_its_key_order():
+    """SceneCache.load_document: the same scene document (its keys in any order) comes from
+    the cache and renders as a fresh load; another document, other assets or other limits
+    do not; a document that is not plain JSON data is loaded without the cache."""
+    from renderer.loading import load_scene_document
+
+    cache = SceneCache()
+    first, hit1 = cache.load_document(SCENE)
+    reordered = json.loads(json.dumps(dict(reversed(list(SCENE.items())))))
+    assert list(reordered) != list(SCENE)
+    second, hit2 = cache.load_document(reordered)
+    assert (hit1, hit2) == (False, True) and second is first
+    other = [
+        cache.load_document({**SCENE, "materials": [{"color": [0, 1, 0, 1]}]}),
+        cache.load_document(SCENE, {"x.bin": b"1"}),
+        cache.load_document(SCENE, limits=Limits(max_triangles=10_000)),
+    ]
+    assert [hit for _, hit in other] == [False] * 3
+    assert all(scene is not first for scene, _ in other)
+    # a file of the same JSON is another entry (the key names the document form)
+    assert (
+        cache.load(json.dumps(SCENE, sort_keys=True, separators=(",", ":")).encode(), "s")[1]
+        is False
+    )
+    settings = RenderSettings(width=40, height=30)
+    cached, fresh = render(second, settings), render(load_scene_document(SCENE), settings)
+    for name in ("color", "depth", "normals", "labels", "triangle_ids"):
+        assert np.array_equal(getattr(cached, name), getattr(fresh, name), equal_nan=True), name
+    arrays = {**SCENE, "camera": {"eye": np.array([0.0, 0.0, 3.0]), "target": [0, 0, 0]}}
+    hits = [cache.load_document(arrays)[1] for _ in range(2)]
+    assert hits == [False, False] and cache.info()["hits"] == 1

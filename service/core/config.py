@@ -98,8 +98,8 @@ class ServiceSettings(BaseSettings):
     scene_cache_bytes: int = Field(
         64 * 1024 * 1024,
         ge=0,
-        description="scene files (their loaded arrays) each worker keeps for later renders of"
-        " the same file; 0 = none kept",
+        description="loaded scenes (scene files and inline JSON scenes) each worker keeps for"
+        " later renders of the same scene; 0 = none kept",
     )
     render_seconds: float = Field(120.0, gt=0, description="time limit of one render (504)")
     queue_length: int = Field(

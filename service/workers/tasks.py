@@ -125,8 +125,8 @@ class TaskResult:
         written: output names written under the task's ``output_dir`` (jobs).
         parts: ``(name, media type, bytes)`` of each of the task's ``outputs`` when it has no
             ``output_dir`` (``POST /v1/render`` with ``settings.outputs``).
-        stats: ``triangles``, ``pixels``, ``warnings``, ``scene_cached`` (the scene file was
-            loaded by an earlier task of this worker).
+        stats: ``triangles``, ``pixels``, ``warnings``, ``scene_cached`` (the scene, a file
+            or an inline document, was loaded by an earlier task of this worker).
         timings_ms: ``load``, ``render``, ``encode``.
         problem: an RFC 9457 document made by :class:`ProblemError` (``body()``).
         stage: of a cancelled task, the stage it stopped in: ``load`` (the scene loader
@@ -378,14 +378,17 @@ class _Stage:
 
 
 def _run(task: RenderTask, cancel, progress, started: float, stage: _Stage) -> TaskResult:
-    from renderer.loading import SCENE_CACHE, load_scene_document
+    from renderer.loading import SCENE_CACHE
     from renderer.render import render
 
     settings, limits = task.settings, task.limits
-    cached = False
+    # a scene sent again (one scene from many cameras), as a file or inline, is loaded once
+    # per worker
     if task.document is not None:
-        scene = load_scene_document(task.document, task.assets or None, limits, cancel=cancel)
-    else:  # a file sent again (one scene from many cameras) is loaded once per worker
+        scene, cached = SCENE_CACHE.load_document(
+            task.document, task.assets or None, limits, cancel=cancel
+        )
+    else:
         scene, cached = SCENE_CACHE.load(
             task.scene_bytes or b"", task.filename, task.assets or None, limits, cancel=cancel
         )

@@ -295,6 +295,28 @@ def test_render_outputs_are_exactly_those_asked(client):
     check_depth_exr(exr(one.content))
 
 
+def test_an_inline_scene_sent_again_is_loaded_once_and_renders_the_same(client):
+    """The worker's scene cache takes inline JSON scenes too: the same document (its keys in
+    another order the second time) comes back ``load;desc="cached"`` with the same image,
+    and another document is loaded anew."""
+    scene = {**CUBE, "materials": [{"color": [0.0, 0.0, 1.0, 1.0], "unlit": True}]}
+    reordered = dict(reversed(list(scene.items())))
+    bodies = [{"scene": s, "settings": _settings()} for s in (scene, reordered, scene, reordered)]
+    replies = [client.post("/v1/render", json=body) for body in bodies]
+    assert all(r.status_code == 200 for r in replies)
+    timings = [r.headers["server-timing"] for r in replies]
+    assert "load;dur=" in timings[0] and 'desc="cached"' not in timings[0]
+    assert any('desc="cached"' in t for t in timings[1:])
+    assert len({r.content for r in replies}) == 1
+    inside, outside = _masks()
+    rgba = png(replies[0].content)
+    assert (rgba[inside] == [0, 0, 255, 255]).all() and (rgba[outside] == 0).all()
+    green = {**CUBE, "materials": [{"color": [0.0, 1.0, 0.0, 1.0], "unlit": True}]}
+    r = client.post("/v1/render", json={"scene": green, "settings": _settings()})
+    assert 'desc="cached"' not in r.headers["server-timing"]
+    assert (png(r.content)[inside] == [0, 255, 0, 255]).all()
+
+
 def test_a_scene_file_sent_again_is_loaded_once_and_renders_the_same(client, needs_gltf):
     """The worker's scene cache: the same GLB bytes come back ``load;desc="cached"`` with the
     same image; the same .gltf with another asset is another scene (loaded, drawn anew)."""
