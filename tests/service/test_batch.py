@@ -141,7 +141,7 @@ def test_frames_list_and_the_zip_of_every_output(client):
         download = client.get(job["outputs"][info.filename]).content
         assert zlib.crc32(download) == info.CRC and info.file_size == len(download)
         assert archive.read(info.filename) == download
-    unfinished = client.post("/v1/jobs", json=slow_body(64)).json()
+    unfinished = client.post("/v1/jobs", json=slow_body(256)).json()
     assert client.get(f"/v1/jobs/{unfinished['id']}/outputs.zip").status_code == 409
     client.post(f"/v1/jobs/{unfinished['id']}/cancel")
     missing = client.get(f"/v1/jobs/{job['id']}/outputs/frames/0009/color.png")
@@ -309,6 +309,7 @@ def test_a_worker_crash_and_a_restart_redo_no_finished_frame(tmp_path):
     """A batch on one worker: its worker is SIGKILLed mid-frame (that frame alone runs again),
     then the service itself with frames done; after the restart the batch finishes without
     rendering the finished frames again (their files are the same files, untouched)."""
+    n_frames = 16
     svc = ServiceProcess(tmp_path / "data", workers=1).start()
     outputs = svc.data_dir / "jobs"
 
@@ -324,7 +325,10 @@ def test_a_worker_crash_and_a_restart_redo_no_finished_frame(tmp_path):
 
     try:
         with svc.client() as c:
-            job = c.post("/v1/jobs", json=slow_turntable(6)).json()
+            # 16 frames of 256²: the scene is loaded and prepared once per worker (its scene
+            # cache), so each frame is only its render (about 0.1 s): enough frames are left
+            # when the service is killed below
+            job = c.post("/v1/jobs", json=slow_turntable(n_frames, size=256)).json()
             wait_frames(c, job["id"], 1)
             before_crash = finished_frames(job["id"])
             time.sleep(0.2)  # into the next frame
@@ -341,8 +345,8 @@ def test_a_worker_crash_and_a_restart_redo_no_finished_frame(tmp_path):
             resumed = c.get(f"/v1/jobs/{job['id']}").json()
             assert resumed["frames_done"] >= 3 and resumed["status"] in ("queued", "running")
             done = wait_job(c, job["id"], timeout=120)
-            assert done["status"] == "succeeded" and done["frames_done"] == 6
-            assert len(done["outputs"]) == 6
+            assert done["status"] == "succeeded" and done["frames_done"] == n_frames
+            assert len(done["outputs"]) == n_frames
             for path, mtime in finished.items():
                 assert path.stat().st_mtime_ns == mtime  # not rendered again
     finally:
