@@ -195,15 +195,10 @@ class SceneCache(BoundedLRU[bytes, tuple[Scene, int]]):
         cancel: Callable[[], bool] | None = None,
     ) -> tuple[Scene, bool]:
         """(:func:`load_scene_bytes` of the arguments, whether it came from the cache)."""
-        if self.max_bytes <= 0 or self.max_entries <= 0:
-            return load_scene_bytes(data, filename, assets, limits, cancel=cancel), False
-        key = self.key(data, filename, assets, limits)
-        entry = self.get(key)
-        if entry is not None:
-            return entry[0], True
-        scene = load_scene_bytes(data, filename, assets, limits, cancel=cancel)
-        self.put(key, (scene, scene_nbytes(scene)))
-        return scene, False
+        return self._cached(
+            lambda: self.key(data, filename, assets, limits),
+            lambda: load_scene_bytes(data, filename, assets, limits, cancel=cancel),
+        )
 
     def load_document(
         self,
@@ -217,17 +212,28 @@ class SceneCache(BoundedLRU[bytes, tuple[Scene, int]]):
         the same cache, keyed by the document's canonical JSON (keys sorted), so a scene sent
         again inline is loaded once too. A document that is not plain JSON data (a library
         caller's numpy arrays) is loaded without the cache."""
-        if self.max_bytes <= 0 or self.max_entries <= 0:
-            return load_scene_document(doc, assets, limits, cancel=cancel), False
-        try:
-            data = json.dumps(doc, sort_keys=True, separators=(",", ":")).encode()
-        except (TypeError, ValueError):
-            return load_scene_document(doc, assets, limits, cancel=cancel), False
-        key = self.key(data, DOCUMENT_NAME, assets, limits)
+
+        def key() -> bytes | None:
+            try:
+                data = json.dumps(doc, sort_keys=True, separators=(",", ":")).encode()
+            except (TypeError, ValueError):
+                return None
+            return self.key(data, DOCUMENT_NAME, assets, limits)
+
+        return self._cached(key, lambda: load_scene_document(doc, assets, limits, cancel=cancel))
+
+    def _cached(
+        self, key_of: Callable[[], bytes | None], load: Callable[[], Scene]
+    ) -> tuple[Scene, bool]:
+        """(the scene under ``key_of()``, or ``load()`` kept under it; whether it was kept).
+        The key is computed only when the cache keeps anything; None: not cacheable."""
+        key = key_of() if self.max_bytes > 0 and self.max_entries > 0 else None
+        if key is None:
+            return load(), False
         entry = self.get(key)
         if entry is not None:
             return entry[0], True
-        scene = load_scene_document(doc, assets, limits, cancel=cancel)
+        scene = load()
         self.put(key, (scene, scene_nbytes(scene)))
         return scene, False
 
