@@ -446,12 +446,16 @@ def sweep_kernel(
         _sweep_bin(
             np.int64(b), counts, members, edge, box, fy, depth_plane, order, perspective,
             width, y0, y1, after, before, mode, band,
-            np.empty(TILE, np.float32), np.empty(SWEEP_SCRATCH_ROWS + 26 * n, np.int64),
+            np.empty(TILE, np.float32),
+            np.empty(SWEEP_SCRATCH_ROWS + SWEEP_SCRATCH_PER_TRIANGLE * n, np.int64),
         )  # fmt: skip
 
 
 SWEEP_SCRATCH_ROWS = 2 * (BIN_ROWS + 1)
-"""int64 scratch of :func:`_sweep_bin` besides its 26 per triangle of the bin."""
+"""int64 scratch of :func:`_sweep_bin` for its edge table (start and fill per row)."""
+SWEEP_SCRATCH_PER_TRIANGLE = 2 + 8 * 3
+"""int64 scratch of :func:`_sweep_bin` per triangle of the bin: its table and active-list
+slots, and 8 values for each of its 3 edges."""
 
 
 @njit(cache=True, _nrt=False)
@@ -462,9 +466,9 @@ def _sweep_bin(
     """Bin ``b`` of :func:`sweep_kernel`: a plain function that the kernel's ``prange`` loop
     and its serial twin both call, so that numba's parfor passes do not run over it and it
     compiles once (7.9 -> 4.6 s). Its arrays come from the caller (``vals``: (TILE,) float32;
-    ``scratch``: (SWEEP_SCRATCH_ROWS + 26 n,) int64 for the bin's n triangles) and it is
-    compiled without numba's runtime: reference counts on the arrays passed to the inlined
-    row writer cost 15 % of the kernel (renderer.kernels.KernelTwins)."""
+    ``scratch``: (SWEEP_SCRATCH_ROWS + SWEEP_SCRATCH_PER_TRIANGLE n,) int64 for the bin's n
+    triangles) and it is compiled without numba's runtime: reference counts on the arrays
+    passed to the inlined row writer cost 15 % of the kernel (renderer.kernels.KernelTwins)."""
     row0 = y0 + b * BIN_ROWS
     row1 = min(y1, row0 + BIN_ROWS)
     ubits = vals.view(np.uint32)
@@ -489,7 +493,7 @@ def _sweep_bin(
     # The active list: triangle, and per edge the quotient, remainder, their steps per
     # row, divisor, kind (1 left bound, -1 right bound, 0 horizontal) and active rows.
     active = scratch[o + n : o + 2 * n]
-    per_edge = scratch[o + 2 * n : o + 26 * n].reshape((8, n, 3))
+    per_edge = scratch[o + 2 * n : o + SWEEP_SCRATCH_PER_TRIANGLE * n].reshape((8, n, 3))
     quot, rem, dquot, drem = per_edge[0], per_edge[1], per_edge[2], per_edge[3]
     div, kind, first, last = per_edge[4], per_edge[5], per_edge[6], per_edge[7]
     n_active = 0
