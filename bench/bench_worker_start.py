@@ -43,6 +43,17 @@ def timed_render(task: object) -> float:
     return (time.perf_counter() - started) * 1e3
 
 
+def on_a_live_worker(pool: object, fn: object, *args: object) -> object:
+    """``fn(*args)``'s result in a worker of the pool (a RenderPool), tried once more when the
+    first try met the lane of a worker that had just died (BrokenProcessPool)."""
+    from concurrent.futures.process import BrokenProcessPool
+
+    try:
+        return pool.executor.submit(fn, *args).result(timeout=120)
+    except BrokenProcessPool:
+        return pool.executor.submit(fn, *args).result(timeout=120)
+
+
 def pss_mb(pid: int) -> float:
     """The process's proportional set size in MB (/proc/PID/smaps_rollup)."""
     for line in Path(f"/proc/{pid}/smaps_rollup").read_text().splitlines():
@@ -71,12 +82,7 @@ async def measure(start_method: str, kills: int) -> dict:
             while pid in pool.executor.pids():
                 await asyncio.sleep(0.001)
             seen = time.perf_counter()
-            for _ in range(3):  # the first submit may meet the dead lane
-                try:
-                    pool.executor.submit(warm_up).result(timeout=120)
-                    break
-                except Exception:
-                    continue
+            on_a_live_worker(pool, warm_up)
             replacements.append(time.perf_counter() - seen)
         glb = write_scenes(ROOT / "bench" / "scenes")["small_scene"].read_bytes()
         task = RenderTask(
@@ -89,14 +95,7 @@ async def measure(start_method: str, kills: int) -> dict:
         os.kill(pid, signal.SIGKILL)
         while pid in pool.executor.pids():
             await asyncio.sleep(0.001)
-        fresh = []
-        for _ in range(3):
-            try:
-                fresh.append(pool.executor.submit(timed_render, task).result(timeout=120))
-                break
-            except Exception:
-                continue
-        fresh.append(pool.executor.submit(timed_render, task).result(timeout=120))
+        fresh = [on_a_live_worker(pool, timed_render, task) for _ in range(2)]
         return {
             "start_2_workers_s": round(start_s, 2),
             "replacement_first_task_ms": round(statistics.median(replacements) * 1e3, 1),

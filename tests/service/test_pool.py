@@ -201,6 +201,17 @@ def test_framed_messages_read_back_as_sent():
     assert theirs.recv() == answer
 
 
+def _on_a_live_worker(pool: RenderPool, fn: object) -> object:
+    """``fn()``'s result in a worker of the pool, tried once more when the first try met the
+    lane of a worker that had just died (its pipe's end not yet read: BrokenProcessPool)."""
+    from concurrent.futures.process import BrokenProcessPool
+
+    try:
+        return pool.executor.submit(fn).result(timeout=120)
+    except BrokenProcessPool:
+        return pool.executor.submit(fn).result(timeout=120)
+
+
 def _worker_state() -> tuple[int, int, int, int]:
     """(pid, parent pid, the fork server's pid as the worker knows it, compiled signatures
     of the fused shading kernel and its twin in this process)."""
@@ -228,13 +239,7 @@ def test_workers_fork_from_a_server_that_loaded_the_kernels():
             os.kill(first[0], signal.SIGKILL)
             while pool.executor.pids() == [first[0]]:
                 await asyncio.sleep(0.01)
-            for _ in range(2):  # the first may still meet the dead lane
-                try:
-                    second = pool.executor.submit(_worker_state).result(timeout=60)
-                    break
-                except Exception:
-                    continue
-            return [first, second]
+            return [first, _on_a_live_worker(pool, _worker_state)]
         finally:
             pool.close()
 
@@ -274,15 +279,7 @@ def test_a_killed_fork_server_takes_its_workers_and_a_new_one_serves_their_repla
             while _running(first[0]) and time.monotonic() < deadline:
                 await asyncio.sleep(0.01)
             assert not _running(first[0])
-            second = None
-            for _ in range(3):  # the first may meet the dead lane
-                try:
-                    second = pool.executor.submit(_worker_state).result(timeout=120)
-                    break
-                except Exception:
-                    continue
-            assert second is not None
-            return first, second
+            return first, _on_a_live_worker(pool, _worker_state)
         finally:
             pool.close()
 
