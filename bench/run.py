@@ -9,10 +9,19 @@ Both sides follow one rule: a fresh process per case, its first ``WARMUP`` frame
 peer's fixed count: shader JIT for the peer; first-touch page faults, the thread pool's start
 and numba's dispatch for us) rendered and discarded, then N timed frames (default 20).
 
+Rounds (``--rounds R``, default 3): each case is measured R times, ours and the peer's
+processes alternating (ours 2 threads, the peer, ours 1 thread; the next round starts with
+the peer), because a shared machine's speed drifts by up to 1.6× over tens of seconds and a
+ratio of two measurements minutes apart measures the drift. A row's ratio is the median of
+the rounds' own ratios (each round's two medians, taken seconds apart); its times are the
+median of the rounds' medians and the least minimum. The other filters are timed the same
+way against trilinear, alternating with it.
+
 The peer is a measuring tool beside the project (``../shared/peer``), never a dependency: its
 Python must have moderngl (see its README); without it only our times are reported.
 
-usage: python bench/run.py [--peer-python PY] [--peer-dir DIR] [-n N] [--only SCENE] [--write FILE]
+usage: python bench/run.py [--peer-python PY] [--peer-dir DIR] [-n N] [--rounds R] [--only SCENE]
+       [--write FILE]
 """
 
 from __future__ import annotations
@@ -160,6 +169,20 @@ def load_average() -> str:
         return "unknown"
 
 
+def rounds_summary(runs: list[dict]) -> tuple[float, float]:
+    """(median of the runs' medians, least minimum) in ms."""
+    return float(np.median([r["median_ms"] for r in runs])), min(r["min_ms"] for r in runs)
+
+
+def paired_ratio(mine: list[dict], theirs: list[dict]) -> tuple[float, float]:
+    """(median over the rounds of ours ÷ theirs, each round's medians; least minimum ÷
+    least minimum)."""
+    ratios = [a["median_ms"] / b["median_ms"] for a, b in zip(mine, theirs, strict=True)]
+    return float(np.median(ratios)), min(a["min_ms"] for a in mine) / min(
+        b["min_ms"] for b in theirs
+    )
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--peer-python", default=os.environ.get("PEER_PYTHON", ""))
@@ -167,6 +190,9 @@ def main() -> int:
         "--peer-dir", default=os.environ.get("PEER_DIR", str(ROOT.parent / "shared" / "peer"))
     )
     ap.add_argument("-n", type=int, default=20, help="timed frames per case and process")
+    ap.add_argument(
+        "--rounds", type=int, default=3, help="alternated measurements per case (see above)"
+    )
     ap.add_argument("--only", action="append", help="run only this scene (repeatable)")
     ap.add_argument("--write", help="update the table in this Markdown file")
     args = ap.parse_args()
@@ -183,36 +209,54 @@ def main() -> int:
             out_dir / f"{name}-{shading}-{reflectance}-ours.png",
             out_dir / f"{name}-{shading}-{reflectance}-peer.png",
         )
-        mine = ours(scenes[name], w, h, shading, extra, args.n, mine_png, 2)
-        one = ours(scenes[name], w, h, shading, extra, args.n, mine_png.with_suffix(".1.png"), 1)
-        theirs = None
-        if args.peer_python and reflectance == "phong":
-            theirs = peer(
-                args.peer_python,
-                Path(args.peer_dir),
-                scenes[name],
-                w,
-                h,
-                shading,
-                args.n,
-                peer_png,
-            )
-        peer_ms = theirs["draw_readback_median_ms"] if theirs else None
-        peer_min_ms = theirs["draw_readback_min_ms"] if theirs else None
+        with_peer = bool(args.peer_python) and reflectance == "phong"
+        two: list[dict] = []
+        one: list[dict] = []
+        theirs: list[dict] = []
+        for k in range(max(1, args.rounds)):
+            # ours (2 threads), the peer, ours (1 thread); every other round the peer first
+            order = ("peer", "two", "one") if k % 2 else ("two", "peer", "one")
+            for step in order:
+                if step == "two":
+                    two.append(ours(scenes[name], w, h, shading, extra, args.n, mine_png, 2))
+                elif step == "one":
+                    png = mine_png.with_suffix(".1.png")
+                    one.append(ours(scenes[name], w, h, shading, extra, args.n, png, 1))
+                elif with_peer:
+                    run = peer(
+                        args.peer_python, Path(args.peer_dir), scenes[name], w, h, shading,
+                        args.n, peer_png,
+                    )  # fmt: skip
+                    if run is not None:
+                        theirs.append(
+                            {
+                                "median_ms": run["draw_readback_median_ms"],
+                                "min_ms": run["draw_readback_min_ms"],
+                            }
+                        )
+        paired = len(theirs) == len(two)
+        ours_ms, ours_min_ms = rounds_summary(two)
+        one_ms, one_min_ms = rounds_summary(one)
+        peer_ms, peer_min_ms = rounds_summary(theirs) if paired else (None, None)
+        ratio, min_ratio = paired_ratio(two, theirs) if paired else (None, None)
         rows.append(
             {
                 "scene": name,
-                "triangles": mine["triangles"],
+                "triangles": two[0]["triangles"],
                 "size": f"{w}×{h}",
                 "shading": label,
-                "ours_ms": mine["median_ms"],
-                "ours_min_ms": mine["min_ms"],
-                "ours_1_thread_ms": one["median_ms"],
-                "ours_1_thread_min_ms": one["min_ms"],
+                "ours_ms": ours_ms,
+                "ours_min_ms": ours_min_ms,
+                "ours_1_thread_ms": one_ms,
+                "ours_1_thread_min_ms": one_min_ms,
                 "peer_ms": peer_ms,
                 "peer_min_ms": peer_min_ms,
-                "ratio": round(mine["median_ms"] / peer_ms, 1) if peer_ms else None,
-                "min_ratio": round(mine["min_ms"] / peer_min_ms, 1) if peer_min_ms else None,
+                "ratio": round(ratio, 1) if ratio else None,
+                "min_ratio": round(min_ratio, 1) if min_ratio else None,
+                "round_ratios": [
+                    round(a["median_ms"] / b["median_ms"], 2)
+                    for a, b in zip(two, theirs, strict=False)
+                ],
                 "psnr": png_psnr(mine_png, peer_png),
             }
         )
@@ -221,14 +265,18 @@ def main() -> int:
     today = datetime.date.today().isoformat()
     lines = [
         f"Measured {today} on {machine()}, load average {load_average()} before the run; "
-        f"each case a fresh process per column, its first {WARMUP} frames discarded, then "
-        f"the median (min) of {args.n} frames: ours rendering only (compiled kernels), the "
-        "peer's draw + readback (LP_NUM_THREADS=2). The ratios compare our two threads with "
-        "the peer's two: medians, and minimums in brackets.",
+        f"each case a fresh process per column and round, its first {WARMUP} frames "
+        f"discarded, then {args.n} frames: ours rendering only (compiled kernels), the peer's "
+        f"draw + readback (LP_NUM_THREADS=2); {max(1, args.rounds)} rounds alternating ours "
+        "and the peer (bench/run.py). Times: the median of the rounds' medians (the least "
+        "minimum). The ratios compare our two threads with the peer's two: the median of the "
+        "rounds' own ratios (each round's processes seconds apart), and the least minimums' "
+        "in brackets; the rounds' ratios in the last column.",
         "",
         "| scene | triangles | size | shading | ours, 2 threads: median ms (min) "
-        "| ours, 1 thread | llvmpipe peer ms | ratio (of minimums) | PSNR vs peer dB |",
-        "| --- | ---: | --- | --- | ---: | ---: | ---: | ---: | ---: |",
+        "| ours, 1 thread | llvmpipe peer ms | ratio (of minimums) | PSNR vs peer dB "
+        "| rounds' ratios |",
+        "| --- | ---: | --- | --- | ---: | ---: | ---: | ---: | ---: | --- |",
     ]
     for r in rows:
         peer_txt = f"{r['peer_ms']:.1f} ({r['peer_min_ms']:.1f})" if r["peer_ms"] else "n/a"
@@ -239,33 +287,38 @@ def main() -> int:
             f"{r['ours_ms']:.1f} ({r['ours_min_ms']:.1f}) | "
             f"{r['ours_1_thread_ms']:.1f} ({r['ours_1_thread_min_ms']:.1f}) | "
             f"{peer_txt} | {ratio} | "
-            f"{ps} |"
+            f"{ps} | {', '.join(f'{x}×' for x in r['round_ratios']) or 'n/a'} |"
         )
     plane = next((r for r in rows if r["scene"] == "textured_plane"), None)
     if plane is not None:
         lines += [
             "",
-            "textured_plane, the other filters (issue 8: ≤ 2× trilinear), same rule:",
+            "textured_plane, the other filters (issue 8: ≤ 2× trilinear), same rule, each "
+            "alternating with trilinear in its rounds (ratios: the median of the rounds' own):",
             "",
             "| texture_filter | 2 threads: median ms (min) | × trilinear | 1 thread | × trilinear "
             "|",
             "| --- | ---: | ---: | ---: | ---: |",
         ]
         w, h, shading = 1920, 1080, "phong"
+        trilinear = {"texture_filter": "trilinear"}
         for name in FILTER_CASES:
             extra = {"texture_filter": name}
             png = out_dir / f"textured_plane-{name}.png"
-            two = ours(scenes["textured_plane"], w, h, shading, extra, args.n, png, 2)
-            one = ours(scenes["textured_plane"], w, h, shading, extra, args.n, png, 1)
-            print(json.dumps({"filter": name, "two": two, "one": one}), flush=True)
-            lines.append(
-                f"| {name} | {two['median_ms']:.1f} ({two['min_ms']:.1f}) | "
-                f"{two['median_ms'] / plane['ours_ms']:.2f}× "
-                f"({two['min_ms'] / plane['ours_min_ms']:.2f}×) | "
-                f"{one['median_ms']:.1f} ({one['min_ms']:.1f}) | "
-                f"{one['median_ms'] / plane['ours_1_thread_ms']:.2f}× "
-                f"({one['min_ms'] / plane['ours_1_thread_min_ms']:.2f}×) |"
-            )
+            runs: dict[tuple[str, int], list[dict]] = {}
+            for k in range(max(1, args.rounds)):
+                for threads in (2, 1):  # the filter and trilinear alternating, seconds apart
+                    for f, x in ((name, extra), ("trilinear", trilinear))[:: 1 if k % 2 else -1]:
+                        run = ours(scenes["textured_plane"], w, h, shading, x, args.n, png, threads)
+                        runs.setdefault((f, threads), []).append(run)
+            print(json.dumps({"filter": name, "runs": {str(k): v for k, v in runs.items()}}))
+            cells = []
+            for threads in (2, 1):
+                mine, base = runs[(name, threads)], runs[("trilinear", threads)]
+                med, low = rounds_summary(mine)
+                ratio, min_ratio = paired_ratio(mine, base)
+                cells.append(f"{med:.1f} ({low:.1f}) | {ratio:.2f}× ({min_ratio:.2f}×)")
+            lines.append(f"| {name} | {cells[0]} | {cells[1]} |")
     table = "\n".join(lines)
     print(table)
     if args.write:
