@@ -12,8 +12,10 @@
    sphere-and-plane scene at 256²) against the same 6 renders as sequential
    ``POST /v1/render`` requests, interleaved, on 2 workers.
 
-Prints one JSON object; ``--quick`` runs fewer requests, ``--compare-only`` only part 4,
-``--small-only N`` only the small_scene.glb latency (N requests, with 1 and with 2 workers).
+Each service runs with its default limits (as deployed; not the tests' small ones), the
+settings a part needs given. Prints one JSON object; ``--quick`` runs fewer requests,
+``--compare-only`` only part 4, ``--small-only N`` only the small_scene.glb latency (N
+requests, with 1 and with 2 workers).
 Usage: python bench/bench_service.py [--quick] [--compare-only] [--small-only N]
 """
 
@@ -174,7 +176,9 @@ def small_scene_latency(n: int) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         for workers in (1, 2):
             env = {"RENDER_LOG_LEVEL": "WARNING"}
-            svc = ServiceProcess(Path(tmp) / f"s{workers}", env=env, workers=workers).start()
+            svc = ServiceProcess(
+                Path(tmp) / f"s{workers}", env=env, workers=workers, test_limits=False
+            ).start()
             try:
                 with svc.client() as c:
                     out[f"workers_{workers}"] = glb_latency(c, glb, 256, n)
@@ -237,7 +241,7 @@ def main() -> None:
             "RENDER_MAX_PIXELS": str(2048 * 2048),
             "RENDER_QUEUE_LENGTH": "16",
         }
-        svc = ServiceProcess(Path(tmp) / "w2", env=env, workers=2).start()
+        svc = ServiceProcess(Path(tmp) / "w2", env=env, workers=2, test_limits=False).start()
         try:
             with svc.client() as c:
                 results["compare_shading_256"] = compare_vs_sequential(
@@ -263,7 +267,9 @@ def main() -> None:
             svc.stop()
         runs: dict[int, list[dict]] = {1: [], 2: []}
         for workers in (1, 2, 1, 2):  # interleaved: the machine's speed drifts
-            service = ServiceProcess(Path(tmp) / f"t{workers}", env=env, workers=workers).start()
+            service = ServiceProcess(
+                Path(tmp) / f"t{workers}", env=env, workers=workers, test_limits=False
+            ).start()
             try:
                 runs[workers].append(throughput(service.url, MEDIUM, THROUGHPUT_SIZE, seconds / 2))
             finally:

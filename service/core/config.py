@@ -101,6 +101,13 @@ class ServiceSettings(BaseSettings):
         description="loaded scenes (scene files and inline JSON scenes) each worker keeps for"
         " later renders of the same scene; 0 = none kept",
     )
+    prepared_cache_bytes: int | None = Field(
+        None,
+        ge=0,
+        description="prepared scenes (a loaded scene's posed world geometry, lights and"
+        " shading tables, kept from one frame of it to the next) each worker keeps; unset:"
+        " the renderer's default, 256 MiB; 0 = none kept",
+    )
     render_seconds: float = Field(120.0, gt=0, description="time limit of one render (504)")
     queue_length: int = Field(
         16, ge=0, description="renders waiting for a worker; also queued jobs (429 beyond)"

@@ -64,6 +64,7 @@ class Runtime:
             kernel_threads=settings.kernel_threads,
             texture_cache_bytes=settings.texture_cache_bytes,
             scene_cache_bytes=settings.scene_cache_bytes,
+            prepared_cache_bytes=settings.prepared_cache_bytes,
             on_wait=lambda kind, s: self.metrics.queue_wait.labels(kind).observe(s),
             executor_factory=self._dask_executor if settings.executor == "dask" else None,
             tile_split_pixels=settings.tile_split_pixels,

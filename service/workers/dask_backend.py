@@ -52,9 +52,10 @@ def _setup_this_worker() -> None:
     from service.workers.tasks import setup_worker
 
     threads = int(os.environ.get("RENDER_RENDER_THREADS") or 1)
-    textures = os.environ.get("RENDER_TEXTURE_CACHE_BYTES")
-    scenes = os.environ.get("RENDER_SCENE_CACHE_BYTES")
-    setup_worker(threads, int(textures) if textures else None, int(scenes) if scenes else None)
+    caches = [
+        os.environ.get(f"RENDER_{name}_CACHE_BYTES") for name in ("TEXTURE", "SCENE", "PREPARED")
+    ]
+    setup_worker(threads, *(int(value) if value else None for value in caches))
 
 
 try:

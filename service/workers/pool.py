@@ -210,6 +210,8 @@ class RenderPool:
         kernel_threads: numba threads of each worker process.
         texture_cache_bytes: decoded textures each worker keeps (None: the renderer's default).
         scene_cache_bytes: loaded scene files each worker keeps (None: the renderer's default).
+        prepared_cache_bytes: prepared scenes each worker keeps (None: the renderer's
+            default).
         on_wait: called with (kind, seconds) when a task gets its turn (the queue wait).
         tile_split_pixels: frames of more pixels (width × height) are split into tiles; 0
             never splits.
@@ -229,6 +231,7 @@ class RenderPool:
         kernel_threads: int = 1,
         texture_cache_bytes: int | None = None,
         scene_cache_bytes: int | None = None,
+        prepared_cache_bytes: int | None = None,
         on_wait: Callable[[str, float], None] | None = None,
         tile_split_pixels: int = 0,
         tiles: int | None = None,
@@ -264,6 +267,7 @@ class RenderPool:
                 kernel_threads,
                 texture_cache_bytes,
                 scene_cache_bytes,
+                prepared_cache_bytes,
             ),
             on_restart=self._restarted,
         )

@@ -182,6 +182,7 @@ def init_worker(
     kernel_threads: int = 1,
     texture_cache_bytes: int | None = None,
     scene_cache_bytes: int | None = None,
+    prepared_cache_bytes: int | None = None,
 ) -> None:
     """Pool initializer: dies with the service, keeps the shared arrays, sets this worker's
     kernel threads and cache sizes, and loads every compiled kernel (so that no request pays
@@ -192,7 +193,13 @@ def init_worker(
         # a forked worker's parent is the fork server, which exits with the service
         _die_with_parent(_PRELOADED_IN if forked else parent_pid)
     _CANCEL_FLAGS, _PROGRESS, _PIDS = cancel_flags, progress, pids
-    setup_worker(kernel_threads, texture_cache_bytes, scene_cache_bytes, load_kernels=not forked)
+    setup_worker(
+        kernel_threads,
+        texture_cache_bytes,
+        scene_cache_bytes,
+        prepared_cache_bytes,
+        load_kernels=not forked,
+    )
 
 
 _PRELOADED_IN = 0
@@ -219,22 +226,27 @@ def setup_worker(
     kernel_threads: int,
     texture_cache_bytes: int | None = None,
     scene_cache_bytes: int | None = None,
+    prepared_cache_bytes: int | None = None,
     *,
     load_kernels: bool = True,
 ) -> None:
     """What every render worker does once (pool process or Dask worker): its kernel threads,
-    its texture and scene cache bounds (``RENDER_TEXTURE_CACHE_BYTES``,
-    ``RENDER_SCENE_CACHE_BYTES``), freed frame memory kept for the next frame
+    its texture, scene and prepared-scene cache bounds (``RENDER_TEXTURE_CACHE_BYTES``,
+    ``RENDER_SCENE_CACHE_BYTES``, ``RENDER_PREPARED_CACHE_BYTES``; None: the renderer's
+    default), freed frame memory kept for the next frame
     (renderer.kernels.retain_freed_memory) and the compiled kernels loaded (unless
     ``load_kernels`` is False: a worker forked with them loaded)."""
     from renderer.kernels import compile_kernels, retain_freed_memory, set_kernel_threads
     from renderer.loading import SCENE_CACHE
+    from renderer.pipeline.prepared import PREPARED_SCENES
     from renderer.textures import TEXTURE_CACHE
 
     if texture_cache_bytes is not None:
         TEXTURE_CACHE.max_bytes = texture_cache_bytes
     if scene_cache_bytes is not None:
         SCENE_CACHE.max_bytes = scene_cache_bytes
+    if prepared_cache_bytes is not None:
+        PREPARED_SCENES.max_bytes = prepared_cache_bytes
     set_kernel_threads(kernel_threads)
     retain_freed_memory()
     seconds = compile_kernels() if load_kernels else 0.0

@@ -39,7 +39,10 @@ def free_port() -> int:
 
 
 class ServiceProcess:
-    """``python -m service`` in a subprocess; restartable on the same data dir."""
+    """``python -m service`` in a subprocess; restartable on the same data dir.
+
+    ``test_limits``: the tests' small limits (TEST_LIMITS) under ``env``; False keeps the
+    service's defaults, as deployed (the benchmarks)."""
 
     def __init__(
         self,
@@ -47,11 +50,12 @@ class ServiceProcess:
         env: dict[str, str] | None = None,
         workers: int = 2,
         name: str | None = None,
+        test_limits: bool = True,
     ):
         self.data_dir = data_dir
         self.env = {
             **os.environ,
-            **TEST_LIMITS,
+            **(TEST_LIMITS if test_limits else {}),
             "RENDER_DATA_DIR": str(data_dir),
             "RENDER_WORKERS": str(workers),
             "PYTHONPATH": str(ROOT),

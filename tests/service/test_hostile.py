@@ -206,6 +206,33 @@ def test_the_texture_cache_is_a_setting(monkeypatch):
         TEXTURE_CACHE.max_bytes = kept
 
 
+def test_the_prepared_scene_cache_is_a_setting(monkeypatch):
+    """RENDER_PREPARED_CACHE_BYTES bounds each worker's prepared scenes; unset, the renderer's
+    default stays."""
+    from pydantic import ValidationError
+
+    from renderer.pipeline.prepared import PREPARED_SCENE_BYTES, PREPARED_SCENES
+    from service.core.config import ServiceSettings
+    from service.workers.tasks import setup_worker
+
+    assert ServiceSettings().prepared_cache_bytes is None
+    monkeypatch.setenv("RENDER_PREPARED_CACHE_BYTES", "0")
+    settings = ServiceSettings()
+    assert settings.prepared_cache_bytes == 0
+    kept = PREPARED_SCENES.max_bytes
+    assert kept == PREPARED_SCENE_BYTES
+    try:
+        setup_worker(1, None, None, settings.prepared_cache_bytes)
+        assert PREPARED_SCENES.max_bytes == 0
+        setup_worker(1)  # unset: left as it is
+        assert PREPARED_SCENES.max_bytes == 0
+    finally:
+        PREPARED_SCENES.max_bytes = kept
+    monkeypatch.setenv("RENDER_PREPARED_CACHE_BYTES", "-1")
+    with pytest.raises(ValidationError):
+        ServiceSettings()
+
+
 def test_each_limit_is_defined_once():
     """ServiceSettings has a field for each renderer Limit, with the Limit's default, and
     builds the Limits from them."""
