@@ -85,6 +85,7 @@ class Runtime:
                 extra={"requeued": requeued, "failed": failed},
             )
         self.store.expire(self.settings.job_retention_seconds)
+        self._sweep_orphans()
         await self.pool.start()
         self._background.append(asyncio.create_task(self._dispatch_loop()))
         self._background.append(asyncio.create_task(self._expire_loop()))
@@ -363,8 +364,15 @@ class Runtime:
                 )
                 if removed:
                     log.info("expired old jobs", extra={"removed": removed})
+                await asyncio.to_thread(self._sweep_orphans)
             except Exception:
                 log.exception("job expiry failed")
+
+    def _sweep_orphans(self) -> None:
+        """Removes the files of jobs that have no row (store.sweep_orphans), logged."""
+        removed = self.store.sweep_orphans()
+        if removed:
+            log.warning("removed job files that no job names", extra={"removed": removed})
 
     async def _run_job(self, job: Job, slot: int) -> None:
         token = job_id_var.set(job.id)

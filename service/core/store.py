@@ -23,9 +23,11 @@ through ``Runtime.db``: directly with SQLite, in a thread with PostgreSQL (a rou
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import json
 import os
+import re
 import secrets
 import shutil
 import sqlite3
@@ -50,6 +52,12 @@ from pydantic import (
 
 from renderer.settings import RenderSettings
 from service.core.problems import Problem
+
+ORPHAN_GRACE_S = 3600.0
+"""How long a job directory that no row names stays before :meth:`JobStore.sweep_orphans`
+removes it (a job's files are written a moment before its row)."""
+_JOB_ID = re.compile(r"[0-9a-f]{32}")
+"""A job id as :meth:`JobStore.create` makes it (uuid4 hex): its directory's name."""
 
 _COLUMNS = """
     id TEXT PRIMARY KEY,
@@ -770,6 +778,36 @@ class JobStore:
                 (time.time(), json.dumps(problem), marker),
             )
         return requeued, failed
+
+    def sweep_orphans(self, grace_s: float = ORPHAN_GRACE_S) -> int:
+        """Removes job directories that no job row names (the files of a process killed
+        between writing a new job's request and inserting its row, or between deleting a
+        row and its files), once unchanged for ``grace_s`` seconds: a job being created by
+        this or another replica writes its files a moment before its row. Only names of the
+        store's own job ids (32 hex digits) are touched. Returns the directories removed."""
+        jobs = self.root / "jobs"
+        cutoff = time.time() - grace_s
+        stale = []
+        with contextlib.suppress(FileNotFoundError):
+            for entry in os.scandir(jobs):
+                with contextlib.suppress(FileNotFoundError):
+                    if (
+                        _JOB_ID.fullmatch(entry.name)
+                        and entry.is_dir(follow_symlinks=False)
+                        and entry.stat(follow_symlinks=False).st_mtime < cutoff
+                    ):
+                        stale.append(entry.name)
+        removed = 0
+        for start in range(0, len(stale), 500):
+            chunk = stale[start : start + 500]
+            marks = ", ".join("?" for _ in chunk)
+            rows, _ = self._db.execute(f"SELECT id FROM jobs WHERE id IN ({marks})", tuple(chunk))
+            known = {row["id"] for row in rows}
+            for job_id in chunk:
+                if job_id not in known:
+                    shutil.rmtree(jobs / job_id, ignore_errors=True)
+                    removed += 1
+        return removed
 
     def expire(self, older_than_s: float) -> int:
         """Deletes finished jobs (and their files) that finished over ``older_than_s`` ago."""

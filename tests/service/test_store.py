@@ -137,6 +137,34 @@ def test_request_files_round_trip_under_the_job_folder(open_store, tmp_path):
     assert stored == [f"jobs/{job.id}/request/assets/0", f"jobs/{job.id}/request/scene.bin"]
 
 
+def test_job_files_no_row_names_are_removed_once_stale(open_store):
+    """A process killed between a job's files and its row (or a row's deletion and its
+    files) leaves files that no row names: the sweep removes them once unchanged for the
+    grace period, and never a job's own files, a fresh directory or another name."""
+    import os
+
+    store = open_store()
+    job, _ = _create(store)
+    kept, _ = _create(store)
+    lost = store.job_dir(job.id)
+    store._db.execute("DELETE FROM jobs WHERE id = ?", (job.id,))  # a delete cut short
+    stranger = store.root / "jobs" / "not-a-job"
+    stranger.mkdir()
+    fresh = store.job_dir("0" * 32)  # a job being created: files first, then its row
+    fresh.mkdir(parents=True)
+    old = time.time() - 7200
+    for path in (lost, stranger, store.job_dir(kept.id)):
+        os.utime(path, (old, old))
+    assert store.sweep_orphans(grace_s=3600) == 1
+    assert not lost.exists()
+    assert stranger.is_dir() and fresh.is_dir()
+    assert (store.request_dir(kept.id) / "scene.bin").is_file()
+    assert store.get(kept.id) is not None
+    assert store.sweep_orphans(grace_s=3600) == 0
+    assert store.sweep_orphans(grace_s=0) == 1  # the fresh one, past a grace of 0
+    assert not fresh.exists() and store.job_dir(kept.id).is_dir()
+
+
 def test_expiry_deletes_only_old_finished_jobs(open_store):
     store = open_store()
     old, _ = _create(store)
