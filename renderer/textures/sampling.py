@@ -319,8 +319,10 @@ def _wrap_one(x: np.ndarray, n: int, mode: str) -> np.ndarray:
 
 def _nearest(pyr: MipPyramid, u, v, wrap_s, wrap_t) -> np.ndarray:
     w, h = int(pyr.widths[0]), int(pyr.heights[0])
-    i = _wrap_one(u * np.float32(w), w, wrap_s)
-    j = _wrap_one(v * np.float32(h), h, wrap_t)
+    with np.errstate(over="ignore"):  # a huge coordinate becomes ±inf, which _wrap_one clips
+        x, y = u * np.float32(w), v * np.float32(h)
+    i = _wrap_one(x, w, wrap_s)
+    j = _wrap_one(y, h, wrap_t)
     j *= np.int32(w)
     j += i
     return np.take(pyr.texels, j, axis=0)
