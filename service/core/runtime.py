@@ -71,6 +71,10 @@ class Runtime:
             tiles=settings.tiles or None,
         )
         self._unstarted: set[str] = set()  # jobs given to the pool and waiting for a turn
+        # the dispatcher's last claim found no queued job, and nothing woke it since (a job
+        # created here, one recovered): a slot freed by a synchronous render needs no claim
+        # (another replica's new job waits for the next poll, within a second)
+        self._queue_seen_empty = False
         self._wake = asyncio.Event()
         self._tasks: set[asyncio.Task] = set()
         self._running: dict[str, RunningJob] = {}  # job id -> its slots and frames
@@ -138,6 +142,9 @@ class Runtime:
         self.store.close()
 
     def wake(self) -> None:
+        """Makes the dispatcher look for queued jobs now (one may be waiting, or a slot is
+        free)."""
+        self._queue_seen_empty = False
         self._wake.set()
 
     async def db(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> Any:
@@ -204,7 +211,8 @@ class Runtime:
             if who is not None:
                 self.quotas.sync_running[who.owner] -= 1
             self.pool.release(slot)
-            self.wake()
+            if not self._queue_seen_empty:
+                self.wake()
         self.metrics.render_seconds.labels(kind).observe(time.monotonic() - started)
         if result.cancelled:  # only a client that hung up cancels a synchronous render
             self.metrics.client_disconnects.labels("render").inc()
@@ -301,7 +309,9 @@ class Runtime:
                 while self.pool.ready and self.pool.has_room and not self._unstarted:
                     job = await self._claim()
                     if job is None:
+                        self._queue_seen_empty = not self._wake.is_set()
                         break
+                    self._queue_seen_empty = False
                     try:
                         slot = self.pool.acquire()
                     except QueueFull:  # synchronous renders filled the pool during the claim
