@@ -399,6 +399,35 @@ def _block_lods(dx, dy, wf, hf, bias, start, m, lams):
         lams[q] = bias if rho2 <= _F1 and bias <= _F0 else lam
 
 
+TAPS_SUB = 256
+"""Pixels of one pass of :func:`_block_trilinear` (its scratch rows stay in the first-level
+cache)."""
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _trilinear_taps(flat_uv, n, ws, wt, levels, ints):
+    """:func:`_block_trilinear`'s pass (b): per pixel q < n of ``flat_uv`` (u, v pairs), the
+    2 × 2 texels of both levels (:func:`_quad`; ``ints`` rows 4-7, then 8-11) and their
+    weights (``levels`` rows 5-8) from the levels' sizes and first texels (rows 0-3 of each)."""
+    for q in range(n):
+        p = np.uint64(2 * q)
+        un = _normalize_coord(_finite(flat_uv[p]), ws)
+        vn = _normalize_coord(_finite(flat_uv[p + 1]), wt)
+        a00, a01, a10, a11, fx, fy = _quad(
+            ints[q], ints[TAPS_SUB + q], levels[q], levels[TAPS_SUB + q], un, vn, ws, wt
+        )
+        b00, b01, b10, b11, gx, gy = _quad(
+            ints[2 * TAPS_SUB + q], ints[3 * TAPS_SUB + q], levels[2 * TAPS_SUB + q],
+            levels[3 * TAPS_SUB + q], un, vn, ws, wt,
+        )  # fmt: skip
+        ints[4 * TAPS_SUB + q], ints[5 * TAPS_SUB + q] = a00, a01
+        ints[6 * TAPS_SUB + q], ints[7 * TAPS_SUB + q] = a10, a11
+        ints[8 * TAPS_SUB + q], ints[9 * TAPS_SUB + q] = b00, b01
+        ints[10 * TAPS_SUB + q], ints[11 * TAPS_SUB + q] = b10, b11
+        levels[5 * TAPS_SUB + q], levels[6 * TAPS_SUB + q] = fx, fy
+        levels[7 * TAPS_SUB + q], levels[8 * TAPS_SUB + q] = gx, gy
+
+
 @njit(cache=True)
 def _block_trilinear(
     uv, dx, dy, has_d, texels, offsets, widths, heights, ws, wt, bias, start, stop, out
@@ -411,17 +440,54 @@ def _block_trilinear(
     else:
         lams[:] = bias
     count = offsets.shape[0]
-    for q in range(m):  # _trilinear, bit for bit, on 4-lane texels
-        p = start + q
-        un = _normalize_coord(_finite(uv[p, 0]), ws)
-        vn = _normalize_coord(_finite(uv[p, 1]), wt)
-        k0, k1, frac = _mip_levels(count, lams[q])
-        w, base, wf, hf = _level(offsets, widths, heights, k0)
-        lo = _bilinear4(texels, w, base, wf, hf, un, vn, ws, wt)
-        if frac > 0:
+    # per sub-block of TAPS_SUB pixels: (a) each pixel's two levels (a scalar loop: its
+    # reads of the level tables are gathers, which keep a loop scalar); (b) their texels and
+    # weights, a loop without branches that LLVM vectorizes (the modes as constants, one
+    # scratch array per type at constant row offsets: no run-time alias checks between its
+    # rows); (c) the texels read and blended.
+    levels = np.empty(9 * TAPS_SUB, np.float32)  # wf0 hf0 wf1 hf1 frac fx0 fy0 fx1 fy1
+    ints = np.empty(12 * TAPS_SUB, np.int64)  # w0 base0 w1 base1, then the 8 texel rows
+    for sub in range(0, m, TAPS_SUB):
+        n = min(TAPS_SUB, m - sub)
+        for q in range(n):
+            k0, k1, frac = _mip_levels(count, lams[sub + q])
+            w, base, wf, hf = _level(offsets, widths, heights, k0)
+            levels[q], levels[TAPS_SUB + q] = wf, hf
+            ints[q], ints[TAPS_SUB + q] = w, base
             w, base, wf, hf = _level(offsets, widths, heights, k1)
-            lo = rgba4_lerp(lo, _bilinear4(texels, w, base, wf, hf, un, vn, ws, wt), frac)
-        rgba4_store(out, p, lo)
+            levels[2 * TAPS_SUB + q], levels[3 * TAPS_SUB + q] = wf, hf
+            ints[2 * TAPS_SUB + q], ints[3 * TAPS_SUB + q] = w, base
+            levels[4 * TAPS_SUB + q] = frac
+        flat = uv[start + sub : start + sub + n].reshape(-1)
+        if ws == REPEAT and wt == REPEAT:
+            _trilinear_taps(flat, n, REPEAT, REPEAT, levels, ints)
+        elif ws == CLAMP and wt == CLAMP:
+            _trilinear_taps(flat, n, CLAMP, CLAMP, levels, ints)
+        else:
+            _trilinear_taps(flat, n, ws, wt, levels, ints)
+        for q in range(n):  # _trilinear, bit for bit, on 4-lane texels
+            lo = texel_bilinear(
+                texels,
+                np.uint64(ints[4 * TAPS_SUB + q]),
+                np.uint64(ints[5 * TAPS_SUB + q]),
+                np.uint64(ints[6 * TAPS_SUB + q]),
+                np.uint64(ints[7 * TAPS_SUB + q]),
+                levels[5 * TAPS_SUB + q],
+                levels[6 * TAPS_SUB + q],
+            )
+            frac = levels[4 * TAPS_SUB + q]
+            if frac > 0:
+                hi = texel_bilinear(
+                    texels,
+                    np.uint64(ints[8 * TAPS_SUB + q]),
+                    np.uint64(ints[9 * TAPS_SUB + q]),
+                    np.uint64(ints[10 * TAPS_SUB + q]),
+                    np.uint64(ints[11 * TAPS_SUB + q]),
+                    levels[7 * TAPS_SUB + q],
+                    levels[8 * TAPS_SUB + q],
+                )
+                lo = rgba4_lerp(lo, hi, frac)
+            rgba4_store(out, start + sub + q, lo)
 
 
 @njit(cache=True, inline="always")
