@@ -174,7 +174,10 @@ def setup_triangles(
 
     def viewport(clip: np.ndarray) -> tuple[np.ndarray, ...]:
         w = clip[..., 3]
-        inv = 1.0 / w
+        # a vertex on the eye's plane (w = 0) lies outside the near or far plane, so every
+        # triangle using it was cut into pieces or dropped: its infinite position is unused
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv = 1.0 / w
         sx = (clip[..., 0] * inv + 1.0) * (0.5 * width)
         sy = (1.0 - clip[..., 1] * inv) * (0.5 * height)
         return sx, sy, clip[..., 2] * inv, w
