@@ -13,7 +13,10 @@ only), and no per-pixel reference counting of the arrays (the loops that read th
 written out in the block functions). The trilinear, anisotropic and summed-area loops make
 two passes over a block (λ or footprints first, then the texel reads), which lets the CPU
 overlap the pixels' long dependency chains; those first passes and the anisotropic taps' texel
-coordinates are branch-free loops over unit-stride arrays, which LLVM compiles to SIMD code.
+coordinates are branch-free loops over unit-stride arrays, which LLVM compiles to SIMD code;
+so are the trilinear texel coordinates, once a scalar loop has gathered each pixel's levels
+into scratch rows (a read indexed by a per-pixel level keeps a loop scalar:
+:func:`_block_trilinear`).
 Texels are read and blended as one 4-lane float32 vector each (:mod:`texel_simd`; numba
 would read and blend the four channels one by one), bit for bit the scalar arithmetic.
 
