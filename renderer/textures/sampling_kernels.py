@@ -14,9 +14,9 @@ written out in the block functions). The trilinear, anisotropic and summed-area 
 two passes over a block (λ or footprints first, then the texel reads), which lets the CPU
 overlap the pixels' long dependency chains; those first passes and the anisotropic taps' texel
 coordinates are branch-free loops over unit-stride arrays, which LLVM compiles to SIMD code;
-so are the trilinear texel coordinates, once a scalar loop has gathered each pixel's levels
-into scratch rows (a read indexed by a per-pixel level keeps a loop scalar:
-:func:`_block_trilinear`).
+so are the bilinear and trilinear texel coordinates, in a pass of their own (the texel reads
+kept out of it), the trilinear ones once a scalar loop has gathered each pixel's levels into
+scratch rows (a read indexed by a per-pixel level keeps a loop scalar: :func:`_block_trilinear`).
 Texels are read and blended as one 4-lane float32 vector each (:mod:`texel_simd`; numba
 would read and blend the four channels one by one), bit for bit the scalar arithmetic.
 
@@ -369,11 +369,47 @@ def _block_nearest(uv, texels, widths, heights, ws, wt, start, stop, out):
 
 @njit(cache=True)
 def _block_bilinear(uv, texels, offsets, widths, heights, ws, wt, start, stop, out):
+    """Per TAPS_SUB pixels, their 2 × 2 texels and weights on level 0 in a loop LLVM
+    vectorizes (as :func:`_block_trilinear`'s pass (b)), then the texels read and blended."""
     w, base, wf, hf = _level(offsets, widths, heights, 0)
-    for p in range(start, stop):
-        u = _normalize_coord(_finite(uv[p, 0]), ws)
-        v = _normalize_coord(_finite(uv[p, 1]), wt)
-        rgba4_store(out, p, _bilinear4(texels, w, base, wf, hf, u, v, ws, wt))
+    weights = np.empty(2 * TAPS_SUB, np.float32)
+    taps = np.empty(4 * TAPS_SUB, np.int64)
+    m = stop - start
+    for sub in range(0, m, TAPS_SUB):
+        n = min(TAPS_SUB, m - sub)
+        flat = uv[start + sub : start + sub + n].reshape(-1)
+        if ws == REPEAT and wt == REPEAT:
+            _bilinear_taps(flat, n, REPEAT, REPEAT, w, base, wf, hf, weights, taps)
+        elif ws == CLAMP and wt == CLAMP:
+            _bilinear_taps(flat, n, CLAMP, CLAMP, w, base, wf, hf, weights, taps)
+        else:
+            _bilinear_taps(flat, n, ws, wt, w, base, wf, hf, weights, taps)
+        for q in range(n):
+            value = texel_bilinear(
+                texels,
+                np.uint64(taps[q]),
+                np.uint64(taps[TAPS_SUB + q]),
+                np.uint64(taps[2 * TAPS_SUB + q]),
+                np.uint64(taps[3 * TAPS_SUB + q]),
+                weights[q],
+                weights[TAPS_SUB + q],
+            )
+            rgba4_store(out, start + sub + q, value)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _bilinear_taps(flat_uv, n, ws, wt, w, base, wf, hf, weights, taps):
+    """:func:`_block_bilinear`'s coordinates: per pixel q < n of ``flat_uv`` (u, v pairs),
+    the 2 × 2 texels of one level (:func:`_quad`; ``taps`` rows 0-3) and their weights
+    (``weights`` rows 0-1)."""
+    for q in range(n):
+        p = np.uint64(2 * q)
+        un = _normalize_coord(_finite(flat_uv[p]), ws)
+        vn = _normalize_coord(_finite(flat_uv[p + 1]), wt)
+        a00, a01, a10, a11, fx, fy = _quad(w, base, wf, hf, un, vn, ws, wt)
+        taps[q], taps[TAPS_SUB + q] = a00, a01
+        taps[2 * TAPS_SUB + q], taps[3 * TAPS_SUB + q] = a10, a11
+        weights[q], weights[TAPS_SUB + q] = fx, fy
 
 
 @njit(cache=True, error_model="numpy")
