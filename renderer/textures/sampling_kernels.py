@@ -378,12 +378,7 @@ def _block_bilinear(uv, texels, offsets, widths, heights, ws, wt, start, stop, o
     for sub in range(0, m, TAPS_SUB):
         n = min(TAPS_SUB, m - sub)
         flat = uv[start + sub : start + sub + n].reshape(-1)
-        if ws == REPEAT and wt == REPEAT:
-            _bilinear_taps(flat, n, REPEAT, REPEAT, w, base, wf, hf, weights, taps)
-        elif ws == CLAMP and wt == CLAMP:
-            _bilinear_taps(flat, n, CLAMP, CLAMP, w, base, wf, hf, weights, taps)
-        else:
-            _bilinear_taps(flat, n, ws, wt, w, base, wf, hf, weights, taps)
+        _bilinear_taps(flat, n, ws, wt, w, base, wf, hf, weights, taps)
         for q in range(n):
             value = texel_bilinear(
                 texels,
@@ -481,9 +476,10 @@ def _block_trilinear(
     count = offsets.shape[0]
     # per sub-block of TAPS_SUB pixels: (a) each pixel's two levels (a scalar loop: its
     # reads of the level tables are gathers, which keep a loop scalar); (b) their texels and
-    # weights, a loop without branches that LLVM vectorizes (the modes as constants, one
-    # scratch array per type at constant row offsets: no run-time alias checks between its
-    # rows); (c) the texels read and blended.
+    # weights, a loop LLVM vectorizes (one scratch array per type at constant row offsets: no
+    # run-time alias checks between its rows; the wrap modes' branches are the same for every
+    # pixel, and constants for them cost 3 s more compile per kernel for 10-15 % less time
+    # here); (c) the texels read and blended.
     levels = np.empty(9 * TAPS_SUB, np.float32)  # wf0 hf0 wf1 hf1 frac fx0 fy0 fx1 fy1
     ints = np.empty(12 * TAPS_SUB, np.int64)  # w0 base0 w1 base1, then the 8 texel rows
     for sub in range(0, m, TAPS_SUB):
@@ -498,12 +494,7 @@ def _block_trilinear(
             ints[2 * TAPS_SUB + q], ints[3 * TAPS_SUB + q] = w, base
             levels[4 * TAPS_SUB + q] = frac
         flat = uv[start + sub : start + sub + n].reshape(-1)
-        if ws == REPEAT and wt == REPEAT:
-            _trilinear_taps(flat, n, REPEAT, REPEAT, levels, ints)
-        elif ws == CLAMP and wt == CLAMP:
-            _trilinear_taps(flat, n, CLAMP, CLAMP, levels, ints)
-        else:
-            _trilinear_taps(flat, n, ws, wt, levels, ints)
+        _trilinear_taps(flat, n, ws, wt, levels, ints)
         for q in range(n):  # _trilinear, bit for bit, on 4-lane texels
             lo = texel_bilinear(
                 texels,
