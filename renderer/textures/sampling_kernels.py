@@ -367,44 +367,71 @@ def _block_nearest(uv, texels, widths, heights, ws, wt, start, stop, out):
             out[p, c] = texels[k, c]
 
 
+TAPS_SUB = 256
+"""Pixels of one pass of :func:`_block_bilinear` and :func:`_block_trilinear` (their scratch
+rows stay in the first-level cache)."""
+
+
+@njit(cache=True)
+def _uv_at(flat_uv, q, ws, wt):
+    """Pixel q's normalized (u, v) from ``flat_uv`` (u, v pairs)."""
+    p = np.uint64(2 * q)
+    return _normalize_coord(_finite(flat_uv[p]), ws), _normalize_coord(_finite(flat_uv[p + 1]), wt)
+
+
+@njit(cache=True)
+def _store_quad(ints, taps_row, levels, weights_row, q, w, base, wf, hf, u, v, ws, wt):
+    """:func:`_quad` of pixel q into the scratch rows: its 2 × 2 texels into ``ints`` rows
+    taps_row … taps_row + 3, its weights into ``levels`` rows weights_row, weights_row + 1
+    (rows of TAPS_SUB; constant rows at every call, so the loops stay free of alias checks)."""
+    a00, a01, a10, a11, fx, fy = _quad(w, base, wf, hf, u, v, ws, wt)
+    ints[taps_row * TAPS_SUB + q] = a00
+    ints[(taps_row + 1) * TAPS_SUB + q] = a01
+    ints[(taps_row + 2) * TAPS_SUB + q] = a10
+    ints[(taps_row + 3) * TAPS_SUB + q] = a11
+    levels[weights_row * TAPS_SUB + q] = fx
+    levels[(weights_row + 1) * TAPS_SUB + q] = fy
+
+
+@njit(cache=True)
+def _stored_bilinear(texels, ints, taps_row, levels, weights_row, q):
+    """The bilinear lookup of pixel q from the texels and weights :func:`_store_quad` put in
+    those rows (4-lane texels)."""
+    return texel_bilinear(
+        texels,
+        np.uint64(ints[taps_row * TAPS_SUB + q]),
+        np.uint64(ints[(taps_row + 1) * TAPS_SUB + q]),
+        np.uint64(ints[(taps_row + 2) * TAPS_SUB + q]),
+        np.uint64(ints[(taps_row + 3) * TAPS_SUB + q]),
+        levels[weights_row * TAPS_SUB + q],
+        levels[(weights_row + 1) * TAPS_SUB + q],
+    )
+
+
 @njit(cache=True)
 def _block_bilinear(uv, texels, offsets, widths, heights, ws, wt, start, stop, out):
     """Per TAPS_SUB pixels, their 2 × 2 texels and weights on level 0 in a loop LLVM
     vectorizes (as :func:`_block_trilinear`'s pass (b)), then the texels read and blended."""
     w, base, wf, hf = _level(offsets, widths, heights, 0)
-    weights = np.empty(2 * TAPS_SUB, np.float32)
-    taps = np.empty(4 * TAPS_SUB, np.int64)
+    levels = np.empty(2 * TAPS_SUB, np.float32)  # fx fy
+    ints = np.empty(4 * TAPS_SUB, np.int64)  # the 4 texel rows
     m = stop - start
     for sub in range(0, m, TAPS_SUB):
         n = min(TAPS_SUB, m - sub)
         flat = uv[start + sub : start + sub + n].reshape(-1)
-        _bilinear_taps(flat, n, ws, wt, w, base, wf, hf, weights, taps)
+        _bilinear_taps(flat, n, ws, wt, w, base, wf, hf, levels, ints)
         for q in range(n):
-            value = texel_bilinear(
-                texels,
-                np.uint64(taps[q]),
-                np.uint64(taps[TAPS_SUB + q]),
-                np.uint64(taps[2 * TAPS_SUB + q]),
-                np.uint64(taps[3 * TAPS_SUB + q]),
-                weights[q],
-                weights[TAPS_SUB + q],
-            )
-            rgba4_store(out, start + sub + q, value)
+            rgba4_store(out, start + sub + q, _stored_bilinear(texels, ints, 0, levels, 0, q))
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _bilinear_taps(flat_uv, n, ws, wt, w, base, wf, hf, weights, taps):
+def _bilinear_taps(flat_uv, n, ws, wt, w, base, wf, hf, levels, ints):
     """:func:`_block_bilinear`'s coordinates: per pixel q < n of ``flat_uv`` (u, v pairs),
-    the 2 × 2 texels of one level (:func:`_quad`; ``taps`` rows 0-3) and their weights
-    (``weights`` rows 0-1)."""
+    the 2 × 2 texels of one level (``ints`` rows 0-3) and their weights (``levels`` rows
+    0-1)."""
     for q in range(n):
-        p = np.uint64(2 * q)
-        un = _normalize_coord(_finite(flat_uv[p]), ws)
-        vn = _normalize_coord(_finite(flat_uv[p + 1]), wt)
-        a00, a01, a10, a11, fx, fy = _quad(w, base, wf, hf, un, vn, ws, wt)
-        taps[q], taps[TAPS_SUB + q] = a00, a01
-        taps[2 * TAPS_SUB + q], taps[3 * TAPS_SUB + q] = a10, a11
-        weights[q], weights[TAPS_SUB + q] = fx, fy
+        un, vn = _uv_at(flat_uv, q, ws, wt)
+        _store_quad(ints, 0, levels, 0, q, w, base, wf, hf, un, vn, ws, wt)
 
 
 @njit(cache=True, error_model="numpy")
@@ -433,33 +460,19 @@ def _block_lods(dx, dy, wf, hf, bias, start, m, lams):
         lams[q] = bias if rho2 <= _F1 and bias <= _F0 else lam
 
 
-TAPS_SUB = 256
-"""Pixels of one pass of :func:`_block_trilinear` (its scratch rows stay in the first-level
-cache)."""
-
-
 @njit(cache=True, inline="always", error_model="numpy")
 def _trilinear_taps(flat_uv, n, ws, wt, levels, ints):
     """:func:`_block_trilinear`'s pass (b): per pixel q < n of ``flat_uv`` (u, v pairs), the
     2 × 2 texels of both levels (:func:`_quad`; ``ints`` rows 4-7, then 8-11) and their
     weights (``levels`` rows 5-8) from the levels' sizes and first texels (rows 0-3 of each)."""
     for q in range(n):
-        p = np.uint64(2 * q)
-        un = _normalize_coord(_finite(flat_uv[p]), ws)
-        vn = _normalize_coord(_finite(flat_uv[p + 1]), wt)
-        a00, a01, a10, a11, fx, fy = _quad(
-            ints[q], ints[TAPS_SUB + q], levels[q], levels[TAPS_SUB + q], un, vn, ws, wt
-        )
-        b00, b01, b10, b11, gx, gy = _quad(
-            ints[2 * TAPS_SUB + q], ints[3 * TAPS_SUB + q], levels[2 * TAPS_SUB + q],
-            levels[3 * TAPS_SUB + q], un, vn, ws, wt,
-        )  # fmt: skip
-        ints[4 * TAPS_SUB + q], ints[5 * TAPS_SUB + q] = a00, a01
-        ints[6 * TAPS_SUB + q], ints[7 * TAPS_SUB + q] = a10, a11
-        ints[8 * TAPS_SUB + q], ints[9 * TAPS_SUB + q] = b00, b01
-        ints[10 * TAPS_SUB + q], ints[11 * TAPS_SUB + q] = b10, b11
-        levels[5 * TAPS_SUB + q], levels[6 * TAPS_SUB + q] = fx, fy
-        levels[7 * TAPS_SUB + q], levels[8 * TAPS_SUB + q] = gx, gy
+        un, vn = _uv_at(flat_uv, q, ws, wt)
+        w0, base0 = ints[q], ints[TAPS_SUB + q]
+        wf0, hf0 = levels[q], levels[TAPS_SUB + q]
+        w1, base1 = ints[2 * TAPS_SUB + q], ints[3 * TAPS_SUB + q]
+        wf1, hf1 = levels[2 * TAPS_SUB + q], levels[3 * TAPS_SUB + q]
+        _store_quad(ints, 4, levels, 5, q, w0, base0, wf0, hf0, un, vn, ws, wt)
+        _store_quad(ints, 8, levels, 7, q, w1, base1, wf1, hf1, un, vn, ws, wt)
 
 
 @njit(cache=True)
@@ -496,27 +509,10 @@ def _block_trilinear(
         flat = uv[start + sub : start + sub + n].reshape(-1)
         _trilinear_taps(flat, n, ws, wt, levels, ints)
         for q in range(n):  # _trilinear, bit for bit, on 4-lane texels
-            lo = texel_bilinear(
-                texels,
-                np.uint64(ints[4 * TAPS_SUB + q]),
-                np.uint64(ints[5 * TAPS_SUB + q]),
-                np.uint64(ints[6 * TAPS_SUB + q]),
-                np.uint64(ints[7 * TAPS_SUB + q]),
-                levels[5 * TAPS_SUB + q],
-                levels[6 * TAPS_SUB + q],
-            )
+            lo = _stored_bilinear(texels, ints, 4, levels, 5, q)
             frac = levels[4 * TAPS_SUB + q]
             if frac > 0:
-                hi = texel_bilinear(
-                    texels,
-                    np.uint64(ints[8 * TAPS_SUB + q]),
-                    np.uint64(ints[9 * TAPS_SUB + q]),
-                    np.uint64(ints[10 * TAPS_SUB + q]),
-                    np.uint64(ints[11 * TAPS_SUB + q]),
-                    levels[7 * TAPS_SUB + q],
-                    levels[8 * TAPS_SUB + q],
-                )
-                lo = rgba4_lerp(lo, hi, frac)
+                lo = rgba4_lerp(lo, _stored_bilinear(texels, ints, 8, levels, 7, q), frac)
             rgba4_store(out, start + sub + q, lo)
 
 
