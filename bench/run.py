@@ -174,11 +174,14 @@ def rounds_summary(runs: list[dict]) -> tuple[float, float]:
     return float(np.median([r["median_ms"] for r in runs])), min(r["min_ms"] for r in runs)
 
 
+def round_ratios(mine: list[dict], theirs: list[dict]) -> list[float]:
+    """Each round's ours ÷ theirs, of its two medians."""
+    return [a["median_ms"] / b["median_ms"] for a, b in zip(mine, theirs, strict=True)]
+
+
 def paired_ratio(mine: list[dict], theirs: list[dict]) -> tuple[float, float]:
-    """(median over the rounds of ours ÷ theirs, each round's medians; least minimum ÷
-    least minimum)."""
-    ratios = [a["median_ms"] / b["median_ms"] for a, b in zip(mine, theirs, strict=True)]
-    return float(np.median(ratios)), min(a["min_ms"] for a in mine) / min(
+    """(median of :func:`round_ratios`; least minimum ÷ least minimum)."""
+    return float(np.median(round_ratios(mine, theirs))), min(a["min_ms"] for a in mine) / min(
         b["min_ms"] for b in theirs
     )
 
@@ -253,10 +256,9 @@ def main() -> int:
                 "peer_min_ms": peer_min_ms,
                 "ratio": round(ratio, 1) if ratio else None,
                 "min_ratio": round(min_ratio, 1) if min_ratio else None,
-                "round_ratios": [
-                    round(a["median_ms"] / b["median_ms"], 2)
-                    for a, b in zip(two, theirs, strict=False)
-                ],
+                "round_ratios": (
+                    [round(x, 2) for x in round_ratios(two, theirs)] if paired else []
+                ),
                 "psnr": png_psnr(mine_png, peer_png),
             }
         )
