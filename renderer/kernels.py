@@ -9,11 +9,15 @@ argument; ``render()`` holds its choice in a context variable for the stages it 
 
 Threads: numba's thread pool uses every core unless :func:`set_kernel_threads` says otherwise
 (the service gives each of its N worker processes its share of the cores). The threading layer
-is numba's ``workqueue``: its idle threads sleep, where GNU OpenMP's spin and took the other
-core from the numpy code between kernels (sphere_100k at 1024²: 173 ms against 569 ms on this
-2-core machine); it is fork-safe; it runs one parallel region at a time per process, so
-``render()`` holds :data:`KERNEL_LOCK` while it runs (renders from several threads of one
-process take turns instead of aborting). ``NUMBA_THREADING_LAYER`` still overrides it.
+is Intel TBB's (the ``tbb`` package, numba's first choice; :data:`THREADING_LAYER`), where its
+library loads, else numba's ``workqueue``. TBB's pool threads wait for the next parallel region
+a moment before they sleep, so a frame's dozen regions each start at once: small_scene at 256²
+on two threads, 1.85 against 3.3 ms a frame with workqueue, whose threads sleep between
+regions and are woken for each (BENCHMARKS.md, "The threading layer"). Both are fork-safe (the
+service's workers fork from a server that ran the kernels); GNU OpenMP, as fast, is not. One
+render's kernels run at a time per process: ``render()`` holds :data:`KERNEL_LOCK` (workqueue
+runs one parallel region at a time; renders from several threads of one process take turns
+instead of aborting). ``NUMBA_THREADING_LAYER`` still overrides the choice.
 
 Serial twins: every parallel kernel has one (:class:`KernelTwins`, the same code compiled
 without ``parallel=True``). A parallel region costs 13-25 µs to launch even on one thread (the
@@ -44,13 +48,42 @@ from renderer.kernel_cache import drop_stale_kernel_caches
 if TYPE_CHECKING:
     from multiprocessing.sharedctypes import SynchronizedArray
 
-if "NUMBA_THREADING_LAYER" not in os.environ:
+TBB_LIBRARY = "libtbb.so.12"
+"""The TBB runtime numba's ``tbb`` layer links against (interface 12060 or newer)."""
+
+
+def _load_tbb() -> bool:
+    """Whether TBB's library is loaded (for numba's ``tbb`` layer): found by the dynamic
+    loader, or where pip puts the ``tbb`` package's library, ``lib/`` under the environment's
+    prefix (a virtual environment's is on no loader path). Loaded once, globally, numba's own
+    ``dlopen`` of the soname finds it."""
+    import ctypes
+
+    for path in (TBB_LIBRARY, os.path.join(sys.prefix, "lib", TBB_LIBRARY)):
+        try:
+            library = ctypes.CDLL(path, mode=ctypes.RTLD_GLOBAL)
+        except OSError:
+            continue
+        try:
+            return int(library.TBB_runtime_interface_version()) >= 12060
+        except AttributeError:
+            return False
+    return False
+
+
+THREADING_LAYER = os.environ.get("NUMBA_THREADING_LAYER", "")
+"""The threading layer numba uses in this process: ``tbb``, else ``workqueue`` (or what
+``NUMBA_THREADING_LAYER`` names: a spawned child inherits its parent's choice)."""
+if THREADING_LAYER == "tbb":
+    _load_tbb()  # the parent found it; so does numba in this process
+elif not THREADING_LAYER:
     # Set before numba is imported (it reads the variable then), so that importing the
     # renderer, as the service's API process does for its models, does not import numba.
+    THREADING_LAYER = "tbb" if _load_tbb() else "workqueue"
     if "numba" in sys.modules:
-        sys.modules["numba"].config.THREADING_LAYER = "workqueue"
+        sys.modules["numba"].config.THREADING_LAYER = THREADING_LAYER
     else:
-        os.environ["NUMBA_THREADING_LAYER"] = "workqueue"
+        os.environ["NUMBA_THREADING_LAYER"] = THREADING_LAYER
 drop_stale_kernel_caches()  # before any kernel module loads its cache (renderer.kernel_cache)
 KERNEL_LOCK = RLock()
 """Held by a render while its kernels run: one parallel region at a time per process."""
@@ -62,10 +95,12 @@ KERNELS_ENV = "RENDER_KERNELS"
 _ACTIVE: ContextVar[str | None] = ContextVar("renderer_kernels", default=None)
 _SERIAL: ContextVar[bool | None] = ContextVar("renderer_serial_kernels", default=None)
 
-SERIAL_FRAME_PIXELS = 256 * 256
-"""Frames of at most this many (supersampled) pixels run every kernel serially (small_scene at
-256² with two kernel threads asked, serial twins against parallel kernels, load 2: 3.5 against
-4.4 ms, minimums of 150; gouraud 10.0 against 14.7; and still ahead at 512²)."""
+SERIAL_FRAME_PIXELS = 128 * 128 if THREADING_LAYER == "tbb" else 256 * 256
+"""Frames of at most this many (supersampled) pixels run every kernel serially. With TBB,
+small_scene on two threads, serial twins against parallel kernels (medians of 200): 0.52
+against 0.62 ms at 64², 1.02 against 1.00 at 128², 2.7 against 1.85 at 256², 9.8 against 5.6
+at 512². With workqueue, whose regions wait for sleeping threads: at 256², load 2, 3.5 against
+4.4 ms, minimums of 150; gouraud 10.0 against 14.7; and still ahead at 512²."""
 SERIAL_ITEMS = 1 << 13
 """Vertex and triangle-setup kernels given at most this many items run serially (a few µs
 of work, against the 13-25 µs of a parallel launch)."""

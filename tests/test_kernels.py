@@ -228,6 +228,65 @@ def test_serial_twins_run_without_reference_counts_unless_they_allocate():
     assert out.tolist() == [1.0, 3.0, 6.0, 10.0]
 
 
+FORKED_RENDER = """
+import multiprocessing
+import sys
+
+import numba
+
+from renderer.render import render
+from renderer.scene.native import load_native
+from renderer.settings import RenderSettings
+from tests.helpers import quad_mesh
+
+# a square of side 1 seen orthographically, the view 2 high: the middle 256 × 256 pixels
+DOC = {"meshes": [quad_mesh(-1.0, 0, half=0.5)], "materials": [{"color": [0.8, 0.5, 0.2, 1]}],
+       "camera": {"eye": [0, 0, 1], "target": [0, 0, -1], "projection": "orthographic",
+                  "ymag": 1.0}}
+
+
+def ids():
+    return render(load_native(DOC), RenderSettings(width=512, height=512), threads=2).triangle_ids
+
+
+def child(queue):
+    queue.put(ids().tobytes())
+
+
+if __name__ == "__main__":
+    ours = ids()  # the parallel kernels run here before the fork
+    fork = multiprocessing.get_context("fork")
+    queue = fork.Queue()
+    p = fork.Process(target=child, args=(queue,))
+    p.start()
+    theirs = queue.get(timeout=120)
+    p.join(60)
+    print(numba.threading_layer(), p.exitcode, theirs == ours.tobytes(), int((ours >= 0).sum()))
+"""
+
+
+def test_the_tbb_layer_runs_and_a_child_forked_after_parallel_kernels_runs_them_too():
+    """pyproject installs tbb on Linux x86-64, and numba uses it (renderer.kernels); the
+    worker pool forks its workers from a server that ran parallel kernels, which the layer
+    must survive (GNU OpenMP's terminates the child)."""
+    import platform
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    done = subprocess.run(
+        [sys.executable, "-c", FORKED_RENDER], cwd=root, capture_output=True, text=True,
+        timeout=300,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr[-2000:]
+    layer, exitcode, same, covered = done.stdout.split()
+    if platform.system() == "Linux" and platform.machine() == "x86_64":
+        assert layer == "tbb"
+    assert (exitcode, same) == ("0", "True")
+    assert int(covered) == 256 * 256
+
+
 def _map_scene() -> dict:
     """Every texture slot the fused kernel samples, on four materials with different wrap
     modes: a grazing plane (base colour, emissive, occlusion, normal map), a blended sphere

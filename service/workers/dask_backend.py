@@ -6,10 +6,11 @@ turns of pool.py). :class:`DaskExecutor` is a ``concurrent.futures.Executor`` ov
 local processes. What differs, and how:
 
 - **Workers.** Start them with ``dask worker tcp://… --nthreads 1 --preload
-  service.workers.dask_preload`` (numba's workqueue layer runs one render's kernels at a time
-  per process): the preload gives each its kernel threads (``RENDER_RENDER_THREADS``, default
-  1) and texture cache bound, and loads the compiled kernels before the worker joins. The client
-  also registers :class:`RenderWorkerPlugin`, which does the same on workers started without it.
+  service.workers.dask_preload`` (a process runs one render's kernels at a time,
+  renderer.kernels.KERNEL_LOCK): the preload gives each its kernel threads
+  (``RENDER_RENDER_THREADS``, default 1) and texture cache bound, and loads the compiled
+  kernels before the worker joins. The client also registers :class:`RenderWorkerPlugin`,
+  which does the same on workers started without it.
 - **A worker's death.** The scheduler reruns its task on another worker (Dask's own rule: a
   task is given up after ``distributed.scheduler.allowed-failures`` deaths, then
   :class:`~service.workers.pool.WorkerDied`).

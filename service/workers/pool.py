@@ -110,8 +110,8 @@ class SupervisedProcessPool(Executor):
         self._on_restart = on_restart
         # Workers fork from a fork server that loaded the renderer and its compiled kernels
         # once (service.workers.preload): a start or a restart takes milliseconds instead of
-        # the seconds a spawned worker spends loading them. (The server runs no thread of its
-        # own; numba's workqueue threads, idle, are started afresh in a forked child.)
+        # the seconds a spawned worker spends loading them. (numba's threading layer, TBB's or
+        # workqueue, is fork-safe: a forked child starts its own threads; GNU OpenMP's is not.)
         self._context = multiprocessing.get_context(start_method)
         if start_method == "forkserver":
             self._context.set_forkserver_preload(["service.workers.preload"])
