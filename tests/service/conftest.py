@@ -72,7 +72,12 @@ class ServiceProcess:
         return f"http://127.0.0.1:{self.port}"
 
     def start(self, timeout: float = 60.0) -> ServiceProcess:
-        return self.spawn().wait_ready(timeout)
+        self.spawn()
+        try:
+            return self.wait_ready(timeout)
+        except BaseException:
+            self.stop()  # a service that did not start is not left running (compiling)
+            raise
 
     def spawn(self) -> ServiceProcess:
         """Starts the process without waiting (several can then start side by side)."""
