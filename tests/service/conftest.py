@@ -76,7 +76,8 @@ class ServiceProcess:
         try:
             return self.wait_ready(timeout)
         except BaseException:
-            self.stop()  # a service that did not start is not left running (compiling)
+            if self.proc is not None and self.proc.poll() is None:
+                self.stop()  # a service that did not start is not left running (compiling)
             raise
 
     def spawn(self) -> ServiceProcess:
