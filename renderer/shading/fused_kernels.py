@@ -5,7 +5,9 @@ Per block of :data:`BLOCK` pixels (blocks in ``prange``, scrambled as the textur
 that the threads' shares each cover the whole frame):
 
 1. every texture slot's uv (and screen-space derivatives) is interpolated from the triangle's
-   vertices and transformed (KHR_texture_transform) into small per-block scratch arrays;
+   vertices and transformed (KHR_texture_transform) into small per-block scratch arrays, per
+   :data:`UV_SUB` pixels in passes: a scalar one gathers the corners' uvs and the weights into
+   scratch rows (one float32 array at constant offsets), a vectorized one interpolates;
 2. each slot is sampled for the block by the texture kernel's own filter loops
    (:mod:`renderer.textures.sampling_kernels` ``_block_*``: the same code, the same results),
    the block's pixels grouped by texture reference;
@@ -106,6 +108,17 @@ FIELDS = 27
 """Step 3's per-pixel scratch fields (float32 rows of SUB at the offsets above): normal,
 position, view direction, exponent, shadow factor, the diffuse and specular sums per
 channel, K_D, K_S, K_E + K_A I_AL and alpha."""
+
+UV_SUB = 256
+"""Pixels of one pass of step 1 (its scratch rows stay in the first-level cache)."""
+(
+    _U0, _U1, _U2, _V0, _V1, _V2, _W1, _W2, _D0, _D1, _D2, _E0, _E1, _E2,
+    _OU, _OV, _OUX, _OVX, _OUY, _OVY,
+) = (j * UV_SUB for j in range(20))  # fmt: skip
+UV_FIELDS = 20
+"""Step 1's scratch rows (float32, UV_SUB each): the triangle's corner u and v, the
+barycentric weights w1, w2 and their x and y derivatives, then the interpolated u, v and
+their derivatives."""
 
 _diffuse = njit(cache=True, inline="always")(phong.diffuse)
 _specular = njit(cache=True, inline="always")(phong.specular)
@@ -324,6 +337,25 @@ def _shadow(maps, depths, first, count, px, py, pz, nx, ny, nz):
 
 
 @njit(cache=True, error_model="numpy")
+def _transform_uv(uvw, refs, r, q0, q1, has_d):  # noqa: ANN001
+    """Texture reference r's transform applied to step 1's interpolated uv (and derivatives)
+    of scratch pixels q0 … q1 − 1: (u, v) → (u l00 + v l10 + s0, u l01 + v l11 + s1)."""
+    l00, l01 = np.float32(refs[r, 6]), np.float32(refs[r, 7])
+    l10, l11 = np.float32(refs[r, 8]), np.float32(refs[r, 9])
+    s0, s1 = np.float32(refs[r, 10]), np.float32(refs[r, 11])
+    for q in range(q0, q1):
+        u, v = uvw[_OU + q], uvw[_OV + q]
+        uvw[_OU + q] = u * l00 + v * l10 + s0
+        uvw[_OV + q] = u * l01 + v * l11 + s1
+    if has_d:
+        for q in range(q0, q1):
+            ux, vx = uvw[_OUX + q], uvw[_OVX + q]
+            uy, vy = uvw[_OUY + q], uvw[_OVY + q]
+            uvw[_OUX + q], uvw[_OVX + q] = ux * l00 + vx * l10, ux * l01 + vx * l11
+            uvw[_OUY + q], uvw[_OVY + q] = uy * l00 + vy * l10, uy * l01 + vy * l11
+
+
+@njit(cache=True, error_model="numpy")
 def _shade_block(
     q, mode, triangle, bary, dbary_dx, dbary_dy, front, faces, face_item,
     positions, normals, colors, has_colors, uvs, tangents,
@@ -358,55 +390,86 @@ def _shade_block(
     for p in range(SUB):
         fields[_SHADE + p] = _F1
     shaded = False
-    # 1. uv and derivatives of every slot in use, per pixel of the block.
+    # 1. uv and derivatives of every slot in use, per pixel of the block, UV_SUB pixels a
+    # pass: (a) a scalar pass gathers each pixel's reference and its triangle's corner uvs
+    # and weights into scratch rows, (b) a vectorized pass interpolates them, (c) the
+    # texture transform (vectorized where the pixels share one reference), (d) the values
+    # stored for step 2
     slot_ref = np.full((n_slots, m), -1, np.int64)
     suv = np.empty((n_slots, m, 2), np.float32)
     sdx = np.empty((n_slots, m if has_d else 0, 2), np.float32)
     sdy = np.empty((n_slots, m if has_d else 0, 2), np.float32)
     used = np.zeros(n_slots, np.bool_)
-    for p in range(m):
-        k = start + p
-        item = face_item[triangle[k]]
-        if not mapped[item]:
-            continue
-        t = triangle[k]
-        i0, i1, i2 = faces[t, 0], faces[t, 1], faces[t, 2]
-        w1, w2 = bary[k, 1], bary[k, 2]
-        for s in range(n_slots):
-            r = item_ref[item, active[s]]
-            if r < 0:
+    uvw = np.empty(UV_FIELDS * UV_SUB, np.float32)
+    for s in range(n_slots):
+        for c0 in range(0, m, UV_SUB):
+            n_uv = min(UV_SUB, m - c0)
+            first = -2  # the pixels' one reference; -1: several
+            for q in range(n_uv):
+                k = start + c0 + q
+                t = triangle[k]
+                item = face_item[t]
+                r = item_ref[item, active[s]] if mapped[item] else -1
+                slot_ref[s, c0 + q] = r
+                if r < 0:  # zeros (no denormal garbage in the vectorized pass)
+                    for f in range(_U0 + q, _E2 + q + 1, UV_SUB):
+                        uvw[f] = _F0
+                    continue
+                first = r if first == -2 or first == r else -1
+                # the uv set indexed in place (a view of it per pixel cost two atomic
+                # reference count updates)
+                uv_set = np.int64(refs[r, 4])
+                i0, i1, i2 = faces[t, 0], faces[t, 1], faces[t, 2]
+                uvw[_U0 + q] = uvs[uv_set, 0, i0]
+                uvw[_U1 + q] = uvs[uv_set, 0, i1]
+                uvw[_U2 + q] = uvs[uv_set, 0, i2]
+                uvw[_V0 + q] = uvs[uv_set, 1, i0]
+                uvw[_V1 + q] = uvs[uv_set, 1, i1]
+                uvw[_V2 + q] = uvs[uv_set, 1, i2]
+                uvw[_W1 + q], uvw[_W2 + q] = bary[k, 1], bary[k, 2]
+                if has_d:
+                    uvw[_D0 + q], uvw[_D1 + q] = dbary_dx[k, 0], dbary_dx[k, 1]
+                    uvw[_D2 + q], uvw[_E0 + q] = dbary_dx[k, 2], dbary_dy[k, 0]
+                    uvw[_E1 + q], uvw[_E2 + q] = dbary_dy[k, 1], dbary_dy[k, 2]
+            if first == -2:
                 continue
             used[s] = True
-            slot_ref[s, p] = r
-            # the uv set indexed in place (a view of it per pixel cost two atomic
-            # reference count updates)
-            uv_set = np.int64(refs[r, 4])
-            u = _lerp3_set(uvs, uv_set, 0, i0, i1, i2, w1, w2)
-            v = _lerp3_set(uvs, uv_set, 1, i0, i1, i2, w1, w2)
-            transform = refs[r, 5] > 0
-            if transform:
-                l00, l01 = np.float32(refs[r, 6]), np.float32(refs[r, 7])
-                l10, l11 = np.float32(refs[r, 8]), np.float32(refs[r, 9])
-                u, v = (
-                    u * l00 + v * l10 + np.float32(refs[r, 10]),
-                    u * l01 + v * l11 + np.float32(refs[r, 11]),
-                )
-            suv[s, p, 0] = u
-            suv[s, p, 1] = v
+            # (b) a0 + w1 (a1 − a0) + w2 (a2 − a0); derivatives a0 d0 + a1 d1 + a2 d2
+            for q in range(n_uv):
+                w1, w2 = uvw[_W1 + q], uvw[_W2 + q]
+                a0, a1, a2 = uvw[_U0 + q], uvw[_U1 + q], uvw[_U2 + q]
+                b0, b1, b2 = uvw[_V0 + q], uvw[_V1 + q], uvw[_V2 + q]
+                uvw[_OU + q] = a0 + w1 * (a1 - a0) + w2 * (a2 - a0)
+                uvw[_OV + q] = b0 + w1 * (b1 - b0) + w2 * (b2 - b0)
             if has_d:
-                d0, d1, d2 = dbary_dx[k, 0], dbary_dx[k, 1], dbary_dx[k, 2]
-                e0, e1, e2 = dbary_dy[k, 0], dbary_dy[k, 1], dbary_dy[k, 2]
-                ux = _sum3_set(uvs, uv_set, 0, i0, i1, i2, d0, d1, d2)
-                vx = _sum3_set(uvs, uv_set, 1, i0, i1, i2, d0, d1, d2)
-                uy = _sum3_set(uvs, uv_set, 0, i0, i1, i2, e0, e1, e2)
-                vy = _sum3_set(uvs, uv_set, 1, i0, i1, i2, e0, e1, e2)
-                if transform:
-                    ux, vx = ux * l00 + vx * l10, ux * l01 + vx * l11
-                    uy, vy = uy * l00 + vy * l10, uy * l01 + vy * l11
-                sdx[s, p, 0] = ux
-                sdx[s, p, 1] = vx
-                sdy[s, p, 0] = uy
-                sdy[s, p, 1] = vy
+                for q in range(n_uv):
+                    a0, a1, a2 = uvw[_U0 + q], uvw[_U1 + q], uvw[_U2 + q]
+                    b0, b1, b2 = uvw[_V0 + q], uvw[_V1 + q], uvw[_V2 + q]
+                    d0, d1, d2 = uvw[_D0 + q], uvw[_D1 + q], uvw[_D2 + q]
+                    e0, e1, e2 = uvw[_E0 + q], uvw[_E1 + q], uvw[_E2 + q]
+                    uvw[_OUX + q] = a0 * d0 + a1 * d1 + a2 * d2
+                    uvw[_OVX + q] = b0 * d0 + b1 * d1 + b2 * d2
+                    uvw[_OUY + q] = a0 * e0 + a1 * e1 + a2 * e2
+                    uvw[_OVY + q] = b0 * e0 + b1 * e1 + b2 * e2
+            # (c) KHR_texture_transform: u l00 + v l10 + shift (derivatives: no shift)
+            if first >= 0:
+                if refs[first, 5] > 0:
+                    _transform_uv(uvw, refs, first, 0, n_uv, has_d)
+            else:
+                for q in range(n_uv):
+                    r = slot_ref[s, c0 + q]
+                    if r >= 0 and refs[r, 5] > 0:
+                        _transform_uv(uvw, refs, r, q, q + 1, has_d)
+            # (d)
+            for q in range(n_uv):
+                suv[s, c0 + q, 0] = uvw[_OU + q]
+                suv[s, c0 + q, 1] = uvw[_OV + q]
+            if has_d:
+                for q in range(n_uv):
+                    sdx[s, c0 + q, 0] = uvw[_OUX + q]
+                    sdx[s, c0 + q, 1] = uvw[_OVX + q]
+                    sdy[s, c0 + q, 0] = uvw[_OUY + q]
+                    sdy[s, c0 + q, 1] = uvw[_OVY + q]
     # 2. each slot sampled for the block, grouped by texture reference.
     texel = np.empty((n_slots, m, 4), np.float32)
     for s in range(n_slots):
