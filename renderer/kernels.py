@@ -62,20 +62,18 @@ def _load_tbb() -> bool:
     for path in (TBB_LIBRARY, os.path.join(sys.prefix, "lib", TBB_LIBRARY)):
         try:
             library = ctypes.CDLL(path, mode=ctypes.RTLD_GLOBAL)
-        except OSError:
-            continue
-        try:
-            return int(library.TBB_runtime_interface_version()) >= 12060
-        except AttributeError:
-            return False
+            if int(library.TBB_runtime_interface_version()) >= 12060:
+                return True
+        except (OSError, AttributeError):
+            continue  # not there, or too old: the next place
     return False
 
 
 THREADING_LAYER = os.environ.get("NUMBA_THREADING_LAYER", "")
 """The threading layer numba uses in this process: ``tbb``, else ``workqueue`` (or what
 ``NUMBA_THREADING_LAYER`` names: a spawned child inherits its parent's choice)."""
-if THREADING_LAYER == "tbb":
-    _load_tbb()  # the parent found it; so does numba in this process
+if THREADING_LAYER not in ("", "workqueue", "omp"):
+    _load_tbb()  # tbb, or a choice numba may meet with it: numba must find its library
 elif not THREADING_LAYER:
     # Set before numba is imported (it reads the variable then), so that importing the
     # renderer, as the service's API process does for its models, does not import numba.
