@@ -230,7 +230,6 @@ def test_serial_twins_run_without_reference_counts_unless_they_allocate():
 
 FORKED_RENDER = """
 import multiprocessing
-import sys
 
 import numba
 

@@ -190,19 +190,6 @@ def _lerp3(a, c, i0, i1, i2, w1, w2):
 
 
 @njit(cache=True, inline="always")
-def _lerp3_set(a, s, c, i0, i1, i2, w1, w2):
-    """:func:`_lerp3` of channel c of set s of a (S, C, V) array."""
-    a0 = a[s, c, i0]
-    return a0 + w1 * (a[s, c, i1] - a0) + w2 * (a[s, c, i2] - a0)
-
-
-@njit(cache=True, inline="always")
-def _sum3_set(a, s, c, i0, i1, i2, w0, w1, w2):
-    """a0 w0 + a1 w1 + a2 w2 of channel c of set s of a (S, C, V) array (derivatives)."""
-    return a[s, c, i0] * w0 + a[s, c, i1] * w1 + a[s, c, i2] * w2
-
-
-@njit(cache=True, inline="always")
 def _unit(x, y, z):
     """normalize_soa of one float32 vector (zero stays zero)."""
     length = np.sqrt(x * x + y * y + z * z)
@@ -434,7 +421,7 @@ def _shade_block(
             if first == -2:
                 continue
             used[s] = True
-            # (b) a0 + w1 (a1 − a0) + w2 (a2 − a0); derivatives a0 d0 + a1 d1 + a2 d2
+            # (b) a0 + w1 (a1 − a0) + w2 (a2 − a0) as _lerp3; derivatives a0 d0 + a1 d1 + a2 d2
             for q in range(n_uv):
                 w1, w2 = uvw[_W1 + q], uvw[_W2 + q]
                 a0, a1, a2 = uvw[_U0 + q], uvw[_U1 + q], uvw[_U2 + q]
